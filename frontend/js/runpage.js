@@ -39,6 +39,7 @@ export function kpiCards(run) {
     kpi("kpi-solver", "Solver time, total", fmtUnit(m.solve_time_total_s, "s", 2),
       `median ${fmtUnit(m.solve_time_median_s, "s", 4)}, p95 ${fmtUnit(m.solve_time_p95_s, "s", 4)}; ` +
       `${m.steps_optimal ?? 0} optimal, ${m.steps_time_limit ?? 0} at the time limit, ` +
+      `${m.steps_work_limit ?? 0} at the work limit, ` +
       `${m.steps_heuristic ?? 0} heuristic`));
 }
 

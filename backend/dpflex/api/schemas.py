@@ -86,6 +86,8 @@ class ControlIn(BaseModel):
     comfort_penalty_per_c2: float = _CONTROL.comfort_penalty_per_c2
     solve_time_limit_s: float = _CONTROL.solve_time_limit_s
     mip_gap: float = _CONTROL.mip_gap
+    step_work_limit: int = Field(default=_CONTROL.step_work_limit, ge=-(2**63), le=2**63 - 1,
+                                 description="work budget per step [sequence evaluations]")
 
 
 class RunIn(BaseModel):

@@ -72,7 +72,8 @@ def simulate_closed_loop(
 
     The controller sees the reference and the weather over its horizon (perfect forecasts,
     as in the paper). ``progress(step, steps)`` is called after each step;
-    ``should_cancel()`` is checked before each step and raises RunCancelledError.
+    ``should_cancel()`` is checked before each step, and handed to the controller, which
+    checks it inside the step; True ends the loop with RunCancelledError.
     """
     ref = np.asarray(reference_kw, dtype=np.float64)
     n_steps = profile.steps
@@ -98,7 +99,7 @@ def simulate_closed_loop(
         freedom = unit_freedom(model, temps[k], drive[k])
         env_min[k] = power[freedom.must_on].sum()
         env_max[k] = power[~freedom.must_off].sum()
-        ctx = StepContext(k, temps[k], drive[k:end], ref[k:end], freedom)
+        ctx = StepContext(k, temps[k], drive[k:end], ref[k:end], freedom, should_cancel)
         decision = controller.decide(ctx)
         hvac_on[k] = decision.hvac_on
         stats.append(decision.stats)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -21,6 +22,7 @@ class SolveStatus(enum.StrEnum):
 
     OPTIMAL = "optimal"  # proven optimal (within the gap tolerance)
     TIME_LIMIT = "time_limit"  # best incumbent at the time limit, gap recorded
+    WORK_LIMIT = "work_limit"  # best incumbent when the step's work budget ran out, gap recorded
     HEURISTIC = "heuristic"  # a heuristic rule, no optimality claim (greedy)
 
 
@@ -35,6 +37,8 @@ class StepContext:
     drive_c : (H, N) free-response inputs over the horizon [°C] (see DiscreteThermalModel)
     reference_kw : (H,) reference over the horizon [kW]; H >= 1 (shorter at the end)
     freedom : must-ON / must-OFF classification of the first step
+    should_stop : the caller's cancel check; a controller that works long calls it
+        between its phases and raises RunCancelledError when it returns True (None: never)
     """
 
     step: int
@@ -42,6 +46,7 @@ class StepContext:
     drive_c: FloatArray
     reference_kw: FloatArray
     freedom: UnitFreedom
+    should_stop: Callable[[], bool] | None = None
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+from .budget import MAX_STEP_WORK_LIMIT
 from .control import Controller
 from .errors import InvalidParameterError
 from .greedy import GreedyController
@@ -13,6 +14,9 @@ from .sequences import ComfortWeights
 
 CONTROLLERS = ("miqp", "greedy")
 MAX_HORIZON_STEPS = 48
+MAX_SOLVE_TIME_LIMIT_S = 600.0
+"""Longest SCIP time limit a run may ask for per step [s] (no step runs unbounded)."""
+MIN_STEP_WORK_LIMIT = 1_000_000
 _MIQP = MiqpSettings()  # the product's defaults live in MiqpSettings and ComfortWeights
 
 
@@ -29,8 +33,10 @@ class ControlSpec:
     first_step_weight : multiplier of Q on the applied step [-]
     comfort_penalty_per_c : soft-band penalty per °C outside the band per step
     comfort_penalty_per_c2 : soft-band penalty per °C² outside the band per step
-    solve_time_limit_s : SCIP time limit per step [s]
+    solve_time_limit_s : SCIP time limit per step [s], at most MAX_SOLVE_TIME_LIMIT_S
     mip_gap : relative gap at which SCIP stops [-]
+    step_work_limit : work budget of the heuristics per step [sequence evaluations, see
+        :mod:`dpflex.core.budget`], in [MIN_STEP_WORK_LIMIT, MAX_STEP_WORK_LIMIT]
     """
 
     controller: str = "miqp"
@@ -42,6 +48,7 @@ class ControlSpec:
     comfort_penalty_per_c2: float = _MIQP.comfort.penalty_per_c2
     solve_time_limit_s: float = _MIQP.solve_time_limit_s
     mip_gap: float = _MIQP.mip_gap
+    step_work_limit: int = _MIQP.step_work_limit
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -64,6 +71,18 @@ class ControlSpec:
             if not ok:
                 sign = "> 0" if name in positive else ">= 0"
                 raise InvalidParameterError(name, f"must be a finite number {sign}, got {value!r}")
+        if self.solve_time_limit_s > MAX_SOLVE_TIME_LIMIT_S:
+            raise InvalidParameterError(
+                "solve_time_limit_s", f"must be at most {MAX_SOLVE_TIME_LIMIT_S:g} s, "
+                f"got {self.solve_time_limit_s!r}"
+            )
+        work = self.step_work_limit
+        if not (isinstance(work, int) and not isinstance(work, bool)
+                and MIN_STEP_WORK_LIMIT <= work <= MAX_STEP_WORK_LIMIT):
+            raise InvalidParameterError(
+                "step_work_limit", f"must be an integer in [{MIN_STEP_WORK_LIMIT}, "
+                f"{MAX_STEP_WORK_LIMIT}] sequence evaluations, got {work!r}"
+            )
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -83,5 +102,6 @@ class ControlSpec:
                 ),
                 solve_time_limit_s=self.solve_time_limit_s,
                 mip_gap=self.mip_gap,
+                step_work_limit=self.step_work_limit,
             )
         )

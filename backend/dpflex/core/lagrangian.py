@@ -22,6 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 if TYPE_CHECKING:
+    from .budget import StepBudget
     from .mpc import ChoiceProblem
 
 FloatArray = npt.NDArray[np.float64]
@@ -77,13 +78,21 @@ def _smoothed_dual(
 
 
 def _newton_ascent(
-    problem: ChoiceProblem, prices: FloatArray, tau: float, tol: float, max_iter: int = 12
+    problem: ChoiceProblem, prices: FloatArray, tau: float, tol: float, max_iter: int = 12,
+    budget: StepBudget | None = None,
 ) -> tuple[FloatArray, int]:
     """Maximise the smooth concave g_τ by Newton steps with backtracking, until the
-    predicted gain (the Newton decrement) is below ``tol``."""
+    predicted gain (the Newton decrement) is below ``tol`` or the ``budget`` is spent
+    (each evaluation of g_τ costs N · S sequence evaluations)."""
     value, grad, hess = _smoothed_dual(problem, prices, tau)
     evaluations = 1
+    if budget is not None:
+        budget.spend(problem.cost.size)
     for _ in range(max_iter):
+        if budget is not None:
+            if budget.exhausted:
+                break
+            budget.check_stop("dual iteration")
         step = -np.linalg.solve(hess, grad)
         slope = float(grad @ step)
         if slope <= tol:
@@ -93,6 +102,8 @@ def _newton_ascent(
             trial = prices + t * step
             t_value, t_grad, t_hess = _smoothed_dual(problem, trial, tau)
             evaluations += 1
+            if budget is not None:
+                budget.spend(problem.cost.size)
             if t_value >= value + 1e-4 * t * slope or t < 1e-6:
                 break
             t *= 0.5
@@ -103,7 +114,8 @@ def _newton_ascent(
 
 
 def lagrangian_dual(
-    problem: ChoiceProblem, prices0: FloatArray, *, scale: float, rounds: int = 4
+    problem: ChoiceProblem, prices0: FloatArray, *, scale: float, rounds: int = 4,
+    budget: StepBudget | None = None,
 ) -> DualResult:
     """Maximise g(λ) from ``prices0``.
 
@@ -112,7 +124,8 @@ def lagrangian_dual(
     the exact g at each point reached is the bound kept. ``scale`` is the size of the
     objective that matters [objective units]; τ starts at all of it spread over the
     buildings (a smooth function Newton crosses in a few steps) and shrinks tenfold per
-    round, each round starting where the last ended.
+    round, each round starting where the last ended. A spent ``budget`` ends the climb;
+    the bound is then the best g reached so far (every g(λ) is a valid bound).
     """
     n, n_seq = problem.cost.shape
     prices = np.asarray(prices0, dtype=np.float64).copy()
@@ -122,7 +135,9 @@ def lagrangian_dual(
     scale = max(scale, 1e-9)
     tau = scale / (n * max(np.log(n_seq), 1.0))
     for _ in range(rounds):
-        prices, used = _newton_ascent(problem, prices, tau, tol=1e-5 * scale)
+        if budget is not None and budget.exhausted:
+            break
+        prices, used = _newton_ascent(problem, prices, tau, tol=1e-5 * scale, budget=budget)
         evaluations += used + 1
         value, resp, _ = dual_value(problem, prices)
         if value > best_value:

@@ -73,6 +73,7 @@ class RunMetrics:
     gap_max: float
     steps_optimal: int
     steps_time_limit: int
+    steps_work_limit: int
     steps_heuristic: int
     wall_s: float
 
@@ -145,6 +146,7 @@ def run_metrics(fleet: Fleet, profile: Profile, result: ClosedLoopResult) -> Run
         gap_max=_pct(gaps, 100),
         steps_optimal=statuses.count("optimal"),
         steps_time_limit=statuses.count("time_limit"),
+        steps_work_limit=statuses.count("work_limit"),
         steps_heuristic=statuses.count("heuristic"),
         wall_s=result.wall_s,
     )

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from .budget import DEFAULT_STEP_WORK_LIMIT, StepBudget, StopCheck
 from .control import SolveStatus, StepContext, StepDecision, StepStats
 from .envelope import avoidable_choices
 from .fleet import Fleet
@@ -64,6 +65,8 @@ class MiqpSettings:
     scip_max_buildings : above this fleet size SCIP is skipped (its model would have
         N · 2^H binaries); the step is then decided by the decomposition path alone
         (Lagrangian bound and prices, local and pair search), its gap still proven
+    step_work_limit : work budget of the heuristics per step [sequence evaluations, see
+        :mod:`.budget`]; once spent the step keeps its best plan and its proven gap
     """
 
     horizon_steps: int = 6
@@ -74,6 +77,7 @@ class MiqpSettings:
     mip_gap: float = 5e-3
     max_blocks: int = MAX_FREE_BLOCKS
     scip_max_buildings: int = 2000
+    step_work_limit: int = DEFAULT_STEP_WORK_LIMIT
 
     def step_weights(self, horizon: int) -> FloatArray:
         """w_t Q for t = 1..horizon [1/kW²]."""
@@ -168,17 +172,31 @@ def build_choice_problem(
     )
 
 
-def local_search(problem: ChoiceProblem, choice: IntArray, max_passes: int = 50) -> IntArray:
+LOCAL_SEARCH_CHUNK = 1024
+"""Buildings visited between two looks at the budget and the stop check."""
+
+
+def local_search(
+    problem: ChoiceProblem, choice: IntArray, max_passes: int = 50,
+    budget: StepBudget | None = None,
+) -> IntArray:
     """Best-response passes: each building in turn takes its best sequence given the others,
-    until no building can improve (a local optimum of the choice problem)."""
+    until no building can improve (a local optimum of the choice problem), or until the
+    ``budget`` is spent (checked every ``LOCAL_SEARCH_CHUNK`` buildings)."""
     choice = choice.copy()
     n = choice.shape[0]
     agg = problem.aggregate_kw(choice)
     ref, w, seqs = problem.reference_kw, problem.weights, problem.seqs
     power = problem.power_per_unit_kw
+    n_seq = seqs.shape[0]
     for _ in range(max_passes):
         improved = False
         for j in range(n):
+            if budget is not None and j % LOCAL_SEARCH_CHUNK == 0:
+                if budget.exhausted:
+                    return choice
+                budget.check_stop("local search")
+                budget.spend(min(LOCAL_SEARCH_CHUNK, n - j) * n_seq)
             rest = agg - power[j] * seqs[choice[j]]
             err = rest[None, :] + power[j] * seqs - ref[None, :]
             totals = (err**2) @ w + problem.cost[j]
@@ -200,6 +218,7 @@ def pair_search(
     per_building: int = 4,
     max_moves: int = 600,
     max_rounds: int = 40,
+    budget: StepBudget | None = None,
 ) -> IntArray:
     """Improve ``choice`` by changing two buildings at once (what single moves cannot do
     when the aggregate must hit the reference exactly). Candidate moves are each building's
@@ -222,6 +241,11 @@ def pair_search(
     for _ in range(max_rounds):
         if rows.size < 2:
             break
+        if budget is not None:
+            if budget.exhausted:
+                return choice
+            budget.check_stop("pair moves")
+            budget.spend(rows.size * rows.size)
         err = problem.aggregate_kw(choice) - problem.reference_kw
         delta = power[rows, None] * (seqs[alts] - seqs[choice[rows]])  # (M, H)
         dcost = problem.cost[rows, alts] - problem.cost[rows, choice[rows]]
@@ -234,7 +258,7 @@ def pair_search(
         choice[rows[i]], choice[rows[j]] = alts[i], alts[j]
         stale = (alts == choice[rows]) | (rows == rows[i]) | (rows == rows[j])
         rows, alts = rows[~stale], alts[~stale]
-    return local_search(problem, choice)
+    return local_search(problem, choice, budget=budget)
 
 
 def nearest_sequence(seqs: np.ndarray, wanted: np.ndarray) -> IntArray:
@@ -289,7 +313,8 @@ class MiqpController:
         self._scip = {}
 
     def _solve_with_scip(
-        self, problem: ChoiceProblem, incumbent: IntArray, dual: DualResult
+        self, problem: ChoiceProblem, incumbent: IntArray, dual: DualResult,
+        should_stop: StopCheck | None = None,
     ) -> ScipOutcome:
         """SCIP on the sequences that survive, from ``incumbent``; the model for this
         horizon length is built on first use and updated afterwards."""
@@ -302,6 +327,7 @@ class MiqpController:
         return self._scip[horizon].solve(
             problem.cost, problem.reference_kw, keep, incumbent,
             time_limit_s=self.settings.solve_time_limit_s, mip_gap=self.settings.mip_gap,
+            should_stop=should_stop,
         )
 
     def _starts(self, problem: ChoiceProblem, ctx: StepContext) -> list[IntArray]:
@@ -332,33 +358,37 @@ class MiqpController:
             raise RuntimeError("reset() must be called before decide()")
         t0 = time.perf_counter()
         settings = self.settings
+        budget = StepBudget(settings.step_work_limit, ctx.should_stop)
         problem = build_choice_problem(self._model, ctx, settings, self.executor)
+        budget.spend(problem.cost.size)
+        budget.check_stop("building the step")
         # 1. incumbent: local search from the shifted plan, the priority stack, comfort-best
         #    (a large fleet searches from the best of them only: a pass costs N moves)
         starts = self._starts(problem, ctx)
         if problem.cost.shape[0] > settings.scip_max_buildings:
             starts = [min(starts, key=problem.objective)]
-        candidates = [local_search(problem, s) for s in starts]
+        candidates = [local_search(problem, s, budget=budget) for s in starts]
         # 2. bound: Lagrangian dual priced from the best incumbent; its best response, repaired
         #    by local search, is one more candidate
         first = min(candidates, key=problem.objective)
         err = problem.aggregate_kw(first) - problem.reference_kw
         scale = problem.objective(first) - problem.offset
-        dual = lagrangian_dual(problem, 2.0 * problem.weights * err, scale=scale)
-        candidates.append(local_search(problem, dual.best_response))
+        dual = lagrangian_dual(problem, 2.0 * problem.weights * err, scale=scale, budget=budget)
+        candidates.append(local_search(problem, dual.best_response, budget=budget))
         objectives = [problem.objective(c) for c in candidates]
         best_i = int(np.argmin(objectives))
         choice, objective = candidates[best_i], objectives[best_i]
         if _relative_gap(objective, dual.bound, problem.offset) > settings.mip_gap:
-            choice = pair_search(problem, choice, dual.prices)
+            choice = pair_search(problem, choice, dual.prices, budget=budget)
             objective = problem.objective(choice)
         bound = min(dual.bound, objective)
         t_heur = time.perf_counter() - t0
         nodes, kept, proven = 0, 0, False
         # 3. SCIP only while the gap is open
-        use_scip = problem.cost.shape[0] <= settings.scip_max_buildings
+        use_scip = problem.cost.shape[0] <= settings.scip_max_buildings and not budget.exhausted
         if use_scip and _relative_gap(objective, bound, problem.offset) > settings.mip_gap:
-            outcome = self._solve_with_scip(problem, choice, dual)
+            budget.check_stop("before SCIP")
+            outcome = self._solve_with_scip(problem, choice, dual, ctx.should_stop)
             nodes, kept = outcome.nodes, outcome.kept_sequences
             if outcome.choice is not None and problem.objective(outcome.choice) < objective:
                 choice = outcome.choice
@@ -366,9 +396,12 @@ class MiqpController:
             bound = min(max(bound, outcome.bound + problem.offset), objective)
             proven = outcome.status in ("optimal", "gaplimit")  # within SCIP's tolerances
         gap = _relative_gap(objective, bound, problem.offset)
-        status = (
-            SolveStatus.OPTIMAL if proven or gap <= settings.mip_gap else SolveStatus.TIME_LIMIT
-        )
+        if proven or gap <= settings.mip_gap:
+            status = SolveStatus.OPTIMAL
+        elif budget.exhausted:
+            status = SolveStatus.WORK_LIMIT
+        else:
+            status = SolveStatus.TIME_LIMIT
         self._previous_plan = problem.seqs[choice]
         stats = StepStats(
             status, time.perf_counter() - t0, objective, bound, gap,
@@ -378,6 +411,7 @@ class MiqpController:
                 "scip_nodes": float(nodes),
                 "scip_sequences": float(kept),
                 "best_start": float(best_i),
+                "work_evaluations": budget.used,
             },
         )
         return StepDecision(problem.seqs[choice, 0] > 0.5, stats)

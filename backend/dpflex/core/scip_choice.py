@@ -13,7 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from pyscipopt import Constraint, Model, Variable, quicksum
+from pyscipopt import SCIP_EVENTTYPE, Constraint, Eventhdlr, Model, Variable, quicksum
+
+from .budget import StopCheck
+from .errors import RunCancelledError
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -30,6 +33,32 @@ class ScipOutcome:
     status: str
     nodes: int
     kept_sequences: int
+
+
+class _StopHandler(Eventhdlr):
+    """Asks ``should_stop`` after every LP and node; interrupts SCIP when it says so.
+
+    An exception raised by ``should_stop`` (e.g. the worker is stopping) cannot cross
+    SCIP's C callback: it is kept, SCIP is interrupted, and the caller re-raises it."""
+
+    def __init__(self) -> None:
+        self.should_stop: StopCheck | None = None
+        self.stopped = False
+        self.error: BaseException | None = None
+
+    def eventinit(self) -> None:
+        self.model.catchEvent(SCIP_EVENTTYPE.NODESOLVED | SCIP_EVENTTYPE.LPSOLVED, self)
+
+    def eventexec(self, event: object) -> None:
+        if self.should_stop is None or self.stopped:
+            return
+        try:
+            stop = bool(self.should_stop())
+        except BaseException as err:  # re-raised by ScipChoiceModel.solve
+            self.error, stop = err, True
+        if stop:
+            self.stopped = True
+            self.model.interruptSolve()
 
 
 class ScipChoiceModel:
@@ -60,6 +89,8 @@ class ScipChoiceModel:
             self.err.append(err)
             self.eta.append(eta)
             self.rows.append(row)
+        self._stop = _StopHandler()
+        m.includeEventhdlr(self._stop, "dpflex-stop", "interrupts the solve on cancel")
         self.m = m
         self._side = [0.0] * horizon
         self.weights = np.asarray(weights, dtype=np.float64)
@@ -75,9 +106,14 @@ class ScipChoiceModel:
         *,
         time_limit_s: float,
         mip_gap: float,
+        should_stop: StopCheck | None = None,
     ) -> ScipOutcome:
         """Minimise Σ_t w_t err_t² + Σ cost_js x_js over the ``keep`` sequences, starting
-        from ``incumbent`` (which must be kept)."""
+        from ``incumbent`` (which must be kept).
+
+        SCIP runs without the GIL (other threads of the process, e.g. the worker's
+        heartbeat, keep running) and calls ``should_stop`` after every LP and node; when
+        it returns True the solve is interrupted and RunCancelledError raised."""
         m = self.m
         m.freeTransform()
         terms = []
@@ -108,7 +144,15 @@ class ScipChoiceModel:
             m.setSolVal(sol, self.err[t], float(err_inc[t]))
             m.setSolVal(sol, self.eta[t], float(self.weights[t] * err_inc[t] ** 2))
         m.addSol(sol, free=True)
-        m.optimize()
+        self._stop.should_stop, self._stop.stopped, self._stop.error = should_stop, False, None
+        try:
+            m.optimizeNogil()
+        finally:
+            self._stop.should_stop = None
+        if self._stop.error is not None:
+            raise self._stop.error
+        if self._stop.stopped:
+            raise RunCancelledError("cancelled during the step (SCIP)")
         choice = None
         if m.getNSols() > 0:
             best = m.getBestSol()

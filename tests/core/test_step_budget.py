@@ -1,0 +1,144 @@
+"""The per-step work budget and the stop check inside a step (issue 9)."""
+
+import numpy as np
+import pytest
+
+from dpflex.core.budget import StepBudget
+from dpflex.core.control import SolveStatus, StepContext
+from dpflex.core.controllers import ControlSpec
+from dpflex.core.envelope import unit_freedom
+from dpflex.core.errors import InvalidParameterError, RunCancelledError
+from dpflex.core.mpc import MiqpController, MiqpSettings, build_choice_problem
+from dpflex.core.scip_choice import ScipChoiceModel
+from dpflex.core.thermal import DiscreteThermalModel
+from factories import make_fleet
+
+N_BUILDINGS = 300
+
+
+def _step(n=N_BUILDINGS, should_stop=None, seed=3):
+    fleet = make_fleet(n, seed=seed)
+    model = DiscreteThermalModel.for_fleet(fleet, 1 / 6)
+    drive = model.drive_c(np.full(6, 31.0), np.full(6, 700.0))
+    ref = np.random.default_rng(seed).uniform(0.3, 0.6, 6) * fleet.hvac_power_kw.sum()
+    ctx = StepContext(0, fleet.temp_initial_c, drive, ref,
+                      unit_freedom(model, fleet.temp_initial_c, drive[0]), should_stop)
+    return model, ctx
+
+
+def _decide(settings, model, ctx):
+    ctrl = MiqpController(settings)
+    ctrl.reset(model)
+    return ctrl.decide(ctx)
+
+
+class _CountingStop:
+    """A stop check that says stop from its ``after``-th call on."""
+
+    def __init__(self, after):
+        self.after, self.calls = after, 0
+
+    def __call__(self):
+        self.calls += 1
+        return self.calls > self.after
+
+
+def test_a_spent_budget_ends_the_step_with_its_best_plan_and_a_proven_gap():
+    model, ctx = _step()
+    free = _decide(MiqpSettings(mip_gap=0.0, scip_max_buildings=0), model, ctx)
+    limit = 3 * N_BUILDINGS * 64  # the choice problem itself costs N x S
+    capped = _decide(MiqpSettings(mip_gap=0.0, scip_max_buildings=0, step_work_limit=limit),
+                     model, ctx)
+    assert capped.stats.status == SolveStatus.WORK_LIMIT
+    assert capped.stats.extra["work_evaluations"] >= limit
+    assert capped.stats.extra["work_evaluations"] < free.stats.extra["work_evaluations"]
+    assert capped.stats.best_bound <= capped.stats.objective
+    assert capped.stats.gap >= free.stats.gap
+    assert capped.hvac_on.shape == (N_BUILDINGS,)
+    # the budget counts work, not time: the same step stops at the same plan
+    again = _decide(MiqpSettings(mip_gap=0.0, scip_max_buildings=0, step_work_limit=limit),
+                    model, ctx)
+    assert again.hvac_on.tolist() == capped.hvac_on.tolist()
+    assert again.stats.objective == capped.stats.objective
+
+
+def test_the_default_budget_leaves_a_step_of_the_paper_case_alone():
+    model, ctx = _step(n=100)
+    d = _decide(MiqpSettings(), model, ctx)
+    assert d.stats.status != SolveStatus.WORK_LIMIT
+    assert d.stats.extra["work_evaluations"] < MiqpSettings().step_work_limit / 20
+
+
+@pytest.mark.parametrize("after", [0, 1, 3, 10])
+def test_a_stop_request_inside_the_step_raises_run_cancelled(after):
+    stop = _CountingStop(after)
+    model, ctx = _step(should_stop=stop)
+    with pytest.raises(RunCancelledError, match="during the step"):
+        _decide(MiqpSettings(mip_gap=0.0, scip_max_buildings=0), model, ctx)
+    assert stop.calls == after + 1  # it stopped at the first True, not at the end
+
+
+def test_the_step_asks_its_stop_check_between_phases():
+    stop = _CountingStop(10**9)
+    model, ctx = _step(should_stop=stop)
+    _decide(MiqpSettings(mip_gap=0.0, scip_max_buildings=0), model, ctx)
+    assert stop.calls >= 5  # building, local searches, dual iterations, pair moves
+
+
+def _scip_problem():
+    model, ctx = _step(n=40)
+    settings = MiqpSettings()
+    problem = build_choice_problem(model, ctx, settings)
+    scip = ScipChoiceModel(problem.power_per_unit_kw, problem.seqs, problem.weights)
+    keep = np.isfinite(problem.cost)
+    incumbent = np.argmin(problem.cost, axis=1)
+    return problem, scip, keep, incumbent
+
+
+def test_scip_is_interrupted_when_the_stop_check_says_so():
+    problem, scip, keep, incumbent = _scip_problem()
+    stop = _CountingStop(0)
+    with pytest.raises(RunCancelledError, match="SCIP"):
+        scip.solve(problem.cost, problem.reference_kw, keep, incumbent, time_limit_s=60.0,
+                   mip_gap=0.0, should_stop=stop)
+    assert stop.calls == 1
+    assert scip.m.getStatus() == "userinterrupt"  # stopped there, not at its time limit
+    # the model stays usable: the next step solves normally
+    out = scip.solve(problem.cost, problem.reference_kw, keep, incumbent, time_limit_s=5.0,
+                     mip_gap=1e-3)
+    assert out.choice is not None
+
+
+def test_an_error_raised_by_the_stop_check_inside_scip_reaches_the_caller():
+    problem, scip, keep, incumbent = _scip_problem()
+
+    class Stopping(Exception):
+        pass
+
+    def stop():
+        raise Stopping("worker stopping")
+
+    with pytest.raises(Stopping):
+        scip.solve(problem.cost, problem.reference_kw, keep, incumbent, time_limit_s=60.0,
+                   mip_gap=0.0, should_stop=stop)
+
+
+def test_step_budget_counts_and_stops():
+    budget = StepBudget(10, lambda: False)
+    budget.spend(4)
+    assert not budget.exhausted
+    budget.spend(6)
+    assert budget.exhausted
+    budget.check_stop("x")
+    with pytest.raises(RunCancelledError, match="during the step"):
+        StepBudget(10, lambda: True).check_stop("x")
+
+
+@pytest.mark.parametrize("field,value", [
+    ("step_work_limit", 0), ("step_work_limit", 10**11), ("step_work_limit", 1.5),
+    ("solve_time_limit_s", 601.0),
+])
+def test_control_spec_rejects_an_unbounded_step(field, value):
+    with pytest.raises(InvalidParameterError) as info:
+        ControlSpec(**{field: value})
+    assert info.value.parameter == field
