@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from importlib import metadata
+from typing import Any
 
 import numpy as np
 import pytest
@@ -159,6 +161,73 @@ def test_default_release_is_unseeded_opendp() -> None:
     release = release_reference_kw(laplace_spec(), np.ones(10))
     assert release.seeded is False
     assert "opendp" in release.library
+
+
+class MeasurementSpy:
+    """Wraps a real OpenDP measurement: records what goes in and what comes out."""
+
+    def __init__(self, real: Any, scale: float) -> None:
+        self.real, self.scale = real, scale
+        self.inputs: list[list[float]] = []
+        self.outputs: list[list[float]] = []
+
+    def __call__(self, arg: list[float]) -> Any:
+        out = self.real(arg)
+        self.inputs.append(list(arg))
+        self.outputs.append(list(out))
+        return out
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.real, name)
+
+
+@pytest.fixture
+def opendp_spy(monkeypatch: pytest.MonkeyPatch) -> Iterator[list[MeasurementSpy]]:
+    """Every OpenDP Laplace / Gaussian measurement made while the test runs, spied on."""
+    made: list[MeasurementSpy] = []
+    for name in ("make_laplace", "make_gaussian"):
+        real_make = getattr(privacy.dp.m, name)
+
+        def spying_make(*args: Any, real_make: Callable[..., Any] = real_make,
+                        **kwargs: Any) -> MeasurementSpy:
+            spy = MeasurementSpy(real_make(*args, **kwargs), float(kwargs["scale"]))
+            made.append(spy)
+            return spy
+
+        monkeypatch.setattr(privacy.dp.m, name, spying_make)
+    privacy._cached_measurement.cache_clear()  # measurements made earlier are not spied on
+    yield made
+    privacy._cached_measurement.cache_clear()  # nor are the spies kept for later tests
+
+
+@pytest.mark.parametrize("make_spec", [laplace_spec, gaussian_spec])
+def test_unseeded_release_is_exactly_what_the_opendp_measurement_returned(
+    make_spec: Callable[..., PrivacySpec], opendp_spy: list[MeasurementSpy]
+) -> None:
+    spec = make_spec()
+    pv = np.linspace(0.0, 40.0, 97)
+    release = release_reference_kw(spec, pv)
+    invoked = [spy for spy in opendp_spy if spy.inputs]
+    assert len(invoked) == 1 and len(invoked[0].inputs) == 1, "one OpenDP release per call"
+    spy = invoked[0]
+    assert spy.scale == spec.scale_kw
+    assert spy.inputs[0] == pv.tolist()  # the PV itself goes into the mechanism
+    np.testing.assert_array_equal(release.reference_kw, np.array(spy.outputs[0]))
+    np.testing.assert_array_equal(release.noise_kw, pv - np.array(spy.outputs[0]))
+    assert release.seeded is False
+    assert release.library == f"opendp {metadata.version('opendp')} make_{spec.mechanism}"
+
+
+@pytest.mark.parametrize("make_spec", [laplace_spec, gaussian_spec])
+def test_seeded_release_never_invokes_opendp_and_says_numpy(
+    make_spec: Callable[..., PrivacySpec], opendp_spy: list[MeasurementSpy]
+) -> None:
+    spec = make_spec(seed=3)
+    release = release_reference_kw(spec, np.ones(20))
+    assert all(not spy.inputs for spy in opendp_spy)
+    assert release.seeded is True
+    assert release.library.startswith(f"numpy {np.__version__} default_rng(3).")
+    assert release.library.endswith("(reproducible, not private)")
 
 
 def test_default_release_differs_between_calls() -> None:

@@ -196,11 +196,21 @@ class PrivacySpec:
 
     @property
     def library(self) -> str:
-        """Which sampler draws the noise, e.g. ``"opendp 0.16.0 make_laplace"``."""
+        """Which sampler :func:`release_reference_kw` will use, e.g.
+        ``"opendp 0.16.0 make_laplace"`` (a preview: a release records the sampler that
+        actually drew it, in :attr:`NoiseRelease.library`)."""
         if self.seed is None:
-            return f"opendp {_opendp_version()} make_{self.mechanism}"
-        draw = "laplace" if self.mechanism == "laplace" else "normal"
-        return f"numpy {np.__version__} default_rng({self.seed}).{draw} (reproducible, not private)"
+            return _opendp_label(self.mechanism)
+        return _numpy_label(self.mechanism, self.seed)
+
+
+def _opendp_label(mechanism: str) -> str:
+    return f"opendp {_opendp_version()} make_{mechanism}"
+
+
+def _numpy_label(mechanism: str, seed: int) -> str:
+    draw = "laplace" if mechanism == "laplace" else "normal"
+    return f"numpy {np.__version__} default_rng({seed}).{draw} (reproducible, not private)"
 
 
 @dataclass(frozen=True, eq=False)
@@ -213,8 +223,10 @@ class NoiseRelease:
     noise_kw : pv_kw - reference_kw [kW], so that reference_kw = pv_kw - noise_kw;
         internal, not covered by the guarantee on its own (it reveals pv_kw together
         with the reference)
-    seeded : True when drawn in the reproducible numpy mode (NOT private)
-    library : the sampler, as :attr:`PrivacySpec.library`
+    seeded : True when drawn in the reproducible numpy mode (NOT private); set by the
+        code path that drew the noise
+    library : the sampler that drew the noise, set by that code path (same wording as
+        :attr:`PrivacySpec.library`), e.g. ``"opendp 0.16.0 make_laplace"``
     """
 
     reference_kw: FloatArray
@@ -289,26 +301,40 @@ def release_reference_kw(spec: PrivacySpec, pv_kw: npt.ArrayLike) -> NoiseReleas
         ``pv_kw`` is not a finite 1-D vector.
     """
     pv = _check_pv(pv_kw)
-    if pv.size == 0:
-        reference = np.empty(0, dtype=np.float64)
-    elif spec.seed is None:
-        released = opendp_measurement(spec)(pv.tolist())
-        reference = np.asarray(released, dtype=np.float64)
-        if reference.shape != pv.shape:  # pragma: no cover - OpenDP contract
-            raise RuntimeError(f"OpenDP returned shape {reference.shape}, expected {pv.shape}")
+    # each path returns the sampler that drew the reference: the label is the path's own
+    if spec.seed is None:
+        reference, seeded, library = _release_with_opendp(spec, pv)
     else:
-        rng = np.random.default_rng(spec.seed)
-        if spec.mechanism == "laplace":
-            draws = rng.laplace(0.0, spec.scale_kw, size=pv.size)
-        else:
-            draws = rng.normal(0.0, spec.scale_kw, size=pv.size)
-        reference = pv + draws
+        reference, seeded, library = _release_with_numpy(spec, spec.seed, pv)
     noise = pv - reference
     reference.setflags(write=False)
     noise.setflags(write=False)
-    return NoiseRelease(
-        reference_kw=reference, noise_kw=noise, seeded=spec.seeded, library=spec.library
-    )
+    return NoiseRelease(reference_kw=reference, noise_kw=noise, seeded=seeded, library=library)
+
+
+def _release_with_opendp(spec: PrivacySpec, pv: FloatArray) -> tuple[FloatArray, bool, str]:
+    """The reference drawn by OpenDP's measurement, ``seeded=False`` and its sampler."""
+    library = _opendp_label(spec.mechanism)
+    if pv.size == 0:
+        return np.empty(0, dtype=np.float64), False, library
+    released = opendp_measurement(spec)(pv.tolist())
+    reference = np.asarray(released, dtype=np.float64)
+    if reference.shape != pv.shape:  # pragma: no cover - OpenDP contract
+        raise RuntimeError(f"OpenDP returned shape {reference.shape}, expected {pv.shape}")
+    return reference, False, library
+
+
+def _release_with_numpy(
+    spec: PrivacySpec, seed: int, pv: FloatArray
+) -> tuple[FloatArray, bool, str]:
+    """The reference drawn by numpy's seeded generator (NOT private), ``seeded=True`` and
+    its sampler."""
+    rng = np.random.default_rng(seed)
+    if spec.mechanism == "laplace":
+        draws = rng.laplace(0.0, spec.scale_kw, size=pv.size)
+    else:
+        draws = rng.normal(0.0, spec.scale_kw, size=pv.size)
+    return pv + draws, True, _numpy_label(spec.mechanism, seed)
 
 
 def sample_noise_kw(spec: PrivacySpec, n: int) -> FloatArray:
