@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from dpflex.core.control import SolveStatus
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.fleet_gen import generate_fleet
 from dpflex.core.privacy import PrivacySpec
@@ -137,5 +138,17 @@ def test_it_works_on_scenarios_it_was_not_tuned_on(tmp_path, kwargs, n):
         assert miqp.metrics.control_caused_violation_degh == 0.0
     # looking ahead never tracks worse overall than the priority stack on the same reference
     assert miqp.metrics.rmse_all_kw <= greedy.metrics.rmse_all_kw * 1.02 + 1e-6
-    gaps = [s.gap for s in miqp.result.step_stats]
-    assert all(g >= 0 for g in gaps)
+    # every step's record says what was proven: OPTIMAL within the gap tolerance, TIME_LIMIT
+    # beyond it, and the run's gap and status figures are those of its steps
+    stats = miqp.result.step_stats
+    for s in stats:
+        assert s.best_bound <= s.objective + 1e-9 * max(1.0, s.objective)
+        if s.status == SolveStatus.OPTIMAL:
+            assert s.gap <= FAST_MIQP.mip_gap + 1e-9, s
+        else:
+            assert s.status == SolveStatus.TIME_LIMIT and s.gap > FAST_MIQP.mip_gap, s
+    gaps = np.array([s.gap for s in stats])
+    assert miqp.metrics.gap_median == pytest.approx(float(np.median(gaps)), abs=1e-12)
+    assert miqp.metrics.gap_max == pytest.approx(float(gaps.max()), abs=1e-12)
+    assert miqp.metrics.steps_optimal + miqp.metrics.steps_time_limit == len(stats)
+    assert miqp.metrics.steps_optimal == sum(s.status == SolveStatus.OPTIMAL for s in stats)

@@ -1,9 +1,11 @@
 """The benchmark's yardsticks are right on small cases."""
 
 import numpy as np
+import pytest
 
 from bench.bound import perfect_foresight_rmse_kw
 from bench.naive import NaiveCvxpyController
+from brute_force import assert_claims_hold, enumerate_step
 from dpflex.core.closed_loop import simulate_closed_loop
 from dpflex.core.control import StepContext
 from dpflex.core.controllers import ControlSpec
@@ -27,19 +29,24 @@ def test_the_physical_limit_is_below_every_controller():
         assert bound <= float(np.sqrt(np.mean(r.tracking_error_kw**2))) + 1e-6
 
 
-def test_the_naive_formulation_reaches_the_same_optimum_on_a_tiny_step():
+def test_the_naive_formulation_reaches_the_enumerated_optimum_on_a_tiny_step():
     fleet = make_fleet(3, seed=4)
     model = DiscreteThermalModel.for_fleet(fleet, 0.25)
-    drive = model.drive_c(np.full(3, 31.0), np.full(3, 700.0))
+    t_out, ghi = np.full(3, 31.0), np.full(3, 700.0)
+    drive = model.drive_c(t_out, ghi)
     temps = np.array([23.0, 23.2, 22.9])
-    ctx = StepContext(0, temps, drive, np.array([6.0, 11.0, 5.0]),
-                      unit_freedom(model, temps, drive[0]))
+    ref = np.array([6.0, 11.0, 5.0])
+    ctx = StepContext(0, temps, drive, ref, unit_freedom(model, temps, drive[0]))
     settings = MiqpSettings(horizon_steps=3, mip_gap=0.0, solve_time_limit_s=10)
     naive = NaiveCvxpyController(settings, time_limit_s=20)
     naive.reset(model)
     ours = MiqpController(settings)
     ours.reset(model)
     a, b = naive.decide(ctx), ours.decide(ctx)
-    # the naive model lacks the first-step band rule: its optimum is lower or equal
-    assert a.stats.objective <= b.stats.objective * (1 + 1e-6) + 1e-6
-    assert b.stats.best_bound <= b.stats.objective + 1e-9
+    # the naive model lacks the applied-step band rule: its optimum is that of every plan
+    every_plan = enumerate_step(fleet, temps, t_out, ghi, ref, settings, 0.25,
+                                applied_step_rule=False)
+    with_rule = enumerate_step(fleet, temps, t_out, ghi, ref, settings, 0.25)
+    assert a.stats.objective == pytest.approx(every_plan.optimum, rel=1e-6)
+    assert b.stats.objective == pytest.approx(with_rule.optimum, rel=1e-9)
+    assert_claims_hold(with_rule, b.stats, tuple(b.hvac_on.astype(int).tolist()), 0.0)

@@ -1,14 +1,13 @@
-import itertools
-
 import numpy as np
 import pytest
 
+from brute_force import assert_claims_hold, enumerate_step
 from dpflex.core.control import SolveStatus, StepContext
-from dpflex.core.envelope import avoidable_choices, flexibility_envelope_kw, unit_freedom
+from dpflex.core.envelope import flexibility_envelope_kw, unit_freedom
 from dpflex.core.greedy import GreedyController, priority_stack_on
-from dpflex.core.mpc import MiqpController, MiqpSettings
+from dpflex.core.mpc import MiqpController, MiqpSettings, build_choice_problem, local_search
 from dpflex.core.sequences import ComfortWeights, block_lengths, candidate_sequences
-from dpflex.core.thermal import DiscreteThermalModel, simulate_temperature_c
+from dpflex.core.thermal import DiscreteThermalModel
 from factories import make_fleet
 
 
@@ -16,19 +15,6 @@ def _context(model, temp_c, t_out, ghi, ref, step=0):
     drive = model.drive_c(t_out, ghi)
     return StepContext(step, np.asarray(temp_c, float), drive, np.asarray(ref, float),
                        unit_freedom(model, temp_c, drive[0]))
-
-
-def _domain_objective(fleet, u, t_out, ghi, t_step_h, ref, settings):
-    """DOMAIN section 5 objective of a full (H, N) plan, computed from the simulation."""
-    temps = simulate_temperature_c(fleet, u, t_out, ghi, t_step_h)[1:]
-    err = u @ fleet.hvac_power_kw - ref
-    w = settings.step_weights(len(ref))
-    c = settings.comfort
-    viol = np.maximum(temps - fleet.temp_max_c, 0) + np.maximum(fleet.temp_min_c - temps, 0)
-    return float(
-        w @ err**2 + c.comfort_weight_per_c2 * np.sum((temps - fleet.temp_setpoint_c) ** 2)
-        + c.penalty_per_c * viol.sum() + c.penalty_per_c2 * np.sum(viol**2)
-    )
 
 
 def test_envelope_classifies_units_by_what_one_step_does():
@@ -82,51 +68,61 @@ def test_miqp_step_matches_brute_force_enumeration(seed):
     ref = rng.uniform(0, 3 * 5.6, horizon)
     settings = MiqpSettings(horizon_steps=horizon, solve_time_limit_s=10.0, mip_gap=0.0,
                             comfort=ComfortWeights(1.0, 1e3, 1e3), first_step_weight=2.0)
-    best = np.inf
-    best_first = None
-    fleet0 = make_fleet(3, seed=seed, temp_initial_c=None)
-    fleet0 = type(fleet0)(**{**{k: getattr(fleet0, k) for k in fleet0.__dataclass_fields__},
-                             "temp_initial_c": temps0})
-    on_bad, off_bad = avoidable_choices(model, temps0, model.drive_c(t_out[0], ghi[0]))
-    for bits in itertools.product((0, 1), repeat=3 * horizon):
-        u = np.array(bits, float).reshape(horizon, 3)
-        if np.any(on_bad & (u[0] == 1)) or np.any(off_bad & (u[0] == 0)):
-            continue  # the applied step never causes an avoidable violation
-        obj = _domain_objective(fleet0, u, t_out, ghi, t_step_h, ref, settings)
-        if obj < best:
-            best, best_first = obj, u[0]
+    truth = enumerate_step(fleet, temps0, t_out, ghi, ref, settings, t_step_h)
     ctrl = MiqpController(settings)
     ctrl.reset(model)
     decision = ctrl.decide(_context(model, temps0, t_out, ghi, ref))
-    assert decision.stats.objective == pytest.approx(best, rel=1e-9, abs=1e-9)
+    first = tuple(decision.hvac_on.astype(int).tolist())
+    assert_claims_hold(truth, decision.stats, first, 0.0)
+    assert decision.stats.objective == pytest.approx(truth.optimum, rel=1e-9, abs=1e-9)
     assert decision.stats.status == SolveStatus.OPTIMAL
-    assert decision.stats.best_bound <= decision.stats.objective + 1e-9
-    assert decision.stats.best_bound >= best - 1e-6 * max(1.0, abs(best))
-    assert decision.hvac_on.astype(float).tolist() == best_first.tolist()
+    assert decision.stats.best_bound >= truth.optimum - 1e-6 * max(1.0, abs(truth.optimum))
+    # the applied decision starts an optimal plan
+    assert truth.best_by_first[first] == pytest.approx(truth.optimum, rel=1e-9, abs=1e-9)
 
 
-def test_miqp_at_time_limit_returns_incumbent_with_a_gap():
+def test_miqp_at_time_limit_returns_its_best_incumbent_with_a_true_gap():
+    # SCIP does not close this 60-building step in 60 s (measured), let alone in 10 ms:
+    # the step ends at its time limit, whatever the machine
     fleet = make_fleet(60, seed=5)
     model = DiscreteThermalModel.for_fleet(fleet, 1 / 6)
     rng = np.random.default_rng(5)
     ref = rng.uniform(50, 250, 6)
-    ctrl = MiqpController(MiqpSettings(solve_time_limit_s=0.01, mip_gap=0.0))
+    settings = MiqpSettings(solve_time_limit_s=0.01, mip_gap=0.0)
+    ctx = _context(model, fleet.temp_initial_c, np.full(6, 31.0), np.full(6, 700.0), ref)
+    ctrl = MiqpController(settings)
     ctrl.reset(model)
-    d = ctrl.decide(_context(model, fleet.temp_initial_c, np.full(6, 31.0), np.full(6, 700.0),
-                             ref))
-    assert d.hvac_on.shape == (60,)
-    assert np.isfinite(d.stats.objective)
-    assert np.isfinite(d.stats.best_bound) and d.stats.best_bound <= d.stats.objective
-    assert 0.0 <= d.stats.gap
-    if d.stats.status == SolveStatus.TIME_LIMIT:
-        assert d.stats.gap > 0.0
+    d = ctrl.decide(ctx)
+    assert d.hvac_on.shape == (60,) and d.hvac_on.dtype == bool
+    assert d.stats.status == SolveStatus.TIME_LIMIT
+    problem = build_choice_problem(model, ctx, settings)
+    objective, bound = d.stats.objective, d.stats.best_bound
+    assert d.stats.gap > 0.0
+    assert d.stats.gap == pytest.approx((objective - bound) / (objective - problem.offset),
+                                        rel=1e-9)
+    assert d.stats.extra["lagrangian_bound"] <= bound + 1e-9  # SCIP can only raise it
+    # the bound is below every plan: the incumbents of local search and 200 random plans
+    comfort_best = local_search(problem, np.argmin(problem.cost, axis=1))
+    assert objective <= problem.objective(comfort_best) + 1e-9  # the best incumbent is kept
+    allowed = [np.flatnonzero(np.isfinite(row)) for row in problem.cost]
+    for _ in range(200):
+        plan = np.array([rng.choice(a) for a in allowed])
+        assert bound <= problem.objective(plan)
 
 
-def test_greedy_controller_reports_heuristic_status():
+def test_greedy_controller_turns_on_the_hottest_units_while_each_brings_it_closer():
     fleet = make_fleet(4, seed=1)
     model = DiscreteThermalModel.for_fleet(fleet, 1 / 6)
+    ctx = _context(model, fleet.temp_initial_c, [30.0], [500.0], [11.0])
+    assert ctx.freedom.free.all()
+    # temperatures 22.85, 22.94, 23.26, 22.93 °C: unit 2 (5.67 kW) then unit 1 (5.04 kW) go
+    # on; unit 3 (4.89 kW) would overshoot 11 kW by more than it closes
+    assert np.argsort(-fleet.temp_initial_c).tolist() == [2, 1, 3, 0]
     ctrl = GreedyController()
     ctrl.reset(model)
-    d = ctrl.decide(_context(model, fleet.temp_initial_c, [30.0], [500.0], [11.0]))
+    d = ctrl.decide(ctx)
+    assert d.hvac_on.tolist() == [False, True, True, False]
+    p = fleet.hvac_power_kw
+    assert d.stats.objective == pytest.approx((p[1] + p[2] - 11.0) ** 2, rel=1e-12)
     assert d.stats.status == SolveStatus.HEURISTIC
-    assert d.hvac_on.dtype == bool
+    assert np.isnan(d.stats.best_bound) and np.isnan(d.stats.gap)  # no optimality claim

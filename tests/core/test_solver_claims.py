@@ -1,0 +1,103 @@
+"""The MIQP step's reported objective, bound, gap and status, checked against brute force.
+
+Every instance is small enough (3-4 buildings, 3 steps ahead) to enumerate every on/off
+plan, with the objective of DOMAIN section 5 written out here again from the
+zero-order-hold physics of DOMAIN section 2 (not through the solver's code). The steps
+are solved under limits that do NOT reach optimality on some of them: the decomposition
+path alone (SCIP skipped, a deterministic limit) or SCIP stopped at a loose gap. The
+claims checked on every instance:
+
+- the reported bound is at most the true optimum, which is at most the reported objective;
+- the reported objective is reached by a plan that starts with the applied decision;
+- the reported gap is at least the true gap, and equals (objective - bound) / (objective
+  - unavoidable comfort cost);
+- a step reported OPTIMAL is within its gap tolerance of the true optimum (at tolerance 0:
+  equal to it); a step reported TIME_LIMIT has a gap above the tolerance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from brute_force import Enumerated, assert_claims_hold, enumerate_step
+from dpflex.core.control import SolveStatus, StepContext, StepStats
+from dpflex.core.envelope import unit_freedom
+from dpflex.core.mpc import MiqpController, MiqpSettings
+from dpflex.core.sequences import ComfortWeights
+from dpflex.core.thermal import DiscreteThermalModel
+from factories import make_fleet
+
+T_STEP_H = 0.25
+HORIZON_STEPS = 3
+
+
+def solve_enumerable_step(seed: int, n: int, settings: MiqpSettings
+                          ) -> tuple[Enumerated, StepStats, tuple[int, ...]]:
+    """One random step (seeded) solved by the controller and by brute force."""
+    rng = np.random.default_rng(seed)
+    fleet = make_fleet(n, seed=seed)
+    temp0 = rng.uniform(22.5, 23.5, n)
+    t_out = rng.uniform(24, 34, HORIZON_STEPS)
+    ghi = rng.uniform(0, 900, HORIZON_STEPS)
+    ref = rng.uniform(0, n * 5.6, HORIZON_STEPS)
+    model = DiscreteThermalModel.for_fleet(fleet, T_STEP_H)
+    drive = model.drive_c(t_out, ghi)
+    ctrl = MiqpController(settings)
+    ctrl.reset(model)
+    decision = ctrl.decide(StepContext(0, temp0, drive, ref, unit_freedom(model, temp0, drive[0])))
+    truth = enumerate_step(fleet, temp0, t_out, ghi, ref, settings, T_STEP_H)
+    return truth, decision.stats, tuple(decision.hvac_on.astype(int).tolist())
+
+
+DECOMPOSITION_ONLY = MiqpSettings(horizon_steps=HORIZON_STEPS, mip_gap=0.0, scip_max_buildings=0)
+"""SCIP skipped: the Lagrangian bound and the local and pair searches alone decide the step
+(deterministic: no time limit is involved)."""
+
+INSTANCES = [(seed, n) for n in (3, 4) for seed in range(20)]
+
+
+@pytest.mark.parametrize(("seed", "n"), INSTANCES)
+def test_decomposition_path_reports_a_true_bound_and_gap_on_enumerated_steps(seed, n):
+    truth, stats, first = solve_enumerable_step(seed, n, DECOMPOSITION_ONLY)
+    assert_claims_hold(truth, stats, first, DECOMPOSITION_ONLY.mip_gap)
+
+
+def test_the_enumerated_steps_include_some_the_decomposition_path_does_not_solve():
+    # The claims above are only tested where a step is left unsolved: these instances must
+    # include such steps (if the heuristics get better, choose harder instances).
+    unsolved = []
+    for seed, n in INSTANCES:
+        truth, stats, _ = solve_enumerable_step(seed, n, DECOMPOSITION_ONLY)
+        if stats.objective > truth.optimum * (1 + 1e-6):
+            unsolved.append((seed, n))
+    assert len(unsolved) >= 4, unsolved
+
+
+@pytest.mark.parametrize("mip_gap", [0.05, 0.3])
+@pytest.mark.parametrize("seed", range(12))
+def test_scip_stopped_at_a_loose_gap_reports_a_true_bound_and_gap(seed, mip_gap):
+    settings = MiqpSettings(horizon_steps=HORIZON_STEPS, mip_gap=mip_gap, solve_time_limit_s=10.0)
+    truth, stats, first = solve_enumerable_step(seed, 4, settings)
+    assert_claims_hold(truth, stats, first, mip_gap)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_scip_at_gap_zero_finds_and_proves_the_enumerated_optimum(seed):
+    settings = MiqpSettings(horizon_steps=HORIZON_STEPS, mip_gap=0.0, solve_time_limit_s=10.0)
+    truth, stats, first = solve_enumerable_step(seed, 4, settings)
+    assert_claims_hold(truth, stats, first, 0.0)
+    assert stats.status == SolveStatus.OPTIMAL
+    assert stats.objective == pytest.approx(truth.optimum, rel=1e-9)
+    assert truth.best_by_first[first] == pytest.approx(truth.optimum, rel=1e-9)
+
+
+def test_claims_hold_with_other_first_step_and_comfort_weights():
+    settings = replace(DECOMPOSITION_ONLY, first_step_weight=3.0,
+                       comfort=ComfortWeights(2.0, 1e3, 1e3))
+    truth, stats, first = solve_enumerable_step(5, 3, settings)
+    assert_claims_hold(truth, stats, first, 0.0)
+    base, _, _ = solve_enumerable_step(5, 3, DECOMPOSITION_ONLY)
+    assert truth.optimum != pytest.approx(base.optimum)  # the weights change the problem
