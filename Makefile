@@ -40,7 +40,7 @@ browser:
 		echo "make: installing Debian's chromium for the browser tests (sudo)"; \
 		sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
 	else \
-		echo "make: no chromium, and neither root nor sudo to install it: the browser tests (tests/e2e) will be skipped"; \
+		echo "make: no chromium, and neither root nor sudo to install it: the browser tests (tests/e2e) will be skipped (and fail where CI or DPFLEX_REQUIRE_BROWSER is set)"; \
 	fi
 
 unit: install browser

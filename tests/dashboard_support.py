@@ -5,12 +5,14 @@ under ``test-artifacts/e2e/``. Used by tests/e2e."""
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
 import httpx
+import pytest
 
 from dpflex.storage import migrate
 from service_support import FAST, free_port, settings_env, sqlite_settings, wait_healthy
@@ -21,6 +23,26 @@ CHROMIUM = Path(os.environ.get("DPFLEX_CHROMIUM", "/usr/bin/chromium"))
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 VIEWPORT = {"width": 1280, "height": 800}
+REQUIRE_BROWSER_ENV = ("CI", "DPFLEX_REQUIRE_BROWSER")
+"""Either set (non-empty, not "0"): a missing Chromium fails the browser tests, never skips
+them (.ci/run sets DPFLEX_REQUIRE_BROWSER=1)."""
+
+
+def chromium_executable(chromium: Path = CHROMIUM) -> str:
+    """Path of the Chromium the browser tests drive; when there is none, skip them, or fail
+    them where a browser is required (:data:`REQUIRE_BROWSER_ENV`)."""
+    if chromium.exists():
+        return str(chromium)
+    found = shutil.which("chromium")
+    if found is not None:
+        return found
+    required = [name for name in REQUIRE_BROWSER_ENV if os.environ.get(name, "") not in ("", "0")]
+    if required:
+        pytest.fail(f"no Chromium at {chromium} nor on PATH, and {' and '.join(required)} "
+                    "requires the browser tests: `make test` installs Debian's chromium as "
+                    "root or with sudo")
+    pytest.skip(f"no Chromium at {chromium}: `make test` installs Debian's chromium "
+                "(apt-get install chromium) when it runs as root or with sudo")
 
 
 def dpflex_command() -> list[str]:

@@ -2,19 +2,19 @@
 a free port, driven by Playwright through Debian's Chromium at 1280x800.
 
 ``playwright install`` cannot download browsers here; ``make test`` installs Debian's
-``chromium`` when it is missing. Screenshots go to ``test-artifacts/e2e/``.
+``chromium`` when it is missing. Without it the tests skip, except where ``CI`` or
+``DPFLEX_REQUIRE_BROWSER`` is set (.ci/run): there they fail. Screenshots go to
+``test-artifacts/e2e/``.
 """
 
 from __future__ import annotations
 
-import os
-import shutil
 from collections.abc import Iterator
 from typing import Any
 
 import pytest
 
-from dashboard_support import CHROMIUM, CHROMIUM_ARGS, VIEWPORT, Server
+from dashboard_support import CHROMIUM_ARGS, VIEWPORT, Server, chromium_executable
 
 
 @pytest.fixture(scope="module")
@@ -28,15 +28,9 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
-    if not CHROMIUM.exists() and shutil.which("chromium") is None:
-        if os.environ.get("CI"):
-            pytest.fail(f"no Chromium at {CHROMIUM} in CI: `make test` should have installed "
-                        "Debian's chromium")
-        pytest.skip(f"no Chromium at {CHROMIUM}: `make test` installs Debian's chromium "
-                    "(apt-get install chromium) when it runs as root or with sudo")
+    executable = chromium_executable()
     from playwright.sync_api import sync_playwright
 
-    executable = str(CHROMIUM) if CHROMIUM.exists() else str(shutil.which("chromium"))
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=executable, args=CHROMIUM_ARGS)
         try:
