@@ -100,7 +100,8 @@ def assert_claims_hold(truth: Enumerated, stats: StepStats, first: tuple[int, ..
 
     bound <= true optimum <= objective; a plan starting with the applied decision reaches
     the objective; gap >= true gap and gap = (objective - bound) / (objective - offset);
-    OPTIMAL means within ``mip_gap`` of the optimum, TIME_LIMIT a gap above ``mip_gap``.
+    OPTIMAL means within ``mip_gap`` of the optimum; TIME_LIMIT and WORK_LIMIT a gap above
+    ``mip_gap``.
     """
     tol = 1e-9 * max(1.0, truth.optimum)  # rounding: closed form vs simulation
     opt, obj, bound = truth.optimum, stats.objective, stats.best_bound
@@ -117,5 +118,5 @@ def assert_claims_hold(truth: Enumerated, stats: StepStats, first: tuple[int, ..
         assert true_gap <= mip_gap + 1e-9, (
             f"claimed optimal, but {true_gap:.3g} from the optimum (tolerance {mip_gap})")
     else:
-        assert stats.status == SolveStatus.TIME_LIMIT
+        assert stats.status in (SolveStatus.TIME_LIMIT, SolveStatus.WORK_LIMIT)
         assert stats.gap > mip_gap

@@ -4,7 +4,8 @@ Every instance is small enough (3-4 buildings, 3 steps ahead) to enumerate every
 plan, with the objective of DOMAIN section 5 written out here again from the
 zero-order-hold physics of DOMAIN section 2 (not through the solver's code). The steps
 are solved under limits that do NOT reach optimality on some of them: the decomposition
-path alone (SCIP skipped, a deterministic limit) or SCIP stopped at a loose gap. The
+path alone (SCIP skipped), a work budget spent (both deterministic) or SCIP stopped at a
+loose gap. The
 claims checked on every instance:
 
 - the reported bound is at most the true optimum, which is at most the reported objective;
@@ -74,6 +75,32 @@ def test_the_enumerated_steps_include_some_the_decomposition_path_does_not_solve
         if stats.objective > truth.optimum * (1 + 1e-6):
             unsolved.append((seed, n))
     assert len(unsolved) >= 4, unsolved
+
+
+@pytest.mark.parametrize("work_limit", [64, 400, 2_000])
+@pytest.mark.parametrize("seed", range(12))
+def test_a_step_stopped_by_its_work_budget_reports_a_true_bound_and_gap(seed, work_limit):
+    # a budget of a few hundred sequence evaluations stops the searches and the dual
+    # early (deterministically): the step keeps its best plan and a proven bound
+    settings = MiqpSettings(horizon_steps=HORIZON_STEPS, mip_gap=0.0, solve_time_limit_s=10.0,
+                            step_work_limit=work_limit)
+    truth, stats, first = solve_enumerable_step(seed, 4, settings)
+    assert_claims_hold(truth, stats, first, 0.0)
+    spent = stats.extra["work_evaluations"] >= work_limit
+    if stats.status != SolveStatus.OPTIMAL:
+        assert stats.status == (SolveStatus.WORK_LIMIT if spent else SolveStatus.TIME_LIMIT)
+    if work_limit <= 400:  # these budgets run out on every one of these instances
+        assert spent
+
+
+def test_the_work_budget_leaves_some_enumerated_steps_unsolved():
+    unsolved = []
+    for seed in range(12):
+        settings = MiqpSettings(horizon_steps=HORIZON_STEPS, mip_gap=0.0, step_work_limit=64)
+        truth, stats, _ = solve_enumerable_step(seed, 4, settings)
+        if stats.objective > truth.optimum * (1 + 1e-6):
+            unsolved.append(seed)
+    assert len(unsolved) >= 3, unsolved
 
 
 @pytest.mark.parametrize("mip_gap", [0.05, 0.3])
