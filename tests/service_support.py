@@ -191,3 +191,23 @@ def wait_healthy(url: str, proc: subprocess.Popen[Any], timeout_s: float = 60) -
             pass
         time.sleep(0.05)
     raise RuntimeError("dpflex serve did not become healthy")
+
+
+def poll_run(db: Any, run_id: int, predicate: Any, timeout_s: float = 120.0,
+             proc: subprocess.Popen[Any] | None = None) -> Any:
+    """Read run ``run_id`` until ``predicate(run)`` holds (a hang guard, not a performance
+    threshold); AssertionError if ``proc`` exits or ``timeout_s`` passes first."""
+    from dpflex.storage import runs as run_repo
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        with db.read() as s:
+            run = run_repo.get_run(session=s, run_id=run_id)
+        if predicate(run):
+            return run
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"the worker exited with {proc.returncode}")
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timeout: run {run_id} is {run.status} at "
+                                 f"{run.progress_step} (attempts {run.attempts})")
+        time.sleep(0.01)

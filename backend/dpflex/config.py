@@ -14,7 +14,7 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 _REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -84,6 +84,14 @@ class Settings(BaseSettings):
     @classmethod
     def _empty_is_none(cls, value: object) -> object:
         return None if value == "" else value
+
+    @model_validator(mode="after")
+    def _heartbeat_inside_lease(self) -> Settings:
+        if self.heartbeat_s >= self.lease_s:
+            raise ValueError(f"DPFLEX_HEARTBEAT_S ({self.heartbeat_s}) must be shorter than "
+                             f"DPFLEX_LEASE_S ({self.lease_s}): the lease would lapse "
+                             "between two heartbeats")
+        return self
 
     @property
     def upload_limit_bytes(self) -> int:

@@ -130,6 +130,33 @@ def test_accounting_endpoint_labels_seeded_noise_and_rejects_bad_settings(
     assert gauss.status_code == 422 and gauss.json()["field"] == "privacy.delta"
 
 
+
+@pytest.mark.parametrize(("privacy", "field"), [
+    ({"epsilon": 1e-300, "sensitivity_kw": 3}, "privacy.epsilon"),
+    ({"epsilon": 5e-324, "sensitivity_kw": 3}, "privacy.epsilon"),
+    ({"epsilon": 1e154, "sensitivity_kw": 3}, "privacy.epsilon"),
+    ({"epsilon": 0.1, "sensitivity_kw": 1e300}, "privacy.sensitivity_kw"),
+    ({"mechanism": "gaussian", "epsilon": 1e154, "sensitivity_kw": 3, "delta": 1e-6},
+     "privacy.epsilon"),
+])
+def test_accounting_rejects_settings_whose_noise_would_overflow(client: TestClient, privacy,
+                                                                field) -> None:
+    r = client.post("/api/privacy/accounting", json={"privacy": privacy, "steps": 24,
+                                                     "t_step_h": 1})
+    assert r.status_code == 422, r.text
+    assert r.json()["field"] == field and r.json()["error"] == "PrivacyParameterError"
+
+
+def test_accounting_at_the_edges_of_the_accepted_ranges_answers(client: TestClient) -> None:
+    for privacy, steps in (({"epsilon": 1e3, "sensitivity_kw": 1e-6}, 1_000_000),
+                           ({"epsilon": 1e-3, "sensitivity_kw": 1e6}, 1_000_000),
+                           ({"mechanism": "gaussian", "epsilon": 1e3, "sensitivity_kw": 1e6,
+                             "delta": 1e-20}, 24)):
+        r = client.post("/api/privacy/accounting", json={"privacy": privacy, "steps": steps,
+                                                         "t_step_h": 1})
+        assert r.status_code == 200, (privacy, r.text)
+
+
 def test_csv_templates_pass_the_upload_validation(client: TestClient) -> None:
     fleet = client.get("/api/templates/fleet.csv")
     assert fleet.status_code == 200 and "attachment" in fleet.headers["content-disposition"]

@@ -170,3 +170,44 @@ def test_release_gives_the_run_back_without_counting_the_attempt(db):
         assert (run.status, run.attempts, run.lease_owner) == ("queued", 0, None)
         assert run_repo.queued_run_ids(session=s) == [run_id]
         assert run_repo.queued_run_ids(session=s, enqueued_before=now - timedelta(1)) == []
+
+
+def test_the_reaper_cancels_a_run_whose_cancel_was_requested_when_its_worker_stops(db):
+    run_id = _run(db, *_inputs(db))
+    t0 = utcnow()
+    with db.write() as s:
+        run_repo.claim_run(session=s, run_id=run_id, owner="w", now=t0, lease_s=5)
+        assert run_repo.request_cancel(session=s, run_id=run_id, now=t0) == "running"
+    with db.write() as s:  # the worker froze: its lease expires with the flag set
+        report = run_repo.reap_stale_runs(session=s, now=t0 + timedelta(seconds=6),
+                                          max_attempts=1)
+    assert (report.cancelled, report.requeued, report.failed) == ([run_id], [], [])
+    with db.read() as s:
+        run = run_repo.get_run(session=s, run_id=run_id)
+    assert (run.status, run.lease_owner, run.error) == ("cancelled", None, None)
+    assert run.finished_at is not None
+
+
+def test_a_queued_run_with_its_cancel_flag_is_cancelled_not_left_queued(db):
+    run_id = _run(db, *_inputs(db))
+    with db.write() as s:  # as an earlier reaper left it: re-queued with the flag set
+        row = s.get(RunRow, run_id)
+        row.cancel_requested = True
+    with db.write() as s:
+        report = run_repo.reap_stale_runs(session=s, now=utcnow(), max_attempts=3)
+    assert report.cancelled == [run_id]
+    with db.read() as s:
+        assert run_repo.get_run(session=s, run_id=run_id).status == "cancelled"
+
+
+def test_releasing_a_run_whose_cancel_was_requested_cancels_it(db):
+    run_id = _run(db, *_inputs(db))
+    now = utcnow()
+    with db.write() as s:
+        run_repo.claim_run(session=s, run_id=run_id, owner="w", now=now, lease_s=30)
+        run_repo.request_cancel(session=s, run_id=run_id, now=now)
+    with db.write() as s:
+        assert run_repo.release_run(session=s, run_id=run_id, owner="w", now=now)
+    with db.read() as s:
+        run = run_repo.get_run(session=s, run_id=run_id)
+    assert (run.status, run.attempts) == ("cancelled", 0)

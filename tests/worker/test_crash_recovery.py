@@ -26,7 +26,14 @@ from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.worker.queue import RunQueue
-from service_support import BACKENDS, migrated_settings, settings_env, small_fleet, small_profile
+from service_support import (
+    BACKENDS,
+    migrated_settings,
+    poll_run,
+    settings_env,
+    small_fleet,
+    small_profile,
+)
 
 N_BUILDINGS = 1500
 SEED = 11
@@ -39,20 +46,6 @@ def _start_worker(settings, log: Path) -> subprocess.Popen[bytes]:
     env = settings_env(settings, heartbeat_s=0.0, cancel_poll_s=0.0)
     return subprocess.Popen([sys.executable, "-m", "dpflex.cli", "worker"], env=env,
                             stdout=log.open("ab"), stderr=subprocess.STDOUT)
-
-
-def _poll(db, run_id, predicate, timeout_s=120.0, proc=None):
-    deadline = time.monotonic() + timeout_s
-    while True:
-        with db.read() as s:
-            run = run_repo.get_run(session=s, run_id=run_id)
-        if predicate(run):
-            return run
-        if proc is not None and proc.poll() is not None:
-            raise AssertionError(f"the worker exited with {proc.returncode}")
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timeout: run {run_id} is {run.status} at {run.progress_step}")
-        time.sleep(0.01)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -77,7 +70,7 @@ def test_a_killed_worker_s_run_is_finished_by_another_with_identical_results(bac
         log = tmp_path / "workers.log"
         first = _start_worker(settings, log)
         try:
-            mid = _poll(db, run_id, lambda r: r.status == "running" and r.progress_step >= 5,
+            mid = poll_run(db, run_id, lambda r: r.status == "running" and r.progress_step >= 5,
                         proc=first)
             os.kill(first.pid, signal.SIGKILL)
             killed_at = time.monotonic()
@@ -92,10 +85,10 @@ def test_a_killed_worker_s_run_is_finished_by_another_with_identical_results(bac
             "the worker must be killed mid-run"
         second = _start_worker(settings, log)
         try:
-            resumed = _poll(db, run_id, lambda r: r.attempts == 2 and r.status != "queued",
+            resumed = poll_run(db, run_id, lambda r: r.attempts == 2 and r.status != "queued",
                             proc=second)
             recovery_s = time.monotonic() - killed_at
-            done = _poll(db, run_id, lambda r: r.status in ("succeeded", "failed"), proc=second)
+            done = poll_run(db, run_id, lambda r: r.status in ("succeeded", "failed"), proc=second)
             assert done.status == "succeeded", (done.error, log.read_text()[-3000:])
             second.send_signal(signal.SIGTERM)
             assert second.wait(timeout=60) == 0

@@ -167,3 +167,54 @@ def test_only_gone_local_processes_count_as_dead():
     assert not local_owner_is_dead(f"{host}:1:abc")  # init is alive
     assert not local_owner_is_dead(f"another-host:{proc.pid}:abc")
     assert not local_owner_is_dead("garbage")
+
+
+def test_a_failure_after_the_closed_loop_fails_the_run_at_once_with_its_cause(
+        db, queue, settings, monkeypatch):
+    run_id, _ = _queued_run(db)
+
+    def broken_manifest(output):  # the manifest cannot be written (e.g. a value JSON refuses)
+        raise ValueError("Out of range float values are not JSON compliant")
+
+    monkeypatch.setattr("dpflex.worker.runner.manifest_json", broken_manifest)
+    assert RunWorker(db=db, queue=queue, settings=settings).process(run_id) == "failed"
+    run = _run(db, run_id)
+    assert (run.status, run.attempts, run.lease_owner) == ("failed", 1, None)
+    assert run.error == {"error": "ValueError",
+                         "detail": "Out of range float values are not JSON compliant"}
+
+
+def test_a_run_stored_with_parameters_that_cannot_run_fails_with_the_parameter_named(
+        db, queue, settings):
+    run_id, _ = _queued_run(db)
+    with db.write() as s:  # stored by a version that did not bound epsilon from below
+        row = s.get(RunRow, run_id)
+        row.privacy = {**row.privacy, "epsilon": 1e-300}
+    assert RunWorker(db=db, queue=queue, settings=settings).process(run_id) == "failed"
+    run = _run(db, run_id)
+    assert run.attempts == 1 and run.error["error"] == "PrivacyParameterError"
+    assert "epsilon" in run.error["detail"]
+
+
+def test_the_heartbeat_thread_renews_the_lease_while_a_step_computes(db, queue, settings,
+                                                                     monkeypatch):
+    run_id, _ = _queued_run(db, steps=2)
+    worker = RunWorker(db=db, queue=queue, settings=settings.model_copy(
+        update={"heartbeat_s": 0.05, "lease_s": 1.0}))
+    beats = []
+    release = threading.Event()
+    original = _Monitor._beat
+
+    def counting_beat(self, step):
+        beats.append(step)
+        if len(beats) >= 5:
+            release.set()
+        return original(self, step)
+
+    def slow_progress(self, step, steps):  # the first step "computes" until 5 beats passed
+        assert release.wait(timeout=60), "no heartbeat while the step computed"
+
+    monkeypatch.setattr(_Monitor, "_beat", counting_beat)
+    monkeypatch.setattr(_Monitor, "progress", slow_progress)
+    assert worker.process(run_id) == "succeeded"
+    assert len(beats) >= 5

@@ -66,21 +66,52 @@ def _enable_opendp() -> None:
     dp.enable_features("contrib")
 
 
-def _as_positive_finite(parameter: str, value: object) -> float:
+EPSILON_RANGE = (1e-6, 1e3)
+"""Accepted per-step epsilon [-]: below 1e-6 the noise drowns any fleet, above 1e3 the
+guarantee is void and OpenDP's accounting overflows."""
+
+SENSITIVITY_KW_RANGE = (1e-6, 1e6)
+"""Accepted sensitivity Delta Q [kW] (1 mW to 1 GW)."""
+
+DELTA_RANGE = (1e-20, 1.0)
+"""Accepted per-step delta [-]: at least 1e-20, strictly below 1."""
+
+MAX_SCALE_KW = 1e9
+"""Largest noise scale (Laplace b or Gaussian sigma) a release may use [kW]; larger ones
+would give noise samples, sums and squares that overflow."""
+
+
+def _as_number(parameter: str, value: object) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise PrivacyParameterError(parameter, f"must be a number, got {value!r}")
     number = float(value)
-    if not math.isfinite(number) or number <= 0.0:
+    if not math.isfinite(number):
+        raise PrivacyParameterError(parameter, f"must be a finite number, got {number!r}")
+    return number
+
+
+def _as_positive_finite(parameter: str, value: object) -> float:
+    number = _as_number(parameter, value)
+    if number <= 0.0:
         raise PrivacyParameterError(parameter, f"must be a finite number > 0, got {number!r}")
     return number
 
 
+def _in_range(parameter: str, value: object, bounds: tuple[float, float]) -> float:
+    number = _as_number(parameter, value)
+    low, high = bounds
+    if not low <= number <= high:
+        raise PrivacyParameterError(
+            parameter, f"must lie in [{low:g}, {high:g}], got {number!r}")
+    return number
+
+
 def _as_probability(parameter: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise PrivacyParameterError(parameter, f"must be a number, got {value!r}")
-    number = float(value)
-    if not (0.0 < number < 1.0):
-        raise PrivacyParameterError(parameter, f"must lie strictly between 0 and 1, got {number!r}")
+    number = _as_number(parameter, value)
+    low, high = DELTA_RANGE
+    if not (low <= number < high):
+        raise PrivacyParameterError(
+            parameter, f"must lie in [{low:g}, {high:g}) (strictly below 1), got {number!r}")
     return number
 
 
@@ -124,11 +155,14 @@ class PrivacySpec:
     ----------
     mechanism : ``"laplace"`` (default, pure epsilon-DP per step) or ``"gaussian"``
         ((epsilon, delta)-DP per step, analysed in zCDP)
-    epsilon : per-step privacy budget [-], finite, > 0
+    epsilon : per-step privacy budget [-], in EPSILON_RANGE [1e-6, 1e3]
     sensitivity_kw : Delta Q, the most one household can change the aggregate PV in one
-        step [kW], finite, > 0; public knowledge
-    delta : per-step delta [-] in (0, 1); required for ``"gaussian"``; for ``"laplace"``
-        it is range-checked when given but ignored (pure DP has delta = 0)
+        step [kW], in SENSITIVITY_KW_RANGE [1e-6, 1e6]; public knowledge
+    delta : per-step delta [-] in DELTA_RANGE [1e-20, 1); required for ``"gaussian"``;
+        for ``"laplace"`` it is range-checked when given but ignored (pure DP has
+        delta = 0)
+
+    The resulting noise scale (:attr:`scale_kw`) must be at most MAX_SCALE_KW.
     seed : None (default) -> OpenDP's vetted, unseeded sampler; a non-negative int ->
         reproducible numpy ``default_rng(seed)`` sampling, labelled, **not private**
 
@@ -149,10 +183,9 @@ class PrivacySpec:
             raise PrivacyParameterError(
                 "mechanism", f"must be one of {', '.join(MECHANISMS)}, got {self.mechanism!r}"
             )
-        object.__setattr__(self, "epsilon", _as_positive_finite("epsilon", self.epsilon))
-        object.__setattr__(
-            self, "sensitivity_kw", _as_positive_finite("sensitivity_kw", self.sensitivity_kw)
-        )
+        object.__setattr__(self, "epsilon", _in_range("epsilon", self.epsilon, EPSILON_RANGE))
+        object.__setattr__(self, "sensitivity_kw", _in_range(
+            "sensitivity_kw", self.sensitivity_kw, SENSITIVITY_KW_RANGE))
         if self.delta is not None:
             object.__setattr__(self, "delta", _as_probability("delta", self.delta))
         elif self.mechanism == "gaussian":
@@ -169,8 +202,12 @@ class PrivacySpec:
                     "seed", f"must be a non-negative integer, got {self.seed!r}"
                 )
             object.__setattr__(self, "seed", int(self.seed))
-        if self.mechanism == "gaussian":
-            _ = self.scale_kw  # surface an impossible (epsilon, delta) now, not at release
+        scale_kw = self.scale_kw  # an impossible (epsilon, delta) surfaces now, not later
+        if not (math.isfinite(scale_kw) and 0.0 < scale_kw <= MAX_SCALE_KW):
+            raise PrivacyParameterError(
+                "epsilon", f"with sensitivity_kw = {self.sensitivity_kw:g} kW the noise scale "
+                f"would be {scale_kw:g} kW; at most {MAX_SCALE_KW:g} kW is accepted "
+                "(raise epsilon or lower sensitivity_kw)")
 
     @property
     def scale_kw(self) -> float:

@@ -7,7 +7,9 @@ State machine (the run row is the record of truth; the queue only delivers ids):
       |                  |----finish(cancelled)--> cancelled     (cancel_requested seen)
       |                  |----release--> queued                  (worker shutting down)
       |                  '----reap (lease expired / owner dead)--> queued, or failed
-      '--request_cancel--> cancelled                              after max_attempts
+      '--request_cancel--> cancelled                              after max_attempts,
+                                                                  or cancelled when its
+                                                                  cancel was requested
 
 Every transition is one conditional ``UPDATE ... WHERE status = ... [AND lease_owner =
 ...]``, so two workers can never both own a run, a worker that lost its lease cannot
@@ -21,7 +23,7 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any, cast
 
-from sqlalchemy import CursorResult, delete, func, or_, select, update
+from sqlalchemy import CursorResult, case, delete, func, or_, select, update
 from sqlalchemy.orm import Session, load_only
 
 from dpflex.storage.errors import ConflictError
@@ -194,10 +196,13 @@ def finish_run(
 
 def release_run(*, session: Session, run_id: int, owner: str, now: datetime) -> bool:
     """Give a running run back to the queue (its worker is stopping); the attempt it
-    used is not counted."""
+    used is not counted. A run whose cancel was requested ends ``cancelled`` instead."""
+    cancelled = RunRow.cancel_requested.is_(True)
     result = session.execute(
         update(RunRow).where(RunRow.id == run_id, RunRow.status == R, RunRow.lease_owner == owner)
-        .values(status=Q, lease_owner=None, lease_expires_at=None, progress_step=0,
+        .values(status=case((cancelled, RunStatus.CANCELLED.value), else_=Q),
+                finished_at=case((cancelled, now), else_=None),
+                lease_owner=None, lease_expires_at=None, progress_step=0,
                 attempts=RunRow.attempts - 1, enqueued_at=now)
         .execution_options(synchronize_session=False)
     )
@@ -268,6 +273,7 @@ def delete_run(*, session: Session, run_id: int) -> None:
 class ReapReport:
     requeued: list[int]
     failed: list[int]
+    cancelled: list[int]
 
 
 def reap_stale_runs(
@@ -278,23 +284,38 @@ def reap_stale_runs(
     owner_is_dead: Callable[[str], bool] = lambda _owner: False,
 ) -> ReapReport:
     """Runs whose worker stopped: lease expired, or ``owner_is_dead(owner)`` (a worker on
-    this host whose process is gone). They go back to the queue, or fail once they have
-    used ``max_attempts`` attempts."""
+    this host whose process is gone). A run whose cancel was requested ends
+    ``cancelled``; the others go back to the queue, or fail once they have used
+    ``max_attempts`` attempts. A queued run with its cancel flag set (which no worker
+    will claim) ends ``cancelled`` too."""
+    result = session.execute(
+        update(RunRow).where(RunRow.status == Q, RunRow.cancel_requested.is_(True))
+        .values(status=RunStatus.CANCELLED.value, finished_at=now, lease_owner=None,
+                lease_expires_at=None)
+        .returning(RunRow.id).execution_options(synchronize_session=False)
+    )
+    cancelled: list[int] = [int(r) for r in result.scalars()]
     candidates = session.execute(
-        select(RunRow.id, RunRow.lease_owner, RunRow.lease_expires_at, RunRow.attempts)
+        select(RunRow.id, RunRow.lease_owner, RunRow.lease_expires_at, RunRow.attempts,
+               RunRow.cancel_requested)
         .where(RunRow.status == R)
     ).all()
     requeued: list[int] = []
     failed: list[int] = []
-    for run_id, owner, expires, attempts in candidates:
+    values: dict[str, Any]
+    for run_id, owner, expires, attempts, cancel in candidates:
         expired = expires is None or _aware_utc(expires) < _aware_utc(now)
         if not (expired or (owner is not None and owner_is_dead(owner))):
             continue
         guard = [RunRow.id == run_id, RunRow.status == R]
         guard.append(RunRow.lease_owner == owner if owner is not None
                      else RunRow.lease_owner.is_(None))
-        if attempts >= max_attempts:
-            values: dict[str, Any] = {
+        if cancel:
+            values = {"status": RunStatus.CANCELLED.value, "finished_at": now,
+                      "lease_owner": None, "lease_expires_at": None}
+            target = cancelled
+        elif attempts >= max_attempts:
+            values = {
                 "status": RunStatus.FAILED.value, "finished_at": now, "lease_owner": None,
                 "lease_expires_at": None,
                 "error": {"error": "WorkerLostError",
@@ -310,7 +331,7 @@ def reap_stale_runs(
                                  .execution_options(synchronize_session=False))
         if _rowcount(result) == 1:
             target.append(int(run_id))
-    return ReapReport(requeued, failed)
+    return ReapReport(requeued, failed, cancelled)
 
 
 def queued_run_ids(*, session: Session, enqueued_before: datetime | None = None) -> list[int]:

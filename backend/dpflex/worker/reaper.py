@@ -4,9 +4,12 @@ Huey delivers a message at most once: if a worker dies mid-run (``kill -9``, a c
 lost host), its run would stay ``running`` forever. The reaper, which every worker runs
 every ``reaper_interval_s`` (and once at start), finds such runs in the database:
 
-- a ``running`` run whose lease expired (its worker stopped heart-beating), or whose
-  lease owner is a process on this host that no longer exists, goes back to ``queued``
-  and its id is enqueued again, or it fails once it has used ``max_attempts`` attempts;
+- a ``running`` run whose lease expired (its worker process stopped heart-beating: it
+  died or froze; a live worker renews its lease from a heartbeat thread even inside a
+  long step), or whose lease owner is a process on this host that no longer exists,
+  ends ``cancelled`` if its cancel was requested, else goes back to ``queued`` and its
+  id is enqueued again, or it fails (``WorkerLostError``) once it has used
+  ``max_attempts`` attempts; a queued run whose cancel was requested ends ``cancelled``;
 - when the queue is empty but ``queued`` runs last enqueued more than
   ``orphan_after_s`` ago exist (their message was lost: the queue file was deleted, or
   Redis was down when the API enqueued), their ids are enqueued again.
@@ -62,6 +65,7 @@ class ReaperReport:
     requeued: list[int]
     failed: list[int]
     reenqueued: list[int]
+    cancelled: list[int]
 
 
 def reap_once(*, db: Database, queue: RunQueue, settings: Settings) -> ReaperReport:
@@ -77,6 +81,8 @@ def reap_once(*, db: Database, queue: RunQueue, settings: Settings) -> ReaperRep
         queue.enqueue(run_id)
     for run_id in report.failed:
         log.error("run %s: its worker stopped %s times; failed", run_id, settings.max_attempts)
+    for run_id in report.cancelled:
+        log.warning("run %s: cancel requested and its worker stopped; cancelled", run_id)
     reenqueued: list[int] = []
     if queue_was_empty:
         cutoff = now - timedelta(seconds=settings.orphan_after_s)
@@ -88,7 +94,7 @@ def reap_once(*, db: Database, queue: RunQueue, settings: Settings) -> ReaperRep
             log.warning("run %s was queued but not on the queue; enqueued again", run_id)
             queue.enqueue(run_id)
         reenqueued = orphans
-    return ReaperReport(report.requeued, report.failed, reenqueued)
+    return ReaperReport(report.requeued, report.failed, reenqueued, report.cancelled)
 
 
 class Reaper(threading.Thread):

@@ -1,12 +1,20 @@
 """Process one run id: claim, run the closed loop, store the result.
 
 The run row is the record of truth. A worker claims a queued run (a conditional update,
-so a message delivered twice is a no-op), holds a lease that it renews with each
-heartbeat (from the progress callback, at most every ``heartbeat_s``), reads the run's
-cancel flag at most every ``cancel_poll_s`` (from the cancel callback, before each
-control step), and writes the result and the final status in one transaction guarded by
-its lease, replacing any earlier result row of the run. A worker that is stopping gives
-its run back to the queue before its next step.
+so a message delivered twice is a no-op) and holds a lease on it. A heartbeat thread of
+the worker process renews the lease every ``heartbeat_s`` while the run computes, inside
+a step as between steps, so only a dead or frozen worker process loses its run; the
+progress callback writes the step reached (at most every ``heartbeat_s``). The run's
+cancel flag is read at most every ``cancel_poll_s`` from the cancel callback, which the
+closed loop calls before each step and the solver inside it. The result and the final
+status are written in one transaction guarded by the lease, replacing any earlier result
+row of the run. A worker that is stopping gives its run back to the queue.
+
+Every way a run ends is recorded with its cause: anything that goes wrong after the claim
+(inputs, the closed loop, metrics, manifest, result encoding, storage) ends the run
+``failed`` at once with the error's class and message; it is not retried, because it
+would happen again. Only a database that cannot be reached is left to the reaper (the
+lease expires and the run is retried).
 """
 
 from __future__ import annotations
@@ -19,6 +27,7 @@ import uuid
 from typing import Any
 
 import numpy as np
+from sqlalchemy.exc import SQLAlchemyError
 
 from dpflex.config import Settings
 from dpflex.core.controllers import ControlSpec
@@ -65,6 +74,11 @@ def new_owner_id() -> str:
     return f"{os.uname().nodename}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
 
 
+def _error(err: BaseException) -> dict[str, str]:
+    """The error recorded on a failed run: its class and its message."""
+    return {"error": type(err).__name__, "detail": str(err) or repr(err)}
+
+
 def _finite_or_none(values: Any) -> list[Any]:
     return [None if isinstance(v, float) and not np.isfinite(v) else v for v in values]
 
@@ -100,32 +114,81 @@ def result_data(output: RunOutput) -> run_repo.ResultData:
     )
 
 
+MIN_HEARTBEAT_S = 0.05
+"""The heartbeat thread renews the lease at most this often [s] (``heartbeat_s`` may be 0
+in tests, where the progress callback then writes at every step)."""
+
+
 class _Monitor:
-    """The progress and cancel callbacks of one run."""
+    """The progress and cancel callbacks of one run, and its heartbeat thread."""
 
     def __init__(self, worker: RunWorker, run_id: int) -> None:
         self.worker = worker
         self.run_id = run_id
         self.step = 0
+        self._lock = threading.Lock()
         self._last_beat = time.monotonic()
         self._last_poll = float("-inf")
+        self._lost = threading.Event()
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._heartbeat_loop, daemon=True,
+                                        name=f"dpflex-heartbeat-{run_id}")
 
-    def progress(self, step: int, steps: int) -> None:
-        self.step = step
-        now = time.monotonic()
-        if now - self._last_beat < self.worker.settings.heartbeat_s and step < steps:
-            return
-        self._last_beat = now
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._done.set()
+        self._thread.join(timeout=self.worker.settings.lease_s)
+
+    def _beat(self, step: int) -> bool:
+        """Renew the lease and write ``step``; False when the lease is gone."""
         with self.worker.db.write() as session:
             ok = run_repo.heartbeat(session=session, run_id=self.run_id,
                                     owner=self.worker.owner, step=step, now=utcnow(),
                                     lease_s=self.worker.settings.lease_s)
         if not ok:
+            self._lost.set()
+        return ok
+
+    def _heartbeat_loop(self) -> None:
+        interval = max(self.worker.settings.heartbeat_s, MIN_HEARTBEAT_S)
+        while not self._done.wait(interval):
+            with self._lock:
+                due = time.monotonic() - self._last_beat >= interval
+            if not due:
+                continue
+            try:
+                ok = self._beat(self.step)
+            except Exception:  # a database outage: keep trying; the lease may expire
+                log.warning("run %s: heartbeat failed; retrying in %s s", self.run_id,
+                            interval, exc_info=True)
+                continue
+            with self._lock:
+                self._last_beat = time.monotonic()
+            if not ok:
+                log.warning("run %s: lease lost (heartbeat)", self.run_id)
+                return
+
+    def _check_lease(self) -> None:
+        if self._lost.is_set():
+            raise LeaseLost(f"run {self.run_id}: lease lost at step {self.step}")
+
+    def progress(self, step: int, steps: int) -> None:
+        self.step = step
+        self._check_lease()
+        now = time.monotonic()
+        with self._lock:
+            if now - self._last_beat < self.worker.settings.heartbeat_s and step < steps:
+                return
+            self._last_beat = now
+        if not self._beat(step):
             raise LeaseLost(f"run {self.run_id}: lease lost at step {step}")
 
     def should_cancel(self) -> bool:
         if self.worker.stop_event.is_set():
             raise WorkerStopping(f"run {self.run_id}: worker stopping at step {self.step}")
+        self._check_lease()
         now = time.monotonic()
         if now - self._last_poll < self.worker.settings.cancel_poll_s:
             return False
@@ -157,8 +220,19 @@ class RunWorker:
             return "skipped"
         log.info("run %s claimed by %s", run_id, self.owner)
         monitor = _Monitor(self, run_id)
+        monitor.start()
+        try:
+            return self._run_claimed(run_id, monitor)
+        finally:
+            monitor.stop()
+
+    def _run_claimed(self, run_id: int, monitor: _Monitor) -> str:
         try:
             output = self._execute(run_id, monitor)
+            data = result_data(output)
+            with self.db.write() as session:
+                stored = run_repo.store_result(session=session, run_id=run_id,
+                                               owner=self.owner, data=data, now=utcnow())
         except RunCancelledError:
             return self._finish(run_id, RunStatus.CANCELLED.value, None, monitor.step)
         except WorkerStopping:
@@ -173,16 +247,10 @@ class RunWorker:
             log.warning("run %s: lease lost; another worker owns it now", run_id)
             return "lost"
         except DpflexError as err:
-            return self._finish(run_id, RunStatus.FAILED.value,
-                                {"error": type(err).__name__, "detail": str(err)}, monitor.step)
+            return self._finish(run_id, RunStatus.FAILED.value, _error(err), monitor.step)
         except Exception as err:  # the job boundary: record any failure on the run row
             log.exception("run %s failed", run_id)
-            return self._finish(run_id, RunStatus.FAILED.value,
-                                {"error": type(err).__name__, "detail": str(err)}, monitor.step)
-        data = result_data(output)
-        with self.db.write() as session:
-            stored = run_repo.store_result(session=session, run_id=run_id, owner=self.owner,
-                                           data=data, now=utcnow())
+            return self._finish(run_id, RunStatus.FAILED.value, _error(err), monitor.step)
         if not stored:
             log.warning("run %s: lease lost before the result was written", run_id)
             return "lost"
@@ -224,10 +292,17 @@ class RunWorker:
 
     def _finish(self, run_id: int, status: str, error: dict[str, Any] | None,
                 step: int) -> str:
-        with self.db.write() as session:
-            ok = run_repo.finish_run(session=session, run_id=run_id, owner=self.owner,
-                                     status=status, now=utcnow(), error=error,
-                                     progress_step=step)
+        try:
+            with self.db.write() as session:
+                ok = run_repo.finish_run(session=session, run_id=run_id, owner=self.owner,
+                                         status=status, now=utcnow(), error=error,
+                                         progress_step=step)
+        except SQLAlchemyError:
+            # the database cannot record it now: the lease expires and the reaper retries
+            # the run (or cancels it) once the database answers again
+            log.exception("run %s: could not be marked %s; left to the reaper", run_id,
+                          status)
+            return "lost"
         if not ok:
             log.warning("run %s: lease lost before it could be marked %s", run_id, status)
             return "lost"
