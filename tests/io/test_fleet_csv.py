@@ -11,6 +11,7 @@ import pytest
 from dpflex.core.errors import InputFileError, InvalidFleetError
 from dpflex.core.fleet import FLEET_COLUMNS, FLEET_NUMERIC_COLUMNS, Fleet
 from dpflex.io.fleet_csv import fleet_to_csv, read_fleet_csv
+from payloads import UNSAFE_BUILDING_IDS
 
 WriteCsv = Callable[..., Path]
 
@@ -63,7 +64,7 @@ def test_a_fleet_round_trips_exactly() -> None:
     values["temp_max_c"] = np.full(n, 23.5)
     values["temp_setpoint_c"] = 22.5 + np.array(awkward) / 10**9
     values["temp_initial_c"] = 20 + np.array(awkward)
-    fleet = Fleet(tuple(f"house {j}, street" for j in range(n)), **values)
+    fleet = Fleet(tuple(f"house-{j}.street" for j in range(n)), **values)
     text = fleet_to_csv(fleet)
     assert text.splitlines()[0] == HEADER
     back = read_fleet_csv(text.encode(), file_name="x.csv")
@@ -113,8 +114,8 @@ def test_it_strips_whitespace_and_accepts_any_column_order(write_csv: WriteCsv) 
 
 
 def test_it_ignores_trailing_blank_lines_and_reads_quoted_cells(write_csv: WriteCsv) -> None:
-    text = fleet_text('"b,1"' + ROW_1[2:], ROW_2) + "\n,,,,,,,,,,\n\n"
-    assert read_fleet_csv(write_csv(text, NAME)).building_id == ("b,1", "b2")
+    text = fleet_text('"b.1"' + ROW_1[2:], ROW_2) + "\n,,,,,,,,,,\n\n"
+    assert read_fleet_csv(write_csv(text, NAME)).building_id == ("b.1", "b2")
 
 
 def test_it_allows_zero_aperture_zero_gain_and_setpoint_on_the_band_edge(
@@ -364,6 +365,34 @@ def test_it_rejects_an_empty_building_id(write_csv: WriteCsv) -> None:
     err = rejected(write_csv, fleet_text(ROW_1, row_with("building_id", "", ROW_2)))
     assert_where(err, 2, "building_id")
     assert "empty" in err.detail
+
+
+UNSAFE_IDS = [
+    *(pytest.param(v, id=k) for k, v in UNSAFE_BUILDING_IDS.items()),
+    pytest.param(".hidden", id="leading-dot"),
+    pytest.param("b 1", id="inner-space"),
+    pytest.param("b;1", id="semicolon"),
+    pytest.param("b\u202e1", id="bidi-override"),
+    pytest.param("b" * 65, id="65-chars"),
+]
+
+
+@pytest.mark.parametrize("bad_id", UNSAFE_IDS)
+def test_it_rejects_a_building_id_outside_the_safe_pattern(write_csv: WriteCsv,
+                                                           bad_id: str) -> None:
+    cell = '"' + bad_id.replace('"', '""') + '"'
+    err = rejected(write_csv, fleet_text(ROW_1, row_with("building_id", cell, ROW_2)))
+    assert_where(err, 2, "building_id")
+    assert "not allowed" in err.detail and "64" in err.detail
+
+
+@pytest.mark.parametrize("good_id", ["b", "7", "_x", "Haus-12.a_3", "Müller", "東京1",
+                                     "b" * 64])
+def test_it_accepts_letters_digits_underscore_dot_and_dash_ids(write_csv: WriteCsv,
+                                                               good_id: str) -> None:
+    fleet = read_fleet_csv(write_csv(fleet_text(row_with("building_id", good_id, ROW_1)),
+                                     NAME))
+    assert fleet.building_id == (good_id,)
 
 
 def test_it_reports_the_first_problem_in_file_order(write_csv: WriteCsv) -> None:

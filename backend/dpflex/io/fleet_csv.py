@@ -13,11 +13,16 @@ Value rules (besides "a finite decimal number"):
   i.e. a constant heat sink, is not supported)
 - ``temp_min_c`` < ``temp_max_c``; ``temp_min_c`` <= ``temp_setpoint_c`` <= ``temp_max_c``
 - ``temp_initial_c``: any finite value (a building may start outside its comfort band)
-- ``building_id``: non-empty and unique (compared exactly, after stripping whitespace)
+- ``building_id``: unique (compared exactly, after stripping whitespace), 1 to
+  ``BUILDING_ID_MAX_CHARS`` characters matching ``BUILDING_ID_PATTERN``: letters, digits
+  (any script) and ``_``, then also ``.`` and ``-``. So an id can never start a
+  spreadsheet formula (``=``, ``+``, ``-``, ``@``) in an exported CSV, nor hold markup
+  (``<``, ``>``, ``&``, quotes) or whitespace.
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 
 import numpy as np
@@ -36,6 +41,11 @@ from dpflex.io._csv import (
 )
 
 _DEFAULT_NAME = "uploaded fleet CSV"
+
+BUILDING_ID_MAX_CHARS = 64
+BUILDING_ID_PATTERN = r"\w[\w.-]*"
+"""What a ``building_id`` may be (Python ``re``, Unicode ``\\w``: letters, digits, ``_``)."""
+_BUILDING_ID = re.compile(BUILDING_ID_PATTERN)
 
 # column -> (test the value must pass, what the message says it must be)
 _RULES: dict[str, tuple[Callable[[float], bool], str]] = {
@@ -110,6 +120,15 @@ def read_fleet_csv(source: CsvSource, *, file_name: str | None = None) -> Fleet:
 def _check_id(cell: str, name: str, row: int, first_row_of: dict[str, int]) -> None:
     if cell == "":
         raise InvalidFleetError(name, "building_id is empty", row=row, column="building_id")
+    if len(cell) > BUILDING_ID_MAX_CHARS or not _BUILDING_ID.fullmatch(cell):
+        shown = cell if len(cell) <= 80 else cell[:77] + "..."
+        raise InvalidFleetError(
+            name,
+            f"building_id {shown!r} is not allowed: use 1 to {BUILDING_ID_MAX_CHARS} letters,"
+            " digits, '_', '.' and '-', starting with a letter, digit or '_'",
+            row=row,
+            column="building_id",
+        )
     if cell in first_row_of:
         raise InvalidFleetError(
             name,

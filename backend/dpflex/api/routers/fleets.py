@@ -11,7 +11,12 @@ from starlette.concurrency import run_in_threadpool
 
 from dpflex.core.errors import InvalidFleetError
 from dpflex.core.fleet import FLEET_COLUMNS, FLEET_NUMERIC_COLUMNS
-from dpflex.io.fleet_csv import fleet_to_csv, read_fleet_csv
+from dpflex.io.fleet_csv import (
+    BUILDING_ID_MAX_CHARS,
+    BUILDING_ID_PATTERN,
+    fleet_to_csv,
+    read_fleet_csv,
+)
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
@@ -27,7 +32,8 @@ router = APIRouter(prefix="/api/fleets", tags=["fleets"])
 
 _BUILDING_SCHEMA: dict[str, Any] = {
     "type": "object",
-    "properties": {"building_id": {"type": "string"},
+    "properties": {"building_id": {"type": "string", "pattern": f"^{BUILDING_ID_PATTERN}$",
+                                   "maxLength": BUILDING_ID_MAX_CHARS},
                    **{c: {"type": "number"} for c in FLEET_NUMERIC_COLUMNS}},
     "required": list(FLEET_COLUMNS),
 }
