@@ -5,7 +5,7 @@ Builders take plain arrays (what a run stored) so that their content is tested i
 """
 
 from .compare import CompareRow, compare_figure
-from .profile import profile_figure
+from .profile import profile_figure, profile_title
 from .run import (
     RUN_FIGURES,
     RunFigureInput,
@@ -20,6 +20,6 @@ from .run import (
 
 __all__ = [
     "RUN_FIGURES", "CompareRow", "RunFigureInput", "compare_figure", "noise_density",
-    "noise_figure", "profile_figure", "run_figure", "run_figures", "solver_figure",
+    "noise_figure", "profile_figure", "profile_title", "run_figure", "run_figures", "solver_figure",
     "temperature_figure", "tracking_figure",
 ]

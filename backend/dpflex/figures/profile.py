@@ -9,7 +9,12 @@ import numpy.typing as npt
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from .style import COLORS, style, time_axis, to_json, values
+from .style import COLORS, plain_text, style, time_axis, to_json, values
+
+
+def profile_title(name: str, steps: int, t_step_min: float) -> str:
+    """The title of a stored profile's figure (its name shown as plain text)."""
+    return f"Profile {plain_text(name)}: {steps} steps of {t_step_min:g} min"
 
 
 def profile_figure(

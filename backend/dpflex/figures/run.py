@@ -22,6 +22,7 @@ from .style import (
     band_traces,
     new_figure,
     optional_values,
+    plain_text,
     style,
     time_axis,
     to_json,
@@ -182,7 +183,7 @@ def temperature_figure(
     else:
         picks = list(range(n_buildings))
     for i, j in enumerate(picks):
-        bid = str(building_ids[j])
+        bid = plain_text(building_ids[j])
         label = f"building {bid}" if large else bid
         fig.add_trace(go.Scatter(
             x=x, y=values(temps[:, j]), name=label, mode="lines",

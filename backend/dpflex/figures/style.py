@@ -3,6 +3,10 @@
 Each figure is a plain ``dict`` (``fig.to_plotly_json()``) that the page hands to
 ``Plotly.react``; every axis title carries its unit and every trace a hover template
 with the unit.
+
+Plotly.js renders trace names, titles, annotations and hover text as a small HTML
+dialect (``<a href>``, ``<b>``, ``<br>`` ...): every string that comes from a user
+(a profile's name, a building id) goes into a figure through :func:`plain_text`.
 """
 
 from __future__ import annotations
@@ -56,6 +60,12 @@ TEMPLATE = go.layout.Template(layout={
 ROUND_DIGITS = 4
 """Values sent to the page are rounded to this many decimals (0.1 W, 0.0001 °C): far
 below what a chart can show, and it keeps the JSON of a long run small."""
+
+
+def plain_text(text: object) -> str:
+    """``text`` as a string that Plotly shows literally: ``&``, ``<`` and ``>`` become
+    the entities Plotly.js turns back into those characters, so no tag is ever made."""
+    return str(text).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
 
 
 def values(array: npt.ArrayLike, digits: int = ROUND_DIGITS) -> list[float | None]:

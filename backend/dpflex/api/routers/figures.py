@@ -13,7 +13,14 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Path, Query, Request, Response
 from fastapi.responses import JSONResponse
 
-from dpflex.figures import RUN_FIGURES, CompareRow, compare_figure, profile_figure, run_figure
+from dpflex.figures import (
+    RUN_FIGURES,
+    CompareRow,
+    compare_figure,
+    profile_figure,
+    profile_title,
+    run_figure,
+)
 from dpflex.figures.stored import run_figure_input, stored_scale_kw
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
@@ -132,7 +139,7 @@ def get_profile_figure(profile_id: ProfileId, db: DbDep) -> JSONResponse:
     figure = profile_figure(
         [t.isoformat() for t in profile.timestamp], profile.pv_kw, profile.temp_outdoor_c,
         profile.ghi_w_m2, profile.base_load_kw,
-        title=f"Profile {name}: {profile.steps} steps of {profile.t_step_min:g} min")
+        title=profile_title(name, profile.steps, profile.t_step_min))
     return JSONResponse({"profile_id": profile_id, "figure": figure})
 
 
