@@ -15,6 +15,9 @@ RUN pip install -e . \
     && chown dpflex:dpflex /app/data
 
 USER dpflex
+# Listens on all interfaces, so `dpflex serve` refuses to start unless DPFLEX_SECRET_KEY
+# (32+ characters) is given at run time (docker run -e DPFLEX_SECRET_KEY=...); no secret
+# is ever baked into the image.
 ENV DPFLEX_HOST=0.0.0.0 \
     DPFLEX_PORT=8000 \
     DPFLEX_DATABASE_URL=sqlite:////app/data/dpflex.sqlite3 \

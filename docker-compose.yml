@@ -7,10 +7,14 @@
 #   docker compose --profile postgres --profile redis up --build   # scale-out services
 #
 # The API runs the migrations before it serves; workers start once the API is healthy.
+# DPFLEX_SECRET_KEY must be set (32+ random characters): the API listens on 0.0.0.0 and
+# refuses to start without it, and so does compose. Create one with
+#   export DPFLEX_SECRET_KEY="$(python3 -c 'import secrets; print(secrets.token_urlsafe(32))')"
 
 name: dpflex
 
 x-dpflex-environment: &dpflex-environment
+  DPFLEX_SECRET_KEY: ${DPFLEX_SECRET_KEY:?set DPFLEX_SECRET_KEY to a random secret of at least 32 characters}
   DPFLEX_DATABASE_URL: ${DPFLEX_DATABASE_URL:-sqlite:////app/data/dpflex.sqlite3}
   DPFLEX_REDIS_URL: ${DPFLEX_REDIS_URL:-}
   DPFLEX_HUEY_SQLITE_PATH: /app/data/huey.sqlite3

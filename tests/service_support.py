@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from pydantic import SecretStr
 from sqlalchemy import create_engine, text
 
 from dpflex.config import Settings
@@ -163,6 +164,10 @@ def settings_env(settings: Settings, **overrides: Any) -> dict[str, str]:
     for key, value in values.items():
         if value is None:
             continue
+        if isinstance(value, SecretStr):
+            value = value.get_secret_value()
+        elif isinstance(value, tuple | list):
+            value = ",".join(map(str, value))
         env[f"DPFLEX_{key.upper()}"] = (("true" if value else "false") if isinstance(value, bool)
                                         else str(value))
     return env

@@ -6,8 +6,12 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 import re
+import secrets
 import shlex
+import subprocess
+import sys
 from pathlib import Path
 
 import jsonschema
@@ -16,6 +20,7 @@ import yaml
 
 from dpflex.cli import _parser
 from dpflex.config import Settings
+from service_support import free_port, wait_healthy
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEMA = json.loads((ROOT / "tests" / "data" / "compose-spec.json").read_text())
@@ -117,3 +122,67 @@ def test_the_dockerfile_copies_the_project_and_installs_it():
     assert {".venv", ".git", "data"} <= set(ignored)
     for needed in ("backend", "migrations", "alembic.ini", "pyproject.toml"):
         assert needed not in ignored
+
+
+# --- the container refuses to start without a secret key --------------------------------
+
+def _dockerfile_env() -> dict[str, str]:
+    lines = (ROOT / "Dockerfile").read_text().splitlines()
+    code = "\n".join(x for x in lines if not x.lstrip().startswith("#"))
+    return dict(re.findall(r"\b(DPFLEX_[A-Z_]+)=(\S+)", code))
+
+
+def _dockerfile_cmd() -> list[str]:
+    line = next(x for x in (ROOT / "Dockerfile").read_text().splitlines()
+                if x.startswith("CMD "))
+    return json.loads(line.removeprefix("CMD "))
+
+
+def _container_env(tmp_path: Path, **extra: str) -> dict[str, str]:
+    """The image's environment, with the data paths and the port moved to this test."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("DPFLEX_")}
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+    env |= _dockerfile_env()
+    env |= {"DPFLEX_DATABASE_URL": f"sqlite:///{tmp_path / 'dpflex.sqlite3'}",
+            "DPFLEX_HUEY_SQLITE_PATH": str(tmp_path / "huey.sqlite3"),
+            "DPFLEX_PORT": str(free_port()), **extra}
+    return env
+
+
+def test_the_image_listens_on_all_interfaces_and_bakes_in_no_secret():
+    env = _dockerfile_env()
+    assert env["DPFLEX_HOST"] == "0.0.0.0"
+    assert "DPFLEX_SECRET_KEY" not in env
+
+
+def test_the_images_command_refuses_to_start_without_a_secret_key(tmp_path):
+    cmd = _dockerfile_cmd()
+    assert cmd[:2] == ["sh", "-c"] and "dpflex serve" in cmd[2]
+    done = subprocess.run(cmd, env=_container_env(tmp_path), capture_output=True, text=True,
+                          cwd=tmp_path, timeout=120)  # the timeout guards a broken check only
+    assert done.returncode == 2, (done.stdout, done.stderr)
+    assert "DPFLEX_SECRET_KEY" in done.stderr and "serving on 0.0.0.0" in done.stderr
+
+
+def test_the_images_command_serves_with_a_secret_key(tmp_path):
+    env = _container_env(tmp_path, DPFLEX_SECRET_KEY=secrets.token_urlsafe(32))
+    proc = subprocess.Popen(_dockerfile_cmd(), env=env, cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        wait_healthy(f"http://127.0.0.1:{env['DPFLEX_PORT']}", proc)
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+
+
+def test_compose_requires_the_secret_key_for_api_and_worker(compose, tmp_path):
+    required = re.compile(r"\$\{DPFLEX_SECRET_KEY:\?[^}]+\}")
+    for name in ("api", "worker"):
+        value = compose["services"][name]["environment"]["DPFLEX_SECRET_KEY"]
+        assert required.fullmatch(value), (name, value)  # compose stops when it is unset
+    command = compose["services"]["api"]["command"]
+    assert "--host 0.0.0.0" in command[2]
+    done = subprocess.run(command, env=_container_env(tmp_path), capture_output=True,
+                          text=True, cwd=tmp_path, timeout=120)
+    assert done.returncode == 2, (done.stdout, done.stderr)
+    assert "DPFLEX_SECRET_KEY" in done.stderr

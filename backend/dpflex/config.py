@@ -12,10 +12,12 @@ factory and the worker entry point, and tests pass their own :class:`Settings`.
 from __future__ import annotations
 
 from functools import lru_cache
+from ipaddress import ip_address
 from pathlib import Path
+from typing import Annotated
 
-from pydantic import Field, field_validator, model_validator
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic import Field, SecretStr, field_validator, model_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 _REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -53,6 +55,10 @@ class Settings(BaseSettings):
     migrations_dir : Alembic folder (``migrations/``); None: found next to the package
     worker_alive_file : a worker touches this file at every reaper pass (container health
         checks read its age); None: no file
+    secret_key : the deployment's secret (signing, hashing); required by ``dpflex serve``
+        on any address but loopback; None: not set
+    cors_origins : origins allowed to call the API from a browser (CORS), comma-separated
+        in ``DPFLEX_CORS_ORIGINS``; empty (default): no CORS headers at all
     """
 
     model_config = SettingsConfigDict(env_prefix="DPFLEX_", extra="ignore")
@@ -79,8 +85,10 @@ class Settings(BaseSettings):
     frontend_dir: Path = Field(default_factory=_default_frontend_dir)
     migrations_dir: Path | None = None
     worker_alive_file: Path | None = None
+    secret_key: SecretStr | None = None
+    cors_origins: Annotated[tuple[str, ...], NoDecode] = ()
 
-    @field_validator("redis_url", "database_schema", mode="before")
+    @field_validator("redis_url", "database_schema", "secret_key", mode="before")
     @classmethod
     def _empty_is_none(cls, value: object) -> object:
         return None if value == "" else value
@@ -92,6 +100,23 @@ class Settings(BaseSettings):
                              f"DPFLEX_LEASE_S ({self.lease_s}): the lease would lapse "
                              "between two heartbeats")
         return self
+
+    @field_validator("cors_origins", mode="before")
+    @classmethod
+    def _comma_separated(cls, value: object) -> object:
+        if isinstance(value, str):
+            return tuple(o.strip().rstrip("/") for o in value.split(",") if o.strip())
+        return value
+
+    @property
+    def serves_loopback_only(self) -> bool:
+        """Whether ``host`` is a loopback address (127.0.0.0/8, ::1 or ``localhost``)."""
+        if self.host.strip().lower() == "localhost":
+            return True
+        try:
+            return ip_address(self.host.strip().strip("[]")).is_loopback
+        except ValueError:
+            return False
 
     @property
     def upload_limit_bytes(self) -> int:

@@ -9,9 +9,12 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import sys
 from typing import Any
 
 SERVICE_COMMANDS = ("serve", "worker", "migrate", "load-demo")
+EXIT_REFUSED = 2
+MIN_SECRET_KEY_CHARS = 32
 
 
 def add_service_commands(sub: Any) -> None:
@@ -68,6 +71,22 @@ def _logging(level: str) -> None:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
 
 
+def serve_refusal(settings: Any) -> str | None:
+    """Why ``dpflex serve`` must not start with ``settings`` (None: it may): on any
+    address but loopback it needs a ``DPFLEX_SECRET_KEY`` of at least
+    :data:`MIN_SECRET_KEY_CHARS` characters."""
+    if settings.serves_loopback_only:
+        return None
+    key = settings.secret_key.get_secret_value() if settings.secret_key is not None else ""
+    if len(key) >= MIN_SECRET_KEY_CHARS:
+        return None
+    what = "is not set" if not key else f"has {len(key)} characters"
+    return (f"dpflex: error: serving on {settings.host} (not loopback) needs DPFLEX_SECRET_KEY "
+            f"of at least {MIN_SECRET_KEY_CHARS} characters, and it {what}; create one with "
+            "`python -c 'import secrets; print(secrets.token_urlsafe(32))'`, or serve on "
+            "127.0.0.1")
+
+
 def run_service_command(args: argparse.Namespace) -> int:
     settings = _settings(args)
     if args.command == "migrate":
@@ -89,6 +108,10 @@ def run_service_command(args: argparse.Namespace) -> int:
                           "privacy": privacy}))
         return 0
     if args.command == "serve":
+        refusal = serve_refusal(settings)
+        if refusal is not None:
+            print(refusal, file=sys.stderr)
+            return EXIT_REFUSED
         import uvicorn
 
         from .api.app import create_app

@@ -22,10 +22,12 @@ from dpflex.storage.migrate import check_current
 from dpflex.worker.queue import RunQueue
 from dpflex.worker.service import WorkerService
 
+from .docs import install_docs
 from .errors import install_error_handlers
 from .limits import BodySizeLimitMiddleware
 from .routers import demo, figures, fleets, health, pages, privacy, profiles, runs, templates
 from .routers.frontend import mount_frontend
+from .security import install_security
 
 log = logging.getLogger(__name__)
 
@@ -65,11 +67,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             db.dispose()
 
     app = FastAPI(title="dpflex", version=__version__, description=DESCRIPTION,
-                  lifespan=lifespan)
+                  lifespan=lifespan, docs_url=None, redoc_url=None)
     app.state.settings = settings
     install_error_handlers(app)
     app.add_middleware(BodySizeLimitMiddleware, limit_bytes=settings.upload_limit_bytes)
+    install_security(app, cors_origins=settings.cors_origins)
     for module in (health, fleets, profiles, runs, demo, figures, privacy, templates, pages):
         app.include_router(module.router)
+    install_docs(app)
     mount_frontend(app, settings.frontend_dir)
     return app
