@@ -59,6 +59,7 @@ class Server:
         self.url = f"http://127.0.0.1:{self.port}"
         settings = sqlite_settings(folder, frontend_dir=REPO / "frontend", **{**FAST, **overrides})
         migrate.upgrade(settings)
+        self.settings = settings
         env = settings_env(settings, host="127.0.0.1", port=self.port)
         self.log = open(folder / "server.log", "wb")  # noqa: SIM115 - closed in stop()
         self.process = subprocess.Popen([*dpflex_command(), "serve", "--log-level", "warning"],
@@ -86,6 +87,20 @@ class Server:
                 self.process.kill()
                 self.process.wait(timeout=10)
         self.log.close()
+
+
+CSP_LISTENER = """document.addEventListener("securitypolicyviolation", (e) => {
+  (window.__cspViolations = window.__cspViolations || []).push(
+    `${e.effectiveDirective} blocked ${e.blockedURI || "inline"} ` +
+    `at ${e.sourceFile}:${e.lineNumber}`);
+});"""
+"""An init script that records the page's Content-Security-Policy violations in
+``window.__cspViolations``."""
+
+
+def csp_violations(page: Any) -> list[str]:
+    """The CSP violations of the page's current document so far."""
+    return list(page.evaluate("() => window.__cspViolations || []"))
 
 
 def screenshot(page: Any, name: str, *, full_page: bool = True) -> Path:

@@ -1,12 +1,20 @@
 // Draw the server-built Plotly figures (dpflex.figures) with Plotly.react.
 // Plotly itself is /vendor/plotly.min.js, served by dpflex from the plotly package.
 
-const CONFIG = {
+// The one Plotly config of the dashboard. The figures hold private data (DOMAIN 10), so
+// nothing may send them away: no Plotly logo link and no "Share chart" button (Plotly 4
+// shows one by default, posting the figure to plotlyServerURL), nor the older Chart
+// Studio buttons. PNG export stays (drawn in the browser).
+export const CONFIG = Object.freeze({
   responsive: true,
   displaylogo: false,
-  modeBarButtonsToRemove: ["lasso2d", "select2d", "autoScale2d"],
+  showSendToCloud: false,
+  showEditInChartStudio: false,
+  plotlyServerURL: "",
+  modeBarButtonsToRemove: ["lasso2d", "select2d", "autoScale2d", "sendChartToCloud",
+    "sendDataToCloud", "editInChartStudio"],
   toImageButtonOptions: { format: "png", scale: 2 },
-};
+});
 
 const PLOTLY_SRC = "/vendor/plotly.min.js";
 let plotlyPromise = null;

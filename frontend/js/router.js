@@ -37,7 +37,10 @@ export async function show() {
     const h = document.createElement("h1");
     h.textContent = "Page not found";
     const p = document.createElement("p");
-    p.innerHTML = 'No page at this address. Go to the <a href="/runs">runs</a>.';
+    const runs = document.createElement("a");
+    runs.href = "/runs";
+    runs.textContent = "runs";
+    p.append("No page at this address. Go to the ", runs, ".");
     main.append(h, p);
     main.dataset.state = "ready";
     return;

@@ -14,7 +14,13 @@ from typing import Any
 
 import pytest
 
-from dashboard_support import CHROMIUM_ARGS, VIEWPORT, Server, chromium_executable
+from dashboard_support import (
+    CHROMIUM_ARGS,
+    CSP_LISTENER,
+    VIEWPORT,
+    Server,
+    chromium_executable,
+)
 
 
 @pytest.fixture(scope="module")
@@ -41,13 +47,20 @@ def browser() -> Iterator[Any]:
 
 @pytest.fixture
 def page(browser: Any, server: Server) -> Iterator[Any]:
+    """A page of a fresh context; the test fails on any JavaScript error and on any
+    Content-Security-Policy violation (reported in the console) of any page it opened."""
     context = browser.new_context(viewport=VIEWPORT, base_url=server.url, accept_downloads=True)
+    context.add_init_script(CSP_LISTENER)
     pg = context.new_page()
     errors: list[str] = []
+    violations: list[str] = []
     pg.on("pageerror", lambda exc: errors.append(str(exc)))
+    pg.on("console", lambda msg: violations.append(msg.text)
+          if "Content Security Policy" in msg.text else None)
     pg.set_default_timeout(20_000)
     try:
         yield pg
     finally:
         context.close()
     assert not errors, f"JavaScript errors on the page: {errors}"
+    assert not violations, f"Content-Security-Policy violations: {violations}"
