@@ -70,3 +70,44 @@ class RunCancelledError(DpflexError):
 class SolverError(DpflexError):
     """The solver failed in a way that left no usable plan (should not happen: a time-out
     always returns the best incumbent)."""
+
+
+class PrivacyBudgetNotSetError(DpflexError):
+    """The organisation has no privacy budget yet, so nothing may be released."""
+
+    def __init__(self, detail: str) -> None:
+        self.detail = detail
+        super().__init__(detail)
+
+
+class PrivacyBudgetExceededError(DpflexError):
+    """A release would push a 24-hour window of its profile's ledger above the budget.
+
+    Parameters
+    ----------
+    window_start, window_end : the window [start, end) (ISO 8601, UTC)
+    epsilon_spent : epsilon already spent in that window [-]
+    epsilon_release : what the release would add there [-]
+    epsilon_cap : the budget per 24-hour window [-]
+    """
+
+    def __init__(self, *, window_start: str, window_end: str, epsilon_spent: float,
+                 epsilon_release: float, epsilon_cap: float) -> None:
+        self.window_start = window_start
+        self.window_end = window_end
+        self.epsilon_spent = epsilon_spent
+        self.epsilon_release = epsilon_release
+        self.epsilon_cap = epsilon_cap
+        self.epsilon_remaining = max(0.0, epsilon_cap - epsilon_spent)
+        self.detail = (
+            f"this release would spend epsilon {epsilon_release:.6g} in the 24-hour window "
+            f"{window_start} to {window_end}, where {epsilon_spent:.6g} of the budget "
+            f"{epsilon_cap:.6g} per day is already spent and {self.epsilon_remaining:.6g} "
+            "remains; nothing was released"
+        )
+        super().__init__(self.detail)
+
+    def as_dict(self) -> dict[str, object]:
+        return {"window_start": self.window_start, "window_end": self.window_end,
+                "epsilon_spent": self.epsilon_spent, "epsilon_release": self.epsilon_release,
+                "epsilon_cap": self.epsilon_cap, "epsilon_remaining": self.epsilon_remaining}

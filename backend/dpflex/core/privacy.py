@@ -482,6 +482,31 @@ def _zcdp_epsilon(rho: float, delta: float, sensitivity_kw: float) -> float:
     return _approx_epsilon(carrier, sensitivity_kw, delta)
 
 
+def zcdp_to_epsilon(rho: float, delta: float) -> float:
+    """Epsilon at ``delta`` of a ``rho``-zCDP budget, by the conversion the run accounting
+    uses (OpenDP ``make_zCDP_to_approxDP``, Canonne, Kamath & Steinke 2020).
+
+    Parameters
+    ----------
+    rho : zCDP budget [-], finite, > 0
+    delta : [-], in (0, 1)
+
+    Returns
+    -------
+    float
+        epsilon [-]; inf when OpenDP's conversion overflows
+
+    Raises
+    ------
+    PrivacyParameterError
+        naming ``rho`` or ``delta``.
+    """
+    budget = _as_positive_finite("rho", rho)
+    at = _as_probability("delta", delta)
+    _enable_opendp()
+    return _zcdp_epsilon(budget, at, 1.0)
+
+
 def _run_zcdp(
     step_zcdp: Any, n: int, rho_step: float, delta: float, d_in: float
 ) -> tuple[float, float, str]:
