@@ -15,6 +15,7 @@ from .core.controllers import CONTROLLERS, ControlSpec
 from .core.errors import DpflexError
 from .core.privacy import PrivacySpec
 from .service_cli import SERVICE_COMMANDS, add_service_commands, run_service_command
+from .storage.errors import DatabaseUnreachableError
 
 EXIT_BAD_INPUT = 2
 
@@ -191,6 +192,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except DpflexError as err:
         print(f"dpflex: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except DatabaseUnreachableError as err:
+        print(f"dpflex: error: {err}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("dpflex: interrupted; nothing written", file=sys.stderr)
         return 130

@@ -39,6 +39,19 @@ class Settings(BaseSettings):
     queue_name : Huey queue name (several deployments can share one Redis)
     upload_limit_mb : largest request body accepted [MB]; larger gets 413
     sqlite_busy_timeout_s : how long a SQLite writer waits for the write lock [s]
+    database_connect_timeout_s : how long opening a PostgreSQL connection may take [s]
+    database_statement_timeout_s : longest statement on PostgreSQL (``statement_timeout``);
+        on SQLite a statement is interrupted after this long [s]
+    database_pool_timeout_s : how long a request waits for a free pooled connection [s]
+    redis_socket_timeout_s : connect and read timeout of the Redis queue's sockets [s]
+    health_timeout_s : ``/api/health`` reports a database or queue that has not answered
+        within this long as down [s]
+    startup_timeout_s : ``dpflex serve`` and ``dpflex worker`` exit with a message when
+        their database has not answered the schema check within this long [s]
+    db_concurrency : requests that may use the database at once in one API process; the
+        others wait up to ``database_pool_timeout_s`` (static files never wait) [-]
+    request_timeout_s : a request that uses the database and has not started its response
+        after this long is answered 503 ``DatabaseUnavailableError`` [s]
     lease_s : a claimed run belongs to its worker for this long after each heartbeat [s]
     heartbeat_s : how often a worker renews its lease and writes progress [s]
     cancel_poll_s : how often a worker reads the run's cancel flag [s]
@@ -70,6 +83,14 @@ class Settings(BaseSettings):
     queue_name: str = "dpflex"
     upload_limit_mb: float = Field(default=20.0, gt=0)
     sqlite_busy_timeout_s: float = Field(default=30.0, gt=0)
+    database_connect_timeout_s: float = Field(default=5.0, gt=0)
+    database_statement_timeout_s: float = Field(default=30.0, gt=0)
+    database_pool_timeout_s: float = Field(default=10.0, gt=0)
+    redis_socket_timeout_s: float = Field(default=5.0, gt=0)
+    health_timeout_s: float = Field(default=1.5, gt=0)
+    startup_timeout_s: float = Field(default=10.0, gt=0)
+    db_concurrency: int = Field(default=30, ge=1, le=36)
+    request_timeout_s: float = Field(default=30.0, gt=0)
     lease_s: float = Field(default=30.0, gt=0)
     heartbeat_s: float = Field(default=1.0, ge=0)
     cancel_poll_s: float = Field(default=0.25, ge=0)

@@ -122,14 +122,14 @@ def run_service_command(args: argparse.Namespace) -> int:
         return 0
     if args.command == "worker":
         from .storage.database import Database
-        from .storage.migrate import check_current
+        from .storage.migrate import check_current_within
         from .worker.queue import RunQueue
         from .worker.service import WorkerService
 
         _logging(args.log_level)
         db = Database.from_settings(settings)
         try:
-            check_current(db.engine, settings)
+            check_current_within(db.engine, settings, settings.startup_timeout_s)
             queue = RunQueue.from_settings(settings)
             WorkerService(db=db, queue=queue, settings=settings,
                           signal_handlers=True).run_forever()

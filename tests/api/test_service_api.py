@@ -65,6 +65,23 @@ def test_a_body_above_the_upload_limit_is_413_and_nothing_is_stored(small_limit_
     assert upload_fleet(client, fleet_csv(3)).status_code == 201
 
 
+@pytest.mark.parametrize("path", ["/api/runs", "/api/privacy/accounting", "/api/fleets",
+                                  "/api/profiles"])
+def test_a_chunked_body_above_the_limit_is_413_on_every_route(small_limit_client, path):
+    client = small_limit_client
+
+    def chunks():  # no Content-Length: JSON that only passes the limit while it streams
+        data = b'{"privacy": {"epsilon": 1, "sensitivity_kw": 3}, "steps": 24, "pad": "' + \
+            b"x" * 20000 + b'"}'
+        for i in range(0, len(data), 1000):
+            yield data[i:i + 1000]
+
+    r = client.post(path, content=chunks(), headers={"content-type": "application/json"})
+    assert r.status_code == 413, r.text
+    assert r.json()["error"] == "UploadTooLargeError"
+    assert client.get("/api/runs").json() == [] and client.get("/api/fleets").json() == []
+
+
 def test_without_a_frontend_the_root_is_a_placeholder(client):
     r = client.get("/")
     assert r.status_code == 200 and "/docs" in r.text

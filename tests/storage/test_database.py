@@ -68,3 +68,50 @@ def test_sqlite_write_sessions_take_the_write_lock_at_begin(tmp_path):
         other.execute("ROLLBACK")
     other.close()
     db.dispose()
+
+
+_SLOW_SQL = {
+    # a recursive count to 10^9: seconds of work on either database
+    "sqlite": "WITH RECURSIVE c(x) AS (SELECT 1 UNION ALL SELECT x + 1 FROM c "
+              "WHERE x < 1000000000) SELECT count(*) FROM c",
+    "postgres": "SELECT pg_sleep(30)",
+}
+
+
+def test_a_statement_longer_than_the_statement_timeout_is_interrupted(settings, backend):
+    from sqlalchemy.exc import OperationalError
+
+    db = Database.from_settings(settings.model_copy(
+        update={"database_statement_timeout_s": 0.3}))
+    try:
+        with pytest.raises(OperationalError), db.engine.connect() as conn:
+            conn.execute(text(_SLOW_SQL[backend]))
+        with db.engine.connect() as conn:  # the next statement has its own time again
+            assert conn.execute(text("SELECT 1")).scalar() == 1
+    finally:
+        db.dispose()
+
+
+def test_a_write_whose_caller_gave_up_rolls_back(db):
+    import threading
+
+    from dpflex.storage import fleets as fleet_repo
+    from dpflex.storage.clock import utcnow
+    from dpflex.storage.database import CallerGoneError, watch_caller
+    from service_support import small_fleet
+
+    gone = threading.Event()
+
+    def write_after_the_caller_left():
+        watch_caller(gone)
+        with db.write() as s:
+            fleet_repo.create_fleet(session=s, name="late", fleet=small_fleet(2),
+                                    sha256="0" * 64, now=utcnow())
+            gone.set()  # the request was answered 503 meanwhile
+
+    import contextvars
+
+    with pytest.raises(CallerGoneError):
+        contextvars.copy_context().run(write_after_the_caller_left)
+    with db.read() as s:
+        assert fleet_repo.list_fleets(session=s, limit=10, offset=0) == []

@@ -1,9 +1,11 @@
 """``create_app(settings)``: the FastAPI application.
 
-The lifespan creates the engine, checks that the database is migrated, opens the queue
-and, unless ``embedded_worker`` is off, starts a worker (Huey consumer threads and the
-reaper) in this process; on shutdown it stops the worker (a running run is given back to
-the queue) and closes everything. Nothing is created at import time.
+The lifespan creates the engine, checks that the database is migrated (giving up with a
+clear message after ``startup_timeout_s`` when the database does not answer, so the
+server exits instead of hanging), opens the queue and, unless ``embedded_worker`` is off,
+starts a worker (Huey consumer threads and the reaper) in this process; on shutdown it
+stops the worker (a running run is given back to the queue) and closes everything.
+Nothing is created at import time.
 """
 
 from __future__ import annotations
@@ -18,15 +20,17 @@ from starlette.concurrency import run_in_threadpool
 from dpflex import __version__
 from dpflex.config import Settings, get_settings
 from dpflex.storage.database import Database
-from dpflex.storage.migrate import check_current
+from dpflex.storage.migrate import check_current_within
 from dpflex.worker.queue import RunQueue
 from dpflex.worker.service import WorkerService
 
+from .database_gate import DatabaseGateMiddleware
 from .docs import install_docs
 from .errors import install_error_handlers
 from .limits import BodySizeLimitMiddleware
 from .routers import demo, figures, fleets, health, pages, privacy, profiles, runs, templates
 from .routers.frontend import mount_frontend
+from .routers.health import HealthChecker
 from .security import install_security
 
 log = logging.getLogger(__name__)
@@ -47,7 +51,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         db = Database.from_settings(settings)
         try:
-            check_current(db.engine, settings)
+            await run_in_threadpool(check_current_within, db.engine, settings,
+                                    settings.startup_timeout_s)
             queue = RunQueue.from_settings(settings)
         except Exception:
             db.dispose()
@@ -58,6 +63,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                                    signal_handlers=False)
             worker.start()
         app.state.db, app.state.queue, app.state.worker = db, queue, worker
+        app.state.health = HealthChecker(db, queue)
         try:
             yield
         finally:
@@ -70,6 +76,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   lifespan=lifespan, docs_url=None, redoc_url=None)
     app.state.settings = settings
     install_error_handlers(app)
+    app.add_middleware(DatabaseGateMiddleware, concurrency=settings.db_concurrency,
+                       wait_s=settings.database_pool_timeout_s,
+                       request_timeout_s=settings.request_timeout_s)
     app.add_middleware(BodySizeLimitMiddleware, limit_bytes=settings.upload_limit_bytes)
     install_security(app, cors_origins=settings.cors_origins)
     for module in (health, fleets, profiles, runs, demo, figures, privacy, templates, pages):

@@ -9,20 +9,28 @@ Body: ``{"error": "<ClassName>", "detail": "...", "file": ..., "row": ..., "colu
 - ``RequestValidationError`` (malformed JSON, wrong types) -> 422 with field
 - ``NotFoundError`` -> 404, ``ConflictError`` -> 409, ``UploadTooLargeError`` -> 413,
   ``UnsupportedMediaTypeError`` -> 415, any other ``DpflexError`` -> 400
+- a database that refuses, stalls or times out (SQLAlchemy ``OperationalError``,
+  ``InterfaceError``, a pool timeout) -> 503 ``DatabaseUnavailableError``
+- anything else -> 500 with the same body (``InternalServerError``), never plain text
 """
 
 from __future__ import annotations
 
+import logging
 from http import HTTPStatus
 from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import InterfaceError, OperationalError
+from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from dpflex.core.errors import DpflexError, InputFileError, InvalidParameterError
 from dpflex.storage.errors import ConflictError, NotFoundError
+
+log = logging.getLogger(__name__)
 
 
 class UploadTooLargeError(DpflexError):
@@ -34,6 +42,14 @@ class UploadTooLargeError(DpflexError):
         self.detail = (f"the request body ({size}) is larger than the upload limit of "
                        f"{limit_bytes / 1024 / 1024:g} MB (DPFLEX_UPLOAD_LIMIT_MB)")
         super().__init__(self.detail)
+
+
+class DatabaseUnavailableError(DpflexError):
+    """The database refused, stalled or timed out; the request can be retried."""
+
+    def __init__(self, detail: str) -> None:
+        self.detail = detail
+        super().__init__(detail)
 
 
 class UnsupportedMediaTypeError(DpflexError):
@@ -70,6 +86,8 @@ def status_and_body(err: DpflexError) -> tuple[int, dict[str, Any]]:
         return 413, error_body(name, err.detail)
     if isinstance(err, UnsupportedMediaTypeError):
         return 415, error_body(name, err.detail)
+    if isinstance(err, DatabaseUnavailableError):
+        return 503, error_body(name, err.detail)
     return 400, error_body(name, str(err))
 
 
@@ -109,7 +127,24 @@ async def _http_handler(_request: Request, exc: Exception) -> JSONResponse:
                         headers=getattr(exc, "headers", None))
 
 
+async def _database_handler(_request: Request, exc: Exception) -> JSONResponse:
+    log.warning("database unavailable: %s", exc)
+    err = DatabaseUnavailableError(f"the database is unavailable ({type(exc).__name__}); "
+                                   "retry later")
+    status, body = status_and_body(err)
+    return JSONResponse(body, status_code=status, headers={"retry-after": "2"})
+
+
+async def _internal_handler(_request: Request, exc: Exception) -> JSONResponse:
+    return JSONResponse(error_body("InternalServerError",
+                                   f"unexpected {type(exc).__name__}; see the server log"),
+                        status_code=500)
+
+
 def install_error_handlers(app: FastAPI) -> None:
+    for database_error in (OperationalError, InterfaceError, PoolTimeoutError):
+        app.add_exception_handler(database_error, _database_handler)
+    app.add_exception_handler(Exception, _internal_handler)
     app.add_exception_handler(DpflexError, _dpflex_handler)
     app.add_exception_handler(RequestValidationError, _validation_handler)
     app.add_exception_handler(StarletteHTTPException, _http_handler)

@@ -1,9 +1,12 @@
 """Request body limit (``DPFLEX_UPLOAD_LIMIT_MB``), enforced before anything is parsed.
 
 A declared ``Content-Length`` above the limit is answered 413 at once, without reading
-the body; a body that grows past the limit while it streams (chunked uploads) raises
-:class:`~dpflex.api.errors.UploadTooLargeError` from ``receive``, which the error handler
-turns into the same 413.
+the body. A body that grows past the limit while it streams (chunked) is answered the same
+413 by this middleware the moment it passes the limit, whichever route reads it (FastAPI
+turns any error raised while it reads a JSON body into a 400, so the answer cannot be
+left to the route); ``receive`` then raises
+:class:`~dpflex.api.errors.UploadTooLargeError` to stop the route, and whatever the route
+answers after that is dropped.
 """
 
 from __future__ import annotations
@@ -31,17 +34,30 @@ class BodySizeLimitMiddleware:
             return
         received = 0
         limit = self.limit_bytes
+        started = answered = False
+
+        async def guarded_send(message: Message) -> None:
+            nonlocal started
+            if answered:
+                return  # the 413 has been sent
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
 
         async def limited_receive() -> Message:
-            nonlocal received
+            nonlocal received, answered
             message = await receive()
             if message["type"] == "http.request":
                 received += len(message.get("body", b""))
                 if received > limit:
-                    raise UploadTooLargeError(limit)
+                    err = UploadTooLargeError(limit)
+                    if not started and not answered:
+                        answered = True
+                        await _send_413(send, err)
+                    raise err
             return message
 
-        await self.app(scope, limited_receive, send)
+        await self.app(scope, limited_receive, guarded_send)
 
 
 def _content_length(scope: Scope) -> int | None:

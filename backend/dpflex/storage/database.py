@@ -9,13 +9,24 @@ PostgreSQL needs none of this; ``database_schema`` sets its ``search_path``.
 
 Use :meth:`Database.write` for anything that changes data and :meth:`Database.read` for
 the rest; both are context managers that commit (write) or roll back (read) at the end.
+
+Every wait is bounded: opening a PostgreSQL connection (``connect_timeout``), each
+PostgreSQL statement (``statement_timeout``), each SQLite statement (a progress handler
+interrupts it after the same time; lock waits are bounded by the busy timeout) and the
+wait for a pooled connection (``pool_timeout``). A caller that gives up waiting (an HTTP
+request answered 503) marks its work with :func:`watch_caller`; a write transaction
+whose caller is gone rolls back instead of committing.
 """
 
 from __future__ import annotations
 
+import math
 import os
+import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +37,18 @@ from sqlalchemy.orm import Session, sessionmaker
 from dpflex.config import Settings
 
 _WRITE_OPTION = "dpflex_write"
+_CALLER_GONE: ContextVar[threading.Event | None] = ContextVar("dpflex_caller_gone",
+                                                              default=None)
+
+
+class CallerGoneError(RuntimeError):
+    """The caller stopped waiting for this write (its request was answered 503): it was
+    rolled back, not committed."""
+
+
+def watch_caller(gone: threading.Event) -> None:
+    """Tie the writes of the current context to ``gone``: once it is set, they roll back."""
+    _CALLER_GONE.set(gone)
 
 
 def normalise_url(url: str) -> URL:
@@ -58,28 +81,51 @@ def create_db_engine(settings: Settings) -> Engine:
             connect_args={"timeout": settings.sqlite_busy_timeout_s, "check_same_thread": False},
             pool_size=10,
             max_overflow=20,
+            pool_timeout=settings.database_pool_timeout_s,
         )
-        _install_sqlite_hooks(engine, busy_timeout_ms=int(settings.sqlite_busy_timeout_s * 1000))
+        _install_sqlite_hooks(engine, busy_timeout_ms=int(settings.sqlite_busy_timeout_s * 1000),
+                              statement_timeout_s=settings.database_statement_timeout_s)
         return engine
-    connect_args: dict[str, Any] = {}
+    options = [f"-cstatement_timeout={int(settings.database_statement_timeout_s * 1000)}"]
     if settings.database_schema:
-        connect_args["options"] = f"-csearch_path={settings.database_schema}"
+        options.append(f"-csearch_path={settings.database_schema}")
+    connect_args: dict[str, Any] = {
+        "options": " ".join(options),
+        # libpq counts whole seconds and treats 1 as 2
+        "connect_timeout": max(2, math.ceil(settings.database_connect_timeout_s)),
+    }
     return create_engine(url, connect_args=connect_args, pool_pre_ping=True, pool_size=10,
-                         max_overflow=20)
+                         max_overflow=20, pool_timeout=settings.database_pool_timeout_s)
 
 
-def _install_sqlite_hooks(engine: Engine, *, busy_timeout_ms: int) -> None:
+_SQLITE_PROGRESS_OPS = 10_000
+"""SQLite virtual-machine instructions between two looks at a statement's deadline."""
+
+
+def _install_sqlite_hooks(engine: Engine, *, busy_timeout_ms: int,
+                          statement_timeout_s: float) -> None:
     @event.listens_for(engine, "connect")
-    def _on_connect(dbapi_connection: Any, _record: Any) -> None:
+    def _on_connect(dbapi_connection: Any, record: Any) -> None:
         # Let SQLAlchemy's "begin" hook issue BEGIN itself (pysqlite's implicit
         # transactions would defeat BEGIN IMMEDIATE).
         dbapi_connection.isolation_level = None
+        deadline = record.info.setdefault("dpflex_deadline", [math.inf])
+
+        def past_deadline() -> int:  # non-zero interrupts the statement
+            return int(time.monotonic() > deadline[0])
+
+        dbapi_connection.set_progress_handler(past_deadline, _SQLITE_PROGRESS_OPS)
         cursor = dbapi_connection.cursor()
         cursor.execute(f"PRAGMA busy_timeout = {busy_timeout_ms}")
         cursor.execute("PRAGMA journal_mode = WAL")
         cursor.execute("PRAGMA synchronous = NORMAL")
         cursor.execute("PRAGMA foreign_keys = ON")
         cursor.close()
+
+    @event.listens_for(engine, "before_cursor_execute")
+    def _arm(conn: Connection, *_args: Any) -> None:
+        conn.connection.info.setdefault("dpflex_deadline", [math.inf])[0] = (
+            time.monotonic() + statement_timeout_s)
 
     @event.listens_for(engine, "begin")
     def _on_begin(conn: Connection) -> None:
@@ -109,9 +155,14 @@ class Database:
 
     @contextmanager
     def write(self) -> Iterator[Session]:
-        """A session in a write transaction, committed at the end (rolled back on error)."""
+        """A session in a write transaction, committed at the end (rolled back on error,
+        or when the caller is gone, see :func:`watch_caller`)."""
         with self._write() as session, session.begin():
             yield session
+            gone = _CALLER_GONE.get()
+            if gone is not None and gone.is_set():
+                raise CallerGoneError("the request was answered before this write ended; "
+                                      "rolled back")
 
     @contextmanager
     def read(self) -> Iterator[Session]:

@@ -31,3 +31,8 @@ class ConflictError(DpflexError):
         self.detail = detail
         self.field = field
         super().__init__(detail)
+
+
+class DatabaseUnreachableError(RuntimeError):
+    """The database did not answer (or refused) when a process started; raised by
+    :func:`dpflex.storage.migrate.check_current_within`."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 
 from alembic import command
@@ -12,6 +13,7 @@ from sqlalchemy import Engine
 
 from dpflex.config import Settings
 from dpflex.storage.database import create_db_engine
+from dpflex.storage.errors import DatabaseUnreachableError
 
 
 def alembic_config(settings: Settings) -> Config:
@@ -63,3 +65,32 @@ def check_current(engine: Engine, settings: Settings) -> None:
             f"migration {current or 'none (empty)'}, the code needs {head}: run "
             "`dpflex migrate` (or `alembic upgrade head`) first"
         )
+
+
+def check_current_within(engine: Engine, settings: Settings, timeout_s: float) -> None:
+    """:func:`check_current`, giving up after ``timeout_s`` with DatabaseUnreachableError
+    (the check runs in a daemon thread, which a stalled database may keep)."""
+    outcome: dict[str, BaseException | None] = {}
+
+    def check() -> None:
+        try:
+            check_current(engine, settings)
+            outcome["error"] = None
+        except BaseException as err:
+            outcome["error"] = err
+
+    thread = threading.Thread(target=check, name="dpflex-schema-check", daemon=True)
+    thread.start()
+    thread.join(timeout_s)
+    where = engine.url.render_as_string(hide_password=True)
+    if "error" not in outcome:
+        raise DatabaseUnreachableError(
+            f"the database {where} did not answer within {timeout_s:g} s "
+            "(DPFLEX_STARTUP_TIMEOUT_S): is it running and reachable?")
+    err = outcome["error"]
+    if isinstance(err, SchemaOutdatedError):
+        raise err
+    if err is not None:
+        raise DatabaseUnreachableError(
+            f"the database {where} cannot be used: {type(err).__name__}: "
+            f"{str(err).splitlines()[0] if str(err) else ''}") from err

@@ -6,6 +6,7 @@ import logging
 from collections.abc import Callable
 
 from huey import Huey, RedisHuey, SqliteHuey
+from redis import ConnectionPool
 
 from dpflex.config import Settings
 
@@ -14,9 +15,16 @@ log = logging.getLogger(__name__)
 
 
 def create_huey(settings: Settings) -> Huey:
-    """RedisHuey when ``settings.redis_url`` is set, else SqliteHuey in a local file."""
+    """RedisHuey when ``settings.redis_url`` is set (connect and read timeouts from
+    ``redis_socket_timeout_s``), else SqliteHuey in a local file (waits bounded by the
+    SQLite busy timeout)."""
     if settings.redis_url:
-        return RedisHuey(name=settings.queue_name, url=settings.redis_url, results=False,
+        # every socket wait is bounded; a blocking dequeue waits queue_poll_max_s, so the
+        # socket read timeout must be longer than that
+        socket_timeout_s = max(settings.redis_socket_timeout_s, settings.queue_poll_max_s + 1.0)
+        pool = ConnectionPool.from_url(settings.redis_url, socket_timeout=socket_timeout_s,
+                                       socket_connect_timeout=settings.redis_socket_timeout_s)
+        return RedisHuey(name=settings.queue_name, connection_pool=pool, results=False,
                          blocking=True, read_timeout=settings.queue_poll_max_s)
     path = settings.huey_sqlite_path
     path.parent.mkdir(parents=True, exist_ok=True)

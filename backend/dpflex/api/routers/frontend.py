@@ -30,12 +30,12 @@ def mount_frontend(app: FastAPI, frontend_dir: Path) -> None:
     index = frontend_dir / "index.html"
     if not index.is_file():
         @app.get("/", response_class=HTMLResponse, include_in_schema=False)
-        def placeholder() -> HTMLResponse:
+        async def placeholder() -> HTMLResponse:
             return HTMLResponse(PLACEHOLDER)
         return
 
     @app.get("/runs/{run_id}", include_in_schema=False)
-    def run_page(run_id: str) -> FileResponse:
+    async def run_page(run_id: str) -> FileResponse:
         return FileResponse(index)
 
     app.mount("/", StaticFiles(directory=frontend_dir, html=True), name="frontend")

@@ -1,34 +1,85 @@
-"""/api/health: the API answers, the database answers, the queue answers."""
+"""/api/health: the API answers, the database answers, the queue answers, within
+``health_timeout_s``.
+
+The checks run in one background thread of their own (never in the request thread
+pool), one check at a time: a request waits for the running check at most
+``health_timeout_s`` and reports whatever has not answered by then as down (503). A
+stalled database therefore gives 503 in about ``health_timeout_s``, and the first check
+after it answers again gives 200.
+"""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+import asyncio
+import threading
+from concurrent.futures import Future
+
+from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 from sqlalchemy import text
 
 from dpflex import __version__
+from dpflex.storage.database import Database
+from dpflex.worker.queue import RunQueue
 
-from ..deps import DbDep, QueueDep
 from ..schemas import HealthOut
 
 router = APIRouter(prefix="/api", tags=["health"])
 
 
+class HealthChecker:
+    """Single-flight database and queue checks in a daemon thread."""
+
+    def __init__(self, db: Database, queue: RunQueue) -> None:
+        self.db = db
+        self.queue = queue
+        self._lock = threading.Lock()
+        self._running: Future[tuple[str, str]] | None = None
+
+    def _check(self) -> tuple[str, str]:
+        database = queue_state = "ok"
+        try:
+            with self.db.engine.connect() as conn:
+                conn.execute(text("SELECT 1"))
+        except Exception as exc:  # report, do not crash: that is what a health check is for
+            database = f"error: {type(exc).__name__}"
+        try:
+            self.queue.pending_count()
+        except Exception as exc:
+            queue_state = f"error: {type(exc).__name__}"
+        return database, queue_state
+
+    def start(self) -> Future[tuple[str, str]]:
+        """The running check, or a new one."""
+        with self._lock:
+            if self._running is not None and not self._running.done():
+                return self._running
+            future: Future[tuple[str, str]] = Future()
+            future.set_running_or_notify_cancel()  # a caller's timeout must not cancel it
+
+            def run() -> None:
+                try:
+                    future.set_result(self._check())
+                except BaseException as exc:  # pragma: no cover - _check catches
+                    future.set_exception(exc)
+
+            threading.Thread(target=run, name="dpflex-health", daemon=True).start()
+            self._running = future
+            return future
+
+
 @router.get("/health", response_model=HealthOut,
             responses={503: {"model": HealthOut, "description": "database or queue down"}})
-def health(db: DbDep, queue: QueueDep) -> HealthOut | JSONResponse:
-    database = queue_state = "ok"
+async def health(request: Request) -> HealthOut | JSONResponse:
+    checker: HealthChecker = request.app.state.health
+    timeout_s: float = request.app.state.settings.health_timeout_s
     try:
-        with db.engine.connect() as conn:
-            conn.execute(text("SELECT 1"))
-    except Exception as exc:  # report, do not crash: that is what a health check is for
-        database = f"error: {type(exc).__name__}"
-    try:
-        queue.pending_count()
-    except Exception as exc:
-        queue_state = f"error: {type(exc).__name__}"
+        database, queue_state = await asyncio.wait_for(
+            asyncio.wrap_future(checker.start()), timeout_s)
+    except TimeoutError:
+        database = queue_state = f"error: no answer within {timeout_s:g} s"
     body = HealthOut(status="ok" if database == queue_state == "ok" else "degraded",
-                     database=database, queue=f"{queue.backend} {queue_state}",
+                     database=database, queue=f"{checker.queue.backend} {queue_state}",
                      version=__version__)
     if body.status != "ok":
         return JSONResponse(body.model_dump(), status_code=503)

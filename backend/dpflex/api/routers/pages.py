@@ -11,6 +11,7 @@ from pathlib import Path
 
 from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, Response
+from starlette.concurrency import run_in_threadpool
 
 from dpflex.storage.errors import NotFoundError
 
@@ -35,8 +36,11 @@ def _plotly_js() -> tuple[bytes, bytes, str]:
 
 
 @router.get("/vendor/plotly.min.js")
-def plotly_js(request: Request) -> Response:
-    raw, packed, digest = _plotly_js()
+async def plotly_js(request: Request) -> Response:
+    # async, so it never waits for a thread of the pool that database requests use; the
+    # file is read and compressed once, in a thread
+    cached = _plotly_js.cache_info().currsize > 0
+    raw, packed, digest = _plotly_js() if cached else await run_in_threadpool(_plotly_js)
     etag = f'"{digest}"'
     headers = {"cache-control": "public, max-age=86400", "etag": etag, "vary": "accept-encoding"}
     if request.headers.get("if-none-match") == etag:
@@ -55,7 +59,7 @@ def _index(settings: SettingsDep, page: str) -> FileResponse:
 
 
 def _page_route(page: str) -> None:
-    def handler(settings: SettingsDep) -> FileResponse:
+    async def handler(settings: SettingsDep) -> FileResponse:
         return _index(settings, page)
 
     handler.__name__ = f"page_{page.replace('-', '_')}"
