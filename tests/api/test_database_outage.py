@@ -93,6 +93,8 @@ def test_a_stalled_database_gives_503_fast_keeps_the_dashboard_and_recovers(tmp_
             with httpx.Client(base_url=base, timeout=60) as client, \
                     ThreadPoolExecutor(max_workers=60) as pool:
                 assert client.get("/api/runs").status_code == 200
+                # plotly.min.js is read and compressed once per process: not what is measured
+                assert client.get("/vendor/plotly.min.js").status_code == 200
                 proxy.freeze()
                 stuck = [pool.submit(_timed, client, "/api/runs") for _ in range(60)]
                 time.sleep(0.5)  # let them reach the database

@@ -64,6 +64,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             worker.start()
         app.state.db, app.state.queue, app.state.worker = db, queue, worker
         app.state.health = HealthChecker(db, queue)
+        pages.warm_plotly_js()
         try:
             yield
         finally:

@@ -35,6 +35,14 @@ def _plotly_js() -> tuple[bytes, bytes, str]:
     return raw, gzip.compress(raw, compresslevel=6), hashlib.sha256(raw).hexdigest()[:16]
 
 
+def warm_plotly_js() -> None:
+    """Read and compress plotly.min.js now, in a background thread (the first page view
+    then does not wait for it)."""
+    import threading
+
+    threading.Thread(target=_plotly_js, name="dpflex-plotly-warm", daemon=True).start()
+
+
 @router.get("/vendor/plotly.min.js")
 async def plotly_js(request: Request) -> Response:
     # async, so it never waits for a thread of the pool that database requests use; the
