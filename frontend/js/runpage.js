@@ -128,8 +128,6 @@ export async function render(main, { params }) {
   let timer = null;
   let shownStatus = null;
   let headerKey = null;
-  // Most run pages show a finished run: ask for its figures at once, in parallel.
-  let figuresEarly = api(`/api/runs/${id}/figures`).catch((err) => err);
 
   const top = el("div", {});
   const body = el("div", {});
@@ -157,7 +155,6 @@ export async function render(main, { params }) {
       setChildren(top, header(run));
     }
     if (ACTIVE.has(run.status)) {
-      figuresEarly = null;
       const bar = body.querySelector("#run-progress .progress");
       if (shownStatus === run.status && bar) {
         bar.replaceWith(progressBar(run));
@@ -218,10 +215,8 @@ export async function render(main, { params }) {
       section("solver", "5 · Solver telemetry", charts.solver),
       section("downloads", "6 · Downloads", downloads(run)));
     let figures;
-    try {
-      const early = figuresEarly && (await figuresEarly);
-      figuresEarly = null;
-      figures = early && !(early instanceof Error) ? early : await api(`/api/runs/${id}/figures`);
+    try {  // asked only now: a queued, running or cancelled run has no figures (409)
+      figures = await api(`/api/runs/${id}/figures`);
     } catch (err) {
       for (const node of Object.values(charts)) setChildren(node, el("p", { class: "error-detail" }, err.message));
       main.dataset.state = "ready";

@@ -197,3 +197,26 @@ def test_every_page_url_serves_the_app(page_client: TestClient, path: str) -> No
     assert '<script type="module" src="/js/main.js">' in r.text
     assert '<link rel="preload" href="/vendor/plotly.min.js" as="script">' in r.text
     assert "cdn" not in r.text.lower()
+
+
+HTML = "text/html,application/xhtml+xml,application/xml;q=0.9,*/*;q=0.8"
+
+
+@pytest.mark.parametrize("path", ["/no-such-page", "/runs/12/extra", "/css/none.css"])
+def test_an_unknown_page_opened_in_a_browser_gets_the_dashboards_not_found_page(
+        page_client: TestClient, path: str) -> None:
+    r = page_client.get(path, headers={"accept": HTML})
+    assert r.status_code == 404
+    assert r.headers["content-type"].startswith("text/html")
+    assert '<script type="module" src="/js/main.js">' in r.text
+
+
+@pytest.mark.parametrize(("path", "accept"), [
+    ("/api/no-such-thing", HTML), ("/api/runs/999999", HTML),
+    ("/no-such-page", "application/json"), ("/js/none.js", "*/*")])
+def test_api_and_script_404s_stay_json(page_client: TestClient, path: str,
+                                       accept: str) -> None:
+    r = page_client.get(path, headers={"accept": accept})
+    assert r.status_code == 404
+    assert r.headers["content-type"].startswith("application/json")
+    assert r.json()["error"]

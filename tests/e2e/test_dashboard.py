@@ -184,14 +184,9 @@ def test_a_run_from_the_form_reaches_100_percent_and_draws_its_charts(
 
 
 def test_a_second_run_is_cancelled_from_the_runs_list_while_it_runs(
-        page: Any, server: Server) -> None:
+        page: Any, server: Server, long_inputs: dict[str, Any]) -> None:
     # 40 buildings over 432 steps with the MIQP take tens of seconds: time to cancel
-    c = server.client
-    big = c.post("/api/fleets", data={"name": "forty homes"},
-                 files={"file": ("forty.csv", fleet_csv(40), "text/csv")}).json()
-    long = c.post("/api/profiles", data={"name": "three July days"},
-                  files={"file": ("three_days.csv", profile_csv(40, days=3, t_step_min=10),
-                                  "text/csv")}).json()
+    big, long = long_inputs["fleet"], long_inputs["profile"]
     page.goto(f"/new-run?fleet={big['id']}&profile={long['id']}")
     page.select_option("#run-controller", "miqp")
     page.get_by_role("button", name="Launch run").click()
