@@ -25,11 +25,13 @@ class Enumerated:
     optimum : least objective over all plans the applied-step rule allows
     offset : Σ_j least comfort cost of building j (what every plan pays)
     best_by_first : least objective among the plans with a given applied decision
+    optimum_without_rule : least objective over every plan, the rule ignored
     """
 
     optimum: float
     offset: float
     best_by_first: dict[tuple[int, ...], float]
+    optimum_without_rule: float
 
 
 def zoh_temperatures_c(fleet: Fleet, temp0_c: np.ndarray, u: np.ndarray, t_out_c: np.ndarray,
@@ -81,17 +83,18 @@ def enumerate_step(fleet: Fleet, temp0_c: np.ndarray, t_out_c: np.ndarray, ghi_w
     allowed = ~((on_banned[:, None] & first_on) | (off_banned[:, None] & ~first_on))
     plans = np.array(list(itertools.product(range(len(seqs)), repeat=n)))  # (S^N, N)
     rows = np.arange(n)
-    ok = allowed[rows, plans].all(axis=1)
-    plans = plans[ok]
     fleet_kw = np.einsum("pnh,n->ph", seqs[plans], fleet.hvac_power_kw)  # (P, H)
     weights = np.full(horizon, settings.tracking_weight_per_kw2)
     weights[0] *= settings.first_step_weight
     objective = ((fleet_kw - reference_kw) ** 2) @ weights + comfort[rows, plans].sum(axis=1)
+    without_rule = float(objective.min())
+    ok = allowed[rows, plans].all(axis=1)
+    plans, objective = plans[ok], objective[ok]
     best_by_first: dict[tuple[int, ...], float] = {}
     for first, value in zip(map(tuple, seqs[plans, 0].astype(int)), objective, strict=True):
         best_by_first[first] = min(best_by_first.get(first, np.inf), float(value))
     offset = float(np.where(allowed, comfort, np.inf).min(axis=1).sum())
-    return Enumerated(float(objective.min()), offset, best_by_first)
+    return Enumerated(float(objective.min()), offset, best_by_first, without_rule)
 
 
 def assert_claims_hold(truth: Enumerated, stats: StepStats, first: tuple[int, ...],

@@ -35,12 +35,13 @@ T_STEP_H = 0.25
 HORIZON_STEPS = 3
 
 
-def solve_enumerable_step(seed: int, n: int, settings: MiqpSettings
+def solve_enumerable_step(seed: int, n: int, settings: MiqpSettings, *,
+                          temp_range_c: tuple[float, float] = (22.5, 23.5),
                           ) -> tuple[Enumerated, StepStats, tuple[int, ...]]:
     """One random step (seeded) solved by the controller and by brute force."""
     rng = np.random.default_rng(seed)
     fleet = make_fleet(n, seed=seed)
-    temp0 = rng.uniform(22.5, 23.5, n)
+    temp0 = rng.uniform(*temp_range_c, n)
     t_out = rng.uniform(24, 34, HORIZON_STEPS)
     ghi = rng.uniform(0, 900, HORIZON_STEPS)
     ref = rng.uniform(0, n * 5.6, HORIZON_STEPS)
@@ -128,3 +129,20 @@ def test_claims_hold_with_other_first_step_and_comfort_weights():
     assert_claims_hold(truth, stats, first, 0.0)
     base, _, _ = solve_enumerable_step(5, 3, DECOMPOSITION_ONLY)
     assert truth.optimum != pytest.approx(base.optimum)  # the weights change the problem
+
+
+LOW_PENALTY = ComfortWeights(0.1, 1.0, 1.0)
+"""Band penalties low enough that tracking would take a unit out of its band on the applied
+step: only the applied-step rule keeps it inside."""
+
+
+@pytest.mark.parametrize("scip", [True, False], ids=["scip", "decomposition-only"])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 9, 10])
+def test_claims_hold_where_only_the_applied_step_rule_keeps_units_in_their_band(seed, scip):
+    settings = MiqpSettings(horizon_steps=HORIZON_STEPS, mip_gap=0.0, solve_time_limit_s=10.0,
+                            comfort=LOW_PENALTY, scip_max_buildings=2000 if scip else 0)
+    truth, stats, first = solve_enumerable_step(seed, 3, settings, temp_range_c=(22.3, 23.7))
+    assert truth.optimum > truth.optimum_without_rule * (1 + 1e-9)  # the rule binds here
+    assert_claims_hold(truth, stats, first, 0.0)
+    if scip:
+        assert stats.objective == pytest.approx(truth.optimum, rel=1e-9)
