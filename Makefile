@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test lint types unit bench clean browser
+.PHONY: install run test lint types unit bench clean browser mutation
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "needs $(PYTHON) on PATH"; exit 2; }
@@ -51,5 +51,13 @@ test: lint types unit
 bench: install
 	$(BIN)/dpflex bench
 
+# Mutation testing (mutmut) of the modules that carry the product's claims, one module at a
+# time against its own fast test selection (bench/mutation.py); NOT part of `make test`.
+# `make mutation MODULES="privacy mpc"` runs some; results in bench/results/mutation.json.
+MODULES ?=
+mutation: install
+	@$(BIN)/python -c "import mutmut" 2>/dev/null || $(BIN)/pip install --quiet -e '.[dev,mutation]'
+	nice -n 10 $(BIN)/python -m bench.mutation $(MODULES)
+
 clean:
-	rm -rf $(VENV) runs
+	rm -rf $(VENV) runs .mutation

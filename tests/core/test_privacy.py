@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from collections.abc import Callable, Iterator
 from importlib import metadata
 from typing import Any
@@ -28,11 +29,19 @@ from dpflex.core.privacy import (
     sample_noise_kw,
 )
 
-KS_DRAWS = 20_000
+FAST_STATISTICS = os.environ.get("DPFLEX_FAST_STATISTICS") == "1"
+"""Set by ``make mutation``: the tests of OpenDP's sampler draw 4-5x fewer samples. Their
+false-failure rates stay exactly as stated (a KS p-value is uniform under the null at any
+n; Clopper-Pearson bounds hold at any n); only the power against a wrong sampler drops
+(see KS_DRAWS). The tests of the tests' power draw from numpy and keep the full n."""
+
+KS_DRAWS_FULL = 20_000
+KS_DRAWS = 5_000 if FAST_STATISTICS else KS_DRAWS_FULL
 # KS tests reject when p < 1e-6: a correct sampler fails a given test run with probability
 # 1e-6. n = 20 000 rather than 5 000: against a scale off by 25 % the KS distance is about
 # 0.041 while the p = 1e-6 critical value is 0.038 at n = 5 000 (power only ~60 %) and
-# 0.019 at n = 20 000 (power essentially 1).
+# 0.019 at n = 20 000 (power essentially 1). Under DPFLEX_FAST_STATISTICS (5 000) a scale
+# off by 25 % is caught about 60 % of the time, one off by 2x always.
 KS_P_MIN = 1e-6
 
 
@@ -313,20 +322,21 @@ def test_gaussian_noise_follows_normal_of_scale_sigma(seed: int | None) -> None:
 @pytest.mark.parametrize("factor", [1.25, 0.8])
 def test_ks_test_catches_laplace_noise_at_the_wrong_scale(factor: float) -> None:
     spec = laplace_spec(epsilon=0.1, sensitivity_kw=1.5)
-    wrong = np.random.default_rng(31337).laplace(0.0, factor * spec.scale_kw, KS_DRAWS)
+    wrong = np.random.default_rng(31337).laplace(0.0, factor * spec.scale_kw, KS_DRAWS_FULL)
     assert ks_pvalue(wrong, spec.scale_kw, "laplace") < KS_P_MIN
 
 
 @pytest.mark.parametrize("factor", [1.25, 0.8])
 def test_ks_test_catches_gaussian_noise_at_the_wrong_scale(factor: float) -> None:
     spec = gaussian_spec()
-    wrong = np.random.default_rng(31337).normal(0.0, factor * spec.scale_kw, KS_DRAWS)
+    wrong = np.random.default_rng(31337).normal(0.0, factor * spec.scale_kw, KS_DRAWS_FULL)
     assert ks_pvalue(wrong, spec.scale_kw, "norm") < KS_P_MIN
 
 
 # --- privacy loss on neighbouring inputs --------------------------------------------------
 
-DP_DRAWS = 100_000  # per neighbour; OpenDP's exact sampler takes ~20 us a draw
+DP_DRAWS_FULL = 100_000  # per neighbour; OpenDP's exact sampler takes ~20 us a draw
+DP_DRAWS = 20_000 if FAST_STATISTICS else DP_DRAWS_FULL  # same false-failure rate, less power
 DP_FALSE_FAILURE = 1e-6
 DP_THRESHOLDS = np.arange(-3.0, 4.0 + 1e-9, 0.5)  # [kW], for x = 0, x' = Delta = 1, b = 1
 
@@ -376,8 +386,8 @@ def test_privacy_loss_test_detects_laplace_at_half_the_scale() -> None:
     spec = laplace_spec(epsilon=1.0, sensitivity_kw=1.0)
     rng = np.random.default_rng(8)
     half = spec.scale_kw / 2
-    y_x = 0.0 + rng.laplace(0.0, half, DP_DRAWS)
-    y_x2 = 1.0 + rng.laplace(0.0, half, DP_DRAWS)
+    y_x = 0.0 + rng.laplace(0.0, half, DP_DRAWS_FULL)
+    y_x2 = 1.0 + rng.laplace(0.0, half, DP_DRAWS_FULL)
     assert len(events_refuting_dp(y_x, y_x2, spec.epsilon)) > 0
 
 

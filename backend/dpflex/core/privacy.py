@@ -115,8 +115,7 @@ def _as_probability(parameter: str, value: object) -> float:
     return number
 
 
-@lru_cache(maxsize=256)
-def _gaussian_sigma_kw(epsilon: float, delta: float, sensitivity_kw: float) -> float:
+def _search_gaussian_sigma_kw(epsilon: float, delta: float, sensitivity_kw: float) -> float:
     """Smallest sigma [kW] OpenDP certifies as (epsilon, delta)-DP for one release.
 
     The chain is ``make_gaussian`` (rho = Delta^2 / (2 sigma^2) zCDP) ->
@@ -145,6 +144,11 @@ def _gaussian_sigma_kw(epsilon: float, delta: float, sensitivity_kw: float) -> f
             f"{sensitivity_kw} kW: {err}",
         ) from err
     return float(sigma)
+
+
+# The cached names wrap plain functions (here and below) so that mutation testing, which
+# leaves decorated functions alone, reaches the code that computes the scale (make mutation).
+_gaussian_sigma_kw = lru_cache(maxsize=256)(_search_gaussian_sigma_kw)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -221,10 +225,7 @@ class PrivacySpec:
         analytic Gaussian mechanism of Balle & Wang 2018, which would give a slightly
         smaller sigma.)
         """
-        if self.mechanism == "laplace":
-            return self.sensitivity_kw / self.epsilon
-        assert self.delta is not None  # enforced by __post_init__
-        return _gaussian_sigma_kw(self.epsilon, self.delta, self.sensitivity_kw)
+        return _noise_scale_kw(self.mechanism, self.epsilon, self.sensitivity_kw, self.delta)
 
     @property
     def seeded(self) -> bool:
@@ -239,6 +240,16 @@ class PrivacySpec:
         if self.seed is None:
             return _opendp_label(self.mechanism)
         return _numpy_label(self.mechanism, self.seed)
+
+
+def _noise_scale_kw(
+    mechanism: str, epsilon: float, sensitivity_kw: float, delta: float | None
+) -> float:
+    """:attr:`PrivacySpec.scale_kw` [kW]."""
+    if mechanism == "laplace":
+        return sensitivity_kw / epsilon
+    assert delta is not None  # enforced by PrivacySpec.__post_init__
+    return _gaussian_sigma_kw(epsilon, delta, sensitivity_kw)
 
 
 def _opendp_label(mechanism: str) -> str:
@@ -291,12 +302,14 @@ def opendp_measurement(spec: PrivacySpec) -> Any:
     return _cached_measurement(spec.mechanism, spec.scale_kw)
 
 
-@lru_cache(maxsize=64)
-def _cached_measurement(mechanism: str, scale_kw: float) -> Any:
+def _make_measurement(mechanism: str, scale_kw: float) -> Any:
     domain = dp.vector_domain(dp.atom_domain(T=float, nan=False))
     if mechanism == "laplace":
         return dp.m.make_laplace(domain, dp.l1_distance(T=float), scale=scale_kw)
     return dp.m.make_gaussian(domain, dp.l2_distance(T=float), scale=scale_kw)
+
+
+_cached_measurement = lru_cache(maxsize=64)(_make_measurement)
 
 
 def _check_pv(pv_kw: npt.ArrayLike) -> FloatArray:

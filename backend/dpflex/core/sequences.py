@@ -45,8 +45,7 @@ def block_lengths(horizon_steps: int, max_blocks: int = MAX_FREE_BLOCKS) -> tupl
     return tuple(blocks)
 
 
-@lru_cache(maxsize=64)
-def candidate_sequences(horizon_steps: int, max_blocks: int = MAX_FREE_BLOCKS) -> np.ndarray:
+def _enumerate_sequences(horizon_steps: int, max_blocks: int = MAX_FREE_BLOCKS) -> np.ndarray:
     """All on/off sequences allowed by :func:`block_lengths`, shape (S, H), 0/1 floats.
 
     Row 0 is all OFF and the last row all ON.
@@ -59,6 +58,10 @@ def candidate_sequences(horizon_steps: int, max_blocks: int = MAX_FREE_BLOCKS) -
     seqs = np.vstack(rows)
     seqs.setflags(write=False)
     return seqs
+
+
+# cached under its public name; the plain function stays reachable by mutation testing
+candidate_sequences = lru_cache(maxsize=64)(_enumerate_sequences)
 
 
 @dataclass(frozen=True)
