@@ -81,9 +81,9 @@ def _toml_value(value: object) -> str:
     return json.dumps(value)  # strings and numbers: JSON's spelling is TOML's
 
 
-def work_folder(name: str, target: Target) -> Path:
-    """A fresh ``.mutation/NAME`` laid out the way mutmut expects (see module docstring)."""
-    folder = WORK / name
+def work_folder(name: str, target: Target, root: Path = WORK) -> Path:
+    """A fresh ``ROOT/NAME`` laid out the way mutmut expects (see module docstring)."""
+    folder = root / name
     if folder.exists():
         shutil.rmtree(folder)
     folder.mkdir(parents=True)
