@@ -1,6 +1,7 @@
 import math
 
 import numpy as np
+import pytest
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
@@ -72,3 +73,23 @@ def test_off_unit_relaxes_to_outdoor_plus_gains():
         fleet.solar_aperture_m2 * 0.4 + fleet.internal_gain_kw
     )
     assert_allclose(temps[-1], equilibrium, atol=1e-6)
+
+
+def test_model_rejects_a_step_that_is_not_positive_and_keeps_its_length():
+    fleet = make_fleet(2, seed=0)
+    for bad in (0.0, -0.25):
+        with pytest.raises(ValueError, match=r"^t_step_h must be > 0$"):
+            DiscreteThermalModel.for_fleet(fleet, bad)
+    assert DiscreteThermalModel.for_fleet(fleet, 0.25).t_step_h == 0.25
+
+
+def test_simulation_starts_from_the_given_temperatures_when_given():
+    fleet = make_fleet(3, seed=6)
+    start = np.array([22.6, 23.1, 23.4])
+    assert not np.allclose(start, fleet.temp_initial_c)
+    u = np.array([[1, 0, 1], [0, 0, 1]])
+    temps = simulate_temperature_c(fleet, u, [30.0, 31.0], [500.0, 600.0], 0.25,
+                                   temp_initial_c=start)
+    np.testing.assert_array_equal(temps[0], start)
+    first = step_temperature_c(fleet, start, u[0], 30.0, 500.0, 0.25)
+    assert_allclose(temps[1], first, rtol=0, atol=1e-12)
