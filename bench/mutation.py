@@ -64,7 +64,7 @@ TARGETS: dict[str, Target] = {
     "mpc": Target("dpflex/core/mpc.py", SOLVER_TESTS),
     "lagrangian": Target("dpflex/core/lagrangian.py", SOLVER_TESTS),
     "scip_choice": Target("dpflex/core/scip_choice.py", SOLVER_TESTS),
-    "sequences": Target("dpflex/core/sequences.py", SOLVER_TESTS),
+    "sequences": Target("dpflex/core/sequences.py", (CORE + "test_sequences.py", *SOLVER_TESTS)),
     "envelope": Target("dpflex/core/envelope.py",
                        (CORE + "test_controllers.py", CORE + "test_solver_claims.py",
                         CORE + "test_closed_loop.py")),
