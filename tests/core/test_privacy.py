@@ -104,6 +104,44 @@ def test_spec_rejects_seed_that_is_not_a_non_negative_int(seed: object) -> None:
     assert err.value.parameter == "seed"
 
 
+@pytest.mark.parametrize(
+    ("field", "bounds"),
+    [("epsilon", privacy.EPSILON_RANGE), ("sensitivity_kw", privacy.SENSITIVITY_KW_RANGE)],
+)
+def test_spec_accepts_the_ends_of_the_stated_ranges_and_nothing_beyond(
+    field: str, bounds: tuple[float, float]
+) -> None:
+    low, high = bounds
+    base = {"epsilon": 1.0, "sensitivity_kw": 1.0}
+    for inside in (low, high):
+        assert getattr(PrivacySpec(**(base | {field: inside})), field) == inside
+    for outside in (low * (1 - 1e-9), high * (1 + 1e-9)):
+        with pytest.raises(PrivacyParameterError) as err:
+            PrivacySpec(**(base | {field: outside}))
+        assert err.value.parameter == field
+        assert f"[{low:g}, {high:g}]" in str(err.value)
+
+
+def test_spec_accepts_delta_from_1e_20_to_just_below_1() -> None:
+    low, high = privacy.DELTA_RANGE
+    assert (low, high) == (1e-20, 1.0)
+    for inside in (low, 0.5, math.nextafter(high, 0.0)):
+        assert PrivacySpec(epsilon=0.5, sensitivity_kw=1.0, delta=inside).delta == inside
+    for outside in (low * (1 - 1e-9), high):
+        with pytest.raises(PrivacyParameterError) as err:
+            PrivacySpec(epsilon=0.5, sensitivity_kw=1.0, delta=outside)
+        assert err.value.parameter == "delta"
+
+
+def test_spec_refuses_a_noise_scale_above_the_stated_maximum() -> None:
+    # b = sensitivity / epsilon: 1e3 / 1e-6 = 1e9 kW is the largest accepted
+    at_max = PrivacySpec(epsilon=1e-6, sensitivity_kw=1e3)
+    assert at_max.scale_kw == privacy.MAX_SCALE_KW == 1e9  # exactly, in floating point
+    with pytest.raises(PrivacyParameterError) as err:
+        PrivacySpec(epsilon=1e-6, sensitivity_kw=1.001e3)
+    assert err.value.parameter == "epsilon" and "noise scale" in str(err.value)
+
+
 def test_spec_fields_are_keyword_only_so_no_budget_is_silently_defaulted() -> None:
     with pytest.raises(TypeError):
         PrivacySpec("laplace", 0.1, 1.0)  # type: ignore[call-arg]
