@@ -97,6 +97,11 @@ def work_folder(name: str, target: Target, root: Path = WORK) -> Path:
         "pytest_add_cli_args_test_selection": list(target.tests),
         "process_isolation": "forkserver",
         "use_git_change_detection": False,
+        # a mutant's tests get (estimate + 5 s) x 10 of wall time: on a shared machine a
+        # niced run gets little CPU, and mutmut's default (x 15 / 2 over 1 s) times out
+        # mutants that the tests do kill
+        "timeout_constant": 5.0,
+        "timeout_multiplier": 10.0,
     }
     lines = ["[tool.mutmut]"] + [f"{k} = {_toml_value(v)}" for k, v in mutmut.items()]
     lines += ["", "[tool.pytest.ini_options]"]
@@ -158,8 +163,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.mutation", description=__doc__)
     parser.add_argument("names", nargs="*", metavar="NAME",
                         help=f"modules to mutate (default: all of {', '.join(TARGETS)})")
-    parser.add_argument("--max-children", type=int, default=1,
-                        help="mutants tested at once (default 1: the machine is shared)")
+    parser.add_argument("--max-children", type=int, default=2,
+                        help="mutants tested at once (default 2; make mutation runs niced)")
     args = parser.parse_args(argv)
     names = args.names or list(TARGETS)
     unknown = [n for n in names if n not in TARGETS]
