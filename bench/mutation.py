@@ -36,6 +36,10 @@ WORK = REPO / ".mutation"
 RESULTS = REPO / "bench" / "results" / "mutation.json"
 FAST_STATISTICS = {"DPFLEX_FAST_STATISTICS": "1"}  # see tests/core/test_privacy.py
 
+TEXT_LINE = r'^\s*[rbfu]*".*"[\s,)]*$'
+"""Lines that begin with a string literal (the continuation lines of error messages and of
+the accounting's explanation) are not mutated: their mutants change wording only."""
+
 CORE = "tests/core/"
 SOLVER_TESTS = (
     CORE + "test_solver_claims.py",
@@ -97,11 +101,13 @@ def work_folder(name: str, target: Target, root: Path = WORK) -> Path:
         "pytest_add_cli_args_test_selection": list(target.tests),
         "process_isolation": "forkserver",
         "use_git_change_detection": False,
-        # a mutant's tests get (estimate + 5 s) x 10 of wall time: on a shared machine a
+        # a mutant's tests get (estimate + 30 s) x 10 of wall time: on a shared machine a
         # niced run gets little CPU, and mutmut's default (x 15 / 2 over 1 s) times out
-        # mutants that the tests do kill
-        "timeout_constant": 5.0,
+        # mutants that the tests do kill (a forked worker also recomputes what the stats
+        # run had cached, e.g. the Gaussian sigma)
+        "timeout_constant": 30.0,
         "timeout_multiplier": 10.0,
+        "do_not_mutate_patterns": [TEXT_LINE],
     }
     lines = ["[tool.mutmut]"] + [f"{k} = {_toml_value(v)}" for k, v in mutmut.items()]
     lines += ["", "[tool.pytest.ini_options]"]
@@ -170,14 +176,15 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [n for n in names if n not in TARGETS]
     if unknown:
         parser.error(f"unknown module(s) {', '.join(unknown)}; known: {', '.join(TARGETS)}")
-    results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
     for name in names:
         print(f"mutation: {name} ({TARGETS[name].source}) ...", flush=True)
-        results[name] = run_target(name, TARGETS[name], args.max_children)
-        r = results[name]
+        r = run_target(name, TARGETS[name], args.max_children)
         print(f"mutation: {name}: {r['counts']['killed']} of {r['counts']['total']} killed "
               f"({r['score_percent']} %), {len(r['survivors'])} left, {r['cpu_s']} s CPU",
               flush=True)
+        # read again just before writing: other modules may be running alongside
+        results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+        results[name] = r
         RESULTS.write_text(json.dumps(results, indent=2, ensure_ascii=False) + "\n")
     return 0
 
