@@ -18,6 +18,12 @@ from . import __version__
 from .core.closed_loop import CancelCheck, ClosedLoopResult, ProgressCallback, simulate_closed_loop
 from .core.controllers import ControlSpec
 from .core.fleet import Fleet
+from .core.forecast import (
+    SiteLocation,
+    UploadedForecast,
+    build_forecaster,
+    forecast_error_by_lead,
+)
 from .core.metrics import RunMetrics, run_metrics
 from .core.privacy import (
     NoiseRelease,
@@ -45,8 +51,9 @@ FORMULATION = (
     "the shifted previous plan, the priority stack and the Lagrangian best response, plus "
     "pair moves; bound: Lagrangian dual (= convex relaxation); SCIP (one model per fleet "
     "and horizon, updated each step) while the gap exceeds mip_gap, up to "
-    "solve_time_limit_s; perfect forecasts of weather and reference over the horizon (as "
-    "in the paper)."
+    "solve_time_limit_s. The controller plans on forecasts issued at the start of each step "
+    "from the past only (DOMAIN section 9; see forecast), unless forecast is 'perfect' (the "
+    "paper's oracle)."
 )
 
 
@@ -80,6 +87,20 @@ def software_versions() -> dict[str, str]:
     return out
 
 
+def _forecaster(control: ControlSpec, profile: Profile, history: Profile | None,
+                uploaded: UploadedForecast | None, uploaded_source: dict[str, Any] | None,
+                location: SiteLocation | None, name: str | None = None) -> Any:
+    parts = [profile] if history is None else [history, profile]
+    return build_forecaster(
+        name or control.forecast,
+        actual_pv_kw=np.concatenate([p.pv_kw for p in parts]),
+        actual_temp_outdoor_c=np.concatenate([p.temp_outdoor_c for p in parts]),
+        actual_ghi_w_m2=np.concatenate([p.ghi_w_m2 for p in parts]),
+        horizon_steps=control.horizon_steps, uploaded=uploaded,
+        uploaded_source=uploaded_source, location=location,
+    )
+
+
 def execute_run(
     fleet: Fleet,
     profile: Profile,
@@ -87,26 +108,87 @@ def execute_run(
     control: ControlSpec,
     *,
     data: dict[str, Any] | None = None,
+    history: Profile | None = None,
+    uploaded: UploadedForecast | None = None,
+    uploaded_source: dict[str, Any] | None = None,
+    location: SiteLocation | None = None,
     progress: ProgressCallback | None = None,
     should_cancel: CancelCheck | None = None,
 ) -> RunOutput:
     """Release the reference for ``profile`` under ``privacy``, run the closed loop with
-    ``control``, and describe the run in a manifest (``data`` describes the inputs)."""
+    ``control``, and describe the run in a manifest (``data`` describes the inputs).
+
+    ``history`` (measured steps before the run), ``uploaded`` (the operator's forecasts)
+    and ``location`` (of the PV, for pvlib's clear sky) inform the forecaster only.
+    """
     started = datetime.now(UTC)
     t0 = time.perf_counter()
     accounting = privacy_accounting(privacy, profile.steps, profile.t_step_h)
     release = release_reference_kw(privacy, profile.pv_kw)
+    forecaster = _forecaster(control, profile, history, uploaded, uploaded_source, location)
     result = simulate_closed_loop(
-        fleet, profile, release.reference_kw, control.build(),
+        fleet, profile, release.reference_kw, control.build(), forecaster=forecaster,
+        noise_kw=release.noise_kw, history=history, robust_margin=control.robust_margin,
         progress=progress, should_cancel=should_cancel,
     )
     metrics = run_metrics(fleet, profile, result)
+    perfect: RunMetrics | None = None
+    if control.value_of_information and control.forecast != "perfect":
+        oracle = simulate_closed_loop(
+            fleet, profile, release.reference_kw, control.build(),
+            forecaster=_forecaster(control, profile, history, None, None, None, "perfect"),
+            noise_kw=release.noise_kw, history=history, robust_margin=control.robust_margin,
+            should_cancel=should_cancel,
+        )
+        perfect = run_metrics(fleet, profile, oracle)
     manifest = build_manifest(
         fleet, profile, privacy, control, release, accounting, metrics,
         data=data or {}, started=started, wall_s=time.perf_counter() - t0,
     )
+    manifest["forecast"] = forecast_summary(profile, result, metrics, perfect, history)
     return RunOutput(fleet, profile, privacy, control, release, accounting, result, metrics,
                      manifest)
+
+
+def forecast_summary(
+    profile: Profile, result: ClosedLoopResult, metrics: RunMetrics,
+    perfect: RunMetrics | None, history: Profile | None,
+) -> dict[str, Any]:
+    """The manifest's forecast section: forecaster, settings, error by lead, value of
+    information."""
+    rec = result.forecasts
+    peak = float(np.max(profile.pv_kw, initial=0.0))
+    out: dict[str, Any] = {
+        "forecaster": rec.forecaster,
+        "oracle": rec.oracle,
+        "label": "perfect: the paper's oracle assumption (the actual future), not achievable"
+        if rec.oracle else f"{rec.forecaster}: realistic, from the past only",
+        "settings": rec.settings,
+        "information": "at the start of step k the controller knows the indoor temperatures "
+        "at t_k, the actuals of steps < k (and of the history), the forecasts issued at or "
+        "before t_k and the noise draws; the plant evolves with the actuals; tracking is "
+        "judged against the actual reference pv_kw - noise_kw",
+        "history_steps": 0 if history is None else history.steps,
+        "robust_margin_max_c": float(rec.margin_c.max(initial=0.0)),
+        "robust_margin_mean_c": float(rec.margin_c.mean()) if rec.margin_c.size else 0.0,
+        "pv_peak_kw": peak,
+        "error_by_lead": forecast_error_by_lead(rec.pv_kw, profile.pv_kw,
+                                                rec.persistence_pv_kw, peak),
+        "tracking_rmse_all_kw": metrics.rmse_all_kw,
+        "tracking_rmse_inside_envelope_kw": metrics.rmse_inside_envelope_kw,
+        "value_of_information": None,
+    }
+    if perfect is not None:
+        out["value_of_information"] = {
+            "perfect_rmse_all_kw": perfect.rmse_all_kw,
+            "perfect_rmse_inside_envelope_kw": perfect.rmse_inside_envelope_kw,
+            "perfect_control_caused_violation_degh": perfect.control_caused_violation_degh,
+            "rmse_all_increase_kw": metrics.rmse_all_kw - perfect.rmse_all_kw,
+            "rmse_all_ratio": metrics.rmse_all_kw / perfect.rmse_all_kw
+            if perfect.rmse_all_kw > 0 else None,
+            "meaning": "the same noise and controller with the paper's oracle forecasts",
+        }
+    return out
 
 
 def build_manifest(

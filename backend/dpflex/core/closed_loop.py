@@ -1,7 +1,24 @@
-"""Receding-horizon closed loop over a whole profile."""
+"""Receding-horizon closed loop over a whole profile, with the information discipline of
+DOMAIN section 9.
+
+At the start of step k the controller is given only: the measured indoor temperatures at
+t_k, the profile's actuals of the steps before k (and of the history before the run), the
+forecasts its forecaster issues from them, and the noise draws (data-independent, drawn up
+front). It plans on the forecast reference pv_forecast - noise and on the forecast weather;
+the plant then evolves with the actual weather, and tracking is judged against the actual
+reference pv_kw - noise_kw. The ``perfect`` forecaster (the paper's oracle) hands the
+controller the actual future instead.
+
+Robust comfort: with forecast weather the temperature at the end of the applied step is
+uncertain by (1 - a_j)(ΔT_out + R_j A_j ΔGHI / 1000) per building. The band the controller
+plans with is tightened, per building, by the largest such lead-0 error seen over the
+last ``margin_window_steps`` steps (known only after each step ends), capped at a quarter of
+the band's width; the plant's band is unchanged.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -13,6 +30,7 @@ from .control import Controller, StepContext, StepStats
 from .envelope import unit_freedom
 from .errors import InvalidParameterError, RunCancelledError
 from .fleet import Fleet
+from .forecast.base import Forecaster, PastData, StepCalendar
 from .profile import Profile
 from .thermal import DiscreteThermalModel
 
@@ -20,6 +38,40 @@ FloatArray = npt.NDArray[np.float64]
 
 ProgressCallback = Callable[[int, int], None]
 CancelCheck = Callable[[], bool]
+
+#: Largest share of a building's band width the robust margin may take from each side.
+MAX_MARGIN_SHARE = 0.25
+
+
+@dataclass(frozen=True, eq=False)
+class ForecastRecord:
+    """What the controller was told at every step (the content of forecasts.csv).
+
+    Attributes
+    ----------
+    forecaster : its name; settings : its manifest description
+    pv_kw, temp_outdoor_c, ghi_w_m2 : (K, H) forecast issued at t_k for step k + h
+        (nan where k + h is past the run's end)
+    persistence_pv_kw : (K,) last measured PV before step k (nan if none), the baseline
+        of the skill score
+    margin_c : (K, N) band tightening used at step k [°C]
+    temp_predicted_c : (K, N) temperature the controller expected at the end of step k
+        under the decision it applied [°C]
+    """
+
+    forecaster: str
+    oracle: bool
+    settings: dict[str, object]
+    pv_kw: FloatArray
+    temp_outdoor_c: FloatArray
+    ghi_w_m2: FloatArray
+    persistence_pv_kw: FloatArray
+    margin_c: FloatArray
+    temp_predicted_c: FloatArray
+
+    @property
+    def horizon_steps(self) -> int:
+        return int(self.pv_kw.shape[1])
 
 
 @dataclass(frozen=True, eq=False)
@@ -31,11 +83,12 @@ class ClosedLoopResult:
     hvac_on : (K, N) decision held during each step [0/1]
     temp_indoor_c : (K + 1, N) indoor temperature at the start of each step, and after the
         last [°C]
-    reference_kw : (K,) reference the fleet was asked to consume [kW]
+    reference_kw : (K,) the actual reference pv_kw - noise_kw tracking is judged on [kW]
     fleet_power_kw : (K,) Σ_j P_j u_j [kW]
-    envelope_min_kw, envelope_max_kw : (K,) flexibility envelope [kW]
+    envelope_min_kw, envelope_max_kw : (K,) flexibility envelope from the actual weather [kW]
     step_stats : one StepStats per step
     wall_s : wall time of the whole loop [s]
+    forecasts : what the controller was told
     """
 
     hvac_on: npt.NDArray[np.int8]
@@ -48,6 +101,7 @@ class ClosedLoopResult:
     wall_s: float
     controller: str
     horizon_steps: int
+    forecasts: ForecastRecord
 
     @property
     def tracking_error_kw(self) -> FloatArray:
@@ -59,21 +113,47 @@ class ClosedLoopResult:
         return int(self.hvac_on.shape[0])
 
 
+def _history_arrays(history: Profile | None) -> tuple[FloatArray, FloatArray, FloatArray, tuple]:
+    if history is None:
+        empty = np.zeros(0)
+        return empty, empty, empty, ()
+    return history.pv_kw, history.temp_outdoor_c, history.ghi_w_m2, history.timestamp
+
+
+def _tightened(model: DiscreteThermalModel, margin_c: FloatArray) -> DiscreteThermalModel:
+    f = model.fleet
+    tight = dataclasses.replace(f, temp_min_c=f.temp_min_c + margin_c,
+                                temp_max_c=f.temp_max_c - margin_c)
+    return DiscreteThermalModel(tight, model.t_step_h, model.decay, model.cooling_drop_c)
+
+
 def simulate_closed_loop(
     fleet: Fleet,
     profile: Profile,
     reference_kw: npt.ArrayLike,
     controller: Controller,
     *,
+    forecaster: Forecaster,
+    noise_kw: npt.ArrayLike | None = None,
+    history: Profile | None = None,
+    robust_margin: bool = True,
+    margin_window_steps: int | None = None,
     progress: ProgressCallback | None = None,
     should_cancel: CancelCheck | None = None,
 ) -> ClosedLoopResult:
     """Run ``controller`` over every step of ``profile``; apply only each first decision.
 
-    The controller sees the reference and the weather over its horizon (perfect forecasts,
-    as in the paper). ``progress(step, steps)`` is called after each step;
-    ``should_cancel()`` is checked before each step, and handed to the controller, which
-    checks it inside the step; True ends the loop with RunCancelledError.
+    Parameters
+    ----------
+    reference_kw : (K,) actual reference pv_kw - noise_kw, judged on [kW]
+    forecaster : what the controller knows of the future (DOMAIN section 9)
+    noise_kw : (K,) the noise draws, known up front; default pv_kw - reference_kw
+    history : measured steps before the run (same step length), known to the forecaster
+    robust_margin : tighten the planning band by the learned lead-0 error (see module)
+    margin_window_steps : how far back the margin looks [steps]; default one day
+    progress : ``progress(step, steps)`` after each step
+    should_cancel : checked before each step, and handed to the controller, which checks
+        it inside the step; True ends the loop with RunCancelledError
     """
     ref = np.asarray(reference_kw, dtype=np.float64)
     n_steps = profile.steps
@@ -81,31 +161,79 @@ def simulate_closed_loop(
         raise InvalidParameterError("reference_kw", f"needs {n_steps} values, got {ref.shape}")
     if not np.all(np.isfinite(ref)):
         raise InvalidParameterError("reference_kw", "must be finite")
+    noise = profile.pv_kw - ref if noise_kw is None else np.asarray(noise_kw, dtype=np.float64)
+    if noise.shape != (n_steps,):
+        raise InvalidParameterError("noise_kw", f"needs {n_steps} values, got {noise.shape}")
+    if history is not None and abs(history.t_step_h - profile.t_step_h) > 1e-9:
+        raise InvalidParameterError("history", "must have the profile's step length")
     t0 = time.perf_counter()
+    h_pv, h_temp, h_ghi, h_stamps = _history_arrays(history)
+    n_hist = h_pv.shape[0]
+    all_pv = np.concatenate([h_pv, profile.pv_kw])
+    all_temp = np.concatenate([h_temp, profile.temp_outdoor_c])
+    all_ghi = np.concatenate([h_ghi, profile.ghi_w_m2])
+    forecaster.start(StepCalendar.of(h_stamps + profile.timestamp, profile.t_step_h, n_hist))
     model = DiscreteThermalModel.for_fleet(fleet, profile.t_step_h)
     drive = model.drive_c(profile.temp_outdoor_c, profile.ghi_w_m2)
     controller.reset(model)
+    horizon = max(controller.horizon_steps, 1)
+    window = margin_window_steps or max(1, round(24.0 / profile.t_step_h))
+    max_margin = MAX_MARGIN_SHARE * (fleet.temp_max_c - fleet.temp_min_c)
     temps = np.empty((n_steps + 1, fleet.size))
     temps[0] = fleet.temp_initial_c
     hvac_on = np.zeros((n_steps, fleet.size), dtype=np.int8)
     env_min = np.zeros(n_steps)
     env_max = np.zeros(n_steps)
+    fc_pv = np.full((n_steps, horizon), np.nan)
+    fc_temp = np.full((n_steps, horizon), np.nan)
+    fc_ghi = np.full((n_steps, horizon), np.nan)
+    persist = np.full(n_steps, np.nan)
+    margins = np.zeros((n_steps, fleet.size))
+    predicted = np.empty((n_steps, fleet.size))
+    lead0_error = np.zeros((n_steps, fleet.size))  # |actual - forecast| effect on T [°C]
     stats: list[StepStats] = []
     power = fleet.hvac_power_kw
     for k in range(n_steps):
         if should_cancel is not None and should_cancel():
             raise RunCancelledError(f"cancelled before step {k} of {n_steps}")
-        end = min(k + max(controller.horizon_steps, 1), n_steps)
-        freedom = unit_freedom(model, temps[k], drive[k])
-        env_min[k] = power[freedom.must_on].sum()
-        env_max[k] = power[~freedom.must_off].sum()
-        ctx = StepContext(k, temps[k], drive[k:end], ref[k:end], freedom, should_cancel)
+        end = min(k + horizon, n_steps)
+        g = n_hist + k  # global index of step k
+        past = PastData(all_pv[:g].copy(), all_temp[:g].copy(), all_ghi[:g].copy(),
+                        float(np.mean(temps[k])))
+        block = forecaster.forecast(past, end - k)
+        fc_pv[k, : end - k] = block.pv_kw
+        fc_temp[k, : end - k] = block.temp_outdoor_c
+        fc_ghi[k, : end - k] = block.ghi_w_m2
+        if g > 0:
+            persist[k] = all_pv[g - 1]
+        if forecaster.oracle:
+            drive_seen, ref_seen = drive[k:end], ref[k:end]
+        else:
+            drive_seen = model.drive_c(block.temp_outdoor_c, block.ghi_w_m2)
+            ref_seen = block.pv_kw - noise[k:end]
+        plan_model = None
+        if robust_margin and k > 0:
+            margins[k] = np.minimum(lead0_error[max(0, k - window):k].max(axis=0), max_margin)
+            if margins[k].any():
+                plan_model = _tightened(model, margins[k])
+        actual_freedom = unit_freedom(model, temps[k], drive[k])
+        env_min[k] = power[actual_freedom.must_on].sum()
+        env_max[k] = power[~actual_freedom.must_off].sum()
+        freedom = unit_freedom(plan_model or model, temps[k], drive_seen[0])
+        ctx = StepContext(k, temps[k], drive_seen, ref_seen, freedom, should_cancel, plan_model)
         decision = controller.decide(ctx)
         hvac_on[k] = decision.hvac_on
         stats.append(decision.stats)
         temps[k + 1] = model.step_c(temps[k], hvac_on[k], drive[k])
+        predicted[k] = model.step_c(temps[k], hvac_on[k], drive_seen[0])
+        lead0_error[k] = np.abs(drive[k] - drive_seen[0])
         if progress is not None:
             progress(k + 1, n_steps)
+    record = ForecastRecord(
+        forecaster=forecaster.name, oracle=forecaster.oracle, settings=forecaster.describe(),
+        pv_kw=fc_pv, temp_outdoor_c=fc_temp, ghi_w_m2=fc_ghi, persistence_pv_kw=persist,
+        margin_c=margins, temp_predicted_c=predicted,
+    )
     return ClosedLoopResult(
         hvac_on=hvac_on,
         temp_indoor_c=temps,
@@ -117,4 +245,5 @@ def simulate_closed_loop(
         wall_s=time.perf_counter() - t0,
         controller=controller.name,
         horizon_steps=controller.horizon_steps,
+        forecasts=record,
     )

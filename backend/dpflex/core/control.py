@@ -39,6 +39,11 @@ class StepContext:
     freedom : must-ON / must-OFF classification of the first step
     should_stop : the caller's cancel check; a controller that works long calls it
         between its phases and raises RunCancelledError when it returns True (None: never)
+    planning_model : the model to plan with when it differs from the run's (a comfort
+        band tightened against forecast error); None: the run's model
+
+    With forecasts, ``drive_c`` and ``reference_kw`` are what the controller believes at
+    the start of the step (DOMAIN section 9), not the actuals.
     """
 
     step: int
@@ -47,6 +52,7 @@ class StepContext:
     reference_kw: FloatArray
     freedom: UnitFreedom
     should_stop: Callable[[], bool] | None = None
+    planning_model: DiscreteThermalModel | None = None
 
 
 @dataclass(frozen=True)

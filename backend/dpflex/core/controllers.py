@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass
 from .budget import MAX_STEP_WORK_LIMIT
 from .control import Controller
 from .errors import InvalidParameterError
+from .forecast import DEFAULT_FORECAST, check_forecast_name
 from .greedy import GreedyController
 from .mpc import MiqpController, MiqpSettings
 from .sequences import ComfortWeights
@@ -37,6 +38,10 @@ class ControlSpec:
     mip_gap : relative gap at which SCIP stops [-]
     step_work_limit : work budget of the heuristics per step [sequence evaluations, see
         :mod:`dpflex.core.budget`], in [MIN_STEP_WORK_LIMIT, MAX_STEP_WORK_LIMIT]
+    forecast : what the controller knows of the future (DOMAIN section 9): one of
+        dpflex.core.forecast.FORECASTERS; ``perfect`` is the paper's oracle assumption
+    robust_margin : tighten the planning band by the learned forecast error
+    value_of_information : also run the same noise with ``perfect`` (one more closed loop)
     """
 
     controller: str = "miqp"
@@ -49,8 +54,16 @@ class ControlSpec:
     solve_time_limit_s: float = _MIQP.solve_time_limit_s
     mip_gap: float = _MIQP.mip_gap
     step_work_limit: int = _MIQP.step_work_limit
+    forecast: str = DEFAULT_FORECAST
+    robust_margin: bool = True
+    value_of_information: bool = False
 
     def __post_init__(self) -> None:
+        check_forecast_name(self.forecast)
+        for flag in ("robust_margin", "value_of_information"):
+            if not isinstance(getattr(self, flag), bool):
+                raise InvalidParameterError(flag, f"must be true or false, got "
+                                                  f"{getattr(self, flag)!r}")
         if self.controller not in CONTROLLERS:
             raise InvalidParameterError(
                 "controller", f"must be one of {', '.join(CONTROLLERS)}, got {self.controller!r}"

@@ -36,6 +36,9 @@ class RunMetrics:
     ``below_band_drift_off_degh`` (OFF and drifting below: free-floating, not control).
     ``avoidable_violation_degh`` counts only violations at steps where the other choice
     would have kept the unit inside its band: what control could have prevented.
+    ``forecast_caused_violation_degh`` is the part of the control-caused violation the
+    controller did not expect: at each step, how much further outside the band the unit
+    ended than the temperature it predicted with the forecast weather (0 with ``perfect``).
     The noise the grid sees, pv - fleet power, differs from the sampled noise by minus the
     tracking error, so its rms difference is ``rmse_all_kw``.
     """
@@ -56,6 +59,7 @@ class RunMetrics:
     below_band_drift_off_degh: float
     control_caused_violation_degh: float
     avoidable_violation_degh: float
+    forecast_caused_violation_degh: float
     switches_total: int
     switches_per_unit_mean: float
     switches_per_unit_max: int
@@ -103,6 +107,11 @@ def run_metrics(fleet: Fleet, profile: Profile, result: ClosedLoopResult) -> Run
     viol_off, viol_on = one_step_violation_c(model, result.temp_indoor_c[:-1], drive)
     viol_chosen = np.where(on, viol_on, viol_off)
     avoidable = viol_chosen * (np.where(on, viol_off, viol_on) == 0)
+    pred = result.forecasts.temp_predicted_c
+    pred_above = np.maximum(pred - fleet.temp_max_c, 0.0)
+    pred_below = np.maximum(fleet.temp_min_c - pred, 0.0)
+    surprise = np.where(on, np.maximum(below - pred_below, 0.0),
+                        np.maximum(above - pred_above, 0.0))
     switches = np.abs(np.diff(result.hvac_on.astype(np.int16), axis=0)).sum(axis=0)
     days = result.steps * t_step_h / 24.0
     energy_kwh = float(result.fleet_power_kw.sum() * t_step_h)
@@ -129,6 +138,7 @@ def run_metrics(fleet: Fleet, profile: Profile, result: ClosedLoopResult) -> Run
         below_band_drift_off_degh=float(below[~on].sum() * t_step_h),
         control_caused_violation_degh=float((above[~on].sum() + below[on].sum()) * t_step_h),
         avoidable_violation_degh=float(avoidable.sum() * t_step_h),
+        forecast_caused_violation_degh=float(surprise.sum() * t_step_h),
         switches_total=int(switches.sum()),
         switches_per_unit_mean=float(switches.mean()),
         switches_per_unit_max=int(switches.max()),

@@ -359,7 +359,8 @@ class MiqpController:
         t0 = time.perf_counter()
         settings = self.settings
         budget = StepBudget(settings.step_work_limit, ctx.should_stop)
-        problem = build_choice_problem(self._model, ctx, settings, self.executor)
+        model = ctx.planning_model or self._model
+        problem = build_choice_problem(model, ctx, settings, self.executor)
         budget.spend(problem.cost.size)
         budget.check_stop("building the step")
         # 1. incumbent: local search from the shifted plan, the priority stack, comfort-best
