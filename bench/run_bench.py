@@ -29,6 +29,7 @@ from dpflex.core.controllers import ControlSpec
 from dpflex.core.envelope import unit_freedom
 from dpflex.core.fleet import Fleet
 from dpflex.core.fleet_gen import generate_fleet
+from dpflex.core.forecast import PerfectForecaster
 from dpflex.core.metrics import run_metrics
 from dpflex.core.mpc import MiqpController, MiqpSettings
 from dpflex.core.privacy import PrivacySpec, release_reference_kw
@@ -48,6 +49,12 @@ NOISE_SEED = 20180  # seeded so every controller sees the same reference (resear
 def _pct(values: list[float], q: float) -> float | None:
     arr = np.array([v for v in values if np.isfinite(v)])
     return float(np.percentile(arr, q)) if arr.size else None
+
+
+def oracle(profile: Profile) -> PerfectForecaster:
+    """The paper's perfect-forecast assumption, under which the controller sections of this
+    benchmark compare controllers (the forecast section measures realistic forecasters)."""
+    return PerfectForecaster(profile.pv_kw, profile.temp_outdoor_c, profile.ghi_w_m2)
 
 
 def summarise(fleet: Fleet, profile: Profile, result: ClosedLoopResult) -> dict[str, Any]:
@@ -132,10 +139,11 @@ def paper_case(args: argparse.Namespace, log: Any) -> dict[str, Any]:
     }
 
     log("greedy")
-    greedy = simulate_closed_loop(fleet, profile, ref, ControlSpec(controller="greedy").build())
+    greedy = simulate_closed_loop(fleet, profile, ref, ControlSpec(controller="greedy").build(),
+                                  forecaster=oracle(profile))
     out["greedy"] = summarise(fleet, profile, greedy)
     log("miqp (defaults)")
-    miqp = simulate_closed_loop(fleet, profile, ref, defaults.build())
+    miqp = simulate_closed_loop(fleet, profile, ref, defaults.build(), forecaster=oracle(profile))
     out["miqp"] = summarise(fleet, profile, miqp)
 
     log("naive cvxpy -> SCIP")
@@ -152,7 +160,8 @@ def paper_case(args: argparse.Namespace, log: Any) -> dict[str, Any]:
 
     log("first-step weight 4")
     fsw = simulate_closed_loop(fleet, profile, ref,
-                               replace(defaults, first_step_weight=4.0).build())
+                               replace(defaults, first_step_weight=4.0).build(),
+                               forecaster=oracle(profile))
     out["first_step_weight_4"] = summarise(fleet, profile, fsw)
 
     log("horizons")
@@ -160,7 +169,8 @@ def paper_case(args: argparse.Namespace, log: Any) -> dict[str, Any]:
     horizons = {}
     for h in (6, 12, 24):
         r = simulate_closed_loop(fleet, day, ref[: day.steps],
-                                 replace(defaults, horizon_steps=h).build())
+                                 replace(defaults, horizon_steps=h).build(),
+                                 forecaster=oracle(day))
         horizons[str(h)] = summarise(fleet, day, r)
     out["horizons_first_day"] = horizons
 
@@ -188,7 +198,7 @@ def scale(args: argparse.Namespace, log: Any) -> dict[str, Any]:
                                                seed=NOISE_SEED), window.pv_kw).reference_kw
         ctrl = MiqpController()
         t0 = time.perf_counter()
-        r = simulate_closed_loop(fleet, window, ref, ctrl)
+        r = simulate_closed_loop(fleet, window, ref, ctrl, forecaster=oracle(window))
         s = summarise(fleet, window, r)
         s["scip_used"] = n <= ctrl.settings.scip_max_buildings
         s["wall_s"] = time.perf_counter() - t0
@@ -196,7 +206,8 @@ def scale(args: argparse.Namespace, log: Any) -> dict[str, Any]:
             # the same run with the per-building subproblems in a 2-process pool
             with ProcessPoolExecutor(max_workers=2) as pool:
                 t0 = time.perf_counter()
-                rp = simulate_closed_loop(fleet, window, ref, MiqpController(executor=pool))
+                rp = simulate_closed_loop(fleet, window, ref, MiqpController(executor=pool),
+                                          forecaster=oracle(window))
             times = [st.wall_s for st in rp.step_stats]
             s["process_pool_2"] = {"wall_s": time.perf_counter() - t0,
                                    "solve_time_s": {"median": _pct(times, 50),

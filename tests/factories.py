@@ -7,6 +7,7 @@ from datetime import UTC, datetime, timedelta
 import numpy as np
 
 from dpflex.core.fleet import Fleet
+from dpflex.core.forecast import PerfectForecaster
 from dpflex.core.profile import Profile
 
 
@@ -41,3 +42,8 @@ def make_profile(temp_outdoor_c: np.ndarray, ghi_w_m2: np.ndarray, t_step_h: flo
     return Profile(stamps, pv, np.asarray(temp_outdoor_c), np.asarray(ghi_w_m2), t_step_h)
 
 
+
+
+def perfect(profile: Profile) -> PerfectForecaster:
+    """The paper's oracle forecaster for ``profile`` (the actual future)."""
+    return PerfectForecaster(profile.pv_kw, profile.temp_outdoor_c, profile.ghi_w_m2)

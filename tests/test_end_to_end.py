@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -128,27 +129,39 @@ def test_it_works_on_scenarios_it_was_not_tuned_on(tmp_path, kwargs, n):
     mp = measured_profile(n_buildings=n, **kwargs)
     fleet = generate_fleet(n, seed=n)
     privacy = PrivacySpec(epsilon=0.2, sensitivity_kw=3.0, seed=n)
+    # the product's default forecaster (realistic), and the paper's oracle on the same noise
     miqp = execute_run(fleet, mp.profile, privacy, FAST_MIQP)
+    assert miqp.control.forecast != "perfect"
+    oracle = execute_run(fleet, mp.profile, privacy, replace(FAST_MIQP, forecast="perfect"))
     greedy = execute_run(fleet, mp.profile, privacy, ControlSpec(controller="greedy"))
     np.testing.assert_array_equal(miqp.release.noise_kw, greedy.release.noise_kw)
     _check_exports(write_run_dir(miqp, tmp_path / "run"), fleet, mp.profile)
-    # control never pushes a unit out of its band when the other choice kept it inside
-    assert miqp.metrics.avoidable_violation_degh == 0.0
+    # with the actual future known, control never pushes a unit out of its band when the
+    # other choice kept it inside
+    assert oracle.metrics.avoidable_violation_degh == 0.0
     if kwargs["t_step_min"] <= 30:  # an ON hour drops 1.4 °C: more than the 1 °C band
-        assert miqp.metrics.control_caused_violation_degh == 0.0
+        assert oracle.metrics.control_caused_violation_degh == 0.0
+        # with forecasts, what control causes stays within the 0.05 °C·h per
+        # building-day
+        days = mp.profile.steps * mp.profile.t_step_h / 24.0
+        assert miqp.metrics.control_caused_violation_degh <= 0.05 * n * days
+    assert miqp.metrics.avoidable_violation_degh <= miqp.metrics.control_caused_violation_degh
     # looking ahead never tracks worse overall than the priority stack on the same reference
-    assert miqp.metrics.rmse_all_kw <= greedy.metrics.rmse_all_kw * 1.02 + 1e-6
+    assert oracle.metrics.rmse_all_kw <= greedy.metrics.rmse_all_kw * 1.02 + 1e-6
     # every step's record says what was proven: OPTIMAL within the gap tolerance, TIME_LIMIT
-    # beyond it, and the run's gap and status figures are those of its steps
+    # or WORK_LIMIT (what ended the solve) beyond it, and the run's gap and status figures
+    # are those of its steps
     stats = miqp.result.step_stats
     for s in stats:
         assert s.best_bound <= s.objective + 1e-9 * max(1.0, s.objective)
         if s.status == SolveStatus.OPTIMAL:
             assert s.gap <= FAST_MIQP.mip_gap + 1e-9, s
         else:
-            assert s.status == SolveStatus.TIME_LIMIT and s.gap > FAST_MIQP.mip_gap, s
+            assert s.status in (SolveStatus.TIME_LIMIT, SolveStatus.WORK_LIMIT), s
+            assert s.gap > FAST_MIQP.mip_gap, s
     gaps = np.array([s.gap for s in stats])
     assert miqp.metrics.gap_median == pytest.approx(float(np.median(gaps)), abs=1e-12)
     assert miqp.metrics.gap_max == pytest.approx(float(gaps.max()), abs=1e-12)
-    assert miqp.metrics.steps_optimal + miqp.metrics.steps_time_limit == len(stats)
+    assert (miqp.metrics.steps_optimal + miqp.metrics.steps_time_limit
+            + miqp.metrics.steps_work_limit) == len(stats)
     assert miqp.metrics.steps_optimal == sum(s.status == SolveStatus.OPTIMAL for s in stats)

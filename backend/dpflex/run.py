@@ -145,9 +145,22 @@ def execute_run(
         fleet, profile, privacy, control, release, accounting, metrics,
         data=data or {}, started=started, wall_s=time.perf_counter() - t0,
     )
-    manifest["forecast"] = forecast_summary(profile, result, metrics, perfect, history)
+    manifest["forecast"] = json_safe(forecast_summary(profile, result, metrics, perfect, history))
     return RunOutput(fleet, profile, privacy, control, release, accounting, result, metrics,
                      manifest)
+
+
+def json_safe(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by None (JSON has no nan)."""
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    if isinstance(value, float | np.floating):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
 
 
 def forecast_summary(

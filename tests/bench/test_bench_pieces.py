@@ -15,7 +15,7 @@ from dpflex.core.mpc import MiqpController, MiqpSettings
 from dpflex.core.privacy import PrivacySpec, release_reference_kw
 from dpflex.core.thermal import DiscreteThermalModel
 from dpflex.scenarios.measured import measured_profile
-from factories import make_fleet
+from factories import make_fleet, perfect
 
 
 def test_the_physical_limit_is_below_every_controller():
@@ -25,7 +25,8 @@ def test_the_physical_limit_is_below_every_controller():
                                mp.profile.pv_kw).reference_kw
     bound = perfect_foresight_rmse_kw(fleet, mp.profile, ref)
     for spec in (ControlSpec(controller="greedy"), ControlSpec(solve_time_limit_s=0.05)):
-        r = simulate_closed_loop(fleet, mp.profile, ref, spec.build())
+        r = simulate_closed_loop(fleet, mp.profile, ref, spec.build(),
+                                 forecaster=perfect(mp.profile))
         assert bound <= float(np.sqrt(np.mean(r.tracking_error_kw**2))) + 1e-6
 
 

@@ -11,7 +11,7 @@ from dpflex.core.fleet_gen import generate_fleet
 from dpflex.core.greedy import GreedyController
 from dpflex.core.privacy import PrivacySpec, release_reference_kw
 from dpflex.scenarios.measured import measured_profile
-from factories import make_fleet, make_profile
+from factories import make_fleet, make_profile, perfect
 
 GOLDEN = Path(__file__).parent.parent / "data" / "golden_greedy_timeseries.csv"
 
@@ -22,7 +22,8 @@ def _golden_run():
     fleet = generate_fleet(10, seed=42)
     release = release_reference_kw(PrivacySpec(epsilon=0.5, sensitivity_kw=3.0, seed=42),
                                    mp.profile.pv_kw)
-    result = simulate_closed_loop(fleet, mp.profile, release.reference_kw, GreedyController())
+    result = simulate_closed_loop(fleet, mp.profile, release.reference_kw, GreedyController(),
+                                  forecaster=perfect(mp.profile))
     return pd.DataFrame({
         "step": np.arange(result.steps),
         "reference_kw": result.reference_kw,
@@ -46,7 +47,7 @@ def test_progress_is_reported_after_every_step():
     profile = make_profile(np.full(5, 30.0), np.full(5, 600.0), 0.25)
     seen = []
     simulate_closed_loop(fleet, profile, np.full(5, 10.0), GreedyController(),
-                         progress=lambda k, n: seen.append((k, n)))
+                         forecaster=perfect(profile), progress=lambda k, n: seen.append((k, n)))
     assert seen == [(1, 5), (2, 5), (3, 5), (4, 5), (5, 5)]
 
 
@@ -57,7 +58,8 @@ def test_cancel_is_checked_between_steps():
     with pytest.raises(RunCancelledError, match="before step 3 of 6"):
         simulate_closed_loop(
             fleet, profile, np.full(6, 10.0), ControlSpec(solve_time_limit_s=0.05).build(),
-            progress=lambda k, n: steps.append(k), should_cancel=lambda: len(steps) >= 3,
+            forecaster=perfect(profile), progress=lambda k, n: steps.append(k),
+            should_cancel=lambda: len(steps) >= 3,
         )
     assert steps == [1, 2, 3]
 
@@ -66,9 +68,11 @@ def test_it_rejects_a_reference_of_the_wrong_length_or_non_finite():
     fleet = make_fleet(2)
     profile = make_profile(np.full(4, 30.0), np.full(4, 600.0), 0.25)
     with pytest.raises(InvalidParameterError, match="reference_kw"):
-        simulate_closed_loop(fleet, profile, np.zeros(3), GreedyController())
+        simulate_closed_loop(fleet, profile, np.zeros(3), GreedyController(),
+                             forecaster=perfect(profile))
     with pytest.raises(InvalidParameterError, match="reference_kw"):
-        simulate_closed_loop(fleet, profile, np.array([0, np.nan, 0, 0]), GreedyController())
+        simulate_closed_loop(fleet, profile, np.array([0, np.nan, 0, 0]), GreedyController(),
+                             forecaster=perfect(profile))
 
 
 if __name__ == "__main__":  # PYTHONPATH=tests python tests/core/test_closed_loop.py rewrites it

@@ -88,6 +88,18 @@ class ControlIn(BaseModel):
     mip_gap: float = _CONTROL.mip_gap
     step_work_limit: int = Field(default=_CONTROL.step_work_limit, ge=-(2**63), le=2**63 - 1,
                                  description="work budget per step [sequence evaluations]")
+    forecast: Literal["perfect", "persistence", "day-persistence", "clearsky-persistence",
+                      "ml", "uploaded"] = Field(
+        default=_CONTROL.forecast,  # type: ignore[arg-type]
+        description="what the controller knows of the future (DOMAIN section 9); 'perfect' "
+        "is the paper's oracle assumption, not achievable; 'uploaded' uses the forecast "
+        "stored with the profile")
+    robust_margin: bool = Field(default=_CONTROL.robust_margin,
+                                description="tighten the planning band by the learned "
+                                "forecast error")
+    value_of_information: bool = Field(default=_CONTROL.value_of_information,
+                                       description="also run the same noise with 'perfect' "
+                                       "(one more closed loop)")
 
 
 class RunIn(BaseModel):

@@ -59,7 +59,13 @@ class MiqpSettings:
     tracking_weight_per_kw2 : Q [1/kW²]
     first_step_weight : multiplier of Q on the first (applied) step [-]
     comfort : comfort weight R_w and soft-band penalties
-    solve_time_limit_s : SCIP time limit per step [s]
+    solve_time_limit_s : SCIP wall-clock safety cap per step [s]; the solve is ended by
+        its work limits below long before on the paper's case, so decisions do not depend
+        on the clock (a step that does hit the cap says time_limit)
+    scip_work_limit : SCIP's work per step [nodes x candidate sequences]: the node limit
+        is this divided by the sequences that survive pruning (at least 1: the root; the
+        paper's case gets the root alone, a 3-building step hundreds of nodes)
+    scip_lp_iteration_limit : simplex iterations per LP solve [-]
     mip_gap : relative gap at which SCIP stops [-]
     max_blocks : move blocking above this many free decisions per building
     scip_max_buildings : above this fleet size SCIP is skipped (its model would have
@@ -73,11 +79,13 @@ class MiqpSettings:
     tracking_weight_per_kw2: float = 1.0
     first_step_weight: float = 1.0
     comfort: ComfortWeights = field(default_factory=ComfortWeights)
-    solve_time_limit_s: float = 0.25
+    solve_time_limit_s: float = 5.0
     mip_gap: float = 5e-3
     max_blocks: int = MAX_FREE_BLOCKS
     scip_max_buildings: int = 2000
     step_work_limit: int = DEFAULT_STEP_WORK_LIMIT
+    scip_work_limit: int = 5000
+    scip_lp_iteration_limit: int = 300
 
     def step_weights(self, horizon: int) -> FloatArray:
         """w_t Q for t = 1..horizon [1/kW²]."""
@@ -327,6 +335,8 @@ class MiqpController:
         return self._scip[horizon].solve(
             problem.cost, problem.reference_kw, keep, incumbent,
             time_limit_s=self.settings.solve_time_limit_s, mip_gap=self.settings.mip_gap,
+            node_limit=max(1, self.settings.scip_work_limit // max(int(keep.sum()), 1)),
+            lp_iteration_limit=self.settings.scip_lp_iteration_limit,
             should_stop=should_stop,
         )
 
@@ -384,7 +394,7 @@ class MiqpController:
             objective = problem.objective(choice)
         bound = min(dual.bound, objective)
         t_heur = time.perf_counter() - t0
-        nodes, kept, proven = 0, 0, False
+        nodes, kept, proven, scip_stop = 0, 0, False, ""
         # 3. SCIP only while the gap is open
         use_scip = problem.cost.shape[0] <= settings.scip_max_buildings and not budget.exhausted
         if use_scip and _relative_gap(objective, bound, problem.offset) > settings.mip_gap:
@@ -396,10 +406,11 @@ class MiqpController:
                 objective = problem.objective(choice)
             bound = min(max(bound, outcome.bound + problem.offset), objective)
             proven = outcome.status in ("optimal", "gaplimit")  # within SCIP's tolerances
+            scip_stop = outcome.status
         gap = _relative_gap(objective, bound, problem.offset)
         if proven or gap <= settings.mip_gap:
             status = SolveStatus.OPTIMAL
-        elif budget.exhausted:
+        elif budget.exhausted or scip_stop in _SCIP_WORK_LIMITS:
             status = SolveStatus.WORK_LIMIT
         else:
             status = SolveStatus.TIME_LIMIT
@@ -416,6 +427,10 @@ class MiqpController:
             },
         )
         return StepDecision(problem.seqs[choice, 0] > 0.5, stats)
+
+
+#: SCIP statuses of a solve ended by its work limits (nodes, LP iterations), not the clock.
+_SCIP_WORK_LIMITS = frozenset({"nodelimit", "totalnodelimit", "stallnodelimit"})
 
 
 def _relative_gap(objective: float, bound: float, offset: float) -> float:

@@ -13,7 +13,15 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from pyscipopt import SCIP_EVENTTYPE, Constraint, Eventhdlr, Model, Variable, quicksum
+from pyscipopt import (
+    SCIP_EVENTTYPE,
+    SCIP_PARAMSETTING,
+    Constraint,
+    Eventhdlr,
+    Model,
+    Variable,
+    quicksum,
+)
 
 from .budget import StopCheck
 from .errors import RunCancelledError
@@ -70,6 +78,13 @@ class ScipChoiceModel:
         m.hideOutput()
         m.setParam("display/verblevel", 0)
         m.setParam("heuristics/mpec/freq", -1)  # SCIP 10 MPEC heuristic crash (DOMAIN §8)
+        # work limits, not the clock, end a solve (reproducible decisions): the incumbent
+        # comes from the local search, so SCIP's own heuristics and cut rounds (most of its
+        # root time here, and never a better plan on the paper's case) are off
+        m.setHeuristics(SCIP_PARAMSETTING.OFF)
+        m.setPresolve(SCIP_PARAMSETTING.FAST)
+        m.setParam("separating/maxroundsroot", 0)
+        m.setParam("separating/maxrounds", 0)
         self.x = [[m.addVar(vtype="B", name=f"x{j}_{s}") for s in range(n_seq)]
                   for j in range(n)]
         for j in range(n):
@@ -106,6 +121,8 @@ class ScipChoiceModel:
         *,
         time_limit_s: float,
         mip_gap: float,
+        node_limit: int = -1,
+        lp_iteration_limit: int = -1,
         should_stop: StopCheck | None = None,
     ) -> ScipOutcome:
         """Minimise Σ_t w_t err_t² + Σ cost_js x_js over the ``keep`` sequences, starting
@@ -136,6 +153,9 @@ class ScipChoiceModel:
             self._side[t] = value
         m.setParam("limits/time", max(time_limit_s, 0.01))
         m.setParam("limits/gap", mip_gap)
+        m.setParam("limits/nodes", int(node_limit))
+        m.setParam("lp/rootiterlim", int(lp_iteration_limit))
+        m.setParam("lp/iterlim", int(lp_iteration_limit))
         sol = m.createSol()
         for j, chosen in enumerate(incumbent):
             m.setSolVal(sol, self.x[j][int(chosen)], 1.0)

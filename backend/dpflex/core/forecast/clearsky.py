@@ -40,16 +40,18 @@ class SiteLocation:
 
 
 def clearsky_envelope(
-    past: npt.ArrayLike, slot_past: npt.ArrayLike, steps_per_day: int, days: int
+    past: npt.ArrayLike, slot_past: npt.ArrayLike, steps_per_day: int, days: int,
+    smooth_slots: int = SMOOTH_SLOTS,
 ) -> FloatArray:
-    """Largest value per slot of the day over the last ``days`` days of ``past``, shape
-    (steps_per_day,); nan for slots not seen yet."""
+    """Largest value per slot of the day over the last ``days`` days of ``past``, smoothed
+    by a circular moving average over ``smooth_slots`` slots, shape (steps_per_day,); nan
+    for slots not seen yet."""
     values = np.asarray(past, dtype=np.float64)
     slots = np.asarray(slot_past, dtype=np.int64)
     lo = max(0, values.shape[0] - days * steps_per_day)
     env = np.full(steps_per_day, np.nan)
     np.fmax.at(env, slots[lo:], values[lo:])
-    return smooth_daily(env, SMOOTH_SLOTS)
+    return smooth_daily(env, smooth_slots)
 
 
 def smooth_daily(curve: FloatArray, width: int) -> FloatArray:

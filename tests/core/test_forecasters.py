@@ -1,0 +1,181 @@
+"""Each forecaster against values computed by hand on tiny series, and the skill of the
+clear-sky and ML forecasters on held-back measured data (DOMAIN sections 7 and 9)."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime, timedelta, timezone
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from dpflex.core.forecast import (
+    PastData,
+    StepCalendar,
+    UploadedForecast,
+    build_forecaster,
+    forecast_error_by_lead,
+)
+from dpflex.core.forecast.baselines import day_persistence, diurnal_persistence, persistence
+from dpflex.core.forecast.clearsky import (
+    SiteLocation,
+    clearsky_envelope,
+    clearsky_index,
+    clearsky_persistence,
+    pvlib_clearsky_ghi,
+)
+from dpflex.core.forecast.ml import feature_matrix
+from dpflex.core.forecast.uploaded import UploadedForecaster, latest_issued
+from dpflex.scenarios.measured import measured_profile
+
+
+def test_persistence_holds_the_last_measured_step():
+    assert_allclose(persistence([1.0, 2.0, 3.0], 3, fallback=9.0), [3.0, 3.0, 3.0])
+    assert_allclose(persistence([], 2, fallback=9.0), [9.0, 9.0])
+
+
+def test_day_persistence_takes_the_same_slot_one_day_earlier():
+    # 4 steps per day; past = steps 0..5; targets 6, 7, 8 -> steps 2, 3, 4
+    assert_allclose(day_persistence([0, 1, 2, 3, 4, 5], 4, 3, fallback=-1), [2, 3, 4])
+    # less than a day known: targets 3, 4, 5 -> no step -1 (persistence 12), steps 0, 1
+    assert_allclose(day_persistence([10, 11, 12], 4, 3, fallback=-1), [12, 10, 11])
+
+
+def test_diurnal_persistence_adds_yesterdays_change_to_the_last_value():
+    # last 15 (step 5); a day before step 5 is step 1 (11); targets 6, 7 -> steps 2, 3
+    assert_allclose(diurnal_persistence([10, 11, 12, 13, 14, 15], 4, 2, fallback=0),
+                    [15 + 12 - 11, 15 + 13 - 11])
+    assert_allclose(diurnal_persistence([10, 11], 4, 2, fallback=0), [11, 11])
+
+
+def test_clearsky_envelope_is_the_largest_value_per_slot_over_the_last_days():
+    past = [9, 9, 9, 9, 1, 5, 2, 0, 3, 4, 6, 0]  # 3 days of 4 slots; only 2 are used
+    slots = [0, 1, 2, 3] * 3
+    assert_allclose(clearsky_envelope(past, slots, 4, days=2, smooth_slots=1), [3, 5, 6, 0])
+    # circular 3-slot moving average of [3, 5, 6, 0]
+    assert_allclose(clearsky_envelope(past, slots, 4, days=2, smooth_slots=3),
+                    [(0 + 3 + 5) / 3, (3 + 5 + 6) / 3, (5 + 6 + 0) / 3, (6 + 0 + 3) / 3])
+    env = clearsky_envelope([1.0, 2.0], [0, 1], 4, days=2, smooth_slots=1)
+    assert np.isnan(env[2]) and np.isnan(env[3])
+
+
+def test_clearsky_persistence_holds_the_index_of_the_window():
+    # window of 2: k = (2 + 3) / (4 + 6) = 0.5; clear sky ahead 8, 6 -> 4, 3
+    assert_allclose(clearsky_persistence([0, 2, 3], [0, 4, 6], [8, 6], 2, prior=0.9), [4, 3])
+    # the sun too low over the window (mean clear sky < 0.1 of the peak 10): the prior
+    assert clearsky_index([0.1, 0.1], [0.5, 0.5], 2, clearsky_peak=10.0, prior=0.7) == 0.7
+    # clipped to 1.2 (cloud enhancement is bounded)
+    assert clearsky_index([9, 9], [5, 5], 2, clearsky_peak=5.0, prior=0.7) == 1.2
+
+
+def test_pvlib_clear_sky_is_zero_at_night_and_peaks_near_solar_noon():
+    start = datetime(2016, 7, 10, tzinfo=UTC)
+    t_s = np.array([(start + timedelta(hours=h)).timestamp() for h in range(24)])
+    ghi = pvlib_clearsky_ghi(t_s, 1.0, SiteLocation(39.742, -105.18))
+    assert ghi[7] == 0.0 and ghi[8] == 0.0  # 01:30 and 02:30 local (UTC-7)
+    assert int(np.argmax(ghi)) in (18, 19)  # solar noon in Golden is about 19:00 UTC
+    assert 900 < ghi.max() < 1100
+
+
+def _calendar(n: int, steps_per_day: int = 4, n_history: int = 0) -> StepCalendar:
+    start = datetime(2016, 7, 1, tzinfo=UTC)
+    dt_h = 24 / steps_per_day
+    return StepCalendar.of([start + timedelta(hours=dt_h * i) for i in range(n)], dt_h,
+                           n_history)
+
+
+def test_the_calendar_knows_the_slot_of_the_day_from_local_time():
+    cal = _calendar(6)
+    assert cal.steps_per_day == 4 and cal.slot.tolist() == [0, 1, 2, 3, 0, 1]
+    local = datetime(2016, 7, 1, 6, tzinfo=UTC).astimezone(
+        timezone(timedelta(hours=-6)))  # 00:00 at UTC-06:00
+    assert StepCalendar.of([local], 6.0, 0).slot.tolist() == [0]
+
+
+def test_uploaded_forecasts_take_the_latest_issue_at_or_before_now():
+    # rows sorted by issue time: (issued, target step, value)
+    issued = np.array([0.0, 0.0, 10.0, 20.0])
+    target = np.array([1, 2, 2, 2])
+    values = np.array([5.0, 6.0, 7.0, 8.0])
+    # at t = 10: target 1 from issue 0, target 2 from issue 10; target 3 has none
+    assert_allclose(latest_issued(issued, target, values, 10.0, 1, 3), [5.0, 7.0, np.nan])
+    assert_allclose(latest_issued(issued, target, values, 25.0, 2, 1), [8.0])
+
+
+def test_the_uploaded_forecaster_falls_back_to_persistence_where_nothing_was_issued():
+    cal = _calendar(4)
+    t = cal.t_s
+    fc = UploadedForecast(np.array([t[0], t[2]]), np.array([t[1], t[3]]),
+                          np.array([4.0, 9.0]), np.array([30.0, np.nan]),
+                          np.array([np.nan, np.nan]))
+    f = UploadedForecaster(fc)
+    f.start(cal)
+    past = PastData(np.array([1.0]), np.array([20.0]), np.array([100.0]), 23.0)
+    block = f.forecast(past, 3)  # at t_1: targets 1, 2, 3; the row for 3 is issued at t_2
+    assert_allclose(block.pv_kw, [4.0, 1.0, 1.0])
+    assert_allclose(block.temp_outdoor_c, [30.0, 20.0, 20.0])
+    assert_allclose(block.ghi_w_m2, [100.0, 100.0, 100.0])
+
+
+def test_ml_features_of_an_origin_use_only_the_steps_before_it():
+    spd, w = 4, 2
+    values = np.arange(12, dtype=float)  # steps 0..11
+    clearsky = np.full(12, 10.0)
+    slot = np.arange(12) % spd
+    x, base = feature_matrix(values, clearsky, slot, spd, w, np.array([8]), np.array([1]),
+                             scale=10.0)
+    # origin 8 (knows 0..7), lead 1 -> target 9; k = (6 + 7) / 20 = 0.65
+    assert_allclose(x[0, :6], [1, 1.0, 0.65, 0.7, 0.6, (9 - 4) / 10])
+    assert_allclose(base, [0.7 * 10.0])  # last step's index 7 / 10 times the clear sky 10
+    changed = values.copy()
+    changed[8:] = 99.0
+    x2, base2 = feature_matrix(changed, clearsky, slot, spd, w, np.array([8]), np.array([1]),
+                               scale=10.0)
+    assert_allclose(x2, x)
+    assert_allclose(base2, base)
+
+
+# -- skill on held-back measured data ----------------------------------------------------
+
+def _skill(name: str, *, site: str, start: str, days: int, t_step_min: int,
+           history_days: int, horizon: int = 4):
+    """Forecast every step of the last ``days - history_days`` days from the past only."""
+    p = measured_profile(weather_site=site, start=start, days=days, t_step_min=t_step_min,
+                         n_buildings=100).profile
+    spd = round(24 * 60 / t_step_min)
+    n_hist = history_days * spd
+    cal = StepCalendar.of(p.timestamp, p.t_step_h, n_hist)
+    f = build_forecaster(name, actual_pv_kw=p.pv_kw, actual_temp_outdoor_c=p.temp_outdoor_c,
+                         actual_ghi_w_m2=p.ghi_w_m2, horizon_steps=horizon)
+    f.start(cal)
+    k_run = p.steps - n_hist
+    fc = np.full((k_run, horizon), np.nan)
+    for k in range(k_run):
+        g = n_hist + k
+        h = min(horizon, p.steps - g)
+        fc[k, :h] = f.forecast(PastData(p.pv_kw[:g].copy(), p.temp_outdoor_c[:g].copy(),
+                                        p.ghi_w_m2[:g].copy(), 23.0), h).pv_kw
+    by_lead = forecast_error_by_lead(fc, p.pv_kw[n_hist:], p.pv_kw[n_hist - 1:-1], p.pv_kw.max())
+    mae = np.mean([e["mae_kw"] for e in by_lead])
+    mae_p = np.mean([e["mae_persistence_kw"] for e in by_lead])
+    return 1.0 - mae / mae_p, by_lead
+
+
+@pytest.mark.parametrize("name", ["clearsky-persistence", "ml"])
+def test_clearsky_and_ml_beat_persistence_on_held_back_measured_days(name):
+    # NREL SERF, Golden CO: measured 15-min PV with the PSM3 weather of the same site;
+    # 12 days of history, 4 held-back days forecast from the past only
+    skill, by_lead = _skill(name, site="golden", start="08-01", days=16, t_step_min=15,
+                            history_days=12)
+    assert skill > 0.1
+    assert all(e["skill"] > 0 for e in by_lead[1:])
+    assert by_lead[0]["n"] == 4 * 96
+
+
+def test_persistence_has_zero_skill_by_definition_and_day_persistence_is_measured():
+    skill, by_lead = _skill("persistence", site="golden", start="08-01", days=4,
+                            t_step_min=30, history_days=2)
+    assert skill == 0.0 and all(e["skill"] == 0.0 for e in by_lead)
+    skill_day, _ = _skill("day-persistence", site="golden", start="08-01", days=4,
+                          t_step_min=30, history_days=2)
+    assert np.isfinite(skill_day)
