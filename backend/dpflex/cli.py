@@ -13,6 +13,7 @@ from typing import Any, TextIO
 
 from .core.controllers import CONTROLLERS, ControlSpec
 from .core.errors import DpflexError
+from .core.forecast import FORECASTERS
 from .core.privacy import PrivacySpec
 from .service_cli import SERVICE_COMMANDS, add_service_commands, run_service_command
 from .storage.errors import DatabaseUnreachableError
@@ -60,7 +61,7 @@ def _parser() -> argparse.ArgumentParser:
         help="run the privacy-preserving PV-following closed loop and export it",
         description="Run the closed loop on the demo (--demo) or on your fleet and profile "
         "CSV files, and write fleet.csv, profile.csv, timeseries.csv, buildings.csv and "
-        "manifest.json into --out.",
+        "forecasts.csv and manifest.json into --out.",
     )
     src = sim.add_argument_group("inputs")
     src.add_argument("--demo", action="store_true",
@@ -84,8 +85,19 @@ def _parser() -> argparse.ArgumentParser:
     ctl.add_argument("--comfort-weight", type=float, default=defaults.comfort_weight_per_c2,
                      help="R_w on (T - setpoint)^2 [1/°C²]")
     ctl.add_argument("--time-limit-s", type=float, default=defaults.solve_time_limit_s,
-                     help="SCIP time limit per step [s]")
+                     help="SCIP wall-clock safety cap per step [s] (work limits end a solve)")
     ctl.add_argument("--steps", type=int, help="run only the first N steps of the profile")
+    fc = sim.add_argument_group("forecasts (DOMAIN section 9)")
+    fc.add_argument("--forecast", choices=FORECASTERS, default=defaults.forecast,
+                    help="what the controller knows of the future (default: "
+                    f"{defaults.forecast}); 'perfect' is the paper's oracle, not achievable")
+    fc.add_argument("--forecast-file", type=Path,
+                    help="forecast CSV (issued_at, timestamp, pv_kw[, temp_outdoor_c, "
+                    "ghi_w_m2]) for --forecast uploaded")
+    fc.add_argument("--value-of-information", action="store_true",
+                    help="also run the same noise with 'perfect' (one more closed loop)")
+    fc.add_argument("--no-robust-margin", action="store_true",
+                    help="plan on the plain comfort band (no margin against forecast error)")
     sim.add_argument("--out", type=Path, required=True, help="output folder")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sub.add_parser("bench", add_help=False,
@@ -106,7 +118,14 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         first_step_weight=args.first_step_weight,
         comfort_weight_per_c2=args.comfort_weight,
         solve_time_limit_s=args.time_limit_s,
+        forecast=args.forecast,
+        robust_margin=not args.no_robust_margin,
+        value_of_information=args.value_of_information,
     )
+    if (args.forecast == "uploaded") != (args.forecast_file is not None):
+        parser.error("--forecast-file goes with --forecast uploaded, and only with it")
+    if args.forecast_file is not None and not args.forecast_file.is_file():
+        parser.error(f"--forecast-file: no such file: {args.forecast_file}")
     data: dict[str, Any]
     if args.demo:
         if args.fleet or args.profile:
@@ -137,6 +156,12 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         data = {"fleet": _file_record(args.fleet), "profile": _file_record(args.profile)}
     privacy = PrivacySpec(mechanism=args.mechanism, epsilon=epsilon, sensitivity_kw=sensitivity,
                           delta=args.delta, seed=args.seed)
+    uploaded = None
+    if args.forecast_file is not None:
+        from .io.forecast_csv import read_forecast_csv
+
+        uploaded = read_forecast_csv(args.forecast_file, profile=profile)
+        data["forecast_file"] = _file_record(args.forecast_file)
     if args.steps is not None:
         if not 2 <= args.steps <= profile.steps:
             parser.error(f"--steps: must be in [2, {profile.steps}], got {args.steps}")
@@ -150,8 +175,11 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     print(f"dpflex: {fleet.size} buildings, {profile.steps} steps of {profile.t_step_min:g} min, "
           f"{privacy.mechanism} epsilon={privacy.epsilon:g} b={privacy.scale_kw:.3g} kW"
           f"{' (seeded: NOT private)' if privacy.seeded else ''}, controller "
-          f"{control.controller} horizon {control.horizon_steps}", file=sys.stderr)
-    output = execute_run(fleet, profile, privacy, control, data=data, progress=progress)
+          f"{control.controller} horizon {control.horizon_steps}, forecast {control.forecast}"
+          f"{' (the paper oracle: not achievable)' if control.forecast == 'perfect' else ''}",
+          file=sys.stderr)
+    output = execute_run(fleet, profile, privacy, control, data=data, progress=progress,
+                         uploaded=uploaded, uploaded_source=data.get("forecast_file"))
     write_run_dir(output, out)
     m = output.metrics
     acc = output.accounting
@@ -165,6 +193,8 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         "below_band_drift_off_degh": round(m.below_band_drift_off_degh, 3),
         "pv_absorbed_kwh": round(m.pv_absorbed_kwh, 1),
         "gap_median": m.gap_median,
+        "forecast": control.forecast,
+        "forecast_caused_violation_degh": round(m.forecast_caused_violation_degh, 4),
         "epsilon_per_step": acc.epsilon_per_step,
         "epsilon_per_day": acc.epsilon_per_day,
         "epsilon_run_pure": acc.epsilon_run_pure,

@@ -13,7 +13,8 @@ from dpflex.io.fleet_csv import fleet_to_csv
 from dpflex.io.profile_csv import profile_to_csv
 from dpflex.scenarios.measured import measured_profile
 
-RUN_FILES = {"fleet.csv", "profile.csv", "timeseries.csv", "buildings.csv", "manifest.json"}
+RUN_FILES = {"fleet.csv", "profile.csv", "timeseries.csv", "buildings.csv", "forecasts.csv",
+             "manifest.json"}
 
 
 @pytest.fixture(scope="module")
@@ -132,3 +133,67 @@ def test_it_refuses_to_overwrite_a_folder_that_is_not_a_run(inputs, tmp_path, ca
     (out / "thesis.tex").write_text("keep me")
     _expect_exit_2(_args(inputs, out), capsys, "--out")
     assert (out / "thesis.tex").read_text() == "keep me"
+
+
+def _forecast_file(profile_csv, path, *, bad_row=None):
+    """Forecasts issued at each step start for it and the next step: 0.9 x the profile's
+    PV. ``bad_row`` (1-based data row) gets a negative pv_kw."""
+    import pandas as pd
+
+    p = pd.read_csv(profile_csv)
+    lines = ["issued_at,timestamp,pv_kw,temp_outdoor_c"]
+    for k in range(len(p)):
+        for h in (0, 1):
+            if k + h < len(p):
+                lines.append(f"{p.timestamp[k]},{p.timestamp[k + h]},"
+                             f"{float(0.9 * p.pv_kw[k + h])!r},{float(p.temp_outdoor_c[k + h])!r}")
+    if bad_row is not None:
+        cells = lines[bad_row].split(",")
+        cells[2] = "-4"
+        lines[bad_row] = ",".join(cells)
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_simulate_with_uploaded_forecasts_exports_what_the_controller_knew(inputs, tmp_path,
+                                                                           capsys):
+    import pandas as pd
+
+    fleet, profile = inputs
+    fc = _forecast_file(profile, tmp_path / "vendor.csv")
+    out = tmp_path / "run"
+    assert main(_args(inputs, out, "--seed", "2", "--forecast", "uploaded", "--forecast-file",
+                      str(fc), "--horizon-steps", "3")) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["forecast"]["forecaster"] == "uploaded"
+    assert manifest["data"]["forecast_file"]["sha256"]
+    got = pd.read_csv(out / "forecasts.csv")
+    assert list(got.columns) == ["issued_at", "step", "lead_steps", "pv_forecast_kw",
+                                 "temp_outdoor_forecast_c", "ghi_forecast_w_m2"]
+    prof = pd.read_csv(profile)
+    # leads 0 and 1 come from the file; lead 2 was not uploaded: persistence (step k - 1)
+    lead = {h: got[got.lead_steps == h] for h in (0, 1, 2)}
+    assert len(lead[0]) == len(prof) and len(lead[2]) == len(prof) - 2
+    for h in (0, 1):
+        rows = lead[h]
+        assert (rows.issued_at == prof.timestamp[rows.step - h].to_numpy()).all()
+        assert rows.pv_forecast_kw.to_numpy() == pytest.approx(
+            0.9 * prof.pv_kw[rows.step].to_numpy(), abs=1e-9)
+    later = lead[2][lead[2].step >= 3]
+    assert later.pv_forecast_kw.to_numpy() == pytest.approx(
+        prof.pv_kw[later.step - 3].to_numpy(), abs=1e-9)
+    assert json.loads(capsys.readouterr().out)["forecast"] == "uploaded"
+
+
+def test_a_bad_forecast_file_is_exit_2_naming_file_row_and_column(inputs, tmp_path, capsys):
+    fleet, profile = inputs
+    bad = _forecast_file(profile, tmp_path / "vendor_bad.csv", bad_row=7)
+    out = tmp_path / "run"
+    err = _expect_exit_2(_args(inputs, out, "--forecast", "uploaded", "--forecast-file",
+                               str(bad)), capsys, "vendor_bad.csv", "row 7", "'pv_kw'")
+    assert err.count("\n") == 1
+    assert not out.exists()
+    _expect_exit_2(_args(inputs, out, "--forecast", "uploaded"), capsys, "--forecast-file")
+    _expect_exit_2(_args(inputs, out, "--forecast-file", str(bad)), capsys, "--forecast-file")
+    _expect_exit_2(_args(inputs, out, "--forecast", "crystal-ball"), capsys, "--forecast")
+    assert not out.exists()

@@ -34,7 +34,8 @@ class ControlSpec:
     first_step_weight : multiplier of Q on the applied step [-]
     comfort_penalty_per_c : soft-band penalty per °C outside the band per step
     comfort_penalty_per_c2 : soft-band penalty per °C² outside the band per step
-    solve_time_limit_s : SCIP time limit per step [s], at most MAX_SOLVE_TIME_LIMIT_S
+    solve_time_limit_s : SCIP wall-clock safety cap per step [s], at most
+        MAX_SOLVE_TIME_LIMIT_S (work limits end a solve first; see MiqpSettings)
     mip_gap : relative gap at which SCIP stops [-]
     step_work_limit : work budget of the heuristics per step [sequence evaluations, see
         :mod:`dpflex.core.budget`], in [MIN_STEP_WORK_LIMIT, MAX_STEP_WORK_LIMIT]

@@ -44,6 +44,10 @@ class InvalidProfileError(InputFileError):
     """The profile CSV is invalid."""
 
 
+class InvalidForecastError(InputFileError):
+    """The uploaded forecast CSV is invalid."""
+
+
 class InvalidParameterError(DpflexError):
     """A run parameter (option, JSON field) is invalid.
 

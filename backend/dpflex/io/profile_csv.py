@@ -27,7 +27,7 @@ from datetime import UTC, datetime, timedelta
 
 import numpy as np
 
-from dpflex.core.errors import InvalidProfileError
+from dpflex.core.errors import InputFileError, InvalidProfileError
 from dpflex.core.profile import PROFILE_OPTIONAL_COLUMNS, PROFILE_REQUIRED_COLUMNS, Profile
 from dpflex.io._csv import (
     CsvSource,
@@ -59,29 +59,34 @@ def format_duration(delta: timedelta) -> str:
     return f"{seconds:g} s"
 
 
-def _parse_timestamp(cell: str, name: str, row: int) -> datetime:
+def parse_timestamp(
+    cell: str, name: str, row: int, *, column: str = "timestamp",
+    error: type[InputFileError] = InvalidProfileError,
+) -> datetime:
+    """An ISO 8601 cell with a UTC offset (a trailing ``Z`` means UTC), or ``error``
+    naming file, row and ``column``."""
     if cell == "":
-        raise InvalidProfileError(
+        raise error(
             name,
             f"the cell is empty; a timestamp such as {_EXAMPLE} is required",
             row=row,
-            column="timestamp",
+            column=column,
         )
     try:
         ts = datetime.fromisoformat(cell)
     except ValueError as exc:
-        raise InvalidProfileError(
+        raise error(
             name,
             f"'{cell}' is not an ISO 8601 timestamp (expected e.g. {_EXAMPLE})",
             row=row,
-            column="timestamp",
+            column=column,
         ) from exc
     if ts.tzinfo is None or ts.utcoffset() is None:
-        raise InvalidProfileError(
+        raise error(
             name,
             f"'{cell}' has no UTC offset; write e.g. {_EXAMPLE} (or a trailing 'Z' for UTC)",
             row=row,
-            column="timestamp",
+            column=column,
         )
     return ts
 
@@ -164,7 +169,7 @@ def read_profile_csv(source: CsvSource, *, file_name: str | None = None) -> Prof
         ts: datetime | None = None
         for col, cell in record.items():
             if col == "timestamp":
-                ts = _parse_timestamp(cell, name, row)
+                ts = parse_timestamp(cell, name, row)
                 continue
             value = parse_float(cell, file=name, row=row, column=col, error=InvalidProfileError)
             if col in _NON_NEGATIVE and value < 0:

@@ -23,7 +23,10 @@ TIMESERIES_COLUMNS = (
     "envelope_min_kw", "envelope_max_kw", "tracking_error_kw",
 )
 BUILDINGS_COLUMNS = ("timestamp", "step", "building_id", "hvac_on", "temp_indoor_c")
-RUN_FILES = ("fleet.csv", "profile.csv", "timeseries.csv", "buildings.csv", "manifest.json")
+FORECASTS_COLUMNS = ("issued_at", "step", "lead_steps", "pv_forecast_kw",
+                     "temp_outdoor_forecast_c", "ghi_forecast_w_m2")
+RUN_FILES = ("fleet.csv", "profile.csv", "timeseries.csv", "buildings.csv", "forecasts.csv",
+             "manifest.json")
 FLOAT_FORMAT = "%.12g"
 
 
@@ -97,12 +100,50 @@ def buildings_csv(output: RunOutput) -> str:
     return "".join(_buildings_chunks(output))
 
 
+def forecast_columns(output: RunOutput) -> dict[str, Any]:
+    """The forecasts the controller was told, as (K, H) lists per variable (nan: none)."""
+    rec = output.result.forecasts
+    return {"pv_kw": rec.pv_kw, "temp_outdoor_c": rec.temp_outdoor_c,
+            "ghi_w_m2": rec.ghi_w_m2}
+
+
+def forecasts_csv_from_arrays(
+    timestamps: Sequence[str], pv_kw: npt.ArrayLike, temp_outdoor_c: npt.ArrayLike,
+    ghi_w_m2: npt.ArrayLike,
+) -> str:
+    """forecasts.csv: one row per target step and lead, issued at the start of step
+    ``step - lead_steps`` (DOMAIN section 9). ``pv_kw`` etc. are (K, H): the forecast issued
+    at step k for step k + h (nan where k + h is past the end)."""
+    pv = np.asarray(pv_kw, dtype=np.float64)
+    temp = np.asarray(temp_outdoor_c, dtype=np.float64)
+    ghi = np.asarray(ghi_w_m2, dtype=np.float64)
+    k, h = np.nonzero(np.isfinite(pv))
+    order = np.lexsort((h, k))  # issue time, then lead
+    k, h = k[order], h[order]
+    frame = pd.DataFrame({
+        "issued_at": np.asarray(timestamps, dtype=object)[k],
+        "step": k + h,
+        "lead_steps": h,
+        "pv_forecast_kw": pv[k, h],
+        "temp_outdoor_forecast_c": temp[k, h],
+        "ghi_forecast_w_m2": ghi[k, h],
+    })
+    return str(frame.to_csv(index=False, float_format=FLOAT_FORMAT, lineterminator="\n"))
+
+
+def forecasts_csv(output: RunOutput) -> str:
+    """forecasts.csv of a run: what the controller knew, step by step."""
+    cols = forecast_columns(output)
+    return forecasts_csv_from_arrays(_stamps(output), cols["pv_kw"], cols["temp_outdoor_c"],
+                                     cols["ghi_w_m2"])
+
+
 def manifest_json(output: RunOutput) -> str:
     return json.dumps(output.manifest, indent=2, sort_keys=False, allow_nan=False) + "\n"
 
 
 def write_run_dir(output: RunOutput, out_dir: str | os.PathLike[str]) -> Path:
-    """Write the five run files into ``out_dir`` atomically.
+    """Write the run files (RUN_FILES) into ``out_dir`` atomically.
 
     Files go to a temporary sibling folder that is renamed into place at the end, so a
     crash or an error leaves either no folder or a complete one. An existing ``out_dir``
@@ -124,6 +165,7 @@ def write_run_dir(output: RunOutput, out_dir: str | os.PathLike[str]) -> Path:
         (tmp / "timeseries.csv").write_text(timeseries_csv(output), encoding="utf-8")
         with open(tmp / "buildings.csv", "w", encoding="utf-8", newline="") as fh:
             fh.writelines(_buildings_chunks(output))
+        (tmp / "forecasts.csv").write_text(forecasts_csv(output), encoding="utf-8")
         (tmp / "manifest.json").write_text(manifest_json(output), encoding="utf-8")
         if target.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
