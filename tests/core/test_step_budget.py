@@ -138,7 +138,8 @@ def test_step_budget_counts_and_stops():
 
 @pytest.mark.parametrize("field,value", [
     ("step_work_limit", 0), ("step_work_limit", 10**11), ("step_work_limit", 1.5),
-    ("solve_time_limit_s", 601.0),
+    ("solve_time_limit_s", 601.0), ("scip_work_limit", 0), ("scip_work_limit", 10**11),
+    ("scip_work_limit", True), ("forecast", "crystal-ball"), ("robust_margin", 1),
 ])
 def test_control_spec_rejects_an_unbounded_step(field, value):
     with pytest.raises(InvalidParameterError) as info:

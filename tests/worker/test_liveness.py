@@ -3,8 +3,9 @@ its lease; a run cancelled while its worker is frozen, then killed, ends cancell
 
 The long step is the real solver given a long limit: SCIP asked to prove optimality
 (``mip_gap = 0``) of the first step of a 40-building fleet at noon on measured 10-minute
-data within ``solve_time_limit_s = 30`` s, which it does not manage, so it works until its
-limit (the test checks that the step outlasted the lease). The tests measure latency
+data within ``solve_time_limit_s = 30`` s and no work limit to speak of
+(``scip_work_limit = 1e10``; ``perfect`` forecasts, so that the first step already sees
+the noon PV), which it does not manage, so it works until its time limit (the test checks that the step outlasted the lease). The tests measure latency
 only where the issue asks for it (cancel within lease + reaper interval), with a margin
 stated below.
 """
@@ -45,7 +46,8 @@ LONG_STEP_S = 30.0
 #: Slack on "within lease + reaper interval": database round trips and a loaded 2-core
 #: machine (the measured value is printed).
 MARGIN_S = 6.0
-LONG_STEP = ControlSpec(controller="miqp", mip_gap=0.0, solve_time_limit_s=LONG_STEP_S)
+LONG_STEP = ControlSpec(controller="miqp", mip_gap=0.0, solve_time_limit_s=LONG_STEP_S,
+                        scip_work_limit=10**10, forecast="perfect")
 PRIVACY = {"mechanism": "laplace", "epsilon": 0.5, "sensitivity_kw": 3.0, "delta": None,
            "seed": 5}
 

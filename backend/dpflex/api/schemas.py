@@ -88,6 +88,10 @@ class ControlIn(BaseModel):
     mip_gap: float = _CONTROL.mip_gap
     step_work_limit: int = Field(default=_CONTROL.step_work_limit, ge=-(2**63), le=2**63 - 1,
                                  description="work budget per step [sequence evaluations]")
+    scip_work_limit: int = Field(default=_CONTROL.scip_work_limit, ge=-(2**63), le=2**63 - 1,
+                                 description="SCIP's work per step [nodes x candidate "
+                                 "sequences]; with the heuristics' budget it ends a step "
+                                 "without the clock (reproducible decisions)")
     forecast: Literal["perfect", "persistence", "day-persistence", "clearsky-persistence",
                       "ml", "uploaded"] = Field(
         default=_CONTROL.forecast,  # type: ignore[arg-type]

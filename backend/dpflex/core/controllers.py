@@ -39,6 +39,7 @@ class ControlSpec:
     mip_gap : relative gap at which SCIP stops [-]
     step_work_limit : work budget of the heuristics per step [sequence evaluations, see
         :mod:`dpflex.core.budget`], in [MIN_STEP_WORK_LIMIT, MAX_STEP_WORK_LIMIT]
+    scip_work_limit : SCIP's work per step [nodes x candidate sequences] (MiqpSettings)
     forecast : what the controller knows of the future (DOMAIN section 9): one of
         dpflex.core.forecast.FORECASTERS; ``perfect`` is the paper's oracle assumption
     robust_margin : tighten the planning band by the learned forecast error
@@ -55,6 +56,7 @@ class ControlSpec:
     solve_time_limit_s: float = _MIQP.solve_time_limit_s
     mip_gap: float = _MIQP.mip_gap
     step_work_limit: int = _MIQP.step_work_limit
+    scip_work_limit: int = _MIQP.scip_work_limit
     forecast: str = DEFAULT_FORECAST
     robust_margin: bool = True
     value_of_information: bool = False
@@ -97,6 +99,12 @@ class ControlSpec:
                 "step_work_limit", f"must be an integer in [{MIN_STEP_WORK_LIMIT}, "
                 f"{MAX_STEP_WORK_LIMIT}] sequence evaluations, got {work!r}"
             )
+        scip = self.scip_work_limit
+        if not (isinstance(scip, int) and not isinstance(scip, bool)
+                and 1 <= scip <= MAX_STEP_WORK_LIMIT):
+            raise InvalidParameterError(
+                "scip_work_limit", f"must be an integer in [1, {MAX_STEP_WORK_LIMIT}] "
+                f"(nodes x candidate sequences), got {scip!r}")
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -117,5 +125,6 @@ class ControlSpec:
                 solve_time_limit_s=self.solve_time_limit_s,
                 mip_gap=self.mip_gap,
                 step_work_limit=self.step_work_limit,
+                scip_work_limit=self.scip_work_limit,
             )
         )
