@@ -5,9 +5,9 @@ The long step is the real solver given a long limit: SCIP asked to prove optimal
 (``mip_gap = 0``) of the first step of a 40-building fleet at noon on measured 10-minute
 data within ``solve_time_limit_s = 30`` s and no work limit to speak of
 (``scip_work_limit = 1e10``; ``perfect`` forecasts, so that the first step already sees
-the noon PV), which it does not manage, so it works until its time limit (the test checks that the step outlasted the lease). The tests measure latency
-only where the issue asks for it (cancel within lease + reaper interval), with a margin
-stated below.
+the noon PV), which it does not manage, so it works until its time limit (the test
+checks that the step outlasted the lease). The tests measure latency only where the
+issue asks for it (cancel within lease + reaper interval), with a margin stated below.
 """
 
 from __future__ import annotations
