@@ -63,6 +63,8 @@ export const renderTemperatures = (el, fig) => renderFigure(
   el, fig, "Indoor temperatures in °C over time, with the comfort band shaded");
 export const renderNoise = (el, fig) => renderFigure(
   el, fig, "Privacy noise in kW over time, and its histogram with the theoretical density");
+export const renderForecast = (el, fig) => renderFigure(
+  el, fig, "Forecast against actual PV, error by lead and value of information");
 export const renderSolver = (el, fig) => renderFigure(
   el, fig, "Solver telemetry: solve time in seconds and relative gap in percent per step");
 export const renderProfile = (el, fig) => renderFigure(

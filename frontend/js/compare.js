@@ -17,6 +17,8 @@ const ROWS = [
   ["fleet · buildings", (r) => `${r.fleet_name} · ${r.n_buildings}`],
   ["profile · steps", (r) => `${r.profile_name} · ${r.progress.steps}`],
   ["controller", (r) => `${r.control.controller}, horizon ${r.control.horizon_steps}`],
+  ["forecast", (r) => (r.control.forecast === "perfect" ? "perfect (oracle, not achievable)" : (r.control.forecast ?? "perfect (before forecasts)"))],
+  ["forecast-caused violation [°C·h]", (r) => fmt(r.metrics?.forecast_caused_violation_degh, 3)],
   ["RMSE all [kW]", (r) => fmt(r.metrics?.rmse_all_kw, 3)],
   ["RMSE inside envelope [kW]", (r) => fmt(r.metrics?.rmse_inside_envelope_kw, 3)],
   ["steps inside envelope", (r) => `${fmt(100 * (r.metrics?.fraction_inside_envelope ?? NaN), 1)} %`],
@@ -47,7 +49,7 @@ export async function render(main, { search }) {
     el("fieldset", {}, el("legend", {}, "Runs to compare"),
       el("div", { class: "checks" }, runs.map((r) => el("label", { class: "check" },
         el("input", { type: "checkbox", name: "run", value: r.id, checked: picked.has(r.id) }),
-        ` #${r.id} · ε ${fmt(r.privacy.epsilon, 4)} · ${r.fleet_name} · RMSE ${fmtUnit(r.metrics?.rmse_all_kw, "kW")}`)))),
+        ` #${r.id} · ε ${fmt(r.privacy.epsilon, 4)} · ${r.fleet_name} · ${r.control.forecast ?? "perfect"} · RMSE ${fmtUnit(r.metrics?.rmse_all_kw, "kW")}`)))),
     el("button", { type: "submit", class: "primary", id: "compare-go" }, "Compare"));
   setChildren(chooser, form);
   form.addEventListener("submit", (event) => {

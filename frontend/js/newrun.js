@@ -23,6 +23,7 @@ const FIELD_INPUT = {
   "privacy.mechanism": "run-mechanism", "privacy.epsilon": "run-epsilon",
   "privacy.sensitivity_kw": "run-sensitivity", "privacy.delta": "run-delta",
   "privacy.seed": "run-seed", "control.controller": "run-controller",
+  "control.forecast": "run-forecast", "control.value_of_information": "run-voi",
   ...Object.fromEntries(CONTROL_FIELDS.map(([id, field]) => [`control.${field}`, id])),
 };
 
@@ -76,6 +77,16 @@ export async function render(main, { search }) {
     el("option", { value: "miqp" }, "MIQP receding horizon (SCIP)"),
     el("option", { value: "greedy" }, "Greedy priority stack (no look-ahead)"));
   controller.value = defaults.controller || "miqp";
+  const forecast = el("select", { id: "run-forecast" },
+    el("option", { value: "clearsky-persistence" }, "Clear-sky-index persistence (solar baseline)"),
+    el("option", { value: "ml" }, "Machine-learned (gradient-boosted trees on the past)"),
+    el("option", { value: "persistence" }, "Persistence (last measured step)"),
+    el("option", { value: "day-persistence" }, "Day persistence (same time yesterday)"),
+    el("option", { value: "uploaded" }, "Uploaded with the profile (vendor forecast)"),
+    el("option", { value: "perfect" }, "Perfect: the paper's oracle (not achievable)"));
+  forecast.value = defaults.forecast || "clearsky-persistence";
+  const voi = el("input", { type: "checkbox", id: "run-voi" });
+  voi.checked = Boolean(defaults.value_of_information);
 
   const live = el("section", { id: "privacy-live", class: "panel live", "aria-live": "polite",
     "aria-labelledby": "privacy-live-h" });
@@ -118,6 +129,11 @@ export async function render(main, { search }) {
         el("p", { class: "field-error", id: "run-sweep-error", hidden: true }))),
     el("fieldset", {}, el("legend", {}, "Controller"),
       field("run-controller", "Controller", controller),
+      field("run-forecast", "Forecasts the controller plans on", forecast, {
+        hint: "Realistic forecasters see only the past; 'perfect' shows what an oracle would do." }),
+      el("div", { class: "field checkbox" }, voi,
+        el("label", { for: "run-voi" }, " Also measure the value of information (one more closed loop with perfect forecasts, same noise)"),
+        el("p", { class: "field-error", id: "run-voi-error", hidden: true })),
       el("details", { class: "weights" }, el("summary", {}, "Horizon, weights and solver limits"),
         CONTROL_FIELDS.map(([id, name, label, unit, step]) =>
           field(id, label, numberInput(id, defaults[name], { step }), { unit })))),
@@ -299,7 +315,11 @@ function runBody() {
       epsilon: readNumber("run-epsilon"),
       sensitivity_kw: readNumber("run-sensitivity"),
     },
-    control: { controller: document.getElementById("run-controller").value },
+    control: {
+      controller: document.getElementById("run-controller").value,
+      forecast: document.getElementById("run-forecast").value,
+      value_of_information: document.getElementById("run-voi").checked,
+    },
   };
   const steps = readNumber("run-steps");
   if (steps !== undefined) body.steps = steps;

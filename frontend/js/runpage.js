@@ -2,7 +2,7 @@
 // KPI cards, tracking, temperatures, noise, privacy ledger, solver telemetry, downloads.
 
 import { api } from "./api.js";
-import { purgeCharts, renderNoise, renderSolver, renderTemperatures, renderTracking } from "./charts.js";
+import { purgeCharts, renderForecast, renderNoise, renderSolver, renderTemperatures, renderTracking } from "./charts.js";
 import { showError } from "./notice.js";
 import { ACTIVE, progressBar, timing } from "./progress.js";
 import { badge, el, fmt, fmtDate, fmtDuration, fmtUnit, setChildren } from "./util.js";
@@ -41,6 +41,16 @@ export function kpiCards(run) {
       `${m.steps_optimal ?? 0} optimal, ${m.steps_time_limit ?? 0} at the time limit, ` +
       `${m.steps_work_limit ?? 0} at the work limit, ` +
       `${m.steps_heuristic ?? 0} heuristic`));
+}
+
+export function forecastNote(run) {
+  const name = (run.control || {}).forecast || "perfect";
+  const m = run.metrics || {};
+  return el("p", { id: "forecast-note" },
+    name === "perfect"
+      ? [badge("oracle", "danger"), " Perfect forecasts: the paper's assumption that the future is known. Not achievable."]
+      : [badge(name, "ok"), ` The controller planned on ${name} forecasts issued from the past only; `,
+        `forecast-caused violations ${fmtUnit(m.forecast_caused_violation_degh, "°C·h", 3)}.`]);
 }
 
 function ledgerRow(label, value, how) {
@@ -91,7 +101,8 @@ function downloads(run) {
   return el("ul", { class: "downloads" },
     item(l.timeseries_csv, `run_${run.id}_timeseries.csv`, "one row per step: PV, noise, reference, fleet power, envelope, error [kW]"),
     item(l.buildings_csv, `run_${run.id}_buildings.csv`, "one row per building per step: HVAC on/off, indoor temperature [°C]"),
-    item(l.manifest_json, `run_${run.id}_manifest.json`, "settings, data provenance, privacy accounting, metrics, versions"));
+    l.forecasts_csv ? item(l.forecasts_csv, `run_${run.id}_forecasts.csv`, "what the controller was told: one row per step and lead (PV, outdoor temperature, irradiance forecasts)") : null,
+    item(l.manifest_json, `run_${run.id}_manifest.json`, "settings, data provenance, privacy accounting, metrics, forecast errors, versions"));
 }
 
 function activeNote(run) {
@@ -196,12 +207,14 @@ export async function render(main, { params }) {
   async function showResults(run) {
     const charts = {
       tracking: el("div", { id: "chart-tracking", class: "chart-box" }),
+      forecast: el("div", { id: "chart-forecast", class: "chart-box" }),
       temperatures: el("div", { id: "chart-temperatures", class: "chart-box" }),
       noise: el("div", { id: "chart-noise", class: "chart-box" }),
       solver: el("div", { id: "chart-solver", class: "chart-box" }),
     };
     for (const node of Object.values(charts)) node.append(el("p", { class: "hint" }, "Drawing…"));
-    const toc = [["kpis", "Key figures"], ["tracking", "Tracking"], ["temperatures", "Temperatures"],
+    const toc = [["kpis", "Key figures"], ["tracking", "Tracking"], ["forecast", "Forecasts"],
+      ["temperatures", "Temperatures"],
       ["noise", "Noise"], ["privacy", "Privacy"], ["solver", "Solver"], ["downloads", "Downloads"]];
     const bandNote = el("p", { class: "hint", id: "band-note" });
     setChildren(body,
@@ -209,11 +222,13 @@ export async function render(main, { params }) {
         el("ul", {}, toc.map(([target, label]) => el("li", {}, el("a", { href: `#${target}` }, label))))),
       section("kpis", "Key figures", kpiCards(run)),
       section("tracking", "1 · Tracking", charts.tracking),
-      section("temperatures", "2 · Indoor temperatures", charts.temperatures, bandNote),
-      section("noise", "3 · Privacy noise", charts.noise),
-      section("privacy", "4 · Privacy ledger", privacyLedger(run)),
-      section("solver", "5 · Solver telemetry", charts.solver),
-      section("downloads", "6 · Downloads", downloads(run)));
+      section("forecast", "2 · Forecasts the controller planned on", forecastNote(run),
+        charts.forecast),
+      section("temperatures", "3 · Indoor temperatures", charts.temperatures, bandNote),
+      section("noise", "4 · Privacy noise", charts.noise),
+      section("privacy", "5 · Privacy ledger", privacyLedger(run)),
+      section("solver", "6 · Solver telemetry", charts.solver),
+      section("downloads", "7 · Downloads", downloads(run)));
     let figures;
     try {  // asked only now: a queued, running or cancelled run has no figures (409)
       figures = await api(`/api/runs/${id}/figures`);
@@ -229,6 +244,7 @@ export async function render(main, { params }) {
     const f = figures.figures;
     await Promise.all([
       renderTracking(charts.tracking, f.tracking),
+      renderForecast(charts.forecast, f.forecast),
       renderTemperatures(charts.temperatures, f.temperatures),
       renderNoise(charts.noise, f.noise),
       renderSolver(charts.solver, f.solver),

@@ -197,3 +197,35 @@ def test_time_axis_drops_the_offset_and_names_it() -> None:
     x, title = time_axis(["2016-07-11T10:00:00+02:00", "2016-07-11T11:00:00+02:00"])
     assert x == ["2016-07-11 10:00:00", "2016-07-11 11:00:00"]
     assert title == "time (UTC+02:00)"
+
+
+def test_forecast_figure_shows_actual_leads_0_and_last_error_by_lead_and_the_oracle() -> None:
+    from dpflex.figures.forecast import forecast_figure
+
+    pv = [0.0, 2.0, 4.0, 6.0, 4.0, 2.0]
+    # issued at step k for k + h (h = 0, 1, 2); None past the end
+    fc = [[1.0, 3.0, 5.0], [2.5, 4.5, 5.5], [3.0, 5.0, 5.0], [6.5, 3.5, None],
+          [4.0, None, None], [1.0, None, None]]
+    fig = forecast_figure(STAMPS[:6], pv, fc, forecaster="ml",
+                          value_of_information={"perfect_rmse_all_kw": 9.5}, rmse_all_kw=10.0)
+    names = [t["name"] for t in fig["data"]]
+    assert names[:3] == ["PV actual", "forecast, lead 0", "forecast, lead 2 (horizon end)"]
+    by_name = {t["name"]: t for t in fig["data"]}
+    assert by_name["forecast, lead 0"]["y"] == [1.0, 2.5, 3.0, 6.5, 4.0, 1.0]
+    # the lead-2 forecast issued at k is drawn at its target k + 2
+    assert by_name["forecast, lead 2 (horizon end)"]["y"] == [None, None, 5.0, 5.5, 5.0, None]
+    # MAE by lead on the origins where persistence exists (k >= 1): lead 0
+    # |2.5-2|, |3-4|, |6.5-6|, |4-4|, |1-2|; persistence |0-2|, |2-4|, |4-6|, |6-4|, |4-2|
+    assert_allclose(by_name["MAE ml"]["y"][0], (0.5 + 1 + 0.5 + 0 + 1) / 5, rtol=1e-9)
+    assert_allclose(by_name["MAE persistence"]["y"][0], 2.0, rtol=1e-9)
+    assert by_name["MAE persistence"]["x"] == [0, 1, 2]
+    assert by_name["tracking RMSE, all steps"]["x"] == ["ml", "perfect"]
+    assert by_name["tracking RMSE, all steps"]["y"] == [10.0, 9.5]
+    titles = _axis_titles(fig)
+    assert titles[0].startswith("time (UTC") and set(titles[1:]) == {
+        "PV [kW]", "lead [steps]", "MAE [kW]", "tracking RMSE [kW]"}
+    for trace in fig["data"]:
+        assert " kW" in trace["hovertemplate"], trace["name"]
+    oracle = forecast_figure(STAMPS[:6], pv, [[v] for v in pv], forecaster="perfect")
+    assert "oracle" in json.dumps(oracle["layout"]["title"])
+    assert "not measured" in json.dumps(oracle["layout"].get("annotations", []))

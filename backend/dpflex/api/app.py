@@ -28,7 +28,18 @@ from .database_gate import DatabaseGateMiddleware
 from .docs import install_docs
 from .errors import install_error_handlers
 from .limits import BodySizeLimitMiddleware
-from .routers import demo, figures, fleets, health, pages, privacy, profiles, runs, templates
+from .routers import (
+    demo,
+    figures,
+    fleets,
+    forecasts,
+    health,
+    pages,
+    privacy,
+    profiles,
+    runs,
+    templates,
+)
 from .routers.frontend import mount_frontend
 from .routers.health import HealthChecker
 from .security import install_security
@@ -82,7 +93,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                        request_timeout_s=settings.request_timeout_s)
     app.add_middleware(BodySizeLimitMiddleware, limit_bytes=settings.upload_limit_bytes)
     install_security(app, cors_origins=settings.cors_origins)
-    for module in (health, fleets, profiles, runs, demo, figures, privacy, templates, pages):
+    for module in (health, fleets, profiles, forecasts, runs, demo, figures, privacy, templates,
+                   pages):
         app.include_router(module.router)
     install_docs(app)
     mount_frontend(app, settings.frontend_dir)

@@ -42,6 +42,7 @@ def run_out(row: RunRow) -> RunOut:
             "timeseries_csv": f"/api/runs/{row.id}/timeseries.csv",
             "buildings_csv": f"/api/runs/{row.id}/buildings.csv",
             "manifest_json": f"/api/runs/{row.id}/manifest.json",
+            "forecasts_csv": f"/api/runs/{row.id}/forecasts.csv",
         })
     steps = max(row.steps, 1)
     return RunOut(

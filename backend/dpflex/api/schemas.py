@@ -152,6 +152,7 @@ class DemoOut(BaseModel):
     profile: ProfileOut
     privacy: dict[str, Any] = Field(description="suggested privacy settings of the demo")
     run_request: dict[str, Any] = Field(description="a POST /api/runs body for the demo")
+    forecast: str = Field(description="the forecaster the suggested run uses, and why")
 
 
 class HealthOut(BaseModel):

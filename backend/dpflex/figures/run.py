@@ -38,7 +38,7 @@ draws as fast as a 10-building one."""
 
 SAMPLE_BUILDINGS = 3
 PERCENTILES = (5.0, 25.0, 50.0, 75.0, 95.0)
-RUN_FIGURES = ("tracking", "temperatures", "noise", "solver")
+RUN_FIGURES = ("tracking", "forecast", "temperatures", "noise", "solver")
 """Names of the figures of a run, in page order."""
 
 
@@ -56,7 +56,10 @@ class RunFigureInput:
         was deleted after the run
     mechanism : ``"laplace"`` or ``"gaussian"``
     scale_kw : noise scale: Laplace b, Gaussian sigma [kW]
-    solver : per-step solver record: status, wall_s [s], objective, best_bound, gap [-]
+    solver : per-step solver record: status, wall_s [s], objective, best_bound, gap [-],
+        and ``forecasts`` (what the controller was told, (K, H) per variable)
+    forecast : the manifest's forecast section (forecaster, value of information), if any
+    rmse_all_kw : the run's tracking RMSE over all steps [kW], if known
     """
 
     timestamps: Sequence[str]
@@ -67,7 +70,9 @@ class RunFigureInput:
     temp_max_c: FloatArray | None
     mechanism: str
     scale_kw: float
-    solver: Mapping[str, Sequence[Any]]
+    solver: Mapping[str, Any]
+    forecast: Mapping[str, Any] | None = None
+    rmse_all_kw: float | None = None
 
 
 def _column(ts: Mapping[str, Sequence[Any]], name: str) -> FloatArray:
@@ -307,4 +312,13 @@ def run_figure(data: RunFigureInput, name: str) -> dict[str, Any]:
                             scale_kw=data.scale_kw)
     if name == "solver":
         return solver_figure(data.timestamps, data.solver)
+    if name == "forecast":
+        from .forecast import forecast_figure
+
+        fc = data.forecast or {}
+        stored = data.solver.get("forecasts") or {}
+        return forecast_figure(
+            data.timestamps, data.timeseries["pv_kw"], stored.get("pv_kw", []),
+            forecaster=str(fc.get("forecaster", "perfect" if not stored else "unknown")),
+            value_of_information=fc.get("value_of_information"), rmse_all_kw=data.rmse_all_kw)
     raise KeyError(name)

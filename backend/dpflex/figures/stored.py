@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 import numpy as np
@@ -16,7 +17,7 @@ from dpflex.storage.models import RunRow
 from .run import RunFigureInput
 
 RESULT_COLUMNS = ("steps", "n_buildings", "timeseries", "solver", "building_ids",
-                  "temp_indoor_c")
+                  "temp_indoor_c", "manifest_json")
 
 
 def stored_scale_kw(privacy: dict[str, Any]) -> float:
@@ -59,4 +60,6 @@ def run_figure_input(*, session: Session, run: RunRow) -> RunFigureInput | None:
         mechanism=str(privacy.get("mechanism", "laplace")),
         scale_kw=stored_scale_kw(privacy),
         solver=dict(result.solver),
+        forecast=json.loads(result.manifest_json).get("forecast"),
+        rmse_all_kw=(run.metrics or {}).get("rmse_all_kw"),
     )

@@ -133,6 +133,28 @@ class ProfileRow(Base):
     )
 
 
+class ProfileForecastRow(Base):
+    """The forecast uploaded for a profile (one per profile; a new upload replaces it).
+
+    ``data`` is a zlib-compressed float64 (5, R) row-major array: issued_at and the
+    target step start (seconds since the epoch), pv_kw, temp_outdoor_c, ghi_w_m2 (nan:
+    not forecast), in file order (``dpflex.storage.forecasts``).
+    """
+
+    __tablename__ = "profile_forecasts"
+
+    profile_id: Mapped[int] = mapped_column(
+        ForeignKey("profiles.id", ondelete="CASCADE"), primary_key=True
+    )
+    rows: Mapped[int] = mapped_column(Integer)
+    file_name: Mapped[str | None] = mapped_column(String(300))
+    sha256: Mapped[str] = mapped_column(String(64))
+    issued_first: Mapped[str] = mapped_column(String(40))
+    issued_last: Mapped[str] = mapped_column(String(40))
+    data: Mapped[bytes] = mapped_column(LargeBinary)
+    created_at: Mapped[datetime] = mapped_column(_TZ)
+
+
 class ProfilePointRow(Base):
     """One step of a profile. The timestamp is kept as given (ISO 8601 with its offset)."""
 

@@ -10,7 +10,7 @@ from sqlalchemy import delete, func, insert, select
 from sqlalchemy.orm import Session
 
 from dpflex.core.profile import Profile
-from dpflex.storage.models import ProfilePointRow, ProfileRow
+from dpflex.storage.models import ProfileForecastRow, ProfilePointRow, ProfileRow
 
 
 def create_profile(
@@ -96,5 +96,6 @@ def load_profile(*, session: Session, profile_id: int) -> Profile:
 
 
 def delete_profile(*, session: Session, profile_id: int) -> None:
+    session.execute(delete(ProfileForecastRow).where(ProfileForecastRow.profile_id == profile_id))
     session.execute(delete(ProfilePointRow).where(ProfilePointRow.profile_id == profile_id))
     session.execute(delete(ProfileRow).where(ProfileRow.id == profile_id))

@@ -33,9 +33,10 @@ from dpflex.config import Settings
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.errors import DpflexError, RunCancelledError
 from dpflex.core.privacy import PrivacySpec
-from dpflex.io.run_export import manifest_json, timeseries_columns
+from dpflex.io.run_export import forecast_columns, manifest_json, timeseries_columns
 from dpflex.run import RunOutput, execute_run
 from dpflex.storage import fleets as fleet_repo
+from dpflex.storage import forecasts as forecast_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
@@ -98,6 +99,9 @@ def result_data(output: RunOutput) -> run_repo.ResultData:
         "objective": _finite_or_none([float(s.objective) for s in stats]),
         "best_bound": _finite_or_none([float(s.best_bound) for s in stats]),
         "gap": _finite_or_none([float(s.gap) for s in stats]),
+        # what the controller was told: (K, H) per variable, None where k + h > K - 1
+        "forecasts": {name: [_finite_or_none(row) for row in np.asarray(v).tolist()]
+                      for name, v in forecast_columns(output).items()},
     }
     r = output.result
     steps = r.steps
@@ -272,6 +276,15 @@ class RunWorker:
             profile = profile_repo.load_profile(session=session, profile_id=profile_row.id)
             privacy, control = dict(run.privacy), dict(run.control)
             steps = run.steps
+            uploaded, uploaded_source = None, None
+            if control.get("forecast") == "uploaded":
+                fc_row = forecast_repo.get_forecast(session=session, profile_id=profile_row.id)
+                if fc_row is None:
+                    raise InputsGoneError("the run uses the profile's uploaded forecast, which "
+                                          "was deleted before it started")
+                uploaded = forecast_repo.decode_forecast(fc_row)
+                uploaded_source = {"file": fc_row.file_name, "sha256": fc_row.sha256,
+                                   "rows": fc_row.rows}
             data: dict[str, Any] = {
                 "run_id": run.id,
                 "fleet": {"id": fleet_row.id, "name": fleet_row.name,
@@ -286,9 +299,12 @@ class RunWorker:
         if steps < profile.steps:
             profile = profile.head(steps)
             data["truncated_to_steps"] = steps
+        if uploaded_source is not None:
+            data["forecast_file"] = uploaded_source
         return execute_run(fleet, profile, privacy_spec(privacy), control_spec(control),
                            data=data, progress=monitor.progress,
-                           should_cancel=monitor.should_cancel)
+                           should_cancel=monitor.should_cancel, uploaded=uploaded,
+                           uploaded_source=uploaded_source)
 
     def _finish(self, run_id: int, status: str, error: dict[str, Any] | None,
                 step: int) -> str:

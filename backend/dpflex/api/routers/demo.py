@@ -72,6 +72,13 @@ def load_demo(db: Database) -> tuple[bool, FleetRow, ProfileRow, dict[str, Any]]
     return True, fleet, profile, privacy
 
 
+def forecast_note(name: str) -> str:
+    """What the demo's run plans on (the product default: never the paper's oracle)."""
+    return (f"{name}: the default forecaster, the best realistic one dpflex bench measured; "
+            "the controller sees only the past (DOMAIN section 9). Set control.forecast to "
+            "'perfect' for the paper's oracle assumption (not achievable).")
+
+
 @router.post("/demo", response_model=DemoOut,
              summary="Load the demo fleet and profile (idempotent) and suggest a run")
 def post_demo(db: DbDep) -> DemoOut:
@@ -82,4 +89,5 @@ def post_demo(db: DbDep) -> DemoOut:
         privacy=privacy,
         run_request={"fleet_id": fleet.id, "profile_id": profile.id, "privacy": privacy,
                      "control": control},
+        forecast=forecast_note(str(control["forecast"])),
     )

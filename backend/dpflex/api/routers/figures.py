@@ -34,7 +34,7 @@ from ..schemas import ERROR_RESPONSES, MAX_ID
 
 router = APIRouter(prefix="/api", tags=["figures"])
 
-FigureName = Literal["tracking", "temperatures", "noise", "solver"]
+FigureName = Literal["tracking", "forecast", "temperatures", "noise", "solver"]
 _FIGURE_RESPONSES: dict[int | str, dict[str, Any]] = {
     **ERROR_RESPONSES,
     200: {"description": "Plotly figures: `{data, layout}` for `Plotly.react`",
@@ -113,7 +113,8 @@ def _json(request: Request, item: tuple[bytes, bytes]) -> Response:
 
 
 @router.get("/runs/{run_id}/figures", responses=_FIGURE_RESPONSES,
-            summary="Every figure of a succeeded run (tracking, temperatures, noise, solver)")
+            summary="Every figure of a succeeded run (tracking, forecast, temperatures, noise, "
+                    "solver)")
 def get_run_figures(run_id: RunId, db: DbDep, request: Request) -> Response:
     return _json(request, _figures_json(db, run_id, RUN_FIGURES))
 

@@ -6,14 +6,20 @@ import logging
 from collections.abc import Iterator
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from fastapi import APIRouter, Query, Response
 from fastapi.responses import PlainTextResponse, StreamingResponse
 
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.errors import InvalidParameterError
 from dpflex.core.privacy import PrivacySpec, privacy_accounting
-from dpflex.io.run_export import iter_buildings_csv, timeseries_csv_from_columns
+from dpflex.io.run_export import (
+    forecasts_csv_from_arrays,
+    iter_buildings_csv,
+    timeseries_csv_from_columns,
+)
 from dpflex.storage import fleets as fleet_repo
+from dpflex.storage import forecasts as forecast_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
@@ -65,6 +71,11 @@ def create_run(body: RunIn, db: DbDep, queue: QueueDep) -> RunOut:
         if profile is None:
             raise NotFoundError("profile", body.profile_id, field="profile_id")
         profile_steps, t_step_h = profile.steps, profile.t_step_h
+        if control.forecast == "uploaded" and forecast_repo.get_forecast(
+                session=session, profile_id=body.profile_id) is None:
+            raise InvalidParameterError(
+                "control.forecast", f"'uploaded' needs a forecast stored with profile "
+                f"{body.profile_id}: POST /api/profiles/{body.profile_id}/forecast first")
     steps = profile_steps if body.steps is None else body.steps
     if not 2 <= steps <= profile_steps:
         raise InvalidParameterError("steps", f"must be in [2, {profile_steps}] (the profile's "
@@ -181,6 +192,22 @@ def get_buildings_csv(run_id: RunId, db: DbDep) -> StreamingResponse:
         chunks, media_type="text/csv",
         headers={"content-disposition": f'attachment; filename="run_{run_id}_buildings.csv"'},
     )
+
+
+@router.get("/{run_id}/forecasts.csv", response_class=PlainTextResponse, responses=_CSV,
+            summary="forecasts.csv (what the controller was told), as `dpflex simulate` "
+                    "writes it")
+def get_forecasts_csv(run_id: RunId, db: DbDep) -> PlainTextResponse:
+    result = _result(db, run_id, ["timeseries", "solver"])
+    fc = result["solver"].get("forecasts")
+    if fc is None:  # a run stored before forecasts were recorded
+        raise ConflictError(f"run {run_id} has no recorded forecasts")
+    arrays = {k: np.array([[np.nan if v is None else v for v in row] for row in fc[k]],
+                          dtype=np.float64) for k in ("pv_kw", "temp_outdoor_c", "ghi_w_m2")}
+    text = forecasts_csv_from_arrays(result["timeseries"]["timestamp"], arrays["pv_kw"],
+                                     arrays["temp_outdoor_c"], arrays["ghi_w_m2"])
+    return PlainTextResponse(text, media_type="text/csv", headers={
+        "content-disposition": f'attachment; filename="run_{run_id}_forecasts.csv"'})
 
 
 @router.get("/{run_id}/manifest.json", responses={

@@ -1,0 +1,153 @@
+"""/api/profiles/{id}/forecast: the operator's uploaded forecast, stored with the profile.
+
+The file (DOMAIN section 9: ``issued_at, timestamp, pv_kw[, temp_outdoor_c, ghi_w_m2]``)
+goes through the same reader as ``dpflex simulate --forecast-file``; a bad file is 422
+naming file, row and column, and nothing is stored. A new upload replaces the old one.
+Runs with ``control.forecast = "uploaded"`` use it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from datetime import datetime
+from typing import Any
+
+from fastapi import APIRouter, Request, Response
+from fastapi.responses import PlainTextResponse
+from pydantic import BaseModel, Field
+from starlette.concurrency import run_in_threadpool
+
+from dpflex.core.errors import InvalidForecastError
+from dpflex.io.forecast_csv import (
+    FORECAST_OPTIONAL_COLUMNS,
+    FORECAST_REQUIRED_COLUMNS,
+    forecast_to_csv,
+    read_forecast_csv,
+)
+from dpflex.storage import forecasts as forecast_repo
+from dpflex.storage import profiles as profile_repo
+from dpflex.storage import runs as run_repo
+from dpflex.storage.clock import as_utc, utcnow
+from dpflex.storage.database import Database
+from dpflex.storage.errors import ConflictError, NotFoundError
+from dpflex.storage.models import ProfileForecastRow
+
+from ..deps import DbDep, ProfileId
+from ..schemas import ERROR_RESPONSES
+from ..uploads import Upload, read_upload
+
+router = APIRouter(prefix="/api/profiles", tags=["forecasts"])
+
+FORECAST_COLUMNS = (*FORECAST_REQUIRED_COLUMNS, *FORECAST_OPTIONAL_COLUMNS)
+UPLOAD_OPENAPI: dict[str, Any] = {
+    "requestBody": {
+        "required": True,
+        "description": "A forecast CSV (DOMAIN section 9) as multipart `file`, or JSON "
+                       "`{\"rows\": [{\"issued_at\", \"timestamp\", \"pv_kw\", ...}]}`.",
+        "content": {
+            "multipart/form-data": {"schema": {
+                "type": "object", "required": ["file"],
+                "properties": {"file": {"type": "string", "format": "binary"}},
+            }},
+            "application/json": {"schema": {
+                "type": "object", "required": ["rows"],
+                "properties": {"rows": {"type": "array", "items": {"type": "object"}}},
+            }},
+        },
+    }
+}
+
+
+class ForecastOut(BaseModel):
+    profile_id: int
+    rows: int = Field(description="forecast rows (one per issue and target step)")
+    file_name: str | None
+    sha256: str = Field(description="SHA-256 of the CSV as read")
+    issued_first: str
+    issued_last: str
+    created_at: datetime
+    links: dict[str, str]
+
+
+def forecast_out(row: ProfileForecastRow) -> ForecastOut:
+    created = as_utc(row.created_at)
+    assert created is not None
+    base = f"/api/profiles/{row.profile_id}/forecast"
+    return ForecastOut(profile_id=row.profile_id, rows=row.rows, file_name=row.file_name,
+                       sha256=row.sha256, issued_first=row.issued_first,
+                       issued_last=row.issued_last, created_at=created,
+                       links={"self": base, "csv": base + ".csv",
+                              "profile": f"/api/profiles/{row.profile_id}"})
+
+
+def _store(db: Database, profile_id: int, upload: Upload) -> ForecastOut:
+    with db.read() as session:
+        if profile_repo.get_profile(session=session, profile_id=profile_id) is None:
+            raise NotFoundError("profile", profile_id)
+        profile = profile_repo.load_profile(session=session, profile_id=profile_id)
+    forecast = read_forecast_csv(upload.data, profile=profile, file_name=upload.file_name)
+    with db.write() as session:
+        if profile_repo.get_profile(session=session, profile_id=profile_id,
+                                    for_update=True) is None:
+            raise NotFoundError("profile", profile_id)
+        row = forecast_repo.put_forecast(
+            session=session, profile_id=profile_id, forecast=forecast,
+            sha256=hashlib.sha256(upload.data).hexdigest(), file_name=upload.file_name,
+            now=utcnow())
+        return forecast_out(row)
+
+
+@router.post("/{profile_id}/forecast", status_code=201, response_model=ForecastOut,
+             responses=ERROR_RESPONSES, openapi_extra=UPLOAD_OPENAPI,
+             summary="Upload (or replace) the profile's forecast")
+async def put_forecast(profile_id: ProfileId, request: Request, db: DbDep) -> ForecastOut:
+    upload = await read_upload(request, rows_key="rows", columns=FORECAST_COLUMNS,
+                               error=InvalidForecastError, default_name="forecast")
+    return await run_in_threadpool(_store, db, profile_id, upload)
+
+
+def _row(db: Database, profile_id: int) -> ProfileForecastRow:
+    with db.read() as session:
+        if profile_repo.get_profile(session=session, profile_id=profile_id) is None:
+            raise NotFoundError("profile", profile_id)
+        row = forecast_repo.get_forecast(session=session, profile_id=profile_id)
+    if row is None:
+        raise NotFoundError("forecast of profile", profile_id)
+    return row
+
+
+@router.get("/{profile_id}/forecast", response_model=ForecastOut, responses=ERROR_RESPONSES,
+            summary="The profile's uploaded forecast")
+def get_forecast(profile_id: ProfileId, db: DbDep) -> ForecastOut:
+    return forecast_out(_row(db, profile_id))
+
+
+@router.get("/{profile_id}/forecast.csv", response_class=PlainTextResponse,
+            responses={**ERROR_RESPONSES, 200: {"content": {"text/csv": {}}}},
+            summary="The profile's uploaded forecast as CSV (reads back identically)")
+def get_forecast_csv(profile_id: ProfileId, db: DbDep) -> PlainTextResponse:
+    row = _row(db, profile_id)
+    with db.read() as session:
+        profile = profile_repo.load_profile(session=session, profile_id=profile_id)
+    text = forecast_to_csv(forecast_repo.decode_forecast(row),
+                           utc_offset_of=profile.timestamp[0])
+    return PlainTextResponse(text, media_type="text/csv", headers={
+        "content-disposition": f'attachment; filename="profile_{profile_id}_forecast.csv"'})
+
+
+@router.delete("/{profile_id}/forecast", status_code=204, responses=ERROR_RESPONSES,
+               summary="Delete the profile's forecast (409 while a queued or running run "
+                       "uses the profile)")
+def delete_forecast(profile_id: ProfileId, db: DbDep) -> Response:
+    with db.write() as session:
+        if profile_repo.get_profile(session=session, profile_id=profile_id,
+                                    for_update=True) is None:
+            raise NotFoundError("profile", profile_id)
+        active = run_repo.active_run_ids(session=session, profile_id=profile_id)
+        if active:
+            raise ConflictError(
+                f"profile {profile_id} is used by queued or running run(s) "
+                f"{', '.join(map(str, active))}: cancel them or wait until they finish")
+        if not forecast_repo.delete_forecast(session=session, profile_id=profile_id):
+            raise NotFoundError("forecast of profile", profile_id)
+    return Response(status_code=204)

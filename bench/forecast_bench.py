@@ -1,0 +1,193 @@
+"""``dpflex bench --forecast``: realistic forecasters against the paper's oracle.
+
+On the paper's case (Greensboro July weather with measured SERF PV, 100 buildings,
+10-min steps) and two scenarios it was not tuned on (NREL SERF in Golden CO with its own
+weather, 15-min steps, August; and the Greensboro weather with SERF PV at 30-min steps in
+September), each with a week of measured history before the run: for every forecaster,
+forecast skill by lead, tracking RMSE against the actual reference (all steps and inside
+the envelope), control-caused and forecast-caused violations per building-day and wall
+time, for the MIQP and the greedy controller on the same seeded noise; ``perfect`` is the
+paper's oracle. ``--baseline-src DIR`` also times the closed loop of an older checkout
+(e.g. main before this work: ``git worktree add DIR <commit>``) on the paper's case in a
+subprocess, side by side with this one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from dpflex.core.closed_loop import simulate_closed_loop
+from dpflex.core.controllers import ControlSpec
+from dpflex.core.fleet import Fleet
+from dpflex.core.fleet_gen import generate_fleet
+from dpflex.core.forecast import REALISTIC_FORECASTERS, build_forecaster, forecast_error_by_lead
+from dpflex.core.metrics import run_metrics
+from dpflex.core.privacy import PrivacySpec, release_reference_kw
+from dpflex.core.profile import Profile
+from dpflex.scenarios.demo import demo_scenario
+from dpflex.scenarios.measured import measured_profile
+
+NOISE_SEED = 20180
+BENCH_FORECASTERS = ("perfect", *(f for f in REALISTIC_FORECASTERS if f != "uploaded"))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    fleet: Fleet
+    history: Profile
+    run: Profile
+    epsilon: float
+    sensitivity_kw: float
+    note: str
+
+
+def _split(p: Profile, history_steps: int) -> tuple[Profile, Profile]:
+    def part(sl: slice) -> Profile:
+        return Profile(p.timestamp[sl], p.pv_kw[sl], p.temp_outdoor_c[sl], p.ghi_w_m2[sl],
+                       p.t_step_h)
+
+    return part(slice(0, history_steps)), part(slice(history_steps, None))
+
+
+def scenarios(history_days: int = 7) -> list[Scenario]:
+    demo = demo_scenario()
+    # the paper's days (July 10-12) with the week before them as history
+    full = measured_profile(weather_site="greensboro", start="07-03", days=history_days + 3,
+                            t_step_min=10, n_buildings=100).profile
+    hist, run = _split(full, history_days * 144)
+    same = bool(np.allclose(run.pv_kw, demo.profile.pv_kw, atol=1e-9)
+                and np.allclose(run.temp_outdoor_c, demo.profile.temp_outdoor_c, atol=1e-9))
+    out = [Scenario("paper_case", demo.fleet, hist, run, demo.epsilon, demo.sensitivity_kw,
+                    "Dong et al.: 100 buildings, 10-min steps, Greensboro TMY3 July 10-12 with "
+                    f"measured SERF PV; run steps identical to the demo's: {same}")]
+    g = measured_profile(weather_site="golden", start="08-03", days=history_days + 2,
+                         t_step_min=15, n_buildings=30).profile
+    hist, run = _split(g, history_days * 96)
+    out.append(Scenario("golden_15min_august", generate_fleet(30, seed=30), hist, run, 0.1,
+                        3.0, "NREL SERF Golden CO, measured PV with its own PSM3 weather, "
+                        "15-min steps, August 10-11, 30 buildings"))
+    s = measured_profile(weather_site="greensboro", start="08-30", days=history_days + 3,
+                         t_step_min=30, n_buildings=40).profile
+    hist, run = _split(s, history_days * 48)
+    out.append(Scenario("greensboro_30min_september", generate_fleet(40, seed=40), hist, run,
+                        0.1, 3.0, "Greensboro TMY3 weather with measured SERF PV, 30-min "
+                        "steps, September 6-8, 40 buildings"))
+    return out
+
+
+def _one(sc: Scenario, controller: str, forecast: str, noise: np.ndarray) -> dict[str, Any]:
+    run = sc.run
+    spec = ControlSpec(controller=controller, forecast=forecast)
+    actual = [np.concatenate([getattr(sc.history, c), getattr(run, c)])
+              for c in ("pv_kw", "temp_outdoor_c", "ghi_w_m2")]
+    f = build_forecaster(forecast, actual_pv_kw=actual[0], actual_temp_outdoor_c=actual[1],
+                         actual_ghi_w_m2=actual[2], horizon_steps=spec.horizon_steps)
+    t0 = time.perf_counter()
+    r = simulate_closed_loop(sc.fleet, run, run.pv_kw - noise, spec.build(), forecaster=f,
+                             noise_kw=noise, history=sc.history)
+    wall = time.perf_counter() - t0
+    m = run_metrics(sc.fleet, run, r)
+    bdays = sc.fleet.size * run.steps * run.t_step_h / 24.0
+    lead = forecast_error_by_lead(r.forecasts.pv_kw, run.pv_kw, r.forecasts.persistence_pv_kw,
+                                  float(run.pv_kw.max()))
+    return {
+        "controller": controller, "forecast": forecast, "wall_s": wall,
+        "rmse_all_kw": m.rmse_all_kw, "rmse_inside_envelope_kw": m.rmse_inside_envelope_kw,
+        "fraction_inside_envelope": m.fraction_inside_envelope,
+        "control_caused_violation_degh_per_building_day": m.control_caused_violation_degh / bdays,
+        "forecast_caused_violation_degh_per_building_day":
+            m.forecast_caused_violation_degh / bdays,
+        "robust_margin_max_c": float(r.forecasts.margin_c.max(initial=0.0)),
+        "skill_by_lead": [e["skill"] for e in lead],
+        "mae_kw_by_lead": [e["mae_kw"] for e in lead],
+        "nmae_by_lead": [e["nmae"] for e in lead],
+    }
+
+
+def baseline_timing(src: str, log: Any) -> dict[str, Any]:
+    """The paper case's MIQP closed loop (perfect forecasts, same seed) with the code in
+    ``src``, timed in a subprocess."""
+    code = (
+        "import time, json\n"
+        "from dpflex.scenarios.demo import demo_scenario\n"
+        "from dpflex.core.closed_loop import simulate_closed_loop\n"
+        "from dpflex.core.controllers import ControlSpec\n"
+        "from dpflex.core.privacy import PrivacySpec, release_reference_kw\n"
+        "d = demo_scenario()\n"
+        f"ref = release_reference_kw(PrivacySpec(epsilon=0.1, sensitivity_kw=3.0, "
+        f"seed={NOISE_SEED}), d.profile.pv_kw).reference_kw\n"
+        "t = time.perf_counter()\n"
+        "r = simulate_closed_loop(d.fleet, d.profile, ref, ControlSpec().build())\n"
+        "import numpy as np\n"
+        "e = r.fleet_power_kw - r.reference_kw\n"
+        "print(json.dumps({'wall_s': time.perf_counter() - t, "
+        "'rmse_all_kw': float(np.sqrt(np.mean(e**2)))}))\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.path.join(src, "backend")}
+    log(f"baseline closed loop from {src}")
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                          text=True, check=True, cwd=src)
+    out: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
+    out["source"] = src
+    return out
+
+
+def forecast_section(log: Any, *, baseline_src: str | None = None) -> dict[str, Any]:
+    out: dict[str, Any] = {"noise_seed": NOISE_SEED, "forecasters": list(BENCH_FORECASTERS),
+                           "scenarios": {}}
+    if baseline_src:
+        out["baseline_before"] = baseline_timing(baseline_src, log)
+    for sc in scenarios():
+        noise = -release_reference_kw(
+            PrivacySpec(epsilon=sc.epsilon, sensitivity_kw=sc.sensitivity_kw, seed=NOISE_SEED),
+            np.zeros(sc.run.steps)).reference_kw
+        rows = []
+        for controller in ("miqp", "greedy"):
+            for forecast in BENCH_FORECASTERS:
+                log(f"forecast: {sc.name} {controller} {forecast}")
+                rows.append(_one(sc, controller, forecast, np.asarray(noise)))
+        out["scenarios"][sc.name] = {"note": sc.note, "buildings": sc.fleet.size,
+                                     "steps": sc.run.steps, "t_step_min": sc.run.t_step_min,
+                                     "history_steps": sc.history.steps,
+                                     "runs": rows, "targets": targets(rows)}
+    if baseline_src:
+        out["baseline_after"] = baseline_timing(baseline_src, log)
+        paper = out["scenarios"]["paper_case"]["runs"]
+        perfect = next(r for r in paper if r["controller"] == "miqp"
+                       and r["forecast"] == "perfect")
+        before = min(out["baseline_before"]["wall_s"], out["baseline_after"]["wall_s"])
+        out["paper_case_wall_ratio_vs_baseline"] = {
+            "perfect": perfect["wall_s"] / before,
+            "realistic_max": max(r["wall_s"] for r in paper if r["controller"] == "miqp"
+                                 and r["forecast"] != "perfect") / before,
+        }
+    return out
+
+
+def targets(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The issue's targets for the best realistic forecaster (lowest MIQP RMSE)."""
+    miqp = {r["forecast"]: r for r in rows if r["controller"] == "miqp"}
+    greedy = {r["forecast"]: r for r in rows if r["controller"] == "greedy"}
+    realistic = [f for f in miqp if f != "perfect"]
+    best = min(realistic, key=lambda f: miqp[f]["rmse_all_kw"])
+    b = miqp[best]
+    return {
+        "best_realistic": best,
+        "rmse_all_vs_perfect": b["rmse_all_kw"] / miqp["perfect"]["rmse_all_kw"],
+        "within_10pct_of_perfect": b["rmse_all_kw"] <= 1.1 * miqp["perfect"]["rmse_all_kw"],
+        "rmse_all_vs_greedy_same_forecasts": b["rmse_all_kw"] / greedy[best]["rmse_all_kw"],
+        "no_worse_than_greedy": b["rmse_all_kw"] <= greedy[best]["rmse_all_kw"],
+        "control_caused_violation_degh_per_building_day":
+            b["control_caused_violation_degh_per_building_day"],
+        "violations_within_0_05": b["control_caused_violation_degh_per_building_day"] <= 0.05,
+        "ranking_by_rmse_all": sorted(realistic, key=lambda f: miqp[f]["rmse_all_kw"]),
+    }
