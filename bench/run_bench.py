@@ -4,7 +4,9 @@
 (b) the greedy priority stack, (c) the MIQP controller with the product's defaults, over
 the paper's case (100 buildings, 432 ten-minute steps of measured July data), the
 perfect-foresight physical limit, the first-step-weight trade-off, longer horizons, and
-the MIQP / decomposition path at 100, 1,000 and 10,000 buildings. Prints one JSON
+the MIQP / decomposition path at 100, 1,000 and 10,000 buildings (these sections plan on
+the paper's perfect forecasts), then the forecast section (:mod:`bench.forecast_bench`):
+every forecaster on the paper's case and two unseen scenarios. Prints one JSON
 document and keeps it in bench/results/latest.json.
 """
 
@@ -226,6 +228,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 10000])
     p.add_argument("--scale-steps", type=int, default=6)
     p.add_argument("--out", type=Path, default=RESULTS)
+    p.add_argument("--no-forecast", action="store_true",
+                   help="skip the forecast section (realistic forecasters against perfect)")
+    p.add_argument("--baseline-src",
+                   help="forecast section: also time an older checkout's closed loop")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
 
@@ -239,6 +245,10 @@ def main(argv: list[str] | None = None) -> int:
         "paper_case": paper_case(args, log),
         "scale": scale(args, log),
     }
+    if not args.no_forecast:
+        from .forecast_bench import forecast_section
+
+        doc["forecast"] = forecast_section(log, baseline_src=args.baseline_src)
     doc["total_wall_s"] = time.perf_counter() - t0
     text = json.dumps(doc, indent=2, default=float)
     args.out.parent.mkdir(parents=True, exist_ok=True)

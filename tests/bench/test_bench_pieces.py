@@ -51,3 +51,24 @@ def test_the_naive_formulation_reaches_the_enumerated_optimum_on_a_tiny_step():
     assert a.stats.objective == pytest.approx(every_plan.optimum, rel=1e-6)
     assert b.stats.objective == pytest.approx(with_rule.optimum, rel=1e-9)
     assert_claims_hold(with_rule, b.stats, tuple(b.hvac_on.astype(int).tolist()), 0.0)
+
+
+def test_the_forecast_targets_pick_the_best_realistic_forecaster_and_judge_it():
+    from bench.forecast_bench import targets
+
+    def row(controller, forecast, rmse, viol=0.0):
+        return {"controller": controller, "forecast": forecast, "rmse_all_kw": rmse,
+                "control_caused_violation_degh_per_building_day": viol}
+
+    rows = [row("miqp", "perfect", 100.0), row("miqp", "persistence", 112.0),
+            row("miqp", "ml", 108.0, 0.06), row("greedy", "perfect", 120.0),
+            row("greedy", "persistence", 111.0), row("greedy", "ml", 109.0)]
+    t = targets(rows)
+    assert t["best_realistic"] == "ml" and t["ranking_by_rmse_all"] == ["ml", "persistence"]
+    assert t["rmse_all_vs_perfect"] == pytest.approx(1.08) and t["within_10pct_of_perfect"]
+    assert t["no_worse_than_greedy"] and not t["violations_within_0_05"]
+    rows[2]["rmse_all_kw"] = 111.5  # ml still best, but now worse than greedy with ml
+    rows[1]["rmse_all_kw"] = 115.0
+    t = targets(rows)
+    assert t["best_realistic"] == "ml" and not t["no_worse_than_greedy"]
+    assert not t["within_10pct_of_perfect"]

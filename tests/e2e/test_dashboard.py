@@ -13,6 +13,7 @@ import pytest
 from playwright.sync_api import expect
 
 from dashboard_support import Server, screenshot
+from dpflex.core.forecast import FORECASTERS
 from dpflex.io.run_export import TIMESERIES_COLUMNS
 from service_support import fleet_csv, profile_csv
 
@@ -129,6 +130,13 @@ def test_a_run_from_the_form_reaches_100_percent_and_draws_its_charts(
     expect(page.locator("#privacy-live")).to_contain_text("NOT private")
     page.fill("#run-sweep", "1")
     page.select_option("#run-controller", "miqp")
+    # the forecaster picker offers every forecaster and starts on the product default
+    expect(page.locator("#run-forecast")).to_have_value("clearsky-persistence")
+    options = page.evaluate(
+        "() => [...document.querySelectorAll('#run-forecast option')].map(o => o.value)")
+    assert sorted(options) == sorted(FORECASTERS)
+    page.select_option("#run-forecast", "ml")
+    page.check("#run-voi")
     screenshot(page, "new-run")
     page.get_by_role("button", name="Launch run").click()
     expect(page).to_have_url(re.compile(r"/runs$"))
@@ -157,6 +165,14 @@ def test_a_run_from_the_form_reaches_100_percent_and_draws_its_charts(
     noise = {t["name"] for t in _chart(page, "chart-noise")}
     assert "theoretical Laplace density (b = 6 kW)" in noise
     assert any(n.startswith("histogram of 24 draws") for n in noise)
+    forecast = {t["name"]: t for t in _chart(page, "chart-forecast")}
+    assert forecast["PV actual"]["finite"] == STEPS
+    assert forecast["forecast, lead 0"]["finite"] == STEPS
+    assert "tracking RMSE, all steps" in forecast  # the value of information was measured
+    expect(page.locator("#forecast-note")).to_contain_text("ml")
+    run_body = server.client.get(f"/api/runs/{first}").json()
+    assert run_body["control"]["forecast"] == "ml"
+    assert run_body["control"]["value_of_information"] is True
     solver = _chart(page, "chart-solver")
     assert solver[0]["finite"] == STEPS
     expect(page.locator("#kpi-rmse-all .kpi-value")).to_contain_text("kW")

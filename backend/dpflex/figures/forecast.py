@@ -72,7 +72,8 @@ def forecast_figure(
                   row=2, col=1)
     if value_of_information and rmse_all_kw is not None:
         perfect = value_of_information.get("perfect_rmse_all_kw")
-        fig.add_trace(go.Bar(x=[forecaster, "perfect"], y=optional_values([rmse_all_kw, perfect], 3),
+        fig.add_trace(go.Bar(x=[forecaster, "perfect"],
+                             y=optional_values([rmse_all_kw, perfect], 3),
                              name="tracking RMSE, all steps", marker={"color": COLORS["fleet"]},
                              hovertemplate="%{x}: %{y:.2f} kW<extra>RMSE</extra>"),
                       row=2, col=2)
