@@ -165,3 +165,25 @@ def test_it_works_on_scenarios_it_was_not_tuned_on(tmp_path, kwargs, n):
     assert (miqp.metrics.steps_optimal + miqp.metrics.steps_time_limit
             + miqp.metrics.steps_work_limit) == len(stats)
     assert miqp.metrics.steps_optimal == sum(s.status == SolveStatus.OPTIMAL for s in stats)
+
+
+def test_the_value_of_information_is_the_same_run_with_perfect_forecasts(tmp_path):
+    mp = measured_profile(days=1, t_step_min=30, n_buildings=8, start="07-11")
+    fleet = generate_fleet(8, seed=8)
+    privacy = PrivacySpec(epsilon=0.5, sensitivity_kw=3.0, seed=8)
+    spec = ControlSpec(controller="greedy", forecast="persistence", value_of_information=True)
+    run = execute_run(fleet, mp.profile, privacy, spec)
+    oracle = execute_run(fleet, mp.profile, privacy, replace(spec, forecast="perfect",
+                                                             value_of_information=False))
+    voi = run.manifest["forecast"]["value_of_information"]
+    assert voi["perfect_rmse_all_kw"] == oracle.metrics.rmse_all_kw
+    assert voi["rmse_all_increase_kw"] == pytest.approx(
+        run.metrics.rmse_all_kw - oracle.metrics.rmse_all_kw, abs=1e-12)
+    assert run.manifest["forecast"]["label"].startswith("persistence: realistic")
+    assert oracle.manifest["forecast"]["label"].startswith("perfect: the paper's oracle")
+    assert oracle.manifest["forecast"]["value_of_information"] is None
+    lead0 = run.manifest["forecast"]["error_by_lead"][0]
+    assert lead0["skill"] == 0.0 and lead0["mae_kw"] > 0  # persistence against itself
+    off = execute_run(fleet, mp.profile, privacy, replace(spec, value_of_information=False))
+    assert off.manifest["forecast"]["value_of_information"] is None
+    assert off.metrics.rmse_all_kw == run.metrics.rmse_all_kw
