@@ -41,7 +41,7 @@ def _succeeded_run(client: TestClient, *, n: int = 6, epsilon: float = 0.5,
 def test_run_figures_hold_real_traces_of_the_stored_run(client: TestClient) -> None:
     run = _succeeded_run(client)
     body = client.get(f"/api/runs/{run['id']}/figures").json()
-    assert set(body["figures"]) == {"tracking", "temperatures", "noise", "solver"}
+    assert set(body["figures"]) == {"tracking", "forecast", "temperatures", "noise", "solver"}
     assert body["band_from_fleet"] is True
     ts = client.get(f"/api/runs/{run['id']}/timeseries.csv").text.splitlines()
     header = ts[0].split(",")
@@ -53,6 +53,13 @@ def test_run_figures_hold_real_traces_of_the_stored_run(client: TestClient) -> N
     temps = body["figures"]["temperatures"]["data"]
     assert temps[1]["name"].startswith("comfort band")
     assert len([t for t in temps if t["name"].startswith("B") or t["name"][0].isalnum()]) >= 6
+    forecast = {t["name"]: t for t in body["figures"]["forecast"]["data"]}
+    fc_lines = client.get(f"/api/runs/{run['id']}/forecasts.csv").text.splitlines()
+    first_fc = dict(zip(fc_lines[0].split(","), fc_lines[1].split(","), strict=True))
+    assert first_fc["lead_steps"] == "0"  # the first row: issued at step 0 for step 0
+    assert forecast["forecast, lead 0"]["y"][0] == pytest.approx(
+        float(first_fc["pv_forecast_kw"]), abs=1e-4)
+    assert len(forecast["PV actual"]["y"]) == run["progress"]["steps"]
     noise = {t["name"]: t for t in body["figures"]["noise"]["data"]}
     assert any(n.startswith("theoretical Laplace density") for n in noise)
     again = client.get(f"/api/runs/{run['id']}/figures", headers={"accept-encoding": "gzip"})
