@@ -4,10 +4,12 @@ under ``test-artifacts/e2e/``. Used by tests/e2e."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -108,3 +110,29 @@ def screenshot(page: Any, name: str, *, full_page: bool = True) -> Path:
     path = ARTIFACTS / f"{name}.png"
     page.screenshot(path=str(path), full_page=full_page)
     return path
+
+
+@contextlib.contextmanager
+def open_page(browser: Any, server: Server, viewport: dict[str, int],
+              **options: Any) -> Iterator[Any]:
+    """A page of a fresh context at ``viewport``; fails on any JavaScript error and on any
+    Content-Security-Policy violation (reported in the console) of any page it opened.
+    ``page.console`` holds every console message, ``page.viewport`` the viewport;
+    ``options`` go to the browser context (e.g. ``timezone_id``)."""
+    context = browser.new_context(viewport=viewport, base_url=server.url, accept_downloads=True,
+                                  **options)
+    context.add_init_script(CSP_LISTENER)
+    pg = context.new_page()
+    errors: list[str] = []
+    pg.console = []
+    pg.viewport = viewport
+    pg.on("pageerror", lambda exc: errors.append(str(exc)))
+    pg.on("console", lambda msg: pg.console.append(f"{msg.type}: {msg.text}"))
+    pg.set_default_timeout(20_000)
+    try:
+        yield pg
+    finally:
+        context.close()
+    violations = [m for m in pg.console if "Content Security Policy" in m]
+    assert not errors, f"JavaScript errors on the page: {errors}"
+    assert not violations, f"Content-Security-Policy violations: {violations}"

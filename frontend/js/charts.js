@@ -46,13 +46,16 @@ export function loadPlotly() {
  * Resolves once drawn; el.dataset.traces then holds the number of traces drawn.
  */
 export async function renderFigure(el, figure, label) {
+  // an exported PNG is named after what it shows (data-export, e.g. run_12_tracking)
+  const filename = el.dataset.export || el.id || "dpflex_chart";
+  const config = { ...CONFIG, toImageButtonOptions: { ...CONFIG.toImageButtonOptions, filename } };
   el.setAttribute("role", "img");
   if (label) el.setAttribute("aria-label", label);
   el.classList.add("chart");
   if (!el.classList.contains("js-plotly-plot")) el.replaceChildren();  // drop "Drawing…"
   const layout = { ...figure.layout, autosize: true };
   const Plotly = await loadPlotly();
-  await Plotly.react(el, figure.data, layout, CONFIG);
+  await Plotly.react(el, figure.data, layout, config);
   el.dataset.traces = String(el.data?.length ?? 0);
   return el;
 }

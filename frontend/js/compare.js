@@ -10,7 +10,9 @@ const ROWS = [
   ["mechanism", (r) => r.privacy.mechanism],
   ["ε per step", (r) => fmt(r.privacy.epsilon, 4)],
   ["noise scale [kW]", (r) => fmt(r.privacy.scale_kw, 3)],
-  ["noise", (r) => (r.privacy.seeded ? "seeded: NOT private" : "OpenDP (private)")],
+  ["noise", (r) => (r.privacy.seeded ? "seeded: NOT private"
+    : { none: "OpenDP, ε too large: no meaningful protection", weak: "OpenDP, weak protection (ε > 1)" }[
+      r.accounting?.protection] || "OpenDP (private)")],
   ["ε per day", (r) => fmt(r.accounting.epsilon_per_day, 3)],
   ["ε whole run, pure", (r) => (r.accounting.epsilon_run_pure === null ? "none" : fmt(r.accounting.epsilon_run_pure, 3))],
   ["ε whole run, (ε, δ)", (r) => `${fmt(r.accounting.epsilon_run_approx, 3)} at δ = ${fmt(r.accounting.delta_run_approx, 10)}`],
@@ -49,7 +51,8 @@ export async function render(main, { search }) {
     el("fieldset", {}, el("legend", {}, "Runs to compare"),
       el("div", { class: "checks" }, runs.map((r) => el("label", { class: "check" },
         el("input", { type: "checkbox", name: "run", value: r.id, checked: picked.has(r.id) }),
-        ` #${r.id} · ε ${fmt(r.privacy.epsilon, 4)} · ${r.fleet_name} · ${r.control.forecast ?? "perfect"} · RMSE ${fmtUnit(r.metrics?.rmse_all_kw, "kW")}`)))),
+        ` #${r.id} · ε ${fmt(r.privacy.epsilon, 4)} · ${r.control.controller} · ${r.fleet_name} · ` +
+        `${r.control.forecast ?? "perfect"} · RMSE ${fmtUnit(r.metrics?.rmse_all_kw, "kW")}`)))),
     el("button", { type: "submit", class: "primary", id: "compare-go" }, "Compare"));
   setChildren(chooser, form);
   form.addEventListener("submit", (event) => {
@@ -68,6 +71,7 @@ export async function render(main, { search }) {
       const body = await api(`/api/compare${query({ run_ids: [...picked] })}`);
       status.textContent = "";
       chart.hidden = false;
+      chart.dataset.export = `compare_runs_${[...picked].sort((a, b) => a - b).join("_")}`;
       await renderCompare(chart, body.figure);
       const ordered = [...body.runs].sort((a, b) => a.privacy.epsilon - b.privacy.epsilon);
       setChildren(table, el("div", { class: "table-scroll" }, el("table", { class: "data compare" },

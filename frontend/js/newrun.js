@@ -4,7 +4,7 @@
 import { api, ApiError } from "./api.js";
 import { navigate } from "./router.js";
 import { laplaceScaleKw, pureLedger } from "./privacy.js";
-import { debounce, el, fmt, setChildren } from "./util.js";
+import { debounce, el, fmt, plural, setChildren } from "./util.js";
 
 const CONTROL_FIELDS = [
   // [id, ControlIn field, label, unit, step]
@@ -14,7 +14,8 @@ const CONTROL_FIELDS = [
   ["run-comfort-weight", "comfort_weight_per_c2", "Comfort weight R_w", "1/°C²", "any"],
   ["run-penalty-c", "comfort_penalty_per_c", "Comfort slack penalty (linear)", "1/°C", "any"],
   ["run-penalty-c2", "comfort_penalty_per_c2", "Comfort slack penalty (quadratic)", "1/°C²", "any"],
-  ["run-time-limit", "solve_time_limit_s", "Solver time limit per step", "s", "any"],
+  ["run-time-limit", "solve_time_limit_s", "SCIP time limit per step (binds SCIP only)", "s", "any"],
+  ["run-work-limit", "step_work_limit", "Heuristics' work budget per step", "sequence evaluations", "1"],
   ["run-mip-gap", "mip_gap", "Relative MIP gap to stop at", "–", "any"],
 ];
 
@@ -208,7 +209,8 @@ function ledgerRow(label, id, value, note) {
 function updateLive(live, profiles) {
   if (!live.isConnected) return;
   const s = settings(profiles);
-  const valid = s.epsilon > 0 && s.sensitivity > 0 && s.profile && s.steps >= 1;
+  const stepsProblem = stepsError(s);
+  const valid = s.epsilon > 0 && s.sensitivity > 0 && s.profile && !stepsProblem;
   const laplace = s.mechanism === "laplace";
   const scale = s.epsilon > 0 && s.sensitivity > 0 && laplace
     ? laplaceScaleKw(s.sensitivity, s.epsilon) : null;
@@ -217,16 +219,17 @@ function updateLive(live, profiles) {
     el("h2", { id: "privacy-live-h" }, "What this run will release"),
     s.seeded ? el("p", { class: "badge-line" }, el("span", { class: "badge badge-danger" },
       "NOT private"), " seeded numpy noise: reproducible, for research and tests only") :
-      el("p", { class: "badge-line" }, el("span", { class: "badge badge-ok" }, "private"),
-        " noise from OpenDP's vetted sampler"),
+      el("p", { class: "badge-line" }, el("span", { class: "badge badge-queued", id: "protection-badge" },
+        "checking ε…"), " noise from OpenDP's vetted sampler"),
+    el("p", { id: "protection-live", class: "hint" }),
     el("p", { class: "scale" }, "Noise scale ",
       laplace ? el("span", {}, "b = ΔQ / ε = ", fmt(s.sensitivity, 4), " kW / ", fmt(s.epsilon, 4),
         " = ", el("strong", { id: "scale-b" }, scale === null ? "–" : `${fmt(scale, 3)} kW`))
         : el("span", {}, "σ = ", el("strong", { id: "scale-b" }, "…"), " (from the server's accountant)")),
-    !valid ? el("p", { class: "field-error" },
+    !valid ? el("p", { class: "field-error", id: "privacy-live-error" }, stepsProblem ||
       "Enter ε > 0, a sensitivity > 0 and choose a profile to see the guarantee.") : null,
     el("table", { class: "ledger" },
-      el("caption", {}, valid ? `Privacy guarantee over ${Math.round(s.steps)} steps of ` +
+      el("caption", {}, valid ? `Privacy guarantee over ${plural(Math.round(s.steps), "step")} of ` +
         `${fmt(s.tStepH * 60, 1)} min` : "Privacy guarantee"),
       el("thead", {}, el("tr", {}, el("th", { scope: "col" }, "scope"),
         el("th", { scope: "col" }, "ε"), el("th", { scope: "col" }, "how"))),
@@ -234,11 +237,11 @@ function updateLive(live, profiles) {
         ledgerRow("per step (event level)", "ledger-step", valid ? fmt(s.epsilon, 4) : "–",
           laplace ? "pure ε-DP" : `at δ = ${fmt(s.delta, 8)}`),
         ledgerRow("per hour", "ledger-hour", pure ? fmt(pure.epsilon_per_hour, 4) : "…",
-          pure ? `${pure.steps_per_hour} step${pure.steps_per_hour === 1 ? "" : "s"} × ε, basic composition` : "zCDP, from the server"),
+          pure ? `${plural(pure.steps_per_hour, "step")} × ε, basic composition` : "zCDP, from the server"),
         ledgerRow("per day", "ledger-day", pure ? fmt(pure.epsilon_per_day, 4) : "…",
-          pure ? `${pure.steps_per_day} steps × ε, basic composition` : "zCDP, from the server"),
+          pure ? `${plural(pure.steps_per_day, "step")} × ε, basic composition` : "zCDP, from the server"),
         ledgerRow("whole run, pure", "ledger-run-pure", pure ? fmt(pure.epsilon_run_pure, 4) :
-          (laplace ? "–" : "none"), pure ? `${pure.steps} steps × ε` :
+          (laplace ? "–" : "none"), pure ? `${plural(pure.steps, "step")} × ε` :
           (laplace ? "" : "the Gaussian mechanism has no pure-DP guarantee")),
         ledgerRow("whole run, (ε, δ = 1e-6)", "ledger-run-approx", valid ? "…" : "–",
           "OpenDP zCDP accountant (computed by the server)"))),
@@ -251,7 +254,7 @@ function updateLive(live, profiles) {
 async function updateAccounting(live, profiles) {
   if (!live.isConnected) return;  // the view was left before the debounce fired
   const s = settings(profiles);
-  if (!(s.epsilon > 0 && s.sensitivity > 0 && s.profile && s.steps >= 1)) return;
+  if (!(s.epsilon > 0 && s.sensitivity > 0 && s.profile && !stepsError(s))) return;
   const privacy = { mechanism: s.mechanism, epsilon: s.epsilon, sensitivity_kw: s.sensitivity };
   if (s.mechanism === "gaussian") privacy.delta = s.delta;
   if (s.seeded && Number.isInteger(s.seed)) privacy.seed = s.seed;
@@ -270,6 +273,7 @@ async function updateAccounting(live, profiles) {
     if (s.mechanism !== "laplace") {
       live.querySelector("#scale-b").textContent = `${fmt(out.scale_kw, 3)} kW`;
     }
+    showProtection(live, out);
     live.dataset.accounting = "ready";
   } catch (err) {
     if (live.dataset.pending !== token) return;
@@ -278,6 +282,32 @@ async function updateAccounting(live, profiles) {
     const note = live.querySelector(".accounting-error") ||
       live.appendChild(el("p", { class: "field-error accounting-error" }));
     note.textContent = err.message;
+  }
+}
+
+/** The steps the server accepts: a whole number in [2, the profile's steps]; else the reason. */
+function stepsError(s) {
+  if (!s.profile) return null;
+  const n = s.steps;
+  if (Number.isInteger(n) && n >= 2 && n <= s.profile.steps) return null;
+  return `Steps to run must be a whole number in [2, ${s.profile.steps}] (the profile's steps).`;
+}
+
+/** The badge and words of what this ε protects, as the server's accountant says. */
+function showProtection(live, out) {
+  const badgeNode = live.querySelector("#protection-badge");
+  const note = live.querySelector("#protection-live");
+  const level = out.accounting.protection;
+  if (badgeNode) {
+    const [text, kind] = out.seeded ? ["NOT private", "danger"] : level === "none"
+      ? ["no meaningful protection", "danger"] : level === "weak" ? ["weak protection", "warn"]
+        : ["private", "ok"];
+    badgeNode.textContent = text;
+    badgeNode.className = `badge badge-${kind}`;
+  }
+  if (note) {
+    note.textContent = out.accounting.protection_note || "";
+    note.className = level === "private" ? "hint" : "warn-box";
   }
 }
 
@@ -368,7 +398,13 @@ async function submit(form, launch, status) {
   } catch (err) {
     launch.disabled = false;
     const input = err instanceof ApiError && err.field ? FIELD_INPUT[err.field] : null;
-    if (input) markField(input, err.body?.detail || err.message);
-    setChildren(status, el("p", { class: "error-detail" }, err.message));
+    // said once: at the field when the server names one, else beside the button
+    if (input) {
+      markField(input, err.body?.detail || err.message);
+      setChildren(status, el("p", { class: "error-detail", id: "launch-error" },
+        "Not launched: see the marked field."));
+    } else {
+      setChildren(status, el("p", { class: "error-detail", id: "launch-error" }, err.message));
+    }
   }
 }

@@ -5,7 +5,7 @@ import { api } from "./api.js";
 import { purgeCharts, renderProfile } from "./charts.js";
 import { showError } from "./notice.js";
 import { uploadPanel } from "./upload.js";
-import { confirmButton, el, fmt, setChildren } from "./util.js";
+import { confirmButton, el, fmt, fmtDate, setChildren } from "./util.js";
 
 export async function render(main, { search }) {
   const list = el("div", { id: "profile-list" }, el("p", { class: "hint" }, "Loading profiles…"));
@@ -32,6 +32,7 @@ export async function render(main, { search }) {
   async function showChart(id) {
     chartSection.hidden = false;
     chart.dataset.profile = String(id);
+    chart.dataset.export = `profile_${id}`;
     try {
       const body = await api(`/api/profiles/${id}/figure`);
       await renderProfile(chart, body.figure);
@@ -66,8 +67,8 @@ export async function render(main, { search }) {
         el("th", { scope: "row" }, p.name),
         el("td", { class: "num" }, p.steps),
         el("td", { class: "num" }, fmt(p.step_minutes, 1)),
-        el("td", {}, p.start),
-        el("td", {}, p.end),
+        el("td", {}, fmtDate(p.start)),
+        el("td", {}, fmtDate(p.end)),
         el("td", { class: "num" }, fmt(p.pv_peak_kw, 2)),
         el("td", { class: "num", title: "negative pv_kw cells clipped to 0" }, p.negative_pv_clipped),
         el("td", {}, el("div", { class: "actions" },

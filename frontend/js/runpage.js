@@ -5,7 +5,7 @@ import { api } from "./api.js";
 import { purgeCharts, renderForecast, renderNoise, renderSolver, renderTemperatures, renderTracking } from "./charts.js";
 import { showError } from "./notice.js";
 import { ACTIVE, progressBar, timing } from "./progress.js";
-import { badge, el, fmt, fmtDate, fmtDuration, fmtUnit, setChildren } from "./util.js";
+import { badge, el, fmt, fmtDate, fmtDuration, fmtUnit, plural, setChildren } from "./util.js";
 
 const POLL_MS = 700;
 
@@ -24,23 +24,64 @@ export function kpiCards(run) {
       `mean |error| ${fmtUnit(m.mean_abs_error_kw, "kW")}, max ${fmtUnit(m.max_abs_error_kw, "kW")}`),
     kpi("kpi-rmse-inside", "Tracking RMSE, reference inside envelope",
       m.steps_inside_envelope === 0 ? "no such step" : fmtUnit(m.rmse_inside_envelope_kw, "kW"),
-      `${m.steps_inside_envelope ?? "–"} of ${m.steps ?? "–"} steps inside (${pct(m.fraction_inside_envelope)}); ` +
+      `${m.steps_inside_envelope ?? "–"} of ${m.steps === undefined ? "–" : plural(m.steps, "step")} inside (${pct(m.fraction_inside_envelope)}); ` +
       `infeasible demand ${fmtUnit(m.infeasible_demand_kwh, "kWh", 1)}`),
     kpi("kpi-comfort", "Comfort violations caused by control",
       fmtUnit(m.control_caused_violation_degh, "°C·h", 3),
-      `avoidable ${fmtUnit(m.avoidable_violation_degh, "°C·h", 3)}; drift while OFF ` +
-      `${fmtUnit(m.below_band_drift_off_degh, "°C·h", 2)}; too hot while ON ` +
-      `${fmtUnit(m.above_band_after_on_degh, "°C·h", 2)}`),
+      el("span", {}, "= too hot while OFF ",
+        el("span", { class: "part", dataset: { part: "cause" } }, fmtUnit(m.above_band_after_off_degh, "°C·h", 3)),
+        " + too cold while ON ",
+        el("span", { class: "part", dataset: { part: "cause" } }, fmtUnit(m.below_band_after_on_degh, "°C·h", 3)),
+        el("br"), "= avoidable at that step ",
+        el("span", { class: "part", dataset: { part: "avoidable" } }, fmtUnit(m.avoidable_violation_degh, "°C·h", 3)),
+        " + set up by earlier steps (both choices left the band) ",
+        el("span", { class: "part", dataset: { part: "avoidable" } }, fmtUnit(m.control_caused_not_avoidable_degh, "°C·h", 3)),
+        el("br"), "Not caused by control, not counted: too hot while ON (capacity) ",
+        fmtUnit(m.above_band_after_on_degh, "°C·h", 3), ", drifting too cold while OFF ",
+        fmtUnit(m.below_band_drift_off_degh, "°C·h", 3), ".")),
     kpi("kpi-switches", "Switches", fmt(m.switches_total, 0),
       `${fmt(m.switches_per_unit_per_day_mean, 2)} per unit per day (max ${fmt(m.switches_per_unit_max, 0)} per unit)`),
     kpi("kpi-pv", "PV absorbed by the fleet", fmtUnit(m.pv_absorbed_kwh, "kWh", 1),
       `${pct(m.pv_absorbed_fraction)} of ${fmtUnit(m.pv_energy_kwh, "kWh", 1)} PV; fleet used ` +
       `${fmtUnit(m.energy_kwh, "kWh", 1)}`),
-    kpi("kpi-solver", "Solver time, total", fmtUnit(m.solve_time_total_s, "s", 2),
-      `median ${fmtUnit(m.solve_time_median_s, "s", 4)}, p95 ${fmtUnit(m.solve_time_p95_s, "s", 4)}; ` +
-      `${m.steps_optimal ?? 0} optimal, ${m.steps_time_limit ?? 0} at the time limit, ` +
-      `${m.steps_work_limit ?? 0} at the work limit, ` +
-      `${m.steps_heuristic ?? 0} heuristic`));
+    kpi("kpi-solver", "Whole step time, total", fmtUnit(m.solve_time_total_s, "s", 2),
+      `median ${fmtUnit(m.solve_time_median_s, "s", 4)}, p95 ${fmtUnit(m.solve_time_p95_s, "s", 4)}, ` +
+      `max ${fmtUnit(m.solve_time_max_s, "s", 3)} per step (heuristics and SCIP). ` + solverLimits(run)),
+    kpi("kpi-gap", "Optimality gap per step",
+      m.gap_median === null || m.gap_median === undefined ? "no proven bound"
+        : `median ${fmt(100 * m.gap_median, 3)} %`,
+      m.gap_median === null || m.gap_median === undefined
+        ? "The greedy controller proves no bound."
+        : `p95 ${fmt(100 * m.gap_p95, 3)} %; absolute: median ${fmt(m.gap_abs_median, 4)}, ` +
+          `p95 ${fmt(m.gap_abs_p95, 4)} objective units. ${scipWords(m)}`));
+}
+
+/** The run's privacy badge: seeded noise, or what its per-step ε protects (server's words). */
+export function privacyBadge(p, a) {
+  if (p.seeded) return badge("NOT private", "danger");
+  if (a?.protection === "none") return badge("no meaningful protection", "danger");
+  if (a?.protection === "weak") return badge("weak protection", "warn");
+  return badge("private", "ok");
+}
+
+/** The per-step limits of the run's controller, named apart: SCIP's time, the heuristics' work. */
+function solverLimits(run) {
+  const c = run.control || {};
+  if (c.controller !== "miqp") return "The greedy controller has no solver limits.";
+  const work = c.step_work_limit === undefined ? "" : `the heuristics by a work budget of ` +
+    `${Number(c.step_work_limit).toExponential(0).replace("e+", "e")} sequence evaluations, `;
+  return `Limits per step: ${work}SCIP by its time limit ${fmtUnit(c.solve_time_limit_s, "s", 3)} ` +
+    "(it binds SCIP only, not the whole step).";
+}
+
+/** What SCIP did over the run, in plain words. */
+function scipWords(m) {
+  if (m.steps_scip_ran === undefined || m.steps_scip_ran === null) return "";
+  const k = m.steps;
+  return `SCIP ran at ${m.steps_scip_ran} of ${plural(k, "step")}: it improved the ` +
+    `heuristics' plan at ${plural(m.steps_scip_improved, "step")} and certified it optimal at ` +
+    `${plural(m.steps_scip_certified, "step")}; ${m.steps_optimal ?? 0} ${m.steps_optimal === 1 ? "step was" : "steps were"} optimal in all, ` +
+    `${m.steps_time_limit ?? 0} stopped at the time limit, ${m.steps_work_limit ?? 0} at the work limit.`;
 }
 
 export function forecastNote(run) {
@@ -63,26 +104,35 @@ export function privacyLedger(run) {
   const a = run.accounting || {};
   const laplace = p.mechanism === "laplace";
   const m = run.metrics;
+  const cancelled = run.status === "cancelled";
   return el("div", { class: "ledger-wrap" },
-    el("p", { class: "badge-line" }, p.seeded ? badge("NOT private", "danger") : badge("private", "ok"),
+    el("p", { class: "badge-line" }, privacyBadge(p, a),
       " ", p.seeded ? "Seeded numpy noise: reproducible, for research and tests; it protects nothing."
         : "Noise drawn by OpenDP's vetted sampler.", " ", el("span", { class: "hint" }, p.library)),
+    a.protection_note ? el("p", { id: "protection-note",
+      class: a.protection === "private" ? "hint" : "warn-box" }, a.protection_note) : null,
+    cancelled ? el("p", { id: "ledger-cancelled", class: "warn-box" },
+      `This run was cancelled at step ${run.progress.step} of ${plural(run.progress.steps, "step")}: `,
+      `the controller computed ${plural(run.progress.step, "step")}; nothing was stored and nothing `,
+      "is published from a cancelled run, so nothing was released. The ledger below is what the ",
+      `whole run of ${plural(run.progress.steps, "step")} would have spent.`) : null,
     el("p", {}, laplace ? "Laplace mechanism, noise scale b = ΔQ / ε = " : "Gaussian mechanism, σ = ",
       laplace ? `${fmt(p.sensitivity_kw, 4)} kW / ${fmt(p.epsilon, 4)} = ` : "",
       el("strong", {}, `${fmt(p.scale_kw, 4)} kW`),
       laplace ? "" : ` (ΔQ ${fmt(p.sensitivity_kw, 4)} kW, δ per step ${fmt(p.delta, 10)})`, "."),
     el("table", { class: "ledger", id: "privacy-ledger" },
-      el("caption", {}, `Privacy ledger over ${a.steps ?? "–"} steps`),
+      el("caption", {}, cancelled ? `Privacy ledger of the run as launched (${plural(a.steps ?? 0, "step")}; nothing released)`
+        : `Privacy ledger over ${plural(a.steps ?? 0, "step")}`),
       el("thead", {}, el("tr", {}, ["scope", "ε", "how"].map((h) => el("th", { scope: "col" }, h)))),
       el("tbody", {},
         ledgerRow("per step (event level)", fmt(a.epsilon_per_step, 4),
           laplace ? "pure ε-DP" : `(ε, δ = ${fmt(a.delta_per_step, 10)})`),
         ledgerRow("per hour", fmt(a.epsilon_per_hour, 4),
-          laplace ? `${a.steps_per_hour} steps × ε, pure` : `zCDP, at δ = ${fmt(a.delta_run_approx, 10)}`),
+          laplace ? `${plural(a.steps_per_hour, "step")} × ε, pure` : `zCDP, at δ = ${fmt(a.delta_run_approx, 10)}`),
         ledgerRow("per day", fmt(a.epsilon_per_day, 4),
-          laplace ? `${a.steps_per_day} steps × ε, pure` : `zCDP, at δ = ${fmt(a.delta_run_approx, 10)}`),
+          laplace ? `${plural(a.steps_per_day, "step")} × ε, pure` : `zCDP, at δ = ${fmt(a.delta_run_approx, 10)}`),
         ledgerRow("whole run, pure", a.epsilon_run_pure === null ? "none" : fmt(a.epsilon_run_pure, 4),
-          laplace ? `${a.steps} steps × ε, basic composition` : "no pure-DP guarantee (Gaussian)"),
+          laplace ? `${plural(a.steps, "step")} × ε, basic composition` : "no pure-DP guarantee (Gaussian)"),
         ledgerRow(`whole run, (ε, δ = ${fmt(a.delta_run_approx, 10)})`, fmt(a.epsilon_run_approx, 4),
           "OpenDP zCDP accountant"),
         ledgerRow("zCDP ρ per step / whole run", `${fmt(a.rho_per_step, 6)} / ${fmt(a.rho_run, 4)}`, ""))),
@@ -128,9 +178,10 @@ function header(run) {
           } }, "Cancel run") : null,
         run.status === "succeeded" ? el("a", { href: `/compare?runs=${run.id}`, class: "button" }, "Compare…") : null)),
     el("p", { class: "run-meta" },
-      `${run.fleet_name} (${run.n_buildings} buildings) · ${run.profile_name} · ${p.mechanism} ε = ${fmt(p.epsilon, 4)}, `,
+      `${run.fleet_name} (${plural(run.n_buildings, "building")}) · ${run.profile_name} · ${p.mechanism} ε = ${fmt(p.epsilon, 4)}, `,
       `b = ${fmt(p.scale_kw, 3)} kW · ${run.control.controller}, horizon ${run.control.horizon_steps} · `,
-      `created ${fmtDate(run.created_at)}`, p.seeded ? [" · ", badge("NOT private", "danger")] : null));
+      `created ${fmtDate(run.created_at)}`,
+      p.seeded || ["weak", "none"].includes(run.accounting?.protection) ? [" · ", privacyBadge(p, run.accounting)] : null));
 }
 
 export async function render(main, { params }) {
@@ -188,8 +239,9 @@ export async function render(main, { params }) {
     if (run.status !== "succeeded") {
       setChildren(body,
         section("run-progress", "Progress", progressBar(run),
-          run.status === "cancelled" ? el("p", {}, `Cancelled at step ${run.progress.step} of ${run.progress.steps}; ` +
-            "nothing was stored.") : null,
+          run.status === "cancelled" ? el("p", { id: "cancelled-note" },
+            `Cancelled at step ${run.progress.step} of ${run.progress.steps}: ` +
+            `${plural(run.progress.step, "step")} computed, nothing stored, nothing published.`) : null,
           run.error ? el("div", { class: "error-box", role: "alert" },
             el("p", { class: "error-title" }, `The run failed: ${run.error.error}`),
             el("p", { class: "error-detail" }, run.error.detail)) : null),
@@ -212,6 +264,7 @@ export async function render(main, { params }) {
       noise: el("div", { id: "chart-noise", class: "chart-box" }),
       solver: el("div", { id: "chart-solver", class: "chart-box" }),
     };
+    for (const [name, node] of Object.entries(charts)) node.dataset.export = `run_${run.id}_${name}`;
     for (const node of Object.values(charts)) node.append(el("p", { class: "hint" }, "Drawing…"));
     const toc = [["kpis", "Key figures"], ["tracking", "Tracking"], ["forecast", "Forecasts"],
       ["temperatures", "Temperatures"],

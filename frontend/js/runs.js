@@ -24,7 +24,7 @@ export async function render(main) {
     try {
       runs = await api("/api/runs?limit=200");
       renderTable(runs);
-      updated.textContent = `Updated ${new Date().toLocaleTimeString()}.`;
+      updated.textContent = `Updated ${fmtDate(new Date(), { seconds: true })}.`;
     } catch (err) {
       updated.textContent = `Could not refresh: ${err.message}`;
     }
@@ -115,7 +115,9 @@ export async function render(main) {
         el("div", { class: "hint" }, `${run.n_buildings} buildings`)),
       el("td", {}, `${p.mechanism} ε = ${fmt(p.epsilon, 4)}`,
         el("div", { class: "hint" }, `b = ${fmt(p.scale_kw, 3)} kW`),
-        p.seeded ? badge("NOT private", "danger") : null),
+        p.seeded ? badge("NOT private", "danger")
+          : run.accounting?.protection === "none" ? badge("no meaningful protection", "danger")
+            : run.accounting?.protection === "weak" ? badge("weak protection", "warn") : null),
       el("td", {}, run.control.controller),
       el("td", {}, badge(run.cancel_requested && run.status === "running" ? "cancelling" : run.status),
         run.error ? el("div", { class: "hint error-detail" }, run.error.detail) : null),

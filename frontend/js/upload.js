@@ -2,7 +2,7 @@
 // validation error shown at its row and column.
 
 import { api, ApiError } from "./api.js";
-import { el, setChildren } from "./util.js";
+import { el, plural, setChildren } from "./util.js";
 
 const PREVIEW_ROWS = 8;
 
@@ -84,7 +84,7 @@ export function uploadPanel({ kind, endpoint, templateHref, help, onUploaded }) 
     rows = parseCsv(text).filter((r) => r.some((c) => c.trim() !== ""));
     renderPreview(null);
     submit.disabled = false;
-    status.textContent = `${chosen.name}: ${Math.max(rows.length - 1, 0)} data rows ready to upload.`;
+    status.textContent = `${chosen.name}: ${plural(Math.max(rows.length - 1, 0), "data row")} ready to upload.`;
   }
   nameInput.addEventListener("input", () => { nameInput.dataset.auto = "0"; });
 
@@ -114,8 +114,8 @@ export function uploadPanel({ kind, endpoint, templateHref, help, onUploaded }) 
         }, cells[j] ?? ""))));
       previous = n;
     }
-    const caption = `Preview of ${file?.name ?? "the file"}: ${data.length} data rows, ` +
-      `${header.length} columns` + (data.length > PREVIEW_ROWS ? `, first ${PREVIEW_ROWS} shown` : "");
+    const caption = `Preview of ${file?.name ?? "the file"}: ${plural(data.length, "data row")}, ` +
+      `${plural(header.length, "column")}` + (data.length > PREVIEW_ROWS ? `, first ${PREVIEW_ROWS} shown` : "");
     setChildren(preview, el("div", { class: "table-scroll" },
       el("table", { class: "preview-table" }, el("caption", {}, caption),
         el("thead", {}, thead), el("tbody", {}, body))));

@@ -60,14 +60,23 @@ export function fmtDuration(seconds) {
   return `${Math.floor(m / 60)} h ${String(m % 60).padStart(2, "0")} min`;
 }
 
-/** An ISO date-time as "2026-07-11 14:03" in the browser's time zone. */
-export function fmtDate(iso) {
+/**
+ * The one rule for times on the dashboard (as on the charts' axes): every time in UTC,
+ * labelled. An ISO date-time (or a Date) as "2026-07-11 14:03 UTC"; `seconds` adds them.
+ */
+export function fmtDate(iso, { seconds = false } = {}) {
   if (!iso) return "–";
-  const d = new Date(iso);
-  if (Number.isNaN(d.getTime())) return iso;
+  const d = iso instanceof Date ? iso : new Date(iso);
+  if (Number.isNaN(d.getTime())) return String(iso);
   const pad = (n) => String(n).padStart(2, "0");
-  return `${d.getFullYear()}-${pad(d.getMonth() + 1)}-${pad(d.getDate())} ` +
-    `${pad(d.getHours())}:${pad(d.getMinutes())}`;
+  return `${d.getUTCFullYear()}-${pad(d.getUTCMonth() + 1)}-${pad(d.getUTCDate())} ` +
+    `${pad(d.getUTCHours())}:${pad(d.getUTCMinutes())}` +
+    (seconds ? `:${pad(d.getUTCSeconds())}` : "") + " UTC";
+}
+
+/** A count with its noun: plural(1, "step") -> "1 step", plural(3, "step") -> "3 steps". */
+export function plural(n, one, many = `${one}s`) {
+  return `${fmt(n, 0)} ${Number(n) === 1 ? one : many}`;
 }
 
 /** A button that asks for a second click before doing `action` (no blocking dialog). */

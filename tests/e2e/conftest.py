@@ -9,7 +9,6 @@ a free port, driven by Playwright through Debian's Chromium at 1280x800.
 
 from __future__ import annotations
 
-import contextlib
 from collections.abc import Iterator
 from typing import Any
 
@@ -17,10 +16,10 @@ import pytest
 
 from dashboard_support import (
     CHROMIUM_ARGS,
-    CSP_LISTENER,
     VIEWPORT,
     Server,
     chromium_executable,
+    open_page,
 )
 from service_support import fleet_csv, profile_csv
 
@@ -57,29 +56,6 @@ def long_inputs(server: Server) -> dict[str, Any]:
                      files={"file": ("three_days.csv", profile_csv(40, days=3, t_step_min=10),
                                      "text/csv")}).json()
     return {"fleet": fleet, "profile": profile}
-
-
-@contextlib.contextmanager
-def open_page(browser: Any, server: Server, viewport: dict[str, int]) -> Iterator[Any]:
-    """A page of a fresh context at ``viewport``; fails on any JavaScript error and on any
-    Content-Security-Policy violation (reported in the console) of any page it opened.
-    ``page.console`` holds every console message, ``page.viewport`` the viewport."""
-    context = browser.new_context(viewport=viewport, base_url=server.url, accept_downloads=True)
-    context.add_init_script(CSP_LISTENER)
-    pg = context.new_page()
-    errors: list[str] = []
-    pg.console = []
-    pg.viewport = viewport
-    pg.on("pageerror", lambda exc: errors.append(str(exc)))
-    pg.on("console", lambda msg: pg.console.append(f"{msg.type}: {msg.text}"))
-    pg.set_default_timeout(20_000)
-    try:
-        yield pg
-    finally:
-        context.close()
-    violations = [m for m in pg.console if "Content Security Policy" in m]
-    assert not errors, f"JavaScript errors on the page: {errors}"
-    assert not violations, f"Content-Security-Policy violations: {violations}"
 
 
 @pytest.fixture

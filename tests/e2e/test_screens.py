@@ -1,6 +1,11 @@
 """Screens that agree with the settings (issue 12, section 2), in real Chromium against a
 real ``dpflex serve``: every page at 1280x800 and 390x844 without sideways scrolling,
-the nav on screen, the new-run fields on screen. Screenshots: test-artifacts/e2e/*.png."""
+the nav and the new-run fields on screen; one labelled time rule (UTC); the dashboard's
+own not-found page; no figures asked of an unfinished run; the solver panel naming both
+limits, the absolute gap and what SCIP did; comfort parts that add up; the remaining
+time from measured step times; a cancelled run's ledger; the epsilon warning; compare by
+controller; plurals, errors said once, the steps the server accepts, PNG names.
+Screenshots: test-artifacts/e2e/screens-*.png."""
 
 from __future__ import annotations
 
@@ -11,7 +16,7 @@ import httpx
 import pytest
 from playwright.sync_api import expect
 
-from dashboard_support import Server, screenshot
+from dashboard_support import Server, open_page, screenshot
 from service_support import fleet_csv, profile_csv
 
 PHONE = {"width": 390, "height": 844}
@@ -40,7 +45,7 @@ def runs(server: Server) -> dict[str, Any]:
     profile = c.post("/api/profiles", data={"name": "one July day"},
                      files={"file": ("day.csv", profile_csv(N_BUILDINGS), "text/csv")}).json()
     made = {}
-    for name, controller, epsilon in (("miqp", "miqp", 0.5), ("greedy", "greedy", 1.0)):
+    for name, controller, epsilon in (("miqp", "miqp", 0.5), ("greedy", "greedy", 20.0)):
         r = c.post("/api/runs", json={
             "fleet_id": fleet["id"], "profile_id": profile["id"],
             "privacy": {"mechanism": "laplace", "epsilon": epsilon, "sensitivity_kw": 3.0},
@@ -77,7 +82,7 @@ def test_no_page_scrolls_sideways_and_the_nav_stays_on_screen(
         if name == "run-page":
             expect(page.locator("main")).to_have_attribute("data-charts", "drawn")
         if name == "compare":
-            expect(page.locator("#chart-compare")).to_have_attribute("data-traces", "3")
+            expect(page.locator("#chart-compare")).to_have_attribute("data-traces", "6")
         scroll_width = page.evaluate("() => document.scrollingElement.scrollWidth")
         assert scroll_width <= width, f"{url} scrolls sideways: {scroll_width} px > {width} px"
         for link in page.locator("header nav a").all():
@@ -133,3 +138,236 @@ def test_a_running_run_is_followed_without_asking_for_figures_it_does_not_have(
     assert asked == [], f"the page asked for figures of an unfinished run: {asked}"
     assert 409 not in answers
     assert not [m for m in page.console if "409" in m], page.console
+
+
+UTC_STAMP = re.compile(r"^\d{4}-\d\d-\d\d \d\d:\d\d UTC$")
+
+
+def _utc(iso: str) -> str:
+    from datetime import UTC, datetime
+
+    return datetime.fromisoformat(iso).astimezone(UTC).strftime("%Y-%m-%d %H:%M UTC")
+
+
+def test_every_time_is_shown_in_utc_and_says_so(browser: Any, server: Server,
+                                                runs: dict[str, Any]) -> None:
+    # a browser far from UTC: a time in the browser's zone would show 5 hours off
+    with open_page(browser, server, DESKTOP, timezone_id="America/Chicago") as page:
+        run = runs["miqp"]
+        page.goto(f"/runs/{run['id']}")
+        expect(page.locator("main")).to_have_attribute("data-charts", "drawn")
+        expect(page.locator(".run-meta")).to_contain_text(f"created {_utc(run['created_at'])}")
+        for chart in ("chart-tracking", "chart-temperatures", "chart-noise", "chart-solver"):
+            titles = page.evaluate(
+                """(id) => Object.entries(document.getElementById(id).layout)
+                    .filter(([k, v]) => /^xaxis\\d*$/.test(k) && v.title && v.title.text)
+                    .map(([, v]) => v.title.text)""", chart)
+            assert "time (UTC)" in titles, (chart, titles)
+        first_x = page.evaluate("() => document.getElementById('chart-tracking').data[2].x[0]")
+        profile = runs["profile"]
+        assert first_x.replace(" ", "T")[:16] == _utc(profile["start"])[:16].replace(" ", "T")
+        page.goto("/runs")
+        created = page.locator(f"tr[data-run='{run['id']}'] td").nth(5)
+        expect(created).to_have_text(_utc(run["created_at"]))
+        expect(page.locator(".updated")).to_contain_text(re.compile(r"\d\d:\d\d:\d\d UTC"))
+        page.goto("/profiles")
+        row = page.locator("#profile-list tr", has_text="one July day").first
+        expect(row).to_contain_text(_utc(profile["start"]))
+        expect(row).to_contain_text(_utc(profile["end"]))
+        page.goto("/fleets")
+        expect(page.locator("#fleet-list tr", has_text="six homes").first).to_contain_text(
+            _utc(runs["fleet"]["created_at"]))
+        screenshot(page, "screens-times-utc-1280x800", full_page=False)
+
+
+def _kpi_numbers(page: Any, selector: str) -> list[float]:
+    texts = page.locator(selector).all_inner_texts()
+    return [float(t.split()[0].replace(",", "")) for t in texts]
+
+
+@pytest.mark.parametrize("sized_page", VIEWPORTS, indirect=True)
+def test_the_solver_panel_names_both_limits_the_absolute_gap_and_what_scip_did(
+        sized_page: Any, runs: dict[str, Any]) -> None:
+    page = sized_page
+    run = runs["miqp"]
+    m, control = run["metrics"], run["control"]
+    page.goto(f"/runs/{run['id']}")
+    expect(page.locator("main")).to_have_attribute("data-charts", "drawn")
+    card = page.locator("#kpi-solver")
+    expect(card).to_contain_text("SCIP by its time limit 0.25 s (it binds SCIP only")
+    expect(card).to_contain_text("the heuristics by a work budget of 2e8 sequence evaluations")
+    gap = page.locator("#kpi-gap")
+    expect(gap.locator(".kpi-value")).to_have_text(re.compile(r"^median \d[\d.]* %$"))
+    expect(gap).to_contain_text("p95")
+    expect(gap).to_contain_text("objective units")
+    expect(gap).to_contain_text(
+        f"SCIP ran at {m['steps_scip_ran']} of {m['steps']} steps: it improved the heuristics' "
+        f"plan at {m['steps_scip_improved']} step")
+    expect(gap).to_contain_text(f"certified it optimal at {m['steps_scip_certified']} step")
+    layout = page.evaluate("() => document.getElementById('chart-solver').layout")
+    names = page.evaluate("() => document.getElementById('chart-solver').data.map(t => t.name)")
+    assert names == ["whole step time",
+                     f"SCIP time limit {control['solve_time_limit_s']:g} s (binds SCIP only)",
+                     "relative gap", "absolute gap"]
+    tracking_end = page.evaluate(
+        "() => document.getElementById('chart-tracking').data[2].x.slice(-1)[0]")
+    assert layout["xaxis"]["range"][1] == tracking_end  # ends where the others end
+    assert "heuristics bounded by 2e8 sequence evaluations, SCIP by 0.25 s" in (
+        layout["title"]["text"])
+    page.locator("#solver").scroll_into_view_if_needed()
+    screenshot(page, f"screens-solver-panel-{_size(page.viewport)}", full_page=False)
+
+
+def test_the_comfort_card_parts_add_up_to_the_total(page: Any, runs: dict[str, Any]) -> None:
+    for name in ("miqp", "greedy"):
+        run = runs[name]
+        m = run["metrics"]
+        page.goto(f"/runs/{run['id']}")
+        card = page.locator("#kpi-comfort")
+        expect(card).to_be_visible()
+        total = float(card.locator(".kpi-value").inner_text().split()[0])
+        causes = _kpi_numbers(page, "#kpi-comfort [data-part=cause]")
+        avoidable = _kpi_numbers(page, "#kpi-comfort [data-part=avoidable]")
+        assert len(causes) == len(avoidable) == 2
+        assert sum(causes) == pytest.approx(total, abs=2e-3)
+        assert sum(avoidable) == pytest.approx(total, abs=2e-3)
+        assert causes == pytest.approx([m["above_band_after_off_degh"],
+                                        m["below_band_after_on_degh"]], abs=1e-3)
+        expect(card).to_contain_text("Not caused by control, not counted")
+
+
+def test_the_remaining_time_comes_from_the_measured_step_times(page: Any) -> None:
+    page.goto("/runs")
+    got = page.evaluate("""async () => {
+        const m = await import("/js/progress.js");
+        // 20 slow steps (1 s each) then 12 fast ones (0.1 s each), seen one poll per step
+        const samples = [{step: 0, t: 0}];
+        let t = 0;
+        for (let k = 1; k <= 20; k++) { t += 1000; samples.push({step: k, t}); }
+        for (let k = 21; k <= 32; k++) { t += 100; samples.push({step: k, t}); }
+        const few = m.remainingFrom(samples.slice(0, 4), 100);
+        const none = m.remainingFrom(samples.slice(0, 1), 100);
+        const jumps = m.remainingFrom([{step: 0, t: 0}, {step: 40, t: 2000},
+                                       {step: 50, t: 12000}], 10);
+        return {all: m.remainingFrom(samples, 100), few, none, jumps,
+                recent: m.RECENT_STEPS, rough: m.ROUGH_BELOW_STEPS};
+    }""")
+    assert got["recent"] == 30 and got["rough"] == 10
+    # the last 30 steps: 12 at 0.1 s and 18 at 1 s -> the median is 1 s per step
+    assert got["all"] == {"seconds": pytest.approx(100.0), "measured": 32, "rough": False}
+    assert got["few"] == {"seconds": pytest.approx(100.0), "measured": 3, "rough": True}
+    assert got["none"] == {"seconds": None, "measured": 0, "rough": True}
+    # 40 steps at 0.05 s, then 10 at 1 s: the median step (weighted by steps) is 0.05 s
+    assert got["jumps"]["seconds"] == pytest.approx(0.5)
+    assert got["jumps"]["measured"] == 50
+
+
+def test_a_cancelled_runs_page_says_what_was_computed_and_that_nothing_is_published(
+        page: Any, server: Server, long_inputs: dict[str, Any]) -> None:
+    c = server.client
+    run_id = c.post("/api/runs", json={
+        "fleet_id": long_inputs["fleet"]["id"], "profile_id": long_inputs["profile"]["id"],
+        "privacy": {"mechanism": "laplace", "epsilon": 0.1, "sensitivity_kw": 3.0},
+        "control": {"controller": "miqp"}}).json()["id"]
+    page.goto(f"/runs/{run_id}")
+    expect(page.locator("#run-progress .steps")).to_contain_text(
+        re.compile(r"step ([2-9]|\d\d+) of 432"), timeout=60_000)
+    expect(page.locator("#run-progress .times")).to_contain_text("left")
+    assert c.post(f"/api/runs/{run_id}/cancel").status_code in (200, 202)
+    expect(page.locator(".run-header .badge")).to_have_text("cancelled", timeout=30_000)
+    run = c.get(f"/api/runs/{run_id}").json()
+    done = run["progress"]["step"]
+    assert 0 < done < 432
+    note = page.locator("#ledger-cancelled")
+    expect(note).to_contain_text(f"cancelled at step {done} of 432 steps")
+    expect(note).to_contain_text(f"the controller computed {done} step")
+    expect(note).to_contain_text("nothing is published from a cancelled run")
+    expect(page.locator("#privacy-ledger caption")).to_contain_text("nothing released")
+    expect(page.locator("#cancelled-note")).to_contain_text(f"{done} step")
+    screenshot(page, "screens-run-cancelled-ledger-1280x800")
+
+
+@pytest.mark.parametrize("sized_page", VIEWPORTS, indirect=True)
+def test_a_large_epsilon_is_warned_about_and_never_badged_private(
+        sized_page: Any, runs: dict[str, Any]) -> None:
+    page = sized_page
+    page.goto(f"/new-run?fleet={runs['fleet']['id']}&profile={runs['profile']['id']}")
+    badge = page.locator("#protection-badge")
+    for epsilon, text, words in (
+            ("0.1", "private", "e^ε = 1.11 times"),
+            ("3", "weak protection", "Weak protection: ε = 3 per step is above 1"),
+            ("1000", "no meaningful protection", "e^ε = 10^434 times")):
+        page.fill("#run-epsilon", epsilon)
+        expect(badge).to_have_text(text)
+        expect(page.locator("#protection-live")).to_contain_text(words)
+    screenshot(page, f"screens-new-run-epsilon-warning-{_size(page.viewport)}", full_page=False)
+    greedy = runs["greedy"]  # epsilon 20 per step
+    assert greedy["accounting"]["protection"] == "none"
+    page.goto(f"/runs/{greedy['id']}")
+    expect(page.locator("#privacy .badge-line .badge")).to_have_text("no meaningful protection")
+    expect(page.locator("#protection-note")).to_have_text(greedy["accounting"]["protection_note"])
+    expect(page.locator(".run-meta")).to_contain_text("no meaningful protection")
+    assert page.locator("#privacy .badge-ok").count() == 0
+    page.goto("/runs")
+    expect(page.locator(f"tr[data-run='{greedy['id']}'] td").nth(1)).to_contain_text(
+        "no meaningful protection")
+
+
+def test_compare_draws_a_trace_per_controller_with_readable_ticks(
+        page: Any, runs: dict[str, Any]) -> None:
+    miqp, greedy = runs["miqp"]["id"], runs["greedy"]["id"]
+    page.goto(f"/compare?runs={miqp},{greedy}")
+    chart = page.locator("#chart-compare")
+    expect(chart).to_have_attribute("data-traces", "6")
+    traces = page.evaluate(
+        "() => document.getElementById('chart-compare').data.map(t => [t.name, t.x])")
+    assert ["RMSE, all steps · miqp", [0.5]] in traces
+    assert ["RMSE, all steps · greedy", [20]] in traces
+    ticks = page.evaluate("""() => [...document.querySelectorAll('#chart-compare .xtick text')]
+        .map(t => t.textContent)""")
+    assert ticks[:2] == ["0.5", "20"], ticks
+    picker = page.locator("#compare-chooser")
+    expect(picker.locator("label", has_text=f"#{miqp} ")).to_contain_text("miqp")
+    expect(picker.locator("label", has_text=f"#{greedy} ")).to_contain_text("greedy")
+    expect(page.locator("#compare-table")).to_contain_text("greedy, horizon")
+    screenshot(page, "screens-compare-by-controller-1280x800")
+
+
+def test_counts_are_pluralised_and_pngs_are_named_after_the_run(
+        page: Any, runs: dict[str, Any], tmp_path: Any) -> None:
+    run = runs["miqp"]
+    page.goto(f"/runs/{run['id']}")
+    expect(page.locator("main")).to_have_attribute("data-charts", "drawn")
+    expect(page.locator("#privacy-ledger")).to_contain_text("1 step × ε, pure")  # 1 h steps
+    assert "1 steps" not in page.locator("main").inner_text()
+    page.locator("#chart-tracking").hover()
+    with page.expect_download() as download:
+        page.locator("#chart-tracking .modebar-btn[data-title^='Download plot']").click()
+    assert download.value.suggested_filename == f"run_{run['id']}_tracking.png"
+    page.goto("/fleets")
+    one = tmp_path / "one_column.csv"
+    one.write_text("building_id\nB1\n")
+    page.set_input_files("#fleet-file", str(one))
+    expect(page.locator(".preview-table caption")).to_contain_text("1 data row, 1 column")
+
+
+def test_the_new_run_form_refuses_steps_the_server_refuses_and_says_an_error_once(
+        page: Any, runs: dict[str, Any]) -> None:
+    profile = runs["profile"]
+    page.goto(f"/new-run?fleet={runs['fleet']['id']}&profile={profile['id']}")
+    for steps in ("1", "2.5", str(profile["steps"] + 1)):
+        page.fill("#run-steps", steps)
+        expect(page.locator("#privacy-live-error")).to_contain_text(
+            f"whole number in [2, {profile['steps']}]")
+        expect(page.locator("#ledger-day")).to_have_text("…")
+    page.fill("#run-steps", "2")
+    expect(page.locator("#privacy-live-error")).to_have_count(0)
+    expect(page.locator("#ledger-run-pure")).to_have_text("0.2")  # 2 steps x 0.1
+    page.fill("#run-steps", "")
+    page.fill("#run-epsilon", "1e-9")  # the server refuses it (epsilon in [1e-6, 1e3])
+    page.get_by_role("button", name="Launch run").click()
+    expect(page.locator("#run-epsilon-error")).to_be_visible()
+    detail = page.locator("#run-epsilon-error").inner_text()
+    assert detail
+    expect(page.locator("#launch-error")).to_have_text("Not launched: see the marked field.")
+    assert page.locator("#new-run-form").inner_text().count(detail) == 1

@@ -65,10 +65,10 @@ def test_tracking_figure_has_pv_reference_fleet_and_envelope_band_in_kw() -> Non
     assert "fleet power" in names
     pv = next(t for t in fig["data"] if t["name"].startswith("PV"))
     assert_allclose(pv["y"], np.round(ts["pv_kw"], 4))
-    assert len(pv["x"]) == 24 and pv["x"][0] == "2016-07-11 00:00:00"
+    assert len(pv["x"]) == 24 and pv["x"][0] == "2016-07-11 05:00:00"
     _assert_units_everywhere(fig, 2)
     assert "power [kW]" in _axis_titles(fig)
-    assert "time (UTC-05:00)" in _axis_titles(fig)
+    assert "time (UTC)" in _axis_titles(fig)
     json.dumps(fig, allow_nan=False)  # plain JSON, no numpy, no NaN
 
 
@@ -151,15 +151,33 @@ def test_noise_figure_overlays_the_theoretical_laplace_density_on_a_density_hist
 
 
 def test_solver_figure_shows_time_and_gap_per_step_with_status() -> None:
-    solver = {"status": ["optimal", "time_limit", "optimal"], "wall_s": [0.01, 0.25, 0.02],
+    solver = {"status": ["optimal", "time_limit", "optimal"], "wall_s": [0.01, 1.05, 0.02],
               "objective": [1.0, 2.0, 3.0], "best_bound": [1.0, 1.9, 3.0],
-              "gap": [0.0, 0.05, None]}
-    fig = solver_figure(STAMPS[:3], solver)
-    bar, gap = fig["data"]
-    assert bar["y"] == [0.01, 0.25, 0.02] and bar["customdata"] == solver["status"]
+              "gap": [0.0, 0.05, None], "scip_ran": [False, True, True],
+              "scip_improved": [False, True, False], "scip_certified": [False, False, True]}
+    fig = solver_figure(STAMPS[:3], solver, solve_time_limit_s=0.25, step_work_limit=200_000_000)
+    step, limit, gap, gap_abs = fig["data"]
+    assert step["y"] == [0.01, 1.05, 0.02]
+    assert step["customdata"] == [
+        "optimal; SCIP not needed", "time_limit; SCIP improved the plan, did not certify it",
+        "optimal; SCIP kept the heuristics' plan, certified it"]
+    assert limit["y"] == [0.25, 0.25] and "binds SCIP only" in limit["name"]
     assert gap["y"] == [0.0, 5.0, None]  # percent
-    assert {"solve time [s]", "gap [%]"} <= set(_axis_titles(fig))
-    assert not fig["layout"].get("annotations", [])[2:]  # only the two subplot titles
+    assert gap_abs["y"] == pytest.approx([0.0, 0.1, 0.0])  # objective - bound
+    title = fig["layout"]["title"]["text"]
+    assert "heuristics bounded by 2e8 sequence evaluations" in title and "SCIP by 0.25 s" in title
+    assert {"step time [s]", "gap [%]", "gap [objective units]"} <= set(_axis_titles(fig))
+    assert not fig["layout"].get("annotations", [])[3:]  # only the three subplot titles
+    assert all(t["type"] == "scatter" for t in fig["data"])  # no bar widens the time axis
+
+
+def test_the_solver_time_axis_ends_where_the_other_figures_end() -> None:
+    solver = {"status": ["optimal"] * 24, "wall_s": [0.1] * 24, "objective": [1.0] * 24,
+              "best_bound": [1.0] * 24, "gap": [0.0] * 24}
+    fig = solver_figure(STAMPS, solver, solve_time_limit_s=0.25)
+    last = tracking_figure(STAMPS, _timeseries())["data"][2]["x"][-1]
+    for axis in ("xaxis", "xaxis2", "xaxis3"):
+        assert fig["layout"][axis]["range"] == [fig["data"][0]["x"][0], last]
 
 
 def test_solver_figure_says_why_a_heuristic_run_has_no_gap() -> None:
@@ -179,24 +197,18 @@ def test_profile_figure_has_pv_outdoor_temperature_and_irradiance_with_units() -
 
 
 def test_compare_figure_plots_rmse_and_noise_scale_against_log_epsilon() -> None:
-    rows = [CompareRow(3, 1.0, 3.0, 2.0, 1.5, "laplace"),
-            CompareRow(1, 0.1, 30.0, 12.0, 4.0, "laplace"),
-            CompareRow(2, 0.5, 6.0, 4.0, None, "laplace")]
+    rows = [CompareRow(3, 1.0, 3.0, 2.0, 1.5, "laplace", "miqp"),
+            CompareRow(1, 0.1, 30.0, 12.0, 4.0, "laplace", "miqp"),
+            CompareRow(2, 0.5, 6.0, 4.0, None, "laplace", "miqp")]
     fig = compare_figure(rows)
     rmse, inside, scale = fig["data"]
     assert rmse["x"] == [0.1, 0.5, 1.0] and rmse["y"] == [12.0, 4.0, 2.0]
     assert inside["y"] == [4.0, None, 1.5]
     assert scale["y"] == [30.0, 6.0, 3.0]
-    assert rmse["customdata"][0] == "run 1 (laplace)"
+    assert rmse["customdata"][0] == "run 1 (laplace, miqp)"
     assert fig["layout"]["xaxis"]["type"] == "log"
     assert {"tracking RMSE [kW]", "noise scale [kW]", "epsilon per step [-] (log scale)"} <= set(
         _axis_titles(fig))
-
-
-def test_time_axis_drops_the_offset_and_names_it() -> None:
-    x, title = time_axis(["2016-07-11T10:00:00+02:00", "2016-07-11T11:00:00+02:00"])
-    assert x == ["2016-07-11 10:00:00", "2016-07-11 11:00:00"]
-    assert title == "time (UTC+02:00)"
 
 
 def test_forecast_figure_shows_actual_leads_0_and_last_error_by_lead_and_the_oracle() -> None:
@@ -229,3 +241,37 @@ def test_forecast_figure_shows_actual_leads_0_and_last_error_by_lead_and_the_ora
     oracle = forecast_figure(STAMPS[:6], pv, [[v] for v in pv], forecaster="perfect")
     assert "oracle" in json.dumps(oracle["layout"]["title"])
     assert "not measured" in json.dumps(oracle["layout"].get("annotations", []))
+
+
+def test_compare_draws_one_trace_per_controller_and_forecaster_never_joining_them() -> None:
+    rows = [CompareRow(1, 0.1, 30.0, 12.0, 4.0, "laplace", "miqp"),
+            CompareRow(2, 0.5, 6.0, 4.0, 2.0, "laplace", "greedy"),
+            CompareRow(3, 1.0, 3.0, 2.0, 1.5, "laplace", "miqp"),
+            CompareRow(4, 1.0, 3.0, 2.5, 1.0, "laplace", "miqp", forecaster="persistence")]
+    fig = compare_figure(rows)
+    rmse = {t["name"]: t for t in fig["data"] if t["name"].startswith("RMSE, all steps")}
+    assert set(rmse) == {"RMSE, all steps · greedy", "RMSE, all steps · miqp",
+                         "RMSE, all steps · miqp + persistence"}
+    assert rmse["RMSE, all steps · miqp"]["x"] == [0.1, 1.0]
+    assert rmse["RMSE, all steps · greedy"]["x"] == [0.5]
+    assert rmse["RMSE, all steps · miqp + persistence"]["y"] == [2.5]
+    assert len(fig["data"]) == 3 * 3
+
+
+def test_compare_log_axes_label_the_epsilons_plainly() -> None:
+    rows = [CompareRow(i, e, 3 / e, 1.0, 1.0, "laplace", "miqp")
+            for i, e in enumerate([0.05, 0.1, 0.2, 0.5, 1.0], start=1)]
+    fig = compare_figure(rows)
+    for axis in ("xaxis", "xaxis2"):
+        assert fig["layout"][axis]["tickvals"] == [0.05, 0.1, 0.2, 0.5, 1.0]
+        assert fig["layout"][axis]["ticktext"] == ["0.05", "0.1", "0.2", "0.5", "1"]
+    many = [CompareRow(i, 0.01 * i, 1.0, 1.0, 1.0, "laplace", "miqp") for i in range(1, 31)]
+    ticks = compare_figure(many)["layout"]["xaxis"]["ticktext"]
+    assert ticks == ["0.01", "0.02", "0.05", "0.1", "0.2"]
+
+
+def test_time_axis_shows_every_time_in_utc_and_says_so() -> None:
+    x, title = time_axis(["2016-07-11T10:00:00+02:00", "2016-07-11T11:00:00-05:00",
+                          "2016-07-11T12:00:00"])
+    assert x == ["2016-07-11 08:00:00", "2016-07-11 16:00:00", "2016-07-11 12:00:00"]
+    assert title == "time (UTC)"

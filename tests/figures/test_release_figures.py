@@ -22,10 +22,10 @@ def test_the_public_figure_draws_only_the_reference_in_kw() -> None:
     assert len(fig["data"]) == 1
     trace = fig["data"][0]
     assert trace["y"] == REF
-    assert trace["x"][0] == "2016-07-11 00:00:00"
+    assert trace["x"][0] == "2016-07-11 05:00:00"
     assert "kW" in trace["hovertemplate"]
     assert fig["layout"]["yaxis"]["title"]["text"] == "reference [kW]"
-    assert fig["layout"]["xaxis"]["title"]["text"] == "time (UTC-05:00)"
+    assert fig["layout"]["xaxis"]["title"]["text"] == "time (UTC)"
     assert "ε = 0.1 per step" in fig["layout"]["title"]["text"]
     text = json.dumps(fig)
     for value in PV[1:] + FLEET[2:]:

@@ -34,8 +34,13 @@ class RunMetrics:
     ``above_band_after_on_degh`` (ON and still too hot: capacity shortfall),
     ``below_band_after_on_degh`` (ON pushed it below: caused by control) and
     ``below_band_drift_off_degh`` (OFF and drifting below: free-floating, not control).
-    ``avoidable_violation_degh`` counts only violations at steps where the other choice
-    would have kept the unit inside its band: what control could have prevented.
+    ``control_caused_violation_degh`` is exactly the sum of its two causes,
+    ``above_band_after_off_degh + below_band_after_on_degh``, and also exactly
+    ``avoidable_violation_degh + control_caused_not_avoidable_degh``: the part at steps
+    where the other choice would have kept the unit inside its band (what control could
+    have prevented at that step), and the part where both choices left the band (set up
+    by earlier decisions). ``above_band_after_on_degh`` and ``below_band_drift_off_degh``
+    are not caused by control and not in the total.
     ``forecast_caused_violation_degh`` is the part of the control-caused violation the
     controller did not expect: at each step, how much further outside the band the unit
     ended than the temperature it predicted with the forecast weather (0 with ``perfect``).
@@ -60,6 +65,7 @@ class RunMetrics:
     control_caused_violation_degh: float
     avoidable_violation_degh: float
     forecast_caused_violation_degh: float
+    control_caused_not_avoidable_degh: float
     switches_total: int
     switches_per_unit_mean: float
     switches_per_unit_max: int
@@ -75,10 +81,15 @@ class RunMetrics:
     gap_median: float
     gap_p95: float
     gap_max: float
+    gap_abs_median: float
+    gap_abs_p95: float
     steps_optimal: int
     steps_time_limit: int
     steps_work_limit: int
     steps_heuristic: int
+    steps_scip_ran: int
+    steps_scip_improved: int
+    steps_scip_certified: int
     wall_s: float
 
     def as_dict(self) -> dict[str, float | int | None]:
@@ -105,8 +116,14 @@ def run_metrics(fleet: Fleet, profile: Profile, result: ClosedLoopResult) -> Run
     above = np.maximum(temps_end - fleet.temp_max_c, 0.0)
     below = np.maximum(fleet.temp_min_c - temps_end, 0.0)
     viol_off, viol_on = one_step_violation_c(model, result.temp_indoor_c[:-1], drive)
-    viol_chosen = np.where(on, viol_on, viol_off)
-    avoidable = viol_chosen * (np.where(on, viol_off, viol_on) == 0)
+    # violation caused by the decision held: too hot while OFF, too cold while ON
+    caused = np.where(on, below, above)
+    other_keeps_inside = np.where(on, viol_off, viol_on) == 0
+    hot_off_degh = float(above[~on].sum() * t_step_h)
+    cold_on_degh = float(below[on].sum() * t_step_h)
+    caused_degh = hot_off_degh + cold_on_degh
+    avoidable_degh = float(caused[other_keeps_inside].sum() * t_step_h)
+    not_avoidable_degh = float(caused[~other_keeps_inside].sum() * t_step_h)
     pred = result.forecasts.temp_predicted_c
     pred_above = np.maximum(pred - fleet.temp_max_c, 0.0)
     pred_below = np.maximum(fleet.temp_min_c - pred, 0.0)
@@ -120,6 +137,9 @@ def run_metrics(fleet: Fleet, profile: Profile, result: ClosedLoopResult) -> Run
     st = result.step_stats
     wall = np.array([s.wall_s for s in st])
     gaps = np.array([s.gap for s in st])
+    gaps_abs = np.array([max(s.objective - s.best_bound, 0.0) for s in st])
+    scip = {key: sum(bool(s.extra.get(key, 0.0)) for s in st)
+            for key in ("scip_ran", "scip_improved", "scip_certified")}
     statuses = [str(s.status) for s in st]
     return RunMetrics(
         steps=result.steps,
@@ -132,12 +152,13 @@ def run_metrics(fleet: Fleet, profile: Profile, result: ClosedLoopResult) -> Run
         max_abs_error_kw=float(np.max(np.abs(err))),
         infeasible_demand_kwh=float(outside_kw.sum() * t_step_h),
         above_band_degh=float(above.sum() * t_step_h),
-        above_band_after_off_degh=float(above[~on].sum() * t_step_h),
+        above_band_after_off_degh=hot_off_degh,
         above_band_after_on_degh=float(above[on].sum() * t_step_h),
-        below_band_after_on_degh=float(below[on].sum() * t_step_h),
+        below_band_after_on_degh=cold_on_degh,
         below_band_drift_off_degh=float(below[~on].sum() * t_step_h),
-        control_caused_violation_degh=float((above[~on].sum() + below[on].sum()) * t_step_h),
-        avoidable_violation_degh=float(avoidable.sum() * t_step_h),
+        control_caused_violation_degh=caused_degh,
+        avoidable_violation_degh=avoidable_degh,
+        control_caused_not_avoidable_degh=not_avoidable_degh,
         forecast_caused_violation_degh=float(surprise.sum() * t_step_h),
         switches_total=int(switches.sum()),
         switches_per_unit_mean=float(switches.mean()),
@@ -154,9 +175,14 @@ def run_metrics(fleet: Fleet, profile: Profile, result: ClosedLoopResult) -> Run
         gap_median=_pct(gaps, 50),
         gap_p95=_pct(gaps, 95),
         gap_max=_pct(gaps, 100),
+        gap_abs_median=_pct(gaps_abs, 50),
+        gap_abs_p95=_pct(gaps_abs, 95),
         steps_optimal=statuses.count("optimal"),
         steps_time_limit=statuses.count("time_limit"),
         steps_work_limit=statuses.count("work_limit"),
         steps_heuristic=statuses.count("heuristic"),
+        steps_scip_ran=scip["scip_ran"],
+        steps_scip_improved=scip["scip_improved"],
+        steps_scip_certified=scip["scip_certified"],
         wall_s=result.wall_s,
     )

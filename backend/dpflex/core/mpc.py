@@ -394,16 +394,18 @@ class MiqpController:
             objective = problem.objective(choice)
         bound = min(dual.bound, objective)
         t_heur = time.perf_counter() - t0
-        nodes, kept, proven, scip_stop = 0, 0, False, ""
+        nodes, kept, proven, scip_stop, ran, improved = 0, 0, False, "", False, False
+        heuristic_objective = objective
         # 3. SCIP only while the gap is open
         use_scip = problem.cost.shape[0] <= settings.scip_max_buildings and not budget.exhausted
         if use_scip and _relative_gap(objective, bound, problem.offset) > settings.mip_gap:
             budget.check_stop("before SCIP")
             outcome = self._solve_with_scip(problem, choice, dual, ctx.should_stop)
-            nodes, kept = outcome.nodes, outcome.kept_sequences
+            nodes, kept, ran = outcome.nodes, outcome.kept_sequences, True
             if outcome.choice is not None and problem.objective(outcome.choice) < objective:
                 choice = outcome.choice
                 objective = problem.objective(choice)
+                improved = True
             bound = min(max(bound, outcome.bound + problem.offset), objective)
             proven = outcome.status in ("optimal", "gaplimit")  # within SCIP's tolerances
             scip_stop = outcome.status
@@ -424,6 +426,12 @@ class MiqpController:
                 "scip_sequences": float(kept),
                 "best_start": float(best_i),
                 "work_evaluations": budget.used,
+                # what SCIP did: ran at all, found a better plan than the heuristics,
+                # proved the plan optimal within its tolerances
+                "heuristic_objective": heuristic_objective,
+                "scip_ran": float(ran),
+                "scip_improved": float(improved),
+                "scip_certified": float(proven),
             },
         )
         return StepDecision(problem.seqs[choice, 0] > 0.5, stats)

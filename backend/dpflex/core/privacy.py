@@ -428,6 +428,10 @@ class PrivacyAccounting:
     method : the accountant and conversions used, in plain words
     rho_per_step : zCDP budget of one step [-] (Laplace: epsilon^2 / 2)
     rho_run : zCDP budget of the whole run [-]
+    protection : what the per-step epsilon protects, :func:`protection_of`: ``"private"``,
+        ``"weak"`` (above :data:`WEAK_ABOVE_EPSILON`) or ``"none"`` (above
+        :data:`NONE_ABOVE_EPSILON`)
+    protection_note : the same in plain words, with the likelihood ratio e^epsilon
     """
 
     epsilon_per_step: float
@@ -443,10 +447,40 @@ class PrivacyAccounting:
     method: str
     rho_per_step: float
     rho_run: float
+    protection: str = ""
+    protection_note: str = ""
 
     def as_dict(self) -> dict[str, float | int | str | None]:
         """Plain, JSON-ready dictionary (no inf or nan: missing figures are None)."""
         return dict(asdict(self))
+
+
+WEAK_ABOVE_EPSILON = 1.0
+"""Above this per-step epsilon the protection is called weak: e^epsilon > e ≈ 2.7."""
+NONE_ABOVE_EPSILON = 10.0
+"""Above this per-step epsilon there is no meaningful protection: e^epsilon > 22,000."""
+
+
+def protection_of(epsilon_per_step: float) -> tuple[str, str]:
+    """(level, words) of a per-step epsilon: level ``"private"``, ``"weak"`` or ``"none"``;
+    the words state the likelihood ratio e^epsilon, the most by which one step's release
+    can change an observer's odds about one household's contribution to it."""
+    eps = float(epsilon_per_step)
+    ratio = f"{math.exp(eps):.3g}" if eps < 700 else f"10^{eps / math.log(10):.0f}"
+    odds = (f"one step's release can change an observer's odds about one household's "
+            f"contribution to it by up to e^ε = {ratio} times")
+    if eps > NONE_ABOVE_EPSILON:
+        return "none", (f"No meaningful protection: ε = {eps:g} per step is above "
+                        f"{NONE_ABOVE_EPSILON:g}; {odds}.")
+    if eps > WEAK_ABOVE_EPSILON:
+        return "weak", (f"Weak protection: ε = {eps:g} per step is above "
+                        f"{WEAK_ABOVE_EPSILON:g}; {odds}.")
+    return "private", f"ε = {eps:g} per step: {odds}."
+
+
+def _protection_fields(epsilon_per_step: float) -> dict[str, str]:
+    level, words = protection_of(epsilon_per_step)
+    return {"protection": level, "protection_note": words}
 
 
 def _steps_in_window(window_h: float, t_step_h: float, n_steps: int) -> int:
@@ -627,6 +661,7 @@ def privacy_accounting(
             method=method,
             rho_per_step=rho_step,
             rho_run=rho_run,
+            **_protection_fields(eps_step),
         )
 
     assert spec.delta is not None  # enforced by PrivacySpec
@@ -665,4 +700,5 @@ def privacy_accounting(
         method=method,
         rho_per_step=rho_step,
         rho_run=rho_run,
+        **_protection_fields(eps_step),
     )

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -60,6 +60,8 @@ class RunFigureInput:
         and ``forecasts`` (what the controller was told, (K, H) per variable)
     forecast : the manifest's forecast section (forecaster, value of information), if any
     rmse_all_kw : the run's tracking RMSE over all steps [kW], if known
+        and (MIQP) scip_ran, scip_improved, scip_certified
+    control : the run's control settings (solve_time_limit_s, step_work_limit, ...)
     """
 
     timestamps: Sequence[str]
@@ -73,6 +75,7 @@ class RunFigureInput:
     solver: Mapping[str, Any]
     forecast: Mapping[str, Any] | None = None
     rmse_all_kw: float | None = None
+    control: Mapping[str, Any] = field(default_factory=dict)
 
 
 def _column(ts: Mapping[str, Sequence[Any]], name: str) -> FloatArray:
@@ -263,35 +266,90 @@ def noise_figure(timestamps: Sequence[str], ts: Mapping[str, Sequence[Any]], *,
     return to_json(fig)
 
 
-def solver_figure(timestamps: Sequence[str], solver: Mapping[str, Sequence[Any]]
-                  ) -> dict[str, Any]:
-    """Per-step solve time [s] and relative optimality gap [%], with each step's status
-    in the hover."""
+def scip_words(solver: Mapping[str, Sequence[Any]], step: int) -> str:
+    """What SCIP did at ``step`` in plain words (from the stored per-step flags)."""
+    def flag(key: str) -> bool | None:
+        column = solver.get(key)
+        if column is None or step >= len(column) or column[step] is None:
+            return None
+        return bool(column[step])
+
+    ran = flag("scip_ran")
+    if ran is None:
+        return "no SCIP stage"
+    if not ran:
+        return "SCIP not needed"
+    did = ["improved the plan" if flag("scip_improved") else "kept the heuristics' plan",
+           "certified it" if flag("scip_certified") else "did not certify it"]
+    return "SCIP " + ", ".join(did)
+
+
+def solver_figure(timestamps: Sequence[str], solver: Mapping[str, Sequence[Any]], *,
+                  solve_time_limit_s: float | None = None,
+                  step_work_limit: int | None = None) -> dict[str, Any]:
+    """Per-step whole step time [s] (heuristics and SCIP), relative optimality gap [%] and
+    absolute gap [objective units], with each step's status and what SCIP did in the
+    hover. ``solve_time_limit_s`` (it binds SCIP only) is drawn as a line on the time
+    panel; ``step_work_limit`` (it bounds the heuristics) is named in the title. The time
+    axis ends at the last step's start, as on the other figures."""
     status = [str(s) for s in solver.get("status", [])]
+    n = len(status)
     wall = optional_values(solver.get("wall_s", []), 6)
     gaps = [None if g is None else 100.0 * float(g) for g in solver.get("gap", [])]
-    x, x_title = time_axis(timestamps[:len(status)])
-    fig = make_subplots(rows=2, cols=1, shared_xaxes=True, vertical_spacing=0.14,
-                        subplot_titles=("solve time per step", "relative gap per step"))
-    style(fig, "Solver telemetry", height=420)
-    fig.add_trace(go.Bar(
-        x=x, y=wall, name="solve time", customdata=status,
-        marker={"color": COLORS["time"]},
-        hovertemplate="%{y:.4f} s (%{customdata})<extra>solve time</extra>"), row=1, col=1)
+    objective = list(solver.get("objective", [None] * n))
+    bound = list(solver.get("best_bound", [None] * n))
+    gaps_abs = [None if o is None or b is None else max(float(o) - float(b), 0.0)
+                for o, b in zip(objective, bound, strict=False)]
+    what = [f"{status[k]}; {scip_words(solver, k)}" for k in range(n)]
+    x, x_title = time_axis(timestamps[:n])
+    limits = []
+    if step_work_limit is not None:
+        mantissa, exponent = f"{step_work_limit:.2e}".split("e")
+        work = f"{float(mantissa):g}e{int(exponent)}"
+        limits.append(f"heuristics bounded by {work} sequence evaluations")
+    if solve_time_limit_s is not None:
+        limits.append(f"SCIP by {solve_time_limit_s:g} s")
+    fig = make_subplots(rows=3, cols=1, shared_xaxes=True, vertical_spacing=0.1,
+                        subplot_titles=("whole step time (heuristics + SCIP)",
+                                        "relative gap per step",
+                                        "absolute gap per step (objective − bound)"))
+    title = "Solver telemetry" + (f": {', '.join(limits)} per step" if limits else "")
+    style(fig, title, height=580)
+    fig.update_layout(margin={"t": 84})
+    fig.add_trace(go.Scatter(
+        x=x, y=wall, name="whole step time", customdata=what, mode="markers+lines",
+        line={"color": COLORS["time"], "width": 1}, marker={"size": 5},
+        hovertemplate="%{y:.4f} s (%{customdata})<extra>whole step</extra>"), row=1, col=1)
+    if solve_time_limit_s is not None and x:
+        fig.add_trace(go.Scatter(
+            x=[x[0], x[-1]], y=[solve_time_limit_s, solve_time_limit_s],
+            name=f"SCIP time limit {solve_time_limit_s:g} s (binds SCIP only)", mode="lines",
+            line={"color": COLORS["gap"], "dash": "dash", "width": 1.5},
+            hovertemplate=f"SCIP time limit {solve_time_limit_s:g} s<extra></extra>"),
+            row=1, col=1)
     gap_values = optional_values(gaps, 4)
     fig.add_trace(go.Scatter(
-        x=x, y=gap_values, name="relative gap", mode="lines+markers", customdata=status,
+        x=x, y=gap_values, name="relative gap", mode="lines+markers", customdata=what,
         line={"color": COLORS["gap"], "width": 1.5}, marker={"size": 4},
-        hovertemplate="%{y:.3f} % (%{customdata})<extra>gap</extra>"), row=2, col=1)
+        hovertemplate="%{y:.3f} % (%{customdata})<extra>relative gap</extra>"), row=2, col=1)
+    fig.add_trace(go.Scatter(
+        x=x, y=optional_values(gaps_abs, 6), name="absolute gap", mode="lines+markers",
+        customdata=what, line={"color": COLORS["median"], "width": 1.5}, marker={"size": 4},
+        hovertemplate="%{y:.4g} objective units (%{customdata})<extra>absolute gap</extra>"),
+        row=3, col=1)
     if not any(g is not None for g in gap_values):
-        fig.add_annotation(
-            text="no optimality gap: these steps have no proven bound (heuristic controller)",
-            xref="x2 domain", yref="y2 domain", x=0.5, y=0.5, showarrow=False,
-            font={"color": "#5b6675"})
-    fig.update_xaxes(title_text=x_title, row=2, col=1)
-    fig.update_yaxes(title_text="solve time [s]", row=1, col=1, rangemode="tozero")
+        for axis in ("2", "3"):
+            fig.add_annotation(
+                text="no optimality gap: these steps have no proven bound (heuristic controller)",
+                xref=f"x{axis} domain", yref=f"y{axis} domain", x=0.5, y=0.5, showarrow=False,
+                font={"color": "#5b6675"})
+    if x:
+        fig.update_xaxes(range=[x[0], x[-1]])
+    fig.update_xaxes(title_text=x_title, row=3, col=1)
+    fig.update_yaxes(title_text="step time [s]", row=1, col=1, rangemode="tozero")
     fig.update_yaxes(title_text="gap [%]", row=2, col=1, rangemode="tozero")
-    fig.update_layout(bargap=0.1, showlegend=False)
+    fig.update_yaxes(title_text="gap [objective units]", row=3, col=1, rangemode="tozero")
+    fig.update_layout(showlegend=True)
     return to_json(fig)
 
 
@@ -311,7 +369,12 @@ def run_figure(data: RunFigureInput, name: str) -> dict[str, Any]:
         return noise_figure(data.timestamps, data.timeseries, mechanism=data.mechanism,
                             scale_kw=data.scale_kw)
     if name == "solver":
-        return solver_figure(data.timestamps, data.solver)
+        miqp = data.control.get("controller", "miqp") == "miqp"
+        limit = data.control.get("solve_time_limit_s") if miqp else None
+        work = data.control.get("step_work_limit") if miqp else None
+        return solver_figure(data.timestamps, data.solver,
+                             solve_time_limit_s=None if limit is None else float(limit),
+                             step_work_limit=None if work is None else int(work))
     if name == "forecast":
         from .forecast import forecast_figure
 

@@ -62,4 +62,5 @@ def run_figure_input(*, session: Session, run: RunRow) -> RunFigureInput | None:
         solver=dict(result.solver),
         forecast=json.loads(result.manifest_json).get("forecast"),
         rmse_all_kw=(run.metrics or {}).get("rmse_all_kw"),
+        control=dict(run.control),
     )

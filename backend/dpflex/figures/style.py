@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from datetime import datetime
+from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
@@ -83,24 +83,24 @@ def optional_values(items: Iterable[float | None], digits: int = ROUND_DIGITS
     return values([math.nan if v is None else float(v) for v in items], digits)
 
 
-def time_axis(timestamps: Sequence[str]) -> tuple[list[str], str]:
-    """Plotly date strings (local wall-clock time of the profile) and the axis title.
+TIME_TITLE = "time (UTC)"
+"""The one rule for times on the dashboard: every time is shown in UTC and says so
+(chart axes, tables, "created" stamps)."""
 
-    Plotly.js has no time zones: the ISO 8601 offsets are dropped, keeping each
-    timestamp's own wall-clock time, and the offset is named in the axis title, e.g.
-    ``"time (UTC-05:00)"``.
+
+def time_axis(timestamps: Sequence[str]) -> tuple[list[str], str]:
+    """Plotly date strings in UTC and the axis title :data:`TIME_TITLE`.
+
+    Plotly.js has no time zones: each ISO 8601 timestamp is converted to UTC (one
+    without an offset is taken as UTC) and written without an offset.
     """
-    if not timestamps:
-        return [], "time"
-    parsed = [datetime.fromisoformat(t) for t in timestamps]
-    x = [p.replace(tzinfo=None).isoformat(sep=" ") for p in parsed]
-    offsets = {p.utcoffset() for p in parsed}
-    if len(offsets) == 1 and (offset := offsets.pop()) is not None:
-        minutes = int(offset.total_seconds() // 60)
-        sign = "+" if minutes >= 0 else "-"
-        hours, mins = divmod(abs(minutes), 60)
-        return x, f"time (UTC{sign}{hours:02d}:{mins:02d})"
-    return x, "time (local)"
+    x = []
+    for t in timestamps:
+        parsed = datetime.fromisoformat(t)
+        if parsed.tzinfo is not None:
+            parsed = parsed.astimezone(UTC)
+        x.append(parsed.replace(tzinfo=None).isoformat(sep=" "))
+    return x, TIME_TITLE
 
 
 def new_figure(title: str, *, height: int = 380) -> go.Figure:

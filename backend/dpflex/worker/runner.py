@@ -84,6 +84,10 @@ def _finite_or_none(values: Any) -> list[Any]:
     return [None if isinstance(v, float) and not np.isfinite(v) else v for v in values]
 
 
+SCIP_RECORD = ("scip_ran", "scip_improved", "scip_certified")
+"""Per-step flags of the MIQP's SCIP stage kept in the stored solver record."""
+
+
 def result_data(output: RunOutput) -> run_repo.ResultData:
     """The stored form of a run's output (see :class:`~dpflex.storage.models.RunResultRow`)."""
     columns = timeseries_columns(output)
@@ -102,6 +106,9 @@ def result_data(output: RunOutput) -> run_repo.ResultData:
         # what the controller was told: (K, H) per variable, None where k + h > K - 1
         "forecasts": {name: [_finite_or_none(row) for row in np.asarray(v).tolist()]
                       for name, v in forecast_columns(output).items()},
+        # what SCIP did at each step (None: the controller has no SCIP stage)
+        **{key: [None if key not in s.extra else bool(s.extra[key]) for s in stats]
+           for key in SCIP_RECORD},
     }
     r = output.result
     steps = r.steps

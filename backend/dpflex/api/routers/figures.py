@@ -168,6 +168,8 @@ def get_compare(
         rmse_all_kw=(r.metrics or {}).get("rmse_all_kw"),
         rmse_inside_envelope_kw=(r.metrics or {}).get("rmse_inside_envelope_kw"),
         mechanism=str(r.privacy.get("mechanism", "laplace")),
+        controller=str(r.control.get("controller", "")),
+        forecaster=None if r.control.get("forecast") is None else str(r.control["forecast"]),
     ) for r in runs]
     return JSONResponse({"runs": [r.model_dump(mode="json") for r in runs],
                          "figure": compare_figure(rows)})
