@@ -65,7 +65,8 @@ def test_run_figures_hold_real_traces_of_the_stored_run(client: TestClient) -> N
     again = client.get(f"/api/runs/{run['id']}/figures", headers={"accept-encoding": "gzip"})
     assert again.headers["content-encoding"] == "gzip" and again.json() == body  # cached
     one = client.get(f"/api/runs/{run['id']}/figures/solver").json()
-    assert one["name"] == "solver" and one["figure"]["data"][0]["type"] == "bar"
+    assert one["name"] == "solver" and one["figure"]["data"][0]["type"] == "scatter"
+    assert one["figure"]["data"][0]["name"] == "whole step time"
 
 
 def test_figures_of_an_unfinished_or_unknown_run_are_plain_errors(

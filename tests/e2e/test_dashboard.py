@@ -178,7 +178,7 @@ def test_a_run_from_the_form_reaches_100_percent_and_draws_its_charts(
     expect(page.locator("#kpi-rmse-all .kpi-value")).to_contain_text("kW")
     expect(page.locator("#privacy-ledger")).to_contain_text("whole run, pure")
     expect(page.locator("#privacy")).to_contain_text("NOT private")
-    for title in ("power [kW]", "indoor temperature [°C]", "density [1/kW]", "solve time [s]"):
+    for title in ("power [kW]", "indoor temperature [°C]", "density [1/kW]", "step time [s]"):
         expect(page.locator("svg text", has_text=title).first).to_be_visible()
     screenshot(page, "run-page")
     screenshot(page, "run-page-1280x800", full_page=False)

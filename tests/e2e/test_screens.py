@@ -212,8 +212,8 @@ def test_the_solver_panel_names_both_limits_the_absolute_gap_and_what_scip_did(
     tracking_end = page.evaluate(
         "() => document.getElementById('chart-tracking').data[2].x.slice(-1)[0]")
     assert layout["xaxis"]["range"][1] == tracking_end  # ends where the others end
-    assert "heuristics bounded by 2e8 sequence evaluations, SCIP by 0.25 s" in (
-        layout["title"]["text"])
+    assert layout["title"]["text"].endswith(
+        "heuristics: ≤ 2e8 evaluations per step<br>SCIP: ≤ 0.25 s per step")
     page.locator("#solver").scroll_into_view_if_needed()
     screenshot(page, f"screens-solver-panel-{_size(page.viewport)}", full_page=False)
 

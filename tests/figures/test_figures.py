@@ -165,7 +165,8 @@ def test_solver_figure_shows_time_and_gap_per_step_with_status() -> None:
     assert gap["y"] == [0.0, 5.0, None]  # percent
     assert gap_abs["y"] == pytest.approx([0.0, 0.1, 0.0])  # objective - bound
     title = fig["layout"]["title"]["text"]
-    assert "heuristics bounded by 2e8 sequence evaluations" in title and "SCIP by 0.25 s" in title
+    assert title == ("Solver telemetry<br>heuristics: ≤ 2e8 evaluations per step"
+                     "<br>SCIP: ≤ 0.25 s per step")
     assert {"step time [s]", "gap [%]", "gap [objective units]"} <= set(_axis_titles(fig))
     assert not fig["layout"].get("annotations", [])[3:]  # only the three subplot titles
     assert all(t["type"] == "scatter" for t in fig["data"])  # no bar widens the time axis

@@ -306,16 +306,18 @@ def solver_figure(timestamps: Sequence[str], solver: Mapping[str, Sequence[Any]]
     if step_work_limit is not None:
         mantissa, exponent = f"{step_work_limit:.2e}".split("e")
         work = f"{float(mantissa):g}e{int(exponent)}"
-        limits.append(f"heuristics bounded by {work} sequence evaluations")
+        limits.append(f"heuristics: ≤ {work} evaluations per step")
     if solve_time_limit_s is not None:
-        limits.append(f"SCIP by {solve_time_limit_s:g} s")
+        limits.append(f"SCIP: ≤ {solve_time_limit_s:g} s per step")
     fig = make_subplots(rows=3, cols=1, shared_xaxes=True, vertical_spacing=0.1,
                         subplot_titles=("whole step time (heuristics + SCIP)",
                                         "relative gap per step",
-                                        "absolute gap per step (objective − bound)"))
-    title = "Solver telemetry" + (f": {', '.join(limits)} per step" if limits else "")
-    style(fig, title, height=580)
-    fig.update_layout(margin={"t": 84})
+                                        "absolute gap (objective − bound)"))
+    title = "<br>".join(["Solver telemetry", *limits])  # one line each: fits a phone
+    style(fig, title, height=600)
+    # the title grows down from the top of the figure, above the first subplot's title
+    fig.update_layout(margin={"t": 40 + 20 * (1 + len(limits))},
+                      title={"y": 1, "yref": "container", "yanchor": "top", "pad": {"t": 10}})
     fig.add_trace(go.Scatter(
         x=x, y=wall, name="whole step time", customdata=what, mode="markers+lines",
         line={"color": COLORS["time"], "width": 1}, marker={"size": 5},
