@@ -14,7 +14,8 @@ const CONTROL_FIELDS = [
   ["run-comfort-weight", "comfort_weight_per_c2", "Comfort weight R_w", "1/°C²", "any"],
   ["run-penalty-c", "comfort_penalty_per_c", "Comfort slack penalty (linear)", "1/°C", "any"],
   ["run-penalty-c2", "comfort_penalty_per_c2", "Comfort slack penalty (quadratic)", "1/°C²", "any"],
-  ["run-time-limit", "solve_time_limit_s", "SCIP time limit per step (binds SCIP only)", "s", "any"],
+  ["run-time-limit", "solve_time_limit_s", "SCIP clock cap per step (binds SCIP only)", "s", "any"],
+  ["run-scip-work-limit", "scip_work_limit", "SCIP work limit per step", "nodes × sequences", "1"],
   ["run-work-limit", "step_work_limit", "Heuristics' work budget per step", "sequence evaluations", "1"],
   ["run-mip-gap", "mip_gap", "Relative MIP gap to stop at", "–", "any"],
 ];
@@ -254,7 +255,10 @@ function updateLive(live, profiles) {
 async function updateAccounting(live, profiles) {
   if (!live.isConnected) return;  // the view was left before the debounce fired
   const s = settings(profiles);
-  if (!(s.epsilon > 0 && s.sensitivity > 0 && s.profile && !stepsError(s))) return;
+  if (!(s.epsilon > 0 && s.sensitivity > 0 && s.profile && !stepsError(s))) {
+    live.dataset.pending = "";  // an answer still on its way is for settings no longer shown
+    return;
+  }
   const privacy = { mechanism: s.mechanism, epsilon: s.epsilon, sensitivity_kw: s.sensitivity };
   if (s.mechanism === "gaussian") privacy.delta = s.delta;
   if (s.seeded && Number.isInteger(s.seed)) privacy.seed = s.seed;

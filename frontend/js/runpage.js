@@ -70,7 +70,9 @@ function solverLimits(run) {
   if (c.controller !== "miqp") return "The greedy controller has no solver limits.";
   const work = c.step_work_limit === undefined ? "" : `the heuristics by a work budget of ` +
     `${Number(c.step_work_limit).toExponential(0).replace("e+", "e")} sequence evaluations, `;
-  return `Limits per step: ${work}SCIP by its time limit ${fmtUnit(c.solve_time_limit_s, "s", 3)} ` +
+  const nodes = c.scip_work_limit === undefined ? "" : `its work limit of ${fmt(c.scip_work_limit, 0)} ` +
+    "nodes × sequences and ";
+  return `Limits per step: ${work}SCIP by ${nodes}its clock cap ${fmtUnit(c.solve_time_limit_s, "s", 3)} ` +
     "(it binds SCIP only, not the whole step).";
 }
 

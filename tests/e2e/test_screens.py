@@ -194,7 +194,9 @@ def test_the_solver_panel_names_both_limits_the_absolute_gap_and_what_scip_did(
     page.goto(f"/runs/{run['id']}")
     expect(page.locator("main")).to_have_attribute("data-charts", "drawn")
     card = page.locator("#kpi-solver")
-    expect(card).to_contain_text("SCIP by its time limit 0.25 s (it binds SCIP only")
+    expect(card).to_contain_text(
+        f"SCIP by its work limit of {control['scip_work_limit']:,} nodes × sequences and its "
+        f"clock cap {control['solve_time_limit_s']:g} s (it binds SCIP only")
     expect(card).to_contain_text("the heuristics by a work budget of 2e8 sequence evaluations")
     gap = page.locator("#kpi-gap")
     expect(gap.locator(".kpi-value")).to_have_text(re.compile(r"^median \d[\d.]* %$"))
@@ -207,13 +209,15 @@ def test_the_solver_panel_names_both_limits_the_absolute_gap_and_what_scip_did(
     layout = page.evaluate("() => document.getElementById('chart-solver').layout")
     names = page.evaluate("() => document.getElementById('chart-solver').data.map(t => t.name)")
     assert names == ["whole step time",
-                     f"SCIP time limit {control['solve_time_limit_s']:g} s (binds SCIP only)",
+                     f"SCIP clock cap {control['solve_time_limit_s']:g} s (binds SCIP only)",
                      "relative gap", "absolute gap"]
     tracking_end = page.evaluate(
         "() => document.getElementById('chart-tracking').data[2].x.slice(-1)[0]")
     assert layout["xaxis"]["range"][1] == tracking_end  # ends where the others end
     assert layout["title"]["text"].endswith(
-        "heuristics: ≤ 2e8 evaluations per step<br>SCIP: ≤ 0.25 s per step")
+        "heuristics: ≤ 2e8 evaluations per step<br>SCIP: "
+        f"≤ {control['scip_work_limit']:g} nodes × sequences, "
+        f"≤ {control['solve_time_limit_s']:g} s per step")
     page.locator("#solver").scroll_into_view_if_needed()
     screenshot(page, f"screens-solver-panel-{_size(page.viewport)}", full_page=False)
 
@@ -321,15 +325,21 @@ def test_compare_draws_a_trace_per_controller_with_readable_ticks(
     expect(chart).to_have_attribute("data-traces", "6")
     traces = page.evaluate(
         "() => document.getElementById('chart-compare').data.map(t => [t.name, t.x])")
-    assert ["RMSE, all steps · miqp", [0.5]] in traces
-    assert ["RMSE, all steps · greedy", [20]] in traces
+
+    def group(run: dict[str, Any]) -> str:
+        forecast = run["control"].get("forecast")
+        return run["control"]["controller"] + (f" + {forecast}" if forecast else "")
+
+    assert [f"RMSE, all steps · {group(runs['miqp'])}", [0.5]] in traces
+    assert [f"RMSE, all steps · {group(runs['greedy'])}", [20]] in traces
     ticks = page.evaluate("""() => [...document.querySelectorAll('#chart-compare .xtick text')]
         .map(t => t.textContent)""")
     assert ticks[:2] == ["0.5", "20"], ticks
     picker = page.locator("#compare-chooser")
     expect(picker.locator("label", has_text=f"#{miqp} ")).to_contain_text("miqp")
     expect(picker.locator("label", has_text=f"#{greedy} ")).to_contain_text("greedy")
-    expect(page.locator("#compare-table")).to_contain_text("greedy, horizon")
+    expect(page.locator("#compare-table")).to_contain_text(
+        re.compile(r"greedy( \+ \S+ forecast)?, horizon"))
     screenshot(page, "screens-compare-by-controller-1280x800")
 
 

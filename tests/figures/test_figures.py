@@ -155,7 +155,8 @@ def test_solver_figure_shows_time_and_gap_per_step_with_status() -> None:
               "objective": [1.0, 2.0, 3.0], "best_bound": [1.0, 1.9, 3.0],
               "gap": [0.0, 0.05, None], "scip_ran": [False, True, True],
               "scip_improved": [False, True, False], "scip_certified": [False, False, True]}
-    fig = solver_figure(STAMPS[:3], solver, solve_time_limit_s=0.25, step_work_limit=200_000_000)
+    fig = solver_figure(STAMPS[:3], solver, solve_time_limit_s=0.25, step_work_limit=200_000_000,
+                        scip_work_limit=5000)
     step, limit, gap, gap_abs = fig["data"]
     assert step["y"] == [0.01, 1.05, 0.02]
     assert step["customdata"] == [
@@ -166,7 +167,7 @@ def test_solver_figure_shows_time_and_gap_per_step_with_status() -> None:
     assert gap_abs["y"] == pytest.approx([0.0, 0.1, 0.0])  # objective - bound
     title = fig["layout"]["title"]["text"]
     assert title == ("Solver telemetry<br>heuristics: ≤ 2e8 evaluations per step"
-                     "<br>SCIP: ≤ 0.25 s per step")
+                     "<br>SCIP: ≤ 5000 nodes × sequences, ≤ 0.25 s per step")
     assert {"step time [s]", "gap [%]", "gap [objective units]"} <= set(_axis_titles(fig))
     assert not fig["layout"].get("annotations", [])[3:]  # only the three subplot titles
     assert all(t["type"] == "scatter" for t in fig["data"])  # no bar widens the time axis

@@ -286,11 +286,13 @@ def scip_words(solver: Mapping[str, Sequence[Any]], step: int) -> str:
 
 def solver_figure(timestamps: Sequence[str], solver: Mapping[str, Sequence[Any]], *,
                   solve_time_limit_s: float | None = None,
-                  step_work_limit: int | None = None) -> dict[str, Any]:
+                  step_work_limit: int | None = None,
+                  scip_work_limit: int | None = None) -> dict[str, Any]:
     """Per-step whole step time [s] (heuristics and SCIP), relative optimality gap [%] and
     absolute gap [objective units], with each step's status and what SCIP did in the
-    hover. ``solve_time_limit_s`` (it binds SCIP only) is drawn as a line on the time
-    panel; ``step_work_limit`` (it bounds the heuristics) is named in the title. The time
+    hover. ``solve_time_limit_s`` (SCIP's clock cap: it binds SCIP only) is drawn as a
+    line on the time panel; ``step_work_limit`` (it bounds the heuristics) and
+    ``scip_work_limit`` (SCIP's nodes x sequences) are named in the title. The time
     axis ends at the last step's start, as on the other figures."""
     status = [str(s) for s in solver.get("status", [])]
     n = len(status)
@@ -307,8 +309,13 @@ def solver_figure(timestamps: Sequence[str], solver: Mapping[str, Sequence[Any]]
         mantissa, exponent = f"{step_work_limit:.2e}".split("e")
         work = f"{float(mantissa):g}e{int(exponent)}"
         limits.append(f"heuristics: ≤ {work} evaluations per step")
+    scip = []
+    if scip_work_limit is not None:
+        scip.append(f"≤ {scip_work_limit:g} nodes × sequences")
     if solve_time_limit_s is not None:
-        limits.append(f"SCIP: ≤ {solve_time_limit_s:g} s per step")
+        scip.append(f"≤ {solve_time_limit_s:g} s")
+    if scip:
+        limits.append(f"SCIP: {', '.join(scip)} per step")
     fig = make_subplots(rows=3, cols=1, shared_xaxes=True, vertical_spacing=0.1,
                         subplot_titles=("whole step time (heuristics + SCIP)",
                                         "relative gap per step",
@@ -325,9 +332,9 @@ def solver_figure(timestamps: Sequence[str], solver: Mapping[str, Sequence[Any]]
     if solve_time_limit_s is not None and x:
         fig.add_trace(go.Scatter(
             x=[x[0], x[-1]], y=[solve_time_limit_s, solve_time_limit_s],
-            name=f"SCIP time limit {solve_time_limit_s:g} s (binds SCIP only)", mode="lines",
+            name=f"SCIP clock cap {solve_time_limit_s:g} s (binds SCIP only)", mode="lines",
             line={"color": COLORS["gap"], "dash": "dash", "width": 1.5},
-            hovertemplate=f"SCIP time limit {solve_time_limit_s:g} s<extra></extra>"),
+            hovertemplate=f"SCIP clock cap {solve_time_limit_s:g} s<extra></extra>"),
             row=1, col=1)
     gap_values = optional_values(gaps, 4)
     fig.add_trace(go.Scatter(
@@ -374,9 +381,11 @@ def run_figure(data: RunFigureInput, name: str) -> dict[str, Any]:
         miqp = data.control.get("controller", "miqp") == "miqp"
         limit = data.control.get("solve_time_limit_s") if miqp else None
         work = data.control.get("step_work_limit") if miqp else None
+        scip = data.control.get("scip_work_limit") if miqp else None
         return solver_figure(data.timestamps, data.solver,
                              solve_time_limit_s=None if limit is None else float(limit),
-                             step_work_limit=None if work is None else int(work))
+                             step_work_limit=None if work is None else int(work),
+                             scip_work_limit=None if scip is None else int(scip))
     if name == "forecast":
         from .forecast import forecast_figure
 
