@@ -34,6 +34,7 @@ from typing import Any
 
 import httpx
 
+from bench.accounts import BENCH_EMAIL, create_admin
 from dpflex.core.fleet_gen import generate_fleet
 from dpflex.io.fleet_csv import fleet_to_csv
 from dpflex.io.profile_csv import profile_to_csv
@@ -116,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     env = _env(folder, port)
     subprocess.run([*_dpflex(), "migrate"], env=env, cwd=folder, check=True,
                    stdout=subprocess.DEVNULL)
+    password, key = create_admin(_dpflex(), env, cwd=folder)
     log = open(folder / "server.log", "wb")  # noqa: SIM115 - closed below
     server = subprocess.Popen([*_dpflex(), "serve", "--log-level", "warning"], env=env,
                               cwd=folder, stdout=log, stderr=subprocess.STDOUT)
@@ -123,7 +125,8 @@ def main(argv: list[str] | None = None) -> int:
                "platform": platform.platform()}
     result: dict[str, Any] = {"benchmark": "dashboard run page load", "machine": machine}
     try:
-        client = httpx.Client(base_url=url, timeout=120)
+        client = httpx.Client(base_url=url, timeout=120,
+                              headers={"Authorization": f"Bearer {key}"})
         deadline = time.monotonic() + 60
         while True:
             try:
@@ -179,6 +182,11 @@ def main(argv: list[str] | None = None) -> int:
             browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             for _ in range(args.loads):
                 context = browser.new_context(viewport=VIEWPORT)
+                signed_in = httpx.post(f"{url}/api/session", timeout=60,
+                                       json={"email": BENCH_EMAIL, "password": password})
+                signed_in.raise_for_status()
+                context.add_cookies([{"name": "dpflex_session", "url": url, "httpOnly": True,
+                                      "value": signed_in.cookies["dpflex_session"]}])
                 page = context.new_page()
                 cold.append(_load(page, page_url))
                 warm.append(_load(page, page_url, reload=True))

@@ -34,6 +34,7 @@ from typing import Any
 
 import httpx
 
+from bench.accounts import create_admin
 from dpflex.core.fleet_gen import generate_fleet
 from dpflex.io.fleet_csv import fleet_to_csv
 from dpflex.io.profile_csv import profile_to_csv
@@ -60,6 +61,7 @@ class Service:
         self.log = (folder / "service.log").open("ab")
         self.api: subprocess.Popen[bytes] | None = None
         self.workers: list[subprocess.Popen[bytes]] = []
+        self.key = ""  # an admin's API key, made by start_api
 
     def _spawn(self, *args: str) -> subprocess.Popen[bytes]:
         return subprocess.Popen([sys.executable, "-m", "dpflex.cli", *args], env=self.env,
@@ -68,6 +70,7 @@ class Service:
     def start_api(self) -> None:
         subprocess.run([sys.executable, "-m", "dpflex.cli", "migrate"], env=self.env,
                        check=True, stdout=self.log, stderr=subprocess.STDOUT)
+        _, self.key = create_admin([sys.executable, "-m", "dpflex.cli"], self.env)
         self.api = self._spawn("serve", "--no-worker")
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
@@ -318,7 +321,8 @@ def main(argv: list[str] | None = None) -> int:
             service = Service(folder, env)
             try:
                 service.start_api()
-                with httpx.Client(base_url=service.base, timeout=120) as client:
+                with httpx.Client(base_url=service.base, timeout=120,
+                                  headers={"Authorization": f"Bearer {service.key}"}) as client:
                     upload = bench_upload(client, 1 if args.quick else 3)
                     results["upload_10k_fleet"] = upload
                     results["throughput"] = [

@@ -15,7 +15,15 @@ import httpx
 import pytest
 
 from dpflex.storage import migrate
-from service_support import FAST, free_port, settings_env, sqlite_settings, wait_healthy
+from service_support import (
+    FAST,
+    bearer,
+    create_key,
+    free_port,
+    settings_env,
+    sqlite_settings,
+    wait_healthy,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 ARTIFACTS = REPO / "test-artifacts" / "e2e"
@@ -50,8 +58,13 @@ def dpflex_command() -> list[str]:
     return [str(script)] if script.exists() else [sys.executable, "-m", "dpflex.cli"]
 
 
+ADMIN_EMAIL = "admin@example.org"
+ADMIN_PASSWORD = "correct horse battery staple"
+
+
 class Server:
-    """A running ``dpflex serve`` subprocess."""
+    """A running ``dpflex serve`` subprocess with an admin of ``Local``
+    (:data:`ADMIN_EMAIL`, :data:`ADMIN_PASSWORD`); ``client`` uses the admin's API key."""
 
     def __init__(self, folder: Path, **overrides: Any) -> None:
         self.folder = folder
@@ -60,6 +73,7 @@ class Server:
         settings = sqlite_settings(folder, frontend_dir=REPO / "frontend", **{**FAST, **overrides})
         migrate.upgrade(settings)
         self.settings = settings
+        self.key = create_key(settings, email=ADMIN_EMAIL, password=ADMIN_PASSWORD)
         env = settings_env(settings, host="127.0.0.1", port=self.port)
         self.log = open(folder / "server.log", "wb")  # noqa: SIM115 - closed in stop()
         self.process = subprocess.Popen([*dpflex_command(), "serve", "--log-level", "warning"],
@@ -70,7 +84,20 @@ class Server:
         except RuntimeError as err:
             self.stop()
             raise RuntimeError(f"{err}: {self.read_log()}") from err
-        self.client = httpx.Client(base_url=self.url, timeout=30)
+        self.client = httpx.Client(base_url=self.url, timeout=30, headers=bearer(self.key))
+
+    def session_cookie(self, email: str = ADMIN_EMAIL, password: str = ADMIN_PASSWORD) -> str:
+        """A new session of the user (POST /api/session): the cookie's value."""
+        r = httpx.post(f"{self.url}/api/session", json={"email": email, "password": password},
+                       timeout=30)
+        r.raise_for_status()
+        return str(r.cookies["dpflex_session"])
+
+    def sign_in(self, context: Any, **user: str) -> None:
+        """Give a browser context a signed-in session (its cookie, as the sign-in page
+        would have set it)."""
+        context.add_cookies([{"name": "dpflex_session", "value": self.session_cookie(**user),
+                              "url": self.url, "httpOnly": True, "sameSite": "Lax"}])
 
     def read_log(self) -> str:
         self.log.flush()

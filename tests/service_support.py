@@ -216,3 +216,31 @@ def poll_run(db: Any, run_id: int, predicate: Any, timeout_s: float = 120.0,
             raise AssertionError(f"timeout: run {run_id} is {run.status} at "
                                  f"{run.progress_step} (attempts {run.attempts})")
         time.sleep(0.01)
+
+
+def create_key(settings: Settings, *, email: str = "admin@example.org", role: str = "admin",
+               org: str = "Local", scope: str | None = None, password: str | None = None,
+               expires_days: int | None = None) -> str:
+    """An API key of a user of ``org`` (the user, and the organisation, are created when
+    new) straight in the database of ``settings``; ``scope`` defaults to the role's."""
+    from dpflex.api.auth import accounts
+    from dpflex.api.auth.principal import ROLE_SCOPE
+    from dpflex.storage import accounts as account_repo
+    from dpflex.storage.database import Database
+
+    db = Database.from_settings(settings)
+    try:
+        with db.read() as session:
+            user = account_repo.get_user_by_email(session=session, email=email)
+        if user is None:
+            user, _ = accounts.create_user(db, organisation=org, email=email, role=role,
+                                           password=password)
+        _, key = accounts.create_key(db, user_id=user.id, scope=scope or ROLE_SCOPE[role],
+                                     expires_days=expires_days)
+    finally:
+        db.dispose()
+    return key
+
+
+def bearer(key: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {key}"}

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+from .account_cli import ACCOUNT_COMMANDS, add_account_commands, run_account_command
 from .core.controllers import CONTROLLERS, ControlSpec
 from .core.errors import DpflexError
 from .core.forecast import FORECASTERS
@@ -103,6 +104,7 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("bench", add_help=False,
                    help="benchmark the controllers side by side (dpflex bench --help)")
     add_service_commands(sub)
+    add_account_commands(sub)
     return parser
 
 
@@ -219,6 +221,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _simulate(args, parser)
         if args.command in SERVICE_COMMANDS:
             return run_service_command(args)
+        if args.command in ACCOUNT_COMMANDS:
+            return run_account_command(args)
     except DpflexError as err:
         print(f"dpflex: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -72,6 +72,15 @@ class Settings(BaseSettings):
         on any address but loopback; None: not set
     cors_origins : origins allowed to call the API from a browser (CORS), comma-separated
         in ``DPFLEX_CORS_ORIGINS``; empty (default): no CORS headers at all
+    session_ttl_h : a browser session ends this long after sign-in [h]
+    signin_link_ttl_h : the first-run one-time sign-in link is valid this long [h]
+    signin_max_failures : failed sign-ins per account, and per client address, within
+        ``signin_window_s`` before further attempts get 429
+    signin_window_s : the window in which failed sign-ins are counted [s]
+    quota_active_runs : queued + running runs per organisation (429 above)
+    quota_stored_mb : fleets, profiles and run results stored per organisation [MB]
+        (413 above)
+    quota_buildings_per_fleet : buildings in one fleet (413 above)
     """
 
     model_config = SettingsConfigDict(env_prefix="DPFLEX_", extra="ignore")
@@ -108,6 +117,13 @@ class Settings(BaseSettings):
     worker_alive_file: Path | None = None
     secret_key: SecretStr | None = None
     cors_origins: Annotated[tuple[str, ...], NoDecode] = ()
+    session_ttl_h: float = Field(default=12.0, gt=0)
+    signin_link_ttl_h: float = Field(default=24.0, gt=0)
+    signin_max_failures: int = Field(default=5, ge=1)
+    signin_window_s: float = Field(default=900.0, gt=0)
+    quota_active_runs: int = Field(default=20, ge=1)
+    quota_stored_mb: float = Field(default=5000.0, gt=0)
+    quota_buildings_per_fleet: int = Field(default=20000, ge=1)
 
     @field_validator("redis_url", "database_schema", "secret_key", mode="before")
     @classmethod

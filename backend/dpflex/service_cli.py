@@ -87,6 +87,38 @@ def serve_refusal(settings: Any) -> str | None:
             "127.0.0.1")
 
 
+def first_run_link(settings: Any) -> str | None:
+    """On a database without users: the one-time sign-in link of the admin of Local
+    (see :func:`dpflex.api.auth.accounts.first_run_link_token`), else None."""
+    from .api.auth.accounts import first_run_link_token
+    from .storage.database import Database
+    from .storage.migrate import check_current
+
+    db = Database.from_settings(settings)
+    try:
+        check_current(db.engine, settings)
+        token = first_run_link_token(db, settings)
+    finally:
+        db.dispose()
+    if token is None:
+        return None
+    host = "127.0.0.1" if settings.host in ("0.0.0.0", "::", "") else settings.host
+    if ":" in host:
+        host = f"[{host}]"
+    return f"http://{host}:{settings.port}/api/session/link/{token}"
+
+
+def _print_first_run_link(settings: Any) -> None:
+    link = first_run_link(settings)
+    if link is None:
+        return
+    from .api.auth.accounts import FIRST_ADMIN_EMAIL
+
+    print(f"dpflex: no users yet. Sign in as {FIRST_ADMIN_EMAIL} (admin of Local) with this "
+          f"one-time link, valid {settings.signin_link_ttl_h:g} h, then set a password:\n"
+          f"    {link}", flush=True)
+
+
 def run_service_command(args: argparse.Namespace) -> int:
     settings = _settings(args)
     if args.command == "migrate":
@@ -96,12 +128,13 @@ def run_service_command(args: argparse.Namespace) -> int:
         print(f"dpflex: database at {args.revision}")
         return 0
     if args.command == "load-demo":
+        from .api.auth.accounts import local_organisation_id
         from .api.routers.demo import load_demo
         from .storage.database import Database
 
         db = Database.from_settings(settings)
         try:
-            created, fleet, profile, privacy = load_demo(db)
+            created, fleet, profile, privacy = load_demo(db, local_organisation_id(db))
         finally:
             db.dispose()
         print(json.dumps({"created": created, "fleet_id": fleet.id, "profile_id": profile.id,
@@ -117,6 +150,7 @@ def run_service_command(args: argparse.Namespace) -> int:
         from .api.app import create_app
 
         _logging(args.log_level)
+        _print_first_run_link(settings)
         uvicorn.run(create_app(settings), host=settings.host, port=settings.port,
                     log_level=args.log_level)
         return 0

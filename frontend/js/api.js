@@ -1,5 +1,7 @@
 // The one fetch wrapper of the dashboard: JSON in and out, and every non-2xx answer
 // raised as an ApiError whose message says in plain words what the server said.
+// Writes carry the session's CSRF token (X-CSRF-Token, from GET /api/session); a 401
+// (not signed in, or the session ended) sends the visitor to the sign-in page.
 
 let serverOffsetMs = 0;
 
@@ -10,6 +12,9 @@ export function serverNow() {
 
 const STATUS_WORDS = {
   400: "The request was refused",
+  401: "Not signed in",
+  403: "Not allowed",
+  429: "Too many requests",
   404: "Not found",
   409: "Not possible right now",
   413: "Too large",
@@ -60,8 +65,13 @@ export function describeError(status, body, text) {
  * text for other content types, or null for 204. Raises ApiError on any non-2xx answer
  * and when the server cannot be reached.
  */
-export async function api(path, { method = "GET", json, form, signal } = {}) {
-  const init = { method, headers: { Accept: "application/json" }, signal };
+export async function api(path, { method = "GET", json, form, signal, anonymous = false } = {}) {
+  const init = { method, headers: { Accept: "application/json" }, signal,
+                 credentials: "same-origin" };
+  if (method !== "GET" && method !== "HEAD" && !anonymous) {
+    const session = await currentSession();
+    if (session.csrf_token) init.headers["X-CSRF-Token"] = session.csrf_token;
+  }
   if (json !== undefined) {
     init.body = JSON.stringify(json);
     init.headers["Content-Type"] = "application/json";
@@ -85,11 +95,40 @@ export async function api(path, { method = "GET", json, form, signal } = {}) {
     const text = await response.text();
     let body = null;
     try { body = JSON.parse(text); } catch { body = null; }
+    if (response.status === 401 && !anonymous) toSignIn();
     throw new ApiError(response.status, body, describeError(response.status, body, text));
   }
   if (response.status === 204) return null;
   const type = response.headers.get("content-type") || "";
   return type.includes("json") ? response.json() : response.text();
+}
+
+let sessionPromise = null;
+
+/** Who is signed in (GET /api/session, asked once per page load): {user, organisation,
+ * scope, csrf_token, ...}. */
+export function currentSession() {
+  if (!sessionPromise) {
+    sessionPromise = api("/api/session").catch((err) => {
+      sessionPromise = null;
+      throw err;
+    });
+  }
+  return sessionPromise;
+}
+
+/** Keep `session` (the answer of POST /api/session) as the current one; null forgets it. */
+export function rememberSession(session) {
+  sessionPromise = session ? Promise.resolve(session) : null;
+}
+
+/** Go to the sign-in page, coming back here afterwards. */
+export function toSignIn(reason = "") {
+  if (location.pathname === "/sign-in") return;
+  const next = location.pathname + location.search;
+  const params = new URLSearchParams({ next });
+  if (reason) params.set("reason", reason);
+  location.assign(`/sign-in?${params}`);
 }
 
 /** Query string of `params`, arrays repeated: {run_ids: [1, 2]} -> "?run_ids=1&run_ids=2". */

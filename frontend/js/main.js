@@ -1,6 +1,7 @@
-// The dashboard's entry point: routes, links, the error banner and the health line.
+// The dashboard's entry point: routes, links, the error banner, the health line and
+// who is signed in (an anonymous visitor is sent to the sign-in page).
 
-import { api } from "./api.js";
+import { api, currentSession, rememberSession } from "./api.js";
 import { loadPlotly } from "./charts.js";
 import { installNotice } from "./notice.js";
 import { installLinks, route, show } from "./router.js";
@@ -12,6 +13,7 @@ route(/^\/new-run$/, "new-run", () => import("./newrun.js"));
 route(/^\/fleets$/, "fleets", () => import("./fleets.js"));
 route(/^\/profiles$/, "profiles", () => import("./profiles.js"));
 route(/^\/compare$/, "compare", () => import("./compare.js"));
+route(/^\/sign-in$/, "sign-in", () => import("./signin.js"));
 
 async function health() {
   const node = document.getElementById("health");
@@ -25,8 +27,29 @@ async function health() {
   }
 }
 
+async function account() {
+  const node = document.getElementById("account");
+  if (location.pathname === "/sign-in") return;
+  const session = await currentSession();  // a 401 goes to the sign-in page
+  const signOut = document.createElement("button");
+  signOut.type = "button";
+  signOut.id = "sign-out";
+  signOut.className = "link-button";
+  signOut.textContent = "Sign out";
+  signOut.addEventListener("click", async () => {
+    await api("/api/session", { method: "DELETE" });
+    rememberSession(null);
+    location.assign("/sign-in?reason=signed-out");
+  });
+  const who = document.createElement("span");
+  who.id = "account-email";
+  who.textContent = `${session.user.email} · ${session.organisation.name} · ${session.user.role}`;
+  node.replaceChildren(who, " ", signOut);
+}
+
 installNotice();
 installLinks();
+account().catch(() => { /* a 401 has already sent the visitor to the sign-in page */ });
 show();
 health();
 loadPlotly().catch(() => { /* said where a chart is drawn */ });

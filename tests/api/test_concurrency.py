@@ -14,6 +14,8 @@ import httpx
 
 from dpflex.storage import migrate
 from service_support import (
+    bearer,
+    create_key,
     fleet_csv,
     free_port,
     profile_csv,
@@ -27,6 +29,7 @@ from service_support import (
 def test_concurrent_uploads_and_runs_on_sqlite_never_hit_a_locked_database(tmp_path):
     settings = sqlite_settings(tmp_path, worker_threads=2, heartbeat_s=0.0, cancel_poll_s=0.0)
     migrate.upgrade(settings)
+    key = create_key(settings)
     port = free_port()
     base = f"http://127.0.0.1:{port}"
     log = (tmp_path / "processes.log").open("ab")
@@ -37,7 +40,7 @@ def test_concurrent_uploads_and_runs_on_sqlite_never_hit_a_locked_database(tmp_p
                               stdout=log, stderr=subprocess.STDOUT)
     try:
         wait_healthy(base, serve)
-        with httpx.Client(base_url=base, timeout=60) as client:
+        with httpx.Client(base_url=base, timeout=60, headers=bearer(key)) as client:
             profile_id = client.post("/api/profiles", files={
                 "file": ("p.csv", profile_csv(40, 1, 15), "text/csv")}).json()["id"]
 

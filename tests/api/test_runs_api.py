@@ -13,6 +13,7 @@ from dpflex.core.privacy import PrivacySpec, privacy_accounting
 from dpflex.io.run_export import buildings_csv, timeseries_csv
 from dpflex.run import execute_run
 from service_support import (
+    bearer,
     fleet_csv,
     profile_csv,
     run_body,
@@ -155,9 +156,9 @@ def test_cancelling_a_queued_run_is_immediate_and_final_states_conflict(idle_cli
     assert client.get(f"/api/runs/{run['id']}").status_code == 404
 
 
-def test_cancelling_a_running_run_stops_it_before_the_next_step(settings):
+def test_cancelling_a_running_run_stops_it_before_the_next_step(settings, admin_key):
     # a run long enough to be caught running: 400 buildings x 288 five-minute steps
-    with TestClient(create_app(settings)) as client:
+    with TestClient(create_app(settings), headers=bearer(admin_key)) as client:
         fleet_id = upload_fleet(client, fleet_csv(400)).json()["id"]
         profile_id = upload_profile(client, profile_csv(400, 1, 5)).json()["id"]
         run = client.post("/api/runs", json=run_body(fleet_id, profile_id)).json()

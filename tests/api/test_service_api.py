@@ -7,7 +7,7 @@ from fastapi.testclient import TestClient
 
 from dpflex.api.app import create_app
 from dpflex.storage.migrate import SchemaOutdatedError
-from service_support import fleet_csv, migrated_settings, upload_fleet
+from service_support import bearer, create_key, fleet_csv, migrated_settings, upload_fleet
 
 
 def test_health_reports_database_and_queue(client, backend):
@@ -41,7 +41,7 @@ def test_the_demo_is_loaded_once_and_suggests_a_run(idle_client):
 @pytest.fixture
 def small_limit_client(backend, tmp_path):
     with migrated_settings(backend, tmp_path, upload_limit_mb=0.01) as settings, \
-            TestClient(create_app(settings)) as client:
+            TestClient(create_app(settings), headers=bearer(create_key(settings))) as client:
         yield client
 
 

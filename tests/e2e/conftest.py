@@ -66,6 +66,7 @@ def open_page(browser: Any, server: Server, viewport: dict[str, int]) -> Iterato
     ``page.console`` holds every console message, ``page.viewport`` the viewport."""
     context = browser.new_context(viewport=viewport, base_url=server.url, accept_downloads=True)
     context.add_init_script(CSP_LISTENER)
+    server.sign_in(context)
     pg = context.new_page()
     errors: list[str] = []
     pg.console = []

@@ -12,6 +12,7 @@ from dpflex.core.fleet import FLEET_NUMERIC_COLUMNS
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
+from dpflex.storage.accounts import local_organisation_id as local_org
 from dpflex.storage.clock import utcnow
 from dpflex.storage.errors import ConflictError
 from dpflex.storage.models import RunRow
@@ -21,11 +22,12 @@ from service_support import small_fleet, small_profile
 def _inputs(db, n=4):
     now = utcnow()
     with db.write() as session:
-        fleet = fleet_repo.create_fleet(session=session, name="f", fleet=small_fleet(n),
-                                        sha256="0" * 64, now=now)
-        profile = profile_repo.create_profile(session=session, name="p",
-                                              profile=small_profile(), sha256="1" * 64,
-                                              now=now)
+        fleet = fleet_repo.create_fleet(
+            session=session, organisation_id=local_org(session=session),
+            name="f", fleet=small_fleet(n), sha256="0" * 64, now=now)
+        profile = profile_repo.create_profile(
+            session=session, organisation_id=local_org(session=session),
+            name="p", profile=small_profile(), sha256="1" * 64, now=now)
     return fleet, profile
 
 

@@ -23,11 +23,14 @@ from dpflex.run import execute_run
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
+from dpflex.storage.accounts import local_organisation_id as local_org
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.worker.queue import RunQueue
 from service_support import (
     BACKENDS,
+    bearer,
+    create_key,
     migrated_settings,
     poll_run,
     settings_env,
@@ -58,10 +61,12 @@ def test_a_killed_worker_s_run_is_finished_by_another_with_identical_results(bac
         queue = RunQueue.from_settings(settings)
         now = utcnow()
         with db.write() as s:
-            fleet_row = fleet_repo.create_fleet(session=s, name="big", fleet=fleet,
-                                                sha256="0" * 64, now=now)
-            profile_row = profile_repo.create_profile(session=s, name="july", profile=profile,
-                                                      sha256="1" * 64, now=now)
+            fleet_row = fleet_repo.create_fleet(
+                session=s, organisation_id=local_org(session=s),
+                name="big", fleet=fleet, sha256="0" * 64, now=now)
+            profile_row = profile_repo.create_profile(
+                session=s, organisation_id=local_org(session=s),
+                name="july", profile=profile, sha256="1" * 64, now=now)
             run_id = run_repo.create_run(
                 session=s, fleet=fleet_row, profile=profile_row, privacy=PRIVACY,
                 control=ControlSpec(controller="greedy").as_dict(), accounting={},
@@ -103,8 +108,8 @@ def test_a_killed_worker_s_run_is_finished_by_another_with_identical_results(bac
         reference = execute_run(fleet, profile, PrivacySpec(**{
             k: v for k, v in PRIVACY.items() if v is not None}),
             ControlSpec(controller="greedy"))
-        with TestClient(create_app(settings.model_copy(
-                update={"embedded_worker": False}))) as client:
+        with TestClient(create_app(settings.model_copy(update={"embedded_worker": False})),
+                        headers=bearer(create_key(settings))) as client:
             assert client.get(f"/api/runs/{run_id}/timeseries.csv").text == \
                 timeseries_csv(reference)
             assert client.get(f"/api/runs/{run_id}/buildings.csv").text == \

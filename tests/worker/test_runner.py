@@ -12,6 +12,7 @@ from dpflex.run import execute_run
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
+from dpflex.storage.accounts import local_organisation_id as local_org
 from dpflex.storage.clock import utcnow
 from dpflex.storage.codec import decode_array, decode_strings
 from dpflex.storage.models import RunRow
@@ -24,10 +25,12 @@ def _queued_run(db, n=5, steps=None, seed=7):
     now = utcnow()
     profile = small_profile()
     with db.write() as s:
-        fleet_row = fleet_repo.create_fleet(session=s, name="f", fleet=small_fleet(n),
-                                            sha256="0" * 64, now=now)
-        profile_row = profile_repo.create_profile(session=s, name="p", profile=profile,
-                                                  sha256="1" * 64, now=now)
+        fleet_row = fleet_repo.create_fleet(
+            session=s, organisation_id=local_org(session=s),
+            name="f", fleet=small_fleet(n), sha256="0" * 64, now=now)
+        profile_row = profile_repo.create_profile(
+            session=s, organisation_id=local_org(session=s),
+            name="p", profile=profile, sha256="1" * 64, now=now)
         run = run_repo.create_run(
             session=s, fleet=fleet_row, profile=profile_row,
             privacy={"mechanism": "laplace", "epsilon": 0.5, "sensitivity_kw": 3.0,

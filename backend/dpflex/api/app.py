@@ -24,11 +24,24 @@ from dpflex.storage.migrate import check_current_within
 from dpflex.worker.queue import RunQueue
 from dpflex.worker.service import WorkerService
 
+from .auth.routes import check_every_route_is_guarded, install_scoped_openapi
 from .database_gate import DatabaseGateMiddleware
 from .docs import install_docs
 from .errors import install_error_handlers
 from .limits import BodySizeLimitMiddleware
-from .routers import demo, figures, fleets, health, pages, privacy, profiles, runs, templates
+from .routers import (
+    demo,
+    figures,
+    fleets,
+    health,
+    keys,
+    pages,
+    privacy,
+    profiles,
+    runs,
+    session,
+    templates,
+)
 from .routers.frontend import mount_frontend
 from .routers.health import HealthChecker
 from .security import install_security
@@ -40,6 +53,10 @@ DESCRIPTION = """Privacy-preserving aggregation of controllable loads to follow 
 Upload a fleet and a profile, queue a run, follow its progress, download the same files
 `dpflex simulate` writes. Errors are `{"error", "detail", "file", "row", "column",
 "field"}`.
+
+Every `/api` route but `GET /api/health`, `POST /api/session` and the first-run link
+needs a session cookie (`POST /api/session`) or `Authorization: Bearer <API key>`
+(`POST /api/keys`); `x-dpflex-scope` on each operation says which scope it needs.
 """
 
 
@@ -82,8 +99,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                        request_timeout_s=settings.request_timeout_s)
     app.add_middleware(BodySizeLimitMiddleware, limit_bytes=settings.upload_limit_bytes)
     install_security(app, cors_origins=settings.cors_origins)
-    for module in (health, fleets, profiles, runs, demo, figures, privacy, templates, pages):
+    for module in (health, session, keys, fleets, profiles, runs, demo, figures, privacy,
+                   templates, pages):
         app.include_router(module.router)
     install_docs(app)
+    check_every_route_is_guarded(app)
+    install_scoped_openapi(app)
     mount_frontend(app, settings.frontend_dir)
     return app

@@ -12,6 +12,9 @@ Body: ``{"error": "<ClassName>", "detail": "...", "file": ..., "row": ..., "colu
 - a database that refuses, stalls or times out (SQLAlchemy ``OperationalError``,
   ``InterfaceError``, a pool timeout) -> 503 ``DatabaseUnavailableError``
 - anything else -> 500 with the same body (``InternalServerError``), never plain text
+- ``AuthenticationError`` -> 401 (with ``WWW-Authenticate``), ``PermissionDeniedError``
+  (``CsrfError``) -> 403, ``TooManyAttemptsError`` -> 429 (with ``Retry-After``),
+  ``QuotaExceededError`` -> 429 or 413 with ``field`` naming the quota
 """
 
 from __future__ import annotations
@@ -29,6 +32,13 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from dpflex.core.errors import DpflexError, InputFileError, InvalidParameterError
 from dpflex.storage.errors import ConflictError, NotFoundError
+
+from .auth.errors import (
+    AuthenticationError,
+    PermissionDeniedError,
+    QuotaExceededError,
+    TooManyAttemptsError,
+)
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +98,14 @@ def status_and_body(err: DpflexError) -> tuple[int, dict[str, Any]]:
         return 415, error_body(name, err.detail)
     if isinstance(err, DatabaseUnavailableError):
         return 503, error_body(name, err.detail)
+    if isinstance(err, AuthenticationError):
+        return 401, error_body(name, err.detail)
+    if isinstance(err, PermissionDeniedError):
+        return 403, error_body(name, err.detail)
+    if isinstance(err, TooManyAttemptsError):
+        return 429, error_body(name, err.detail)
+    if isinstance(err, QuotaExceededError):
+        return err.status, error_body(name, err.detail, field=err.quota)
     return 400, error_body(name, str(err))
 
 
@@ -101,7 +119,7 @@ def _field(loc: tuple[Any, ...]) -> str | None:
 async def _dpflex_handler(_request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, DpflexError)
     status, body = status_and_body(exc)
-    return JSONResponse(body, status_code=status)
+    return JSONResponse(body, status_code=status, headers=getattr(exc, "headers", None))
 
 
 async def _validation_handler(_request: Request, exc: Exception) -> JSONResponse:

@@ -24,7 +24,11 @@ class ErrorOut(BaseModel):
 
 ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     code: {"model": ErrorOut, "description": text}
-    for code, text in ((404, "unknown id"), (409, "conflicts with the current state"),
+    for code, text in ((401, "not signed in, or the key is unknown, revoked or expired"),
+                       (403, "the role or key scope does not allow this, or a cookie write "
+                             "without the CSRF token or from another origin"),
+                       (404, "unknown id (or another organisation's)"),
+                       (409, "conflicts with the current state"),
                        (413, "request body above DPFLEX_UPLOAD_LIMIT_MB"),
                        (415, "unsupported content type"),
                        (422, "invalid file, JSON or parameter"))

@@ -16,6 +16,7 @@ from dpflex.storage.models import BuildingRow, FleetRow
 def create_fleet(
     *,
     session: Session,
+    organisation_id: int,
     name: str,
     fleet: Fleet,
     sha256: str,
@@ -23,9 +24,12 @@ def create_fleet(
     file_name: str | None = None,
     key: str | None = None,
     provenance: dict[str, Any] | None = None,
+    stored_bytes: int = 0,
 ) -> FleetRow:
-    """Insert a fleet and its buildings (one bulk insert); returns the fleet row."""
+    """Insert a fleet of the organisation and its buildings (one bulk insert); returns
+    the fleet row. ``stored_bytes``: the size of the file it came from [bytes]."""
     row = FleetRow(
+        organisation_id=organisation_id, stored_bytes=stored_bytes,
         name=name, key=key, n_buildings=fleet.size,
         hvac_power_total_kw=float(fleet.hvac_power_kw.sum()), file_name=file_name,
         sha256=sha256, provenance=provenance, created_at=now,
@@ -42,24 +46,34 @@ def create_fleet(
     return row
 
 
-def get_fleet(*, session: Session, fleet_id: int, for_update: bool = False) -> FleetRow | None:
+def get_fleet(*, session: Session, fleet_id: int, for_update: bool = False,
+              organisation_id: int | None = None) -> FleetRow | None:
+    """The fleet, or None; with ``organisation_id`` only if it belongs to it."""
     stmt = select(FleetRow).where(FleetRow.id == fleet_id)
+    if organisation_id is not None:
+        stmt = stmt.where(FleetRow.organisation_id == organisation_id)
     if for_update:
         stmt = stmt.with_for_update()
     return session.scalars(stmt).one_or_none()
 
 
-def get_fleet_by_key(*, session: Session, key: str) -> FleetRow | None:
-    return session.scalars(select(FleetRow).where(FleetRow.key == key)).one_or_none()
+def get_fleet_by_key(*, session: Session, organisation_id: int, key: str) -> FleetRow | None:
+    return session.scalars(select(FleetRow).where(
+        FleetRow.organisation_id == organisation_id, FleetRow.key == key)).one_or_none()
 
 
-def list_fleets(*, session: Session, limit: int, offset: int) -> list[FleetRow]:
-    stmt = select(FleetRow).order_by(FleetRow.id.desc()).limit(limit).offset(offset)
+def list_fleets(*, session: Session, organisation_id: int, limit: int, offset: int
+                ) -> list[FleetRow]:
+    stmt = (select(FleetRow).where(FleetRow.organisation_id == organisation_id)
+            .order_by(FleetRow.id.desc()).limit(limit).offset(offset))
     return list(session.scalars(stmt))
 
 
-def count_fleets(*, session: Session) -> int:
-    return int(session.scalar(select(func.count()).select_from(FleetRow)) or 0)
+def count_fleets(*, session: Session, organisation_id: int | None = None) -> int:
+    stmt = select(func.count()).select_from(FleetRow)
+    if organisation_id is not None:
+        stmt = stmt.where(FleetRow.organisation_id == organisation_id)
+    return int(session.scalar(stmt) or 0)
 
 
 def load_fleet(*, session: Session, fleet_id: int) -> Fleet:

@@ -23,13 +23,32 @@ def alembic_config(settings: Settings) -> Config:
 
 
 def _with_connection(settings: Settings, action: Callable[[Config], None]) -> None:
-    """Run an Alembic command on one connection to the database of ``settings``."""
+    """Run an Alembic command on one connection to the database of ``settings``.
+
+    On SQLite, foreign keys are off while migrations run (Alembic's batch mode rebuilds a
+    table by copying it and dropping the original, which with foreign keys on would
+    cascade to the rows that refer to it) and checked before the commit.
+    """
     engine = create_db_engine(settings)
     try:
-        with engine.begin() as conn:
-            cfg = alembic_config(settings)
-            cfg.attributes["connection"] = conn
-            action(cfg)
+        with engine.connect() as conn:
+            sqlite = conn.dialect.name == "sqlite"
+            if sqlite:  # outside any transaction, where SQLite honours it
+                conn.connection.dbapi_connection.execute(  # type: ignore[union-attr]
+                    "PRAGMA foreign_keys = OFF")
+            try:
+                with conn.begin():
+                    cfg = alembic_config(settings)
+                    cfg.attributes["connection"] = conn
+                    action(cfg)
+                    if sqlite:
+                        broken = conn.exec_driver_sql("PRAGMA foreign_key_check").all()
+                        if broken:
+                            raise RuntimeError(f"migration broke foreign keys: {broken[:5]}")
+            finally:
+                if sqlite:
+                    conn.connection.dbapi_connection.execute(  # type: ignore[union-attr]
+                        "PRAGMA foreign_keys = ON")
     finally:
         engine.dispose()
 

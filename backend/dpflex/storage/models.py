@@ -1,4 +1,6 @@
-"""SQLAlchemy 2 models: fleets with buildings, profiles with points, runs and results.
+"""SQLAlchemy 2 models: organisations and their users, credentials (browser sessions,
+API keys, one-time sign-in links) and audit log; fleets with buildings, profiles with
+points, runs and results, each owned by one organisation.
 
 Size: a fleet is one row per building and a profile one row per step (both small). A
 run's per-building result (hvac_on and temp_indoor_c, K steps x N buildings: 4.3 M
@@ -16,6 +18,7 @@ from typing import Any
 
 from sqlalchemy import (
     JSON,
+    BigInteger,
     Boolean,
     DateTime,
     Double,
@@ -59,15 +62,152 @@ FINAL_STATUSES = (RunStatus.SUCCEEDED.value, RunStatus.FAILED.value, RunStatus.C
 _TZ = DateTime(timezone=True)
 
 
-class FleetRow(Base):
-    """An uploaded fleet. ``key`` is set for fixed fleets such as the demo's ("demo")."""
+class Role(enum.StrEnum):
+    """A user's role in their organisation: read; also upload, run, cancel, delete; also
+    the organisation's users and keys."""
 
-    __tablename__ = "fleets"
-    __table_args__ = {"sqlite_autoincrement": True}  # never reuse a deleted id
+    VIEWER = "viewer"
+    OPERATOR = "operator"
+    ADMIN = "admin"
+
+
+class Scope(enum.StrEnum):
+    """What an API key may do (never above its user's role)."""
+
+    READ = "read"
+    OPERATE = "operate"
+    ADMIN = "admin"
+
+
+#: The organisation the migration moves existing objects into and ``dpflex serve``
+#: creates the first admin of.
+LOCAL_ORGANISATION = "Local"
+
+
+class OrganisationRow(Base):
+    """An organisation: owns fleets, profiles and runs; its users see only its objects."""
+
+    __tablename__ = "organisations"
+    __table_args__ = {"sqlite_autoincrement": True}
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    name: Mapped[str] = mapped_column(String(200), unique=True)
+    created_at: Mapped[datetime] = mapped_column(_TZ)
+
+
+class UserRow(Base):
+    """A person who signs in. ``email`` is stored lower-case; ``password_hash`` is an
+    Argon2id PHC string, None until a password is set (the first-run admin signs in with
+    a one-time link)."""
+
+    __tablename__ = "users"
+    __table_args__ = {"sqlite_autoincrement": True}
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    organisation_id: Mapped[int] = mapped_column(ForeignKey("organisations.id"), index=True)
+    email: Mapped[str] = mapped_column(String(320), unique=True)
+    role: Mapped[str] = mapped_column(String(16))
+    password_hash: Mapped[str | None] = mapped_column(String(300))
+    password_changed_at: Mapped[datetime | None] = mapped_column(_TZ)
+    created_at: Mapped[datetime] = mapped_column(_TZ)
+
+
+class SessionRow(Base):
+    """A browser session: the cookie holds the token, the row only its SHA-256.
+    ``csrf_token`` is what the page sends back in the ``X-CSRF-Token`` header."""
+
+    __tablename__ = "sessions"
+    __table_args__ = {"sqlite_autoincrement": True}
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="CASCADE"),
+                                         index=True)
+    csrf_token: Mapped[str] = mapped_column(String(64))
+    created_at: Mapped[datetime] = mapped_column(_TZ)
+    expires_at: Mapped[datetime] = mapped_column(_TZ)
+    last_seen_at: Mapped[datetime] = mapped_column(_TZ)
+
+
+class SignInLinkRow(Base):
+    """A one-time sign-in link (first run): the SHA-256 of its token, used at most once."""
+
+    __tablename__ = "signin_links"
+
+    token_hash: Mapped[str] = mapped_column(String(64), primary_key=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="CASCADE"),
+                                         index=True)
+    created_at: Mapped[datetime] = mapped_column(_TZ)
+    expires_at: Mapped[datetime] = mapped_column(_TZ)
+    used_at: Mapped[datetime | None] = mapped_column(_TZ)
+
+
+class ApiKeyRow(Base):
+    """An API key ``dpf_<id>_<secret>``: ``id`` is public (shown in lists), the row keeps
+    only the SHA-256 of the secret (>= 128 random bits, so a fast hash is enough)."""
+
+    __tablename__ = "api_keys"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="CASCADE"),
+                                         index=True)
+    organisation_id: Mapped[int] = mapped_column(ForeignKey("organisations.id"), index=True)
+    scope: Mapped[str] = mapped_column(String(16))
+    secret_hash: Mapped[str] = mapped_column(String(64))
+    label: Mapped[str | None] = mapped_column(String(200))
+    created_at: Mapped[datetime] = mapped_column(_TZ)
+    expires_at: Mapped[datetime | None] = mapped_column(_TZ)
+    last_used_at: Mapped[datetime | None] = mapped_column(_TZ)
+    revoked_at: Mapped[datetime | None] = mapped_column(_TZ)
+
+
+class SignInFailureRow(Base):
+    """One failed sign-in, counted per ``bucket`` (``email:<sha256>`` or ``addr:<ip>``)
+    to throttle guessing across processes."""
+
+    __tablename__ = "signin_failures"
+    __table_args__ = (Index("ix_signin_failures_bucket_created_at", "bucket", "created_at"),
+                      {"sqlite_autoincrement": True})
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    bucket: Mapped[str] = mapped_column(String(200))
+    created_at: Mapped[datetime] = mapped_column(_TZ)
+
+
+class AuditRow(Base):
+    """Who did what, when: sign-in, key created/revoked, upload, run, cancel, delete.
+
+    ``actor`` is kept as text (the e-mail, and the key id when a key was used), so the
+    record survives the deletion of the user."""
+
+    __tablename__ = "audit_log"
+    __table_args__ = (Index("ix_audit_log_organisation_id_id", "organisation_id", "id"),
+                      {"sqlite_autoincrement": True})
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    organisation_id: Mapped[int | None] = mapped_column(ForeignKey("organisations.id"))
+    user_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    actor: Mapped[str] = mapped_column(String(400))
+    action: Mapped[str] = mapped_column(String(40))
+    target: Mapped[str | None] = mapped_column(String(200))
+    detail: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    client_addr: Mapped[str | None] = mapped_column(String(64))
+    created_at: Mapped[datetime] = mapped_column(_TZ)
+
+
+class FleetRow(Base):
+    """An uploaded fleet. ``key`` is set for fixed fleets such as the demo's ("demo"),
+    unique within the organisation. ``stored_bytes``: the uploaded file's size."""
+
+    __tablename__ = "fleets"
+    __table_args__ = (UniqueConstraint("organisation_id", "key"),
+                      {"sqlite_autoincrement": True})  # never reuse a deleted id
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    organisation_id: Mapped[int] = mapped_column(ForeignKey("organisations.id"), index=True)
     name: Mapped[str] = mapped_column(String(200))
-    key: Mapped[str | None] = mapped_column(String(64), unique=True)
+    key: Mapped[str | None] = mapped_column(String(64))
+    stored_bytes: Mapped[int] = mapped_column(BigInteger, default=0)
     n_buildings: Mapped[int] = mapped_column(Integer)
     hvac_power_total_kw: Mapped[float] = mapped_column(Double)
     file_name: Mapped[str | None] = mapped_column(String(300))
@@ -107,14 +247,17 @@ class BuildingRow(Base):
 
 
 class ProfileRow(Base):
-    """An uploaded PV and weather profile."""
+    """An uploaded PV and weather profile (``key`` and ``stored_bytes`` as for fleets)."""
 
     __tablename__ = "profiles"
-    __table_args__ = {"sqlite_autoincrement": True}
+    __table_args__ = (UniqueConstraint("organisation_id", "key"),
+                      {"sqlite_autoincrement": True})
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    organisation_id: Mapped[int] = mapped_column(ForeignKey("organisations.id"), index=True)
     name: Mapped[str] = mapped_column(String(200))
-    key: Mapped[str | None] = mapped_column(String(64), unique=True)
+    key: Mapped[str | None] = mapped_column(String(64))
+    stored_bytes: Mapped[int] = mapped_column(BigInteger, default=0)
     steps: Mapped[int] = mapped_column(Integer)
     t_step_h: Mapped[float] = mapped_column(Double)
     start: Mapped[str] = mapped_column(String(40))
@@ -157,6 +300,7 @@ class RunRow(Base):
     A worker owns a running run while ``lease_expires_at`` is in the future and
     ``lease_owner`` is its id; it renews the lease with every heartbeat. Finished runs
     keep their results when their fleet or profile is deleted (``SET NULL``).
+    ``stored_bytes`` is the size of its stored result (0 until it succeeded).
     """
 
     __tablename__ = "runs"
@@ -164,6 +308,7 @@ class RunRow(Base):
                       {"sqlite_autoincrement": True})
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    organisation_id: Mapped[int] = mapped_column(ForeignKey("organisations.id"), index=True)
     fleet_id: Mapped[int | None] = mapped_column(
         ForeignKey("fleets.id", ondelete="SET NULL"), index=True
     )
@@ -190,6 +335,7 @@ class RunRow(Base):
     created_at: Mapped[datetime] = mapped_column(_TZ)
     started_at: Mapped[datetime | None] = mapped_column(_TZ)
     finished_at: Mapped[datetime | None] = mapped_column(_TZ)
+    stored_bytes: Mapped[int] = mapped_column(BigInteger, default=0)
 
 
 class RunResultRow(Base):

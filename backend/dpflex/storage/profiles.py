@@ -16,6 +16,7 @@ from dpflex.storage.models import ProfilePointRow, ProfileRow
 def create_profile(
     *,
     session: Session,
+    organisation_id: int,
     name: str,
     profile: Profile,
     sha256: str,
@@ -23,10 +24,13 @@ def create_profile(
     file_name: str | None = None,
     key: str | None = None,
     provenance: dict[str, Any] | None = None,
+    stored_bytes: int = 0,
 ) -> ProfileRow:
-    """Insert a profile and its points (one bulk insert); returns the profile row."""
+    """Insert a profile of the organisation and its points (one bulk insert); returns
+    the profile row. ``stored_bytes``: the size of the file it came from [bytes]."""
     row = ProfileRow(
-        name=name, key=key, steps=profile.steps, t_step_h=profile.t_step_h,
+        organisation_id=organisation_id, stored_bytes=stored_bytes, name=name, key=key,
+        steps=profile.steps, t_step_h=profile.t_step_h,
         start=profile.timestamp[0].isoformat(), end=profile.timestamp[-1].isoformat(),
         has_base_load=profile.base_load_kw is not None,
         negative_pv_clipped=profile.negative_pv_clipped,
@@ -50,25 +54,36 @@ def create_profile(
 
 
 def get_profile(
-    *, session: Session, profile_id: int, for_update: bool = False
+    *, session: Session, profile_id: int, for_update: bool = False,
+    organisation_id: int | None = None,
 ) -> ProfileRow | None:
+    """The profile, or None; with ``organisation_id`` only if it belongs to it."""
     stmt = select(ProfileRow).where(ProfileRow.id == profile_id)
+    if organisation_id is not None:
+        stmt = stmt.where(ProfileRow.organisation_id == organisation_id)
     if for_update:
         stmt = stmt.with_for_update()
     return session.scalars(stmt).one_or_none()
 
 
-def get_profile_by_key(*, session: Session, key: str) -> ProfileRow | None:
-    return session.scalars(select(ProfileRow).where(ProfileRow.key == key)).one_or_none()
+def get_profile_by_key(*, session: Session, organisation_id: int, key: str
+                       ) -> ProfileRow | None:
+    return session.scalars(select(ProfileRow).where(
+        ProfileRow.organisation_id == organisation_id, ProfileRow.key == key)).one_or_none()
 
 
-def list_profiles(*, session: Session, limit: int, offset: int) -> list[ProfileRow]:
-    stmt = select(ProfileRow).order_by(ProfileRow.id.desc()).limit(limit).offset(offset)
+def list_profiles(*, session: Session, organisation_id: int, limit: int, offset: int
+                  ) -> list[ProfileRow]:
+    stmt = (select(ProfileRow).where(ProfileRow.organisation_id == organisation_id)
+            .order_by(ProfileRow.id.desc()).limit(limit).offset(offset))
     return list(session.scalars(stmt))
 
 
-def count_profiles(*, session: Session) -> int:
-    return int(session.scalar(select(func.count()).select_from(ProfileRow)) or 0)
+def count_profiles(*, session: Session, organisation_id: int | None = None) -> int:
+    stmt = select(func.count()).select_from(ProfileRow)
+    if organisation_id is not None:
+        stmt = stmt.where(ProfileRow.organisation_id == organisation_id)
+    return int(session.scalar(stmt) or 0)
 
 
 def load_profile(*, session: Session, profile_id: int) -> Profile:

@@ -54,9 +54,14 @@ def create_run(
     steps: int,
     now: datetime,
 ) -> RunRow:
-    """Insert a queued run (the caller enqueues its id after the commit)."""
+    """Insert a queued run of the fleet's organisation (the caller enqueues its id after
+    the commit). The fleet and the profile belong to the same organisation."""
+    if fleet.organisation_id != profile.organisation_id:
+        raise ValueError(f"fleet {fleet.id} and profile {profile.id} belong to different "
+                         "organisations")
     row = RunRow(
-        fleet_id=fleet.id, profile_id=profile.id, fleet_name=fleet.name,
+        organisation_id=fleet.organisation_id, fleet_id=fleet.id, profile_id=profile.id,
+        fleet_name=fleet.name,
         profile_name=profile.name, status=Q, privacy=privacy, control=control,
         accounting=accounting, steps=steps, n_buildings=fleet.n_buildings, progress_step=0,
         attempts=0, cancel_requested=False, created_at=now, enqueued_at=now,
@@ -66,24 +71,54 @@ def create_run(
     return row
 
 
-def get_run(*, session: Session, run_id: int) -> RunRow | None:
-    return session.get(RunRow, run_id)
+def get_run(*, session: Session, run_id: int, organisation_id: int | None = None
+            ) -> RunRow | None:
+    """The run, or None; with ``organisation_id`` only if it belongs to it."""
+    if organisation_id is None:
+        return session.get(RunRow, run_id)
+    return session.scalars(select(RunRow).where(
+        RunRow.id == run_id, RunRow.organisation_id == organisation_id)).one_or_none()
 
 
 def list_runs(
-    *, session: Session, limit: int, offset: int, status: str | None = None
+    *, session: Session, limit: int, offset: int, status: str | None = None,
+    organisation_id: int | None = None,
 ) -> list[RunRow]:
     stmt = select(RunRow).order_by(RunRow.id.desc()).limit(limit).offset(offset)
     if status is not None:
         stmt = stmt.where(RunRow.status == status)
+    if organisation_id is not None:
+        stmt = stmt.where(RunRow.organisation_id == organisation_id)
     return list(session.scalars(stmt))
 
 
-def count_runs(*, session: Session, status: str | None = None) -> int:
+def count_runs(*, session: Session, status: str | None = None,
+               organisation_id: int | None = None) -> int:
     stmt = select(func.count()).select_from(RunRow)
     if status is not None:
         stmt = stmt.where(RunRow.status == status)
+    if organisation_id is not None:
+        stmt = stmt.where(RunRow.organisation_id == organisation_id)
     return int(session.scalar(stmt) or 0)
+
+
+def count_active_runs(*, session: Session, organisation_id: int) -> int:
+    """Queued and running runs of the organisation (the active-runs quota)."""
+    return int(session.scalar(
+        select(func.count()).select_from(RunRow)
+        .where(RunRow.organisation_id == organisation_id,
+               RunRow.status.in_(ACTIVE_STATUSES))) or 0)
+
+
+def stored_bytes(*, session: Session, organisation_id: int) -> int:
+    """What the organisation stores: uploaded fleets and profiles and run results [bytes]
+    (the stored-bytes quota)."""
+    total = 0
+    for model in (FleetRow, ProfileRow, RunRow):
+        total += int(session.scalar(
+            select(func.coalesce(func.sum(model.stored_bytes), 0))
+            .where(model.organisation_id == organisation_id)) or 0)
+    return total
 
 
 def active_run_ids(
@@ -223,6 +258,12 @@ class ResultData:
     manifest_json: str
     metrics: dict[str, Any]
 
+    @property
+    def stored_bytes(self) -> int:
+        """Size of the stored result: its binary arrays and manifest [bytes]."""
+        return (len(self.building_ids) + len(self.hvac_on) + len(self.temp_indoor_c)
+                + len(self.manifest_json.encode()))
+
 
 def store_result(
     *, session: Session, run_id: int, owner: str, data: ResultData, now: datetime
@@ -233,7 +274,8 @@ def store_result(
     result = session.execute(
         update(RunRow).where(RunRow.id == run_id, RunRow.status == R, RunRow.lease_owner == owner)
         .values(status=RunStatus.SUCCEEDED.value, finished_at=now, metrics=data.metrics,
-                progress_step=data.steps, lease_owner=None, lease_expires_at=None, error=None)
+                progress_step=data.steps, stored_bytes=data.stored_bytes, lease_owner=None,
+                lease_expires_at=None, error=None)
         .execution_options(synchronize_session=False)
     )
     if _rowcount(result) != 1:

@@ -17,6 +17,7 @@ from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import FleetRow, ProfileRow
 
+from ..auth.dependencies import Operator
 from ..deps import DbDep
 from ..presenters import fleet_out, profile_out
 from ..schemas import DemoOut
@@ -28,17 +29,21 @@ DEMO_FLEET_NAME = "demo fleet"
 DEMO_PROFILE_NAME = "demo profile"
 
 
-def load_demo(db: Database) -> tuple[bool, FleetRow, ProfileRow, dict[str, Any]]:
-    """Store the demo fleet and profile under the key "demo" unless already there.
+def load_demo(db: Database, organisation_id: int
+              ) -> tuple[bool, FleetRow, ProfileRow, dict[str, Any]]:
+    """Store the demo fleet and profile of the organisation under the key "demo" unless
+    already there.
 
     Returns (created, fleet row, profile row, suggested privacy settings)."""
     from dpflex.scenarios.demo import DEMO_EPSILON, DEMO_PV_PEAK_PER_BUILDING_KW
 
     privacy = {"mechanism": "laplace", "epsilon": DEMO_EPSILON,
                "sensitivity_kw": DEMO_PV_PEAK_PER_BUILDING_KW}
+    org = organisation_id
     with db.read() as session:
-        fleet = fleet_repo.get_fleet_by_key(session=session, key=DEMO_KEY)
-        profile = profile_repo.get_profile_by_key(session=session, key=DEMO_KEY)
+        fleet = fleet_repo.get_fleet_by_key(session=session, organisation_id=org, key=DEMO_KEY)
+        profile = profile_repo.get_profile_by_key(session=session, organisation_id=org,
+                                                  key=DEMO_KEY)
     if fleet is not None and profile is not None:
         return False, fleet, profile, privacy
     from dpflex.scenarios.demo import demo_scenario
@@ -50,23 +55,31 @@ def load_demo(db: Database) -> tuple[bool, FleetRow, ProfileRow, dict[str, Any]]
     now = utcnow()
     try:
         with db.write() as session:
-            fleet = fleet_repo.get_fleet_by_key(session=session, key=DEMO_KEY)
+            fleet = fleet_repo.get_fleet_by_key(session=session, organisation_id=org,
+                                                key=DEMO_KEY)
             if fleet is None:
+                fleet_text = fleet_to_csv(demo.fleet).encode()
                 fleet = fleet_repo.create_fleet(
-                    session=session, name=DEMO_FLEET_NAME, fleet=demo.fleet, key=DEMO_KEY,
-                    sha256=hashlib.sha256(fleet_to_csv(demo.fleet).encode()).hexdigest(),
+                    session=session, organisation_id=org, stored_bytes=len(fleet_text),
+                    name=DEMO_FLEET_NAME, fleet=demo.fleet, key=DEMO_KEY,
+                    sha256=hashlib.sha256(fleet_text).hexdigest(),
                     now=now, provenance=fleet_provenance)
-            profile = profile_repo.get_profile_by_key(session=session, key=DEMO_KEY)
+            profile = profile_repo.get_profile_by_key(session=session, organisation_id=org,
+                                                      key=DEMO_KEY)
             if profile is None:
+                profile_text = profile_to_csv(demo.profile).encode()
                 profile = profile_repo.create_profile(
-                    session=session, name=DEMO_PROFILE_NAME, profile=demo.profile,
+                    session=session, organisation_id=org, stored_bytes=len(profile_text),
+                    name=DEMO_PROFILE_NAME, profile=demo.profile,
                     key=DEMO_KEY,
-                    sha256=hashlib.sha256(profile_to_csv(demo.profile).encode()).hexdigest(),
+                    sha256=hashlib.sha256(profile_text).hexdigest(),
                     now=now, provenance={"profile": demo.manifest["profile"]})
     except IntegrityError:  # another request stored it first (PostgreSQL race)
         with db.read() as session:
-            fleet = fleet_repo.get_fleet_by_key(session=session, key=DEMO_KEY)
-            profile = profile_repo.get_profile_by_key(session=session, key=DEMO_KEY)
+            fleet = fleet_repo.get_fleet_by_key(session=session, organisation_id=org,
+                                                key=DEMO_KEY)
+            profile = profile_repo.get_profile_by_key(session=session, organisation_id=org,
+                                                      key=DEMO_KEY)
         assert fleet is not None and profile is not None
         return False, fleet, profile, privacy
     return True, fleet, profile, privacy
@@ -74,8 +87,8 @@ def load_demo(db: Database) -> tuple[bool, FleetRow, ProfileRow, dict[str, Any]]
 
 @router.post("/demo", response_model=DemoOut,
              summary="Load the demo fleet and profile (idempotent) and suggest a run")
-def post_demo(db: DbDep) -> DemoOut:
-    created, fleet, profile, privacy = load_demo(db)
+def post_demo(principal: Operator, db: DbDep) -> DemoOut:
+    created, fleet, profile, privacy = load_demo(db, principal.organisation_id)
     control = ControlSpec().as_dict()
     return DemoOut(
         created=created, fleet=fleet_out(fleet), profile=profile_out(profile),

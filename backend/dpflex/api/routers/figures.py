@@ -28,6 +28,7 @@ from dpflex.storage.database import Database
 from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import RunStatus
 
+from ..auth.dependencies import Reader
 from ..deps import DbDep, ProfileId, RunId
 from ..presenters import run_out
 from ..schemas import ERROR_RESPONSES, MAX_ID
@@ -83,9 +84,10 @@ def _cache(db: Database) -> _FigureCache:
         return cache
 
 
-def _figures_json(db: DbDep, run_id: int, names: tuple[str, ...]) -> tuple[bytes, bytes]:
+def _figures_json(db: DbDep, run_id: int, organisation_id: int, names: tuple[str, ...]
+                  ) -> tuple[bytes, bytes]:
     with db.read() as session:
-        run = run_repo.get_run(session=session, run_id=run_id)
+        run = run_repo.get_run(session=session, run_id=run_id, organisation_id=organisation_id)
         if run is None:
             raise NotFoundError("run", run_id)
         if run.status != RunStatus.SUCCEEDED.value:
@@ -114,24 +116,25 @@ def _json(request: Request, item: tuple[bytes, bytes]) -> Response:
 
 @router.get("/runs/{run_id}/figures", responses=_FIGURE_RESPONSES,
             summary="Every figure of a succeeded run (tracking, temperatures, noise, solver)")
-def get_run_figures(run_id: RunId, db: DbDep, request: Request) -> Response:
-    return _json(request, _figures_json(db, run_id, RUN_FIGURES))
+def get_run_figures(run_id: RunId, principal: Reader, db: DbDep, request: Request) -> Response:
+    return _json(request, _figures_json(db, run_id, principal.organisation_id, RUN_FIGURES))
 
 
 @router.get("/runs/{run_id}/figures/{name}", responses=_FIGURE_RESPONSES,
             summary="One figure of a succeeded run")
-def get_run_figure(run_id: RunId, name: Annotated[FigureName, Path()], db: DbDep
-                   ) -> JSONResponse:
-    raw, _ = _figures_json(db, run_id, (name,))
+def get_run_figure(run_id: RunId, name: Annotated[FigureName, Path()], principal: Reader,
+                   db: DbDep) -> JSONResponse:
+    raw, _ = _figures_json(db, run_id, principal.organisation_id, (name,))
     body = json.loads(raw)
     return JSONResponse({"run_id": run_id, "name": name, "figure": body["figures"][name]})
 
 
 @router.get("/profiles/{profile_id}/figure", responses=_FIGURE_RESPONSES,
             summary="PV, outdoor temperature and irradiance of a profile")
-def get_profile_figure(profile_id: ProfileId, db: DbDep) -> JSONResponse:
+def get_profile_figure(profile_id: ProfileId, principal: Reader, db: DbDep) -> JSONResponse:
     with db.read() as session:
-        row = profile_repo.get_profile(session=session, profile_id=profile_id)
+        row = profile_repo.get_profile(session=session, profile_id=profile_id,
+                                       organisation_id=principal.organisation_id)
         if row is None:
             raise NotFoundError("profile", profile_id)
         name = row.name
@@ -146,6 +149,7 @@ def get_profile_figure(profile_id: ProfileId, db: DbDep) -> JSONResponse:
 @router.get("/compare", responses=_FIGURE_RESPONSES,
             summary="Compare succeeded runs: RMSE and noise scale against epsilon")
 def get_compare(
+    principal: Reader,
     db: DbDep,
     run_ids: Annotated[list[Annotated[int, Query(ge=1, le=MAX_ID)]],
                        Query(min_length=1, max_length=MAX_COMPARE,
@@ -155,7 +159,8 @@ def get_compare(
     runs = []
     with db.read() as session:
         for run_id in unique:
-            row = run_repo.get_run(session=session, run_id=run_id)
+            row = run_repo.get_run(session=session, run_id=run_id,
+                                   organisation_id=principal.organisation_id)
             if row is None:
                 raise NotFoundError("run", run_id, field="run_ids")
             if row.status != RunStatus.SUCCEEDED.value:

@@ -23,6 +23,8 @@ from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.errors import ConflictError, NotFoundError
 
+from ..auth.dependencies import Operator, Reader
+from ..auth.principal import Principal
 from ..deps import DbDep, FleetId
 from ..presenters import fleet_out
 from ..schemas import ERROR_RESPONSES, MAX_ID, FleetOut
@@ -59,11 +61,12 @@ UPLOAD_OPENAPI: dict[str, Any] = {
 }
 
 
-def _store(db: Database, upload: Upload) -> FleetOut:
+def _store(db: Database, upload: Upload, principal: Principal) -> FleetOut:
     fleet = read_fleet_csv(upload.data, file_name=upload.file_name)
     with db.write() as session:
         row = fleet_repo.create_fleet(
-            session=session, name=upload.name, fleet=fleet,
+            session=session, organisation_id=principal.organisation_id,
+            stored_bytes=len(upload.data), name=upload.name, fleet=fleet,
             sha256=hashlib.sha256(upload.data).hexdigest(), now=utcnow(),
             file_name=upload.file_name,
         )
@@ -72,27 +75,30 @@ def _store(db: Database, upload: Upload) -> FleetOut:
 
 @router.post("", status_code=201, response_model=FleetOut, responses=ERROR_RESPONSES,
              openapi_extra=UPLOAD_OPENAPI, summary="Upload a fleet")
-async def create_fleet(request: Request, db: DbDep) -> FleetOut:
+async def create_fleet(request: Request, principal: Operator, db: DbDep) -> FleetOut:
     upload = await read_upload(request, rows_key="buildings", columns=FLEET_COLUMNS,
                                error=InvalidFleetError, default_name="fleet")
-    return await run_in_threadpool(_store, db, upload)
+    return await run_in_threadpool(_store, db, upload, principal)
 
 
 @router.get("", response_model=list[FleetOut], summary="List fleets, newest first")
 def list_fleets(
+    principal: Reader,
     db: DbDep,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[FleetOut]:
     with db.read() as session:
-        return [fleet_out(r) for r in fleet_repo.list_fleets(session=session, limit=limit,
-                                                              offset=offset)]
+        return [fleet_out(r) for r in fleet_repo.list_fleets(
+            session=session, organisation_id=principal.organisation_id, limit=limit,
+            offset=offset)]
 
 
 @router.get("/{fleet_id}", response_model=FleetOut, responses=ERROR_RESPONSES)
-def get_fleet(fleet_id: FleetId, db: DbDep) -> FleetOut:
+def get_fleet(fleet_id: FleetId, principal: Reader, db: DbDep) -> FleetOut:
     with db.read() as session:
-        row = fleet_repo.get_fleet(session=session, fleet_id=fleet_id)
+        row = fleet_repo.get_fleet(session=session, fleet_id=fleet_id,
+                                   organisation_id=principal.organisation_id)
         if row is None:
             raise NotFoundError("fleet", fleet_id)
         return fleet_out(row)
@@ -101,9 +107,10 @@ def get_fleet(fleet_id: FleetId, db: DbDep) -> FleetOut:
 @router.get("/{fleet_id}/buildings.csv", response_class=PlainTextResponse,
             responses={**ERROR_RESPONSES, 200: {"content": {"text/csv": {}}}},
             summary="The fleet as CSV (reads back bit-identically)")
-def get_fleet_csv(fleet_id: FleetId, db: DbDep) -> PlainTextResponse:
+def get_fleet_csv(fleet_id: FleetId, principal: Reader, db: DbDep) -> PlainTextResponse:
     with db.read() as session:
-        if fleet_repo.get_fleet(session=session, fleet_id=fleet_id) is None:
+        if fleet_repo.get_fleet(session=session, fleet_id=fleet_id,
+                                organisation_id=principal.organisation_id) is None:
             raise NotFoundError("fleet", fleet_id)
         fleet = fleet_repo.load_fleet(session=session, fleet_id=fleet_id)
     return PlainTextResponse(
@@ -114,9 +121,10 @@ def get_fleet_csv(fleet_id: FleetId, db: DbDep) -> PlainTextResponse:
 
 @router.delete("/{fleet_id}", status_code=204, responses=ERROR_RESPONSES,
                summary="Delete a fleet (409 while a queued or running run uses it)")
-def delete_fleet(fleet_id: FleetId, db: DbDep) -> Response:
+def delete_fleet(fleet_id: FleetId, principal: Operator, db: DbDep) -> Response:
     with db.write() as session:
-        if fleet_repo.get_fleet(session=session, fleet_id=fleet_id, for_update=True) is None:
+        if fleet_repo.get_fleet(session=session, fleet_id=fleet_id, for_update=True,
+                                organisation_id=principal.organisation_id) is None:
             raise NotFoundError("fleet", fleet_id)
         active = run_repo.active_run_ids(session=session, fleet_id=fleet_id)
         if active:

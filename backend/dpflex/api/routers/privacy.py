@@ -10,6 +10,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from dpflex.core.privacy import DEFAULT_DELTA_RUN, privacy_accounting
 
+from ..auth.dependencies import Reader
 from ..schemas import ERROR_RESPONSES, PrivacyIn
 from .runs import privacy_from_request
 
@@ -37,7 +38,7 @@ class AccountingOut(BaseModel):
 
 @router.post("/accounting", response_model=AccountingOut, responses=ERROR_RESPONSES,
              summary="Privacy accounting of run settings (per step, hour, day, whole run)")
-def post_accounting(body: AccountingIn) -> AccountingOut:
+def post_accounting(body: AccountingIn, principal: Reader) -> AccountingOut:
     spec = privacy_from_request(body.privacy)
     accounting = privacy_accounting(spec, body.steps, body.t_step_h, body.delta_run)
     return AccountingOut(scale_kw=spec.scale_kw, seeded=spec.seeded, library=spec.library,

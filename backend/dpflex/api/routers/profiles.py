@@ -18,6 +18,8 @@ from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.errors import ConflictError, NotFoundError
 
+from ..auth.dependencies import Operator, Reader
+from ..auth.principal import Principal
 from ..deps import DbDep, ProfileId
 from ..presenters import profile_out
 from ..schemas import ERROR_RESPONSES, MAX_ID, ProfileOut
@@ -53,11 +55,12 @@ UPLOAD_OPENAPI: dict[str, Any] = {
 }
 
 
-def _store(db: Database, upload: Upload) -> ProfileOut:
+def _store(db: Database, upload: Upload, principal: Principal) -> ProfileOut:
     profile = read_profile_csv(upload.data, file_name=upload.file_name)
     with db.write() as session:
         row = profile_repo.create_profile(
-            session=session, name=upload.name, profile=profile,
+            session=session, organisation_id=principal.organisation_id,
+            stored_bytes=len(upload.data), name=upload.name, profile=profile,
             sha256=hashlib.sha256(upload.data).hexdigest(), now=utcnow(),
             file_name=upload.file_name,
         )
@@ -66,29 +69,32 @@ def _store(db: Database, upload: Upload) -> ProfileOut:
 
 @router.post("", status_code=201, response_model=ProfileOut, responses=ERROR_RESPONSES,
              openapi_extra=UPLOAD_OPENAPI, summary="Upload a PV and weather profile")
-async def create_profile(request: Request, db: DbDep) -> ProfileOut:
+async def create_profile(request: Request, principal: Operator, db: DbDep) -> ProfileOut:
     upload = await read_upload(request, rows_key="points", columns=PROFILE_COLUMNS,
                                error=InvalidProfileError, default_name="profile")
-    return await run_in_threadpool(_store, db, upload)
+    return await run_in_threadpool(_store, db, upload, principal)
 
 
 @router.get("", response_model=list[ProfileOut], summary="List profiles, newest first")
 def list_profiles(
+    principal: Reader,
     db: DbDep,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[ProfileOut]:
     with db.read() as session:
-        return [profile_out(r) for r in profile_repo.list_profiles(session=session,
-                                                                   limit=limit, offset=offset)]
+        return [profile_out(r) for r in profile_repo.list_profiles(
+            session=session, organisation_id=principal.organisation_id, limit=limit,
+            offset=offset)]
 
 
 @router.get("/{profile_id}.csv", response_class=PlainTextResponse,
             responses={**ERROR_RESPONSES, 200: {"content": {"text/csv": {}}}},
             summary="The profile as CSV")
-def get_profile_csv(profile_id: ProfileId, db: DbDep) -> PlainTextResponse:
+def get_profile_csv(profile_id: ProfileId, principal: Reader, db: DbDep) -> PlainTextResponse:
     with db.read() as session:
-        if profile_repo.get_profile(session=session, profile_id=profile_id) is None:
+        if profile_repo.get_profile(session=session, profile_id=profile_id,
+                                    organisation_id=principal.organisation_id) is None:
             raise NotFoundError("profile", profile_id)
         profile = profile_repo.load_profile(session=session, profile_id=profile_id)
     return PlainTextResponse(
@@ -98,9 +104,10 @@ def get_profile_csv(profile_id: ProfileId, db: DbDep) -> PlainTextResponse:
 
 
 @router.get("/{profile_id}", response_model=ProfileOut, responses=ERROR_RESPONSES)
-def get_profile(profile_id: ProfileId, db: DbDep) -> ProfileOut:
+def get_profile(profile_id: ProfileId, principal: Reader, db: DbDep) -> ProfileOut:
     with db.read() as session:
-        row = profile_repo.get_profile(session=session, profile_id=profile_id)
+        row = profile_repo.get_profile(session=session, profile_id=profile_id,
+                                       organisation_id=principal.organisation_id)
         if row is None:
             raise NotFoundError("profile", profile_id)
         return profile_out(row)
@@ -108,10 +115,10 @@ def get_profile(profile_id: ProfileId, db: DbDep) -> ProfileOut:
 
 @router.delete("/{profile_id}", status_code=204, responses=ERROR_RESPONSES,
                summary="Delete a profile (409 while a queued or running run uses it)")
-def delete_profile(profile_id: ProfileId, db: DbDep) -> Response:
+def delete_profile(profile_id: ProfileId, principal: Operator, db: DbDep) -> Response:
     with db.write() as session:
-        if profile_repo.get_profile(session=session, profile_id=profile_id,
-                                    for_update=True) is None:
+        if profile_repo.get_profile(session=session, profile_id=profile_id, for_update=True,
+                                    organisation_id=principal.organisation_id) is None:
             raise NotFoundError("profile", profile_id)
         active = run_repo.active_run_ids(session=session, profile_id=profile_id)
         if active:

@@ -22,6 +22,7 @@ from dpflex.storage.database import Database
 from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import RunRow, RunStatus
 
+from ..auth.dependencies import Operator, Reader
 from ..deps import DbDep, QueueDep, RunId
 from ..presenters import run_out
 from ..schemas import ERROR_RESPONSES, MAX_ID, ControlIn, PrivacyIn, RunIn, RunOut
@@ -55,12 +56,15 @@ def _stored_privacy(spec: PrivacySpec) -> dict[str, Any]:
 
 @router.post("", status_code=202, response_model=RunOut, responses=ERROR_RESPONSES,
              summary="Queue a run")
-def create_run(body: RunIn, db: DbDep, queue: QueueDep) -> RunOut:
+def create_run(body: RunIn, principal: Operator, db: DbDep, queue: QueueDep) -> RunOut:
     privacy = privacy_from_request(body.privacy)
     control = control_from_request(body.control)
+    org = principal.organisation_id
     with db.read() as session:
-        profile = profile_repo.get_profile(session=session, profile_id=body.profile_id)
-        if fleet_repo.get_fleet(session=session, fleet_id=body.fleet_id) is None:
+        profile = profile_repo.get_profile(session=session, profile_id=body.profile_id,
+                                           organisation_id=org)
+        if fleet_repo.get_fleet(session=session, fleet_id=body.fleet_id,
+                                organisation_id=org) is None:
             raise NotFoundError("fleet", body.fleet_id, field="fleet_id")
         if profile is None:
             raise NotFoundError("profile", body.profile_id, field="profile_id")
@@ -72,9 +76,9 @@ def create_run(body: RunIn, db: DbDep, queue: QueueDep) -> RunOut:
     accounting = privacy_accounting(privacy, steps, t_step_h).as_dict()
     with db.write() as session:
         fleet_row = fleet_repo.get_fleet(session=session, fleet_id=body.fleet_id,
-                                         for_update=True)
+                                         for_update=True, organisation_id=org)
         profile_row = profile_repo.get_profile(session=session, profile_id=body.profile_id,
-                                               for_update=True)
+                                               for_update=True, organisation_id=org)
         if fleet_row is None:
             raise NotFoundError("fleet", body.fleet_id, field="fleet_id")
         if profile_row is None:
@@ -94,6 +98,7 @@ def create_run(body: RunIn, db: DbDep, queue: QueueDep) -> RunOut:
 
 @router.get("", response_model=list[RunOut], summary="List runs, newest first")
 def list_runs(
+    principal: Reader,
     db: DbDep,
     status: Annotated[Literal["queued", "running", "succeeded", "failed", "cancelled"] | None,
                       Query()] = None,
@@ -101,13 +106,14 @@ def list_runs(
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[RunOut]:
     with db.read() as session:
-        return [run_out(r) for r in run_repo.list_runs(session=session, limit=limit,
-                                                       offset=offset, status=status)]
+        return [run_out(r) for r in run_repo.list_runs(
+            session=session, limit=limit, offset=offset, status=status,
+            organisation_id=principal.organisation_id)]
 
 
-def _get(db: Database, run_id: int) -> RunRow:
+def _get(db: Database, run_id: int, organisation_id: int) -> RunRow:
     with db.read() as session:
-        row = run_repo.get_run(session=session, run_id=run_id)
+        row = run_repo.get_run(session=session, run_id=run_id, organisation_id=organisation_id)
     if row is None:
         raise NotFoundError("run", run_id)
     return row
@@ -115,28 +121,30 @@ def _get(db: Database, run_id: int) -> RunRow:
 
 @router.get("/{run_id}", response_model=RunOut, responses=ERROR_RESPONSES,
             summary="Status, progress, privacy accounting, metrics and error of a run")
-def get_run(run_id: RunId, db: DbDep) -> RunOut:
-    return run_out(_get(db, run_id))
+def get_run(run_id: RunId, principal: Reader, db: DbDep) -> RunOut:
+    return run_out(_get(db, run_id, principal.organisation_id))
 
 
 @router.post("/{run_id}/cancel", response_model=RunOut, responses={
     **ERROR_RESPONSES, 202: {"model": RunOut, "description": "cancel requested; the worker "
                              "stops before its next control step"}},
     summary="Cancel a queued (at once) or running (cooperatively) run")
-def cancel_run(run_id: RunId, db: DbDep, response: Response) -> RunOut:
+def cancel_run(run_id: RunId, principal: Operator, db: DbDep, response: Response) -> RunOut:
     with db.write() as session:
-        if run_repo.get_run(session=session, run_id=run_id) is None:
+        if run_repo.get_run(session=session, run_id=run_id,
+                            organisation_id=principal.organisation_id) is None:
             raise NotFoundError("run", run_id)
         status = run_repo.request_cancel(session=session, run_id=run_id, now=utcnow())
     response.status_code = 202 if status == RunStatus.RUNNING.value else 200
-    return run_out(_get(db, run_id))
+    return run_out(_get(db, run_id, principal.organisation_id))
 
 
 @router.delete("/{run_id}", status_code=204, responses=ERROR_RESPONSES,
                summary="Delete a finished run and its results")
-def delete_run(run_id: RunId, db: DbDep) -> Response:
+def delete_run(run_id: RunId, principal: Operator, db: DbDep) -> Response:
     with db.write() as session:
-        row = run_repo.get_run(session=session, run_id=run_id)
+        row = run_repo.get_run(session=session, run_id=run_id,
+                               organisation_id=principal.organisation_id)
         if row is None:
             raise NotFoundError("run", run_id)
         if row.status in (RunStatus.QUEUED.value, RunStatus.RUNNING.value):
@@ -145,8 +153,8 @@ def delete_run(run_id: RunId, db: DbDep) -> Response:
     return Response(status_code=204)
 
 
-def _result(db: Database, run_id: int, columns: list[str]) -> Any:
-    row = _get(db, run_id)
+def _result(db: Database, run_id: int, organisation_id: int, columns: list[str]) -> Any:
+    row = _get(db, run_id, organisation_id)
     if row.status != RunStatus.SUCCEEDED.value:
         raise ConflictError(f"run {run_id} is {row.status}: its results exist once it has "
                             "succeeded")
@@ -159,8 +167,8 @@ def _result(db: Database, run_id: int, columns: list[str]) -> Any:
 
 @router.get("/{run_id}/timeseries.csv", response_class=PlainTextResponse, responses=_CSV,
             summary="timeseries.csv, as `dpflex simulate` writes it")
-def get_timeseries_csv(run_id: RunId, db: DbDep) -> PlainTextResponse:
-    result = _result(db, run_id, ["timeseries"])
+def get_timeseries_csv(run_id: RunId, principal: Reader, db: DbDep) -> PlainTextResponse:
+    result = _result(db, run_id, principal.organisation_id, ["timeseries"])
     return PlainTextResponse(
         timeseries_csv_from_columns(result["timeseries"]), media_type="text/csv",
         headers={"content-disposition": f'attachment; filename="run_{run_id}_timeseries.csv"'},
@@ -169,9 +177,10 @@ def get_timeseries_csv(run_id: RunId, db: DbDep) -> PlainTextResponse:
 
 @router.get("/{run_id}/buildings.csv", response_class=StreamingResponse, responses=_CSV,
             summary="buildings.csv (one row per building per step), streamed")
-def get_buildings_csv(run_id: RunId, db: DbDep) -> StreamingResponse:
-    r = _result(db, run_id, ["timeseries", "building_ids", "hvac_on", "temp_indoor_c",
-                             "steps", "n_buildings"])
+def get_buildings_csv(run_id: RunId, principal: Reader, db: DbDep) -> StreamingResponse:
+    r = _result(db, run_id, principal.organisation_id,
+                ["timeseries", "building_ids", "hvac_on", "temp_indoor_c", "steps",
+                 "n_buildings"])
     shape = (int(r["steps"]), int(r["n_buildings"]))
     chunks: Iterator[str] = iter_buildings_csv(
         r["timeseries"]["timestamp"], decode_strings(r["building_ids"]),
@@ -186,6 +195,6 @@ def get_buildings_csv(run_id: RunId, db: DbDep) -> StreamingResponse:
 @router.get("/{run_id}/manifest.json", responses={
     **ERROR_RESPONSES, 200: {"content": {"application/json": {}}}},
     summary="manifest.json, as `dpflex simulate` writes it")
-def get_manifest_json(run_id: RunId, db: DbDep) -> Response:
-    result = _result(db, run_id, ["manifest_json"])
+def get_manifest_json(run_id: RunId, principal: Reader, db: DbDep) -> Response:
+    result = _result(db, run_id, principal.organisation_id, ["manifest_json"])
     return Response(result["manifest_json"], media_type="application/json")

@@ -13,6 +13,8 @@ from dpflex.core.fleet import FLEET_COLUMNS, FLEET_NUMERIC_COLUMNS
 from dpflex.core.fleet_gen import generate_fleet
 from dpflex.io._csv import write_csv
 
+from ..auth.dependencies import Reader
+
 router = APIRouter(prefix="/api/templates", tags=["templates"])
 
 TEMPLATE_BUILDINGS = 5
@@ -55,11 +57,11 @@ def _attachment(text: str, name: str) -> PlainTextResponse:
 
 @router.get("/fleet.csv", response_class=PlainTextResponse, responses=_CSV,
             summary="A fleet CSV template (5 typical buildings)")
-def get_fleet_template() -> PlainTextResponse:
+def get_fleet_template(principal: Reader) -> PlainTextResponse:
     return _attachment(fleet_template_csv(), "fleet_template.csv")
 
 
 @router.get("/profile.csv", response_class=PlainTextResponse, responses=_CSV,
             summary="A profile CSV template (one measured July day, hourly)")
-def get_profile_template() -> PlainTextResponse:
+def get_profile_template(principal: Reader) -> PlainTextResponse:
     return _attachment(profile_template_csv(), "profile_template.csv")

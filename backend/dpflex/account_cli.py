@@ -1,0 +1,81 @@
+"""The account commands of ``dpflex``: ``users create``, ``keys create``, ``keys revoke``.
+
+They work on the database of ``DPFLEX_DATABASE_URL`` directly (no server needed), so an
+operator can create the first users of an organisation, or a key for a script.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+ACCOUNT_COMMANDS = ("users", "keys")
+
+
+def add_account_commands(sub: Any) -> None:
+    users = sub.add_parser("users", help="create users (and their organisation)",
+                           description="Manage users on DPFLEX_DATABASE_URL.")
+    users_sub = users.add_subparsers(dest="users_command", required=True)
+    create = users_sub.add_parser(
+        "create", help="create a user (and the organisation, when new)",
+        description="Create a user of ORG with a role. The password is read from standard "
+        "input with --password-stdin (never from the command line); without it the user "
+        "has no password and can use API keys only.")
+    create.add_argument("--org", required=True, help="organisation name (created when new)")
+    create.add_argument("--email", required=True)
+    create.add_argument("--role", required=True, choices=("admin", "operator", "viewer"))
+    create.add_argument("--password-stdin", action="store_true",
+                        help="read the password from the first line of standard input")
+    keys = sub.add_parser("keys", help="create and revoke API keys",
+                          description="Manage API keys on DPFLEX_DATABASE_URL.")
+    keys_sub = keys.add_subparsers(dest="keys_command", required=True)
+    kc = keys_sub.add_parser("create", help="create an API key for a user; prints the key "
+                             "alone on the last line (shown once)")
+    kc.add_argument("--email", required=True, help="the key's user")
+    kc.add_argument("--scope", required=True, choices=("read", "operate", "admin"),
+                    help="at most the user's role")
+    kc.add_argument("--expires-days", type=int, help="days until it expires (default: never)")
+    kc.add_argument("--label", help="what the key is for")
+    kr = keys_sub.add_parser("revoke", help="revoke an API key (refused from the next "
+                             "request on)")
+    kr.add_argument("key_id", metavar="KEY_ID", help="the key id (dpf_<KEY_ID>_...)")
+
+
+def _read_password() -> str:
+    line = sys.stdin.readline()
+    return line.rstrip("\r\n")
+
+
+def run_account_command(args: argparse.Namespace) -> int:
+    from .api.auth import accounts
+    from .config import get_settings
+    from .storage.database import Database
+    from .storage.migrate import check_current
+
+    settings = get_settings()
+    db = Database.from_settings(settings)
+    try:
+        check_current(db.engine, settings)
+        if args.command == "users":
+            password = _read_password() if args.password_stdin else None
+            user, created = accounts.create_user(db, organisation=args.org, email=args.email,
+                                                 role=args.role, password=password)
+            org_note = " (new organisation)" if created else ""
+            print(f"dpflex: user {user.email} ({user.role}) of {args.org}{org_note} created"
+                  f"{'' if password is not None else ', without a password'}")
+            return 0
+        if args.keys_command == "create":
+            user = accounts.user_by_email(db, args.email)
+            row, key = accounts.create_key(db, user_id=user.id, scope=args.scope,
+                                           expires_days=args.expires_days, label=args.label)
+            expiry = row.expires_at.isoformat() if row.expires_at else "never"
+            print(f"dpflex: key {row.id} (scope {row.scope}) for {user.email}, expires "
+                  f"{expiry}; it is shown once:", file=sys.stderr)
+            print(key)
+            return 0
+        accounts.revoke_key(db, args.key_id)
+        print(f"dpflex: key {args.key_id} revoked")
+        return 0
+    finally:
+        db.dispose()

@@ -1,0 +1,96 @@
+"""Request and response bodies of sessions, API keys, users and the audit log."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+RoleName = Literal["viewer", "operator", "admin"]
+ScopeName = Literal["read", "operate", "admin"]
+
+
+class SessionIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    email: str = Field(max_length=320)
+    password: str = Field(max_length=1024)
+
+
+class OrganisationOut(BaseModel):
+    id: int
+    name: str
+
+
+class UserOut(BaseModel):
+    id: int
+    email: str
+    role: RoleName
+    has_password: bool
+    created_at: datetime
+
+
+class SessionOut(BaseModel):
+    """Who is signed in. ``csrf_token`` (sessions only) goes into the ``X-CSRF-Token``
+    header of every write made with the session cookie."""
+
+    user: UserOut
+    organisation: OrganisationOut
+    via: Literal["session", "key"]
+    scope: ScopeName = Field(description="what this credential may do")
+    csrf_token: str | None
+    expires_at: datetime | None
+    key_id: str | None
+
+
+class KeyIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    scope: ScopeName
+    expires_days: int | None = Field(default=None, ge=1, le=3650,
+                                     description="days until it expires; none: never")
+    label: str | None = Field(default=None, max_length=200)
+
+
+class KeyOut(BaseModel):
+    id: str = Field(description="the key id (public; the key is dpf_<id>_<secret>)")
+    scope: ScopeName
+    label: str | None
+    user_email: str
+    created_at: datetime
+    expires_at: datetime | None
+    last_used_at: datetime | None
+    revoked_at: datetime | None
+    active: bool
+
+
+class KeyCreatedOut(KeyOut):
+    key: str = Field(description="the key itself, shown this once (only its hash is kept)")
+
+
+class PasswordIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    current_password: str | None = Field(default=None, max_length=1024,
+                                         description="needed once a password is set")
+    new_password: str = Field(max_length=1024)
+
+
+class UserIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    email: str = Field(max_length=320)
+    role: RoleName
+    password: str = Field(max_length=1024)
+
+
+class UserPatch(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    role: RoleName
+
+
+class AuditOut(BaseModel):
+    id: int
+    created_at: datetime
+    actor: str
+    action: str
+    target: str | None
+    detail: dict[str, Any] | None
+    client_addr: str | None

@@ -1,0 +1,251 @@
+"""Account operations shared by the API and the command line: users, API keys,
+sign-in (with throttling), sessions, the first-run one-time link, password change."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+
+from dpflex.config import Settings
+from dpflex.core.errors import InvalidParameterError
+from dpflex.storage import accounts as account_repo
+from dpflex.storage import credentials as cred_repo
+from dpflex.storage.clock import as_utc, utcnow
+from dpflex.storage.database import Database
+from dpflex.storage.errors import ConflictError
+from dpflex.storage.models import LOCAL_ORGANISATION, ApiKeyRow, Role, Scope, UserRow
+
+from .errors import AuthenticationError, PermissionDeniedError, TooManyAttemptsError
+from .principal import ROLE_SCOPE, scope_allows
+from .secrets import (
+    hash_password,
+    new_api_key,
+    new_token,
+    password_problem,
+    token_hash,
+    verify_password,
+)
+
+ROLES = tuple(r.value for r in Role)
+SCOPES = tuple(s.value for s in Scope)
+FIRST_ADMIN_EMAIL = "admin@localhost"
+MAX_KEY_DAYS = 3650
+_EMAIL = re.compile(r"^[^@\s]{1,200}@[^@\s]{1,100}$")
+
+
+def check_email(email: str, *, field: str = "email") -> str:
+    value = email.strip().lower()
+    if not _EMAIL.match(value):
+        raise InvalidParameterError(field, f"'{email}' is not an e-mail address")
+    return value
+
+
+def check_password(password: str, *, field: str = "password") -> None:
+    problem = password_problem(password)
+    if problem is not None:
+        raise InvalidParameterError(field, problem)
+
+
+def create_user(db: Database, *, organisation: str, email: str, role: str,
+                password: str | None) -> tuple[UserRow, bool]:
+    """A new user of ``organisation`` (created when new; returns the user and whether
+    the organisation was created). ConflictError when the e-mail is taken."""
+    if role not in ROLES:
+        raise InvalidParameterError("role", f"must be one of {', '.join(ROLES)}, got {role!r}")
+    address = check_email(email)
+    name = organisation.strip()
+    if not name or len(name) > 200:
+        raise InvalidParameterError("org", "an organisation name has 1 to 200 characters")
+    if password is not None:
+        check_password(password)
+    hashed = None if password is None else hash_password(password)
+    now = utcnow()
+    with db.write() as session:
+        if account_repo.get_user_by_email(session=session, email=address) is not None:
+            raise ConflictError(f"a user with e-mail {address} already exists", field="email")
+        org, created = account_repo.get_or_create_organisation(session=session, name=name,
+                                                               now=now)
+        user = account_repo.create_user(session=session, organisation_id=org.id,
+                                        email=address, role=role, password_hash=hashed,
+                                        now=now)
+    return user, created
+
+
+def create_key(db: Database, *, user_id: int, scope: str, expires_days: int | None = None,
+               label: str | None = None) -> tuple[ApiKeyRow, str]:
+    """A new API key of the user (scope at most the user's role): (row, the key, shown
+    once)."""
+    if scope not in SCOPES:
+        raise InvalidParameterError("scope", f"must be one of {', '.join(SCOPES)}, "
+                                    f"got {scope!r}")
+    if expires_days is not None and not 1 <= expires_days <= MAX_KEY_DAYS:
+        raise InvalidParameterError("expires_days", f"must be in [1, {MAX_KEY_DAYS}], got "
+                                    f"{expires_days}")
+    now = utcnow()
+    key_id, key = new_api_key()
+    secret = key.split("_", 2)[2]
+    with db.write() as session:
+        user = account_repo.get_user(session=session, user_id=user_id)
+        if user is None:
+            raise AuthenticationError("the user of this request no longer exists")
+        if not scope_allows(ROLE_SCOPE[user.role], scope):
+            raise PermissionDeniedError(f"a key's scope cannot be above its user's role: "
+                                        f"role '{user.role}' allows at most "
+                                        f"'{ROLE_SCOPE[user.role]}', not '{scope}'")
+        row = cred_repo.create_key(
+            session=session, key_id=key_id, user_id=user.id,
+            organisation_id=user.organisation_id, scope=scope, secret_hash=token_hash(secret),
+            now=now, label=label,
+            expires_at=None if expires_days is None else now + timedelta(days=expires_days))
+    return row, key
+
+
+@dataclass(frozen=True)
+class NewSession:
+    """A session just started: the cookie value (shown once) and its row's fields."""
+
+    token: str
+    csrf_token: str
+    expires_at: datetime
+    user: UserRow
+
+
+def start_session(db: Database, settings: Settings, user: UserRow) -> NewSession:
+    token, csrf = new_token(), new_token()
+    now = utcnow()
+    expires = now + timedelta(hours=settings.session_ttl_h)
+    with db.write() as session:
+        cred_repo.delete_expired_sessions(session=session, now=now)
+        cred_repo.create_session(session=session, user_id=user.id, token_hash=token_hash(token),
+                                 csrf_token=csrf, now=now, expires_at=expires)
+    return NewSession(token=token, csrf_token=csrf, expires_at=expires, user=user)
+
+
+def _buckets(email: str, client_addr: str | None) -> list[str]:
+    buckets = [f"email:{token_hash(email.strip().lower())}"]
+    if client_addr:
+        buckets.append(f"addr:{client_addr}")
+    return buckets
+
+
+def _check_throttle(db: Database, settings: Settings, buckets: list[str]) -> None:
+    now = utcnow()
+    since = now - timedelta(seconds=settings.signin_window_s)
+    with db.read() as session:
+        for bucket in buckets:
+            count, oldest = cred_repo.failures_since(session=session, bucket=bucket,
+                                                     since=since)
+            if count >= settings.signin_max_failures:
+                first = as_utc(oldest) or now
+                wait = (first + timedelta(seconds=settings.signin_window_s) - now)
+                raise TooManyAttemptsError(int(wait.total_seconds()) + 1)
+
+
+def sign_in(db: Database, settings: Settings, *, email: str, password: str,
+            client_addr: str | None) -> NewSession:
+    """Check e-mail and password and start a session.
+
+    Unknown e-mail and wrong password give the same AuthenticationError after the same
+    work (a dummy Argon2 verify). Failures are counted per account and per client address
+    in the database; at ``signin_max_failures`` within ``signin_window_s`` the next
+    attempts get TooManyAttemptsError (429) until the oldest failure leaves the window.
+    """
+    buckets = _buckets(email, client_addr)
+    _check_throttle(db, settings, buckets)
+    with db.read() as session:
+        user = account_repo.get_user_by_email(session=session, email=email)
+    ok = verify_password(password, None if user is None else user.password_hash)
+    if user is None or not ok:
+        now = utcnow()
+        with db.write() as session:
+            cred_repo.prune_failures(session=session,
+                                     before=now - timedelta(seconds=settings.signin_window_s))
+            cred_repo.record_failure(session=session, buckets=buckets, now=now)
+        raise AuthenticationError("wrong e-mail or password")
+    with db.write() as session:
+        cred_repo.clear_failures(session=session, bucket=buckets[0])
+    return start_session(db, settings, user)
+
+
+def end_session(db: Database, token: str) -> None:
+    with db.write() as session:
+        cred_repo.delete_session(session=session, token_hash=token_hash(token))
+
+
+def change_password(db: Database, *, user_id: int, current_password: str | None,
+                    new_password: str) -> int:
+    """Set a new password (the current one must match, unless none was ever set) and end
+    every session of the user. Returns the number of sessions ended."""
+    check_password(new_password, field="new_password")
+    with db.read() as session:
+        user = account_repo.get_user(session=session, user_id=user_id)
+    if user is None:
+        raise AuthenticationError("the user of this request no longer exists")
+    if user.password_hash is not None and not verify_password(current_password or "",
+                                                              user.password_hash):
+        raise PermissionDeniedError("the current password is wrong")
+    hashed = hash_password(new_password)
+    with db.write() as session:
+        account_repo.set_password_hash(session=session, user_id=user_id, password_hash=hashed,
+                                       now=utcnow())
+        return cred_repo.delete_user_sessions(session=session, user_id=user_id)
+
+
+def first_run_link_token(db: Database, settings: Settings) -> str | None:
+    """On a database without users: create the admin of ``Local`` (no password) and a
+    one-time sign-in link token valid ``signin_link_ttl_h``. While that admin still has
+    no password, every call issues a fresh token (earlier unused ones stop working).
+    None when there are other users."""
+    now = utcnow()
+    with db.write() as session:
+        first = account_repo.get_user_by_email(session=session, email=FIRST_ADMIN_EMAIL)
+        if first is None:
+            if account_repo.count_users(session=session) > 0:
+                return None
+            org, _ = account_repo.get_or_create_organisation(
+                session=session, name=LOCAL_ORGANISATION, now=now)
+            first = account_repo.create_user(session=session, organisation_id=org.id,
+                                             email=FIRST_ADMIN_EMAIL, role=Role.ADMIN.value,
+                                             password_hash=None, now=now)
+        elif first.password_hash is not None:
+            return None
+        cred_repo.delete_unused_links(session=session, user_id=first.id)
+        token = new_token()
+        cred_repo.create_link(session=session, user_id=first.id, token_hash=token_hash(token),
+                              now=now, expires_at=now + timedelta(hours=settings.signin_link_ttl_h))
+    return token
+
+
+def sign_in_with_link(db: Database, settings: Settings, token: str) -> NewSession:
+    now = utcnow()
+    with db.write() as session:
+        user_id = cred_repo.use_link(session=session, token_hash=token_hash(token), now=now)
+        user = None if user_id is None else account_repo.get_user(session=session,
+                                                                  user_id=user_id)
+    if user is None:
+        raise AuthenticationError("this sign-in link is unknown, used or expired; restart "
+                                  "`dpflex serve` for a new one, or sign in with a password")
+    return start_session(db, settings, user)
+
+
+def local_organisation_id(db: Database) -> int:
+    """The id of ``Local`` (created when missing): where ``dpflex load-demo`` stores."""
+    with db.write() as session:
+        return account_repo.local_organisation_id(session=session)
+
+
+def user_by_email(db: Database, email: str) -> UserRow:
+    with db.read() as session:
+        user = account_repo.get_user_by_email(session=session, email=email)
+    if user is None:
+        raise InvalidParameterError("email", f"no user with e-mail {email.strip().lower()}")
+    return user
+
+
+def revoke_key(db: Database, key_id: str) -> None:
+    """Revoke a key by id (the command line: any organisation)."""
+    with db.write() as session:
+        if cred_repo.get_key(session=session, key_id=key_id) is None:
+            raise InvalidParameterError("KEY_ID", f"no API key with id {key_id}")
+        cred_repo.revoke_key(session=session, key_id=key_id, now=utcnow())

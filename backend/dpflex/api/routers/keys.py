@@ -1,0 +1,70 @@
+"""/api/keys: create (the key is shown once), list, revoke API keys.
+
+Everyone signed in manages their own keys (scope at most their role); an admin sees and
+revokes every key of the organisation. A key can manage keys only if its scope is admin.
+Another organisation's keys, and for non-admins other users' keys, answer 404.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Path, Response
+
+from dpflex.storage import credentials as cred_repo
+from dpflex.storage.clock import as_utc, utcnow
+from dpflex.storage.errors import NotFoundError
+from dpflex.storage.models import ApiKeyRow
+
+from ..account_schemas import KeyCreatedOut, KeyIn, KeyOut
+from ..auth import accounts
+from ..auth.dependencies import AccountHolder, Reader
+from ..auth.principal import Principal
+from ..deps import DbDep
+from ..schemas import ERROR_RESPONSES
+
+router = APIRouter(prefix="/api/keys", tags=["keys"])
+
+KeyId = Annotated[str, Path(pattern=r"^[0-9a-f]{12}$", description="key id")]
+
+
+def key_out(row: ApiKeyRow, email: str) -> KeyOut:
+    now = utcnow()
+    expires = as_utc(row.expires_at)
+    active = row.revoked_at is None and (expires is None or expires > now)
+    return KeyOut(id=row.id, scope=row.scope, label=row.label,  # type: ignore[arg-type]
+                  user_email=email, created_at=row.created_at, expires_at=row.expires_at,
+                  last_used_at=row.last_used_at, revoked_at=row.revoked_at, active=active)
+
+
+def _sees_all(principal: Principal) -> bool:
+    return principal.allows("admin")
+
+
+@router.post("", status_code=201, response_model=KeyCreatedOut, responses=ERROR_RESPONSES,
+             summary="Create an API key for yourself (the key is in this answer only)")
+def create_key(body: KeyIn, principal: AccountHolder, db: DbDep) -> KeyCreatedOut:
+    row, key = accounts.create_key(db, user_id=principal.user_id, scope=body.scope,
+                                   expires_days=body.expires_days, label=body.label)
+    return KeyCreatedOut(**key_out(row, principal.email).model_dump(), key=key)
+
+
+@router.get("", response_model=list[KeyOut], summary="Your keys (admins: the organisation's)")
+def list_keys(principal: Reader, db: DbDep) -> list[KeyOut]:
+    with db.read() as session:
+        rows = cred_repo.list_keys(
+            session=session, organisation_id=principal.organisation_id,
+            user_id=None if _sees_all(principal) else principal.user_id)
+    return [key_out(row, email) for row, email in rows]
+
+
+@router.delete("/{key_id}", status_code=204, responses=ERROR_RESPONSES,
+               summary="Revoke a key (refused from the next request on)")
+def revoke_key(key_id: KeyId, principal: AccountHolder, db: DbDep) -> Response:
+    with db.write() as session:
+        row = cred_repo.get_key(session=session, key_id=key_id,
+                                organisation_id=principal.organisation_id)
+        if row is None or (not _sees_all(principal) and row.user_id != principal.user_id):
+            raise NotFoundError("key", key_id)
+        cred_repo.revoke_key(session=session, key_id=key_id, now=utcnow())
+    return Response(status_code=204)
