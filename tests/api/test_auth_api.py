@@ -83,7 +83,8 @@ def test_an_expired_key_is_refused(settings, anonymous):
 def test_a_wrong_or_malformed_key_is_refused(settings, anonymous):
     key = create_key(settings)
     key_id, secret = key.split("_", 2)[1:]
-    for bad in (f"dpf_{key_id}_{secret[:-1]}x", f"dpf_{'0' * 12}_{secret}", "dpf_", "x"):
+    flipped = secret[:-1] + ("A" if secret[-1] != "A" else "B")
+    for bad in (f"dpf_{key_id}_{flipped}", f"dpf_{'0' * 12}_{secret}", "dpf_", "x"):
         assert anonymous.get("/api/runs", headers=bearer(bad)).status_code == 401, bad
     assert anonymous.get("/api/runs", headers={"Authorization": key}).status_code == 401
 
