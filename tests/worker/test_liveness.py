@@ -28,11 +28,14 @@ from dpflex.core.profile import Profile
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
+from dpflex.storage.accounts import local_organisation_id as local_org
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.worker.queue import RunQueue
 from service_support import (
     BACKENDS,
+    bearer,
+    create_key,
     migrated_settings,
     poll_run,
     settings_env,
@@ -68,9 +71,12 @@ def _from_noon(profile: Profile) -> Profile:
 def _long_run(db, *, steps=2):
     now = utcnow()
     with db.write() as s:
-        fleet_row = fleet_repo.create_fleet(session=s, name="forty", fleet=small_fleet(40),
+        fleet_row = fleet_repo.create_fleet(session=s, organisation_id=local_org(session=s),
+                                            name="forty", fleet=small_fleet(40),
                                             sha256="0" * 64, now=now)
-        profile_row = profile_repo.create_profile(session=s, name="july",
+        profile_row = profile_repo.create_profile(session=s,
+                                                  organisation_id=local_org(session=s),
+                                                  name="july",
                                                   profile=_from_noon(small_profile(40, 1, 10)),
                                                   sha256="1" * 64,
                                                   now=now)
@@ -142,7 +148,8 @@ def test_a_run_cancelled_while_its_worker_is_frozen_then_killed_ends_cancelled(b
             standby = _worker(settings, log)
             os.kill(frozen.pid, signal.SIGSTOP)
             with TestClient(create_app(settings.model_copy(
-                    update={"embedded_worker": False}))) as client:
+                    update={"embedded_worker": False})),
+                    headers=bearer(create_key(settings))) as client:
                 answer = client.post(f"/api/runs/{run_id}/cancel")
                 cancelled_at = time.monotonic()
                 assert answer.status_code == 202, answer.text
