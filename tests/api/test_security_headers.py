@@ -15,6 +15,8 @@ from dpflex.api.app import create_app
 from dpflex.api.security import SecurityHeadersMiddleware
 from dpflex.config import Settings
 from service_support import (
+    bearer,
+    create_key,
     fleet_csv,
     migrated_settings,
     profile_csv,
@@ -66,13 +68,15 @@ def client(settings: Settings) -> Iterator[TestClient]:
         raise RuntimeError("a bug")
 
     app.router.routes.insert(0, app.router.routes.pop())  # before the dashboard's "/" mount
-    with TestClient(app, raise_server_exceptions=False) as c:
+    with TestClient(app, raise_server_exceptions=False,
+                    headers=bearer(create_key(settings))) as c:
         yield c
 
 
 @pytest.mark.parametrize(("method", "path", "status"), [
     ("GET", "/api/health", 200),
     ("GET", "/api/fleets", 200),
+    ("GET", "/api/session/link/not-a-token", 401),
     ("GET", "/openapi.json", 200),
     ("GET", "/api/fleets/999", 404),
     ("GET", "/api/fleets/abc", 422),

@@ -19,6 +19,7 @@ from playwright.sync_api import expect
 from dashboard_support import Server, csp_violations, screenshot
 from dpflex.core.fleet import FLEET_NUMERIC_COLUMNS, Fleet
 from dpflex.storage import fleets as fleet_repo
+from dpflex.storage.accounts import local_organisation_id as local_org
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from payloads import HTML_NAMES
@@ -41,6 +42,7 @@ def _store_legacy_fleet(server: Server) -> int:
     try:
         with db.write() as session:
             row = fleet_repo.create_fleet(session=session, name="legacy ids", fleet=fleet,
+                                          organisation_id=local_org(session=session),
                                           sha256=hashlib.sha256(b"legacy").hexdigest(),
                                           now=utcnow())
             return int(row.id)
