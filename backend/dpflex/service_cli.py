@@ -92,11 +92,11 @@ def first_run_link(settings: Any) -> str | None:
     (see :func:`dpflex.api.auth.accounts.first_run_link_token`), else None."""
     from .api.auth.accounts import first_run_link_token
     from .storage.database import Database
-    from .storage.migrate import check_current
+    from .storage.migrate import check_current_within
 
     db = Database.from_settings(settings)
     try:
-        check_current(db.engine, settings)
+        check_current_within(db.engine, settings, settings.startup_timeout_s)
         token = first_run_link_token(db, settings)
     finally:
         db.dispose()

@@ -15,6 +15,7 @@ from dpflex.core.privacy import PrivacySpec, privacy_accounting
 from dpflex.io.fleet_csv import read_fleet_csv
 from dpflex.io.profile_csv import read_profile_csv
 from service_support import (
+    bearer,
     fleet_csv,
     profile_csv,
     run_body,
@@ -168,10 +169,10 @@ def test_csv_templates_pass_the_upload_validation(client: TestClient) -> None:
 
 
 @pytest.fixture
-def page_client(settings: Settings) -> Iterator[TestClient]:
+def page_client(settings: Settings, admin_key: str) -> Iterator[TestClient]:
     app = create_app(settings.model_copy(update={"frontend_dir": FRONTEND,
                                                  "embedded_worker": False}))
-    with TestClient(app) as c:
+    with TestClient(app, headers=bearer(admin_key)) as c:
         yield c
 
 

@@ -26,6 +26,8 @@ from dpflex.config import _default_frontend_dir
 from service_support import (
     HAVE_SCALE_OUT,
     POSTGRES_ENV,
+    bearer,
+    create_key,
     free_port,
     migrated_settings,
     settings_env,
@@ -42,8 +44,9 @@ RECOVERY_WITHIN_S = 2.0
 RECOVERY_SLACK_S = 1.0
 REQUEST_TIMEOUT_S = 3.0
 POOL_TIMEOUT_S = 2.0
-STATIC_PATHS = ("/", "/vendor/plotly.min.js", "/api/templates/fleet.csv", "/fleets",
-                "/js/main.js")
+#: (the CSV templates are /api routes: they need a signed-in caller, whose key or session
+#: is in the database, so they are not among the pages that work without it)
+STATIC_PATHS = ("/", "/vendor/plotly.min.js", "/fleets", "/js/main.js")
 
 
 def _postgres_target() -> tuple[str, int]:
@@ -57,6 +60,7 @@ def _through(settings, proxy_port: int) -> str:
 
 
 def _serve(settings, tmp_path: Path, proxy_port: int, **extra) -> tuple[subprocess.Popen, str]:
+    """``dpflex serve`` through the proxy; ``KEYS[base]`` is an admin key for it."""
     port = free_port()
     env = settings_env(settings, database_url=_through(settings, proxy_port), port=port,
                        frontend_dir=_default_frontend_dir(), embedded_worker=False,
@@ -65,7 +69,12 @@ def _serve(settings, tmp_path: Path, proxy_port: int, **extra) -> tuple[subproce
     log = (tmp_path / "serve.log").open("ab")
     proc = subprocess.Popen([sys.executable, "-m", "dpflex.cli", "serve", "--log-level",
                              "warning"], env=env, stdout=log, stderr=subprocess.STDOUT)
-    return proc, f"http://127.0.0.1:{port}"
+    base = f"http://127.0.0.1:{port}"
+    KEYS[base] = create_key(settings)
+    return proc, base
+
+
+KEYS: dict[str, str] = {}
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -90,7 +99,7 @@ def test_a_stalled_database_gives_503_fast_keeps_the_dashboard_and_recovers(tmp_
         serve, base = _serve(settings, tmp_path, proxy.port)
         try:
             wait_healthy(base, serve)
-            with httpx.Client(base_url=base, timeout=60) as client, \
+            with httpx.Client(base_url=base, timeout=60, headers=bearer(KEYS[base])) as client, \
                     ThreadPoolExecutor(max_workers=60) as pool:
                 assert client.get("/api/runs").status_code == 200
                 # plotly.min.js is read and compressed once per process: not what is measured
@@ -139,7 +148,7 @@ def test_a_database_that_refuses_connections_gets_the_json_error_body(tmp_path):
         try:
             wait_healthy(base, serve)
             proxy.refuse()
-            with httpx.Client(base_url=base, timeout=60) as client:
+            with httpx.Client(base_url=base, timeout=60, headers=bearer(KEYS[base])) as client:
                 for path in ("/api/runs", "/api/fleets", "/api/profiles/1", "/api/runs/1"):
                     r = client.get(path)
                     assert r.status_code == 503, (path, r.text)

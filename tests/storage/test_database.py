@@ -96,6 +96,7 @@ def test_a_write_whose_caller_gave_up_rolls_back(db):
     import threading
 
     from dpflex.storage import fleets as fleet_repo
+    from dpflex.storage.accounts import local_organisation_id as local_org
     from dpflex.storage.clock import utcnow
     from dpflex.storage.database import CallerGoneError, watch_caller
     from service_support import small_fleet
@@ -105,7 +106,8 @@ def test_a_write_whose_caller_gave_up_rolls_back(db):
     def write_after_the_caller_left():
         watch_caller(gone)
         with db.write() as s:
-            fleet_repo.create_fleet(session=s, name="late", fleet=small_fleet(2),
+            fleet_repo.create_fleet(session=s, organisation_id=local_org(session=s),
+                                    name="late", fleet=small_fleet(2),
                                     sha256="0" * 64, now=utcnow())
             gone.set()  # the request was answered 503 meanwhile
 
