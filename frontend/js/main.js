@@ -14,6 +14,7 @@ route(/^\/fleets$/, "fleets", () => import("./fleets.js"));
 route(/^\/profiles$/, "profiles", () => import("./profiles.js"));
 route(/^\/compare$/, "compare", () => import("./compare.js"));
 route(/^\/sign-in$/, "sign-in", () => import("./signin.js"));
+route(/^\/account$/, "account", () => import("./account.js"));
 
 async function health() {
   const node = document.getElementById("health");

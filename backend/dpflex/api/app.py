@@ -30,6 +30,7 @@ from .docs import install_docs
 from .errors import install_error_handlers
 from .limits import BodySizeLimitMiddleware
 from .routers import (
+    audit,
     demo,
     figures,
     fleets,
@@ -41,6 +42,7 @@ from .routers import (
     runs,
     session,
     templates,
+    users,
 )
 from .routers.frontend import mount_frontend
 from .routers.health import HealthChecker
@@ -99,8 +101,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                        request_timeout_s=settings.request_timeout_s)
     app.add_middleware(BodySizeLimitMiddleware, limit_bytes=settings.upload_limit_bytes)
     install_security(app, cors_origins=settings.cors_origins)
-    for module in (health, session, keys, fleets, profiles, runs, demo, figures, privacy,
-                   templates, pages):
+    for module in (health, session, keys, users, audit, fleets, profiles, runs, demo, figures,
+                   privacy, templates, pages):
         app.include_router(module.router)
     install_docs(app)
     check_every_route_is_guarded(app)

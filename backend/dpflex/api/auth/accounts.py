@@ -72,6 +72,22 @@ def create_user(db: Database, *, organisation: str, email: str, role: str,
     return user, created
 
 
+def create_user_in(db: Database, *, organisation_id: int, email: str, role: str,
+                   password: str) -> UserRow:
+    """A new user of the organisation ``organisation_id`` (an admin's API call)."""
+    if role not in ROLES:
+        raise InvalidParameterError("role", f"must be one of {', '.join(ROLES)}, got {role!r}")
+    address = check_email(email)
+    check_password(password)
+    hashed = hash_password(password)
+    with db.write() as session:
+        if account_repo.get_user_by_email(session=session, email=address) is not None:
+            raise ConflictError(f"a user with e-mail {address} already exists", field="email")
+        return account_repo.create_user(session=session, organisation_id=organisation_id,
+                                        email=address, role=role, password_hash=hashed,
+                                        now=utcnow())
+
+
 def create_key(db: Database, *, user_id: int, scope: str, expires_days: int | None = None,
                label: str | None = None) -> tuple[ApiKeyRow, str]:
     """A new API key of the user (scope at most the user's role): (row, the key, shown

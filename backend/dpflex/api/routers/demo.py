@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 from typing import Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 from sqlalchemy.exc import IntegrityError
 
 from dpflex.core.controllers import ControlSpec
@@ -17,6 +17,7 @@ from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import FleetRow, ProfileRow
 
+from ..audit import audit
 from ..auth.dependencies import Operator
 from ..deps import DbDep
 from ..presenters import fleet_out, profile_out
@@ -87,8 +88,12 @@ def load_demo(db: Database, organisation_id: int
 
 @router.post("/demo", response_model=DemoOut,
              summary="Load the demo fleet and profile (idempotent) and suggest a run")
-def post_demo(principal: Operator, db: DbDep) -> DemoOut:
+def post_demo(principal: Operator, request: Request, db: DbDep) -> DemoOut:
     created, fleet, profile, privacy = load_demo(db, principal.organisation_id)
+    if created:
+        with db.write() as session:
+            audit(session, principal, request, "demo_loaded", f"fleet {fleet.id}",
+                  {"fleet_id": fleet.id, "profile_id": profile.id})
     control = ControlSpec().as_dict()
     return DemoOut(
         created=created, fleet=fleet_out(fleet), profile=profile_out(profile),

@@ -9,6 +9,7 @@ from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import PlainTextResponse
 from starlette.concurrency import run_in_threadpool
 
+from dpflex.config import Settings
 from dpflex.core.errors import InvalidFleetError
 from dpflex.core.fleet import FLEET_COLUMNS, FLEET_NUMERIC_COLUMNS
 from dpflex.io.fleet_csv import (
@@ -23,10 +24,12 @@ from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.errors import ConflictError, NotFoundError
 
+from ..audit import audit
 from ..auth.dependencies import Operator, Reader
 from ..auth.principal import Principal
-from ..deps import DbDep, FleetId
+from ..deps import DbDep, FleetId, SettingsDep
 from ..presenters import fleet_out
+from ..quotas import check_upload
 from ..schemas import ERROR_RESPONSES, MAX_ID, FleetOut
 from ..uploads import MAX_NAME_CHARS, Upload, read_upload
 
@@ -61,24 +64,30 @@ UPLOAD_OPENAPI: dict[str, Any] = {
 }
 
 
-def _store(db: Database, upload: Upload, principal: Principal) -> FleetOut:
+def _store(db: Database, settings: Settings, upload: Upload, principal: Principal,
+           request: Request) -> FleetOut:
     fleet = read_fleet_csv(upload.data, file_name=upload.file_name)
     with db.write() as session:
+        check_upload(session, settings, principal.organisation_id, new_bytes=len(upload.data),
+                     buildings=fleet.size)
         row = fleet_repo.create_fleet(
             session=session, organisation_id=principal.organisation_id,
             stored_bytes=len(upload.data), name=upload.name, fleet=fleet,
             sha256=hashlib.sha256(upload.data).hexdigest(), now=utcnow(),
             file_name=upload.file_name,
         )
+        audit(session, principal, request, "upload", f"fleet {row.id}",
+              {"name": row.name, "buildings": row.n_buildings, "bytes": len(upload.data)})
         return fleet_out(row)
 
 
 @router.post("", status_code=201, response_model=FleetOut, responses=ERROR_RESPONSES,
              openapi_extra=UPLOAD_OPENAPI, summary="Upload a fleet")
-async def create_fleet(request: Request, principal: Operator, db: DbDep) -> FleetOut:
+async def create_fleet(request: Request, principal: Operator, db: DbDep,
+                       settings: SettingsDep) -> FleetOut:
     upload = await read_upload(request, rows_key="buildings", columns=FLEET_COLUMNS,
                                error=InvalidFleetError, default_name="fleet")
-    return await run_in_threadpool(_store, db, upload, principal)
+    return await run_in_threadpool(_store, db, settings, upload, principal, request)
 
 
 @router.get("", response_model=list[FleetOut], summary="List fleets, newest first")
@@ -121,7 +130,8 @@ def get_fleet_csv(fleet_id: FleetId, principal: Reader, db: DbDep) -> PlainTextR
 
 @router.delete("/{fleet_id}", status_code=204, responses=ERROR_RESPONSES,
                summary="Delete a fleet (409 while a queued or running run uses it)")
-def delete_fleet(fleet_id: FleetId, principal: Operator, db: DbDep) -> Response:
+def delete_fleet(fleet_id: FleetId, principal: Operator, request: Request, db: DbDep
+                 ) -> Response:
     with db.write() as session:
         if fleet_repo.get_fleet(session=session, fleet_id=fleet_id, for_update=True,
                                 organisation_id=principal.organisation_id) is None:
@@ -132,4 +142,5 @@ def delete_fleet(fleet_id: FleetId, principal: Operator, db: DbDep) -> Response:
                 f"fleet {fleet_id} is used by queued or running run(s) "
                 f"{', '.join(map(str, active))}: cancel them or wait until they finish")
         fleet_repo.delete_fleet(session=session, fleet_id=fleet_id)
+        audit(session, principal, request, "delete", f"fleet {fleet_id}")
     return Response(status_code=204)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Path, Response
+from fastapi import APIRouter, Path, Request, Response
 
 from dpflex.storage import credentials as cred_repo
 from dpflex.storage.clock import as_utc, utcnow
@@ -17,6 +17,7 @@ from dpflex.storage.errors import NotFoundError
 from dpflex.storage.models import ApiKeyRow
 
 from ..account_schemas import KeyCreatedOut, KeyIn, KeyOut
+from ..audit import audit
 from ..auth import accounts
 from ..auth.dependencies import AccountHolder, Reader
 from ..auth.principal import Principal
@@ -43,9 +44,14 @@ def _sees_all(principal: Principal) -> bool:
 
 @router.post("", status_code=201, response_model=KeyCreatedOut, responses=ERROR_RESPONSES,
              summary="Create an API key for yourself (the key is in this answer only)")
-def create_key(body: KeyIn, principal: AccountHolder, db: DbDep) -> KeyCreatedOut:
+def create_key(body: KeyIn, principal: AccountHolder, request: Request, db: DbDep
+               ) -> KeyCreatedOut:
     row, key = accounts.create_key(db, user_id=principal.user_id, scope=body.scope,
                                    expires_days=body.expires_days, label=body.label)
+    with db.write() as session:
+        audit(session, principal, request, "key_created", f"key {row.id}",
+              {"scope": row.scope, "expires_at": None if row.expires_at is None
+               else row.expires_at.isoformat()})
     return KeyCreatedOut(**key_out(row, principal.email).model_dump(), key=key)
 
 
@@ -60,11 +66,13 @@ def list_keys(principal: Reader, db: DbDep) -> list[KeyOut]:
 
 @router.delete("/{key_id}", status_code=204, responses=ERROR_RESPONSES,
                summary="Revoke a key (refused from the next request on)")
-def revoke_key(key_id: KeyId, principal: AccountHolder, db: DbDep) -> Response:
+def revoke_key(key_id: KeyId, principal: AccountHolder, request: Request, db: DbDep
+               ) -> Response:
     with db.write() as session:
         row = cred_repo.get_key(session=session, key_id=key_id,
                                 organisation_id=principal.organisation_id)
         if row is None or (not _sees_all(principal) and row.user_id != principal.user_id):
             raise NotFoundError("key", key_id)
-        cred_repo.revoke_key(session=session, key_id=key_id, now=utcnow())
+        if cred_repo.revoke_key(session=session, key_id=key_id, now=utcnow()):
+            audit(session, principal, request, "key_revoked", f"key {key_id}")
     return Response(status_code=204)

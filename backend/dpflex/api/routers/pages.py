@@ -19,7 +19,7 @@ from ..deps import SettingsDep
 
 router = APIRouter(include_in_schema=False)
 
-PAGES = ("fleets", "profiles", "new-run", "runs", "compare", "sign-in")
+PAGES = ("fleets", "profiles", "new-run", "runs", "compare", "sign-in", "account")
 
 
 def plotly_js_path() -> Path:

@@ -9,6 +9,7 @@ from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import PlainTextResponse
 from starlette.concurrency import run_in_threadpool
 
+from dpflex.config import Settings
 from dpflex.core.errors import InvalidProfileError
 from dpflex.core.profile import PROFILE_OPTIONAL_COLUMNS, PROFILE_REQUIRED_COLUMNS
 from dpflex.io.profile_csv import profile_to_csv, read_profile_csv
@@ -18,10 +19,12 @@ from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.errors import ConflictError, NotFoundError
 
+from ..audit import audit
 from ..auth.dependencies import Operator, Reader
 from ..auth.principal import Principal
-from ..deps import DbDep, ProfileId
+from ..deps import DbDep, ProfileId, SettingsDep
 from ..presenters import profile_out
+from ..quotas import check_upload
 from ..schemas import ERROR_RESPONSES, MAX_ID, ProfileOut
 from ..uploads import MAX_NAME_CHARS, Upload, read_upload
 
@@ -55,24 +58,29 @@ UPLOAD_OPENAPI: dict[str, Any] = {
 }
 
 
-def _store(db: Database, upload: Upload, principal: Principal) -> ProfileOut:
+def _store(db: Database, settings: Settings, upload: Upload, principal: Principal,
+           request: Request) -> ProfileOut:
     profile = read_profile_csv(upload.data, file_name=upload.file_name)
     with db.write() as session:
+        check_upload(session, settings, principal.organisation_id, new_bytes=len(upload.data))
         row = profile_repo.create_profile(
             session=session, organisation_id=principal.organisation_id,
             stored_bytes=len(upload.data), name=upload.name, profile=profile,
             sha256=hashlib.sha256(upload.data).hexdigest(), now=utcnow(),
             file_name=upload.file_name,
         )
+        audit(session, principal, request, "upload", f"profile {row.id}",
+              {"name": row.name, "steps": row.steps, "bytes": len(upload.data)})
         return profile_out(row)
 
 
 @router.post("", status_code=201, response_model=ProfileOut, responses=ERROR_RESPONSES,
              openapi_extra=UPLOAD_OPENAPI, summary="Upload a PV and weather profile")
-async def create_profile(request: Request, principal: Operator, db: DbDep) -> ProfileOut:
+async def create_profile(request: Request, principal: Operator, db: DbDep,
+                         settings: SettingsDep) -> ProfileOut:
     upload = await read_upload(request, rows_key="points", columns=PROFILE_COLUMNS,
                                error=InvalidProfileError, default_name="profile")
-    return await run_in_threadpool(_store, db, upload, principal)
+    return await run_in_threadpool(_store, db, settings, upload, principal, request)
 
 
 @router.get("", response_model=list[ProfileOut], summary="List profiles, newest first")
@@ -115,7 +123,8 @@ def get_profile(profile_id: ProfileId, principal: Reader, db: DbDep) -> ProfileO
 
 @router.delete("/{profile_id}", status_code=204, responses=ERROR_RESPONSES,
                summary="Delete a profile (409 while a queued or running run uses it)")
-def delete_profile(profile_id: ProfileId, principal: Operator, db: DbDep) -> Response:
+def delete_profile(profile_id: ProfileId, principal: Operator, request: Request, db: DbDep
+                   ) -> Response:
     with db.write() as session:
         if profile_repo.get_profile(session=session, profile_id=profile_id, for_update=True,
                                     organisation_id=principal.organisation_id) is None:
@@ -126,4 +135,5 @@ def delete_profile(profile_id: ProfileId, principal: Operator, db: DbDep) -> Res
                 f"profile {profile_id} is used by queued or running run(s) "
                 f"{', '.join(map(str, active))}: cancel them or wait until they finish")
         profile_repo.delete_profile(session=session, profile_id=profile_id)
+        audit(session, principal, request, "delete", f"profile {profile_id}")
     return Response(status_code=204)

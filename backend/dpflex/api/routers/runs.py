@@ -6,7 +6,7 @@ import logging
 from collections.abc import Iterator
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Query, Response
+from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import PlainTextResponse, StreamingResponse
 
 from dpflex.core.controllers import ControlSpec
@@ -22,9 +22,11 @@ from dpflex.storage.database import Database
 from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import RunRow, RunStatus
 
+from ..audit import audit
 from ..auth.dependencies import Operator, Reader
-from ..deps import DbDep, QueueDep, RunId
+from ..deps import DbDep, QueueDep, RunId, SettingsDep
 from ..presenters import run_out
+from ..quotas import check_new_run
 from ..schemas import ERROR_RESPONSES, MAX_ID, ControlIn, PrivacyIn, RunIn, RunOut
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
@@ -56,7 +58,8 @@ def _stored_privacy(spec: PrivacySpec) -> dict[str, Any]:
 
 @router.post("", status_code=202, response_model=RunOut, responses=ERROR_RESPONSES,
              summary="Queue a run")
-def create_run(body: RunIn, principal: Operator, db: DbDep, queue: QueueDep) -> RunOut:
+def create_run(body: RunIn, principal: Operator, request: Request, db: DbDep,
+               queue: QueueDep, settings: SettingsDep) -> RunOut:
     privacy = privacy_from_request(body.privacy)
     control = control_from_request(body.control)
     org = principal.organisation_id
@@ -83,11 +86,15 @@ def create_run(body: RunIn, principal: Operator, db: DbDep, queue: QueueDep) -> 
             raise NotFoundError("fleet", body.fleet_id, field="fleet_id")
         if profile_row is None:
             raise NotFoundError("profile", body.profile_id, field="profile_id")
+        check_new_run(session, settings, org)
         row = run_repo.create_run(
             session=session, fleet=fleet_row, profile=profile_row,
             privacy=_stored_privacy(privacy), control=control.as_dict(),
             accounting=accounting, steps=steps, now=utcnow(),
         )
+        audit(session, principal, request, "run", f"run {row.id}",
+              {"fleet_id": row.fleet_id, "profile_id": row.profile_id, "steps": steps,
+               "epsilon": privacy.epsilon, "mechanism": privacy.mechanism})
         out = run_out(row)
     try:
         queue.enqueue(out.id)
@@ -129,19 +136,21 @@ def get_run(run_id: RunId, principal: Reader, db: DbDep) -> RunOut:
     **ERROR_RESPONSES, 202: {"model": RunOut, "description": "cancel requested; the worker "
                              "stops before its next control step"}},
     summary="Cancel a queued (at once) or running (cooperatively) run")
-def cancel_run(run_id: RunId, principal: Operator, db: DbDep, response: Response) -> RunOut:
+def cancel_run(run_id: RunId, principal: Operator, request: Request, db: DbDep,
+               response: Response) -> RunOut:
     with db.write() as session:
         if run_repo.get_run(session=session, run_id=run_id,
                             organisation_id=principal.organisation_id) is None:
             raise NotFoundError("run", run_id)
         status = run_repo.request_cancel(session=session, run_id=run_id, now=utcnow())
+        audit(session, principal, request, "cancel", f"run {run_id}", {"status": status})
     response.status_code = 202 if status == RunStatus.RUNNING.value else 200
     return run_out(_get(db, run_id, principal.organisation_id))
 
 
 @router.delete("/{run_id}", status_code=204, responses=ERROR_RESPONSES,
                summary="Delete a finished run and its results")
-def delete_run(run_id: RunId, principal: Operator, db: DbDep) -> Response:
+def delete_run(run_id: RunId, principal: Operator, request: Request, db: DbDep) -> Response:
     with db.write() as session:
         row = run_repo.get_run(session=session, run_id=run_id,
                                organisation_id=principal.organisation_id)
@@ -150,6 +159,7 @@ def delete_run(run_id: RunId, principal: Operator, db: DbDep) -> Response:
         if row.status in (RunStatus.QUEUED.value, RunStatus.RUNNING.value):
             raise ConflictError(f"run {run_id} is {row.status}: cancel it first")
         run_repo.delete_run(session=session, run_id=run_id)
+        audit(session, principal, request, "delete", f"run {run_id}")
     return Response(status_code=204)
 
 

@@ -4,17 +4,22 @@ I, sign out; /api/users/me/password: change the password (ends every session).""
 from __future__ import annotations
 
 from datetime import datetime
+from typing import Any
 
 from fastapi import APIRouter, Request, Response
 from fastapi.responses import RedirectResponse
 from starlette.concurrency import run_in_threadpool
 
 from dpflex.storage import accounts as account_repo
+from dpflex.storage import audit as audit_repo
+from dpflex.storage.clock import utcnow
 from dpflex.storage.models import UserRow
 
 from ..account_schemas import OrganisationOut, PasswordIn, SessionIn, SessionOut, UserOut
+from ..audit import audit, client_addr
 from ..auth import accounts
 from ..auth.dependencies import SESSION_COOKIE, Reader, SessionHolder, check_same_origin
+from ..auth.errors import AuthenticationError
 from ..auth.principal import effective_scope
 from ..deps import DbDep, SettingsDep
 from ..schemas import ERROR_RESPONSES
@@ -56,8 +61,24 @@ def _session_out(db: DbDep, user_id: int, *, via: str, scope: str, csrf: str | N
                       expires_at=expires_at, key_id=key_id)
 
 
-def client_addr(request: Request) -> str | None:
-    return request.client.host if request.client else None
+def _audit_user(db: DbDep, user: UserRow, request: Request, action: str,
+                detail: dict[str, Any] | None) -> None:
+    with db.write() as session:
+        audit_repo.record(session=session, organisation_id=user.organisation_id,
+                          user_id=user.id, actor=user.email, action=action, detail=detail,
+                          client_addr=client_addr(request), now=utcnow())
+
+
+def _audit_failure(db: DbDep, email: str, request: Request) -> None:
+    """A failed sign-in, in the log of the account's organisation (when there is one)."""
+    with db.read() as session:
+        user = account_repo.get_user_by_email(session=session, email=email)
+    with db.write() as session:
+        audit_repo.record(session=session,
+                          organisation_id=None if user is None else user.organisation_id,
+                          user_id=None if user is None else user.id, actor=email[:320],
+                          action="sign_in_failed", client_addr=client_addr(request),
+                          now=utcnow())
 
 
 @router.post("/session", response_model=SessionOut, responses=_SESSION_RESPONSES,
@@ -66,8 +87,13 @@ async def post_session(body: SessionIn, request: Request, response: Response, db
                        settings: SettingsDep) -> SessionOut:
     if request.headers.get("origin") or request.headers.get("referer"):
         check_same_origin(request)
-    new = await run_in_threadpool(accounts.sign_in, db, settings, email=body.email,
-                                  password=body.password, client_addr=client_addr(request))
+    try:
+        new = await run_in_threadpool(accounts.sign_in, db, settings, email=body.email,
+                                      password=body.password, client_addr=client_addr(request))
+    except AuthenticationError:
+        await run_in_threadpool(_audit_failure, db, body.email, request)
+        raise
+    await run_in_threadpool(_audit_user, db, new.user, request, "sign_in", None)
     _set_cookie(request, response, new, settings.session_ttl_h * 3600)
     return await run_in_threadpool(
         _session_out, db, new.user.id, via="session",
@@ -87,6 +113,8 @@ def get_session(principal: Reader, db: DbDep) -> SessionOut:
 def delete_session(principal: SessionHolder, request: Request, db: DbDep) -> Response:
     token = request.cookies.get(SESSION_COOKIE, "")
     accounts.end_session(db, token)
+    with db.write() as session:
+        audit(session, principal, request, "sign_out")
     response = Response(status_code=204)
     _clear_cookie(request, response)
     return response
@@ -99,6 +127,7 @@ def delete_session(principal: SessionHolder, request: Request, db: DbDep) -> Res
 def get_session_link(token: str, request: Request, db: DbDep, settings: SettingsDep
                      ) -> Response:
     new = accounts.sign_in_with_link(db, settings, token)
+    _audit_user(db, new.user, request, "sign_in_link", None)
     response = RedirectResponse("/", status_code=303,
                                 headers={"referrer-policy": "no-referrer",
                                          "cache-control": "no-store"})
@@ -110,9 +139,12 @@ def get_session_link(token: str, request: Request, db: DbDep, settings: Settings
              summary="Change your password; every session of yours ends (sign in again)")
 async def post_password(body: PasswordIn, principal: SessionHolder, request: Request,
                         db: DbDep) -> Response:
-    await run_in_threadpool(accounts.change_password, db, user_id=principal.user_id,
-                            current_password=body.current_password,
-                            new_password=body.new_password)
+    ended = await run_in_threadpool(accounts.change_password, db, user_id=principal.user_id,
+                                    current_password=body.current_password,
+                                    new_password=body.new_password)
+    with db.write() as session:
+        audit(session, principal, request, "password_changed", None,
+              {"sessions_ended": ended})
     response = Response(status_code=204)
     _clear_cookie(request, response)
     return response

@@ -1,0 +1,115 @@
+// Account: your API keys (list, create: the key is shown once, revoke) and your password
+// (changing it ends every session of yours, this one too).
+
+import { api, currentSession, rememberSession } from "./api.js";
+import { showError } from "./notice.js";
+import { confirmButton, el, fmtDate, setChildren } from "./util.js";
+
+const SCOPE_OF_ROLE = { viewer: ["read"], operator: ["read", "operate"],
+                        admin: ["read", "operate", "admin"] };
+
+export async function render(main) {
+  const session = await currentSession();
+  const scopes = SCOPE_OF_ROLE[session.user.role] || ["read"];
+  const list = el("div", { id: "key-list" }, el("p", { class: "hint" }, "Loading keys…"));
+  const shown = el("div", { id: "new-key", "aria-live": "polite" });
+  const scope = el("select", { id: "key-scope", name: "scope" },
+    ...scopes.map((s) => el("option", { value: s }, s)));
+  const expires = el("input", { type: "number", id: "key-expires", min: "1", max: "3650",
+                                placeholder: "never" });
+  const label = el("input", { type: "text", id: "key-label", maxlength: "200" });
+  const create = el("form", { id: "key-form", class: "row" },
+    el("label", { for: "key-scope" }, "Scope"), scope,
+    el("label", { for: "key-expires" }, "Expires after (days)"), expires,
+    el("label", { for: "key-label" }, "Label"), label,
+    el("button", { type: "submit", class: "primary" }, "Create key"));
+  const current = el("input", { type: "password", id: "password-current",
+                                autocomplete: "current-password" });
+  const next = el("input", { type: "password", id: "password-new", autocomplete: "new-password",
+                             minlength: "10", required: "" });
+  const passwordError = el("p", { class: "error-detail", id: "password-error", role: "alert" });
+  const passwordForm = el("form", { id: "password-form", class: "signin-form" },
+    session.user.has_password ? [el("label", { for: "password-current" }, "Current password"),
+      current] : el("p", { class: "hint" }, "You have no password yet (you signed in with a ",
+      "one-time link): set one to sign in with your e-mail next time."),
+    el("label", { for: "password-new" }, "New password (at least 10 characters)"), next,
+    el("button", { type: "submit" }, "Change password"), passwordError);
+
+  setChildren(main,
+    el("h1", {}, "Account"),
+    el("p", { class: "lede" }, `${session.user.email}, ${session.user.role} of `,
+      `${session.organisation.name}.`),
+    el("section", { "aria-labelledby": "keys-h" },
+      el("h2", { id: "keys-h" }, "API keys"),
+      el("p", { class: "hint" }, "Scripts send a key as ",
+        el("code", {}, "Authorization: Bearer dpf_…"), ". A key is shown once, when it is ",
+        "created; only its hash is stored."),
+      create, shown, list),
+    el("section", { "aria-labelledby": "password-h" },
+      el("h2", { id: "password-h" }, "Password"),
+      el("p", { class: "hint" }, "Changing it signs you out everywhere."), passwordForm));
+
+  create.addEventListener("submit", async (event) => {
+    event.preventDefault();
+    try {
+      const body = { scope: scope.value };
+      if (expires.value) body.expires_days = Number(expires.value);
+      if (label.value.trim()) body.label = label.value.trim();
+      const key = await api("/api/keys", { method: "POST", json: body });
+      const code = el("code", { id: "new-key-value" }, key.key);
+      setChildren(shown, el("p", { class: "notice-inline" },
+        "Your new key (copy it now: it is not shown again): "), code);
+      refresh();
+    } catch (err) {
+      showError(err);
+    }
+  });
+
+  passwordForm.addEventListener("submit", async (event) => {
+    event.preventDefault();
+    passwordError.textContent = "";
+    try {
+      await api("/api/users/me/password", { method: "POST", json: {
+        current_password: current.value || null, new_password: next.value } });
+      rememberSession(null);
+      location.assign("/sign-in?reason=password-changed");
+    } catch (err) {
+      passwordError.textContent = err.message;
+    }
+  });
+
+  async function refresh() {
+    try {
+      renderKeys(await api("/api/keys"));
+    } catch (err) {
+      setChildren(list, el("p", { class: "error-detail" }, err.message));
+    }
+  }
+
+  function renderKeys(keys) {
+    if (!keys.length) {
+      setChildren(list, el("p", { class: "hint" }, "No keys yet."));
+      return;
+    }
+    const rows = keys.map((k) => el("tr", { dataset: { key: k.id } },
+      el("td", {}, el("code", {}, `dpf_${k.id}_…`)),
+      el("td", {}, k.scope),
+      el("td", {}, k.label || ""),
+      el("td", {}, k.user_email),
+      el("td", {}, fmtDate(k.created_at)),
+      el("td", {}, k.expires_at ? fmtDate(k.expires_at) : "never"),
+      el("td", {}, k.last_used_at ? fmtDate(k.last_used_at) : "not yet"),
+      el("td", {}, k.revoked_at ? `revoked ${fmtDate(k.revoked_at)}` : k.active ? "active"
+        : "expired"),
+      el("td", {}, k.active ? confirmButton("Revoke", "Really revoke?", async () => {
+        await api(`/api/keys/${k.id}`, { method: "DELETE" });
+        refresh();
+      }, { "data-revoke": k.id }) : "")));
+    setChildren(list, el("table", { class: "data", id: "keys-table" },
+      el("thead", {}, el("tr", {}, ...["Key", "Scope", "Label", "User", "Created", "Expires",
+        "Last used", "State", ""].map((h) => el("th", { scope: "col" }, h)))),
+      el("tbody", {}, ...rows)));
+  }
+
+  refresh();
+}

@@ -1,0 +1,245 @@
+"""Stage two of accounts: throttled sign-in (shared storage, 429 + Retry-After, same
+work for unknown e-mail and wrong password), session expiry, password change, the admins'
+user management, per-organisation quotas and the audit log."""
+
+from __future__ import annotations
+
+import contextlib
+from datetime import timedelta
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import update
+
+from dpflex.api.app import create_app
+from dpflex.api.auth import accounts, secrets
+from dpflex.storage import runs as run_repo
+from dpflex.storage.clock import utcnow
+from dpflex.storage.database import Database
+from dpflex.storage.models import SessionRow
+from service_support import bearer, create_key, fleet_csv, profile_csv, run_body, upload_fleet
+
+PASSWORD = "a long enough password"
+ORIGIN = "http://testserver"
+
+
+@pytest.fixture
+def clients(settings):
+    """``clients(client=..., headers=..., **settings overrides)``: started TestClients of
+    fresh apps on the test's database (stopped at the end)."""
+    with contextlib.ExitStack() as stack:
+        def make(*, client=("testclient", 50000), headers=None, **overrides):
+            app = create_app(settings.model_copy(update={"embedded_worker": False,
+                                                          **overrides}))
+            return stack.enter_context(TestClient(app, client=client, headers=headers))
+        yield make
+
+
+def _user(settings, email="op@example.org", role="operator", org="Local"):
+    db = Database.from_settings(settings)
+    try:
+        return accounts.create_user(db, organisation=org, email=email, role=role,
+                                    password=PASSWORD)[0]
+    finally:
+        db.dispose()
+
+
+def _sign_in(client, email="op@example.org", password=PASSWORD):
+    return client.post("/api/session", json={"email": email, "password": password})
+
+
+def _csrf(response):
+    return {"x-csrf-token": response.json()["csrf_token"], "origin": ORIGIN}
+
+
+def test_failed_sign_ins_are_throttled_per_account_across_processes(settings, clients):
+    _user(settings)
+    first = clients(signin_max_failures=3, client=("10.0.0.1", 1000))
+    other = clients(signin_max_failures=3, client=("10.0.0.2", 1000))
+    for _ in range(3):
+        assert _sign_in(first, password="wrong password here").status_code == 401
+    # a second app (another process would be the same: the failures are in the database),
+    # from another address, with the right password
+    r = _sign_in(other)
+    assert r.status_code == 429, r.text
+    assert 1 <= int(r.headers["retry-after"]) <= 900
+    assert r.json()["error"] == "TooManyAttemptsError"
+    third = clients(signin_max_failures=3, client=("10.0.0.3", 1000))
+    assert _sign_in(third, "someone.else@example.org").status_code == 401  # not throttled
+
+
+def test_failed_sign_ins_are_throttled_per_client_address(settings, clients):
+    _user(settings)
+    guesser = clients(signin_max_failures=3, client=("10.0.0.9", 1000))
+    for n in range(3):
+        assert _sign_in(guesser, f"guess{n}@example.org").status_code == 401
+    assert _sign_in(guesser).status_code == 429  # a real account, from the same address
+    elsewhere = clients(signin_max_failures=3, client=("10.0.0.8", 1000))
+    assert _sign_in(elsewhere).status_code == 200
+
+
+def test_throttling_ends_when_the_failures_leave_the_window(settings, clients):
+    _user(settings)
+    client = clients(signin_max_failures=2, signin_window_s=1e-6)
+    for _ in range(4):
+        assert _sign_in(client, password="wrong password here").status_code == 401
+    assert _sign_in(client).status_code == 200
+
+
+def test_unknown_email_and_wrong_password_do_the_same_argon2_work(settings, clients,
+                                                                  monkeypatch):
+    _user(settings)
+    client = clients()
+    hasher = secrets._hasher()
+    calls: list[str] = []
+    real = hasher.verify
+
+    def spy(password, hash_):
+        calls.append(hash_.split("$")[1])
+        return real(password, hash_)
+
+    monkeypatch.setattr(hasher, "verify", spy)
+    wrong = _sign_in(client, password="wrong password here")
+    assert calls == ["argon2id"]
+    unknown = _sign_in(client, email="nobody@example.org")
+    assert calls == ["argon2id", "argon2id"]
+    assert wrong.status_code == unknown.status_code == 401 and wrong.json() == unknown.json()
+
+
+def test_a_session_expires(settings, clients):
+    _user(settings)
+    client = clients()
+    assert _sign_in(client).status_code == 200
+    assert client.get("/api/session").status_code == 200
+    db = Database.from_settings(settings)
+    with db.write() as s:
+        s.execute(update(SessionRow).values(expires_at=utcnow() - timedelta(seconds=1)))
+    db.dispose()
+    r = client.get("/api/session")
+    assert r.status_code == 401 and "expired" in r.json()["detail"]
+
+
+def test_a_password_change_ends_every_session_and_the_old_password(settings, clients):
+    _user(settings)
+    a = clients()
+    b = TestClient(a.app)
+    ra, _ = _sign_in(a), _sign_in(b)
+    wrong = a.post("/api/users/me/password", headers=_csrf(ra),
+                   json={"current_password": "not it at all", "new_password": "new password 1"})
+    assert wrong.status_code == 403
+    short = a.post("/api/users/me/password", headers=_csrf(ra),
+                   json={"current_password": PASSWORD, "new_password": "short"})
+    assert short.status_code == 422 and short.json()["field"] == "new_password"
+    ok = a.post("/api/users/me/password", headers=_csrf(ra),
+                json={"current_password": PASSWORD, "new_password": "new password 1"})
+    assert ok.status_code == 204
+    assert a.get("/api/session").status_code == 401
+    assert b.get("/api/session").status_code == 401
+    fresh = TestClient(a.app)
+    assert _sign_in(fresh).status_code == 401
+    assert _sign_in(fresh, password="new password 1").status_code == 200
+
+
+def test_admins_manage_the_users_of_their_organisation_only(settings, client):
+    made = client.post("/api/users", json={"email": "New@Example.org", "role": "operator",
+                                           "password": PASSWORD})
+    assert made.status_code == 201, made.text
+    user = made.json()
+    assert user["email"] == "new@example.org" and user["has_password"]
+    assert client.post("/api/users", json={"email": "new@example.org", "role": "viewer",
+                                           "password": PASSWORD}).status_code == 409
+    key = create_key(settings, email="new@example.org", scope="operate")
+    as_new = TestClient(client.app, headers=bearer(key))
+    assert upload_fleet(as_new, fleet_csv()).status_code == 201
+    lowered = client.patch(f"/api/users/{user['id']}", json={"role": "viewer"})
+    assert lowered.status_code == 200 and lowered.json()["role"] == "viewer"
+    # the operate key is capped by the lowered role at once
+    assert upload_fleet(as_new, fleet_csv()).status_code == 403
+    other = TestClient(client.app, headers=bearer(create_key(
+        settings, email="boss@other.example", org="Other")))
+    assert other.patch(f"/api/users/{user['id']}", json={"role": "admin"}).status_code == 404
+    assert other.delete(f"/api/users/{user['id']}").status_code == 404
+    assert "new@example.org" not in other.get("/api/users").text
+    assert client.delete(f"/api/users/{user['id']}").status_code == 204
+    assert as_new.get("/api/runs").status_code == 401  # the user's keys went with them
+    me = client.get("/api/session").json()["user"]
+    assert client.patch(f"/api/users/{me['id']}", json={"role": "viewer"}).status_code == 409
+    assert client.delete(f"/api/users/{me['id']}").status_code == 409
+
+
+def test_the_active_runs_quota_answers_429_and_stores_nothing(settings, admin_key, clients):
+    client = clients(quota_active_runs=1, headers=bearer(admin_key))
+    app = client.app
+    fleet = upload_fleet(client, fleet_csv()).json()["id"]
+    profile = client.post("/api/profiles", files={
+        "file": ("p.csv", profile_csv(), "text/csv")}).json()["id"]
+    assert client.post("/api/runs", json=run_body(fleet, profile)).status_code == 202
+    r = client.post("/api/runs", json=run_body(fleet, profile))
+    assert r.status_code == 429 and r.json()["field"] == "quota_active_runs"
+    assert "DPFLEX_QUOTA_ACTIVE_RUNS" in r.json()["detail"]
+    assert len(client.get("/api/runs").json()) == 1
+    # another organisation has its own quota
+    other = TestClient(app, headers=bearer(create_key(settings, email="a@other.example",
+                                                      org="Other")))
+    f2 = upload_fleet(other, fleet_csv()).json()["id"]
+    p2 = other.post("/api/profiles", files={"file": ("p.csv", profile_csv(),
+                                                     "text/csv")}).json()["id"]
+    assert other.post("/api/runs", json=run_body(f2, p2)).status_code == 202
+
+
+def test_the_stored_bytes_and_buildings_quotas_answer_413_and_store_nothing(
+        settings, admin_key, clients):
+    text = fleet_csv(6)
+    small = clients(quota_stored_mb=1.5 * len(text) / 2**20, headers=bearer(admin_key))
+    assert upload_fleet(small, text).status_code == 201
+    r = upload_fleet(small, text)
+    assert r.status_code == 413 and r.json()["field"] == "quota_stored_mb"
+    assert len(small.get("/api/fleets").json()) == 1
+    few = clients(quota_buildings_per_fleet=5, headers=bearer(admin_key))
+    r = upload_fleet(few, fleet_csv(6))
+    assert r.status_code == 413 and r.json()["field"] == "quota_buildings_per_fleet"
+    assert len(few.get("/api/fleets").json()) == 1
+
+
+def test_stored_bytes_count_uploads_and_run_results(settings, client):
+    text = fleet_csv(6)
+    upload_fleet(client, text)
+    db = Database.from_settings(settings)
+    with db.read() as s:
+        assert run_repo.stored_bytes(session=s, organisation_id=1) == len(text.encode())
+    db.dispose()
+
+
+def test_the_audit_log_records_who_did_what_for_the_organisations_admins(settings, client):
+    _user(settings)
+    anonymous = TestClient(client.app)
+    assert _sign_in(anonymous, password="wrong password here").status_code == 401
+    signed = _sign_in(anonymous)
+    fleet = upload_fleet(client, fleet_csv()).json()["id"]
+    profile = client.post("/api/profiles", files={
+        "file": ("p.csv", profile_csv(), "text/csv")}).json()["id"]
+    run = client.post("/api/runs", json=run_body(fleet, profile)).json()["id"]
+    from service_support import wait_for_status
+
+    wait_for_status(client, run)
+    assert client.post(f"/api/runs/{run}/cancel").status_code in (200, 409)
+    assert client.delete(f"/api/runs/{run}").status_code == 204
+    key = client.post("/api/keys", json={"scope": "read"}).json()
+    assert client.delete(f"/api/keys/{key['id']}").status_code == 204
+    entries = client.get("/api/audit").json()
+    actions = [e["action"] for e in entries]
+    for action in ("sign_in_failed", "sign_in", "upload", "run", "delete", "key_created",
+                   "key_revoked"):
+        assert action in actions, (action, actions)
+    by_action = {e["action"]: e for e in reversed(entries)}
+    assert by_action["sign_in"]["actor"] == "op@example.org"
+    assert by_action["run"]["target"] == f"run {run}"
+    assert by_action["upload"]["actor"].startswith("admin@example.org (key ")
+    assert by_action["sign_in"]["client_addr"] == "testclient"
+    assert entries == sorted(entries, key=lambda e: -e["id"])
+    only_runs = client.get("/api/audit", params={"action": "run"}).json()
+    assert {e["action"] for e in only_runs} == {"run"}
+    assert anonymous.get("/api/audit", headers=_csrf(signed)).status_code == 403  # operator
+    other = TestClient(client.app, headers=bearer(create_key(
+        settings, email="boss@other.example", org="Other")))
+    assert other.get("/api/audit").json() == []

@@ -1,0 +1,189 @@
+"""Browser tests of signing in and out (Chromium): the sign-in page, sign-out, a session
+ended by a password change, and a page on another origin (a second local port) whose
+auto-submitted form post and ``no-cors`` fetch reach the API with the session cookie
+(same site, so SameSite=Lax sends it) and are refused without changing anything."""
+
+from __future__ import annotations
+
+import http.server
+import itertools
+import threading
+from collections.abc import Iterator
+from typing import Any
+
+import httpx
+import pytest
+
+from dashboard_support import VIEWPORT, Server, screenshot
+from service_support import create_key, fleet_csv, free_port, profile_csv
+
+PASSWORD = "e2e password 12345"
+_users = itertools.count()
+
+
+def _new_user(server: Server, role: str = "operator") -> str:
+    email = f"e2e{next(_users)}@example.org"
+    create_key(server.settings, email=email, role=role, password=PASSWORD)
+    return email
+
+
+@pytest.fixture
+def anonymous_page(browser: Any, server: Server) -> Iterator[Any]:
+    context = browser.new_context(viewport=VIEWPORT, base_url=server.url)
+    pg = context.new_page()
+    pg.set_default_timeout(20_000)
+    try:
+        yield pg
+    finally:
+        context.close()
+
+
+def _sign_in_through_the_page(page: Any, email: str, password: str = PASSWORD) -> None:
+    page.fill("#signin-email", email)
+    page.fill("#signin-password", password)
+    page.click("#signin-form button[type=submit]")
+
+
+def test_an_anonymous_visitor_signs_in_on_the_sign_in_page(anonymous_page: Any,
+                                                           server: Server) -> None:
+    page = anonymous_page
+    email = _new_user(server)
+    page.goto("/fleets")
+    page.wait_for_url("**/sign-in?next=%2Ffleets")
+    _sign_in_through_the_page(page, email, "not the password at all")
+    page.wait_for_selector("#signin-error:has-text('wrong e-mail or password')")
+    _sign_in_through_the_page(page, email)
+    page.wait_for_url("**/fleets")
+    page.wait_for_selector(f"#account-email:has-text('{email}')")
+    cookie = next(c for c in page.context.cookies() if c["name"] == "dpflex_session")
+    assert cookie["httpOnly"] and cookie["sameSite"] == "Lax"
+    assert page.evaluate("document.cookie") == ""  # the page's scripts cannot read it
+    screenshot(page, "signed-in-fleets")
+
+
+def test_sign_out_ends_the_session_on_the_server(anonymous_page: Any, server: Server) -> None:
+    page = anonymous_page
+    email = _new_user(server)
+    page.goto("/sign-in")
+    _sign_in_through_the_page(page, email)
+    page.wait_for_url("**/runs")
+    token = next(c["value"] for c in page.context.cookies() if c["name"] == "dpflex_session")
+    page.click("#sign-out")
+    page.wait_for_url("**/sign-in?reason=signed-out")
+    page.wait_for_selector("#signin-reason")
+    assert httpx.get(f"{server.url}/api/session", cookies={"dpflex_session": token},
+                     timeout=10).status_code == 401
+    page.goto("/runs")
+    page.wait_for_url("**/sign-in?next=%2Fruns")
+
+
+def test_a_password_change_ends_every_session_of_the_user(browser: Any,
+                                                          server: Server) -> None:
+    email = _new_user(server)
+    contexts = [browser.new_context(viewport=VIEWPORT, base_url=server.url) for _ in range(2)]
+    try:
+        first, second = (c.new_page() for c in contexts)
+        for page in (first, second):
+            page.set_default_timeout(20_000)
+            page.goto("/sign-in")
+            _sign_in_through_the_page(page, email)
+            page.wait_for_url("**/runs")
+        first.goto("/account")
+        first.fill("#password-current", PASSWORD)
+        first.fill("#password-new", "a brand new password")
+        first.click("#password-form button[type=submit]")
+        first.wait_for_url("**/sign-in?reason=password-changed")
+        second.goto("/fleets")  # the other browser's session ended too
+        second.wait_for_url("**/sign-in?next=%2Ffleets")
+        _sign_in_through_the_page(second, email)
+        second.wait_for_selector("#signin-error:has-text('wrong e-mail or password')")
+        _sign_in_through_the_page(second, email, "a brand new password")
+        second.wait_for_url("**/fleets")
+    finally:
+        for c in contexts:
+            c.close()
+
+
+ATTACK = """<!doctype html><html><body>
+<form id="plant" method="POST" enctype="multipart/form-data" action="{target}/api/fleets">
+<input name="name" value="planted by another site">
+<textarea name="file">{csv}</textarea></form>
+<script>
+fetch("{target}/api/runs/{run_id}/cancel", {{method: "POST", mode: "no-cors",
+                                             credentials: "include"}})
+  .finally(() => {{ document.title = "fetched"; document.getElementById("plant").submit(); }});
+</script></body></html>"""
+
+
+class _AttackerSite:
+    """A page on another origin (another port of 127.0.0.1: the same site)."""
+
+    def __init__(self, html: str) -> None:
+        body = html.encode()
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def do_GET(self) -> None:  # noqa: N802 - http.server's name
+                self.send_response(200)
+                self.send_header("content-type", "text/html; charset=utf-8")
+                self.send_header("content-length", str(len(body)))
+                self.end_headers()
+                self.wfile.write(body)
+
+            def log_message(self, *args: Any) -> None:
+                pass
+
+        self.port = free_port()
+        self.httpd = http.server.ThreadingHTTPServer(("127.0.0.1", self.port), Handler)
+        self.thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
+        self.thread.start()
+        self.url = f"http://127.0.0.1:{self.port}/"
+
+    def stop(self) -> None:
+        self.httpd.shutdown()
+        self.httpd.server_close()
+
+
+def test_a_cross_origin_form_post_and_no_cors_fetch_are_refused(page: Any,
+                                                                 server: Server) -> None:
+    """``page`` is signed in as the admin; the attacker's page, opened in the same
+    browser, posts a fleet with a form and cancels a running run with a no-cors fetch."""
+    c = server.client
+    fleet = c.post("/api/fleets", data={"name": "victim fleet"},
+                   files={"file": ("f.csv", fleet_csv(400), "text/csv")}).json()
+    profile = c.post("/api/profiles", data={"name": "victim profile"},
+                     files={"file": ("p.csv", profile_csv(400, 1, 5), "text/csv")}).json()
+    run = c.post("/api/runs", json={
+        "fleet_id": fleet["id"], "profile_id": profile["id"],
+        "privacy": {"epsilon": 0.5, "sensitivity_kw": 3.0, "seed": 1},
+        "control": {"controller": "greedy"}}).json()
+    fleets_before = {f["id"] for f in c.get("/api/fleets", params={"limit": 1000}).json()}
+    page.goto("/runs")
+    page.wait_for_selector("#account-email")  # signed in: the cookie is in this browser
+    sent: list[Any] = []
+    page.context.on("request", sent.append)
+    responses: list[tuple[str, int]] = []
+    page.context.on("response", lambda r: responses.append((r.url, r.status)))
+    site = _AttackerSite(ATTACK.format(target=server.url, run_id=run["id"], csv=fleet_csv(3)))
+    try:
+        attacker = page.context.new_page()
+        attacker.goto(site.url)
+        attacker.wait_for_url(f"{server.url}/api/fleets")  # the form was submitted
+        attacker.wait_for_load_state()
+        assert "CsrfError" in attacker.content()
+        screenshot(attacker, "cross-origin-form-refused", full_page=False)
+    finally:
+        site.stop()
+    cancel = f"{server.url}/api/runs/{run['id']}/cancel"
+    requests = [(r.method, r.url, "dpflex_session" in r.all_headers().get("cookie", ""))
+                for r in sent]
+    # the form post went out with the session cookie (same site: SameSite=Lax sends it);
+    # the fetch went out too (Chromium may leave the cookie off a no-cors fetch)
+    assert ("POST", f"{server.url}/api/fleets", True) in requests, requests
+    assert any(m == "POST" and u == cancel for m, u, _ in requests), requests
+    assert (f"{server.url}/api/fleets", 403) in responses, responses
+    assert any(u == cancel and s in (401, 403) for u, s in responses), responses
+    fleets_after = {f["id"] for f in c.get("/api/fleets", params={"limit": 1000}).json()}
+    assert fleets_after == fleets_before
+    state = c.get(f"/api/runs/{run['id']}").json()
+    assert state["cancel_requested"] is False and state["status"] in ("queued", "running")
+    assert c.post(f"/api/runs/{run['id']}/cancel").status_code in (200, 202)
