@@ -116,4 +116,5 @@ def test_a_write_whose_caller_gave_up_rolls_back(db):
     with pytest.raises(CallerGoneError):
         contextvars.copy_context().run(write_after_the_caller_left)
     with db.read() as s:
-        assert fleet_repo.list_fleets(session=s, limit=10, offset=0) == []
+        assert fleet_repo.list_fleets(session=s, organisation_id=local_org(session=s), limit=10,
+                                      offset=0) == []
