@@ -32,6 +32,9 @@ from dpflex.storage.database import Database
 from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import ProfileForecastRow
 
+from ..audit import audit
+from ..auth.dependencies import Operator, Reader
+from ..auth.principal import Principal
 from ..deps import DbDep, ProfileId
 from ..schemas import ERROR_RESPONSES
 from ..uploads import Upload, read_upload
@@ -80,16 +83,20 @@ def forecast_out(row: ProfileForecastRow) -> ForecastOut:
                               "profile": f"/api/profiles/{row.profile_id}"})
 
 
-def _store(db: Database, profile_id: int, upload: Upload) -> ForecastOut:
+def _store(db: Database, profile_id: int, upload: Upload, principal: Principal,
+           request: Request) -> ForecastOut:
+    org = principal.organisation_id
     with db.read() as session:
-        if profile_repo.get_profile(session=session, profile_id=profile_id) is None:
+        if profile_repo.get_profile(session=session, profile_id=profile_id,
+                                    organisation_id=org) is None:
             raise NotFoundError("profile", profile_id)
         profile = profile_repo.load_profile(session=session, profile_id=profile_id)
     forecast = read_forecast_csv(upload.data, profile=profile, file_name=upload.file_name)
     with db.write() as session:
         if profile_repo.get_profile(session=session, profile_id=profile_id,
-                                    for_update=True) is None:
+                                    for_update=True, organisation_id=org) is None:
             raise NotFoundError("profile", profile_id)
+        audit(session, principal, request, "upload", f"forecast of profile {profile_id}")
         row = forecast_repo.put_forecast(
             session=session, profile_id=profile_id, forecast=forecast,
             sha256=hashlib.sha256(upload.data).hexdigest(), file_name=upload.file_name,
@@ -100,15 +107,17 @@ def _store(db: Database, profile_id: int, upload: Upload) -> ForecastOut:
 @router.post("/{profile_id}/forecast", status_code=201, response_model=ForecastOut,
              responses=ERROR_RESPONSES, openapi_extra=UPLOAD_OPENAPI,
              summary="Upload (or replace) the profile's forecast")
-async def put_forecast(profile_id: ProfileId, request: Request, db: DbDep) -> ForecastOut:
+async def put_forecast(profile_id: ProfileId, request: Request, principal: Operator,
+                       db: DbDep) -> ForecastOut:
     upload = await read_upload(request, rows_key="rows", columns=FORECAST_COLUMNS,
                                error=InvalidForecastError, default_name="forecast")
-    return await run_in_threadpool(_store, db, profile_id, upload)
+    return await run_in_threadpool(_store, db, profile_id, upload, principal, request)
 
 
-def _row(db: Database, profile_id: int) -> ProfileForecastRow:
+def _row(db: Database, profile_id: int, organisation_id: int) -> ProfileForecastRow:
     with db.read() as session:
-        if profile_repo.get_profile(session=session, profile_id=profile_id) is None:
+        if profile_repo.get_profile(session=session, profile_id=profile_id,
+                                    organisation_id=organisation_id) is None:
             raise NotFoundError("profile", profile_id)
         row = forecast_repo.get_forecast(session=session, profile_id=profile_id)
     if row is None:
@@ -118,15 +127,16 @@ def _row(db: Database, profile_id: int) -> ProfileForecastRow:
 
 @router.get("/{profile_id}/forecast", response_model=ForecastOut, responses=ERROR_RESPONSES,
             summary="The profile's uploaded forecast")
-def get_forecast(profile_id: ProfileId, db: DbDep) -> ForecastOut:
-    return forecast_out(_row(db, profile_id))
+def get_forecast(profile_id: ProfileId, principal: Reader, db: DbDep) -> ForecastOut:
+    return forecast_out(_row(db, profile_id, principal.organisation_id))
 
 
 @router.get("/{profile_id}/forecast.csv", response_class=PlainTextResponse,
             responses={**ERROR_RESPONSES, 200: {"content": {"text/csv": {}}}},
             summary="The profile's uploaded forecast as CSV (reads back identically)")
-def get_forecast_csv(profile_id: ProfileId, db: DbDep) -> PlainTextResponse:
-    row = _row(db, profile_id)
+def get_forecast_csv(profile_id: ProfileId, principal: Reader, db: DbDep
+                     ) -> PlainTextResponse:
+    row = _row(db, profile_id, principal.organisation_id)
     with db.read() as session:
         profile = profile_repo.load_profile(session=session, profile_id=profile_id)
     text = forecast_to_csv(forecast_repo.decode_forecast(row),
@@ -138,10 +148,11 @@ def get_forecast_csv(profile_id: ProfileId, db: DbDep) -> PlainTextResponse:
 @router.delete("/{profile_id}/forecast", status_code=204, responses=ERROR_RESPONSES,
                summary="Delete the profile's forecast (409 while a queued or running run "
                        "uses the profile)")
-def delete_forecast(profile_id: ProfileId, db: DbDep) -> Response:
+def delete_forecast(profile_id: ProfileId, principal: Operator, request: Request,
+                    db: DbDep) -> Response:
     with db.write() as session:
-        if profile_repo.get_profile(session=session, profile_id=profile_id,
-                                    for_update=True) is None:
+        if profile_repo.get_profile(session=session, profile_id=profile_id, for_update=True,
+                                    organisation_id=principal.organisation_id) is None:
             raise NotFoundError("profile", profile_id)
         active = run_repo.active_run_ids(session=session, profile_id=profile_id)
         if active:
@@ -150,4 +161,5 @@ def delete_forecast(profile_id: ProfileId, db: DbDep) -> Response:
                 f"{', '.join(map(str, active))}: cancel them or wait until they finish")
         if not forecast_repo.delete_forecast(session=session, profile_id=profile_id):
             raise NotFoundError("forecast of profile", profile_id)
+        audit(session, principal, request, "delete", f"forecast of profile {profile_id}")
     return Response(status_code=204)

@@ -9,6 +9,7 @@ from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import PlainTextResponse
 from starlette.concurrency import run_in_threadpool
 
+from dpflex.config import Settings
 from dpflex.core.errors import InvalidProfileError
 from dpflex.core.profile import PROFILE_OPTIONAL_COLUMNS, PROFILE_REQUIRED_COLUMNS
 from dpflex.io.profile_csv import profile_to_csv, read_profile_csv
@@ -18,8 +19,12 @@ from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.errors import ConflictError, NotFoundError
 
-from ..deps import DbDep, ProfileId
+from ..audit import audit
+from ..auth.dependencies import Operator, Reader
+from ..auth.principal import Principal
+from ..deps import DbDep, ProfileId, SettingsDep
 from ..presenters import profile_out
+from ..quotas import check_upload
 from ..schemas import ERROR_RESPONSES, MAX_ID, ProfileOut
 from ..uploads import MAX_NAME_CHARS, Upload, read_upload
 
@@ -53,42 +58,51 @@ UPLOAD_OPENAPI: dict[str, Any] = {
 }
 
 
-def _store(db: Database, upload: Upload) -> ProfileOut:
+def _store(db: Database, settings: Settings, upload: Upload, principal: Principal,
+           request: Request) -> ProfileOut:
     profile = read_profile_csv(upload.data, file_name=upload.file_name)
     with db.write() as session:
+        check_upload(session, settings, principal.organisation_id, new_bytes=len(upload.data))
         row = profile_repo.create_profile(
-            session=session, name=upload.name, profile=profile,
+            session=session, organisation_id=principal.organisation_id,
+            stored_bytes=len(upload.data), name=upload.name, profile=profile,
             sha256=hashlib.sha256(upload.data).hexdigest(), now=utcnow(),
             file_name=upload.file_name,
         )
+        audit(session, principal, request, "upload", f"profile {row.id}",
+              {"name": row.name, "steps": row.steps, "bytes": len(upload.data)})
         return profile_out(row)
 
 
 @router.post("", status_code=201, response_model=ProfileOut, responses=ERROR_RESPONSES,
              openapi_extra=UPLOAD_OPENAPI, summary="Upload a PV and weather profile")
-async def create_profile(request: Request, db: DbDep) -> ProfileOut:
+async def create_profile(request: Request, principal: Operator, db: DbDep,
+                         settings: SettingsDep) -> ProfileOut:
     upload = await read_upload(request, rows_key="points", columns=PROFILE_COLUMNS,
                                error=InvalidProfileError, default_name="profile")
-    return await run_in_threadpool(_store, db, upload)
+    return await run_in_threadpool(_store, db, settings, upload, principal, request)
 
 
 @router.get("", response_model=list[ProfileOut], summary="List profiles, newest first")
 def list_profiles(
+    principal: Reader,
     db: DbDep,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[ProfileOut]:
     with db.read() as session:
-        return [profile_out(r) for r in profile_repo.list_profiles(session=session,
-                                                                   limit=limit, offset=offset)]
+        return [profile_out(r) for r in profile_repo.list_profiles(
+            session=session, organisation_id=principal.organisation_id, limit=limit,
+            offset=offset)]
 
 
 @router.get("/{profile_id}.csv", response_class=PlainTextResponse,
             responses={**ERROR_RESPONSES, 200: {"content": {"text/csv": {}}}},
             summary="The profile as CSV")
-def get_profile_csv(profile_id: ProfileId, db: DbDep) -> PlainTextResponse:
+def get_profile_csv(profile_id: ProfileId, principal: Reader, db: DbDep) -> PlainTextResponse:
     with db.read() as session:
-        if profile_repo.get_profile(session=session, profile_id=profile_id) is None:
+        if profile_repo.get_profile(session=session, profile_id=profile_id,
+                                    organisation_id=principal.organisation_id) is None:
             raise NotFoundError("profile", profile_id)
         profile = profile_repo.load_profile(session=session, profile_id=profile_id)
     return PlainTextResponse(
@@ -98,9 +112,10 @@ def get_profile_csv(profile_id: ProfileId, db: DbDep) -> PlainTextResponse:
 
 
 @router.get("/{profile_id}", response_model=ProfileOut, responses=ERROR_RESPONSES)
-def get_profile(profile_id: ProfileId, db: DbDep) -> ProfileOut:
+def get_profile(profile_id: ProfileId, principal: Reader, db: DbDep) -> ProfileOut:
     with db.read() as session:
-        row = profile_repo.get_profile(session=session, profile_id=profile_id)
+        row = profile_repo.get_profile(session=session, profile_id=profile_id,
+                                       organisation_id=principal.organisation_id)
         if row is None:
             raise NotFoundError("profile", profile_id)
         return profile_out(row)
@@ -108,10 +123,11 @@ def get_profile(profile_id: ProfileId, db: DbDep) -> ProfileOut:
 
 @router.delete("/{profile_id}", status_code=204, responses=ERROR_RESPONSES,
                summary="Delete a profile (409 while a queued or running run uses it)")
-def delete_profile(profile_id: ProfileId, db: DbDep) -> Response:
+def delete_profile(profile_id: ProfileId, principal: Operator, request: Request, db: DbDep
+                   ) -> Response:
     with db.write() as session:
-        if profile_repo.get_profile(session=session, profile_id=profile_id,
-                                    for_update=True) is None:
+        if profile_repo.get_profile(session=session, profile_id=profile_id, for_update=True,
+                                    organisation_id=principal.organisation_id) is None:
             raise NotFoundError("profile", profile_id)
         active = run_repo.active_run_ids(session=session, profile_id=profile_id)
         if active:
@@ -119,4 +135,5 @@ def delete_profile(profile_id: ProfileId, db: DbDep) -> Response:
                 f"profile {profile_id} is used by queued or running run(s) "
                 f"{', '.join(map(str, active))}: cancel them or wait until they finish")
         profile_repo.delete_profile(session=session, profile_id=profile_id)
+        audit(session, principal, request, "delete", f"profile {profile_id}")
     return Response(status_code=204)
