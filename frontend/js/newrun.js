@@ -209,6 +209,9 @@ function ledgerRow(label, id, value, note) {
 
 function updateLive(live, profiles) {
   if (!live.isConnected) return;
+  // The table is drawn anew: an accounting answer still on its way is for the old one (the
+  // debounced updateAccounting that follows every redraw asks again when the settings are valid).
+  live.dataset.pending = "";
   const s = settings(profiles);
   const stepsProblem = stepsError(s);
   const valid = s.epsilon > 0 && s.sensitivity > 0 && s.profile && !stepsProblem;

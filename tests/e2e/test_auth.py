@@ -185,5 +185,6 @@ def test_a_cross_origin_form_post_and_no_cors_fetch_are_refused(page: Any,
     fleets_after = {f["id"] for f in c.get("/api/fleets", params={"limit": 1000}).json()}
     assert fleets_after == fleets_before
     state = c.get(f"/api/runs/{run['id']}").json()
-    assert state["cancel_requested"] is False and state["status"] in ("queued", "running")
-    assert c.post(f"/api/runs/{run['id']}/cancel").status_code in (200, 202)
+    # the refused cancel changed nothing (the run may have finished meanwhile on its own)
+    assert state["cancel_requested"] is False and state["status"] != "cancelled"
+    c.post(f"/api/runs/{run['id']}/cancel")  # the owner may still stop it (clean-up)
