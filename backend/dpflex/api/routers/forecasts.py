@@ -26,10 +26,9 @@ from dpflex.io.forecast_csv import (
 )
 from dpflex.storage import forecasts as forecast_repo
 from dpflex.storage import profiles as profile_repo
-from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.errors import ConflictError, NotFoundError
+from dpflex.storage.errors import NotFoundError
 from dpflex.storage.models import ProfileForecastRow
 
 from ..audit import audit
@@ -38,6 +37,7 @@ from ..auth.principal import Principal
 from ..deps import DbDep, ProfileId
 from ..schemas import ERROR_RESPONSES
 from ..uploads import Upload, read_upload
+from .profiles import lock_idle_profile
 
 router = APIRouter(prefix="/api/profiles", tags=["forecasts"])
 
@@ -151,14 +151,7 @@ def get_forecast_csv(profile_id: ProfileId, principal: Reader, db: DbDep
 def delete_forecast(profile_id: ProfileId, principal: Operator, request: Request,
                     db: DbDep) -> Response:
     with db.write() as session:
-        if profile_repo.get_profile(session=session, profile_id=profile_id, for_update=True,
-                                    organisation_id=principal.organisation_id) is None:
-            raise NotFoundError("profile", profile_id)
-        active = run_repo.active_run_ids(session=session, profile_id=profile_id)
-        if active:
-            raise ConflictError(
-                f"profile {profile_id} is used by queued or running run(s) "
-                f"{', '.join(map(str, active))}: cancel them or wait until they finish")
+        lock_idle_profile(session, profile_id, principal.organisation_id)
         if not forecast_repo.delete_forecast(session=session, profile_id=profile_id):
             raise NotFoundError("forecast of profile", profile_id)
         audit(session, principal, request, "delete", f"forecast of profile {profile_id}")

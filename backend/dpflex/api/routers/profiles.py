@@ -7,6 +7,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import PlainTextResponse
+from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
 from dpflex.config import Settings
@@ -121,19 +122,25 @@ def get_profile(profile_id: ProfileId, principal: Reader, db: DbDep) -> ProfileO
         return profile_out(row)
 
 
+def lock_idle_profile(session: Session, profile_id: int, organisation_id: int) -> None:
+    """Lock the organisation's profile for a change; 404 if it is not theirs, 409 while a
+    queued or running run uses it."""
+    if profile_repo.get_profile(session=session, profile_id=profile_id, for_update=True,
+                                organisation_id=organisation_id) is None:
+        raise NotFoundError("profile", profile_id)
+    active = run_repo.active_run_ids(session=session, profile_id=profile_id)
+    if active:
+        raise ConflictError(
+            f"profile {profile_id} is used by queued or running run(s) "
+            f"{', '.join(map(str, active))}: cancel them or wait until they finish")
+
+
 @router.delete("/{profile_id}", status_code=204, responses=ERROR_RESPONSES,
                summary="Delete a profile (409 while a queued or running run uses it)")
 def delete_profile(profile_id: ProfileId, principal: Operator, request: Request, db: DbDep
                    ) -> Response:
     with db.write() as session:
-        if profile_repo.get_profile(session=session, profile_id=profile_id, for_update=True,
-                                    organisation_id=principal.organisation_id) is None:
-            raise NotFoundError("profile", profile_id)
-        active = run_repo.active_run_ids(session=session, profile_id=profile_id)
-        if active:
-            raise ConflictError(
-                f"profile {profile_id} is used by queued or running run(s) "
-                f"{', '.join(map(str, active))}: cancel them or wait until they finish")
+        lock_idle_profile(session, profile_id, principal.organisation_id)
         profile_repo.delete_profile(session=session, profile_id=profile_id)
         audit(session, principal, request, "delete", f"profile {profile_id}")
     return Response(status_code=204)
