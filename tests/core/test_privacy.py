@@ -236,8 +236,14 @@ def opendp_spy(monkeypatch: pytest.MonkeyPatch) -> Iterator[list[MeasurementSpy]
         real_make = getattr(privacy.dp.m, name)
 
         def spying_make(*args: Any, real_make: Callable[..., Any] = real_make,
-                        **kwargs: Any) -> MeasurementSpy:
-            spy = MeasurementSpy(real_make(*args, **kwargs), float(kwargs["scale"]))
+                        **kwargs: Any) -> Any:
+            real = real_make(*args, **kwargs)
+            if not str(args[0]).startswith("VectorDomain"):
+                # a scalar carrier (the Gaussian sigma search, the zCDP conversion) is
+                # handed to OpenDP's combinators, which need the real Measurement; the
+                # release itself always measures a vector
+                return real
+            spy = MeasurementSpy(real, float(kwargs["scale"]))
             made.append(spy)
             return spy
 
