@@ -235,8 +235,9 @@ def opendp_spy(monkeypatch: pytest.MonkeyPatch) -> Iterator[list[MeasurementSpy]
     for name in ("make_laplace", "make_gaussian"):
         real_make = getattr(privacy.dp.m, name)
 
-        def spying_make(*args: Any, real_make: Callable[..., Any] = real_make,
-                        **kwargs: Any) -> Any:
+        def spying_make(
+            *args: Any, real_make: Callable[..., Any] = real_make, **kwargs: Any
+        ) -> Any:
             real = real_make(*args, **kwargs)
             if not str(args[0]).startswith("VectorDomain"):
                 # a scalar carrier (the Gaussian sigma search, the zCDP conversion) is
