@@ -243,3 +243,30 @@ def test_the_audit_log_records_who_did_what_for_the_organisations_admins(setting
     other = TestClient(client.app, headers=bearer(create_key(
         settings, email="boss@other.example", org="Other")))
     assert other.get("/api/audit").json() == []
+
+
+def test_an_uploaded_forecast_counts_in_the_stored_bytes_quota(settings, admin_key, clients):
+    from test_forecasts_api import vendor_csv
+
+    fleet, forecast = fleet_csv(6), vendor_csv().encode()
+    profile = profile_csv()
+    room = len(fleet.encode()) + len(profile.encode()) + len(forecast) // 2
+    small = clients(quota_stored_mb=room / 2**20, headers=bearer(admin_key))
+    assert upload_fleet(small, fleet).status_code == 201
+    profile_id = small.post("/api/profiles", files={
+        "file": ("p.csv", profile, "text/csv")}).json()["id"]
+    r = small.post(f"/api/profiles/{profile_id}/forecast",
+                   files={"file": ("f.csv", forecast, "text/csv")})
+    assert r.status_code == 413 and r.json()["field"] == "quota_stored_mb", r.text
+    assert small.get(f"/api/profiles/{profile_id}/forecast").status_code == 404
+
+    roomy = clients(headers=bearer(admin_key))
+    assert roomy.post(f"/api/profiles/{profile_id}/forecast",
+                      files={"file": ("f.csv", forecast, "text/csv")}).status_code == 201
+    db = Database.from_settings(settings)
+    with db.read() as s:
+        used = run_repo.stored_bytes(session=s, organisation_id=1)
+    db.dispose()
+    # the fleet, the profile and the stored (compressed) forecast arrays
+    assert len(fleet.encode()) + len(profile.encode()) < used
+    assert used < len(fleet.encode()) + len(profile.encode()) + len(forecast)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from datetime import datetime
+from datetime import UTC, datetime
 
 import numpy as np
 from sqlalchemy import delete, select
@@ -23,7 +23,7 @@ def put_forecast(
                       forecast.temp_outdoor_c, forecast.ghi_w_m2])
 
     def iso(t: float) -> str:
-        return datetime.fromtimestamp(t).astimezone().isoformat()
+        return datetime.fromtimestamp(t, tz=UTC).isoformat()
 
     row = ProfileForecastRow(
         profile_id=profile_id, rows=forecast.rows, file_name=file_name, sha256=sha256,

@@ -30,6 +30,7 @@ from dpflex.storage.errors import ConflictError
 from dpflex.storage.models import (
     ACTIVE_STATUSES,
     FleetRow,
+    ProfileForecastRow,
     ProfileRow,
     RunResultRow,
     RunRow,
@@ -111,13 +112,17 @@ def count_active_runs(*, session: Session, organisation_id: int) -> int:
 
 
 def stored_bytes(*, session: Session, organisation_id: int) -> int:
-    """What the organisation stores: uploaded fleets and profiles and run results [bytes]
-    (the stored-bytes quota)."""
+    """What the organisation stores: uploaded fleets, profiles and their forecasts, and run
+    results [bytes] (the stored-bytes quota)."""
     total = 0
     for model in (FleetRow, ProfileRow, RunRow):
         total += int(session.scalar(
             select(func.coalesce(func.sum(model.stored_bytes), 0))
             .where(model.organisation_id == organisation_id)) or 0)
+    total += int(session.scalar(
+        select(func.coalesce(func.sum(func.length(ProfileForecastRow.data)), 0))
+        .join(ProfileRow, ProfileRow.id == ProfileForecastRow.profile_id)
+        .where(ProfileRow.organisation_id == organisation_id)) or 0)
     return total
 
 

@@ -17,6 +17,7 @@ from fastapi.responses import PlainTextResponse
 from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
+from dpflex.config import Settings
 from dpflex.core.errors import InvalidForecastError
 from dpflex.io.forecast_csv import (
     FORECAST_OPTIONAL_COLUMNS,
@@ -34,7 +35,8 @@ from dpflex.storage.models import ProfileForecastRow
 from ..audit import audit
 from ..auth.dependencies import Operator, Reader
 from ..auth.principal import Principal
-from ..deps import DbDep, ProfileId
+from ..deps import DbDep, ProfileId, SettingsDep
+from ..quotas import check_upload
 from ..schemas import ERROR_RESPONSES
 from ..uploads import Upload, read_upload
 from .profiles import lock_idle_profile
@@ -83,8 +85,8 @@ def forecast_out(row: ProfileForecastRow) -> ForecastOut:
                               "profile": f"/api/profiles/{row.profile_id}"})
 
 
-def _store(db: Database, profile_id: int, upload: Upload, principal: Principal,
-           request: Request) -> ForecastOut:
+def _store(db: Database, settings: Settings, profile_id: int, upload: Upload,
+           principal: Principal, request: Request) -> ForecastOut:
     org = principal.organisation_id
     with db.read() as session:
         if profile_repo.get_profile(session=session, profile_id=profile_id,
@@ -96,6 +98,9 @@ def _store(db: Database, profile_id: int, upload: Upload, principal: Principal,
         if profile_repo.get_profile(session=session, profile_id=profile_id,
                                     for_update=True, organisation_id=org) is None:
             raise NotFoundError("profile", profile_id)
+        replaced = forecast_repo.get_forecast(session=session, profile_id=profile_id)
+        check_upload(session, settings, org,
+                     new_bytes=len(upload.data) - (len(replaced.data) if replaced else 0))
         audit(session, principal, request, "upload", f"forecast of profile {profile_id}")
         row = forecast_repo.put_forecast(
             session=session, profile_id=profile_id, forecast=forecast,
@@ -108,10 +113,11 @@ def _store(db: Database, profile_id: int, upload: Upload, principal: Principal,
              responses=ERROR_RESPONSES, openapi_extra=UPLOAD_OPENAPI,
              summary="Upload (or replace) the profile's forecast")
 async def put_forecast(profile_id: ProfileId, request: Request, principal: Operator,
-                       db: DbDep) -> ForecastOut:
+                       db: DbDep, settings: SettingsDep) -> ForecastOut:
     upload = await read_upload(request, rows_key="rows", columns=FORECAST_COLUMNS,
                                error=InvalidForecastError, default_name="forecast")
-    return await run_in_threadpool(_store, db, profile_id, upload, principal, request)
+    return await run_in_threadpool(_store, db, settings, profile_id, upload, principal,
+                                  request)
 
 
 def _row(db: Database, profile_id: int, organisation_id: int) -> ProfileForecastRow:
