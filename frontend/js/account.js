@@ -27,12 +27,17 @@ export async function render(main) {
                                 autocomplete: "current-password" });
   const next = el("input", { type: "password", id: "password-new", autocomplete: "new-password",
                              minlength: "10", required: "" });
+  const revokeKeys = el("input", { type: "checkbox", id: "password-revoke-keys",
+                                   checked: "" });
   const passwordError = el("p", { class: "error-detail", id: "password-error", role: "alert" });
   const passwordForm = el("form", { id: "password-form", class: "signin-form" },
     session.user.has_password ? [el("label", { for: "password-current" }, "Current password"),
       current] : el("p", { class: "hint" }, "You have no password yet (you signed in with a ",
       "one-time link): set one to sign in with your e-mail next time."),
     el("label", { for: "password-new" }, "New password (at least 10 characters)"), next,
+    el("label", { class: "check" }, revokeKeys,
+      " Also revoke all my API keys (keep this ticked if someone else may have known the ",
+      "old password: a key they made would outlive it; untick to keep your scripts running)"),
     el("button", { type: "submit" }, "Change password"), passwordError);
 
   setChildren(main,
@@ -70,7 +75,8 @@ export async function render(main) {
     passwordError.textContent = "";
     try {
       await api("/api/users/me/password", { method: "POST", json: {
-        current_password: current.value || null, new_password: next.value } });
+        current_password: current.value || null, new_password: next.value,
+        revoke_api_keys: revokeKeys.checked } });
       rememberSession(null);
       location.assign("/sign-in?reason=password-changed");
     } catch (err) {

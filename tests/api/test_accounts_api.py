@@ -140,6 +140,26 @@ def test_a_password_change_ends_every_session_and_the_old_password(settings, cli
     assert _sign_in(fresh, password="new password 1").status_code == 200
 
 
+@pytest.mark.parametrize("revoke", [None, True, False])
+def test_a_password_change_revokes_the_users_api_keys_unless_told_not_to(
+        settings, clients, revoke):
+    _user(settings)
+    mine = create_key(settings, email="op@example.org", role="operator")
+    theirs = create_key(settings, email="other@example.org", role="operator")
+    a = clients()
+    signed = _sign_in(a)
+    body = {"current_password": PASSWORD, "new_password": "new password 1"}
+    if revoke is not None:
+        body["revoke_api_keys"] = revoke
+    assert a.post("/api/users/me/password", headers=_csrf(signed), json=body).status_code == 204
+    with_mine, with_theirs = (TestClient(a.app, headers=bearer(k)) for k in (mine, theirs))
+    assert with_mine.get("/api/runs").status_code == (200 if revoke is False else 401)
+    assert with_theirs.get("/api/runs").status_code == 200  # only the user's own keys
+    admin = TestClient(a.app, headers=bearer(create_key(settings)))
+    entry = next(e for e in admin.get("/api/audit").json() if e["action"] == "password_changed")
+    assert entry["detail"]["api_keys_revoked"] == (0 if revoke is False else 1)
+
+
 def test_admins_manage_the_users_of_their_organisation_only(settings, client):
     made = client.post("/api/users", json={"email": "New@Example.org", "role": "operator",
                                            "password": PASSWORD})

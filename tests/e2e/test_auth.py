@@ -77,7 +77,7 @@ def test_sign_out_ends_the_session_on_the_server(anonymous_page: Any, server: Se
     page.wait_for_url("**/sign-in?next=%2Fruns")
 
 
-def test_a_password_change_ends_every_session_of_the_user(browser: Any,
+def test_a_password_change_ends_every_session_and_key_of_the_user(browser: Any,
                                                           server: Server) -> None:
     email = _new_user(server)
     contexts = [browser.new_context(viewport=VIEWPORT, base_url=server.url) for _ in range(2)]
@@ -89,10 +89,16 @@ def test_a_password_change_ends_every_session_of_the_user(browser: Any,
             _sign_in_through_the_page(page, email)
             page.wait_for_url("**/runs")
         first.goto("/account")
+        first.click("#key-form button[type=submit]")  # a key made in this session
+        key = first.inner_text("#new-key-value")
+        auth = {"authorization": f"Bearer {key}"}
+        assert httpx.get(f"{server.url}/api/runs", headers=auth, timeout=10).status_code == 200
+        assert first.is_checked("#password-revoke-keys")  # revoking is the default
         first.fill("#password-current", PASSWORD)
         first.fill("#password-new", "a brand new password")
         first.click("#password-form button[type=submit]")
         first.wait_for_url("**/sign-in?reason=password-changed")
+        assert httpx.get(f"{server.url}/api/runs", headers=auth, timeout=10).status_code == 401
         second.goto("/fleets")  # the other browser's session ended too
         second.wait_for_url("**/sign-in?next=%2Ffleets")
         _sign_in_through_the_page(second, email)

@@ -72,6 +72,9 @@ class PasswordIn(BaseModel):
     current_password: str | None = Field(default=None, max_length=1024,
                                          description="needed once a password is set")
     new_password: str = Field(max_length=1024)
+    revoke_api_keys: bool = Field(
+        default=True, description="also revoke every API key of yours (the default: a "
+                                  "key made by whoever knew the old password dies with it)")
 
 
 class UserIn(BaseModel):

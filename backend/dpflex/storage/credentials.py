@@ -113,6 +113,14 @@ def revoke_key(*, session: Session, key_id: str, now: datetime) -> bool:
     return int(getattr(result, "rowcount", 0) or 0) == 1
 
 
+def revoke_user_keys(*, session: Session, user_id: int, now: datetime) -> int:
+    """Revoke every live key of the user; returns how many were revoked."""
+    result = session.execute(
+        update(ApiKeyRow).where(ApiKeyRow.user_id == user_id, ApiKeyRow.revoked_at.is_(None))
+        .values(revoked_at=now).execution_options(synchronize_session=False))
+    return int(getattr(result, "rowcount", 0) or 0)
+
+
 # -- one-time sign-in links -------------------------------------------------------------
 
 def create_link(*, session: Session, user_id: int, token_hash: str, now: datetime,

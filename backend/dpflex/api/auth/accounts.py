@@ -190,9 +190,10 @@ def end_session(db: Database, token: str) -> None:
 
 
 def change_password(db: Database, *, user_id: int, current_password: str | None,
-                    new_password: str) -> int:
-    """Set a new password (the current one must match, unless none was ever set) and end
-    every session of the user. Returns the number of sessions ended."""
+                    new_password: str, revoke_api_keys: bool = True) -> tuple[int, int]:
+    """Set a new password (the current one must match, unless none was ever set), end
+    every session of the user and, with ``revoke_api_keys``, revoke every key of theirs.
+    Returns the numbers of sessions ended and of keys revoked."""
     check_password(new_password, field="new_password")
     with db.read() as session:
         user = account_repo.get_user(session=session, user_id=user_id)
@@ -202,10 +203,13 @@ def change_password(db: Database, *, user_id: int, current_password: str | None,
                                                               user.password_hash):
         raise PermissionDeniedError("the current password is wrong")
     hashed = hash_password(new_password)
+    now = utcnow()
     with db.write() as session:
         account_repo.set_password_hash(session=session, user_id=user_id, password_hash=hashed,
-                                       now=utcnow())
-        return cred_repo.delete_user_sessions(session=session, user_id=user_id)
+                                       now=now)
+        keys = (cred_repo.revoke_user_keys(session=session, user_id=user_id, now=now)
+                if revoke_api_keys else 0)
+        return cred_repo.delete_user_sessions(session=session, user_id=user_id), keys
 
 
 def first_run_link_token(db: Database, settings: Settings) -> str | None:

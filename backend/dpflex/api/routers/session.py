@@ -136,15 +136,17 @@ def get_session_link(token: str, request: Request, db: DbDep, settings: Settings
 
 
 @router.post("/users/me/password", status_code=204, responses=ERROR_RESPONSES,
-             summary="Change your password; every session of yours ends (sign in again)")
+             summary="Change your password; every session of yours ends (sign in again) "
+                     "and, unless revoke_api_keys is false, every API key of yours is revoked")
 async def post_password(body: PasswordIn, principal: SessionHolder, request: Request,
                         db: DbDep) -> Response:
-    ended = await run_in_threadpool(accounts.change_password, db, user_id=principal.user_id,
-                                    current_password=body.current_password,
-                                    new_password=body.new_password)
+    ended, revoked = await run_in_threadpool(
+        accounts.change_password, db, user_id=principal.user_id,
+        current_password=body.current_password, new_password=body.new_password,
+        revoke_api_keys=body.revoke_api_keys)
     with db.write() as session:
         audit(session, principal, request, "password_changed", None,
-              {"sessions_ended": ended})
+              {"sessions_ended": ended, "api_keys_revoked": revoked})
     response = Response(status_code=204)
     _clear_cookie(request, response)
     return response
