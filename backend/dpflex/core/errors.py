@@ -71,11 +71,6 @@ class RunCancelledError(DpflexError):
     """The closed loop stopped because its cancel check returned True."""
 
 
-class SolverError(DpflexError):
-    """The solver failed in a way that left no usable plan (should not happen: a time-out
-    always returns the best incumbent)."""
-
-
 class PrivacyBudgetNotSetError(DpflexError):
     """The organisation has no privacy budget yet, so nothing may be released."""
 

@@ -21,7 +21,6 @@ whose caller is gone rolls back instead of committing.
 from __future__ import annotations
 
 import math
-import os
 import threading
 import time
 from collections.abc import Iterator
@@ -174,7 +173,3 @@ class Database:
     def dispose(self) -> None:
         self.engine.dispose()
 
-
-def process_owner_id() -> str:
-    """``host:pid``: who holds a lease (with a random suffix per worker, see worker)."""
-    return f"{os.uname().nodename}:{os.getpid()}"

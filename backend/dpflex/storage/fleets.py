@@ -6,7 +6,7 @@ from datetime import datetime
 from typing import Any
 
 import numpy as np
-from sqlalchemy import delete, func, insert, select
+from sqlalchemy import delete, insert, select
 from sqlalchemy.orm import Session
 
 from dpflex.core.fleet import FLEET_NUMERIC_COLUMNS, Fleet
@@ -67,13 +67,6 @@ def list_fleets(*, session: Session, organisation_id: int, limit: int, offset: i
     stmt = (select(FleetRow).where(FleetRow.organisation_id == organisation_id)
             .order_by(FleetRow.id.desc()).limit(limit).offset(offset))
     return list(session.scalars(stmt))
-
-
-def count_fleets(*, session: Session, organisation_id: int | None = None) -> int:
-    stmt = select(func.count()).select_from(FleetRow)
-    if organisation_id is not None:
-        stmt = stmt.where(FleetRow.organisation_id == organisation_id)
-    return int(session.scalar(stmt) or 0)
 
 
 def load_fleet(*, session: Session, fleet_id: int) -> Fleet:

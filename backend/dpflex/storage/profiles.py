@@ -6,7 +6,7 @@ from datetime import datetime
 from typing import Any
 
 import numpy as np
-from sqlalchemy import delete, func, insert, select
+from sqlalchemy import delete, insert, select
 from sqlalchemy.orm import Session
 
 from dpflex.core.profile import Profile
@@ -77,13 +77,6 @@ def list_profiles(*, session: Session, organisation_id: int, limit: int, offset:
     stmt = (select(ProfileRow).where(ProfileRow.organisation_id == organisation_id)
             .order_by(ProfileRow.id.desc()).limit(limit).offset(offset))
     return list(session.scalars(stmt))
-
-
-def count_profiles(*, session: Session, organisation_id: int | None = None) -> int:
-    stmt = select(func.count()).select_from(ProfileRow)
-    if organisation_id is not None:
-        stmt = stmt.where(ProfileRow.organisation_id == organisation_id)
-    return int(session.scalar(stmt) or 0)
 
 
 def load_profile(*, session: Session, profile_id: int) -> Profile:
