@@ -22,6 +22,7 @@ import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import datetime
 
 import numpy as np
 import numpy.typing as npt
@@ -113,7 +114,9 @@ class ClosedLoopResult:
         return int(self.hvac_on.shape[0])
 
 
-def _history_arrays(history: Profile | None) -> tuple[FloatArray, FloatArray, FloatArray, tuple]:
+def _history_arrays(
+    history: Profile | None,
+) -> tuple[FloatArray, FloatArray, FloatArray, tuple[datetime, ...]]:
     if history is None:
         empty = np.zeros(0)
         return empty, empty, empty, ()

@@ -27,7 +27,7 @@ import numbers
 from dataclasses import asdict, dataclass
 from functools import lru_cache
 from importlib import metadata
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -508,7 +508,7 @@ def _approx_epsilon(zcdp_measurement: Any, d_in: float, delta: float) -> float:
 
     inf when OpenDP's conversion overflows (rho far beyond any meaningful budget).
     """
-    profile = dp.c.make_zCDP_to_approxDP(zcdp_measurement).map(d_in)
+    profile = cast(Any, dp.c.make_zCDP_to_approxDP(zcdp_measurement)).map(d_in)
     try:
         return float(profile.epsilon(delta))
     except dp.OpenDPException:
@@ -524,7 +524,7 @@ def _zcdp_epsilon(rho: float, delta: float, sensitivity_kw: float) -> float:
     space = dp.atom_domain(T=float, nan=False), dp.absolute_distance(T=float)
     sigma = sensitivity_kw / math.sqrt(2.0 * rho) * (1.0 - 1e-12)
     carrier = dp.m.make_gaussian(*space, scale=sigma)
-    if float(carrier.map(sensitivity_kw)) < rho:  # pragma: no cover - defensive
+    if float(cast(Any, carrier).map(sensitivity_kw)) < rho:  # pragma: no cover - defensive
         raise RuntimeError("rho carrier under-states the budget")
     return _approx_epsilon(carrier, sensitivity_kw, delta)
 

@@ -39,7 +39,7 @@ class RunQueue:
         self.huey = huey
         self.handler: Callable[[int], object] | None = None
 
-        @huey.task(name=TASK_NAME)
+        @huey.task(name=TASK_NAME)  # type: ignore[untyped-decorator]
         def run_task(run_id: int) -> None:
             if self.handler is None:
                 raise RuntimeError("this process has no worker: start `dpflex worker`")

@@ -25,7 +25,7 @@ from .runner import RunWorker
 log = logging.getLogger(__name__)
 
 
-class DpflexConsumer(Consumer):
+class DpflexConsumer(Consumer):  # type: ignore[misc]
     """Huey's consumer; sets the worker's stop event first when it stops, and installs
     signal handlers only when asked to."""
 
