@@ -1,4 +1,5 @@
-"""The account commands of ``dpflex``: ``users create``, ``keys create``, ``keys revoke``.
+"""The account commands of ``dpflex``: ``users create``, ``keys create``, ``keys revoke``,
+``orgs set-budget``.
 
 They work on the database of ``DPFLEX_DATABASE_URL`` directly (no server needed), so an
 operator can create the first users of an organisation, or a key for a script.
@@ -10,7 +11,7 @@ import argparse
 import sys
 from typing import Any
 
-ACCOUNT_COMMANDS = ("users", "keys")
+ACCOUNT_COMMANDS = ("users", "keys", "orgs")
 
 
 def add_account_commands(sub: Any) -> None:
@@ -40,11 +41,48 @@ def add_account_commands(sub: Any) -> None:
     kr = keys_sub.add_parser("revoke", help="revoke an API key (refused from the next "
                              "request on)")
     kr.add_argument("key_id", metavar="KEY_ID", help="the key id (dpf_<KEY_ID>_...)")
+    orgs = sub.add_parser("orgs", help="an organisation's privacy budget",
+                          description="Manage organisations on DPFLEX_DATABASE_URL.")
+    orgs_sub = orgs.add_subparsers(dest="orgs_command", required=True)
+    sb = orgs_sub.add_parser(
+        "set-budget", help="set the privacy budget: epsilon per any 24-hour window that the "
+        "releases of one profile's data may spend together",
+        description="Set ORG's privacy budget. Until it is set nothing can be released. One "
+        "release spends its epsilon per step times its steps in 24 hours (144 ten-minute "
+        "steps at 0.1 spend 14.4); 'none' stops all further releases.")
+    sb.add_argument("--org", required=True, help="organisation name")
+    sb.add_argument("--epsilon-per-day", required=True, metavar="X",
+                    help="epsilon per 24-hour window, > 0, or 'none'")
+    sb.add_argument("--delta", type=float, help="delta at which Gaussian releases are "
+                    "converted to epsilon (default: keep the current one, 1e-6 at first)")
 
 
 def _read_password() -> str:
     line = sys.stdin.readline()
     return line.rstrip("\r\n")
+
+
+def _set_budget(db: Any, args: argparse.Namespace) -> int:
+    from .api.releases import set_budget
+    from .core.errors import InvalidParameterError, PrivacyParameterError
+    from .storage import accounts as account_repo
+
+    text = str(args.epsilon_per_day).strip()
+    try:
+        epsilon = None if text.lower() == "none" else float(text)
+    except ValueError as err:
+        raise PrivacyParameterError("--epsilon-per-day",
+                                    f"must be a number > 0 or 'none', got {text!r}") from err
+    with db.read() as session:
+        org = account_repo.get_organisation_by_name(session=session, name=args.org)
+    if org is None:
+        raise InvalidParameterError("--org", f"no organisation called {args.org!r}")
+    row = set_budget(db, org.id, epsilon_per_day=epsilon, delta=args.delta,
+                     actor="dpflex orgs set-budget (command line)")
+    budget = ("not set: nothing can be released" if row.privacy_budget_epsilon_per_day is None
+              else f"epsilon {row.privacy_budget_epsilon_per_day:g} per 24-hour window")
+    print(f"dpflex: privacy budget of {row.name}: {budget}, delta {row.privacy_delta:g}")
+    return 0
 
 
 def run_account_command(args: argparse.Namespace) -> int:
@@ -65,6 +103,8 @@ def run_account_command(args: argparse.Namespace) -> int:
             print(f"dpflex: user {user.email} ({user.role}) of {args.org}{org_note} created"
                   f"{'' if password is not None else ', without a password'}")
             return 0
+        if args.command == "orgs":
+            return _set_budget(db, args)
         if args.keys_command == "create":
             user = accounts.user_by_email(db, args.email)
             row, key = accounts.create_key(db, user_id=user.id, scope=args.scope,

@@ -31,7 +31,9 @@ from dpflex.api.auth import accounts
 from dpflex.api.auth.secrets import new_token, token_hash
 from dpflex.config import Settings
 from dpflex.core.controllers import ControlSpec
+from dpflex.storage import accounts as account_repo
 from dpflex.storage import credentials as cred_repo
+from dpflex.storage import releases as release_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
@@ -98,6 +100,15 @@ NEEDS: dict[tuple[str, str], tuple[str, bool]] = {
     ("POST", "/api/privacy/accounting"): ("read", False),
     ("GET", "/api/templates/fleet.csv"): ("read", False),
     ("GET", "/api/templates/profile.csv"): ("read", False),
+    ("POST", "/api/runs/{run_id}/releases"): ("operate", True),
+    ("GET", "/api/runs/{run_id}/releases/preview"): ("read", True),
+    ("GET", "/api/releases"): ("read", False),
+    ("GET", "/api/releases/{release_id}"): ("read", True),
+    ("DELETE", "/api/releases/{release_id}"): ("operate", True),
+    ("GET", "/api/releases/{release_id}/audit"): ("operate", True),
+    ("GET", "/api/profiles/{profile_id}/ledger"): ("read", True),
+    ("GET", "/api/organisation/privacy-budget"): ("read", False),
+    ("PATCH", "/api/organisation"): ("admin", False),
 }
 
 
@@ -140,6 +151,9 @@ class World:
     fleet_id: int = 0
     profile_id: int = 0
     run_id: int = 0
+    #: a succeeded, unseeded run (releasable) and one release of it
+    release_run_id: int = 0
+    release_id: int = 0
     counter: itertools.count = field(default_factory=itertools.count)
 
     def user(self, role: str, org: str = "Local") -> Any:
@@ -184,6 +198,12 @@ class World:
         assert r.status_code == 200, r.text
         return run_id
 
+    def release(self) -> int:
+        r = self.client.post(f"/api/runs/{self.release_run_id}/releases",
+                             headers=bearer(self.users["admin_key"]))
+        assert r.status_code == 201, r.text
+        return int(r.json()["id"])
+
     def key_of(self, user: Any, scope: str) -> tuple[str, str]:
         row, key = accounts.create_key(self.db, user_id=user.id, scope=scope)
         return row.id, key
@@ -220,15 +240,21 @@ def _world(settings: Settings) -> World:
         fleet = fleet_repo.get_fleet(session=s, fleet_id=w.fleet_id)
         profile = profile_repo.get_profile(session=s, profile_id=w.profile_id)
         assert fleet is not None and profile is not None
-        w.run_id = run_repo.create_run(
+        w.run_id, w.release_run_id = (run_repo.create_run(
             session=s, fleet=fleet, profile=profile,
             privacy={"mechanism": "laplace", "epsilon": 1.0, "sensitivity_kw": 1.0,
-                     "delta": None, "seed": 1},
+                     "delta": None, "seed": seed},
             control=ControlSpec(controller="greedy").as_dict(), accounting={}, steps=4,
-            now=utcnow()).id
+            now=utcnow()).id for seed in (1, None))
+        local = account_repo.get_organisation_by_name(session=s, name="Local")
+        assert local is not None
+        release_repo.set_budget(session=s, organisation_id=local.id, epsilon_per_day=1e6,
+                                delta=1e-6)
     queue = RunQueue.from_settings(settings)
-    assert RunWorker(db=db, queue=queue, settings=settings).process(w.run_id) == "succeeded"
+    for run_id in (w.run_id, w.release_run_id):
+        assert RunWorker(db=db, queue=queue, settings=settings).process(run_id) == "succeeded"
     queue.close()
+    w.release_id = w.release()
     return w
 
 
@@ -380,10 +406,26 @@ CALLS: dict[tuple[str, str], Call] = {
         "privacy": {"epsilon": 0.5, "sensitivity_kw": 3.0}, "steps": 10, "t_step_h": 0.5}),
     ("GET", "/api/templates/fleet.csv"): _simple("/api/templates/fleet.csv"),
     ("GET", "/api/templates/profile.csv"): _simple("/api/templates/profile.csv"),
+    ("POST", "/api/runs/{run_id}/releases"): lambda w, p: (
+        f"/api/runs/{w.release_run_id}/releases", {"headers": w.headers(p)}, 201),
+    ("GET", "/api/runs/{run_id}/releases/preview"): lambda w, p: (
+        f"/api/runs/{w.release_run_id}/releases/preview", {"headers": w.headers(p)}, 200),
+    ("GET", "/api/releases"): _simple("/api/releases"),
+    ("GET", "/api/releases/{release_id}"): lambda w, p: (
+        f"/api/releases/{w.release_id}", {"headers": w.headers(p)}, 200),
+    ("DELETE", "/api/releases/{release_id}"): _fresh(
+        lambda w: f"/api/releases/{w.release()}", 204),
+    ("GET", "/api/releases/{release_id}/audit"): lambda w, p: (
+        f"/api/releases/{w.release_id}/audit", {"headers": w.headers(p)}, 200),
+    ("GET", "/api/profiles/{profile_id}/ledger"): _simple("/api/profiles/{profile_id}/ledger"),
+    ("GET", "/api/organisation/privacy-budget"): _simple("/api/organisation/privacy-budget"),
+    ("PATCH", "/api/organisation"): _simple("/api/organisation", json={
+        "privacy_budget_epsilon_per_day": 1e6}),
 }
 
 
-LISTS = {"/api/fleets": "fleet_id", "/api/profiles": "profile_id", "/api/runs": "run_id"}
+LISTS = {"/api/fleets": "fleet_id", "/api/profiles": "profile_id", "/api/runs": "run_id",
+         "/api/releases": "release_id"}
 
 
 def _operations(client: TestClient) -> dict[tuple[str, str], dict[str, Any]]:

@@ -37,9 +37,12 @@ from .routers import (
     forecasts,
     health,
     keys,
+    organisation,
     pages,
     privacy,
     profiles,
+    public,
+    releases,
     runs,
     session,
     templates,
@@ -102,8 +105,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                        request_timeout_s=settings.request_timeout_s)
     app.add_middleware(BodySizeLimitMiddleware, limit_bytes=settings.upload_limit_bytes)
     install_security(app, cors_origins=settings.cors_origins)
-    for module in (health, session, keys, users, audit, fleets, profiles, forecasts, runs, demo,
-                   figures, privacy, templates, pages):
+    for module in (health, session, keys, users, audit, organisation, fleets, profiles,
+                   forecasts, runs, releases, demo, figures, privacy, templates, pages, public):
         app.include_router(module.router)
     install_docs(app)
     check_every_route_is_guarded(app)

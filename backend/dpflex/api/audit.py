@@ -17,7 +17,8 @@ from .auth.principal import Principal
 #: The actions the log records.
 ACTIONS = ("sign_in", "sign_in_failed", "sign_in_link", "sign_out", "password_changed",
            "key_created", "key_revoked", "user_created", "user_role_changed", "user_deleted",
-           "upload", "run", "cancel", "delete", "demo_loaded")
+           "upload", "run", "cancel", "delete", "demo_loaded", "release", "release_revoked",
+           "budget_changed")
 
 
 def client_addr(request: Request | None) -> str | None:

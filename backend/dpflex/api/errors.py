@@ -7,7 +7,9 @@ Body: ``{"error": "<ClassName>", "detail": "...", "file": ..., "row": ..., "colu
   row (1-based data row; the header is row 0) and column
 - ``InvalidParameterError`` (``PrivacyParameterError``) -> 422 with field
 - ``RequestValidationError`` (malformed JSON, wrong types) -> 422 with field
-- ``NotFoundError`` -> 404, ``ConflictError`` -> 409, ``UploadTooLargeError`` -> 413,
+- ``NotFoundError`` -> 404, ``ConflictError`` -> 409, ``PrivacyBudgetExceededError``
+  -> 409 with ``budget`` (the window, spent, remaining), ``PrivacyBudgetNotSetError``
+  -> 409, ``UploadTooLargeError`` -> 413,
   ``UnsupportedMediaTypeError`` -> 415, any other ``DpflexError`` -> 400
 - a database that refuses, stalls or times out (SQLAlchemy ``OperationalError``,
   ``InterfaceError``, a pool timeout) -> 503 ``DatabaseUnavailableError``
@@ -30,7 +32,13 @@ from sqlalchemy.exc import InterfaceError, OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from dpflex.core.errors import DpflexError, InputFileError, InvalidParameterError
+from dpflex.core.errors import (
+    DpflexError,
+    InputFileError,
+    InvalidParameterError,
+    PrivacyBudgetExceededError,
+    PrivacyBudgetNotSetError,
+)
 from dpflex.storage.errors import ConflictError, NotFoundError
 
 from .auth.errors import (
@@ -92,6 +100,10 @@ def status_and_body(err: DpflexError) -> tuple[int, dict[str, Any]]:
         return 404, error_body(name, err.detail, field=err.field)
     if isinstance(err, ConflictError):
         return 409, error_body(name, err.detail, field=err.field)
+    if isinstance(err, PrivacyBudgetExceededError):
+        return 409, {**error_body(name, err.detail), "budget": err.as_dict()}
+    if isinstance(err, PrivacyBudgetNotSetError):
+        return 409, error_body(name, err.detail, field="privacy_budget_epsilon_per_day")
     if isinstance(err, UploadTooLargeError):
         return 413, error_body(name, err.detail)
     if isinstance(err, UnsupportedMediaTypeError):

@@ -79,6 +79,9 @@ class Scope(enum.StrEnum):
     ADMIN = "admin"
 
 
+#: The delta of an organisation's ledger until an admin sets another [-].
+DEFAULT_PRIVACY_DELTA = 1e-6
+
 #: The organisation the migration moves existing objects into and ``dpflex serve``
 #: creates the first admin of.
 LOCAL_ORGANISATION = "Local"
@@ -93,6 +96,13 @@ class OrganisationRow(Base):
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     name: Mapped[str] = mapped_column(String(200), unique=True)
     created_at: Mapped[datetime] = mapped_column(_TZ)
+    #: the most epsilon the releases of one profile's data may spend in any 24-hour
+    #: window [-]; None: not set, nothing can be released
+    privacy_budget_epsilon_per_day: Mapped[float | None] = mapped_column(Double)
+    #: the delta at which a Gaussian release's rho is converted to epsilon on the
+    #: ledger [-]
+    privacy_delta: Mapped[float] = mapped_column(Double, default=DEFAULT_PRIVACY_DELTA,
+                                                 server_default=str(DEFAULT_PRIVACY_DELTA))
 
 
 class UserRow(Base):
@@ -390,3 +400,67 @@ class RunResultRow(Base):
     temp_indoor_c: Mapped[bytes] = mapped_column(LargeBinary)
     manifest_json: Mapped[str] = mapped_column(Text)
     created_at: Mapped[datetime] = mapped_column(_TZ)
+
+
+class PrivacyLedgerRow(Base):
+    """The privacy budget ledger of one organisation's profile data: keyed by the data's
+    fingerprint (:func:`dpflex.core.ledger.data_fingerprint` of the timestamps and
+    ``pv_kw``), so a re-upload of the same data shares it. Its spends are the
+    ``releases`` that point at it (revoked ones too: what was published stays spent)."""
+
+    __tablename__ = "privacy_ledgers"
+    __table_args__ = (UniqueConstraint("organisation_id", "data_fingerprint"),
+                      {"sqlite_autoincrement": True})
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    organisation_id: Mapped[int] = mapped_column(ForeignKey("organisations.id"), index=True)
+    data_fingerprint: Mapped[str] = mapped_column(String(64))
+    created_at: Mapped[datetime] = mapped_column(_TZ)
+
+
+class ReleaseRow(Base):
+    """A release of a run's reference: the public snapshot (timestamps and
+    ``reference_kw`` only, plus the public privacy figures) and what it spends on its
+    ledger. The public link's token is kept as its SHA-256 only. A release outlives its
+    run and profile (``SET NULL``); revoking it ends the link, not the spend.
+
+    Attributes
+    ----------
+    step_starts : UTC ISO 8601 start of each step it covers (the ledger's instants)
+    timestamps : the steps' timestamps as the profile gave them (public)
+    reference_kw : the released reference [kW]
+    epsilon_per_step : what each step spends on the ledger [-] (Gaussian: rho converted
+        at ``delta_per_step``)
+    rho_per_step : zCDP budget of one step [-]
+    delta_per_step : the delta of ``epsilon_per_step`` [-]; None for Laplace
+    epsilon_per_day : the most this release spends in one 24-hour window [-]
+    privacy : the public privacy figures (:data:`dpflex.io.release_export.PRIVACY_FIELDS`)
+    """
+
+    __tablename__ = "releases"
+    __table_args__ = {"sqlite_autoincrement": True}
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    organisation_id: Mapped[int] = mapped_column(ForeignKey("organisations.id"), index=True)
+    ledger_id: Mapped[int] = mapped_column(ForeignKey("privacy_ledgers.id"), index=True)
+    run_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id", ondelete="SET NULL"),
+                                               index=True)
+    profile_id: Mapped[int | None] = mapped_column(
+        ForeignKey("profiles.id", ondelete="SET NULL"), index=True)
+    data_fingerprint: Mapped[str] = mapped_column(String(64))
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    created_by: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    created_by_actor: Mapped[str] = mapped_column(String(400))
+    created_at: Mapped[datetime] = mapped_column(_TZ)
+    revoked_at: Mapped[datetime | None] = mapped_column(_TZ)
+    mechanism: Mapped[str] = mapped_column(String(16))
+    steps: Mapped[int] = mapped_column(Integer)
+    t_step_h: Mapped[float] = mapped_column(Double)
+    epsilon_per_step: Mapped[float] = mapped_column(Double)
+    rho_per_step: Mapped[float] = mapped_column(Double)
+    delta_per_step: Mapped[float | None] = mapped_column(Double)
+    epsilon_per_day: Mapped[float] = mapped_column(Double)
+    step_starts: Mapped[list[str]] = mapped_column(JSON)
+    timestamps: Mapped[list[str]] = mapped_column(JSON)
+    reference_kw: Mapped[list[float]] = mapped_column(JSON)
+    privacy: Mapped[dict[str, Any]] = mapped_column(JSON)

@@ -1,0 +1,78 @@
+"""Request and response bodies of releases, the privacy ledger and the organisation's
+budget."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class ReleaseOut(BaseModel):
+    """A release as its organisation sees it (the public link's token is not kept, so it
+    is shown only in the answer that made it)."""
+
+    id: int
+    run_id: int | None = Field(description="None once the run was deleted")
+    profile_id: int | None = Field(description="None once the profile was deleted")
+    data_fingerprint: str = Field(
+        description="SHA-256 of the profile's timestamps and "
+        "pv_kw: the ledger this release spends on"
+    )
+    created_at: datetime
+    created_by: str
+    revoked_at: datetime | None
+    active: bool = Field(description="its public link answers (not revoked)")
+    mechanism: str
+    steps: int
+    t_step_h: float
+    start: str
+    end: str
+    epsilon_per_step: float = Field(
+        description="what each step spends on the ledger [-] "
+        "(Gaussian: rho converted at delta_per_step)"
+    )
+    rho_per_step: float = Field(description="zCDP budget of one step [-]")
+    delta_per_step: float | None = Field(description="delta of epsilon_per_step (Gaussian)")
+    epsilon_per_day_spent: float = Field(description="the most it spends in one 24-hour window [-]")
+    privacy: dict[str, Any] = Field(description="the privacy figures its page states")
+
+
+class ReleaseCreatedOut(ReleaseOut):
+    token: str = Field(
+        description="the link's capability, shown this once (only its SHA-256 is kept)"
+    )
+    url: str = Field(description="the public page: anyone with it sees the reference")
+    budget: dict[str, Any] = Field(
+        description="the ledger's fullest 24-hour window after this release, against the budget"
+    )
+
+
+class OrganisationPatch(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    privacy_budget_epsilon_per_day: float | None = Field(
+        default=None,
+        description="epsilon per any 24-hour window that the releases of one "
+        "profile's data may spend together; null: no releases",
+    )
+    privacy_delta: float | None = Field(
+        default=None,
+        description="delta at which Gaussian releases are converted to "
+        "epsilon on the ledger, in (0, 1)",
+    )
+
+
+class PrivacyBudgetOut(BaseModel):
+    organisation_id: int
+    organisation: str
+    epsilon_per_day: float | None = Field(
+        description="the budget per 24-hour window [-]; None: not set, no releases"
+    )
+    delta: float
+    set: bool
+    window_h: float
+    explanation: str
+    ledgers: list[dict[str, Any]] = Field(
+        description="one per profile data released: its fullest 24-hour window"
+    )

@@ -1,0 +1,88 @@
+"""/api/organisation: the organisation's privacy budget (read it; admins set it)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request
+
+from dpflex.core.ledger import ledger_windows
+from dpflex.storage import releases as release_repo
+from dpflex.storage.models import OrganisationRow
+
+from .. import releases as service
+from ..auth.dependencies import Admin, Reader
+from ..deps import DbDep
+from ..release_schemas import OrganisationPatch, PrivacyBudgetOut
+from ..schemas import ERROR_RESPONSES
+
+router = APIRouter(prefix="/api/organisation", tags=["organisation"])
+
+
+def _budget(db: DbDep, organisation_id: int) -> PrivacyBudgetOut:
+    with db.read() as session:
+        org = session.get(OrganisationRow, organisation_id)
+        assert org is not None
+        ledgers = []
+        for ledger in release_repo.list_ledgers(session=session, organisation_id=organisation_id):
+            rows = release_repo.ledger_releases(session=session, ledger_id=ledger.id)
+            most = ledger_windows([service.steps_of(r) for r in rows]).epsilon_max
+            ledgers.append(
+                {
+                    "data_fingerprint": ledger.data_fingerprint,
+                    "releases": len(rows),
+                    "profile_ids": sorted({r.profile_id for r in rows if r.profile_id is not None}),
+                    "epsilon_max_window": most,
+                }
+            )
+    body = service.budget_out(org)
+    return PrivacyBudgetOut(
+        organisation_id=org.id,
+        organisation=org.name,
+        epsilon_per_day=body["epsilon_per_day"],
+        delta=body["delta"],
+        set=body["set"],
+        window_h=body["window_h"],
+        explanation=body["explanation"],
+        ledgers=ledgers,
+    )
+
+
+@router.get(
+    "/privacy-budget",
+    response_model=PrivacyBudgetOut,
+    responses=ERROR_RESPONSES,
+    summary="The organisation's privacy budget per 24-hour window, and its ledgers",
+)
+def get_privacy_budget(principal: Reader, db: DbDep) -> PrivacyBudgetOut:
+    return _budget(db, principal.organisation_id)
+
+
+@router.patch(
+    "",
+    response_model=PrivacyBudgetOut,
+    responses=ERROR_RESPONSES,
+    summary="Set the organisation's privacy budget (epsilon per any 24-hour window "
+    "of one profile's data) and delta",
+)
+def patch_organisation(
+    body: OrganisationPatch, principal: Admin, request: Request, db: DbDep
+) -> PrivacyBudgetOut:
+    org_id = principal.organisation_id
+    with db.read() as session:
+        org = session.get(OrganisationRow, org_id)
+        assert org is not None
+        current = org.privacy_budget_epsilon_per_day
+    given = body.model_fields_set
+    epsilon = (
+        body.privacy_budget_epsilon_per_day
+        if ("privacy_budget_epsilon_per_day" in given)
+        else current
+    )
+    service.set_budget(
+        db,
+        org_id,
+        epsilon_per_day=epsilon,
+        delta=body.privacy_delta,
+        principal=principal,
+        request=request,
+    )
+    return _budget(db, org_id)

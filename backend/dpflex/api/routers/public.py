@@ -1,0 +1,202 @@
+"""/public/releases/{token}: what anyone with a release's link sees, without signing in.
+
+The token is the capability (256 random bits; the database keeps its SHA-256 only and is
+asked by that hash). A page, ``.json`` and ``.csv`` show the released reference
+(``timestamp, step, reference_kw``), the mechanism and its epsilon per step, hour, day and
+run, and the plain-language scope; nothing else (no pv_kw, noise, fleet power, envelope,
+buildings, fleet parameters, run or profile ids or names). A revoked token and one that
+never existed get the same 404. Answers are not indexed (``X-Robots-Tag``), never send
+the link on as a referrer, and are revalidated on every use (``no-cache`` with an ETag),
+so a revocation takes effect at once even behind a cache.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import html
+import json
+import re
+from typing import Any
+
+from fastapi import APIRouter, Request
+from fastapi.responses import JSONResponse, Response
+
+from dpflex.figures.public import public_reference_figure
+from dpflex.io.release_export import release_csv, release_document, scope_text
+from dpflex.storage import releases as release_repo
+from dpflex.storage.clock import as_utc
+from dpflex.storage.models import ReleaseRow
+
+from ..auth.secrets import token_hash
+from ..deps import DbDep
+from ..errors import error_body
+
+router = APIRouter(prefix="/public/releases", tags=["public"])
+
+_TOKEN = re.compile(r"^[A-Za-z0-9_-]{20,100}$")
+_HEADERS = {"x-robots-tag": "noindex, nofollow, noarchive", "referrer-policy": "no-referrer"}
+NOT_FOUND_DETAIL = "no such release (the link is wrong, or it was revoked)"
+
+
+def _not_found() -> JSONResponse:
+    return JSONResponse(
+        error_body("NotFoundError", NOT_FOUND_DETAIL),
+        status_code=404,
+        headers={**_HEADERS, "cache-control": "no-store"},
+    )
+
+
+def _find(db: DbDep, token: str) -> ReleaseRow | None:
+    if not _TOKEN.fullmatch(token):
+        return None
+    with db.read() as session:
+        return release_repo.active_release_by_token_hash(
+            session=session, token_hash=token_hash(token)
+        )
+
+
+def _answer(
+    request: Request, body: bytes, media_type: str, extra: dict[str, str] | None = None
+) -> Response:
+    etag = f'"{hashlib.sha256(body).hexdigest()[:32]}"'
+    headers = {**_HEADERS, "cache-control": "public, no-cache", "etag": etag, **(extra or {})}
+    if request.headers.get("if-none-match") == etag:
+        return Response(status_code=304, headers=headers)
+    return Response(body, media_type=media_type, headers=headers)
+
+
+def _released_at(row: ReleaseRow) -> str:
+    created = as_utc(row.created_at)
+    assert created is not None
+    return created.isoformat()
+
+
+def document(row: ReleaseRow) -> dict[str, Any]:
+    return release_document(
+        timestamps=row.timestamps,
+        reference_kw=row.reference_kw,
+        t_step_h=row.t_step_h,
+        privacy=row.privacy,
+        released_at=_released_at(row),
+    )
+
+
+@router.get("/{token}.json", summary="A release's reference and privacy figures as JSON")
+def public_json(token: str, request: Request, db: DbDep) -> Response:
+    row = _find(db, token)
+    if row is None:
+        return _not_found()
+    body = json.dumps(document(row), allow_nan=False, separators=(",", ":")).encode()
+    return _answer(request, body, "application/json")
+
+
+@router.get("/{token}.csv", summary="A release's reference as CSV (timestamp, step, reference_kw)")
+def public_csv(token: str, request: Request, db: DbDep) -> Response:
+    row = _find(db, token)
+    if row is None:
+        return _not_found()
+    return _answer(
+        request,
+        release_csv(row.timestamps, row.reference_kw).encode(),
+        "text/csv",
+        {"content-disposition": 'attachment; filename="release.csv"'},
+    )
+
+
+def _number(value: Any, digits: int = 4) -> str:
+    return "—" if value is None else f"{float(value):.{digits}g}"
+
+
+def page_html(row: ReleaseRow, token: str) -> str:
+    p = row.privacy
+    doc = document(row)
+    figure = public_reference_figure(
+        row.timestamps,
+        row.reference_kw,
+        mechanism=row.mechanism,
+        epsilon_per_step=float(p["epsilon_per_step"]),
+    )
+    figure_json = json.dumps(figure, allow_nan=False, separators=(",", ":"))
+    figure_json = figure_json.replace("<", "\\u003c").replace(">", "\\u003e")
+    label = "Laplace" if row.mechanism == "laplace" else "Gaussian"
+    guarantee = (
+        "pure ε-differential privacy per step"
+        if row.mechanism == "laplace"
+        else f"(ε, δ)-differential privacy per step, δ = {_number(p.get('delta_per_step'))}"
+    )
+    run_pure = p.get("epsilon_run_pure")
+    facts = [
+        (
+            "Mechanism",
+            f"{label} noise ({guarantee}), noise scale "
+            f"{_number(p.get('noise_scale_kw'))} kW, sensitivity "
+            f"{_number(p.get('sensitivity_kw'))} kW",
+        ),
+        ("ε per step", _number(p.get("epsilon_per_step"))),
+        ("ε per hour", f"{_number(p.get('epsilon_per_hour'))} ({p.get('steps_per_hour')} steps)"),
+        (
+            "ε per day (any 24 hours)",
+            f"{_number(p.get('epsilon_per_day'))} ({p.get('steps_per_day')} steps)",
+        ),
+        (
+            "ε whole series",
+            (f"{_number(run_pure)} (basic composition), " if run_pure is not None else "")
+            + f"{_number(p.get('epsilon_run_approx'))} at δ = "
+            f"{_number(p.get('delta_run_approx'))}",
+        ),
+        ("Steps", f"{doc['steps']} of {row.t_step_h * 60:g} min, {doc['start']} to {doc['end']}"),
+        ("Released", doc["released_at"]),
+    ]
+    rows = "\n".join(
+        f'<tr><th scope="row">{html.escape(k)}</th><td>{html.escape(str(v))}</td></tr>'
+        for k, v in facts
+    )
+    scope = scope_text(
+        row.mechanism,
+        float(p["epsilon_per_step"]),
+        float(p["epsilon_per_day"]),
+        float(p["sensitivity_kw"]),
+    )
+    note = str(p.get("protection_note") or "")
+    base = f"/public/releases/{html.escape(token)}"
+    return f"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<meta name="robots" content="noindex, nofollow">
+<meta name="referrer" content="no-referrer">
+<title>Released PV reference (differentially private)</title>
+<style>
+body {{ font-family: system-ui, sans-serif; margin: 0 auto; max-width: 60rem;
+       padding: 1rem; color: #1f2933; }}
+table {{ border-collapse: collapse; margin: 1rem 0; }}
+th, td {{ text-align: left; padding: 0.3rem 0.8rem 0.3rem 0; vertical-align: top; }}
+#release-chart {{ min-height: 420px; }}
+.scope {{ background: #f3f6f9; padding: 0.8rem; border-left: 4px solid #0072b2; }}
+</style>
+<script src="/vendor/plotly.min.js" defer></script>
+<script type="module" src="/js/public-release.js"></script>
+</head><body>
+<main>
+<h1>Released PV reference</h1>
+<p>A solar PV series with differential-privacy noise added, published by its aggregator.</p>
+<div id="release-chart" role="img" aria-label="released reference over time [kW]"></div>
+<h2>Privacy of this series</h2>
+<table id="release-facts">
+{rows}
+</table>
+<p class="scope" id="release-scope">{html.escape(scope)}</p>
+<p id="release-protection">{html.escape(note)}</p>
+<p>Download: <a href="{base}.csv">CSV</a> (timestamp, step, reference_kw) ·
+<a href="{base}.json">JSON</a></p>
+</main>
+<script type="application/json" id="release-figure">{figure_json}</script>
+</body></html>
+"""
+
+
+@router.get("/{token}", summary="A release's public page")
+def public_page(token: str, request: Request, db: DbDep) -> Response:
+    row = _find(db, token)
+    if row is None:
+        return _not_found()
+    return _answer(request, page_html(row, token).encode(), "text/html; charset=utf-8")

@@ -1,0 +1,239 @@
+"""/api/runs/{id}/releases, /api/releases, /api/profiles/{id}/ledger: publish a run's
+reference behind a public link within the organisation's privacy budget, list and
+revoke releases, the realised-noise audit of a release, a profile's ledger."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Path, Query, Request, Response
+from fastapi.responses import JSONResponse
+
+from dpflex.core.ledger import data_fingerprint, ledger_windows
+from dpflex.core.realised_noise import SCOPE_SENTENCE, realised_noise_audit
+from dpflex.figures.audit import realised_noise_figure
+from dpflex.figures.ledger import LedgerMark, ledger_figure
+from dpflex.storage import profiles as profile_repo
+from dpflex.storage import releases as release_repo
+from dpflex.storage import runs as run_repo
+from dpflex.storage.clock import as_utc
+from dpflex.storage.errors import ConflictError, NotFoundError
+from dpflex.storage.models import OrganisationRow, ReleaseRow
+
+from .. import releases as service
+from ..auth.dependencies import Operator, Reader
+from ..deps import DbDep, ProfileId, RunId
+from ..release_schemas import ReleaseCreatedOut, ReleaseOut
+from ..schemas import ERROR_RESPONSES, MAX_ID
+
+router = APIRouter(prefix="/api", tags=["releases"])
+
+ReleaseId = Annotated[int, Path(ge=1, le=MAX_ID, description="release id")]
+
+
+def release_out(row: ReleaseRow) -> ReleaseOut:
+    created = as_utc(row.created_at)
+    assert created is not None
+    return ReleaseOut(
+        id=row.id,
+        run_id=row.run_id,
+        profile_id=row.profile_id,
+        data_fingerprint=row.data_fingerprint,
+        created_at=created,
+        created_by=row.created_by_actor,
+        revoked_at=as_utc(row.revoked_at),
+        active=row.revoked_at is None,
+        mechanism=row.mechanism,
+        steps=row.steps,
+        t_step_h=row.t_step_h,
+        start=row.timestamps[0] if row.timestamps else "",
+        end=row.timestamps[-1] if row.timestamps else "",
+        epsilon_per_step=row.epsilon_per_step,
+        rho_per_step=row.rho_per_step,
+        delta_per_step=row.delta_per_step,
+        epsilon_per_day_spent=row.epsilon_per_day,
+        privacy=dict(row.privacy),
+    )
+
+
+def public_url(request: Request, token: str) -> str:
+    return f"{str(request.base_url).rstrip('/')}{service.PUBLIC_PREFIX}/{token}"
+
+
+@router.post(
+    "/runs/{run_id}/releases",
+    status_code=201,
+    response_model=ReleaseCreatedOut,
+    responses=ERROR_RESPONSES,
+    summary="Publish a succeeded, unseeded run's reference (spends privacy budget; "
+    "the link is in this answer only)",
+)
+def create_release(
+    run_id: RunId, principal: Operator, request: Request, db: DbDep
+) -> ReleaseCreatedOut:
+    new = service.create_release(db, run_id, principal, request)
+    out = release_out(new.row)
+    budget = {
+        "epsilon_per_day_cap": new.org.privacy_budget_epsilon_per_day,
+        "delta": float(new.org.privacy_delta),
+        "window_h": 24.0,
+        "worst_window": new.window.as_dict(),
+        "epsilon_remaining_after": new.window.epsilon_remaining_after,
+    }
+    return ReleaseCreatedOut(
+        **out.model_dump(), token=new.token, url=public_url(request, new.token), budget=budget
+    )
+
+
+@router.get(
+    "/runs/{run_id}/releases/preview",
+    responses=ERROR_RESPONSES,
+    summary="What releasing this run would spend and leave (nothing is released)",
+)
+def preview_release(run_id: RunId, principal: Reader, db: DbDep) -> JSONResponse:
+    return JSONResponse(service.preview_run(db, run_id, principal.organisation_id))
+
+
+@router.get(
+    "/releases",
+    response_model=list[ReleaseOut],
+    summary="The organisation's releases, newest first",
+)
+def list_releases(
+    principal: Reader,
+    db: DbDep,
+    run_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+    offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
+) -> list[ReleaseOut]:
+    with db.read() as session:
+        return [
+            release_out(r)
+            for r in release_repo.list_releases(
+                session=session,
+                organisation_id=principal.organisation_id,
+                limit=limit,
+                offset=offset,
+                run_id=run_id,
+            )
+        ]
+
+
+def _get(db: DbDep, release_id: int, organisation_id: int) -> ReleaseRow:
+    with db.read() as session:
+        row = release_repo.get_release(
+            session=session, release_id=release_id, organisation_id=organisation_id
+        )
+    if row is None:
+        raise NotFoundError("release", release_id)
+    return row
+
+
+@router.get(
+    "/releases/{release_id}",
+    response_model=ReleaseOut,
+    responses=ERROR_RESPONSES,
+    summary="One release",
+)
+def get_release(release_id: ReleaseId, principal: Reader, db: DbDep) -> ReleaseOut:
+    return release_out(_get(db, release_id, principal.organisation_id))
+
+
+@router.delete(
+    "/releases/{release_id}",
+    status_code=204,
+    responses=ERROR_RESPONSES,
+    summary="Revoke a release's public link (its epsilon stays spent)",
+)
+def revoke_release(
+    release_id: ReleaseId, principal: Operator, request: Request, db: DbDep
+) -> Response:
+    service.revoke(db, release_id, principal, request)
+    return Response(status_code=204)
+
+
+@router.get(
+    "/releases/{release_id}/audit",
+    responses=ERROR_RESPONSES,
+    summary="Realised-noise audit of a release (private: what the grid sees against "
+    "the released noise)",
+)
+def get_release_audit(release_id: ReleaseId, principal: Operator, db: DbDep) -> JSONResponse:
+    row = _get(db, release_id, principal.organisation_id)
+    if row.run_id is None:
+        raise ConflictError(
+            f"release {release_id}'s run was deleted: its private results, "
+            "which the audit needs, are gone"
+        )
+    with db.read() as session:
+        result = run_repo.get_result(session=session, run_id=row.run_id, columns=["timeseries"])
+    if result is None:  # pragma: no cover - a released run has succeeded
+        raise ConflictError(f"run {row.run_id} has no stored result")
+    ts: dict[str, Any] = result.timeseries
+    audit = realised_noise_audit(ts["pv_kw"], ts["reference_kw"], ts["fleet_power_kw"])
+    timestamps = [str(t) for t in ts["timestamp"]]
+    return JSONResponse(
+        {
+            "release_id": row.id,
+            "run_id": row.run_id,
+            "scope": SCOPE_SENTENCE,
+            "figures": audit.figures(),
+            "figure": realised_noise_figure(timestamps, audit),
+        }
+    )
+
+
+@router.get(
+    "/profiles/{profile_id}/ledger",
+    responses=ERROR_RESPONSES,
+    summary="The privacy ledger of a profile's data: epsilon per 24-hour window "
+    "against the budget, one mark per release",
+)
+def get_profile_ledger(profile_id: ProfileId, principal: Reader, db: DbDep) -> JSONResponse:
+    org_id = principal.organisation_id
+    with db.read() as session:
+        if (
+            profile_repo.get_profile(session=session, profile_id=profile_id, organisation_id=org_id)
+            is None
+        ):
+            raise NotFoundError("profile", profile_id)
+        profile = profile_repo.load_profile(session=session, profile_id=profile_id)
+        fingerprint = data_fingerprint(profile.timestamp, profile.pv_kw)
+        org = session.get(OrganisationRow, org_id)
+        assert org is not None
+        ledger = release_repo.find_ledger(
+            session=session, organisation_id=org_id, data_fingerprint=fingerprint
+        )
+        rows = (
+            []
+            if ledger is None
+            else release_repo.ledger_releases(session=session, ledger_id=ledger.id)
+        )
+    cap = org.privacy_budget_epsilon_per_day
+    windows = ledger_windows([service.steps_of(r) for r in rows])
+    starts = [t.isoformat() for t in windows.starts]
+    marks = [
+        LedgerMark(
+            label=f"release {r.id}" + (f" (run {r.run_id})" if r.run_id else ""),
+            first_step=r.timestamps[0],
+            last_step=r.timestamps[-1],
+            epsilon_per_step=r.epsilon_per_step,
+            epsilon_per_day=r.epsilon_per_day,
+            mechanism=r.mechanism,
+            revoked=r.revoked_at is not None,
+        )
+        for r in rows
+    ]
+    most = windows.epsilon_max
+    return JSONResponse(
+        {
+            "profile_id": profile_id,
+            "data_fingerprint": fingerprint,
+            "budget": service.budget_out(org),
+            "releases": [release_out(r).model_dump(mode="json") for r in rows],
+            "windows": {"window_start": starts, "epsilon": [float(v) for v in windows.epsilon]},
+            "epsilon_max_window": most,
+            "epsilon_remaining_min": None if cap is None else max(0.0, cap - most),
+            "figure": ledger_figure(starts, windows.epsilon, cap, marks),
+        }
+    )

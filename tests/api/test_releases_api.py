@@ -1,0 +1,338 @@
+"""Releases: the public routes show the released columns only, a revoked link is 404
+like an unknown one, a seeded run cannot be released, the budget refuses the release that
+would exceed it and accepts the one that fits exactly, a re-upload shares its ledger; the
+preview, the accounting preview, the ledger and the audit say the same numbers."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+
+import pytest
+
+from dpflex.storage import audit as audit_repo
+from dpflex.storage.database import Database
+from release_support import (
+    EPSILON,
+    EPSILON_PER_DAY,
+    PRIVATE_NAMES,
+    PROFILE_STEPS,
+    SECRET_BUILDINGS,
+    set_budget,
+    succeeded_run,
+    upload_inputs,
+)
+from service_support import profile_csv, upload_profile
+
+
+@pytest.fixture
+def world(client):
+    fleet_id, profile_id = upload_inputs(client)
+    return {
+        "fleet_id": fleet_id,
+        "profile_id": profile_id,
+        "run_id": succeeded_run(client, fleet_id, profile_id),
+    }
+
+
+def _release(client, run_id):
+    return client.post(f"/api/runs/{run_id}/releases")
+
+
+def _public(client, url, suffix=""):
+    path = url.split("://", 1)[1].split("/", 1)[1]
+    # no credentials at all: the token is the capability
+    return client.get(f"/{path}{suffix}", headers={"Authorization": ""})
+
+
+def test_the_public_routes_show_the_released_columns_only(client, world):
+    set_budget(client, 100.0)
+    r = _release(client, world["run_id"])
+    assert r.status_code == 201, r.text
+    made = r.json()
+    assert set(made) >= {
+        "id",
+        "token",
+        "url",
+        "run_id",
+        "profile_id",
+        "epsilon_per_step",
+        "epsilon_per_day_spent",
+        "budget",
+    }
+    assert made["run_id"] == world["run_id"] and made["profile_id"] == world["profile_id"]
+    assert made["epsilon_per_step"] == pytest.approx(EPSILON)
+    assert made["epsilon_per_day_spent"] == pytest.approx(EPSILON_PER_DAY)
+    assert len(made["token"]) >= 43 and made["url"].endswith("/public/releases/" + made["token"])
+    series = client.get(f"/api/runs/{world['run_id']}/timeseries.csv").text
+    rows = list(csv.DictReader(io.StringIO(series)))
+
+    doc = _public(client, made["url"], ".json")
+    assert doc.status_code == 200
+    body = doc.json()
+    assert set(body) == {
+        "released_at",
+        "steps",
+        "t_step_h",
+        "start",
+        "end",
+        "privacy",
+        "scope",
+        "columns",
+        "data",
+    }
+    assert body["columns"] == ["timestamp", "step", "reference_kw"]
+    assert set(body["data"]) == {"timestamp", "step", "reference_kw"}
+    assert body["data"]["timestamp"] == [row["timestamp"] for row in rows]
+    assert body["data"]["step"] == list(range(PROFILE_STEPS))
+    assert body["data"]["reference_kw"] == pytest.approx(
+        [float(row["reference_kw"]) for row in rows], rel=1e-11
+    )
+    assert set(body["privacy"]) == {
+        "mechanism",
+        "epsilon_per_step",
+        "epsilon_per_hour",
+        "epsilon_per_day",
+        "epsilon_run_pure",
+        "epsilon_run_approx",
+        "delta_run_approx",
+        "delta_per_step",
+        "rho_per_step",
+        "rho_run",
+        "steps_per_hour",
+        "steps_per_day",
+        "sensitivity_kw",
+        "noise_scale_kw",
+        "method",
+    }
+    assert body["privacy"]["epsilon_per_day"] == pytest.approx(EPSILON_PER_DAY)
+
+    table = _public(client, made["url"], ".csv")
+    assert table.status_code == 200 and table.headers["content-type"].startswith("text/csv")
+    lines = list(csv.reader(io.StringIO(table.text)))
+    assert lines[0] == ["timestamp", "step", "reference_kw"]
+    assert [r[0] for r in lines[1:]] == [row["timestamp"] for row in rows]
+    assert [float(r[2]) for r in lines[1:]] == pytest.approx(
+        [float(row["reference_kw"]) for row in rows], rel=1e-11
+    )
+
+    page = _public(client, made["url"])
+    assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
+    assert "<script>" not in page.text  # no inline script (CSP: script-src 'self')
+    for fact in ("ε per step", "ε per hour", "ε per day", "ε whole series", "Laplace"):
+        assert fact in page.text
+    figure = json.loads(page.text.split('id="release-figure">', 1)[1].split("</script>")[0])
+    assert [t["name"] for t in figure["data"]] == ["released reference P_NetPV"]
+
+    for answer in (doc, table, page):
+        assert answer.headers["x-robots-tag"].startswith("noindex")
+        assert "no-cache" in answer.headers["cache-control"]
+        assert answer.headers["referrer-policy"] == "no-referrer"
+        assert "set-cookie" not in answer.headers
+        text = answer.text
+        for name in PRIVATE_NAMES:
+            assert name not in text, (name, answer.headers["content-type"])
+        for column in ("pv_kw", "noise_kw", "fleet_power_kw", "envelope_min_kw", "envelope_max_kw"):
+            # values written with 12 significant digits (short ones may occur anywhere);
+            # where pv_kw is 0 the reference is minus the noise, so those steps are left out
+            values = {
+                row[column] for row in rows if len(row[column]) >= 10 and float(row["pv_kw"]) != 0.0
+            }
+            assert values or column.startswith("envelope"), column
+            assert not any(v in text for v in values), column
+        again = client.get(
+            answer.request.url.path, headers={"if-none-match": answer.headers["etag"]}
+        )
+        assert again.status_code == 304
+    assert made["token"] not in json.dumps(client.get("/api/releases").json())
+
+
+def test_a_revoked_link_answers_like_one_that_never_existed(client, world):
+    set_budget(client, 100.0)
+    made = _release(client, world["run_id"]).json()
+    assert _public(client, made["url"]).status_code == 200
+    assert client.delete(f"/api/releases/{made['id']}").status_code == 204
+    unknown = made["url"][:-4] + ("aaaa" if not made["url"].endswith("aaaa") else "bbbb")
+    answers = [_public(client, u, s) for u in (made["url"], unknown) for s in ("", ".json", ".csv")]
+    answers.append(_public(client, made["url"].rsplit("/", 1)[0] + "/12", ""))
+    assert {a.status_code for a in answers} == {404}
+    assert len({a.text for a in answers}) == 1
+    listed = client.get(f"/api/releases/{made['id']}").json()
+    assert listed["active"] is False and listed["revoked_at"] is not None
+    # the epsilon stays spent
+    ledger = client.get(f"/api/profiles/{world['profile_id']}/ledger").json()
+    assert ledger["epsilon_max_window"] == pytest.approx(EPSILON_PER_DAY)
+    actions = [e["action"] for e in client.get("/api/audit").json()]
+    assert "release" in actions and "release_revoked" in actions and "budget_changed" in actions
+
+
+def test_a_seeded_run_cannot_be_released(client, world):
+    set_budget(client, 100.0)
+    seeded = succeeded_run(client, world["fleet_id"], world["profile_id"], seed=11)
+    r = _release(client, seeded)
+    assert r.status_code == 409 and "seed" in r.json()["detail"]
+    assert "not private" in r.json()["detail"]
+    preview = client.get(f"/api/runs/{seeded}/releases/preview").json()
+    assert preview["releasable"] is False and "not private" in preview["reason"]
+    assert client.get("/api/releases").json() == []
+
+
+def test_nothing_is_released_until_the_budget_is_set(client, world):
+    r = _release(client, world["run_id"])
+    assert r.status_code == 409 and r.json()["error"] == "PrivacyBudgetNotSetError"
+    preview = client.get(f"/api/runs/{world['run_id']}/releases/preview").json()
+    assert preview["releasable"] is False and "no privacy budget" in preview["reason"]
+    assert client.get("/api/organisation/privacy-budget").json()["set"] is False
+
+
+def test_the_budget_accepts_the_release_that_fits_exactly_and_refuses_the_next(client, world):
+    set_budget(client, 2 * EPSILON_PER_DAY)
+    first = _release(client, world["run_id"])
+    assert first.status_code == 201, first.text
+    assert first.json()["budget"]["epsilon_remaining_after"] == pytest.approx(EPSILON_PER_DAY)
+    preview = client.get(f"/api/runs/{world['run_id']}/releases/preview").json()
+    assert preview["releasable"] is True
+    assert preview["budget"]["worst_window"]["epsilon_after"] == pytest.approx(2 * EPSILON_PER_DAY)
+    second = _release(client, world["run_id"])  # fills the cap exactly
+    assert second.status_code == 201, second.text
+    assert second.json()["budget"]["epsilon_remaining_after"] == pytest.approx(0.0, abs=1e-9)
+    third = _release(client, world["run_id"])
+    assert third.status_code == 409
+    body = third.json()
+    assert body["error"] == "PrivacyBudgetExceededError"
+    assert body["budget"]["epsilon_spent"] == pytest.approx(2 * EPSILON_PER_DAY)
+    assert body["budget"]["epsilon_remaining"] == pytest.approx(0.0, abs=1e-9)
+    assert body["budget"]["window_start"].startswith("20")
+    assert body["budget"]["window_start"] in body["detail"] and "remains" in body["detail"]
+    assert len(client.get("/api/releases").json()) == 2  # nothing released by the refusal
+    preview = client.get(f"/api/runs/{world['run_id']}/releases/preview").json()
+    assert preview["releasable"] is False and "remains" in preview["reason"]
+    # a smaller run fits where the whole one does not once the budget is raised a bit
+    set_budget(client, 2 * EPSILON_PER_DAY + 4 * EPSILON)
+    short = succeeded_run(client, world["fleet_id"], world["profile_id"], steps=4)
+    assert _release(client, short).status_code == 201
+    assert _release(client, short).status_code == 409
+
+
+def test_a_reupload_of_the_same_data_shares_its_spent_budget(client, world):
+    set_budget(client, EPSILON_PER_DAY)
+    assert _release(client, world["run_id"]).status_code == 201
+    again = upload_profile(client, profile_csv(4), name="the same data again", file_name="copy.csv")
+    assert again.status_code == 201
+    copy_id = again.json()["id"]
+    run = succeeded_run(client, world["fleet_id"], copy_id)
+    refused = _release(client, run)
+    assert refused.status_code == 409, refused.text
+    assert refused.json()["budget"]["epsilon_spent"] == pytest.approx(EPSILON_PER_DAY)
+    ledger = client.get(f"/api/profiles/{copy_id}/ledger").json()
+    assert len(ledger["releases"]) == 1 and ledger["epsilon_remaining_min"] == pytest.approx(0)
+    # other data (a different day) has its own ledger
+    other = upload_profile(client, profile_csv(5), name="other data")
+    other_run = succeeded_run(client, world["fleet_id"], other.json()["id"])
+    assert _release(client, other_run).status_code == 201
+
+
+def test_the_previews_the_ledger_and_the_audit_agree(client, world):
+    set_budget(client, 3 * EPSILON_PER_DAY)
+    body = {
+        "privacy": {"epsilon": EPSILON, "sensitivity_kw": 3.0},
+        "steps": PROFILE_STEPS,
+        "t_step_h": 1.0,
+        "profile_id": world["profile_id"],
+    }
+    before = client.post("/api/privacy/accounting", json=body).json()["release"]
+    assert before["releasable"] is True
+    assert before["spend"]["epsilon_per_day"] == pytest.approx(EPSILON_PER_DAY)
+    assert before["budget"]["epsilon_remaining_after"] == pytest.approx(2 * EPSILON_PER_DAY)
+    made = _release(client, world["run_id"]).json()
+    after = client.post("/api/privacy/accounting", json=body).json()["release"]
+    assert after["budget"]["epsilon_remaining_after"] == pytest.approx(EPSILON_PER_DAY)
+    assert after["releases_on_ledger"] == 1
+    seeded = client.post(
+        "/api/privacy/accounting", json={**body, "privacy": {**body["privacy"], "seed": 3}}
+    ).json()["release"]
+    assert seeded["releasable"] is False and "seeded" in seeded["reason"]
+    assert (
+        client.post(
+            "/api/privacy/accounting", json={**body, "steps": PROFILE_STEPS + 1}
+        ).status_code
+        == 422
+    )
+    assert (
+        client.post(
+            "/api/privacy/accounting",
+            json={key: v for key, v in body.items() if key != "profile_id"},
+        ).json()["release"]
+        is None
+    )
+
+    ledger = client.get(f"/api/profiles/{world['profile_id']}/ledger").json()
+    assert ledger["epsilon_max_window"] == pytest.approx(EPSILON_PER_DAY)
+    assert [r["id"] for r in ledger["releases"]] == [made["id"]]
+    names = [t.get("name") for t in ledger["figure"]["data"]]
+    assert "ε per 24-hour window" in names and any("budget" in (n or "") for n in names)
+    assert sum(1 for t in ledger["figure"]["data"] if t.get("name", "").startswith("release ")) == 1
+
+    audit = client.get(f"/api/releases/{made['id']}/audit").json()
+    series = client.get(f"/api/runs/{world['run_id']}/timeseries.csv").text
+    rows = list(csv.DictReader(io.StringIO(series)))
+    departure = [float(r["reference_kw"]) - float(r["fleet_power_kw"]) for r in rows]
+    rms = (sum(d * d for d in departure) / len(departure)) ** 0.5
+    assert audit["figures"]["rms_departure_kw"] == pytest.approx(rms, rel=1e-9)
+    assert "Only the released reference carries" in audit["scope"]
+    assert len(audit["figure"]["data"]) == 3
+    budget = client.get("/api/organisation/privacy-budget").json()
+    assert budget["epsilon_per_day"] == pytest.approx(3 * EPSILON_PER_DAY)
+    assert budget["ledgers"][0]["releases"] == 1
+    assert "24-hour window" in budget["explanation"]
+
+
+def test_the_budget_patch_checks_its_values_and_is_audited(client, settings):
+    for bad in (
+        {"privacy_budget_epsilon_per_day": -1},
+        {"privacy_budget_epsilon_per_day": 0},
+        {"privacy_budget_epsilon_per_day": 1e7},
+        {"privacy_delta": 1.0},
+        {"privacy_delta": 0},
+        {"name": "x"},
+    ):
+        r = client.patch("/api/organisation", json=bad)
+        assert r.status_code == 422, (bad, r.text)
+    out = set_budget(client, 5.0, privacy_delta=1e-7)
+    assert out["epsilon_per_day"] == 5.0 and out["delta"] == 1e-7
+    out = client.patch("/api/organisation", json={"privacy_delta": 1e-6}).json()
+    assert out["epsilon_per_day"] == 5.0  # not given: kept
+    assert set_budget(client, None)["set"] is False
+    db = Database.from_settings(settings)
+    try:
+        with db.read() as s:
+            entries = [
+                e
+                for e in audit_repo.list_entries(session=s, organisation_id=1, limit=50, offset=0)
+                if e.action == "budget_changed"
+            ]
+    finally:
+        db.dispose()
+    assert len(entries) == 3 and entries[-1].detail["epsilon_per_day"] == 5.0
+
+
+def test_releases_of_another_organisation_are_not_found(client, world, settings):
+    from fastapi.testclient import TestClient
+
+    from dpflex.api.app import create_app
+    from service_support import bearer, create_key
+
+    set_budget(client, 100.0)
+    made = _release(client, world["run_id"]).json()
+    other = create_key(settings, email="admin@other.example", org="Other")
+    with TestClient(
+        create_app(settings.model_copy(update={"embedded_worker": False})), headers=bearer(other)
+    ) as c:
+        assert c.get(f"/api/releases/{made['id']}").status_code == 404
+        assert c.delete(f"/api/releases/{made['id']}").status_code == 404
+        assert c.get("/api/releases").json() == []
+        assert c.post(f"/api/runs/{world['run_id']}/releases").status_code == 404
+    assert (
+        SECRET_BUILDINGS[0] in client.get(f"/api/runs/{world['run_id']}/buildings.csv").text
+    )  # the fixture's ids are real
