@@ -336,3 +336,34 @@ def test_releases_of_another_organisation_are_not_found(client, world, settings)
     assert (
         SECRET_BUILDINGS[0] in client.get(f"/api/runs/{world['run_id']}/buildings.csv").text
     )  # the fixture's ids are real
+
+
+def test_a_gaussian_release_spends_its_rho_converted_at_the_organisations_delta(client, world):
+    from dpflex.core.privacy import PrivacySpec, opendp_measurement, zcdp_to_epsilon
+
+    set_budget(client, 1000.0, privacy_delta=1e-5)
+    body = {"mechanism": "gaussian", "epsilon": 0.5, "sensitivity_kw": 3.0, "delta": 1e-6}
+    r = client.post(
+        "/api/runs",
+        json={
+            "fleet_id": world["fleet_id"],
+            "profile_id": world["profile_id"],
+            "control": {"controller": "greedy"},
+            "privacy": body,
+        },
+    )
+    assert r.status_code == 202, r.text
+    from service_support import wait_for_status
+
+    assert wait_for_status(client, r.json()["id"])["status"] == "succeeded"
+    made = client.post(f"/api/runs/{r.json()['id']}/releases").json()
+    spec = PrivacySpec(**body)
+    rho = float(opendp_measurement(spec).map(spec.sensitivity_kw))
+    assert made["rho_per_step"] == pytest.approx(rho)
+    assert made["delta_per_step"] == 1e-5
+    assert made["epsilon_per_step"] == pytest.approx(zcdp_to_epsilon(rho, 1e-5))
+    assert made["epsilon_per_day_spent"] == pytest.approx(PROFILE_STEPS * made["epsilon_per_step"])
+    page = client.get(
+        "/" + made["url"].split("://", 1)[1].split("/", 1)[1], headers={"Authorization": ""}
+    )
+    assert "Gaussian" in page.text and "(ε, δ)-differential privacy" in page.text

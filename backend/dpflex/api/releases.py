@@ -404,6 +404,12 @@ def create_release(db: Database, run_id: int, principal: Principal, request: Any
                 "an admin sets one (PATCH /api/organisation, privacy_budget_epsilon_per_day, "
                 "or dpflex orgs set-budget)"
             )
+        # the run or its profile may have been deleted since they were read
+        run = run_repo.get_run(session=session, run_id=run_id, organisation_id=org_id)
+        if run is None:
+            raise NotFoundError("run", run_id)
+        if run.profile_id is None or run.profile_id != inp.run.profile_id:
+            raise ConflictError(unreleasable_reason(run) or f"run {run_id} changed; try again")
         spend, steps = _spend(inp, float(org.privacy_delta))
         ledger = release_repo.get_or_create_ledger(
             session=session, organisation_id=org_id, data_fingerprint=inp.fingerprint, now=now

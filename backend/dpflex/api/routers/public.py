@@ -107,6 +107,16 @@ def _number(value: Any, digits: int = 4) -> str:
     return "—" if value is None else f"{float(value):.{digits}g}"
 
 
+def _steps(n: Any) -> str:
+    return f"{n} step" if n == 1 else f"{n} steps"
+
+
+def _minute_utc(row: ReleaseRow) -> str:
+    created = as_utc(row.created_at)
+    assert created is not None
+    return created.strftime("%Y-%m-%d %H:%M UTC")
+
+
 def page_html(row: ReleaseRow, token: str) -> str:
     p = row.privacy
     doc = document(row)
@@ -133,10 +143,10 @@ def page_html(row: ReleaseRow, token: str) -> str:
             f"{_number(p.get('sensitivity_kw'))} kW",
         ),
         ("ε per step", _number(p.get("epsilon_per_step"))),
-        ("ε per hour", f"{_number(p.get('epsilon_per_hour'))} ({p.get('steps_per_hour')} steps)"),
+        ("ε per hour", f"{_number(p.get('epsilon_per_hour'))} ({_steps(p.get('steps_per_hour'))})"),
         (
             "ε per day (any 24 hours)",
-            f"{_number(p.get('epsilon_per_day'))} ({p.get('steps_per_day')} steps)",
+            f"{_number(p.get('epsilon_per_day'))} ({_steps(p.get('steps_per_day'))})",
         ),
         (
             "ε whole series",
@@ -145,7 +155,7 @@ def page_html(row: ReleaseRow, token: str) -> str:
             f"{_number(p.get('delta_run_approx'))}",
         ),
         ("Steps", f"{doc['steps']} of {row.t_step_h * 60:g} min, {doc['start']} to {doc['end']}"),
-        ("Released", doc["released_at"]),
+        ("Released", _minute_utc(row)),
     ]
     rows = "\n".join(
         f'<tr><th scope="row">{html.escape(k)}</th><td>{html.escape(str(v))}</td></tr>'
