@@ -1,8 +1,10 @@
-// Account: your API keys (list, create: the key is shown once, revoke) and your password
-// (changing it ends every session of yours, this one too).
+// Account: your API keys (list, create: the key is shown once, revoke), your password
+// (changing it ends every session of yours, this one too) and the organisation's privacy
+// budget (admins set it).
 
 import { api, currentSession, rememberSession } from "./api.js";
 import { showError } from "./notice.js";
+import { budgetPanel } from "./releases.js";
 import { confirmButton, el, fmtDate, setChildren } from "./util.js";
 
 const SCOPE_OF_ROLE = { viewer: ["read"], operator: ["read", "operate"],
@@ -45,6 +47,9 @@ export async function render(main) {
         el("code", {}, "Authorization: Bearer dpf_…"), ". A key is shown once, when it is ",
         "created; only its hash is stored."),
       create, shown, list),
+    el("section", { id: "budget", "aria-labelledby": "budget-h" },
+      el("h2", { id: "budget-h" }, `Privacy budget of ${session.organisation.name}`),
+      budgetPanel(session)),
     el("section", { "aria-labelledby": "password-h" },
       el("h2", { id: "password-h" }, "Password"),
       el("p", { class: "hint" }, "Changing it signs you out everywhere."), passwordForm));

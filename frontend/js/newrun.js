@@ -4,6 +4,7 @@
 import { api, ApiError } from "./api.js";
 import { navigate } from "./router.js";
 import { laplaceScaleKw, pureLedger } from "./privacy.js";
+import { spendWords } from "./releases.js";
 import { debounce, el, fmt, plural, setChildren } from "./util.js";
 
 const CONTROL_FIELDS = [
@@ -251,7 +252,8 @@ function updateLive(live, profiles) {
           "OpenDP zCDP accountant (computed by the server)"))),
     el("p", { class: "hint" }, "The guarantee covers the released reference and what is ",
       "computed from it alone. What the grid sees differs from the sampled noise by the ",
-      "tracking error; the run page reports that difference."));
+      "tracking error; the run page reports that difference."),
+    el("p", { id: "release-live", class: "hint" }, valid ? "Checking what publishing this run would spend…" : ""));
   live.dataset.valid = valid ? "1" : "0";
 }
 
@@ -265,13 +267,19 @@ async function updateAccounting(live, profiles) {
   const privacy = { mechanism: s.mechanism, epsilon: s.epsilon, sensitivity_kw: s.sensitivity };
   if (s.mechanism === "gaussian") privacy.delta = s.delta;
   if (s.seeded && Number.isInteger(s.seed)) privacy.seed = s.seed;
-  const token = JSON.stringify([privacy, s.steps, s.tStepH]);
+  const token = JSON.stringify([privacy, s.steps, s.tStepH, s.profile.id]);
   live.dataset.pending = token;
   const cell = () => live.querySelector("#ledger-run-approx");
   try {
     const out = await api("/api/privacy/accounting", { method: "POST",
-      json: { privacy, steps: Math.round(s.steps), t_step_h: s.tStepH } });
+      json: { privacy, steps: Math.round(s.steps), t_step_h: s.tStepH, profile_id: s.profile.id } });
     if (live.dataset.pending !== token) return;
+    const release = live.querySelector("#release-live");
+    if (release && out.release) {
+      release.textContent = `If published: ${spendWords(out.release)}` +
+        (out.release.releasable || !out.release.reason ? "" : ` (${out.release.reason})`);
+      release.className = out.release.releasable ? "hint" : "warn-box";
+    }
     const a = out.accounting;
     cell().textContent = fmt(a.epsilon_run_approx, 4);
     live.querySelector("#ledger-step").textContent = fmt(a.epsilon_per_step, 4);

@@ -4,6 +4,7 @@
 import { api } from "./api.js";
 import { purgeCharts, renderProfile } from "./charts.js";
 import { showError } from "./notice.js";
+import { showLedger } from "./releases.js";
 import { uploadPanel } from "./upload.js";
 import { confirmButton, el, fmt, fmtDate, setChildren } from "./util.js";
 
@@ -11,8 +12,11 @@ export async function render(main, { search }) {
   const list = el("div", { id: "profile-list" }, el("p", { class: "hint" }, "Loading profiles…"));
   const chartTitle = el("h2", { id: "profile-chart-h" }, "Profile chart");
   const chart = el("div", { id: "profile-chart", class: "chart-box" });
+  const ledgerWords = el("p", { id: "profile-ledger-words", class: "hint" });
+  const ledger = el("div", { id: "profile-ledger", class: "chart-box" });
   const chartSection = el("section", { class: "panel", "aria-labelledby": "profile-chart-h", hidden: true },
-    chartTitle, chart);
+    chartTitle, chart,
+    el("h3", { id: "profile-ledger-h" }, "Privacy budget ledger of this data"), ledgerWords, ledger);
   setChildren(main,
     el("h1", {}, "Profiles"),
     el("p", { class: "lede" }, "A profile is the aggregate PV and the weather, one row per ",
@@ -36,6 +40,7 @@ export async function render(main, { search }) {
     try {
       const body = await api(`/api/profiles/${id}/figure`);
       await renderProfile(chart, body.figure);
+      await showLedger(id, ledger, ledgerWords);
       chartSection.scrollIntoView({ block: "nearest" });
     } catch (err) {
       setChildren(chart, el("p", { class: "error-detail" }, err.message));

@@ -5,6 +5,7 @@ import { api } from "./api.js";
 import { purgeCharts, renderForecast, renderNoise, renderSolver, renderTemperatures, renderTracking } from "./charts.js";
 import { showError } from "./notice.js";
 import { ACTIVE, progressBar, timing } from "./progress.js";
+import { publishSection } from "./releases.js";
 import { badge, el, fmt, fmtDate, fmtDuration, fmtUnit, plural, setChildren } from "./util.js";
 
 const POLL_MS = 700;
@@ -270,7 +271,8 @@ export async function render(main, { params }) {
     for (const node of Object.values(charts)) node.append(el("p", { class: "hint" }, "Drawing…"));
     const toc = [["kpis", "Key figures"], ["tracking", "Tracking"], ["forecast", "Forecasts"],
       ["temperatures", "Temperatures"],
-      ["noise", "Noise"], ["privacy", "Privacy"], ["solver", "Solver"], ["downloads", "Downloads"]];
+      ["noise", "Noise"], ["privacy", "Privacy"], ["solver", "Solver"], ["downloads", "Downloads"],
+      ["publish", "Publish"]];
     const bandNote = el("p", { class: "hint", id: "band-note" });
     setChildren(body,
       el("nav", { class: "toc", "aria-label": "Sections of this run" },
@@ -283,7 +285,8 @@ export async function render(main, { params }) {
       section("noise", "4 · Privacy noise", charts.noise),
       section("privacy", "5 · Privacy ledger", privacyLedger(run)),
       section("solver", "6 · Solver telemetry", charts.solver),
-      section("downloads", "7 · Downloads", downloads(run)));
+      section("downloads", "7 · Downloads", downloads(run)),
+      section("publish", "8 · Publish", publishSection(run)));
     let figures;
     try {  // asked only now: a queued, running or cancelled run has no figures (409)
       figures = await api(`/api/runs/${id}/figures`);

@@ -1,0 +1,126 @@
+"""Browser tests of publishing (Chromium): the run page shows what a release would spend,
+Publish shows the public link once, the public page opens in a fresh context with no
+session (the chart drawn, no CSP violation, no private column), revoking it makes the
+link 404; the profile page draws the ledger, the new-run form says what a release would
+spend, and an admin sets the budget on the Account page."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import pytest
+
+from dashboard_support import CSP_LISTENER, VIEWPORT, Server, screenshot
+from release_support import (
+    EPSILON_PER_DAY,
+    PRIVATE_NAMES,
+    secret_fleet_csv,
+)
+from service_support import profile_csv
+
+
+@pytest.fixture(scope="module")
+def released_run(server: Server) -> dict[str, Any]:
+    c = server.client
+    fleet = c.post(
+        "/api/fleets",
+        data={"name": "Confidential fleet name"},
+        files={"file": ("f.csv", secret_fleet_csv(), "text/csv")},
+    ).json()
+    profile = c.post(
+        "/api/profiles",
+        data={"name": "Confidential profile name"},
+        files={"file": ("p.csv", profile_csv(4), "text/csv")},
+    ).json()
+    r = c.post(
+        "/api/runs",
+        json={
+            "fleet_id": fleet["id"],
+            "profile_id": profile["id"],
+            "control": {"controller": "greedy"},
+            "privacy": {"mechanism": "laplace", "epsilon": 0.5, "sensitivity_kw": 3.0},
+        },
+    )
+    assert r.status_code == 202, r.text
+    run_id = r.json()["id"]
+    deadline = time.monotonic() + 120
+    while c.get(f"/api/runs/{run_id}").json()["status"] != "succeeded":
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+    return {"run_id": run_id, "profile_id": profile["id"]}
+
+
+def test_publish_from_the_run_page_open_it_without_a_session_and_revoke(
+    page: Any, browser: Any, server: Server, released_run: dict[str, Any]
+) -> None:
+    # the admin sets the budget on the Account page (two releases' worth)
+    page.goto("/account")
+    page.wait_for_selector("#budget-panel[data-state=ready]")
+    assert "No budget is set" in page.inner_text("#budget-now")
+    assert "24-hour window" in page.inner_text("#budget-explanation")
+    page.fill("#budget-epsilon", str(2 * EPSILON_PER_DAY))
+    page.click("#budget-form button[type=submit]")
+    page.wait_for_selector("#budget-now:has-text('Budget: ε 24')")
+
+    page.goto(f"/runs/{released_run['run_id']}#publish")
+    page.wait_for_selector("#release-preview[data-state=ready]")
+    spend = page.inner_text("#release-spend")
+    assert "ε 12 in any 24 hours" in spend and "12 would remain" in spend, spend
+    page.click("#publish-run")
+    link = page.wait_for_selector("#release-url")
+    url = link.get_attribute("href")
+    assert url and "/public/releases/" in url
+    page.wait_for_selector("#release-table [data-release]")
+    page.wait_for_selector("#release-spend:has-text('0 would remain')")
+    screenshot(page, "release_run_page")
+    page.click("[data-audit]")
+    page.wait_for_selector("#release-audit-chart[data-traces='3']")
+    assert "Only the released reference" in page.inner_text("#release-audit-scope")
+
+    # anyone with the link, no session, in a fresh context
+    context = browser.new_context(viewport=VIEWPORT)
+    context.add_init_script(CSP_LISTENER)
+    public = context.new_page()
+    errors: list[str] = []
+    console: list[str] = []
+    public.on("pageerror", lambda exc: errors.append(str(exc)))
+    public.on("console", lambda msg: console.append(msg.text))
+    try:
+        answer = public.goto(url)
+        assert answer is not None and answer.status == 200
+        public.wait_for_selector("#release-chart[data-drawn='1']", timeout=20_000)
+        text = public.inner_text("body")
+        for fact in ("ε per step", "ε per hour", "ε per day", "Laplace"):
+            assert fact in text
+        html = public.content()
+        for name in PRIVATE_NAMES:
+            assert name not in html, name
+        assert context.cookies() == []
+        screenshot(public, "release_public_page")
+        assert not errors, errors
+        assert not [m for m in console if "Content Security Policy" in m]
+        assert public.evaluate("() => window.__cspViolations || []") == []
+
+        # profile page: the ledger chart, one release
+        page.goto(f"/profiles?chart={released_run['profile_id']}")
+        page.wait_for_selector("#profile-ledger[data-releases='1']")
+        assert "1 release" in page.inner_text("#profile-ledger-words")
+
+        # new-run form: what a release of this run would spend
+        page.goto(f"/new-run?profile={released_run['profile_id']}")
+        page.wait_for_selector("#privacy-live[data-accounting=ready]")
+        page.wait_for_selector("#release-live:has-text('If published')")
+
+        # revoke: the link is gone
+        page.goto(f"/runs/{released_run['run_id']}#publish")
+        page.wait_for_selector("[data-revoke-release]")
+        page.click("[data-revoke-release]")
+        page.click("[data-revoke-release]")  # the confirming second click
+        page.wait_for_selector("#release-table .badge-cancelled")
+        gone = public.goto(url)
+        assert gone is not None and gone.status == 404
+        # the epsilon stays spent: the same budget now leaves 12, not 24
+        page.wait_for_selector("#release-spend:has-text('0 would remain')")
+    finally:
+        context.close()
