@@ -20,6 +20,8 @@ import numpy as np
 import numpy.typing as npt
 import plotly.graph_objects as go
 
+from .downsample import downsample_figure
+
 COLORS = {
     "pv": "#e69f00",
     "reference": "#0072b2",
@@ -116,10 +118,12 @@ def style(fig: go.Figure, title: str, *, height: int = 380) -> go.Figure:
 
 
 def to_json(fig: go.Figure) -> dict[str, Any]:
-    """The figure as the plain dict that ``Plotly.react(el, fig.data, fig.layout)`` takes."""
+    """The figure as the plain dict that ``Plotly.react(el, fig.data, fig.layout)`` takes,
+    every line longer than a screen can show cut to its min/max envelope
+    (:func:`dpflex.figures.downsample.downsample_figure`)."""
     out: dict[str, Any] = fig.to_plotly_json()
     out.setdefault("layout", {})
-    return out
+    return downsample_figure(out)
 
 
 def band_traces(

@@ -42,13 +42,16 @@ _FIGURE_RESPONSES: dict[int | str, dict[str, Any]] = {
           "content": {"application/json": {}}},
 }
 MAX_COMPARE = 50
-CACHED_RUNS = 16
+CACHED_FIGURES = 32
 
 
 class _FigureCache:
-    """The figure JSON of the last few runs viewed, raw and gzipped. A succeeded run's
-    result never changes and run ids are never reused, so (database, run id, finished
-    at, fleet still there) identifies its figures."""
+    """The figure JSON of the last few runs and profiles viewed, raw and gzipped (at most
+    ``maxsize`` of them, least recently used out first). A succeeded run's result never
+    changes and run ids are never reused, so (database, run id, finished at, fleet still
+    there) identifies its figures; a profile's are identified by (id, content hash,
+    created at, name). Every figure is downsampled (:mod:`dpflex.figures.downsample`), so
+    an entry is at most a few hundred kB whatever the size of the object."""
 
     def __init__(self, maxsize: int) -> None:
         self.maxsize = maxsize
@@ -80,7 +83,7 @@ def _cache(db: Database) -> _FigureCache:
     with _CACHES_LOCK:
         cache = _CACHES.get(db)
         if cache is None:
-            cache = _CACHES[db] = _FigureCache(CACHED_RUNS)
+            cache = _CACHES[db] = _FigureCache(CACHED_FIGURES)
         return cache
 
 
@@ -130,21 +133,36 @@ def get_run_figure(run_id: RunId, name: Annotated[FigureName, Path()], principal
     return JSONResponse({"run_id": run_id, "name": name, "figure": body["figures"][name]})
 
 
-@router.get("/profiles/{profile_id}/figure", responses=_FIGURE_RESPONSES,
-            summary="PV, outdoor temperature and irradiance of a profile")
-def get_profile_figure(profile_id: ProfileId, principal: Reader, db: DbDep) -> JSONResponse:
+def _profile_figure_json(db: DbDep, profile_id: int, organisation_id: int
+                         ) -> tuple[bytes, bytes]:
     with db.read() as session:
         row = profile_repo.get_profile(session=session, profile_id=profile_id,
-                                       organisation_id=principal.organisation_id)
+                                       organisation_id=organisation_id)
         if row is None:
             raise NotFoundError("profile", profile_id)
+        # a profile is never changed in place and ids are never reused; the content hash
+        # and the stamp still make a row that did change draw again
+        key = ("profile", profile_id, row.sha256, str(row.created_at), row.name)
+        cached = _cache(db).get(key)
+        if cached is not None:
+            return cached
         name = row.name
         profile = profile_repo.load_profile(session=session, profile_id=profile_id)
     figure = profile_figure(
         [t.isoformat() for t in profile.timestamp], profile.pv_kw, profile.temp_outdoor_c,
         profile.ghi_w_m2, profile.base_load_kw,
         title=profile_title(name, profile.steps, profile.t_step_min))
-    return JSONResponse({"profile_id": profile_id, "figure": figure})
+    raw = json.dumps({"profile_id": profile_id, "figure": figure}, allow_nan=False,
+                     separators=(",", ":")).encode()
+    return _cache(db).put(key, raw)
+
+
+@router.get("/profiles/{profile_id}/figure", responses=_FIGURE_RESPONSES,
+            summary="PV, outdoor temperature and irradiance of a profile (each line its "
+                    "min/max envelope at screen resolution)")
+def get_profile_figure(profile_id: ProfileId, principal: Reader, db: DbDep,
+                       request: Request) -> Response:
+    return _json(request, _profile_figure_json(db, profile_id, principal.organisation_id))
 
 
 @router.get("/compare", responses=_FIGURE_RESPONSES,
