@@ -51,7 +51,8 @@ class Settings(BaseSettings):
     db_concurrency : requests that may use the database at once in one API process; the
         others wait up to ``database_pool_timeout_s`` (static files never wait) [-]
     request_timeout_s : a request that uses the database and has not started its response
-        after this long is answered 503 ``DatabaseUnavailableError`` [s]
+        this long after its body arrived is answered 503 ``DatabaseUnavailableError``
+        (the time the client takes to send the body does not count) [s]
     lease_s : a claimed run belongs to its worker for this long after each heartbeat [s]
     heartbeat_s : how often a worker renews its lease and writes progress [s]
     cancel_poll_s : how often a worker reads the run's cancel flag [s]

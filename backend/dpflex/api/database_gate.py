@@ -9,8 +9,11 @@ happening:
 - at most ``db_concurrency`` requests that use the database run at once (fewer than the
   pool's threads, so static files always find one); a request that cannot get a slot
   within ``database_pool_timeout_s`` is answered 503 at once;
-- a request whose response has not started after ``request_timeout_s`` is answered 503
-  (``DatabaseUnavailableError``, the JSON error body); its thread finishes in the
+- a request's body is read in full (spooled to a temporary file above 1 MiB) before the
+  request takes a slot or its clock starts: the time a client takes to send a large
+  upload over a slow link is the client's, not the database's, and it holds no slot;
+- a request whose response has not started ``request_timeout_s`` after its body arrived
+  is answered 503 (``DatabaseUnavailableError``, the JSON error body); its thread finishes in the
   background when the database answers again, and its writes roll back instead of
   committing (:func:`dpflex.storage.database.watch_caller`), so nothing is stored from a
   request that was answered 503, unless its COMMIT was already on its way.
@@ -26,18 +29,21 @@ import asyncio
 import contextvars
 import json
 import logging
+import tempfile
 import threading
-from typing import Any
+from typing import IO, Any
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from dpflex.storage.database import watch_caller
 
-from .errors import DatabaseUnavailableError, status_and_body
+from .errors import DatabaseUnavailableError, UploadTooLargeError, status_and_body
 
 log = logging.getLogger(__name__)
 
 DATABASE_FREE = ("/api/health", "/api/templates/", "/api/privacy/")
+SPOOL_IN_MEMORY_BYTES = 1 << 20
+REPLAY_CHUNK_BYTES = 1 << 16
 
 
 def uses_database(path: str) -> bool:
@@ -58,6 +64,11 @@ class DatabaseGateMiddleware:
         if scope["type"] != "http" or not uses_database(scope["path"]):
             await self.app(scope, receive, send)
             return
+        if _has_body(scope):
+            body = await _read_body(receive)
+            if body is None:
+                return  # the client left, or the body was too large (answered 413)
+            receive = _replay(body, receive)
         if self._slots is None:
             self._slots = asyncio.Semaphore(self.concurrency)
         slots = self._slots
@@ -96,7 +107,58 @@ class DatabaseGateMiddleware:
         task.add_done_callback(_log_late_end)
         await _send_503(send, DatabaseUnavailableError(
             f"the database did not answer within {self.request_timeout_s:g} s "
-            "(DPFLEX_REQUEST_TIMEOUT_S); nothing was stored"))
+            "(DPFLEX_REQUEST_TIMEOUT_S, counted from the end of the request body); nothing "
+            "was stored"))
+
+
+def _has_body(scope: Scope) -> bool:
+    for key, value in scope.get("headers", []):
+        if key == b"transfer-encoding":
+            return True
+        if key == b"content-length":
+            return value.strip() not in (b"0", b"")
+    return False
+
+
+async def _read_body(receive: Receive) -> IO[bytes] | None:
+    """The whole request body in a spooled temporary file (rewound); None when the client
+    disconnected first or the body passed the size limit (whose 413 has been sent)."""
+    body: IO[bytes] = tempfile.SpooledTemporaryFile(max_size=SPOOL_IN_MEMORY_BYTES)
+    try:
+        while True:
+            message = await receive()
+            if message["type"] != "http.request":
+                body.close()
+                return None
+            body.write(message.get("body", b""))
+            if not message.get("more_body", False):
+                break
+    except UploadTooLargeError:
+        body.close()
+        return None
+    except BaseException:
+        body.close()
+        raise
+    body.seek(0)
+    return body
+
+
+def _replay(body: IO[bytes], receive: Receive) -> Receive:
+    """A ``receive`` that hands the app the spooled body, then (like the server) waits for
+    the client to disconnect."""
+    size = body.seek(0, 2)
+    body.seek(0)
+
+    async def replayed() -> Message:
+        if body.closed:
+            return await receive()
+        chunk = body.read(REPLAY_CHUNK_BYTES)
+        more = body.tell() < size
+        if not more:
+            body.close()
+        return {"type": "http.request", "body": chunk, "more_body": more}
+
+    return replayed
 
 
 def _log_late_end(task: asyncio.Future[Any]) -> None:
