@@ -80,6 +80,10 @@ HEADER = ",".join(FLEET_COLUMNS)
         pytest.param(_edit(GOOD, 4, "building_id", "b0001"), 4, "building_id", "used twice",
                      id="duplicate-id"),
         pytest.param(_edit(GOOD, 2, "cop", "-2"), 2, "cop", "out of range", id="out-of-range"),
+        pytest.param(_edit(GOOD, 3, "temp_initial_c", "1e308"), 3, "temp_initial_c",
+                     "out of range", id="temp-initial-1e308"),
+        pytest.param(_edit(GOOD, 2, "hvac_power_kw", "1e6"), 2, "hvac_power_kw",
+                     "out of range", id="hvac-power-1e6"),
         pytest.param(HEADER + "\n", None, None, "no data rows", id="header-only"),
     ],
 )

@@ -70,6 +70,17 @@ def test_a_json_profile_equals_the_csv_profile_and_negative_pv_is_counted(client
         pytest.param(_drop_row(GOOD, 6), 6, "timestamp", "gap", id="timestamp-gap"),
         pytest.param(_edit(GOOD, 3, "timestamp", "2016-07-11T01:00:00-05:00"), 3, "timestamp",
                      "not after", id="duplicate-timestamp"),
+        # physical ranges (issue 9)
+        pytest.param(_edit(GOOD, 4, "temp_outdoor_c", "1e308"), 4, "temp_outdoor_c",
+                     "out of range", id="temp-outdoor-1e308"),
+        pytest.param(_edit(GOOD, 5, "pv_kw", "1e308"), 5, "pv_kw", "out of range",
+                     id="pv-1e308"),
+        pytest.param(_edit(GOOD, 5, "ghi_w_m2", "2000.5"), 5, "ghi_w_m2", "out of range",
+                     id="ghi-above-2000"),
+        pytest.param(_edit(GOOD, 2, "timestamp", "2016-07-11T00:00:00.000001-05:00"), 2,
+                     "timestamp", "step length 1e-06 s", id="step-1us"),
+        pytest.param(_edit(GOOD, 2, "timestamp", "2017-07-11T00:00:00-05:00"), 2,
+                     "timestamp", "step length 8760 h", id="step-1-year"),
     ],
 )
 def test_it_rejects_a_bad_profile_naming_row_and_column(client, content, row, column, needle):

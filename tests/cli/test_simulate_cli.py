@@ -118,6 +118,41 @@ def test_it_rejects_a_profile_with_a_gap_naming_the_row(inputs, tmp_path, capsys
     assert not out.exists()
 
 
+@pytest.mark.parametrize(("column", "value", "needle"), [
+    ("temp_outdoor_c", "1e308", "out of range"), ("pv_kw", "1e308", "out of range"),
+])
+def test_it_rejects_a_physically_impossible_profile_with_exit_2(inputs, tmp_path, capsys,
+                                                               column, value, needle):
+    fleet, profile = inputs
+    lines = profile.read_text().splitlines()
+    header = lines[0].split(",")
+    cells = lines[4].split(",")
+    cells[header.index(column)] = value
+    lines[4] = ",".join(cells)
+    bad = tmp_path / "absurd.csv"
+    bad.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "run"
+    _expect_exit_2(_args((fleet, bad), out), capsys, "absurd.csv", "row 4", f"'{column}'",
+                   needle)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("second", ["2016-07-11T00:00:00.000001-05:00",
+                                    "2017-07-11T00:00:00-05:00"], ids=["1us", "1year"])
+def test_it_rejects_a_step_outside_1_min_to_1_h_with_exit_2(inputs, tmp_path, capsys, second):
+    fleet, profile = inputs
+    lines = profile.read_text().splitlines()
+    cells = lines[2].split(",")
+    cells[0] = second
+    lines[2] = ",".join(cells)
+    bad = tmp_path / "steps.csv"
+    bad.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "run"
+    _expect_exit_2(_args((fleet, bad), out), capsys, "steps.csv", "row 2", "step length",
+                   "between 1 min and 1 h")
+    assert not out.exists()
+
+
 def test_it_rejects_missing_files_and_missing_options(inputs, tmp_path, capsys):
     fleet, profile = inputs
     _expect_exit_2(_args((tmp_path / "nope.csv", profile), tmp_path / "r"), capsys,

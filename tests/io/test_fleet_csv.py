@@ -57,7 +57,7 @@ def test_it_reads_a_valid_fleet(write_csv: WriteCsv) -> None:
 
 
 def test_a_fleet_round_trips_exactly() -> None:
-    awkward = [0.1 + 0.2, 1 / 3, 2.0**-40, 5e-324, 123456789.123456789, np.pi]
+    awkward = [0.1 + 0.2, 1 / 3, 2.0**-40, 5e-324, 1.2345678912345678, np.pi]
     n = len(awkward)
     values = {col: np.array(awkward) * (k + 1) for k, col in enumerate(FLEET_NUMERIC_COLUMNS)}
     values["temp_min_c"] = np.full(n, 22.5)

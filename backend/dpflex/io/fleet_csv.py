@@ -4,15 +4,17 @@ The reader checks the file row by row and raises the first problem it finds as a
 ``InvalidFleetError`` naming the file, the 1-based data row (row N is line N + 1) and the
 column. Columns may come in any order; whitespace around cells and names is ignored.
 
-Value rules (besides "a finite decimal number"):
+Value rules (besides "a finite decimal number"): every numeric column within its
+physical range, :data:`dpflex.core.physical_ranges.FLEET_RANGES`:
 
-- ``thermal_resistance_c_per_kw``, ``thermal_capacitance_kwh_per_c``, ``hvac_power_kw``,
-  ``cop``: > 0
-- ``solar_aperture_m2``: >= 0
-- ``internal_gain_kw``: >= 0 (the model has cooling-only units; a negative internal gain,
-  i.e. a constant heat sink, is not supported)
-- ``temp_min_c`` < ``temp_max_c``; ``temp_min_c`` <= ``temp_setpoint_c`` <= ``temp_max_c``
-- ``temp_initial_c``: any finite value (a building may start outside its comfort band)
+- ``thermal_resistance_c_per_kw`` in (0, 100] °C/kW, ``thermal_capacitance_kwh_per_c`` in
+  (0, 10000] kWh/°C, ``hvac_power_kw`` in (0, 10000] kW, ``cop`` in (0, 15]
+- ``solar_aperture_m2`` in [0, 10000] m²
+- ``internal_gain_kw`` in [0, 10000] kW (the model has cooling-only units; a negative
+  internal gain, i.e. a constant heat sink, is not supported)
+- ``temp_min_c``, ``temp_max_c``, ``temp_setpoint_c`` in [0, 50] °C; ``temp_min_c`` <
+  ``temp_max_c``; ``temp_min_c`` <= ``temp_setpoint_c`` <= ``temp_max_c``
+- ``temp_initial_c`` in [-60, 80] °C (a building may start outside its comfort band)
 - ``building_id``: unique (compared exactly, after stripping whitespace), 1 to
   ``BUILDING_ID_MAX_CHARS`` characters matching ``BUILDING_ID_PATTERN``: letters, digits
   (any script) and ``_``, then also ``.`` and ``-``. So an id can never start a
@@ -23,12 +25,12 @@ Value rules (besides "a finite decimal number"):
 from __future__ import annotations
 
 import re
-from collections.abc import Callable
 
 import numpy as np
 
 from dpflex.core.errors import InvalidFleetError
 from dpflex.core.fleet import FLEET_COLUMNS, FLEET_NUMERIC_COLUMNS, Fleet
+from dpflex.core.physical_ranges import FLEET_RANGES
 from dpflex.io._csv import (
     CsvSource,
     check_header,
@@ -47,18 +49,7 @@ BUILDING_ID_PATTERN = r"\w[\w.-]*"
 """What a ``building_id`` may be (Python ``re``, Unicode ``\\w``: letters, digits, ``_``)."""
 _BUILDING_ID = re.compile(BUILDING_ID_PATTERN)
 
-# column -> (test the value must pass, what the message says it must be)
-_RULES: dict[str, tuple[Callable[[float], bool], str]] = {
-    "thermal_resistance_c_per_kw": (lambda v: v > 0, "> 0 °C/kW"),
-    "thermal_capacitance_kwh_per_c": (lambda v: v > 0, "> 0 kWh/°C"),
-    "hvac_power_kw": (lambda v: v > 0, "> 0 kW"),
-    "cop": (lambda v: v > 0, "> 0"),
-    "solar_aperture_m2": (lambda v: v >= 0, ">= 0 m²"),
-    "internal_gain_kw": (
-        lambda v: v >= 0,
-        ">= 0 kW (negative internal gains are not supported)",
-    ),
-}
+_NOTES = {"internal_gain_kw": " (negative internal gains are not supported)"}
 
 
 def read_fleet_csv(source: CsvSource, *, file_name: str | None = None) -> Fleet:
@@ -100,10 +91,14 @@ def read_fleet_csv(source: CsvSource, *, file_name: str | None = None) -> Fleet:
                 _check_id(cell, name, row, first_row_of)
                 continue
             value = parse_float(cell, file=name, row=row, column=col, error=InvalidFleetError)
-            rule = _RULES.get(col)
-            if rule is not None and not rule[0](value):
+            allowed = FLEET_RANGES[col]
+            if not allowed.contains(value):
                 raise InvalidFleetError(
-                    name, f"{col} = {cell} is out of range: must be {rule[1]}", row=row, column=col
+                    name,
+                    f"{col} = {cell} is out of range: must be {allowed.words()}"
+                    f"{_NOTES.get(col, '')}",
+                    row=row,
+                    column=col,
                 )
             parsed[col] = value
         _check_band(parsed, name, row)

@@ -13,12 +13,16 @@ column. Rules:
   from the first two rows; a gap (missing rows) or an unequal spacing is an error at the
   row where the spacing breaks. At least 2 rows are needed (the spacing is the step
   length ``t_step_h``).
-- ``pv_kw``: finite; negative values (inverter night draw) are clipped to 0 and counted
-  in ``Profile.negative_pv_clipped``, which callers must report.
-- ``ghi_w_m2``: finite and >= 0. Negative values are an error, not clipped: clip
+- the step length (the spacing) between 1 min and 1 h.
+- ``pv_kw``: in [-1e7, 1e7] kW; negative values (inverter night draw) are clipped to 0
+  and counted in ``Profile.negative_pv_clipped``, which callers must report.
+- ``ghi_w_m2``: in [0, 2000] W/m². Negative values are an error, not clipped: clip
   night-time sensor offsets before writing the file, and say so in the run's manifest.
-- ``temp_outdoor_c``: finite.
-- ``base_load_kw``: finite and >= 0.
+- ``temp_outdoor_c``: in [-90, 60] °C.
+- ``base_load_kw``: in [0, 1e7] kW.
+
+(:data:`dpflex.core.physical_ranges.PROFILE_RANGES`: physical bounds, not typical
+values.)
 """
 
 from __future__ import annotations
@@ -28,6 +32,12 @@ from datetime import UTC, datetime, timedelta
 import numpy as np
 
 from dpflex.core.errors import InputFileError, InvalidProfileError
+from dpflex.core.physical_ranges import (
+    PROFILE_RANGES,
+    T_STEP_MAX,
+    T_STEP_MIN,
+    t_step_in_range,
+)
 from dpflex.core.profile import PROFILE_OPTIONAL_COLUMNS, PROFILE_REQUIRED_COLUMNS, Profile
 from dpflex.io._csv import (
     CsvSource,
@@ -106,6 +116,15 @@ def _check_spacing(
             column="timestamp",
         )
     if step is None:
+        if not t_step_in_range(found):
+            raise InvalidProfileError(
+                name,
+                f"step length {format_duration(found)} (from {previous.isoformat()} to"
+                f" {ts.isoformat()}) is out of range: must be between"
+                f" {format_duration(T_STEP_MIN)} and {format_duration(T_STEP_MAX)}",
+                row=row,
+                column="timestamp",
+            )
         return found
     if found != step:
         if found % step == timedelta(0):
@@ -144,8 +163,9 @@ def read_profile_csv(source: CsvSource, *, file_name: str | None = None) -> Prof
         The first problem found: unreadable, empty, binary or non-UTF-8 file; missing,
         unknown, unnamed or duplicated columns (row 0); a row with the wrong number of
         cells; an empty, non-numeric or non-finite cell; a timestamp that is not ISO 8601
-        or has no UTC offset; timestamps not increasing or not equally spaced; negative
-        ``ghi_w_m2`` or ``base_load_kw``; fewer than 2 data rows.
+        or has no UTC offset; timestamps not increasing or not equally spaced; a step
+        length outside 1 min to 1 h; a value outside its physical range (negative
+        ``ghi_w_m2`` or ``base_load_kw`` among them); fewer than 2 data rows.
     """
     text, name = load_text(
         source, file_name=file_name, default_name=_DEFAULT_NAME, error=InvalidProfileError
@@ -176,6 +196,14 @@ def read_profile_csv(source: CsvSource, *, file_name: str | None = None) -> Prof
                 raise InvalidProfileError(
                     name,
                     f"{col} = {cell} is negative: must be >= 0 {_NON_NEGATIVE[col]}",
+                    row=row,
+                    column=col,
+                )
+            allowed = PROFILE_RANGES[col]
+            if not allowed.contains(value):
+                raise InvalidProfileError(
+                    name,
+                    f"{col} = {cell} is out of range: must be {allowed.words()}",
                     row=row,
                     column=col,
                 )
