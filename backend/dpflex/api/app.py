@@ -83,7 +83,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                                    signal_handlers=False)
             worker.start()
         app.state.db, app.state.queue, app.state.worker = db, queue, worker
-        app.state.health = HealthChecker(db, queue)
+        app.state.health = HealthChecker(
+            db, queue, write_wait_s=settings.health_timeout_s * 2 / 3)
         pages.warm_plotly_js()
         try:
             yield

@@ -30,7 +30,7 @@ from contextvars import ContextVar
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Engine, create_engine, event, text
 from sqlalchemy.engine import URL, Connection, make_url
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -171,8 +171,39 @@ class Database:
         with self._read() as session:
             yield session
 
+    def check(self, *, write_wait_s: float) -> None:
+        """Raise when the database does not answer: a read of its catalogue and, on
+        SQLite, the write lock within ``write_wait_s`` [s] (taken and released at once).
+        On SQLite another process holding the write lock stalls every write while reads
+        go on, so a health check that only read would say "ok" to a database no upload
+        or run can be stored in."""
+        with self.engine.connect() as conn:
+            if not self.is_sqlite:
+                conn.execute(text("SELECT 1"))
+                return
+            conn.execute(text("SELECT count(*) FROM sqlite_master"))
+            conn.rollback()
+            raw = conn.connection.driver_connection
+            if raw is None:  # pragma: no cover - a checked-out connection has one
+                return
+            busy_ms = int(raw.execute("PRAGMA busy_timeout").fetchone()[0])
+            raw.execute(f"PRAGMA busy_timeout = {max(1, int(write_wait_s * 1000))}")
+            try:
+                raw.execute("BEGIN IMMEDIATE")
+                raw.execute("ROLLBACK")
+            except Exception as exc:
+                raise WriteLockUnavailableError(
+                    f"the SQLite write lock was not free within {write_wait_s:g} s (another "
+                    "process or a long write holds it)") from exc
+            finally:
+                raw.execute(f"PRAGMA busy_timeout = {busy_ms}")
+
     def dispose(self) -> None:
         self.engine.dispose()
+
+
+class WriteLockUnavailableError(RuntimeError):
+    """The SQLite write lock could not be taken in time."""
 
 
 def process_owner_id() -> str:

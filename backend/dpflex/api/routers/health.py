@@ -5,7 +5,10 @@ The checks run in one background thread of their own (never in the request threa
 pool), one check at a time: a request waits for the running check at most
 ``health_timeout_s`` and reports whatever has not answered by then as down (503). A
 stalled database therefore gives 503 in about ``health_timeout_s``, and the first check
-after it answers again gives 200.
+after it answers again gives 200. On SQLite the check also takes and releases the write
+lock (waiting at most two thirds of ``health_timeout_s``): another process that holds it
+stalls every write, so health says so (a single write transaction longer than that shows
+as 503 too, while it lasts).
 """
 
 from __future__ import annotations
@@ -16,10 +19,9 @@ from concurrent.futures import Future
 
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
-from sqlalchemy import text
 
 from dpflex import __version__
-from dpflex.storage.database import Database
+from dpflex.storage.database import Database, WriteLockUnavailableError
 from dpflex.worker.queue import RunQueue
 
 from ..schemas import HealthOut
@@ -30,17 +32,19 @@ router = APIRouter(prefix="/api", tags=["health"])
 class HealthChecker:
     """Single-flight database and queue checks in a daemon thread."""
 
-    def __init__(self, db: Database, queue: RunQueue) -> None:
+    def __init__(self, db: Database, queue: RunQueue, *, write_wait_s: float) -> None:
         self.db = db
         self.queue = queue
+        self.write_wait_s = write_wait_s
         self._lock = threading.Lock()
         self._running: Future[tuple[str, str]] | None = None
 
     def _check(self) -> tuple[str, str]:
         database = queue_state = "ok"
         try:
-            with self.db.engine.connect() as conn:
-                conn.execute(text("SELECT 1"))
+            self.db.check(write_wait_s=self.write_wait_s)
+        except WriteLockUnavailableError:
+            database = "error: writes blocked (the SQLite write lock is held)"
         except Exception as exc:  # report, do not crash: that is what a health check is for
             database = f"error: {type(exc).__name__}"
         try:
