@@ -180,9 +180,10 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def wait_healthy(url: str, proc: subprocess.Popen[Any], timeout_s: float = 60) -> None:
-    """Wait until ``GET {url}/api/health`` answers 200; RuntimeError if ``proc`` exits or
-    ``timeout_s`` passes first."""
+def wait_healthy(url: str, proc: subprocess.Popen[Any], timeout_s: float = 300) -> float:
+    """Wait until ``GET {url}/api/health`` answers 200 and return how long that took [s];
+    RuntimeError if ``proc`` exits or ``timeout_s`` passes first (a hang guard: a start-up
+    on a loaded 2-core machine has taken over 60 s)."""
     import httpx
 
     deadline = time.monotonic() + timeout_s
@@ -191,7 +192,7 @@ def wait_healthy(url: str, proc: subprocess.Popen[Any], timeout_s: float = 60) -
             raise RuntimeError(f"dpflex serve exited with {proc.returncode}")
         try:
             if httpx.get(f"{url}/api/health", timeout=2).status_code == 200:
-                return
+                return timeout_s - (deadline - time.monotonic())
         except httpx.HTTPError:
             pass
         time.sleep(0.05)

@@ -169,7 +169,8 @@ def test_the_images_command_serves_with_a_secret_key(tmp_path):
     proc = subprocess.Popen(_dockerfile_cmd(), env=env, cwd=tmp_path,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        wait_healthy(f"http://127.0.0.1:{env['DPFLEX_PORT']}", proc)
+        took_s = wait_healthy(f"http://127.0.0.1:{env['DPFLEX_PORT']}", proc)
+        print(f"the image's command answered health 200 after {took_s:.1f} s")
     finally:
         proc.terminate()
         proc.wait(timeout=30)
