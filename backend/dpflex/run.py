@@ -15,7 +15,13 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .core.closed_loop import CancelCheck, ClosedLoopResult, ProgressCallback, simulate_closed_loop
+from .core.closed_loop import (
+    CancelCheck,
+    ClosedLoopResult,
+    ProgressCallback,
+    StepObserver,
+    simulate_closed_loop,
+)
 from .core.controllers import ControlSpec
 from .core.fleet import Fleet
 from .core.forecast import (
@@ -114,6 +120,7 @@ def execute_run(
     location: SiteLocation | None = None,
     progress: ProgressCallback | None = None,
     should_cancel: CancelCheck | None = None,
+    on_step: StepObserver | None = None,
 ) -> RunOutput:
     """Release the reference for ``profile`` under ``privacy``, run the closed loop with
     ``control``, and describe the run in a manifest (``data`` describes the inputs).
@@ -129,7 +136,7 @@ def execute_run(
     result = simulate_closed_loop(
         fleet, profile, release.reference_kw, control.build(), forecaster=forecaster,
         noise_kw=release.noise_kw, history=history, robust_margin=control.robust_margin,
-        progress=progress, should_cancel=should_cancel,
+        progress=progress, should_cancel=should_cancel, on_step=on_step,
     )
     metrics = run_metrics(fleet, profile, result)
     perfect: RunMetrics | None = None

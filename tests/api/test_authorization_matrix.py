@@ -72,6 +72,7 @@ NEEDS: dict[tuple[str, str], tuple[str, bool]] = {
     ("GET", "/api/fleets/{fleet_id}"): ("read", True),
     ("DELETE", "/api/fleets/{fleet_id}"): ("operate", True),
     ("GET", "/api/fleets/{fleet_id}/buildings.csv"): ("read", True),
+    ("GET", "/api/fleets/{fleet_id}/buildings"): ("read", True),
     ("POST", "/api/profiles"): ("operate", False),
     ("GET", "/api/profiles"): ("read", False),
     ("GET", "/api/profiles/{profile_id}.csv"): ("read", True),
@@ -93,6 +94,9 @@ NEEDS: dict[tuple[str, str], tuple[str, bool]] = {
     ("GET", "/api/runs/{run_id}/forecasts.csv"): ("read", True),
     ("GET", "/api/runs/{run_id}/figures"): ("read", True),
     ("GET", "/api/runs/{run_id}/figures/{name}"): ("read", True),
+    ("GET", "/api/runs/{run_id}/live"): ("read", True),
+    ("GET", "/api/runs/{run_id}/violations"): ("read", True),
+    ("GET", "/api/runs/{run_id}/buildings/{building_id}/trace"): ("read", True),
     ("GET", "/api/compare"): ("read", True),
     ("POST", "/api/demo"): ("operate", False),
     ("POST", "/api/privacy/accounting"): ("read", False),
@@ -344,6 +348,7 @@ CALLS: dict[tuple[str, str], Call] = {
         lambda w: f"/api/fleets/{w.upload('fleets')}", 204),
     ("GET", "/api/fleets/{fleet_id}/buildings.csv"): _simple(
         "/api/fleets/{fleet_id}/buildings.csv"),
+    ("GET", "/api/fleets/{fleet_id}/buildings"): _simple("/api/fleets/{fleet_id}/buildings"),
     ("POST", "/api/profiles"): _upload("profiles"),
     ("GET", "/api/profiles"): _simple("/api/profiles"),
     ("GET", "/api/profiles/{profile_id}.csv"): _simple("/api/profiles/{profile_id}.csv"),
@@ -373,6 +378,10 @@ CALLS: dict[tuple[str, str], Call] = {
     ("GET", "/api/runs/{run_id}/forecasts.csv"): _simple("/api/runs/{run_id}/forecasts.csv"),
     ("GET", "/api/runs/{run_id}/figures"): _simple("/api/runs/{run_id}/figures"),
     ("GET", "/api/runs/{run_id}/figures/{name}"): _simple("/api/runs/{run_id}/figures/{name}"),
+    ("GET", "/api/runs/{run_id}/live"): _simple("/api/runs/{run_id}/live"),
+    ("GET", "/api/runs/{run_id}/violations"): _simple("/api/runs/{run_id}/violations"),
+    ("GET", "/api/runs/{run_id}/buildings/{building_id}/trace"): _simple(
+        "/api/runs/{run_id}/buildings/b0002/trace"),
     ("GET", "/api/compare"): lambda w, p: ("/api/compare", {
         "headers": w.headers(p), "params": {"run_ids": [w.run_id]}}, 200),
     ("POST", "/api/demo"): _simple("/api/demo"),

@@ -31,6 +31,7 @@ from .errors import install_error_handlers
 from .limits import BodySizeLimitMiddleware
 from .routers import (
     audit,
+    buildings,
     demo,
     figures,
     fleets,
@@ -103,7 +104,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(BodySizeLimitMiddleware, limit_bytes=settings.upload_limit_bytes)
     install_security(app, cors_origins=settings.cors_origins)
     for module in (health, session, keys, users, audit, fleets, profiles, forecasts, runs, demo,
-                   figures, privacy, templates, pages):
+                   figures, buildings, privacy, templates, pages):
         app.include_router(module.router)
     install_docs(app)
     check_every_route_is_guarded(app)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dpflex.storage.clock import as_utc
 from dpflex.storage.models import FleetRow, ProfileRow, RunRow, RunStatus
+from dpflex.storage.runs import LIVE_KEY
 
 from .schemas import FleetOut, ProfileOut, ProgressOut, RunOut
 
@@ -45,6 +46,12 @@ def run_out(row: RunRow) -> RunOut:
             "forecasts_csv": f"/api/runs/{row.id}/forecasts.csv",
         })
     steps = max(row.steps, 1)
+    started, finished = as_utc(row.started_at), as_utc(row.finished_at)
+    duration_s = (None if started is None or finished is None
+                  else (finished - started).total_seconds())
+    metrics = row.metrics
+    if metrics is not None and LIVE_KEY in metrics:  # the tracking so far, not metrics
+        metrics = None
     return RunOut(
         id=row.id, status=row.status,  # type: ignore[arg-type]
         fleet_id=row.fleet_id, profile_id=row.profile_id, fleet_name=row.fleet_name,
@@ -52,9 +59,9 @@ def run_out(row: RunRow) -> RunOut:
         control=row.control,
         progress=ProgressOut(step=row.progress_step, steps=row.steps,
                              fraction=row.progress_step / steps),
-        accounting=row.accounting, metrics=row.metrics, error=row.error,
+        accounting=row.accounting, metrics=metrics, error=row.error,
         attempts=row.attempts, worker=row.lease_owner, cancel_requested=row.cancel_requested,
         created_at=created,
-        started_at=as_utc(row.started_at), finished_at=as_utc(row.finished_at),
+        started_at=started, finished_at=finished, duration_s=duration_s,
         heartbeat_at=as_utc(row.heartbeat_at), links=links,
     )

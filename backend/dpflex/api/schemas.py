@@ -146,6 +146,8 @@ class RunOut(BaseModel):
     created_at: datetime
     started_at: datetime | None
     finished_at: datetime | None
+    duration_s: float | None = Field(description="finished_at - started_at [s] (None until "
+                                     "the run ended)")
     heartbeat_at: datetime | None
     links: dict[str, str]
 

@@ -39,6 +39,27 @@ FloatArray = npt.NDArray[np.float64]
 ProgressCallback = Callable[[int, int], None]
 CancelCheck = Callable[[], bool]
 
+
+@dataclass(frozen=True)
+class StepRecord:
+    """What one finished step did, for watching a run as it runs.
+
+    Attributes
+    ----------
+    step : index k of the step (0-based)
+    reference_kw : the reference the fleet tracked at step k [kW]
+    fleet_power_kw : Σ_j P_j u_j held during step k [kW]
+    pv_kw : PV at step k [kW]
+    """
+
+    step: int
+    reference_kw: float
+    fleet_power_kw: float
+    pv_kw: float
+
+
+StepObserver = Callable[[StepRecord], None]
+
 #: Largest share of a building's band width the robust margin may take from each side.
 MAX_MARGIN_SHARE = 0.25
 
@@ -140,6 +161,7 @@ def simulate_closed_loop(
     margin_window_steps: int | None = None,
     progress: ProgressCallback | None = None,
     should_cancel: CancelCheck | None = None,
+    on_step: StepObserver | None = None,
 ) -> ClosedLoopResult:
     """Run ``controller`` over every step of ``profile``; apply only each first decision.
 
@@ -154,6 +176,7 @@ def simulate_closed_loop(
     progress : ``progress(step, steps)`` after each step
     should_cancel : checked before each step, and handed to the controller, which checks
         it inside the step; True ends the loop with RunCancelledError
+    on_step : ``on_step(record)`` after each step, before ``progress``
     """
     ref = np.asarray(reference_kw, dtype=np.float64)
     n_steps = profile.steps
@@ -227,6 +250,9 @@ def simulate_closed_loop(
         temps[k + 1] = model.step_c(temps[k], hvac_on[k], drive[k])
         predicted[k] = model.step_c(temps[k], hvac_on[k], drive_seen[0])
         lead0_error[k] = np.abs(drive[k] - drive_seen[0])
+        if on_step is not None:
+            on_step(StepRecord(k, float(ref[k]), float(power @ hvac_on[k]),
+                               float(profile.pv_kw[k])))
         if progress is not None:
             progress(k + 1, n_steps)
     record = ForecastRecord(

@@ -23,9 +23,12 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any, cast
 
-from sqlalchemy import CursorResult, case, delete, func, or_, select, update
+import numpy as np
+import numpy.typing as npt
+from sqlalchemy import CursorResult, case, delete, func, null, or_, select, update
 from sqlalchemy.orm import Session, load_only
 
+from dpflex.storage.codec import decode_array, decode_strings
 from dpflex.storage.errors import ConflictError
 from dpflex.storage.models import (
     ACTIVE_STATUSES,
@@ -37,6 +40,12 @@ from dpflex.storage.models import (
 )
 
 Q, R = RunStatus.QUEUED.value, RunStatus.RUNNING.value
+
+LIVE_KEY = "live"
+"""While a run runs, its ``metrics`` column holds ``{LIVE_KEY: {...}}``: the tracking of
+the steps finished so far (:func:`heartbeat`), which its metrics replace once it has
+succeeded; a failed or cancelled run keeps it. Readers tell the two apart by this key
+(no migration: the column is free until the run ends)."""
 
 
 def _rowcount(result: Any) -> int:
@@ -80,26 +89,76 @@ def get_run(*, session: Session, run_id: int, organisation_id: int | None = None
         RunRow.id == run_id, RunRow.organisation_id == organisation_id)).one_or_none()
 
 
+RUN_SORTS = ("created", "duration", "rmse")
+"""What a run list can be sorted by: creation (id), duration (finished - started) [s],
+tracking RMSE over all steps (``metrics.rmse_all_kw``) [kW]."""
+
+
+@dataclass(frozen=True)
+class RunFilter:
+    """Which runs a list shows (None: any). ``controller`` and ``forecaster`` match the
+    run's control settings ``controller`` and ``forecast``."""
+
+    organisation_id: int | None = None
+    status: str | None = None
+    fleet_id: int | None = None
+    profile_id: int | None = None
+    controller: str | None = None
+    forecaster: str | None = None
+
+
+def _where(stmt: Any, f: RunFilter) -> Any:
+    if f.organisation_id is not None:
+        stmt = stmt.where(RunRow.organisation_id == f.organisation_id)
+    if f.status is not None:
+        stmt = stmt.where(RunRow.status == f.status)
+    if f.fleet_id is not None:
+        stmt = stmt.where(RunRow.fleet_id == f.fleet_id)
+    if f.profile_id is not None:
+        stmt = stmt.where(RunRow.profile_id == f.profile_id)
+    if f.controller is not None:
+        stmt = stmt.where(RunRow.control["controller"].as_string() == f.controller)
+    if f.forecaster is not None:
+        # runs stored before forecasters had none: they planned on perfect forecasts
+        forecast = func.coalesce(RunRow.control["forecast"].as_string(), "perfect")
+        stmt = stmt.where(forecast == f.forecaster)
+    return stmt
+
+
+def duration_s_expression(dialect: str) -> Any:
+    """SQL for finished_at - started_at [s] (NULL while either is unset)."""
+    if dialect == "postgresql":
+        return func.extract("epoch", RunRow.finished_at - RunRow.started_at)
+    return (func.julianday(RunRow.finished_at) - func.julianday(RunRow.started_at)) * 86400.0
+
+
 def list_runs(
     *, session: Session, limit: int, offset: int, status: str | None = None,
-    organisation_id: int | None = None,
+    organisation_id: int | None = None, where: RunFilter | None = None,
+    sort: str = "created", descending: bool = True,
 ) -> list[RunRow]:
-    stmt = select(RunRow).order_by(RunRow.id.desc()).limit(limit).offset(offset)
-    if status is not None:
-        stmt = stmt.where(RunRow.status == status)
-    if organisation_id is not None:
-        stmt = stmt.where(RunRow.organisation_id == organisation_id)
-    return list(session.scalars(stmt))
+    """Runs matching ``where`` (or ``status`` and ``organisation_id``), sorted by ``sort``
+    (one of :data:`RUN_SORTS`; runs without a duration or an RMSE come last either way,
+    ties newest first), ``limit`` from ``offset``."""
+    if sort not in RUN_SORTS:
+        raise ValueError(f"sort must be one of {RUN_SORTS}, got {sort!r}")
+    f = where or RunFilter(organisation_id=organisation_id, status=status)
+    stmt = _where(select(RunRow), f)
+    if sort != "created":
+        dialect = session.get_bind().dialect.name
+        key = (duration_s_expression(dialect) if sort == "duration"
+               else RunRow.metrics["rmse_all_kw"].as_float())
+        stmt = stmt.order_by(key.is_(None), key.desc() if descending else key.asc(),
+                             RunRow.id.desc())
+    else:
+        stmt = stmt.order_by(RunRow.id.desc() if descending else RunRow.id.asc())
+    return list(session.scalars(stmt.limit(limit).offset(offset)))
 
 
 def count_runs(*, session: Session, status: str | None = None,
-               organisation_id: int | None = None) -> int:
-    stmt = select(func.count()).select_from(RunRow)
-    if status is not None:
-        stmt = stmt.where(RunRow.status == status)
-    if organisation_id is not None:
-        stmt = stmt.where(RunRow.organisation_id == organisation_id)
-    return int(session.scalar(stmt) or 0)
+               organisation_id: int | None = None, where: RunFilter | None = None) -> int:
+    f = where or RunFilter(organisation_id=organisation_id, status=status)
+    return int(session.scalar(_where(select(func.count()).select_from(RunRow), f)) or 0)
 
 
 def count_active_runs(*, session: Session, organisation_id: int) -> int:
@@ -153,6 +212,7 @@ def claim_run(
             status=R, lease_owner=owner, lease_expires_at=now + timedelta(seconds=lease_s),
             heartbeat_at=now, attempts=RunRow.attempts + 1,
             started_at=func.coalesce(RunRow.started_at, now), progress_step=0, error=None,
+            metrics=null(),
         )
         .execution_options(synchronize_session=False)
     )
@@ -160,14 +220,19 @@ def claim_run(
 
 
 def heartbeat(
-    *, session: Session, run_id: int, owner: str, step: int, now: datetime, lease_s: float
+    *, session: Session, run_id: int, owner: str, step: int, now: datetime, lease_s: float,
+    live: dict[str, Any] | None = None,
 ) -> bool:
-    """Renew the lease and record progress; False when ``owner`` no longer holds it."""
+    """Renew the lease and record progress (and ``live``, the tracking of the steps
+    finished so far, see :data:`LIVE_KEY`); False when ``owner`` no longer holds it."""
+    values: dict[str, Any] = {"progress_step": step, "heartbeat_at": now,
+                              "lease_expires_at": now + timedelta(seconds=lease_s)}
+    if live is not None:
+        values["metrics"] = {LIVE_KEY: live}
     result = session.execute(
         update(RunRow)
         .where(RunRow.id == run_id, RunRow.status == R, RunRow.lease_owner == owner)
-        .values(progress_step=step, heartbeat_at=now,
-                lease_expires_at=now + timedelta(seconds=lease_s))
+        .values(**values)
         .execution_options(synchronize_session=False)
     )
     return _rowcount(result) == 1
@@ -237,7 +302,7 @@ def release_run(*, session: Session, run_id: int, owner: str, now: datetime) -> 
         update(RunRow).where(RunRow.id == run_id, RunRow.status == R, RunRow.lease_owner == owner)
         .values(status=case((cancelled, RunStatus.CANCELLED.value), else_=Q),
                 finished_at=case((cancelled, now), else_=None),
-                lease_owner=None, lease_expires_at=None, progress_step=0,
+                lease_owner=None, lease_expires_at=None, progress_step=0, metrics=null(),
                 attempts=RunRow.attempts - 1, enqueued_at=now)
         .execution_options(synchronize_session=False)
     )
@@ -288,6 +353,41 @@ def store_result(
         manifest_json=data.manifest_json, created_at=now,
     ))
     return True
+
+
+def live_tracking(row: RunRow) -> dict[str, Any] | None:
+    """The tracking so far a running (or failed, cancelled) run recorded, or None."""
+    if row.metrics is None:
+        return None
+    live = row.metrics.get(LIVE_KEY)
+    return live if isinstance(live, dict) else None
+
+
+@dataclass(frozen=True, eq=False)
+class BuildingRecord:
+    """What a succeeded run stored per building: ``hvac_on`` (K, N) [0/1] and
+    ``temp_indoor_c`` (K, N) at the start of each step [°C], the N ``building_ids``
+    and the K step ``timestamps`` (ISO 8601)."""
+
+    timestamps: list[str]
+    building_ids: list[str]
+    hvac_on: npt.NDArray[np.int8]
+    temp_indoor_c: npt.NDArray[np.float64]
+
+
+def get_building_record(*, session: Session, run_id: int) -> BuildingRecord | None:
+    """The run's per-building record, decoded; None without a stored result."""
+    result = get_result(session=session, run_id=run_id, columns=[
+        "steps", "n_buildings", "timeseries", "building_ids", "hvac_on", "temp_indoor_c"])
+    if result is None:
+        return None
+    shape = (int(result.steps), int(result.n_buildings))
+    return BuildingRecord(
+        timestamps=[str(t) for t in result.timeseries["timestamp"]],
+        building_ids=decode_strings(result.building_ids),
+        hvac_on=np.asarray(decode_array(result.hvac_on, "i1", shape), dtype=np.int8),
+        temp_indoor_c=np.asarray(decode_array(result.temp_indoor_c, "f8", shape),
+                                 dtype=np.float64))
 
 
 def get_result(
@@ -367,7 +467,7 @@ def reap_stale_runs(
             target = failed
         else:
             values = {"status": Q, "lease_owner": None, "lease_expires_at": None,
-                      "progress_step": 0, "enqueued_at": now}
+                      "progress_step": 0, "enqueued_at": now, "metrics": null()}
             target = requeued
         result = session.execute(update(RunRow).where(*guard).values(**values)
                                  .execution_options(synchronize_session=False))

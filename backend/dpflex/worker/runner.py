@@ -30,6 +30,7 @@ import numpy as np
 from sqlalchemy.exc import SQLAlchemyError
 
 from dpflex.config import Settings
+from dpflex.core.closed_loop import StepRecord
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.errors import DpflexError, RunCancelledError
 from dpflex.core.privacy import PrivacySpec
@@ -144,6 +145,10 @@ class _Monitor:
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._heartbeat_loop, daemon=True,
                                         name=f"dpflex-heartbeat-{run_id}")
+        # the tracking of the finished steps, written with each heartbeat (live charts)
+        self.timestamps: list[str] = []
+        self._live: dict[str, list[float]] = {"reference_kw": [], "fleet_power_kw": [],
+                                              "pv_kw": []}
 
     def start(self) -> None:
         self._thread.start()
@@ -152,12 +157,31 @@ class _Monitor:
         self._done.set()
         self._thread.join(timeout=self.worker.settings.lease_s)
 
+    def record_step(self, record: StepRecord) -> None:
+        """Keep what step ``record.step`` did (the closed loop's ``on_step``)."""
+        with self._lock:
+            self._live["reference_kw"].append(record.reference_kw)
+            self._live["fleet_power_kw"].append(record.fleet_power_kw)
+            self._live["pv_kw"].append(record.pv_kw)
+
+    def live(self) -> dict[str, Any] | None:
+        """The tracking so far (see :data:`dpflex.storage.runs.LIVE_KEY`), or None before
+        the first step."""
+        with self._lock:
+            done = len(self._live["reference_kw"])
+            if done == 0:
+                return None
+            return {"steps_done": done, "timestamp": self.timestamps[:done],
+                    "run_end": self.timestamps[-1] if self.timestamps else None,
+                    **{k: _finite_or_none(list(v)) for k, v in self._live.items()}}
+
     def _beat(self, step: int) -> bool:
-        """Renew the lease and write ``step``; False when the lease is gone."""
+        """Renew the lease and write ``step`` and the tracking so far; False when the
+        lease is gone."""
         with self.worker.db.write() as session:
             ok = run_repo.heartbeat(session=session, run_id=self.run_id,
                                     owner=self.worker.owner, step=step, now=utcnow(),
-                                    lease_s=self.worker.settings.lease_s)
+                                    lease_s=self.worker.settings.lease_s, live=self.live())
         if not ok:
             self._lost.set()
         return ok
@@ -308,9 +332,11 @@ class RunWorker:
             data["truncated_to_steps"] = steps
         if uploaded_source is not None:
             data["forecast_file"] = uploaded_source
+        monitor.timestamps = [t.isoformat() for t in profile.timestamp]
         return execute_run(fleet, profile, privacy_spec(privacy), control_spec(control),
                            data=data, progress=monitor.progress,
-                           should_cancel=monitor.should_cancel, uploaded=uploaded,
+                           should_cancel=monitor.should_cancel, on_step=monitor.record_step,
+                           uploaded=uploaded,
                            uploaded_source=uploaded_source)
 
     def _finish(self, run_id: int, status: str, error: dict[str, Any] | None,

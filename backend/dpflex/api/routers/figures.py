@@ -21,6 +21,7 @@ from dpflex.figures import (
     profile_title,
     run_figure,
 )
+from dpflex.figures.live import live_tracking_figure, rmse_so_far_kw
 from dpflex.figures.stored import run_figure_input, stored_scale_kw
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
@@ -178,3 +179,37 @@ def get_compare(
     ) for r in runs]
     return JSONResponse({"runs": [r.model_dump(mode="json") for r in runs],
                          "figure": compare_figure(rows)})
+
+
+@router.get("/runs/{run_id}/live", responses=ERROR_RESPONSES,
+            summary="The tracking of a run so far (reference vs fleet power up to the last "
+                    "finished step), while it runs")
+def get_run_live(run_id: RunId, principal: Reader, db: DbDep) -> JSONResponse:
+    with db.read() as session:
+        run = run_repo.get_run(session=session, run_id=run_id,
+                               organisation_id=principal.organisation_id)
+        if run is None:
+            raise NotFoundError("run", run_id)
+        status, steps = run.status, run.steps
+        live = run_repo.live_tracking(run)
+        if status == RunStatus.SUCCEEDED.value:  # all of it: the stored time series
+            result = run_repo.get_result(session=session, run_id=run_id,
+                                         columns=["timeseries"])
+            if result is not None:
+                ts = result.timeseries
+                live = {"steps_done": steps, "timestamp": list(ts["timestamp"]),
+                        "run_end": ts["timestamp"][-1],
+                        **{k: list(ts[k]) for k in ("reference_kw", "fleet_power_kw",
+                                                    "pv_kw")}}
+    empty: dict[str, Any] = {"timestamp": [], "reference_kw": [], "fleet_power_kw": [],
+                             "pv_kw": [], "steps_done": 0, "run_end": None}
+    data = live or empty
+    done = int(data["steps_done"])
+    figure = live_tracking_figure(
+        data["timestamp"], data["reference_kw"], data["fleet_power_kw"], data["pv_kw"],
+        step=done, steps=steps, run_end=data.get("run_end"))
+    return JSONResponse({
+        "run_id": run_id, "status": status, "steps_done": done, "steps": steps,
+        "rmse_so_far_kw": rmse_so_far_kw(data["reference_kw"], data["fleet_power_kw"]),
+        "timestamp": data["timestamp"], "reference_kw": data["reference_kw"],
+        "fleet_power_kw": data["fleet_power_kw"], "pv_kw": data["pv_kw"], "figure": figure})

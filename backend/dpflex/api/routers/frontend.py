@@ -1,7 +1,8 @@
-"""The dashboard: frontend/ as static files when it has index.html (plus the SPA route
-/runs/{id}); otherwise a placeholder page at /. A browser navigation (Accept: text/html)
-to an unknown address outside /api is answered 404 with the dashboard, which shows its
-own "Page not found"; everything else (the API, scripts, fetches) keeps the JSON 404."""
+"""The dashboard: frontend/ as static files when it has index.html (plus the SPA routes
+/runs/{id}, /fleets/{id}); otherwise a placeholder page at /. A browser navigation
+(Accept: text/html) to an unknown address outside /api is answered 404 with the
+dashboard, which shows its own "Page not found"; everything else (the API, scripts,
+fetches) keeps the JSON 404."""
 
 from __future__ import annotations
 
@@ -77,6 +78,10 @@ def mount_frontend(app: FastAPI, frontend_dir: Path) -> None:
 
     @app.get("/runs/{run_id}", include_in_schema=False)
     async def run_page(run_id: str) -> FileResponse:
+        return FileResponse(index)
+
+    @app.get("/fleets/{fleet_id}", include_in_schema=False)
+    async def fleet_page(fleet_id: str) -> FileResponse:
         return FileResponse(index)
 
     app.mount("/", DashboardFiles(directory=frontend_dir, index=index), name="frontend")

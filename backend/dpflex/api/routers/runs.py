@@ -114,19 +114,48 @@ def create_run(body: RunIn, principal: Operator, request: Request, db: DbDep,
     return out
 
 
-@router.get("", response_model=list[RunOut], summary="List runs, newest first")
+RunStatusName = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+ControllerName = Literal["miqp", "greedy"]
+ForecasterName = Literal["perfect", "persistence", "day-persistence", "clearsky-persistence",
+                         "ml", "uploaded"]
+TOTAL_HEADER = "X-Total-Count"
+
+
+@router.get("", response_model=list[RunOut], summary="List runs: filter, sort, page", responses={
+    200: {"description": f"the page of runs; the `{TOTAL_HEADER}` header holds how many "
+                         "runs match the filters (all pages)",
+          "headers": {TOTAL_HEADER: {"schema": {"type": "integer"},
+                                     "description": "runs matching the filters"}}}})
 def list_runs(
     principal: Reader,
     db: DbDep,
-    status: Annotated[Literal["queued", "running", "succeeded", "failed", "cancelled"] | None,
-                      Query()] = None,
+    response: Response,
+    status: Annotated[RunStatusName | None, Query(description="only runs in this status")
+                      ] = None,
+    fleet_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="only runs of this "
+                                          "fleet")] = None,
+    profile_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="only runs of "
+                                            "this profile")] = None,
+    controller: Annotated[ControllerName | None, Query(description="only runs of this "
+                                                       "controller")] = None,
+    forecaster: Annotated[ForecasterName | None, Query(description="only runs that planned "
+                                                       "on this forecaster")] = None,
+    sort: Annotated[Literal["created", "duration", "rmse"], Query(
+        description="created (run id), duration (finished - started) [s] or rmse (tracking "
+                    "RMSE over all steps) [kW]; runs without one come last")] = "created",
+    order: Annotated[Literal["asc", "desc"], Query()] = "desc",
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[RunOut]:
+    where = run_repo.RunFilter(
+        organisation_id=principal.organisation_id, status=status, fleet_id=fleet_id,
+        profile_id=profile_id, controller=controller, forecaster=forecaster)
     with db.read() as session:
-        return [run_out(r) for r in run_repo.list_runs(
-            session=session, limit=limit, offset=offset, status=status,
-            organisation_id=principal.organisation_id)]
+        rows = run_repo.list_runs(session=session, limit=limit, offset=offset, where=where,
+                                  sort=sort, descending=order == "desc")
+        total = run_repo.count_runs(session=session, where=where)
+        response.headers[TOTAL_HEADER] = str(total)
+        return [run_out(r) for r in rows]
 
 
 def _get(db: Database, run_id: int, organisation_id: int) -> RunRow:
