@@ -61,11 +61,13 @@ export function describeError(status, body, text) {
 }
 
 /**
- * Call the API. `json` sends a JSON body, `form` a FormData; the answer is parsed JSON,
+ * Call the API. `json` sends a JSON body, `form` a FormData (`onHeaders(headers)` sees a
+ * successful answer's headers); the answer is parsed JSON,
  * text for other content types, or null for 204. Raises ApiError on any non-2xx answer
  * and when the server cannot be reached.
  */
-export async function api(path, { method = "GET", json, form, signal, anonymous = false } = {}) {
+export async function api(path, { method = "GET", json, form, signal, anonymous = false,
+                                  onHeaders } = {}) {
   const init = { method, headers: { Accept: "application/json" }, signal,
                  credentials: "same-origin" };
   if (method !== "GET" && method !== "HEAD" && !anonymous) {
@@ -98,6 +100,7 @@ export async function api(path, { method = "GET", json, form, signal, anonymous 
     if (response.status === 401 && !anonymous) toSignIn();
     throw new ApiError(response.status, body, describeError(response.status, body, text));
   }
+  if (onHeaders) onHeaders(response.headers);  // e.g. a list's X-Total-Count
   if (response.status === 204) return null;
   const type = response.headers.get("content-type") || "";
   return type.includes("json") ? response.json() : response.text();

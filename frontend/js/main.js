@@ -11,6 +11,7 @@ route(/^\/runs$/, "runs", () => import("./runs.js"));
 route(/^\/runs\/(\d+)$/, "runs", () => import("./runpage.js"));
 route(/^\/new-run$/, "new-run", () => import("./newrun.js"));
 route(/^\/fleets$/, "fleets", () => import("./fleets.js"));
+route(/^\/fleets\/(\d+)$/, "fleets", () => import("./buildings.js"));
 route(/^\/profiles$/, "profiles", () => import("./profiles.js"));
 route(/^\/compare$/, "compare", () => import("./compare.js"));
 route(/^\/sign-in$/, "sign-in", () => import("./signin.js"));

@@ -2,6 +2,7 @@
 // the privacy guarantee (per step, hour, day, whole run) shown live before launching.
 
 import { api, ApiError } from "./api.js";
+import { fillFromRun } from "./clone.js";
 import { navigate } from "./router.js";
 import { laplaceScaleKw, pureLedger } from "./privacy.js";
 import { debounce, el, fmt, plural, setChildren } from "./util.js";
@@ -168,6 +169,7 @@ export async function render(main, { search }) {
     event.preventDefault();
     submit(form, launch, launchStatus);
   });
+  if (search.get("from")) await fillFromRun(search.get("from"), form, FIELD_INPUT, profiles);
   refreshLive();
   updateAccounting(live, profiles);
   return () => { live.dataset.gone = "1"; };
@@ -353,6 +355,8 @@ function runBody() {
       sensitivity_kw: readNumber("run-sensitivity"),
     },
     control: {
+      // settings of a cloned run the form has no field for (e.g. robust_margin), kept as they were
+      ...JSON.parse(document.getElementById("new-run-form").dataset.carry || "{}"),
       controller: document.getElementById("run-controller").value,
       forecast: document.getElementById("run-forecast").value,
       value_of_information: document.getElementById("run-voi").checked,

@@ -3,6 +3,9 @@
 
 import { api } from "./api.js";
 import { purgeCharts, renderForecast, renderNoise, renderSolver, renderTemperatures, renderTracking } from "./charts.js";
+import { runAgainLink } from "./clone.js";
+import { violationsSection } from "./buildings.js";
+import { liveChart, updateLiveChart } from "./livechart.js";
 import { showError } from "./notice.js";
 import { ACTIVE, progressBar, timing } from "./progress.js";
 import { badge, el, fmt, fmtDate, fmtDuration, fmtUnit, plural, setChildren } from "./util.js";
@@ -178,7 +181,8 @@ function header(run) {
             event.target.disabled = true;
             try { await api(`/api/runs/${run.id}/cancel`, { method: "POST" }); } catch (err) { showError(err); }
           } }, "Cancel run") : null,
-        run.status === "succeeded" ? el("a", { href: `/compare?runs=${run.id}`, class: "button" }, "Compare…") : null)),
+        run.status === "succeeded" ? el("a", { href: `/compare?runs=${run.id}`, class: "button" }, "Compare…") : null,
+        runAgainLink(run))),
     el("p", { class: "run-meta" },
       `${run.fleet_name} (${plural(run.n_buildings, "building")}) · ${run.profile_name} · ${p.mechanism} ε = ${fmt(p.epsilon, 4)}, `,
       `b = ${fmt(p.scale_kw, 3)} kW · ${run.control.controller}, horizon ${run.control.horizon_steps} · `,
@@ -224,14 +228,16 @@ export async function render(main, { params }) {
         bar.replaceWith(progressBar(run));
         const note = body.querySelector("#run-progress-note");
         if (note) note.textContent = activeNote(run);
+        updateLiveChart(body.querySelector("#live-tracking"), run);
         schedule(POLL_MS);
         return;
       }
       shownStatus = run.status;
       setChildren(body,
         section("run-progress", "Progress", progressBar(run),
-          el("p", { class: "hint", id: "run-progress-note" }, activeNote(run))),
+          el("p", { class: "hint", id: "run-progress-note" }, activeNote(run)), liveChart(run)),
         section("privacy", "Privacy ledger", privacyLedger(run)));
+      updateLiveChart(body.querySelector("#live-tracking"), run);
       main.dataset.state = "ready";
       schedule(POLL_MS);
       return;
@@ -246,8 +252,10 @@ export async function render(main, { params }) {
             `${plural(run.progress.step, "step")} computed, nothing stored, nothing published.`) : null,
           run.error ? el("div", { class: "error-box", role: "alert" },
             el("p", { class: "error-title" }, `The run failed: ${run.error.error}`),
-            el("p", { class: "error-detail" }, run.error.detail)) : null),
+            el("p", { class: "error-detail" }, run.error.detail)) : null,
+          run.progress.step > 0 ? liveChart(run) : null),
         section("privacy", "Privacy ledger", privacyLedger(run)));
+      updateLiveChart(body.querySelector("#live-tracking"), run);
       main.dataset.state = "ready";
       return;
     }
@@ -270,7 +278,7 @@ export async function render(main, { params }) {
     for (const node of Object.values(charts)) node.append(el("p", { class: "hint" }, "Drawing…"));
     const toc = [["kpis", "Key figures"], ["tracking", "Tracking"], ["forecast", "Forecasts"],
       ["temperatures", "Temperatures"],
-      ["noise", "Noise"], ["privacy", "Privacy"], ["solver", "Solver"], ["downloads", "Downloads"]];
+      ["noise", "Noise"], ["privacy", "Privacy"], ["solver", "Solver"], ["buildings", "Buildings"], ["downloads", "Downloads"]];
     const bandNote = el("p", { class: "hint", id: "band-note" });
     setChildren(body,
       el("nav", { class: "toc", "aria-label": "Sections of this run" },
@@ -283,6 +291,7 @@ export async function render(main, { params }) {
       section("noise", "4 · Privacy noise", charts.noise),
       section("privacy", "5 · Privacy ledger", privacyLedger(run)),
       section("solver", "6 · Solver telemetry", charts.solver),
+      violationsSection(run),
       section("downloads", "7 · Downloads", downloads(run)));
     let figures;
     try {  // asked only now: a queued, running or cancelled run has no figures (409)

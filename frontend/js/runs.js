@@ -1,29 +1,114 @@
-// Runs: every run with live progress (step k of K, elapsed, estimated remaining),
-// status and cancel; polls GET /api/runs while shown.
+// Runs: filter (status, fleet, profile, controller, forecaster), sort (created, duration,
+// RMSE), page through them (the server does all three: GET /api/runs), pick runs to
+// compare; live progress, status and cancel; polls while shown. The filters live in the
+// address (/runs?controller=miqp&sort=rmse&order=asc&offset=20), so a view can be shared.
 
-import { api } from "./api.js";
+import { api, query } from "./api.js";
 import { showError } from "./notice.js";
 import { ACTIVE, progressBar } from "./progress.js";
-import { badge, confirmButton, el, fmt, fmtDate, setChildren } from "./util.js";
+import { navigate } from "./router.js";
+import { badge, confirmButton, el, fmt, fmtDate, fmtDuration, plural, setChildren } from "./util.js";
 
 const POLL_ACTIVE_MS = 1000;
 const POLL_IDLE_MS = 5000;
+export const PAGE_SIZE = 20;
 
-export async function render(main) {
+const STATUSES = ["queued", "running", "succeeded", "failed", "cancelled"];
+const CONTROLLERS = ["miqp", "greedy"];
+const FORECASTERS = ["perfect", "persistence", "day-persistence", "clearsky-persistence", "ml", "uploaded"];
+const SORTS = [["created", "created"], ["duration", "duration [s]"], ["rmse", "tracking RMSE [kW]"]];
+const FILTERS = ["status", "fleet_id", "profile_id", "controller", "forecaster"];
+
+function select(id, label, options, value, anyLabel) {
+  const node = el("select", { id, name: id },
+    anyLabel ? el("option", { value: "" }, anyLabel) : null,
+    options.map(([v, text]) => el("option", { value: v }, text)));
+  node.value = value ?? "";
+  return el("div", { class: "filter" }, el("label", { for: id }, label), node);
+}
+
+export async function render(main, { search }) {
+  const state = {
+    ...Object.fromEntries(FILTERS.map((f) => [f, search.get(f) || ""])),
+    sort: search.get("sort") || "created",
+    order: search.get("order") || "desc",
+    offset: Math.max(0, Number(search.get("offset")) || 0),
+    limit: Math.min(1000, Math.max(1, Number(search.get("limit")) || PAGE_SIZE)),
+  };
+  const picked = new Set();
+  const [fleets, profiles] = await Promise.all([
+    api("/api/fleets").catch(() => []), api("/api/profiles").catch(() => [])]);
   const table = el("div", { id: "runs-table" }, el("p", { class: "hint" }, "Loading runs…"));
+  const pagerBox = el("div", { id: "runs-pager", class: "pager" });
   const updated = el("p", { class: "hint updated", "aria-live": "off" });
+  const compareButton = el("button", { type: "button", id: "compare-picked", class: "primary",
+    disabled: true, onclick: () => navigate(`/compare?runs=${[...picked].join(",")}`) },
+  "Compare selected");
+  const filters = el("form", { id: "runs-filters", class: "filters", role: "search",
+    "aria-label": "Filter and sort runs" },
+  select("filter-status", "Status", STATUSES.map((s) => [s, s]), state.status, "any"),
+  select("filter-fleet", "Fleet", fleets.map((f) => [f.id, `${f.name} (id ${f.id})`]), state.fleet_id, "any"),
+  select("filter-profile", "Profile", profiles.map((p) => [p.id, `${p.name} (id ${p.id})`]), state.profile_id, "any"),
+  select("filter-controller", "Controller", CONTROLLERS.map((c) => [c, c]), state.controller, "any"),
+  select("filter-forecaster", "Forecaster", FORECASTERS.map((f) => [f, f]), state.forecaster, "any"),
+  select("sort-by", "Sort by", SORTS, state.sort),
+  select("sort-order", "Order", [["desc", "largest / newest first"], ["asc", "smallest / oldest first"]], state.order));
+  const filterIds = { status: "filter-status", fleet_id: "filter-fleet", profile_id: "filter-profile",
+    controller: "filter-controller", forecaster: "filter-forecaster" };
+  filters.addEventListener("change", () => {
+    for (const [key, id] of Object.entries(filterIds)) state[key] = document.getElementById(id).value;
+    state.sort = document.getElementById("sort-by").value;
+    state.order = document.getElementById("sort-order").value;
+    state.offset = 0;
+    refreshNow();
+  });
+  filters.addEventListener("submit", (event) => event.preventDefault());
   setChildren(main,
     el("div", { class: "title-row" }, el("h1", {}, "Runs"),
-      el("a", { href: "/new-run", class: "button primary" }, "New run")),
-    table, updated);
+      el("div", { class: "actions" }, compareButton,
+        el("a", { href: "/new-run", class: "button primary" }, "New run"))),
+    filters, pagerBox, table, updated);
   let timer = null;
   let stopped = false;
 
+  function params() {
+    const p = { limit: state.limit, offset: state.offset, sort: state.sort, order: state.order };
+    for (const f of FILTERS) if (state[f]) p[f] = state[f];
+    return p;
+  }
+
+  function remember() {  // the view's address follows the filters (no new history entry)
+    const p = params();
+    if (p.limit === PAGE_SIZE) delete p.limit;
+    if (p.sort === "created") delete p.sort;
+    if (p.order === "desc") delete p.order;
+    if (!p.offset) delete p.offset;
+    const path = location.pathname === "/" && !Object.keys(p).length ? "/" : "/runs";
+    history.replaceState({}, "", `${path}${query(p)}`);
+  }
+
+  function refreshNow() {
+    clearTimeout(timer);
+    remember();
+    poll();
+  }
+
   async function poll() {
     let runs = null;
+    let total = null;
     try {
-      runs = await api("/api/runs?limit=200");
+      const asked = query(params());
+      runs = await api(`/api/runs${asked}`, {
+        onHeaders: (h) => { total = Number(h.get("x-total-count")); } });
+      if (stopped) return;
+      if (!runs.length && total > 0 && state.offset > 0) {  // the page emptied: go back one
+        state.offset = Math.max(0, state.offset - state.limit);
+        refreshNow();
+        return;
+      }
+      renderPager(total, runs.length);
       renderTable(runs);
+      table.dataset.shown = asked;  // what the rows answer (tests wait for it)
       updated.textContent = `Updated ${fmtDate(new Date(), { seconds: true })}.`;
     } catch (err) {
       updated.textContent = `Could not refresh: ${err.message}`;
@@ -31,6 +116,22 @@ export async function render(main) {
     if (stopped) return;
     const active = runs?.some((r) => ACTIVE.has(r.status));
     timer = setTimeout(poll, active ? POLL_ACTIVE_MS : POLL_IDLE_MS);
+  }
+
+  function renderPager(total, shown) {
+    const first = total ? state.offset + 1 : 0;
+    setChildren(pagerBox,
+      el("button", { type: "button", class: "pager-prev", disabled: state.offset <= 0,
+        onclick: () => { state.offset = Math.max(0, state.offset - state.limit); refreshNow(); } }, "← Previous"),
+      el("span", { class: "pager-text", id: "runs-count", role: "status" },
+        total ? `runs ${fmt(first, 0)}–${fmt(state.offset + shown, 0)} of ${fmt(total, 0)}` : "no runs match"),
+      el("button", { type: "button", class: "pager-next", disabled: state.offset + shown >= total,
+        onclick: () => { state.offset += state.limit; refreshNow(); } }, "Next →"));
+  }
+
+  function updateCompare() {
+    compareButton.disabled = picked.size === 0;
+    compareButton.textContent = picked.size ? `Compare selected (${picked.size})` : "Compare selected";
   }
 
   // Rows are kept while nothing they show changes, so a focused or armed button
@@ -48,8 +149,9 @@ export async function render(main) {
     if (!runs.length) {
       rows.clear();
       tbody = null;
-      setChildren(table, el("p", { class: "hint" }, "No runs yet. ",
-        el("a", { href: "/new-run" }, "Start one"), "."));
+      const filtered = FILTERS.some((f) => state[f]);
+      setChildren(table, filtered ? el("p", { class: "hint" }, "No run matches these filters.")
+        : el("p", { class: "hint" }, "No runs yet. ", el("a", { href: "/new-run" }, "Start one"), "."));
       return;
     }
     if (!tbody || !table.contains(tbody)) {
@@ -57,8 +159,9 @@ export async function render(main) {
       rows.clear();
       setChildren(table, el("div", { class: "table-scroll" }, el("table", { class: "data runs" },
         el("thead", {}, el("tr", {},
-          ["run", "fleet · profile", "privacy", "controller", "status", "progress", "created", "actions"]
-            .map((h) => el("th", { scope: "col" }, h)))),
+          ["run (pick to compare)", "fleet · profile", "privacy", "controller · forecaster", "status",
+            "progress", "created", "duration", "RMSE [kW]", "actions"]
+            .map((h) => el("th", { scope: "col", class: ["duration", "RMSE [kW]"].includes(h) ? "num" : null }, h)))),
         tbody)));
     }
     const focused = document.activeElement?.dataset?.focusKey;
@@ -95,8 +198,7 @@ export async function render(main) {
           } catch (err) {
             showError(err);
           }
-          clearTimeout(timer);
-          poll();
+          refreshNow();
         } }, "Cancel"));
     } else if (!ACTIVE.has(run.status)) {
       actions.push(confirmButton("Delete", "Confirm delete", async () => {
@@ -105,27 +207,44 @@ export async function render(main) {
         } catch (err) {
           showError(err);
         }
-        clearTimeout(timer);
-        poll();
+        picked.delete(run.id);
+        updateCompare();
+        refreshNow();
       }, { "aria-label": `Delete run ${run.id}` }));
     }
+    const comparable = run.status === "succeeded";
+    const pick = el("input", { type: "checkbox", class: "pick", "aria-label": `Pick run ${run.id} to compare`,
+      disabled: !comparable, title: comparable ? null : "only succeeded runs can be compared",
+      dataset: { focusKey: `pick-${run.id}` } });
+    pick.checked = picked.has(run.id);
+    pick.addEventListener("change", () => {
+      if (pick.checked) picked.add(run.id); else picked.delete(run.id);
+      updateCompare();
+    });
+    const rmse = run.metrics?.rmse_all_kw;
     return el("tr", { dataset: { run: run.id, status: run.status } },
-      el("th", { scope: "row" }, el("a", { href: `/runs/${run.id}` }, `#${run.id}`)),
+      el("th", { scope: "row" }, el("span", { class: "check" }, pick,
+        el("a", { href: `/runs/${run.id}` }, `#${run.id}`))),
       el("td", {}, `${run.fleet_name} · ${run.profile_name}`,
-        el("div", { class: "hint" }, `${run.n_buildings} buildings`)),
+        el("div", { class: "hint" }, plural(run.n_buildings, "building"))),
       el("td", {}, `${p.mechanism} ε = ${fmt(p.epsilon, 4)}`,
         el("div", { class: "hint" }, `b = ${fmt(p.scale_kw, 3)} kW`),
         p.seeded ? badge("NOT private", "danger")
           : run.accounting?.protection === "none" ? badge("no meaningful protection", "danger")
             : run.accounting?.protection === "weak" ? badge("weak protection", "warn") : null),
-      el("td", {}, run.control.controller),
+      el("td", {}, run.control.controller,
+        el("div", { class: "hint" }, run.control.forecast ?? "perfect")),
       el("td", {}, badge(run.cancel_requested && run.status === "running" ? "cancelling" : run.status),
         run.error ? el("div", { class: "hint error-detail" }, run.error.detail) : null),
       el("td", { class: "progress-cell" }, progressBar(run)),
       el("td", {}, fmtDate(run.created_at)),
+      el("td", { class: "num duration" }, run.duration_s === null || run.duration_s === undefined
+        ? "–" : fmtDuration(run.duration_s)),
+      el("td", { class: "num rmse" }, rmse === null || rmse === undefined ? "–" : fmt(rmse, 3)),
       el("td", {}, el("div", { class: "actions" }, actions)));
   }
 
+  remember();
   await poll();
   return () => { stopped = true; clearTimeout(timer); };
 }
