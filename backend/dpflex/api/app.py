@@ -31,6 +31,7 @@ from .errors import install_error_handlers
 from .limits import BodySizeLimitMiddleware
 from .routers import (
     audit,
+    buildings,
     demo,
     figures,
     fleets,
@@ -107,7 +108,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(BodySizeLimitMiddleware, limit_bytes=settings.upload_limit_bytes)
     install_security(app, cors_origins=settings.cors_origins)
     for module in (health, session, keys, users, audit, organisation, fleets, profiles,
-                   forecasts, runs, releases, demo, figures, privacy, templates, pages, public):
+                   forecasts, runs, releases, demo, figures, buildings, privacy, templates,
+                   pages, public):
         app.include_router(module.router)
     install_docs(app)
     check_every_route_is_guarded(app)
