@@ -186,6 +186,10 @@ def test_the_runs_list_filters_sorts_pages_and_picks_runs_to_compare(
     page.locator("#runs-pager .pager-next").click()
     expect(page.locator("#runs-count")).to_have_text(f"runs 3–4 of {total}")
     assert "offset=2" in page.url
+    # every run on the server (other tests, e.g. "Run again", add runs): the filters are
+    # checked against the unfiltered list
+    runs = server.client.get("/api/runs", params={"limit": 1000}).json()
+    assert {r["id"] for r in made["runs"]} <= {r["id"] for r in runs}
     page.goto("/runs")
     page.locator("#filter-controller").select_option("greedy")
     page.locator("#filter-fleet").select_option(str(made["small"]["id"]))
@@ -214,13 +218,13 @@ def test_the_runs_list_filters_sorts_pages_and_picks_runs_to_compare(
         "data-shown", re.compile(r"sort=rmse&order=asc"))
     shown = page.locator("#runs-table tbody td.rmse").all_inner_texts()
     values = [float(t.replace(",", "")) for t in shown if t != "–"]
-    assert values == sorted(values) and len(values) >= len(runs)
+    assert values == sorted(values) and len(values) >= len(made["runs"])
     durations = page.locator("#runs-table tbody td.duration").all_inner_texts()
     assert all(re.fullmatch(r"[\d.]+ s|\d+ min \d\d s", d) for d in durations[: len(values)])
     expect(page.locator("#runs-table thead")).to_contain_text("RMSE [kW]")
     _no_sideways_scroll(page)
     _shot(page, tmp_path, "runs-list-sorted")
-    picks = [runs[0]["id"], runs[3]["id"]]
+    picks = [made["runs"][0]["id"], made["runs"][3]["id"]]
     for run_id in picks:
         page.locator(f"tr[data-run='{run_id}'] input.pick").check()
     expect(page.locator("#compare-picked")).to_have_text("Compare selected (2)")
