@@ -3,7 +3,7 @@
 // with revoke, the realised-noise audit of a release, a profile's ledger chart and the
 // organisation's budget (admins set it).
 
-import { api } from "./api.js";
+import { api, currentSession } from "./api.js";
 import { renderFigure } from "./charts.js";
 import { showError } from "./notice.js";
 import { badge, confirmButton, el, fmt, fmtDate, plural, setChildren } from "./util.js";
@@ -98,7 +98,13 @@ export function publishSection(run) {
         p.releasable ? null : el("p", { class: "warn-box", id: "release-blocked" }, p.reason),
         p.budget && !p.budget.set ? el("p", { class: "hint" }, "An admin sets the budget on the ",
           el("a", { href: "/account#budget" }, "Account page"), ".") : null);
-      button.disabled = !p.releasable;
+      const session = await currentSession().catch(() => null);
+      const mayPublish = !session || session.scope !== "read";
+      button.disabled = !p.releasable || !mayPublish;
+      if (!mayPublish) {
+        preview.append(el("p", { class: "hint", id: "release-role" },
+          "Publishing needs the operator or admin role."));
+      }
       preview.dataset.state = "ready";
     } catch (err) {
       setChildren(preview, el("p", { class: "error-detail" }, err.message));
