@@ -96,3 +96,44 @@ def test_run_figures_are_drawn_once_and_again_when_their_fleet_is_deleted(
     assert client.delete(f"/api/fleets/{fleet['id']}").status_code == 204
     after = client.get(url).json()
     assert spy.calls == 2 * drawn and after["band_from_fleet"] is False
+
+
+@pytest.mark.parametrize("backend", ["sqlite"], indirect=True)
+def test_figures_requested_at_once_are_drawn_one_at_a_time_and_each_once(
+    client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import threading
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    from dpflex.storage.accounts import local_organisation_id
+
+    ids = [upload_profile(client, profile_csv(3), name=f"p{k}").json()["id"] for k in range(2)]
+    db = client.app.state.db
+    with db.read() as session:
+        org = local_organisation_id(session=session)
+    drawing, most, calls = [0], [0], []
+    lock = threading.Lock()
+    real = figures_router.profile_figure
+
+    def slow(*args, **kwargs):
+        with lock:
+            drawing[0] += 1
+            most[0] = max(most[0], drawing[0])
+            calls.append(kwargs["title"])
+        time.sleep(0.2)  # overlap the requests if nothing keeps them apart
+        try:
+            return real(*args, **kwargs)
+        finally:
+            with lock:
+                drawing[0] -= 1
+
+    monkeypatch.setattr(figures_router, "profile_figure", slow)
+    wanted = [ids[0], ids[1], ids[0], ids[1], ids[0], ids[1]]
+    with ThreadPoolExecutor(max_workers=len(wanted)) as pool:
+        bodies = list(
+            pool.map(lambda pid: figures_router._profile_figure_json(db, pid, org), wanted)
+        )
+    assert most[0] == 1  # never two at once
+    assert len(calls) == 2  # each profile drawn once; the others waited and found it cached
+    assert bodies[0] == bodies[2] == bodies[4] and bodies[1] == bodies[3] == bodies[5]

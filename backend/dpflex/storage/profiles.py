@@ -110,6 +110,29 @@ def load_profile(*, session: Session, profile_id: int) -> Profile:
     )
 
 
+def load_profile_series(*, session: Session, profile_id: int) -> tuple[
+        list[str], np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """A stored profile's timestamps as stored (ISO 8601 strings, offsets kept) and its
+    ``pv_kw``, ``temp_outdoor_c``, ``ghi_w_m2`` and ``base_load_kw`` (None when the profile
+    has none) as float arrays, without parsing a timestamp: what a figure needs."""
+    head = get_profile(session=session, profile_id=profile_id)
+    if head is None:
+        raise LookupError(f"profile {profile_id} does not exist")
+    rows = session.execute(
+        select(ProfilePointRow.timestamp, ProfilePointRow.pv_kw, ProfilePointRow.temp_outdoor_c,
+               ProfilePointRow.ghi_w_m2, ProfilePointRow.base_load_kw)
+        .where(ProfilePointRow.profile_id == profile_id)
+        .order_by(ProfilePointRow.step)
+    ).all()
+    columns = list(zip(*rows, strict=True)) if rows else [()] * 5
+
+    def floats(k: int) -> np.ndarray:
+        return np.array(columns[k], dtype=np.float64)
+
+    base = floats(4) if head.has_base_load else None
+    return list(columns[0]), floats(1), floats(2), floats(3), base
+
+
 def delete_profile(*, session: Session, profile_id: int) -> None:
     session.execute(delete(ProfileForecastRow).where(ProfileForecastRow.profile_id == profile_id))
     session.execute(delete(ProfilePointRow).where(ProfilePointRow.profile_id == profile_id))

@@ -133,6 +133,13 @@ def get_run_figure(run_id: RunId, name: Annotated[FigureName, Path()], principal
     return JSONResponse({"run_id": run_id, "name": name, "figure": body["figures"][name]})
 
 
+_DRAWING = threading.BoundedSemaphore(1)
+"""One figure drawn at a time per process: a long profile's figure loads every step, so
+three drawn at once would need three times the memory and crowd out every other request
+(``/api/health`` among them) for no gain on a 2-core machine. A request waiting here
+finds the figure cached when another request drew the same one meanwhile."""
+
+
 def _profile_figure_json(db: DbDep, profile_id: int, organisation_id: int
                          ) -> tuple[bytes, bytes]:
     with db.read() as session:
@@ -143,18 +150,24 @@ def _profile_figure_json(db: DbDep, profile_id: int, organisation_id: int
         # a profile is never changed in place and ids are never reused; the content hash
         # and the stamp still make a row that did change draw again
         key = ("profile", profile_id, row.sha256, str(row.created_at), row.name)
+        title = profile_title(row.name, row.steps, row.t_step_h * 60.0)
+    cached = _cache(db).get(key)
+    if cached is not None:
+        return cached
+    with _DRAWING:
         cached = _cache(db).get(key)
         if cached is not None:
             return cached
-        name = row.name
-        profile = profile_repo.load_profile(session=session, profile_id=profile_id)
-    figure = profile_figure(
-        [t.isoformat() for t in profile.timestamp], profile.pv_kw, profile.temp_outdoor_c,
-        profile.ghi_w_m2, profile.base_load_kw,
-        title=profile_title(name, profile.steps, profile.t_step_min))
-    raw = json.dumps({"profile_id": profile_id, "figure": figure}, allow_nan=False,
-                     separators=(",", ":")).encode()
-    return _cache(db).put(key, raw)
+        try:
+            with db.read() as session:
+                stamps, pv, temp, ghi, base = profile_repo.load_profile_series(
+                    session=session, profile_id=profile_id)
+        except LookupError:  # deleted meanwhile
+            raise NotFoundError("profile", profile_id) from None
+        figure = profile_figure(stamps, pv, temp, ghi, base, title=title)
+        raw = json.dumps({"profile_id": profile_id, "figure": figure}, allow_nan=False,
+                         separators=(",", ":")).encode()
+        return _cache(db).put(key, raw)
 
 
 @router.get("/profiles/{profile_id}/figure", responses=_FIGURE_RESPONSES,
