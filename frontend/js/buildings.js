@@ -79,7 +79,7 @@ export function violationsSection(run) {
   let offset = 0;
   showAll.addEventListener("change", () => { offset = 0; load(); });
   const section = el("section", { id: "buildings", class: "run-section", "aria-labelledby": "buildings-h" },
-    el("h2", { id: "buildings-h" }, "Buildings outside their comfort band"),
+    el("h2", { id: "buildings-h" }, "7 · Buildings outside their comfort band"),
     el("p", { class: "hint" }, "From the indoor temperature at the start of each step (as in ",
       "buildings.csv): each step outside counts its excess above the band's max or below its min ",
       "times the step length, whatever the cause (the comfort card above counts what control ",

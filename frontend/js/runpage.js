@@ -292,7 +292,7 @@ export async function render(main, { params }) {
       section("privacy", "5 · Privacy ledger", privacyLedger(run)),
       section("solver", "6 · Solver telemetry", charts.solver),
       violationsSection(run),
-      section("downloads", "7 · Downloads", downloads(run)));
+      section("downloads", "8 · Downloads", downloads(run)));
     let figures;
     try {  // asked only now: a queued, running or cancelled run has no figures (409)
       figures = await api(`/api/runs/${id}/figures`);

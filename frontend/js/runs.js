@@ -93,14 +93,17 @@ export async function render(main, { search }) {
     poll();
   }
 
+  let latest = 0;  // a filter change asks again at once: an older answer still on its way is dropped
+
   async function poll() {
+    const mine = ++latest;
     let runs = null;
     let total = null;
     try {
       const asked = query(params());
       runs = await api(`/api/runs${asked}`, {
         onHeaders: (h) => { total = Number(h.get("x-total-count")); } });
-      if (stopped) return;
+      if (stopped || mine !== latest) return;
       if (!runs.length && total > 0 && state.offset > 0) {  // the page emptied: go back one
         state.offset = Math.max(0, state.offset - state.limit);
         refreshNow();
@@ -111,6 +114,7 @@ export async function render(main, { search }) {
       table.dataset.shown = asked;  // what the rows answer (tests wait for it)
       updated.textContent = `Updated ${fmtDate(new Date(), { seconds: true })}.`;
     } catch (err) {
+      if (mine !== latest) return;
       updated.textContent = `Could not refresh: ${err.message}`;
     }
     if (stopped) return;

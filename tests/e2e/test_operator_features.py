@@ -189,29 +189,36 @@ def test_the_runs_list_filters_sorts_pages_and_picks_runs_to_compare(
     page.goto("/runs")
     page.locator("#filter-controller").select_option("greedy")
     page.locator("#filter-fleet").select_option(str(made["small"]["id"]))
-    want = sorted(
-        (
-            r["id"]
-            for r in runs
-            if r["control"]["controller"] == "greedy" and r["fleet_id"] == made["small"]["id"]
-        ),
-        reverse=True,
-    )
+    want = [
+        r["id"]
+        for r in server.client.get(
+            "/api/runs", params={"controller": "greedy", "fleet_id": made["small"]["id"]}
+        ).json()
+    ]
+    assert set(want) == {
+        r["id"]
+        for r in runs
+        if r["control"]["controller"] == "greedy" and r["fleet_id"] == made["small"]["id"]
+    }
     expect(page.locator("#runs-count")).to_have_text(f"runs 1–{len(want)} of {len(want)}")
     assert _row_ids(page) == want
     assert "controller=greedy" in page.url
     page.locator("#filter-controller").select_option("")
     page.locator("#filter-fleet").select_option("")
     page.locator("#filter-forecaster").select_option("persistence")
-    expect(page.locator("#runs-table tbody tr")).to_have_count(
-        sum(1 for r in runs if r["control"]["forecast"] == "persistence"), timeout=10_000
+    persistence = server.client.get("/api/runs", params={"forecaster": "persistence"}).json()
+    assert len(persistence) >= 2
+    expect(page.locator("#runs-table")).to_have_attribute(
+        "data-shown", re.compile(r"forecaster=persistence")
     )
+    assert _row_ids(page) == [r["id"] for r in persistence]
     page.locator("#filter-forecaster").select_option("")
     page.locator("#sort-by").select_option("rmse")
     page.locator("#sort-order").select_option("asc")
     expect(page.locator("#runs-table tbody tr").first.locator("td.rmse")).not_to_have_text("–")
     expect(page.locator("#runs-table")).to_have_attribute(
-        "data-shown", re.compile(r"sort=rmse&order=asc"))
+        "data-shown", re.compile(r"sort=rmse&order=asc")
+    )
     shown = page.locator("#runs-table tbody td.rmse").all_inner_texts()
     values = [float(t.replace(",", "")) for t in shown if t != "–"]
     assert values == sorted(values) and len(values) >= len(runs)
