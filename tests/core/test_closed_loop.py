@@ -51,6 +51,23 @@ def test_progress_is_reported_after_every_step():
     assert seen == [(1, 5), (2, 5), (3, 5), (4, 5), (5, 5)]
 
 
+def test_each_finished_step_is_observed_before_its_progress_with_what_it_did():
+    fleet = make_fleet(4)
+    profile = make_profile(np.full(5, 30.0), np.full(5, 600.0), 0.25)
+    reference = np.array([10.0, 0.0, 25.0, 5.0, 12.0])
+    events: list[tuple[str, object]] = []
+    result = simulate_closed_loop(
+        fleet, profile, reference, GreedyController(), forecaster=perfect(profile),
+        progress=lambda k, n: events.append(("progress", k)),
+        on_step=lambda record: events.append(("step", record)))
+    assert [kind for kind, _ in events] == ["step", "progress"] * 5
+    records = [r for kind, r in events if kind == "step"]
+    assert [r.step for r in records] == [0, 1, 2, 3, 4]
+    np.testing.assert_allclose([r.reference_kw for r in records], reference)
+    np.testing.assert_allclose([r.fleet_power_kw for r in records], result.fleet_power_kw)
+    np.testing.assert_allclose([r.pv_kw for r in records], profile.pv_kw)
+
+
 def test_cancel_is_checked_between_steps():
     fleet = make_fleet(4)
     profile = make_profile(np.full(6, 30.0), np.full(6, 600.0), 0.25)
