@@ -294,8 +294,8 @@ export async function render(main, { params }) {
       section("privacy", "5 · Privacy ledger", privacyLedger(run)),
       section("solver", "6 · Solver telemetry", charts.solver),
       violationsSection(run),
-      section("downloads", "7 · Downloads", downloads(run)),
-      section("publish", "8 · Publish", publishSection(run)));
+      section("downloads", "8 · Downloads", downloads(run)),
+      section("publish", "9 · Publish", publishSection(run)));
     let figures;
     try {  // asked only now: a queued, running or cancelled run has no figures (409)
       figures = await api(`/api/runs/${id}/figures`);
