@@ -76,14 +76,6 @@ def count_fleets(*, session: Session, organisation_id: int | None = None) -> int
     return int(session.scalar(stmt) or 0)
 
 
-def list_buildings(*, session: Session, fleet_id: int, limit: int, offset: int
-                   ) -> list[BuildingRow]:
-    """``limit`` buildings of the fleet from ``offset``, in upload order."""
-    return list(session.scalars(
-        select(BuildingRow).where(BuildingRow.fleet_id == fleet_id)
-        .order_by(BuildingRow.position).limit(limit).offset(offset)))
-
-
 def load_fleet(*, session: Session, fleet_id: int) -> Fleet:
     """The stored buildings as a :class:`Fleet`, in upload order (bit-identical values)."""
     cols = [BuildingRow.building_id, *(getattr(BuildingRow, c) for c in FLEET_NUMERIC_COLUMNS)]
@@ -94,6 +86,14 @@ def load_fleet(*, session: Session, fleet_id: int) -> Fleet:
     arrays = np.array([r[1:] for r in rows], dtype=np.float64).reshape(len(rows),
                                                                        len(FLEET_NUMERIC_COLUMNS))
     return Fleet(ids, *(arrays[:, i].copy() for i in range(len(FLEET_NUMERIC_COLUMNS))))
+
+
+def list_buildings(*, session: Session, fleet_id: int, limit: int, offset: int
+                   ) -> list[BuildingRow]:
+    """``limit`` buildings of the fleet from ``offset``, in upload order."""
+    return list(session.scalars(
+        select(BuildingRow).where(BuildingRow.fleet_id == fleet_id)
+        .order_by(BuildingRow.position).limit(limit).offset(offset)))
 
 
 def delete_fleet(*, session: Session, fleet_id: int) -> None:
