@@ -89,6 +89,14 @@ def load_fleet(*, session: Session, fleet_id: int) -> Fleet:
     return Fleet(ids, *(arrays[:, i].copy() for i in range(len(FLEET_NUMERIC_COLUMNS))))
 
 
+def list_buildings(*, session: Session, fleet_id: int, limit: int, offset: int
+                   ) -> list[BuildingRow]:
+    """``limit`` buildings of the fleet from ``offset``, in upload order."""
+    return list(session.scalars(
+        select(BuildingRow).where(BuildingRow.fleet_id == fleet_id)
+        .order_by(BuildingRow.position).limit(limit).offset(offset)))
+
+
 def delete_fleet(*, session: Session, fleet_id: int) -> None:
     """Delete a fleet and its buildings (runs keep their results, fleet_id set NULL)."""
     session.execute(delete(BuildingRow).where(BuildingRow.fleet_id == fleet_id))
