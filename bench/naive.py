@@ -39,8 +39,11 @@ class NaiveCvxpyController:
         for t in range(horizon):
             cons.append(temp[:, t + 1] == cp.multiply(model.decay, temp[:, t]) + ctx.drive_c[t]
                         - cp.multiply(model.cooling_drop_c, u[:, t]))
+        # the soft band charges below it only while ON (OFF below is drift, DOMAIN section 2):
+        # big-M on the lower side, M larger than any temperature difference reachable
+        big_m = 100.0
         cons += [temp[:, 1:] <= fleet.temp_max_c[:, None] + slack,
-                 temp[:, 1:] >= fleet.temp_min_c[:, None] - slack]
+                 temp[:, 1:] >= fleet.temp_min_c[:, None] - slack - big_m * (1 - u)]
         w = s.step_weights(horizon)
         err = fleet.hvac_power_kw @ u - ctx.reference_kw
         c = s.comfort

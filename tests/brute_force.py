@@ -67,7 +67,11 @@ def enumerate_step(fleet: Fleet, temp0_c: np.ndarray, t_out_c: np.ndarray, ghi_w
     for s, seq in enumerate(seqs):
         temps = zoh_temperatures_c(fleet, temp0_c, np.repeat(seq[:, None], n, axis=1),
                                    t_out_c, ghi_w_m2, t_step_h)
-        viol = _outside_band_c(fleet, temps)
+        # the soft band charges every step above it, and below it only while ON: OFF below
+        # the band is drift (DOMAIN section 2)
+        above = np.maximum(temps - fleet.temp_max_c, 0.0)
+        below = np.maximum(fleet.temp_min_c - temps, 0.0)
+        viol = above + below * seq[:, None]
         w = settings.comfort
         comfort[:, s] = (w.comfort_weight_per_c2 * ((temps - fleet.temp_setpoint_c) ** 2).sum(0)
                          + w.penalty_per_c * viol.sum(0) + w.penalty_per_c2 * (viol**2).sum(0))

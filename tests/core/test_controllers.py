@@ -55,15 +55,16 @@ def test_block_lengths_keep_short_horizons_free_and_block_long_ones():
     assert len({tuple(r) for r in seqs}) == 8
 
 
+@pytest.mark.parametrize("t_out_range_c", [(22.0, 34.0), (12.0, 20.0)])  # day; cool night
 @pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
-def test_miqp_step_matches_brute_force_enumeration(seed):
+def test_miqp_step_matches_brute_force_enumeration(seed, t_out_range_c):
     rng = np.random.default_rng(seed)
     fleet = make_fleet(3, seed=seed)
     horizon = 3
     t_step_h = 0.25
     model = DiscreteThermalModel.for_fleet(fleet, t_step_h)
     temps0 = rng.uniform(22.4, 23.6, 3)  # some start outside the band or next to its edges
-    t_out = rng.uniform(22, 34, horizon)
+    t_out = rng.uniform(*t_out_range_c, horizon)
     ghi = rng.uniform(0, 900, horizon)
     ref = rng.uniform(0, 3 * 5.6, horizon)
     settings = MiqpSettings(horizon_steps=horizon, solve_time_limit_s=10.0, mip_gap=0.0,

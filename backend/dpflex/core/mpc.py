@@ -5,6 +5,10 @@ Per step the problem is
     min  Σ_t w_t Q (Σ_j P_j u_j(t) - r(t))²  +  Σ_j [R_w Σ_t e_j(t)² + soft-band penalty]
     s.t. thermal model, u_j(t) ∈ {0, 1}
 
+The soft-band penalty charges a step above the band, and a step below it only while the
+unit is ON (cooling caused it); OFF below the band is free-floating drift (DOMAIN
+section 2), which only R_w sees (:func:`.sequences.penalised_band_exit_c`).
+
 With binary u the temperatures are determined by each building's own sequence, so the
 problem is solved exactly as the choice of one sequence per building (x_js ∈ {0, 1},
 Σ_s x_js = 1), each sequence's comfort cost a constant computed in closed form. On the
@@ -135,7 +139,7 @@ def sequence_costs(
     """
     model = DiscreteThermalModel.for_fleet(fleet, t_step_h)
     temps = predict_temperatures_c(model, temp_c, drive_c, seqs)
-    cost = comfort_cost(model, temps, comfort)
+    cost = comfort_cost(model, temps, comfort, seqs)
     # the applied step never leaves the band when the other choice would keep it there
     on_avoidable, off_avoidable = avoidable_choices(model, temp_c, drive_c[0])
     first_on = seqs[:, 0] > 0.5

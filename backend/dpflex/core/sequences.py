@@ -73,6 +73,9 @@ class ComfortWeights:
     comfort_weight_per_c2 : R_w on (T - setpoint)² [1/°C²]
     penalty_per_c : linear penalty on leaving the band, per °C per step
     penalty_per_c2 : quadratic penalty on leaving the band, per °C² per step
+
+    The penalties charge every step above the band and the steps below it while ON
+    (:func:`penalised_band_exit_c`); OFF below the band is drift, charged by R_w only.
     """
 
     comfort_weight_per_c2: float = 1.0
@@ -100,19 +103,48 @@ def predict_temperatures_c(
 
 def band_violation_c(model: DiscreteThermalModel, temps_c: FloatArray) -> FloatArray:
     """Distance outside the comfort band [°C], same shape as ``temps_c`` (N, ...)."""
+    above, below = band_exits_c(model, temps_c)
+    return above + below
+
+
+def band_exits_c(model: DiscreteThermalModel, temps_c: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(distance above temp_max_c, distance below temp_min_c) [°C], each shaped like
+    ``temps_c`` (N, ...)."""
     f = model.fleet
     extra = (1,) * (temps_c.ndim - 1)
     lo = f.temp_min_c.reshape(-1, *extra)
     hi = f.temp_max_c.reshape(-1, *extra)
-    return np.maximum(temps_c - hi, 0.0) + np.maximum(lo - temps_c, 0.0)
+    return np.maximum(temps_c - hi, 0.0), np.maximum(lo - temps_c, 0.0)
+
+
+def penalised_band_exit_c(
+    model: DiscreteThermalModel, temps_c: FloatArray, seqs: np.ndarray
+) -> FloatArray:
+    """The band exits the soft-band penalty charges, (N, S, H) [°C]: every step's distance
+    above temp_max_c, and its distance below temp_min_c only where the sequence is ON.
+
+    A unit OFF below its band is free-floating drift (cool air outside; a cooling-only unit
+    cannot raise a temperature), not a control failure (DOMAIN section 2; it is
+    ``below_band_drift_off_degh`` in the run metrics, outside the control-caused total).
+    Charging it at 1e5 per °C, as if it were one, made the controller refuse cooling the
+    reference asks for now so that a building would drift below its band a step later
+    instead of now. Below the band while ON is charged in full: cooling caused it.
+    """
+    above, below = band_exits_c(model, temps_c)
+    return np.asarray(above + below * seqs[None, :, :], dtype=np.float64)
 
 
 def comfort_cost(
-    model: DiscreteThermalModel, temps_c: FloatArray, weights: ComfortWeights
+    model: DiscreteThermalModel,
+    temps_c: FloatArray,
+    weights: ComfortWeights,
+    seqs: np.ndarray,
 ) -> FloatArray:
-    """Comfort part of the objective for every building and sequence, shape (N, S)."""
+    """Comfort part of the objective for every building and sequence, shape (N, S):
+    R_w Σ_t (T - setpoint)² plus the soft-band penalties on :func:`penalised_band_exit_c`.
+    ``temps_c`` is (N, S, H) from :func:`predict_temperatures_c` of the (S, H) ``seqs``."""
     setpoint = model.fleet.temp_setpoint_c[:, None, None]
-    viol = band_violation_c(model, temps_c)
+    viol = penalised_band_exit_c(model, temps_c, seqs)
     cost = weights.comfort_weight_per_c2 * np.sum((temps_c - setpoint) ** 2, axis=2)
     cost += weights.penalty_per_c * np.sum(viol, axis=2)
     cost += weights.penalty_per_c2 * np.sum(viol**2, axis=2)
