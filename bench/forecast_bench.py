@@ -1,9 +1,10 @@
 """``dpflex bench --forecast``: realistic forecasters against the paper's oracle.
 
 On the paper's case (Greensboro July weather with measured SERF PV, 100 buildings,
-10-min steps) and two scenarios it was not tuned on (NREL SERF in Golden CO with its own
-weather, 15-min steps, August; and the Greensboro weather with SERF PV at 30-min steps in
-September), each with a week of measured history before the run: for every forecaster,
+10-min steps) and three scenarios it was not tuned on (NREL SERF in Golden CO with its own
+weather, 15-min steps, August; the Greensboro weather with SERF PV at 30-min steps in
+September; Miami's weather with PV modelled from its own irradiance, 60-min steps, April),
+each with a week of measured history before the run: for every forecaster,
 forecast skill by lead, tracking RMSE against the actual reference (all steps and inside
 the envelope), control-caused and forecast-caused violations per building-day and wall
 time, for the MIQP and the greedy controller on the same seeded noise; ``perfect`` is the
@@ -81,7 +82,20 @@ def scenarios(history_days: int = 7) -> list[Scenario]:
     out.append(Scenario("greensboro_30min_september", generate_fleet(40, seed=40), hist, run,
                         0.1, 3.0, "Greensboro TMY3 weather with measured SERF PV, 30-min "
                         "steps, September 6-8, 40 buildings"))
+    # a third scenario, added after the controller's soft band was changed and never used
+    # to choose anything: another site, season and step length, PV modelled from the same
+    # TMY's measured irradiance (so PV and weather share one sky)
+    m = measured_profile(weather_site="miami", pv_source="pvlib_model", start="04-13",
+                         days=history_days + 3, t_step_min=60, n_buildings=50).profile
+    hist, run = _split(m, history_days * 24)
+    out.append(Scenario("miami_60min_april", generate_fleet(50, seed=50), hist, run, 0.1, 3.0,
+                        "Miami TMY2 weather with PVWatts PV from its own irradiance, 60-min "
+                        "steps, April 20-22, 50 buildings"))
     return out
+
+
+SCENARIOS = ("paper_case", "golden_15min_august", "greensboro_30min_september",
+             "miami_60min_april")
 
 
 def _one(sc: Scenario, controller: str, forecast: str, noise: np.ndarray) -> dict[str, Any]:
@@ -141,25 +155,31 @@ def baseline_timing(src: str, log: Any) -> dict[str, Any]:
     return out
 
 
-def forecast_section(log: Any, *, baseline_src: str | None = None) -> dict[str, Any]:
-    out: dict[str, Any] = {"noise_seed": NOISE_SEED, "forecasters": list(BENCH_FORECASTERS),
+def forecast_section(
+    log: Any, *, baseline_src: str | None = None, only: tuple[str, ...] = SCENARIOS,
+    forecasters: tuple[str, ...] = BENCH_FORECASTERS,
+) -> dict[str, Any]:
+    """The forecast section on the scenarios named in ``only``, for ``forecasters``."""
+    out: dict[str, Any] = {"noise_seed": NOISE_SEED, "forecasters": list(forecasters),
                            "scenarios": {}}
     if baseline_src:
         out["baseline_before"] = baseline_timing(baseline_src, log)
     for sc in scenarios():
+        if sc.name not in only:
+            continue
         noise = -release_reference_kw(
             PrivacySpec(epsilon=sc.epsilon, sensitivity_kw=sc.sensitivity_kw, seed=NOISE_SEED),
             np.zeros(sc.run.steps)).reference_kw
         rows = []
         for controller in ("miqp", "greedy"):
-            for forecast in BENCH_FORECASTERS:
+            for forecast in forecasters:
                 log(f"forecast: {sc.name} {controller} {forecast}")
                 rows.append(_one(sc, controller, forecast, np.asarray(noise)))
         out["scenarios"][sc.name] = {"note": sc.note, "buildings": sc.fleet.size,
                                      "steps": sc.run.steps, "t_step_min": sc.run.t_step_min,
                                      "history_steps": sc.history.steps,
                                      "runs": rows, "targets": targets(rows)}
-    if baseline_src:
+    if baseline_src and "paper_case" in out["scenarios"]:
         out["baseline_after"] = baseline_timing(baseline_src, log)
         paper = out["scenarios"]["paper_case"]["runs"]
         perfect = next(r for r in paper if r["controller"] == "miqp"
@@ -178,6 +198,8 @@ def targets(rows: list[dict[str, Any]]) -> dict[str, Any]:
     miqp = {r["forecast"]: r for r in rows if r["controller"] == "miqp"}
     greedy = {r["forecast"]: r for r in rows if r["controller"] == "greedy"}
     realistic = [f for f in miqp if f != "perfect"]
+    if not realistic or "perfect" not in miqp:
+        return {}
     best = min(realistic, key=lambda f: miqp[f]["rmse_all_kw"])
     b = miqp[best]
     return {
