@@ -30,12 +30,16 @@ def test_the_physical_limit_is_below_every_controller():
         assert bound <= float(np.sqrt(np.mean(r.tracking_error_kw**2))) + 1e-6
 
 
-def test_the_naive_formulation_reaches_the_enumerated_optimum_on_a_tiny_step():
+# a hot afternoon; a cool night where OFF units drift below the band (not charged)
+@pytest.mark.parametrize(("t_out_c", "ghi_w_m2", "temps_c"), [
+    (31.0, 700.0, (23.0, 23.2, 22.9)), (16.0, 0.0, (22.8, 23.4, 22.6))])
+def test_the_naive_formulation_reaches_the_enumerated_optimum_on_a_tiny_step(
+        t_out_c, ghi_w_m2, temps_c):
     fleet = make_fleet(3, seed=4)
     model = DiscreteThermalModel.for_fleet(fleet, 0.25)
-    t_out, ghi = np.full(3, 31.0), np.full(3, 700.0)
+    t_out, ghi = np.full(3, t_out_c), np.full(3, ghi_w_m2)
     drive = model.drive_c(t_out, ghi)
-    temps = np.array([23.0, 23.2, 22.9])
+    temps = np.array(temps_c)
     ref = np.array([6.0, 11.0, 5.0])
     ctx = StepContext(0, temps, drive, ref, unit_freedom(model, temps, drive[0]))
     settings = MiqpSettings(horizon_steps=3, mip_gap=0.0, solve_time_limit_s=10)
