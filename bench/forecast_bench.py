@@ -8,9 +8,9 @@ each with a week of measured history before the run: for every forecaster,
 forecast skill by lead, tracking RMSE against the actual reference (all steps and inside
 the envelope), control-caused and forecast-caused violations per building-day and wall
 time, for the MIQP and the greedy controller on the same seeded noise; ``perfect`` is the
-paper's oracle. ``--baseline-src DIR`` also times the closed loop of an older checkout
-(e.g. main before this work: ``git worktree add DIR <commit>``) on the paper's case in a
-subprocess, side by side with this one.
+paper's oracle. ``--baseline-src DIR`` also times the paper case's closed loop with an
+older checkout (main before the forecasts: ``git archive d446376 | tar -x -C DIR``) and
+with this code, interleaved rounds of subprocesses, medians of wall and CPU time.
 """
 
 from __future__ import annotations
@@ -127,43 +127,96 @@ def _one(sc: Scenario, controller: str, forecast: str, noise: np.ndarray) -> dic
     }
 
 
-def baseline_timing(src: str, log: Any) -> dict[str, Any]:
-    """The paper case's MIQP closed loop (perfect forecasts, same seed) with the code in
-    ``src``, timed in a subprocess."""
-    code = (
-        "import time, json\n"
-        "from dpflex.scenarios.demo import demo_scenario\n"
-        "from dpflex.core.closed_loop import simulate_closed_loop\n"
-        "from dpflex.core.controllers import ControlSpec\n"
-        "from dpflex.core.privacy import PrivacySpec, release_reference_kw\n"
-        "d = demo_scenario()\n"
-        f"ref = release_reference_kw(PrivacySpec(epsilon=0.1, sensitivity_kw=3.0, "
-        f"seed={NOISE_SEED}), d.profile.pv_kw).reference_kw\n"
-        "t = time.perf_counter()\n"
-        "r = simulate_closed_loop(d.fleet, d.profile, ref, ControlSpec().build())\n"
-        "import numpy as np\n"
-        "e = r.fleet_power_kw - r.reference_kw\n"
-        "print(json.dumps({'wall_s': time.perf_counter() - t, "
-        "'rmse_all_kw': float(np.sqrt(np.mean(e**2)))}))\n"
-    )
-    env = {**os.environ, "PYTHONPATH": os.path.join(src, "backend")}
-    log(f"baseline closed loop from {src}")
-    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                          text=True, check=True, cwd=src)
-    out: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
-    out["source"] = src
-    return out
+_SETUP = (
+    "import json, sys, time\n"
+    "import numpy as np\n"
+    "from dpflex.core.closed_loop import simulate_closed_loop\n"
+    "from dpflex.core.controllers import ControlSpec\n"
+    "from dpflex.core.privacy import PrivacySpec, release_reference_kw\n"
+)
+_TIMED = (
+    "e = r.fleet_power_kw - r.reference_kw\n"
+    "print(json.dumps({'wall_s': time.perf_counter() - t, 'cpu_s': time.process_time() - c, "
+    "'rmse_all_kw': float(np.sqrt(np.mean(e**2)))}))\n"
+)
+#: The paper case's MIQP closed loop as main before the forecasts ran it (no forecaster
+#: argument: the controller saw the actual future).
+_BASELINE = _SETUP + (
+    "from dpflex.scenarios.demo import demo_scenario\n"
+    "d = demo_scenario()\n"
+    f"ref = release_reference_kw(PrivacySpec(epsilon=0.1, sensitivity_kw=3.0, seed={NOISE_SEED}), "
+    "d.profile.pv_kw).reference_kw\n"
+    "t, c = time.perf_counter(), time.process_time()\n"
+    "r = simulate_closed_loop(d.fleet, d.profile, ref, ControlSpec().build())\n"
+) + _TIMED
+#: The same call with this code and the oracle: the same decisions, so only overhead differs.
+_PERFECT_DEMO = _SETUP + (
+    "from dpflex.core.forecast import PerfectForecaster\n"
+    "from dpflex.scenarios.demo import demo_scenario\n"
+    "d = demo_scenario()\n"
+    f"ref = release_reference_kw(PrivacySpec(epsilon=0.1, sensitivity_kw=3.0, seed={NOISE_SEED}), "
+    "d.profile.pv_kw).reference_kw\n"
+    "f = PerfectForecaster(d.profile.pv_kw, d.profile.temp_outdoor_c, d.profile.ghi_w_m2)\n"
+    "t, c = time.perf_counter(), time.process_time()\n"
+    "r = simulate_closed_loop(d.fleet, d.profile, ref, ControlSpec(forecast='perfect').build(), "
+    "forecaster=f)\n"
+) + _TIMED
+#: This code with the product's default forecaster and the bench's week of history.
+_DEFAULT = _SETUP + (
+    "from bench.forecast_bench import NOISE_SEED, scenarios\n"
+    "from dpflex.core.forecast import build_forecaster\n"
+    "sc = scenarios()[0]\n"
+    "ref = release_reference_kw(PrivacySpec(epsilon=0.1, sensitivity_kw=3.0, seed=NOISE_SEED), "
+    "sc.run.pv_kw).reference_kw\n"
+    "spec = ControlSpec()\n"
+    "act = [np.concatenate([getattr(sc.history, k), getattr(sc.run, k)]) "
+    "for k in ('pv_kw', 'temp_outdoor_c', 'ghi_w_m2')]\n"
+    "f = build_forecaster(spec.forecast, actual_pv_kw=act[0], actual_temp_outdoor_c=act[1], "
+    "actual_ghi_w_m2=act[2], horizon_steps=spec.horizon_steps)\n"
+    "t, c = time.perf_counter(), time.process_time()\n"
+    "r = simulate_closed_loop(sc.fleet, sc.run, ref, spec.build(), forecaster=f, "
+    "noise_kw=sc.run.pv_kw - ref, history=sc.history)\n"
+) + _TIMED
+
+
+def side_by_side_timing(src: str, log: Any, rounds: int = 3) -> dict[str, Any]:
+    """The paper case's MIQP closed loop with the code in ``src`` (main before the
+    forecasts) and with this code (the oracle on the same call, and the default
+    forecaster), one subprocess per run, the three interleaved in ``rounds`` rounds so a
+    changing load meets them alike; wall and CPU time of the loop alone, medians."""
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    kinds = {"baseline": (_BASELINE, src), "perfect": (_PERFECT_DEMO, here),
+             "default": (_DEFAULT, here)}
+    runs: dict[str, list[dict[str, Any]]] = {k: [] for k in kinds}
+    for i in range(rounds):
+        for kind, (code, root) in kinds.items():
+            log(f"timing round {i + 1}/{rounds}: {kind} ({root})")
+            env = {**os.environ, "PYTHONPATH": os.pathsep.join([os.path.join(root, "backend"),
+                                                                root])}
+            done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                                  text=True, check=True, cwd=root)
+            row: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
+            row["load_1min"] = os.getloadavg()[0]
+            runs[kind].append(row)
+    wall = {k: float(np.median([r["wall_s"] for r in v])) for k, v in runs.items()}
+    cpu = {k: float(np.median([r["cpu_s"] for r in v])) for k, v in runs.items()}
+    return {
+        "baseline_source": src, "rounds": rounds,
+        **{k: {"median_wall_s": wall[k], "median_cpu_s": cpu[k], "runs": v}
+           for k, v in runs.items()},
+        "wall_ratio_vs_baseline": {k: wall[k] / wall["baseline"] for k in ("perfect", "default")},
+        "cpu_ratio_vs_baseline": {k: cpu[k] / cpu["baseline"] for k in ("perfect", "default")},
+    }
 
 
 def forecast_section(
     log: Any, *, baseline_src: str | None = None, only: tuple[str, ...] = SCENARIOS,
-    forecasters: tuple[str, ...] = BENCH_FORECASTERS,
+    forecasters: tuple[str, ...] = BENCH_FORECASTERS, timing_rounds: int = 3,
 ) -> dict[str, Any]:
-    """The forecast section on the scenarios named in ``only``, for ``forecasters``."""
+    """The forecast section on the scenarios named in ``only``, for ``forecasters``; with
+    ``baseline_src``, the side-by-side timing of the paper case's closed loop."""
     out: dict[str, Any] = {"noise_seed": NOISE_SEED, "forecasters": list(forecasters),
                            "scenarios": {}}
-    if baseline_src:
-        out["baseline_before"] = baseline_timing(baseline_src, log)
     for sc in scenarios():
         if sc.name not in only:
             continue
@@ -179,17 +232,8 @@ def forecast_section(
                                      "steps": sc.run.steps, "t_step_min": sc.run.t_step_min,
                                      "history_steps": sc.history.steps,
                                      "runs": rows, "targets": targets(rows)}
-    if baseline_src and "paper_case" in out["scenarios"]:
-        out["baseline_after"] = baseline_timing(baseline_src, log)
-        paper = out["scenarios"]["paper_case"]["runs"]
-        perfect = next(r for r in paper if r["controller"] == "miqp"
-                       and r["forecast"] == "perfect")
-        before = min(out["baseline_before"]["wall_s"], out["baseline_after"]["wall_s"])
-        out["paper_case_wall_ratio_vs_baseline"] = {
-            "perfect": perfect["wall_s"] / before,
-            "realistic_max": max(r["wall_s"] for r in paper if r["controller"] == "miqp"
-                                 and r["forecast"] != "perfect") / before,
-        }
+    if baseline_src:
+        out["paper_case_timing"] = side_by_side_timing(baseline_src, log, timing_rounds)
     return out
 
 

@@ -22,6 +22,8 @@ RESULTS = Path(__file__).parent / "results" / "forecast.json"
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.run_forecast_bench", description=__doc__)
     p.add_argument("--baseline-src", help="an older checkout to time side by side")
+    p.add_argument("--timing-rounds", type=int, default=3,
+                   help="interleaved rounds of the side-by-side timing (default 3)")
     p.add_argument("--out", type=Path, default=RESULTS)
     p.add_argument("--scenario", action="append", choices=SCENARIOS,
                    help="run only this scenario (repeatable); others are kept from --out")
@@ -35,7 +37,8 @@ def main(argv: list[str] | None = None) -> int:
 
     only = tuple(args.scenario or SCENARIOS)
     section = forecast_section(log, baseline_src=args.baseline_src, only=only,
-                               forecasters=tuple(args.forecaster or BENCH_FORECASTERS))
+                               forecasters=tuple(args.forecaster or BENCH_FORECASTERS),
+                               timing_rounds=args.timing_rounds)
     commit = _commit()
     for entry in section["scenarios"].values():
         entry["measured_at_commit"] = commit
@@ -45,6 +48,8 @@ def main(argv: list[str] | None = None) -> int:
         merged = dict(old)
         merged["scenarios"] = {**old.get("scenarios", {}), **section["scenarios"]}
         merged.update({k: v for k, v in section.items() if k != "scenarios"})
+        for stale in ("baseline_before", "baseline_after", "paper_case_wall_ratio_vs_baseline"):
+            merged.pop(stale, None)  # the sequential timing this bench no longer does
         section = merged
     doc = {"versions": software_versions(), "forecast": section}
     doc["total_wall_s"] = time.perf_counter() - t0
