@@ -35,11 +35,11 @@ def main(argv: list[str] | None = None) -> int:
     def log(what: str) -> None:
         print(f"[{time.perf_counter() - t0:7.1f} s] {what}", flush=True, file=sys.stderr)
 
+    commit = _commit()  # the code this process loaded
     only = tuple(args.scenario or SCENARIOS)
     section = forecast_section(log, baseline_src=args.baseline_src, only=only,
                                forecasters=tuple(args.forecaster or BENCH_FORECASTERS),
                                timing_rounds=args.timing_rounds)
-    commit = _commit()
     for entry in section["scenarios"].values():
         entry["measured_at_commit"] = commit
     if args.scenario and args.out.exists():
@@ -61,15 +61,18 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _commit() -> str:
-    """The checkout's commit (and "+dirty" with uncommitted changes), or "unknown"."""
+    """The checkout's commit (and "+dirty" with uncommitted changes to the code, results
+    aside), or "unknown"."""
     import subprocess
 
     here = Path(__file__).parent
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, text=True,
                               capture_output=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=here, text=True, capture_output=True, check=True).stdout
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
+                                "backend", "bench", ":!bench/results"],
+                               cwd=here.parent, text=True, capture_output=True,
+                               check=True).stdout
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + ("+dirty" if dirty.strip() else "")
