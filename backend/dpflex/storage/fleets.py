@@ -69,14 +69,6 @@ def list_fleets(*, session: Session, organisation_id: int, limit: int, offset: i
     return list(session.scalars(stmt))
 
 
-def list_buildings(*, session: Session, fleet_id: int, limit: int, offset: int
-                   ) -> list[BuildingRow]:
-    """``limit`` buildings of the fleet from ``offset``, in upload order."""
-    return list(session.scalars(
-        select(BuildingRow).where(BuildingRow.fleet_id == fleet_id)
-        .order_by(BuildingRow.position).limit(limit).offset(offset)))
-
-
 def load_fleet(*, session: Session, fleet_id: int) -> Fleet:
     """The stored buildings as a :class:`Fleet`, in upload order (bit-identical values)."""
     cols = [BuildingRow.building_id, *(getattr(BuildingRow, c) for c in FLEET_NUMERIC_COLUMNS)]
