@@ -129,16 +129,16 @@ def run_service_command(args: argparse.Namespace) -> int:
         return 0
     if args.command == "load-demo":
         from .api.auth.accounts import local_organisation_id
-        from .api.routers.demo import load_demo
+        from .services.demo import load_demo
         from .storage.database import Database
 
         db = Database.from_settings(settings)
         try:
-            created, fleet, profile, privacy = load_demo(db, local_organisation_id(db))
+            demo = load_demo(db, local_organisation_id(db))
         finally:
             db.dispose()
-        print(json.dumps({"created": created, "fleet_id": fleet.id, "profile_id": profile.id,
-                          "privacy": privacy}))
+        print(json.dumps({"created": demo.created, "fleet_id": demo.fleet.id,
+                          "profile_id": demo.profile.id, "privacy": demo.privacy}))
         return 0
     if args.command == "serve":
         refusal = serve_refusal(settings)

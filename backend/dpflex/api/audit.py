@@ -9,16 +9,9 @@ from typing import Any
 from fastapi import Request
 from sqlalchemy.orm import Session
 
-from dpflex.storage import audit as audit_repo
-from dpflex.storage.clock import utcnow
+from dpflex.services.audit import Actor, record
 
 from .auth.principal import Principal
-
-#: The actions the log records.
-ACTIONS = ("sign_in", "sign_in_failed", "sign_in_link", "sign_out", "password_changed",
-           "key_created", "key_revoked", "user_created", "user_role_changed", "user_deleted",
-           "upload", "run", "cancel", "delete", "demo_loaded", "release", "release_revoked",
-           "budget_changed")
 
 
 def client_addr(request: Request | None) -> str | None:
@@ -27,10 +20,12 @@ def client_addr(request: Request | None) -> str | None:
     return request.client.host[:64]
 
 
+def actor_of(principal: Principal, request: Request | None) -> Actor:
+    """The principal of a request as the services name who acts."""
+    return Actor(organisation_id=principal.organisation_id, user_id=principal.user_id,
+                 name=principal.actor, client_addr=client_addr(request))
+
+
 def audit(session: Session, principal: Principal, request: Request | None, action: str,
           target: str | None = None, detail: dict[str, Any] | None = None) -> None:
-    assert action in ACTIONS, action
-    audit_repo.record(session=session, organisation_id=principal.organisation_id,
-                      user_id=principal.user_id, actor=principal.actor, action=action,
-                      target=target, detail=detail, client_addr=client_addr(request),
-                      now=utcnow())
+    record(session, actor_of(principal, request), action, target, detail)

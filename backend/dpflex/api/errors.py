@@ -39,12 +39,12 @@ from dpflex.core.errors import (
     PrivacyBudgetExceededError,
     PrivacyBudgetNotSetError,
 )
+from dpflex.services.errors import QuotaExceededError
 from dpflex.storage.errors import ConflictError, NotFoundError
 
 from .auth.errors import (
     AuthenticationError,
     PermissionDeniedError,
-    QuotaExceededError,
     TooManyAttemptsError,
 )
 

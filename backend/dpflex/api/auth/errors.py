@@ -1,4 +1,4 @@
-"""Errors of authentication and authorization (mapped to 401, 403, 429 and 413)."""
+"""Errors of authentication and authorization (mapped to 401, 403 and 429)."""
 
 from __future__ import annotations
 
@@ -37,14 +37,3 @@ class TooManyAttemptsError(DpflexError):
         self.detail = (f"too many failed sign-ins; try again in {self.retry_after_s} s")
         self.headers = {"retry-after": str(self.retry_after_s)}
         super().__init__(self.detail)
-
-
-class QuotaExceededError(DpflexError):
-    """A per-organisation quota would be exceeded: active runs (429), stored bytes or
-    buildings per fleet (413). ``quota`` names it (the ``DPFLEX_QUOTA_*`` setting)."""
-
-    def __init__(self, quota: str, detail: str, *, status: int) -> None:
-        self.quota = quota
-        self.status = status
-        self.detail = detail
-        super().__init__(detail)

@@ -6,10 +6,10 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query
 
+from dpflex.services.audit import ACTIONS
 from dpflex.storage import audit as audit_repo
 
 from ..account_schemas import AuditOut
-from ..audit import ACTIONS
 from ..auth.dependencies import Admin
 from ..deps import DbDep
 from ..schemas import MAX_ID

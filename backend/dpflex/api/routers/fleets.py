@@ -18,6 +18,7 @@ from dpflex.io.fleet_csv import (
     fleet_to_csv,
     read_fleet_csv,
 )
+from dpflex.services.quotas import check_upload
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
@@ -29,7 +30,6 @@ from ..auth.dependencies import Operator, Reader
 from ..auth.principal import Principal
 from ..deps import DbDep, FleetId, SettingsDep
 from ..presenters import fleet_out
-from ..quotas import check_upload
 from ..schemas import ERROR_RESPONSES, MAX_ID, FleetOut
 from ..uploads import MAX_NAME_CHARS, Upload, read_upload
 

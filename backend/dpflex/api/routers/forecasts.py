@@ -25,6 +25,7 @@ from dpflex.io.forecast_csv import (
     forecast_to_csv,
     read_forecast_csv,
 )
+from dpflex.services.quotas import check_upload
 from dpflex.storage import forecasts as forecast_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage.clock import as_utc, utcnow
@@ -36,7 +37,6 @@ from ..audit import audit
 from ..auth.dependencies import Operator, Reader
 from ..auth.principal import Principal
 from ..deps import DbDep, ProfileId, SettingsDep
-from ..quotas import check_upload
 from ..schemas import ERROR_RESPONSES
 from ..uploads import Upload, read_upload
 from .profiles import lock_idle_profile

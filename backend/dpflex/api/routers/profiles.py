@@ -14,6 +14,7 @@ from dpflex.config import Settings
 from dpflex.core.errors import InvalidProfileError
 from dpflex.core.profile import PROFILE_OPTIONAL_COLUMNS, PROFILE_REQUIRED_COLUMNS
 from dpflex.io.profile_csv import profile_to_csv, read_profile_csv
+from dpflex.services.quotas import check_upload
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
@@ -25,7 +26,6 @@ from ..auth.dependencies import Operator, Reader
 from ..auth.principal import Principal
 from ..deps import DbDep, ProfileId, SettingsDep
 from ..presenters import profile_out
-from ..quotas import check_upload
 from ..schemas import ERROR_RESPONSES, MAX_ID, ProfileOut
 from ..uploads import MAX_NAME_CHARS, Upload, read_upload
 

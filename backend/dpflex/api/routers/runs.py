@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Iterator
 from typing import Annotated, Any, Literal
 
@@ -12,15 +11,13 @@ from fastapi.responses import PlainTextResponse, StreamingResponse
 
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.errors import InvalidParameterError
-from dpflex.core.privacy import PrivacySpec, privacy_accounting
+from dpflex.core.privacy import PrivacySpec
 from dpflex.io.run_export import (
     forecasts_csv_from_arrays,
     iter_buildings_csv,
     timeseries_csv_from_columns,
 )
-from dpflex.storage import fleets as fleet_repo
-from dpflex.storage import forecasts as forecast_repo
-from dpflex.storage import profiles as profile_repo
+from dpflex.services import runs as run_service
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.codec import decode_array, decode_strings
@@ -28,15 +25,13 @@ from dpflex.storage.database import Database
 from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import RunRow, RunStatus
 
-from ..audit import audit
+from ..audit import actor_of, audit
 from ..auth.dependencies import Operator, Reader
 from ..deps import DbDep, QueueDep, RunId, SettingsDep
 from ..presenters import run_out
-from ..quotas import check_new_run
 from ..schemas import ERROR_RESPONSES, MAX_ID, ControlIn, PrivacyIn, RunIn, RunOut
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
-log = logging.getLogger(__name__)
 
 _CSV = {**ERROR_RESPONSES, 200: {"content": {"text/csv": {}}}}
 
@@ -56,62 +51,16 @@ def control_from_request(body: ControlIn) -> ControlSpec:
         raise type(err)(f"control.{err.parameter}", err.detail) from err
 
 
-def _stored_privacy(spec: PrivacySpec) -> dict[str, Any]:
-    return {"mechanism": spec.mechanism, "epsilon": spec.epsilon,
-            "sensitivity_kw": spec.sensitivity_kw, "delta": spec.delta, "seed": spec.seed,
-            "seeded": spec.seeded, "scale_kw": spec.scale_kw, "library": spec.library}
-
-
 @router.post("", status_code=202, response_model=RunOut, responses=ERROR_RESPONSES,
              summary="Queue a run")
 def create_run(body: RunIn, principal: Operator, request: Request, db: DbDep,
                queue: QueueDep, settings: SettingsDep) -> RunOut:
-    privacy = privacy_from_request(body.privacy)
-    control = control_from_request(body.control)
-    org = principal.organisation_id
-    with db.read() as session:
-        profile = profile_repo.get_profile(session=session, profile_id=body.profile_id,
-                                           organisation_id=org)
-        if fleet_repo.get_fleet(session=session, fleet_id=body.fleet_id,
-                                organisation_id=org) is None:
-            raise NotFoundError("fleet", body.fleet_id, field="fleet_id")
-        if profile is None:
-            raise NotFoundError("profile", body.profile_id, field="profile_id")
-        profile_steps, t_step_h = profile.steps, profile.t_step_h
-        if control.forecast == "uploaded" and forecast_repo.get_forecast(
-                session=session, profile_id=body.profile_id) is None:
-            raise InvalidParameterError(
-                "control.forecast", f"'uploaded' needs a forecast stored with profile "
-                f"{body.profile_id}: POST /api/profiles/{body.profile_id}/forecast first")
-    steps = profile_steps if body.steps is None else body.steps
-    if not 2 <= steps <= profile_steps:
-        raise InvalidParameterError("steps", f"must be in [2, {profile_steps}] (the profile's "
-                                    f"steps), got {steps}")
-    accounting = privacy_accounting(privacy, steps, t_step_h).as_dict()
-    with db.write() as session:
-        fleet_row = fleet_repo.get_fleet(session=session, fleet_id=body.fleet_id,
-                                         for_update=True, organisation_id=org)
-        profile_row = profile_repo.get_profile(session=session, profile_id=body.profile_id,
-                                               for_update=True, organisation_id=org)
-        if fleet_row is None:
-            raise NotFoundError("fleet", body.fleet_id, field="fleet_id")
-        if profile_row is None:
-            raise NotFoundError("profile", body.profile_id, field="profile_id")
-        check_new_run(session, settings, org)
-        row = run_repo.create_run(
-            session=session, fleet=fleet_row, profile=profile_row,
-            privacy=_stored_privacy(privacy), control=control.as_dict(),
-            accounting=accounting, steps=steps, now=utcnow(),
-        )
-        audit(session, principal, request, "run", f"run {row.id}",
-              {"fleet_id": row.fleet_id, "profile_id": row.profile_id, "steps": steps,
-               "epsilon": privacy.epsilon, "mechanism": privacy.mechanism})
-        out = run_out(row)
-    try:
-        queue.enqueue(out.id)
-    except Exception:  # the run row is the truth: a worker's reaper enqueues it later
-        log.exception("run %s stored but not enqueued; the reaper will enqueue it", out.id)
-    return out
+    row = run_service.create_run(
+        db=db, settings=settings, queue=queue, actor=actor_of(principal, request),
+        fleet_id=body.fleet_id, profile_id=body.profile_id,
+        privacy=privacy_from_request(body.privacy), control=control_from_request(body.control),
+        steps=body.steps)
+    return run_out(row)
 
 
 RunStatusName = Literal["queued", "running", "succeeded", "failed", "cancelled"]

@@ -11,7 +11,7 @@ from dpflex.config import Settings
 from dpflex.storage import runs as run_repo
 from dpflex.storage.models import OrganisationRow
 
-from .auth.errors import QuotaExceededError
+from .errors import QuotaExceededError
 
 MB = 1024 * 1024
 
@@ -20,18 +20,29 @@ def _lock_organisation(session: Session, organisation_id: int) -> None:
     """Serialise the quota checks of one organisation (PostgreSQL row lock; SQLite's
     write transactions are serial already)."""
     if session.get_bind().dialect.name != "sqlite":
-        session.execute(select(OrganisationRow.id).where(OrganisationRow.id == organisation_id)
-                        .with_for_update())
+        session.execute(
+            select(OrganisationRow.id)
+            .where(OrganisationRow.id == organisation_id)
+            .with_for_update()
+        )
 
 
-def check_upload(session: Session, settings: Settings, organisation_id: int, *,
-                 new_bytes: int, buildings: int | None = None) -> None:
+def check_upload(
+    session: Session,
+    settings: Settings,
+    organisation_id: int,
+    *,
+    new_bytes: int,
+    buildings: int | None = None,
+) -> None:
     if buildings is not None and buildings > settings.quota_buildings_per_fleet:
         raise QuotaExceededError(
             "quota_buildings_per_fleet",
             f"a fleet of {buildings} buildings is above the quota of "
             f"{settings.quota_buildings_per_fleet} buildings per fleet "
-            "(DPFLEX_QUOTA_BUILDINGS_PER_FLEET)", status=413)
+            "(DPFLEX_QUOTA_BUILDINGS_PER_FLEET)",
+            status=413,
+        )
     _lock_organisation(session, organisation_id)
     used = run_repo.stored_bytes(session=session, organisation_id=organisation_id)
     limit = int(settings.quota_stored_mb * MB)
@@ -41,7 +52,9 @@ def check_upload(session: Session, settings: Settings, organisation_id: int, *,
             f"storing {new_bytes / MB:.2f} MB more would bring the organisation to "
             f"{(used + new_bytes) / MB:.2f} MB, above its quota of "
             f"{settings.quota_stored_mb:g} MB (DPFLEX_QUOTA_STORED_MB); delete fleets, "
-            "profiles or runs first", status=413)
+            "profiles or runs first",
+            status=413,
+        )
 
 
 def check_new_run(session: Session, settings: Settings, organisation_id: int) -> None:
@@ -52,11 +65,15 @@ def check_new_run(session: Session, settings: Settings, organisation_id: int) ->
             "quota_active_runs",
             f"the organisation has {active} queued or running runs, its quota "
             f"(DPFLEX_QUOTA_ACTIVE_RUNS = {settings.quota_active_runs}); wait for one to "
-            "finish or cancel one", status=429)
+            "finish or cancel one",
+            status=429,
+        )
     used = run_repo.stored_bytes(session=session, organisation_id=organisation_id)
     if used >= settings.quota_stored_mb * MB:
         raise QuotaExceededError(
             "quota_stored_mb",
             f"the organisation stores {used / MB:.2f} MB, its quota of "
             f"{settings.quota_stored_mb:g} MB (DPFLEX_QUOTA_STORED_MB): a run's results "
-            "would not fit; delete fleets, profiles or runs first", status=413)
+            "would not fit; delete fleets, profiles or runs first",
+            status=413,
+        )
