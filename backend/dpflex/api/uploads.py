@@ -1,15 +1,15 @@
-"""Read a fleet or profile from a request: multipart (``name``, ``file``) or JSON.
+"""Read a fleet, profile or forecast from a request: multipart (``name``, ``file``) or JSON.
 
-Whatever the form, the content ends as CSV bytes that go through the same readers as the
-CLI (``read_fleet_csv`` / ``read_profile_csv``), so every check, message, row and column
-is the same. JSON rows become CSV rows in order (row N of the error is list item N - 1);
-the CSV header is the known columns present in any item, then unknown keys.
+Whatever the form, the content goes through the same readers as the CLI
+(``read_fleet_csv`` / ``read_profile_csv`` / ``read_forecast_csv``), so every check,
+message, row and column is the same. A CSV file is split into a table; JSON rows become
+the table's rows directly, in order (row N of an error is list item N - 1), with the
+known columns present in any item as the header, then unknown keys. The bytes counted
+and hashed for a JSON upload are those of the CSV file the rows stand for.
 """
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 from collections.abc import Sequence
@@ -19,6 +19,7 @@ from starlette.datastructures import UploadFile
 from starlette.requests import Request
 
 from dpflex.core.errors import InputFileError, InvalidParameterError
+from dpflex.io._csv import CsvTable, decode_text, table_from_records, write_csv
 
 from .errors import UnsupportedMediaTypeError
 
@@ -28,12 +29,20 @@ JSON_FILE_NAME = "request body (JSON)"
 
 @dataclass(frozen=True)
 class Upload:
-    """What the request carried: a display name, the CSV bytes and the file name that
-    error messages use (None: the reader's default)."""
+    """What the request carried: a display name, the CSV bytes (as uploaded, or the CSV
+    file JSON rows stand for: what quotas count and ``sha256`` hashes), the file name
+    that error messages use (None: the reader's default) and, for JSON, the rows as a
+    table that the readers take as they are."""
 
     name: str
     data: bytes
     file_name: str | None
+    table: CsvTable | None = None
+
+    @property
+    def source(self) -> bytes | CsvTable:
+        """What to give the reader: the table of a JSON upload, else the bytes."""
+        return self.data if self.table is None else self.table
 
 
 def _clean_name(value: object, default: str) -> str:
@@ -65,10 +74,11 @@ def _cell(value: object, *, row: int, column: str, error: type[InputFileError]) 
                 f"{'array' if isinstance(value, list) else 'object'}", row=row, column=column)
 
 
-def json_rows_to_csv(
+def json_rows_to_table(
     items: object, *, key: str, columns: Sequence[str], error: type[InputFileError]
-) -> bytes:
-    """CSV bytes from a JSON list of row objects (``items``), header ``columns`` first."""
+) -> tuple[CsvTable, bytes]:
+    """The table of a JSON list of row objects (``items``), header ``columns`` first, and
+    the bytes of the CSV file it stands for."""
     if not isinstance(items, list):
         raise error(JSON_FILE_NAME, f"'{key}' must be a list of objects, one per row")
     header = [c for c in columns if any(isinstance(it, dict) and c in it for it in items)]
@@ -81,13 +91,15 @@ def json_rows_to_csv(
                 header.append(str(name))
     if not header:
         header = list(columns)
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(header)
+    rows = []
     for row, item in enumerate(items, start=1):
         assert isinstance(item, dict)
-        writer.writerow([_cell(item.get(c), row=row, column=c, error=error) for c in header])
-    return buf.getvalue().encode("utf-8")
+        rows.append([_cell(item.get(c), row=row, column=c, error=error) for c in header])
+    data = write_csv(header, rows).encode("utf-8")
+    decode_text(data, JSON_FILE_NAME, error)  # file-wide checks (NUL bytes)
+    records = [(0, tuple(c.strip() for c in header))]
+    records += [(row, tuple(c.strip() for c in cells)) for row, cells in enumerate(rows, 1)]
+    return table_from_records(records, JSON_FILE_NAME, error), data
 
 
 async def read_upload(
@@ -126,7 +138,8 @@ async def read_upload(
         name = _clean_name(body.get("name"), default_name)
         if rows_key not in body:
             raise error(JSON_FILE_NAME, f"the body has no '{rows_key}' list")
-        return Upload(name, json_rows_to_csv(body[rows_key], key=rows_key, columns=columns,
-                                             error=error), JSON_FILE_NAME)
+        table, data = json_rows_to_table(body[rows_key], key=rows_key, columns=columns,
+                                         error=error)
+        return Upload(name, data, JSON_FILE_NAME, table)
     raise UnsupportedMediaTypeError(content_type,
                                     "multipart/form-data (name, file) or application/json")

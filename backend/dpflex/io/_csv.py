@@ -149,6 +149,26 @@ def split_table(text: str, name: str, error: type[InputFileError]) -> CsvTable:
     except csv.Error as exc:
         raise error(name, f"malformed CSV: {exc}", row=reader.line_num - 1) from exc
 
+    return table_from_records(records, name, error)
+
+
+def table_from_records(
+    records: list[tuple[int, tuple[str, ...]]], name: str, error: type[InputFileError]
+) -> CsvTable:
+    """The table of stripped records ``(row, cells)``, the header first (row 0).
+
+    Blank records at the end are dropped; any other blank record is an error, as is a
+    cell holding a line break (it could not stand on its row's line of a CSV file).
+    """
+    records = list(records)
+    for row, cells in records:
+        if any("\n" in c or "\r" in c for c in cells):
+            raise error(
+                name,
+                "a quoted cell contains a line break (or a quote is not closed);"
+                " each record must be on one line",
+                row=row,
+            )
     # Drop trailing blank rows; any other blank row is an error.
     while records and not any(records[-1][1]):
         records.pop()
@@ -160,6 +180,21 @@ def split_table(text: str, name: str, error: type[InputFileError]) -> CsvTable:
         if not any(cells):
             raise error(name, "empty row between data rows", row=row)
     return CsvTable(name, header, data)
+
+
+def read_table(
+    source: CsvSource | CsvTable,
+    *,
+    file_name: str | None,
+    default_name: str,
+    error: type[InputFileError],
+) -> CsvTable:
+    """``source`` split into a table (see :func:`load_text` and :func:`split_table`); a
+    :class:`CsvTable` (e.g. built from JSON rows) is taken as it is."""
+    if isinstance(source, CsvTable):
+        return source
+    text, name = load_text(source, file_name=file_name, default_name=default_name, error=error)
+    return split_table(text, name, error)
 
 
 def _quoted(names: Sequence[str]) -> str:

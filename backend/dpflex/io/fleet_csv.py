@@ -33,12 +33,12 @@ from dpflex.core.fleet import FLEET_COLUMNS, FLEET_NUMERIC_COLUMNS, Fleet
 from dpflex.core.physical_ranges import FLEET_RANGES
 from dpflex.io._csv import (
     CsvSource,
+    CsvTable,
     check_header,
     format_float,
     iter_records,
-    load_text,
     parse_float,
-    split_table,
+    read_table,
     write_csv,
 )
 
@@ -52,7 +52,7 @@ _BUILDING_ID = re.compile(BUILDING_ID_PATTERN)
 _NOTES = {"internal_gain_kw": " (negative internal gains are not supported)"}
 
 
-def read_fleet_csv(source: CsvSource, *, file_name: str | None = None) -> Fleet:
+def read_fleet_csv(source: CsvSource | CsvTable, *, file_name: str | None = None) -> Fleet:
     """Read and validate a fleet CSV file.
 
     Parameters
@@ -73,10 +73,10 @@ def read_fleet_csv(source: CsvSource, *, file_name: str | None = None) -> Fleet:
         cells; an empty, non-numeric or non-finite cell; a value out of range (see the
         module docstring); an empty or duplicated ``building_id``; no data rows.
     """
-    text, name = load_text(
+    table = read_table(
         source, file_name=file_name, default_name=_DEFAULT_NAME, error=InvalidFleetError
     )
-    table = split_table(text, name, InvalidFleetError)
+    name = table.file
     position = check_header(table, required=FLEET_COLUMNS, error=InvalidFleetError)
     if not table.rows:
         raise InvalidFleetError(name, "the file has a header but no data rows (no buildings)")

@@ -24,12 +24,12 @@ from dpflex.core.forecast import UploadedForecast
 from dpflex.core.profile import Profile
 from dpflex.io._csv import (
     CsvSource,
+    CsvTable,
     check_header,
     format_float,
     iter_records,
-    load_text,
     parse_float,
-    split_table,
+    read_table,
     write_csv,
 )
 from dpflex.io.profile_csv import parse_timestamp
@@ -40,7 +40,7 @@ _DEFAULT_NAME = "uploaded forecast CSV"
 
 
 def read_forecast_csv(
-    source: CsvSource, *, profile: Profile | None = None, file_name: str | None = None
+    source: CsvSource | CsvTable, *, profile: Profile | None = None, file_name: str | None = None
 ) -> UploadedForecast:
     """Read and validate a forecast CSV; with ``profile``, check its targets are steps of it.
 
@@ -48,9 +48,10 @@ def read_forecast_csv(
     -------
     UploadedForecast : one entry per row, in file order (times as seconds since the epoch)
     """
-    text, name = load_text(source, file_name=file_name, default_name=_DEFAULT_NAME,
-                           error=InvalidForecastError)
-    table = split_table(text, name, InvalidForecastError)
+    table = read_table(
+        source, file_name=file_name, default_name=_DEFAULT_NAME, error=InvalidForecastError
+    )
+    name = table.file
     position = check_header(table, required=FORECAST_REQUIRED_COLUMNS,
                             optional=FORECAST_OPTIONAL_COLUMNS, error=InvalidForecastError)
     if not table.rows:

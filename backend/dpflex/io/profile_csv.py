@@ -41,12 +41,12 @@ from dpflex.core.physical_ranges import (
 from dpflex.core.profile import PROFILE_OPTIONAL_COLUMNS, PROFILE_REQUIRED_COLUMNS, Profile
 from dpflex.io._csv import (
     CsvSource,
+    CsvTable,
     check_header,
     format_float,
     iter_records,
-    load_text,
     parse_float,
-    split_table,
+    read_table,
     write_csv,
 )
 
@@ -143,7 +143,7 @@ def _check_spacing(
     return step
 
 
-def read_profile_csv(source: CsvSource, *, file_name: str | None = None) -> Profile:
+def read_profile_csv(source: CsvSource | CsvTable, *, file_name: str | None = None) -> Profile:
     """Read and validate a profile CSV file.
 
     Parameters
@@ -167,10 +167,10 @@ def read_profile_csv(source: CsvSource, *, file_name: str | None = None) -> Prof
         length outside 1 min to 1 h; a value outside its physical range (negative
         ``ghi_w_m2`` or ``base_load_kw`` among them); fewer than 2 data rows.
     """
-    text, name = load_text(
+    table = read_table(
         source, file_name=file_name, default_name=_DEFAULT_NAME, error=InvalidProfileError
     )
-    table = split_table(text, name, InvalidProfileError)
+    name = table.file
     position = check_header(
         table,
         required=PROFILE_REQUIRED_COLUMNS,

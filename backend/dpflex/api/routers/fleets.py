@@ -66,7 +66,7 @@ UPLOAD_OPENAPI: dict[str, Any] = {
 
 def _store(db: Database, settings: Settings, upload: Upload, principal: Principal,
            request: Request) -> FleetOut:
-    fleet = read_fleet_csv(upload.data, file_name=upload.file_name)
+    fleet = read_fleet_csv(upload.source, file_name=upload.file_name)
     with db.write() as session:
         check_upload(session, settings, principal.organisation_id, new_bytes=len(upload.data),
                      buildings=fleet.size)

@@ -93,7 +93,7 @@ def _store(db: Database, settings: Settings, profile_id: int, upload: Upload,
                                     organisation_id=org) is None:
             raise NotFoundError("profile", profile_id)
         profile = profile_repo.load_profile(session=session, profile_id=profile_id)
-    forecast = read_forecast_csv(upload.data, profile=profile, file_name=upload.file_name)
+    forecast = read_forecast_csv(upload.source, profile=profile, file_name=upload.file_name)
     with db.write() as session:
         if profile_repo.get_profile(session=session, profile_id=profile_id,
                                     for_update=True, organisation_id=org) is None:

@@ -61,7 +61,7 @@ UPLOAD_OPENAPI: dict[str, Any] = {
 
 def _store(db: Database, settings: Settings, upload: Upload, principal: Principal,
            request: Request) -> ProfileOut:
-    profile = read_profile_csv(upload.data, file_name=upload.file_name)
+    profile = read_profile_csv(upload.source, file_name=upload.file_name)
     with db.write() as session:
         check_upload(session, settings, principal.organisation_id, new_bytes=len(upload.data))
         row = profile_repo.create_profile(
