@@ -5,19 +5,17 @@ from __future__ import annotations
 import json
 from typing import Any
 
-import numpy as np
 from sqlalchemy.orm import Session
 
 from dpflex.core.privacy import PrivacySpec
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import runs as run_repo
-from dpflex.storage.codec import decode_array, decode_strings
 from dpflex.storage.models import RunRow
 
 from .run import RunFigureInput
 
-RESULT_COLUMNS = ("steps", "n_buildings", "timeseries", "solver", "building_ids",
-                  "temp_indoor_c", "manifest_json")
+#: The result's JSON columns the figures read (the arrays come as a BuildingRecord).
+RESULT_COLUMNS = ("timeseries", "solver", "manifest_json")
 
 
 def stored_scale_kw(privacy: dict[str, Any]) -> float:
@@ -36,12 +34,11 @@ def run_figure_input(*, session: Session, run: RunRow) -> RunFigureInput | None:
     The comfort band comes from the run's fleet when it still exists and holds the
     same buildings (a deleted fleet leaves the temperatures without a band).
     """
+    record = run_repo.get_building_record(session=session, run_id=run.id)
     result = run_repo.get_result(session=session, run_id=run.id, columns=RESULT_COLUMNS)
-    if result is None:
+    if record is None or result is None:
         return None
-    shape = (int(result.steps), int(result.n_buildings))
-    temps = np.asarray(decode_array(result.temp_indoor_c, "f8", shape), dtype=np.float64)
-    ids = decode_strings(result.building_ids)
+    temps, ids = record.temp_indoor_c, record.building_ids
     temp_min = temp_max = None
     if run.fleet_id is not None and fleet_repo.get_fleet(session=session,
                                                          fleet_id=run.fleet_id) is not None:

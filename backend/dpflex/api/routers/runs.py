@@ -20,7 +20,6 @@ from dpflex.io.run_export import (
 from dpflex.services import runs as run_service
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
-from dpflex.storage.codec import decode_array, decode_strings
 from dpflex.storage.database import Database
 from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import RunRow, RunStatus
@@ -152,11 +151,16 @@ def delete_run(run_id: RunId, principal: Operator, request: Request, db: DbDep) 
     return Response(status_code=204)
 
 
-def _result(db: Database, run_id: int, organisation_id: int, columns: list[str]) -> Any:
+def _succeeded(db: Database, run_id: int, organisation_id: int) -> RunRow:
     row = _get(db, run_id, organisation_id)
     if row.status != RunStatus.SUCCEEDED.value:
         raise ConflictError(f"run {run_id} is {row.status}: its results exist once it has "
                             "succeeded")
+    return row
+
+
+def _result(db: Database, run_id: int, organisation_id: int, columns: list[str]) -> Any:
+    _succeeded(db, run_id, organisation_id)
     with db.read() as session:
         result = run_repo.get_result(session=session, run_id=run_id, columns=columns)
         if result is None:  # pragma: no cover - written with the succeeded status
@@ -177,14 +181,13 @@ def get_timeseries_csv(run_id: RunId, principal: Reader, db: DbDep) -> PlainText
 @router.get("/{run_id}/buildings.csv", response_class=StreamingResponse, responses=_CSV,
             summary="buildings.csv (one row per building per step), streamed")
 def get_buildings_csv(run_id: RunId, principal: Reader, db: DbDep) -> StreamingResponse:
-    r = _result(db, run_id, principal.organisation_id,
-                ["timeseries", "building_ids", "hvac_on", "temp_indoor_c", "steps",
-                 "n_buildings"])
-    shape = (int(r["steps"]), int(r["n_buildings"]))
+    _succeeded(db, run_id, principal.organisation_id)
+    with db.read() as session:
+        record = run_repo.get_building_record(session=session, run_id=run_id)
+    if record is None:  # pragma: no cover - written with the succeeded status
+        raise ConflictError(f"run {run_id} has no stored result")
     chunks: Iterator[str] = iter_buildings_csv(
-        r["timeseries"]["timestamp"], decode_strings(r["building_ids"]),
-        decode_array(r["hvac_on"], "i1", shape), decode_array(r["temp_indoor_c"], "f8", shape),
-    )
+        record.timestamps, record.building_ids, record.hvac_on, record.temp_indoor_c)
     return StreamingResponse(
         chunks, media_type="text/csv",
         headers={"content-disposition": f'attachment; filename="run_{run_id}_buildings.csv"'},
