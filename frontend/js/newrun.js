@@ -4,7 +4,6 @@
 import { api, ApiError } from "./api.js";
 import { fillFromRun } from "./clone.js";
 import { navigate } from "./router.js";
-import { laplaceScaleKw, pureLedger } from "./privacy.js";
 import { spendWords } from "./releases.js";
 import { debounce, el, fmt, plural, setChildren } from "./util.js";
 
@@ -219,9 +218,9 @@ function updateLive(live, profiles) {
   const stepsProblem = stepsError(s);
   const valid = s.epsilon > 0 && s.sensitivity > 0 && s.profile && !stepsProblem;
   const laplace = s.mechanism === "laplace";
-  const scale = s.epsilon > 0 && s.sensitivity > 0 && laplace
-    ? laplaceScaleKw(s.sensitivity, s.epsilon) : null;
-  const pure = valid && laplace ? pureLedger(s.epsilon, Math.round(s.steps), s.tStepH) : null;
+  // Every figure of the table comes from the server's accountant (updateAccounting):
+  // "…" until its answer for these settings is in, "–" where there is none to ask for.
+  const pending = valid ? "…" : "–";
   setChildren(live,
     el("h2", { id: "privacy-live-h" }, "What this run will release"),
     s.seeded ? el("p", { class: "badge-line" }, el("span", { class: "badge badge-danger" },
@@ -231,8 +230,8 @@ function updateLive(live, profiles) {
     el("p", { id: "protection-live", class: "hint" }),
     el("p", { class: "scale" }, "Noise scale ",
       laplace ? el("span", {}, "b = ΔQ / ε = ", fmt(s.sensitivity, 4), " kW / ", fmt(s.epsilon, 4),
-        " = ", el("strong", { id: "scale-b" }, scale === null ? "–" : `${fmt(scale, 3)} kW`))
-        : el("span", {}, "σ = ", el("strong", { id: "scale-b" }, "…"), " (from the server's accountant)")),
+        " = ", el("strong", { id: "scale-b" }, pending))
+        : el("span", {}, "σ = ", el("strong", { id: "scale-b" }, pending), " (from the server's accountant)")),
     !valid ? el("p", { class: "field-error", id: "privacy-live-error" }, stepsProblem ||
       "Enter ε > 0, a sensitivity > 0 and choose a profile to see the guarantee.") : null,
     el("table", { class: "ledger" },
@@ -243,13 +242,10 @@ function updateLive(live, profiles) {
       el("tbody", {},
         ledgerRow("per step (event level)", "ledger-step", valid ? fmt(s.epsilon, 4) : "–",
           laplace ? "pure ε-DP" : `at δ = ${fmt(s.delta, 8)}`),
-        ledgerRow("per hour", "ledger-hour", pure ? fmt(pure.epsilon_per_hour, 4) : "…",
-          pure ? `${plural(pure.steps_per_hour, "step")} × ε, basic composition` : "zCDP, from the server"),
-        ledgerRow("per day", "ledger-day", pure ? fmt(pure.epsilon_per_day, 4) : "…",
-          pure ? `${plural(pure.steps_per_day, "step")} × ε, basic composition` : "zCDP, from the server"),
-        ledgerRow("whole run, pure", "ledger-run-pure", pure ? fmt(pure.epsilon_run_pure, 4) :
-          (laplace ? "–" : "none"), pure ? `${plural(pure.steps, "step")} × ε` :
-          (laplace ? "" : "the Gaussian mechanism has no pure-DP guarantee")),
+        ledgerRow("per hour", "ledger-hour", "…", laplace ? "basic composition" : "zCDP, from the server"),
+        ledgerRow("per day", "ledger-day", "…", laplace ? "basic composition" : "zCDP, from the server"),
+        ledgerRow("whole run, pure", "ledger-run-pure", laplace ? pending : "none",
+          laplace ? "" : "the Gaussian mechanism has no pure-DP guarantee"),
         ledgerRow("whole run, (ε, δ = 1e-6)", "ledger-run-approx", valid ? "…" : "–",
           "OpenDP zCDP accountant (computed by the server)"))),
     el("p", { class: "hint" }, "The guarantee covers the released reference and what is ",
@@ -271,7 +267,6 @@ async function updateAccounting(live, profiles) {
   if (s.seeded && Number.isInteger(s.seed)) privacy.seed = s.seed;
   const token = JSON.stringify([privacy, s.steps, s.tStepH, s.profile.id]);
   live.dataset.pending = token;
-  const cell = () => live.querySelector("#ledger-run-approx");
   try {
     const out = await api("/api/privacy/accounting", { method: "POST",
       json: { privacy, steps: Math.round(s.steps), t_step_h: s.tStepH, profile_id: s.profile.id } });
@@ -282,23 +277,36 @@ async function updateAccounting(live, profiles) {
         (out.release.releasable || !out.release.reason ? "" : ` (${out.release.reason})`);
       release.className = out.release.releasable ? "hint" : "warn-box";
     }
-    const a = out.accounting;
-    cell().textContent = fmt(a.epsilon_run_approx, 4);
-    live.querySelector("#ledger-step").textContent = fmt(a.epsilon_per_step, 4);
-    live.querySelector("#ledger-hour").textContent = fmt(a.epsilon_per_hour, 4);
-    live.querySelector("#ledger-day").textContent = fmt(a.epsilon_per_day, 4);
-    if (s.mechanism !== "laplace") {
-      live.querySelector("#scale-b").textContent = `${fmt(out.scale_kw, 3)} kW`;
-    }
+    showAccounting(live, out, s.mechanism === "laplace");
     showProtection(live, out);
     live.dataset.accounting = "ready";
   } catch (err) {
     if (live.dataset.pending !== token) return;
-    cell().textContent = "–";
-    live.querySelector("#scale-b").textContent ||= "–";
+    for (const id of ["ledger-run-approx", "ledger-hour", "ledger-day", "scale-b"]) {
+      live.querySelector(`#${id}`).textContent = "–";
+    }
+    if (s.mechanism === "laplace") live.querySelector("#ledger-run-pure").textContent = "–";
     const note = live.querySelector(".accounting-error") ||
       live.appendChild(el("p", { class: "field-error accounting-error" }));
     note.textContent = err.message;
+  }
+}
+
+/** The server's accounting in the table: every ε, the noise scale, and how each was composed. */
+function showAccounting(live, out, laplace) {
+  const a = out.accounting;
+  const put = (id, text) => { live.querySelector(`#${id}`).textContent = text; };
+  const how = (id, text) => { live.querySelector(`#${id}`).parentElement.lastChild.textContent = text; };
+  put("ledger-step", fmt(a.epsilon_per_step, 4));
+  put("ledger-hour", fmt(a.epsilon_per_hour, 4));
+  put("ledger-day", fmt(a.epsilon_per_day, 4));
+  put("ledger-run-approx", fmt(a.epsilon_run_approx, 4));
+  put("scale-b", `${fmt(out.scale_kw, 3)} kW`);
+  if (laplace) {
+    put("ledger-run-pure", a.epsilon_run_pure === null ? "–" : fmt(a.epsilon_run_pure, 4));
+    how("ledger-hour", `${plural(a.steps_per_hour, "step")} × ε, basic composition`);
+    how("ledger-day", `${plural(a.steps_per_day, "step")} × ε, basic composition`);
+    how("ledger-run-pure", `${plural(a.steps, "step")} × ε`);
   }
 }
 

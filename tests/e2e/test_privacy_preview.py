@@ -1,0 +1,80 @@
+"""The new-run form's privacy preview renders what the server's accountant says (issue 12,
+section 4: the accounting computed in one place) and drops an answer that arrives after
+the settings it was for have changed. Real Chromium against a real ``dpflex serve``."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from playwright.sync_api import expect
+
+ACCOUNTING = "**/api/privacy/accounting"
+SENTINEL_DAY = 777.0  # no window counting in the page could produce it
+
+
+def _epsilon(route: Any) -> float:
+    return float(json.loads(route.request.post_data)["privacy"]["epsilon"])
+
+
+def test_the_preview_shows_the_servers_figures_and_drops_a_stale_answer(
+    page: Any, long_inputs: dict[str, Any]
+) -> None:
+    held: list[Any] = []
+
+    def handler(route: Any) -> None:
+        eps = _epsilon(route)
+        if eps == 0.5:  # held back until the settings have moved on
+            held.append(route)
+            return
+        if eps == 0.25:  # the server's answer, with a per-day figure only it can give
+            response = route.fetch()
+            body = response.json()
+            body["accounting"]["epsilon_per_day"] = SENTINEL_DAY
+            body["accounting"]["steps_per_day"] = 5
+            route.fulfill(response=response, json=body)
+            return
+        route.continue_()
+
+    page.route(ACCOUNTING, handler)
+    page.goto(f"/new-run?fleet={long_inputs['fleet']['id']}&profile={long_inputs['profile']['id']}")
+    page.fill("#run-sensitivity", "3")
+    expect(page.locator("#privacy-live")).to_have_attribute("data-accounting", "ready")
+    with page.expect_request(
+        lambda r: "privacy/accounting" in r.url and '"epsilon":0.5' in (r.post_data or "")
+    ):
+        page.fill("#run-epsilon", "0.5")
+    for _ in range(400):  # hang guard: the handler runs as Playwright dispatches events
+        if held:
+            break
+        page.wait_for_timeout(25)
+    assert len(held) == 1
+    expect(page.locator("#ledger-day")).to_have_text("…")  # waiting for the server
+    page.fill("#run-epsilon", "0.25")
+    expect(page.locator("#ledger-day")).to_have_text("777")
+    expect(page.locator("#ledger-day + td")).to_have_text("5 steps × ε, basic composition")
+    expect(page.locator("#scale-b")).to_have_text("12 kW")  # 3 kW / 0.25, from the server
+    with page.expect_response(
+        lambda r: "privacy/accounting" in r.url and '"epsilon":0.5' in (r.request.post_data or "")
+    ):
+        held[0].continue_()  # the answer for 0.5 arrives last: it is for settings gone
+    page.evaluate("() => new Promise((done) => requestAnimationFrame(() => done()))")
+    expect(page.locator("#ledger-day")).to_have_text("777")
+    expect(page.locator("#scale-b")).to_have_text("12 kW")
+    expect(page.locator("#ledger-step")).to_have_text("0.25")
+
+
+def test_a_refused_accounting_leaves_no_figure_standing(
+    page: Any, long_inputs: dict[str, Any]
+) -> None:
+    page.goto(f"/new-run?fleet={long_inputs['fleet']['id']}&profile={long_inputs['profile']['id']}")
+    page.fill("#run-epsilon", "1e-9")  # the page sends it; the server refuses it (422)
+    expect(page.locator(".accounting-error")).to_contain_text("epsilon")
+    for cell in (
+        "#ledger-hour",
+        "#ledger-day",
+        "#ledger-run-pure",
+        "#ledger-run-approx",
+        "#scale-b",
+    ):
+        expect(page.locator(cell)).to_have_text("–")
