@@ -18,6 +18,7 @@ from dpflex.io.fleet_csv import (
     fleet_to_csv,
     read_fleet_csv,
 )
+from dpflex.services.quotas import check_upload
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
@@ -29,7 +30,6 @@ from ..auth.dependencies import Operator, Reader
 from ..auth.principal import Principal
 from ..deps import DbDep, FleetId, SettingsDep
 from ..presenters import fleet_out
-from ..quotas import check_upload
 from ..schemas import ERROR_RESPONSES, MAX_ID, FleetOut
 from ..uploads import MAX_NAME_CHARS, Upload, read_upload
 
@@ -66,7 +66,7 @@ UPLOAD_OPENAPI: dict[str, Any] = {
 
 def _store(db: Database, settings: Settings, upload: Upload, principal: Principal,
            request: Request) -> FleetOut:
-    fleet = read_fleet_csv(upload.data, file_name=upload.file_name)
+    fleet = read_fleet_csv(upload.source, file_name=upload.file_name)
     with db.write() as session:
         check_upload(session, settings, principal.organisation_id, new_bytes=len(upload.data),
                      buildings=fleet.size)
