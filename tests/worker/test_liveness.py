@@ -98,6 +98,16 @@ def _worker(settings, log: Path) -> subprocess.Popen[bytes]:
                             stderr=subprocess.STDOUT)
 
 
+def _log_with(log: Path, line: str, timeout_s: float) -> str:
+    """The workers' log once it holds ``line`` (or at ``timeout_s``)."""
+    deadline = time.monotonic() + timeout_s
+    text = log.read_text()
+    while line not in text and time.monotonic() < deadline:
+        time.sleep(0.1)
+        text = log.read_text()
+    return text
+
+
 def _stop(*procs):
     for proc in procs:
         if proc.poll() is None:
@@ -167,10 +177,12 @@ def test_a_run_cancelled_while_its_worker_is_frozen_then_killed_ends_cancelled(b
                 took_s = time.monotonic() - cancelled_at
                 print(f"cancelled {took_s:.2f} s after the request (lease {LEASE_S} s, "
                       f"reaper every {REAPER_INTERVAL_S} s)")
-                text = log.read_text()
-                assert done.status == "cancelled", (done.error, text[-3000:])
-                # by the reaper, once the frozen worker's lease had lapsed ...
-                assert f"run {run_id}: cancel requested and its worker stopped" in text, text
+                assert done.status == "cancelled", (done.error, log.read_text()[-3000:])
+                # by the reaper, once the frozen worker's lease had lapsed (it logs after
+                # its transaction commits, so the line may follow the status by a moment) ...
+                reaped = f"run {run_id}: cancel requested and its worker stopped"
+                text = _log_with(log, reaped, HANG_GUARD_S)
+                assert reaped in text, text
                 assert _aware(done.finished_at) >= _aware(lease_end)
                 # ... never back on the queue, never claimed again
                 assert f"run {run_id}: its worker stopped; back on the queue" not in text
