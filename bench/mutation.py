@@ -66,6 +66,7 @@ class Target:
 TARGETS: dict[str, Target] = {
     "privacy": Target("dpflex/core/privacy.py", (CORE + "test_privacy.py",), FAST_STATISTICS),
     "mpc": Target("dpflex/core/mpc.py", SOLVER_TESTS),
+    "choice_problem": Target("dpflex/core/choice_problem.py", SOLVER_TESTS),
     "lagrangian": Target("dpflex/core/lagrangian.py", SOLVER_TESTS),
     "scip_choice": Target("dpflex/core/scip_choice.py", SOLVER_TESTS),
     "sequences": Target("dpflex/core/sequences.py", (CORE + "test_sequences.py", *SOLVER_TESTS)),

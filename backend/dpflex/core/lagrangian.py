@@ -16,14 +16,12 @@ incumbent). Each building's best response to the final prices is also a good pla
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
-if TYPE_CHECKING:
-    from .budget import StepBudget
-    from .mpc import ChoiceProblem
+from .budget import StepBudget
+from .choice_problem import ChoiceProblem
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
