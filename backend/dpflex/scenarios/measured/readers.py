@@ -7,7 +7,7 @@ import functools
 from dataclasses import dataclass
 from datetime import date
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -199,68 +199,12 @@ def tmy_table(site: str, year: int) -> tuple[pd.DataFrame, SiteMeta, dict[str, o
     Columns: temp_air [°C], ghi, dni, dhi [W/m²], wind_speed [m/s], source_year, and a
     ``<col>_filled`` flag per value column. Cached: callers must not modify the result.
     """
-    import pvlib
-
     spec = SITES[site]
     path = data_dir(spec.package) / spec.file
     info: dict[str, object] = {"format": spec.fmt.upper()}
-    if spec.fmt == "tmy3":
-        df, meta = pvlib.iotools.read_tmy3(path, map_variables=True)
-        table = pd.DataFrame(
-            {
-                "temp_air": df["temp_air"].to_numpy(dtype=float),
-                "ghi": df["ghi"].to_numpy(dtype=float),
-                "dni": df["dni"].to_numpy(dtype=float),
-                "dhi": df["dhi"].to_numpy(dtype=float),
-                "wind_speed": df["wind_speed"].to_numpy(dtype=float),
-                "source_year": df.index.year.to_numpy(),
-            },
-            index=coerce_year(pd.DatetimeIndex(df.index), year),
-        )
-        info.update(
-            reader="pvlib.iotools.read_tmy3(path, map_variables=True)",
-            station_id=str(meta["USAF"]),
-            station_name=str(meta["Name"]).strip('"'),
-            state=str(meta["State"]),
-            columns_used={
-                "temp_air": "dry-bulb temperature [°C] at the time indicated (instantaneous)",
-                "ghi": "GHI [Wh/m²] received in the 60 min before the timestamp",
-                "dni": "DNI [Wh/m²], 60 min before the timestamp (pvlib_model only)",
-                "dhi": "DHI [Wh/m²], 60 min before the timestamp (pvlib_model only)",
-                "wind_speed": "wind speed [m/s] at the time indicated (pvlib_model only)",
-            },
-            unit_conversions=[],
-        )
-    else:
-        df, meta = pvlib.iotools.read_tmy2(str(path))
-        # pvlib labels TMY2 hour h (1..24, hour-ending) as h - 1; restore hour-ending labels
-        ending = pd.DatetimeIndex(df.index) + pd.Timedelta(hours=1)
-        table = pd.DataFrame(
-            {
-                "temp_air": df["DryBulb"].to_numpy(dtype=float) / 10.0,
-                "ghi": df["GHI"].to_numpy(dtype=float),
-                "dni": df["DNI"].to_numpy(dtype=float),
-                "dhi": df["DHI"].to_numpy(dtype=float),
-                "wind_speed": df["Wspd"].to_numpy(dtype=float) / 10.0,
-                "source_year": (df["year"].to_numpy(dtype=float) + 1900).astype(int),
-            },
-            index=coerce_year(ending, year),
-        )
-        info.update(
-            reader="pvlib.iotools.read_tmy2(path); pvlib labels TMY2 hour h as h - 1, so "
-            "1 h is added back to get hour-ending labels",
-            station_id=str(meta["WBAN"]),
-            station_name=str(meta["City"]).strip(),
-            state=str(meta["State"]),
-            columns_used={
-                "DryBulb": "dry-bulb temperature [0.1 °C] at the time indicated (instantaneous)",
-                "GHI": "GHI [Wh/m²] received in the 60 min before the hour",
-                "DNI": "DNI [Wh/m²] (pvlib_model only)",
-                "DHI": "DHI [Wh/m²] (pvlib_model only)",
-                "Wspd": "wind speed [0.1 m/s] (pvlib_model only)",
-            },
-            unit_conversions=["DryBulb / 10 -> temp_air [°C]", "Wspd / 10 -> wind_speed [m/s]"],
-        )
+    read = _read_tmy3 if spec.fmt == "tmy3" else _read_tmy2
+    table, meta, reader_info = read(path, year)
+    info.update(reader_info)
     site_meta = SiteMeta(
         utc_offset_h=float(meta["TZ"]),
         latitude=float(meta["latitude"]),
@@ -276,6 +220,89 @@ def tmy_table(site: str, year: int) -> tuple[pd.DataFrame, SiteMeta, dict[str, o
         resolution_min=60,
         timestamp_convention="local standard time (no DST), hour-ending labels",
     )
+    info["gap_fill"] = _fill_tmy_gaps(table)
+    return table, site_meta, info
+
+
+def _read_tmy3(path: Path, year: int) -> tuple[pd.DataFrame, dict[str, Any], dict[str, object]]:
+    """A TMY3 file through pvlib: the table, pvlib's metadata and what the manifest says of
+    the reader and the columns."""
+    import pvlib
+
+    df, meta = pvlib.iotools.read_tmy3(path, map_variables=True)
+    table = pd.DataFrame(
+        {
+            "temp_air": df["temp_air"].to_numpy(dtype=float),
+            "ghi": df["ghi"].to_numpy(dtype=float),
+            "dni": df["dni"].to_numpy(dtype=float),
+            "dhi": df["dhi"].to_numpy(dtype=float),
+            "wind_speed": df["wind_speed"].to_numpy(dtype=float),
+            "source_year": df.index.year.to_numpy(),
+        },
+        index=coerce_year(pd.DatetimeIndex(df.index), year),
+    )
+    return (
+        table,
+        meta,
+        {
+            "reader": "pvlib.iotools.read_tmy3(path, map_variables=True)",
+            "station_id": str(meta["USAF"]),
+            "station_name": str(meta["Name"]).strip('"'),
+            "state": str(meta["State"]),
+            "columns_used": {
+                "temp_air": "dry-bulb temperature [°C] at the time indicated (instantaneous)",
+                "ghi": "GHI [Wh/m²] received in the 60 min before the timestamp",
+                "dni": "DNI [Wh/m²], 60 min before the timestamp (pvlib_model only)",
+                "dhi": "DHI [Wh/m²], 60 min before the timestamp (pvlib_model only)",
+                "wind_speed": "wind speed [m/s] at the time indicated (pvlib_model only)",
+            },
+            "unit_conversions": [],
+        },
+    )
+
+
+def _read_tmy2(path: Path, year: int) -> tuple[pd.DataFrame, dict[str, Any], dict[str, object]]:
+    """A TMY2 file through pvlib (dry bulb and wind in tenths, converted), as :func:`_read_tmy3`."""
+    import pvlib
+
+    df, meta = pvlib.iotools.read_tmy2(str(path))
+    # pvlib labels TMY2 hour h (1..24, hour-ending) as h - 1; restore hour-ending labels
+    ending = pd.DatetimeIndex(df.index) + pd.Timedelta(hours=1)
+    table = pd.DataFrame(
+        {
+            "temp_air": df["DryBulb"].to_numpy(dtype=float) / 10.0,
+            "ghi": df["GHI"].to_numpy(dtype=float),
+            "dni": df["DNI"].to_numpy(dtype=float),
+            "dhi": df["DHI"].to_numpy(dtype=float),
+            "wind_speed": df["Wspd"].to_numpy(dtype=float) / 10.0,
+            "source_year": (df["year"].to_numpy(dtype=float) + 1900).astype(int),
+        },
+        index=coerce_year(ending, year),
+    )
+    return (
+        table,
+        meta,
+        {
+            "reader": "pvlib.iotools.read_tmy2(path); pvlib labels TMY2 hour h as h - 1, so "
+            "1 h is added back to get hour-ending labels",
+            "station_id": str(meta["WBAN"]),
+            "station_name": str(meta["City"]).strip(),
+            "state": str(meta["State"]),
+            "columns_used": {
+                "DryBulb": "dry-bulb temperature [0.1 °C] at the time indicated (instantaneous)",
+                "GHI": "GHI [Wh/m²] received in the 60 min before the hour",
+                "DNI": "DNI [Wh/m²] (pvlib_model only)",
+                "DHI": "DHI [Wh/m²] (pvlib_model only)",
+                "Wspd": "wind speed [0.1 m/s] (pvlib_model only)",
+            },
+            "unit_conversions": ["DryBulb / 10 -> temp_air [°C]", "Wspd / 10 -> wind_speed [m/s]"],
+        },
+    )
+
+
+def _fill_tmy_gaps(table: pd.DataFrame) -> dict[str, object]:
+    """Count, flag (``<col>_filled``) and fill in place the missing values of ``table``;
+    the manifest's record of it."""
     # TMY data are complete; count (and fill) anything missing or flagged -9900/-9999
     gaps: dict[str, int] = {}
     for col in TMY_COLUMNS:
@@ -285,7 +312,7 @@ def tmy_table(site: str, year: int) -> tuple[pd.DataFrame, SiteMeta, dict[str, o
         if gaps[col]:
             table.loc[bad, col] = np.nan
             table[col] = table[col].interpolate(method="time", limit_direction="both")
-    info["gap_fill"] = {
+    return {
         "op": "gap_fill",
         "series": ", ".join(TMY_COLUMNS),
         "missing_timestamps_in_file": int(8760 - len(table)),
@@ -293,4 +320,3 @@ def tmy_table(site: str, year: int) -> tuple[pd.DataFrame, SiteMeta, dict[str, o
         "method": "NaN or <= -9900 (TMY missing flag) -> linear in time; nothing to do "
         "when the counts are 0",
     }
-    return table, site_meta, info
