@@ -12,6 +12,7 @@ import numpy.typing as npt
 import pandas as pd
 
 FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
 
 Kind = Literal["instantaneous", "interval"]
 
@@ -56,7 +57,6 @@ def resample(
     w = series.interval_min
     minutes = np.asarray((series.clock - pd.Timestamp(grid_start)) / pd.Timedelta(minutes=1))
     starts = np.arange(steps, dtype=np.float64) * dt_min
-    end = steps * dt_min
     record: dict[str, object] = {
         "op": "resample",
         "series": series.name,
@@ -71,57 +71,94 @@ def resample(
             if series.label == "end"
             else f"value = mean over [label, label + {w} min)"
         )
-        used = (iv_start >= 0) & (iv_start < end)
         if dt_min >= w:
-            k = dt_min // w
-            if dt_min % w:
-                raise AssertionError("step not a multiple of the source interval")
-            pos = {float(m): i for i, m in enumerate(iv_start)}
-            idx = np.array([pos[float(s)] for s in starts])
-            block = np.stack([series.values[idx + j] for j in range(k)], axis=1)
-            if not np.all(np.diff(iv_start[idx[0] : idx[-1] + k]) == w):
-                raise AssertionError("source grid is not contiguous")  # pragma: no cover
-            values = block.mean(axis=1)
-            record["method"] = (
-                "identity (same resolution and grid): value passes through unchanged"
-                if k == 1
-                else f"downsampling: plain mean of the {k} source intervals inside each step"
-            )
+            values, used, how = _interval_block_means(series, iv_start, starts, dt_min)
         else:
-            mid = iv_start + w / 2.0
-            lo = np.searchsorted(mid, -w, side="left")
-            hi = np.searchsorted(mid, end + w, side="right")
-            sl = slice(max(lo - 1, 0), min(hi + 1, len(mid)))
-            values = linear_step_means(mid[sl], series.values[sl], starts, float(dt_min))
-            used = np.zeros(len(mid), dtype=bool)
-            used[sl] = True
-            record["method"] = (
-                f"upsampling: straight lines between interval midpoints (label "
-                f"{'-' if series.label == 'end' else '+'} {w / 2:g} min), exact time-average "
-                "of the line over each step"
-            )
-            record["edge_hold"] = bool(mid[sl][0] > 0 or mid[sl][-1] < end)
+            values, used, how = _interval_midpoint_lines(series, iv_start, starts, dt_min)
     else:
-        lo = np.searchsorted(minutes, 0, side="right") - 1
-        hi = np.searchsorted(minutes, end, side="left")
-        sl = slice(max(lo - 1, 0), min(hi + 2, len(minutes)))
-        values = linear_step_means(minutes[sl], series.values[sl], starts, float(dt_min))
-        used = np.zeros(len(minutes), dtype=bool)
-        used[sl] = True
-        how = (
-            "upsampling (linear interpolation)"
-            if dt_min < w
-            else (
-                "same resolution" if dt_min == w else "downsampling (time-weighted interval mean)"
-            )
-        )
-        record["method"] = (
-            f"{how}: straight lines through the instantaneous samples, exact time-average "
-            "of the line over each step"
-        )
-        record["edge_hold"] = bool(minutes[sl][0] > 0 or minutes[sl][-1] < end)
+        values, used, how = _instantaneous_lines(series, minutes, starts, dt_min)
+    record.update(how)
     record["source_points_used"] = int(used.sum())
     record["source_points_gap_filled_among_used"] = int(np.sum(series.filled & used))
     if series.padded is not None:
         record["tmy_cyclic_wrap_used"] = bool(np.any(series.padded & used))
     return np.asarray(values, dtype=np.float64), record
+
+
+_Resampled = tuple[FloatArray, BoolArray, dict[str, object]]
+"""Step means, which source points were used, and how (the record's method fields)."""
+
+
+def _interval_block_means(
+    series: Series, iv_start: FloatArray, starts: FloatArray, dt_min: int
+) -> _Resampled:
+    """Interval means at the step length or a multiple of it: the plain mean of the source
+    intervals inside each step (``iv_start``: interval starts [min from the grid start])."""
+    w = series.interval_min
+    end = starts.shape[0] * dt_min
+    used = (iv_start >= 0) & (iv_start < end)
+    k = dt_min // w
+    if dt_min % w:
+        raise AssertionError("step not a multiple of the source interval")
+    pos = {float(m): i for i, m in enumerate(iv_start)}
+    idx = np.array([pos[float(s)] for s in starts])
+    block = np.stack([series.values[idx + j] for j in range(k)], axis=1)
+    if not np.all(np.diff(iv_start[idx[0] : idx[-1] + k]) == w):
+        raise AssertionError("source grid is not contiguous")  # pragma: no cover
+    method = (
+        "identity (same resolution and grid): value passes through unchanged"
+        if k == 1
+        else f"downsampling: plain mean of the {k} source intervals inside each step"
+    )
+    return block.mean(axis=1), used, {"method": method}
+
+
+def _interval_midpoint_lines(
+    series: Series, iv_start: FloatArray, starts: FloatArray, dt_min: int
+) -> _Resampled:
+    """Interval means on a finer grid: the exact step means of the straight lines between
+    the interval midpoints."""
+    w = series.interval_min
+    end = starts.shape[0] * dt_min
+    mid = iv_start + w / 2.0
+    lo = np.searchsorted(mid, -w, side="left")
+    hi = np.searchsorted(mid, end + w, side="right")
+    sl = slice(max(lo - 1, 0), min(hi + 1, len(mid)))
+    values = linear_step_means(mid[sl], series.values[sl], starts, float(dt_min))
+    used = np.zeros(len(mid), dtype=bool)
+    used[sl] = True
+    method = (
+        f"upsampling: straight lines between interval midpoints (label "
+        f"{'-' if series.label == 'end' else '+'} {w / 2:g} min), exact time-average "
+        "of the line over each step"
+    )
+    return values, used, {"method": method, "edge_hold": bool(mid[sl][0] > 0 or mid[sl][-1] < end)}
+
+
+def _instantaneous_lines(
+    series: Series, minutes: FloatArray, starts: FloatArray, dt_min: int
+) -> _Resampled:
+    """Instantaneous samples (``minutes`` from the grid start): the exact step means of the
+    straight lines through them, at any step length."""
+    w = series.interval_min
+    end = starts.shape[0] * dt_min
+    lo = np.searchsorted(minutes, 0, side="right") - 1
+    hi = np.searchsorted(minutes, end, side="left")
+    sl = slice(max(lo - 1, 0), min(hi + 2, len(minutes)))
+    values = linear_step_means(minutes[sl], series.values[sl], starts, float(dt_min))
+    used = np.zeros(len(minutes), dtype=bool)
+    used[sl] = True
+    how = (
+        "upsampling (linear interpolation)"
+        if dt_min < w
+        else ("same resolution" if dt_min == w else "downsampling (time-weighted interval mean)")
+    )
+    method = (
+        f"{how}: straight lines through the instantaneous samples, exact time-average "
+        "of the line over each step"
+    )
+    return (
+        values,
+        used,
+        {"method": method, "edge_hold": bool(minutes[sl][0] > 0 or minutes[sl][-1] < end)},
+    )
