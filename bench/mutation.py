@@ -48,6 +48,10 @@ SOLVER_TESTS = (
     CORE + "test_step_budget.py",
 )
 
+FORECAST_TESTS = (CORE + "test_forecasters.py", CORE + "test_forecast_causality.py")
+ACCESS_TESTS = (  # SQLite only: the PostgreSQL + Redis variants repeat the same claims
+    "tests/api/test_auth_api.py", "tests/api/test_accounts_api.py", "-ksqlite")
+
 
 @dataclass(frozen=True)
 class Target:
@@ -74,6 +78,18 @@ TARGETS: dict[str, Target] = {
                         CORE + "test_closed_loop.py")),
     "thermal": Target("dpflex/core/thermal.py",
                       (CORE + "test_thermal.py", CORE + "test_solver_claims.py")),
+    # forecasts: causality (no data after t_k), skill, the uploaded rows and their validation
+    "baselines": Target("dpflex/core/forecast/baselines.py", FORECAST_TESTS),
+    "clearsky": Target("dpflex/core/forecast/clearsky.py", FORECAST_TESTS),
+    "skill": Target("dpflex/core/forecast/skill.py", FORECAST_TESTS),
+    "uploaded": Target("dpflex/core/forecast/uploaded.py", FORECAST_TESTS),
+    "forecast_csv": Target("dpflex/io/forecast_csv.py", ("tests/io/test_forecast_csv.py",)),
+    "ml": Target("dpflex/core/forecast/ml.py", FORECAST_TESTS),
+    # access: scope capped by role, key expiry and revocation, token hashing and comparison
+    "principal": Target("dpflex/api/auth/principal.py", ACCESS_TESTS),
+    "secrets": Target("dpflex/api/auth/secrets.py", ACCESS_TESTS),
+    "accounts": Target("dpflex/api/auth/accounts.py", ACCESS_TESTS),
+    "dependencies": Target("dpflex/api/auth/dependencies.py", ACCESS_TESTS),
 }
 """The modules whose claims are stated (privacy scale, guarantee and accounting; the
 solver's bound, gap and status; the envelope's bounds; the zero-order-hold physics)."""
