@@ -50,7 +50,10 @@ SOLVER_TESTS = (
 
 FORECAST_TESTS = (CORE + "test_forecasters.py", CORE + "test_forecast_causality.py")
 ACCESS_TESTS = (  # SQLite only: the PostgreSQL + Redis variants repeat the same claims
-    "tests/api/test_auth_api.py", "tests/api/test_accounts_api.py", "-ksqlite")
+    "tests/api/test_credential_rules.py", "tests/api/test_auth_api.py",
+    "tests/api/test_accounts_api.py", "-knot postgres")
+#: mutmut runs the tests in mutants/, where dpflex finds no migrations/ of its own
+MIGRATIONS = {"DPFLEX_MIGRATIONS_DIR": str(REPO / "migrations")}
 
 
 @dataclass(frozen=True)
@@ -86,10 +89,10 @@ TARGETS: dict[str, Target] = {
     "forecast_csv": Target("dpflex/io/forecast_csv.py", ("tests/io/test_forecast_csv.py",)),
     "ml": Target("dpflex/core/forecast/ml.py", FORECAST_TESTS),
     # access: scope capped by role, key expiry and revocation, token hashing and comparison
-    "principal": Target("dpflex/api/auth/principal.py", ACCESS_TESTS),
-    "secrets": Target("dpflex/api/auth/secrets.py", ACCESS_TESTS),
-    "accounts": Target("dpflex/api/auth/accounts.py", ACCESS_TESTS),
-    "dependencies": Target("dpflex/api/auth/dependencies.py", ACCESS_TESTS),
+    "principal": Target("dpflex/api/auth/principal.py", ACCESS_TESTS, MIGRATIONS),
+    "secrets": Target("dpflex/api/auth/secrets.py", ACCESS_TESTS, MIGRATIONS),
+    "accounts": Target("dpflex/api/auth/accounts.py", ACCESS_TESTS, MIGRATIONS),
+    "dependencies": Target("dpflex/api/auth/dependencies.py", ACCESS_TESTS, MIGRATIONS),
 }
 """The modules whose claims are stated (privacy scale, guarantee and accounting; the
 solver's bound, gap and status; the envelope's bounds; the zero-order-hold physics)."""
