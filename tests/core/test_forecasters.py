@@ -228,3 +228,13 @@ def test_error_by_lead_is_none_where_it_is_undefined():
     assert lead0["n"] == 2 and lead0["mae_kw"] == 1.5
     assert lead0["mae_persistence_kw"] == 0.0
     assert lead0["skill"] is None and lead0["nmae"] is None
+
+
+def test_error_by_lead_has_one_entry_per_lead_even_after_an_unscorable_lead():
+    # lead 0 never forecast (nan), lead 1 forecast from origin 0; lead 2 lies after the run
+    forecast = [[np.nan, 3.0, 1.0], [np.nan, np.nan, np.nan]]
+    by_lead = forecast_error_by_lead(forecast, [0.0, 2.0], [1.0, 1.0], peak_kw=4.0)
+    assert [e["lead_steps"] for e in by_lead] == [0, 1, 2]
+    assert [e["n"] for e in by_lead] == [0, 1, 0]
+    assert_allclose(by_lead[1]["mae_kw"], 1.0)
+    assert_allclose(by_lead[1]["skill"], 0.0)  # persistence 1 kW is also 1 kW off
