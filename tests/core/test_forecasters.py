@@ -238,3 +238,37 @@ def test_error_by_lead_has_one_entry_per_lead_even_after_an_unscorable_lead():
     assert [e["n"] for e in by_lead] == [0, 1, 0]
     assert_allclose(by_lead[1]["mae_kw"], 1.0)
     assert_allclose(by_lead[1]["skill"], 0.0)  # persistence 1 kW is also 1 kW off
+
+
+def test_uploaded_rows_outside_the_horizon_or_between_steps_are_not_used():
+    # a row for target 4 is outside targets 1..3; it is never read
+    assert_allclose(latest_issued(np.array([0.0, 0.0]), np.array([1, 4]), np.array([5.0, 6.0]),
+                                  0.0, 1, 3), [5.0, np.nan, np.nan])
+    cal = _calendar(4)
+    t = cal.t_s
+    # issued at t_0: one row for a time between t_1 and t_2 (not a step), one for t_2
+    fc = UploadedForecast(np.array([t[0], t[0]]), np.array([t[1] + 60.0, t[2]]),
+                          np.array([7.0, 0.0]), np.array([np.nan, np.nan]),
+                          np.array([np.nan, 0.0]))
+    f = UploadedForecaster(fc)
+    f.start(cal)
+    # at t_1 (night): measured pv 0.25 kW, ghi 0.5 W/m² before
+    block = f.forecast(PastData(np.array([0.25]), np.array([15.0]), np.array([0.5]), 23.0), 2)
+    assert_allclose(block.pv_kw, [0.25, 0.0])  # target 1: no step row -> persistence
+    assert_allclose(block.ghi_w_m2, [0.5, 0.0])
+    assert_allclose(block.temp_outdoor_c, [15.0, 15.0])
+    # fallbacks counted per value: pv 1, temperature 2, ghi 1
+    assert f.describe()["fallback_values"] == 4
+
+
+def test_the_uploaded_forecaster_before_any_measurement_falls_back_to_zero_pv():
+    cal = _calendar(3)
+    fc = UploadedForecast(np.array([cal.t_s[0]]), np.array([cal.t_s[1]]), np.array([0.5]),
+                          np.array([20.0]), np.array([0.75]))
+    f = UploadedForecaster(fc)
+    f.start(cal)
+    empty = np.array([], dtype=np.float64)
+    block = f.forecast(PastData(empty, empty, empty, 23.0), 2)  # at t_0: nothing measured
+    assert_allclose(block.pv_kw, [0.0, 0.5])
+    assert_allclose(block.ghi_w_m2, [0.0, 0.75])
+    assert_allclose(block.temp_outdoor_c, [23.0, 20.0])
