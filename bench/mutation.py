@@ -154,11 +154,15 @@ def _children_cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def run_target(name: str, target: Target, max_children: int) -> dict[str, object]:
-    """Mutate one module; its counts, score [%], CPU and wall time [s] and survivors."""
+def run_target(name: str, target: Target, max_children: int,
+               only: tuple[str, ...] = ()) -> dict[str, object]:
+    """Mutate one module; its counts, score [%], CPU and wall time [s] and survivors.
+
+    ``only``: mutmut's own mutant-name patterns (e.g. ``dpflex.core.privacy.x_gaussian*``);
+    the other mutants of the module count as ``not_checked`` and out of the score."""
     folder = work_folder(name, target)
     cpu0, wall0 = _children_cpu_s(), time.perf_counter()
-    _mutmut(folder, "run", "--max-children", str(max_children), env=target.env,
+    _mutmut(folder, "run", "--max-children", str(max_children), *only, env=target.env,
             log=folder / "run.log")
     cpu_s, wall_s = _children_cpu_s() - cpu0, time.perf_counter() - wall0
     _mutmut(folder, "export-cicd-stats")
@@ -171,8 +175,11 @@ def run_target(name: str, target: Target, max_children: int) -> dict[str, object
             diff = _mutmut(folder, "show", match.group(1))
             survivors.append({"mutant": match.group(1), "status": match.group(2),
                               "diff": diff.strip()})
-    tested = counts["total"] - counts["skipped"]
+    checked = sum(v for k, v in counts.items() if k not in ("total", "skipped"))
+    counts["not_checked"] = counts["total"] - counts["skipped"] - checked
+    tested = checked
     return {
+        "only": list(only),
         "source": f"backend/{target.source}",
         "tests": list(target.tests),
         "env": target.env,
@@ -190,6 +197,9 @@ def main(argv: list[str] | None = None) -> int:
                         help=f"modules to mutate (default: all of {', '.join(TARGETS)})")
     parser.add_argument("--max-children", type=int, default=2,
                         help="mutants tested at once (default 2; make mutation runs niced)")
+    parser.add_argument("--only", action="append", default=[], metavar="PATTERN",
+                        help="mutmut mutant names or globs to run (repeatable); the rest of "
+                        "the module is reported as not checked")
     args = parser.parse_args(argv)
     names = args.names or list(TARGETS)
     unknown = [n for n in names if n not in TARGETS]
@@ -197,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown module(s) {', '.join(unknown)}; known: {', '.join(TARGETS)}")
     for name in names:
         print(f"mutation: {name} ({TARGETS[name].source}) ...", flush=True)
-        r = run_target(name, TARGETS[name], args.max_children)
+        r = run_target(name, TARGETS[name], args.max_children, tuple(args.only))
         print(f"mutation: {name}: {r['counts']['killed']} of {r['counts']['total']} killed "
               f"({r['score_percent']} %), {len(r['survivors'])} left, {r['cpu_s']} s CPU",
               flush=True)
