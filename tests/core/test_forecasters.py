@@ -272,3 +272,18 @@ def test_the_uploaded_forecaster_before_any_measurement_falls_back_to_zero_pv():
     assert_allclose(block.pv_kw, [0.0, 0.5])
     assert_allclose(block.ghi_w_m2, [0.0, 0.75])
     assert_allclose(block.temp_outdoor_c, [23.0, 20.0])
+
+
+def test_the_uploaded_forecaster_describes_itself_as_no_oracle_with_its_source():
+    cal = _calendar(2)
+    fc = UploadedForecast(np.array([cal.t_s[0]] * 3), np.array([cal.t_s[1]] * 3),
+                          np.array([1.0, 2.0, 3.0]), np.full(3, np.nan), np.full(3, np.nan))
+    f = UploadedForecaster(fc, source={"file": "vendor.csv"})
+    assert f.describe()["fallback_values"] == 0  # before start: nothing forecast yet
+    f.start(cal)
+    description = f.describe()
+    method = description.pop("method")
+    assert description == {"name": "uploaded", "oracle": False, "rows": 3,
+                           "source": {"file": "vendor.csv"}, "fallback_values": 0}
+    assert "latest issued_at <= t_k" in method and "persistence" in method
+    assert f.name == "uploaded" and f.oracle is False
