@@ -169,6 +169,18 @@ def test_the_first_run_link_signs_in_once(settings, anonymous):
     assert fresh.get(f"/api/session/link/{token}", follow_redirects=False).status_code == 401
 
 
+def test_the_first_run_admin_without_a_password_cannot_sign_in_by_password(settings,
+                                                                         anonymous):
+    db = Database.from_settings(settings)
+    assert accounts.first_run_link_token(db, settings) is not None
+    db.dispose()
+    for password in ("", PASSWORD):
+        r = _sign_in(anonymous, accounts.FIRST_ADMIN_EMAIL, password)
+        assert r.status_code in (401, 422), r.text
+    assert _sign_in(anonymous, accounts.FIRST_ADMIN_EMAIL, PASSWORD).status_code == 401
+    assert anonymous.get("/api/session").status_code == 401
+
+
 def test_no_first_run_link_once_there_are_users(settings):
     _user(settings)
     db = Database.from_settings(settings)

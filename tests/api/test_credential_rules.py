@@ -12,12 +12,14 @@ import pytest
 
 from dpflex.api.auth.principal import effective_scope, scope_allows
 from dpflex.api.auth.secrets import (
+    hash_password,
     hashes_match,
     new_api_key,
     new_token,
     password_problem,
     split_api_key,
     token_hash,
+    verify_password,
 )
 
 LEVEL = {"read": 1, "operate": 2, "admin": 3}
@@ -96,3 +98,15 @@ def test_a_request_gets_the_lower_of_its_users_role_and_its_keys_scope(role, key
     assert effective_scope(role, key_scope) == expected
     for needed in LEVEL:
         assert scope_allows(expected, needed) == (LEVEL[expected] >= LEVEL[needed])
+
+
+def test_a_missing_or_malformed_password_hash_never_matches():
+    stored = hash_password("a long enough password")
+    assert verify_password("a long enough password", stored)
+    assert not verify_password("another long password", stored)
+    # no password set (the first-run admin, an unknown e-mail): no password signs in
+    assert not verify_password("a long enough password", None)
+    assert not verify_password("", None)
+    # a stored value that is not an Argon2 hash signs nobody in, not even with itself
+    assert not verify_password("not-a-hash", "not-a-hash")
+    assert not verify_password("x", "$argon2id$v=19$broken")

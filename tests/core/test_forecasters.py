@@ -287,3 +287,18 @@ def test_the_uploaded_forecaster_describes_itself_as_no_oracle_with_its_source()
                            "source": {"file": "vendor.csv"}, "fallback_values": 0}
     assert "latest issued_at <= t_k" in method and "persistence" in method
     assert f.name == "uploaded" and f.oracle is False
+
+
+@pytest.mark.parametrize("steps", [1, 3])
+def test_uploaded_rows_for_the_first_and_last_steps_are_used_and_later_ones_ignored(steps):
+    cal = _calendar(steps)
+    t = cal.t_s
+    after_end = t[-1] + 6 * 3600.0
+    fc = UploadedForecast(np.full(3, t[0]), np.array([t[0], t[-1], after_end]),
+                          np.array([1.0, 3.0, 9.0]), np.full(3, np.nan), np.full(3, np.nan))
+    f = UploadedForecaster(fc)
+    f.start(cal)
+    empty = np.array([], dtype=np.float64)
+    block = f.forecast(PastData(empty, empty, empty, 23.0), steps)
+    expected = [1.0, 0.0, 3.0] if steps == 3 else [3.0]  # one step: t_0 is also the last
+    assert_allclose(block.pv_kw, expected)
