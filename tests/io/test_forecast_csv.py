@@ -78,3 +78,20 @@ def test_a_bad_file_names_its_row_and_column(write_csv, text, row, column, words
     err = exc.value
     assert (err.file, err.row, err.column) == ("vendor.csv", row, column)
     assert words in err.detail
+
+
+@pytest.mark.parametrize(
+    ("data", "words"),
+    [
+        ("\n".join([HEADER, GOOD[0]]).encode("utf-16"), "UTF-16"),
+        (b"", "empty"),
+        ("\n".join([HEADER, GOOD[0], "", GOOD[1]]).encode(), "empty row between data rows"),
+    ],
+)
+def test_unreadable_uploads_are_refused_naming_the_file_given_or_a_default(data, words):
+    with pytest.raises(InvalidForecastError) as exc:
+        read_forecast_csv(data, profile=_profile(), file_name="vendor.csv")
+    assert exc.value.file == "vendor.csv" and words in exc.value.detail
+    with pytest.raises(InvalidForecastError) as exc:
+        read_forecast_csv(data, profile=_profile())
+    assert exc.value.file == "uploaded forecast CSV"
