@@ -95,3 +95,26 @@ def test_unreadable_uploads_are_refused_naming_the_file_given_or_a_default(data,
     with pytest.raises(InvalidForecastError) as exc:
         read_forecast_csv(data, profile=_profile())
     assert exc.value.file == "uploaded forecast CSV"
+
+
+def test_without_a_profile_any_step_start_is_accepted(write_csv):
+    text = "issued_at,timestamp,pv_kw\n2016-07-01T05:00:00Z,2016-07-01T05:10:00Z,3\n"
+    fc = read_forecast_csv(write_csv(text))
+    t0 = datetime(2016, 7, 1, 5, tzinfo=UTC).timestamp()
+    np.testing.assert_array_equal(fc.target_s, [t0 + 600])
+
+
+@pytest.mark.parametrize(
+    ("text", "row", "column", "words"),
+    [
+        (_with(2, "timestamp", "yesterday"), 2, "timestamp", "ISO 8601"),
+        (HEADER + "\n" + GOOD[0] + ",extra\n", 1, None, "cells"),
+        ("\n".join([HEADER, GOOD[0], GOOD[1], GOOD[1]]) + "\n", 3, "timestamp", "rows 2 and 3"),
+    ],
+)
+def test_bad_targets_rows_and_duplicates_name_their_rows(write_csv, text, row, column, words):
+    with pytest.raises(InvalidForecastError) as exc:
+        read_forecast_csv(write_csv(text, name="vendor.csv"), profile=_profile())
+    err = exc.value
+    assert (err.file, err.row, err.column) == ("vendor.csv", row, column), err.detail
+    assert words in err.detail
