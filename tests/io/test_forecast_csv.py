@@ -108,6 +108,8 @@ def test_without_a_profile_any_step_start_is_accepted(write_csv):
     ("text", "row", "column", "words"),
     [
         (_with(2, "timestamp", "yesterday"), 2, "timestamp", "ISO 8601"),
+        (_with(2, "pv_kw", "-1"), 2, "pv_kw", "must be >= 0 kW"),
+        (_with(1, "ghi_w_m2", "-3"), 1, "ghi_w_m2", "must be >= 0 W/m²"),
         (HEADER + "\n" + GOOD[0] + ",extra\n", 1, None, "cells"),
         ("\n".join([HEADER, GOOD[0], GOOD[1], GOOD[1]]) + "\n", 3, "timestamp", "rows 2 and 3"),
     ],
