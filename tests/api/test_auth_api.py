@@ -207,3 +207,23 @@ def test_keys_are_shown_once_and_listed_without_the_secret(settings, client):
     assert body["id"] in {k["id"] for k in listed}
     assert all("key" not in k for k in listed)
     assert body["key"] not in client.get("/api/keys").text
+
+
+def test_a_keys_last_use_is_recorded_and_written_at_most_once_a_minute(settings, anonymous):
+    key = create_key(settings)
+    key_id = key.split("_")[1]
+    client = TestClient(anonymous.app, headers=bearer(key))
+
+    def last_used():
+        rows = {k["id"]: k for k in client.get("/api/keys").json()}
+        return rows[key_id]["last_used_at"]
+
+    first = last_used()  # this request is the key's first use
+    assert first is not None
+    assert client.get("/api/runs").status_code == 200
+    assert last_used() == first  # within TOUCH_INTERVAL: not written again
+    db = Database.from_settings(settings)
+    with db.write() as s:
+        s.execute(update(ApiKeyRow).values(last_used_at=utcnow() - timedelta(minutes=5)))
+    db.dispose()
+    assert last_used() > first  # older than a minute: written again
