@@ -302,3 +302,31 @@ def test_uploaded_rows_for_the_first_and_last_steps_are_used_and_later_ones_igno
     block = f.forecast(PastData(empty, empty, empty, 23.0), steps)
     expected = [1.0, 0.0, 3.0] if steps == 3 else [3.0]  # one step: t_0 is also the last
     assert_allclose(block.pv_kw, expected)
+
+
+def test_day_persistence_uses_only_day_old_steps_that_are_in_the_past():
+    # 4 steps known, 2 per day: targets 4..7 read steps 2, 3; 6 and 7 lie after the past
+    assert_allclose(day_persistence([1.0, 2.0, 3.0, 4.0], 2, 4, 0.0), [3.0, 4.0, 4.0, 4.0])
+    # one step known: target 1 reads step -1 (none), target 2 step 0, target 3 step 1 (none)
+    assert_allclose(day_persistence([5.0], 2, 3, 0.0), [5.0, 5.0, 5.0])
+    assert_allclose(day_persistence([5.0, 6.0], 3, 3, 0.0), [6.0, 5.0, 6.0])
+
+
+@pytest.mark.parametrize("name", ["persistence", "day-persistence"])
+def test_the_persistence_forecasters_fall_back_hold_small_values_and_are_no_oracle(name):
+    from dpflex.core.forecast.baselines import DayPersistenceForecaster, PersistenceForecaster
+
+    f = PersistenceForecaster() if name == "persistence" else DayPersistenceForecaster()
+    f.start(_calendar(8))
+    empty = np.array([], dtype=np.float64)
+    block = f.forecast(PastData(empty, empty, empty, 21.5), 2)  # nothing measured yet
+    assert_allclose(block.pv_kw, [0.0, 0.0])
+    assert_allclose(block.temp_outdoor_c, [21.5, 21.5])
+    assert_allclose(block.ghi_w_m2, [0.0, 0.0])
+    block = f.forecast(PastData(np.array([0.25]), np.array([-3.0]), np.array([0.5]), 21.5), 2)
+    assert_allclose(block.pv_kw, [0.25, 0.25])  # dusk values are not lifted
+    assert_allclose(block.temp_outdoor_c, [-3.0, -3.0])
+    assert_allclose(block.ghi_w_m2, [0.5, 0.5])
+    description = f.describe()
+    assert description["name"] == name and description["oracle"] is False
+    assert f.oracle is False
