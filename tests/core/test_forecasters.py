@@ -330,3 +330,11 @@ def test_the_persistence_forecasters_fall_back_hold_small_values_and_are_no_orac
     description = f.describe()
     assert description["name"] == name and description["oracle"] is False
     assert f.oracle is False
+
+
+def test_diurnal_persistence_needs_a_full_day_and_one_step_and_stops_after_a_day():
+    assert_allclose(diurnal_persistence([], 2, 2, 9.0), [9.0, 9.0])  # nothing known
+    assert_allclose(diurnal_persistence([1.0, 2.0], 2, 2, 9.0), [2.0, 2.0])  # one day: hold
+    # a day and a step: 4 + yesterday's change from step 0 (1) to steps 1, 2; target 5
+    # lies more than a day ahead of step 2: plain persistence
+    assert_allclose(diurnal_persistence([1.0, 2.0, 4.0], 2, 3, 9.0), [5.0, 7.0, 4.0])
