@@ -48,6 +48,13 @@ SOLVER_TESTS = (
     CORE + "test_step_budget.py",
 )
 
+FORECAST_TESTS = (CORE + "test_forecasters.py", CORE + "test_forecast_causality.py")
+ACCESS_TESTS = (  # SQLite only: the PostgreSQL + Redis variants repeat the same claims
+    "tests/api/test_credential_rules.py", "tests/api/test_auth_api.py",
+    "tests/api/test_accounts_api.py", "-knot postgres")
+#: mutmut runs the tests in mutants/, where dpflex finds no migrations/ of its own
+MIGRATIONS = {"DPFLEX_MIGRATIONS_DIR": str(REPO / "migrations")}
+
 
 @dataclass(frozen=True)
 class Target:
@@ -75,6 +82,18 @@ TARGETS: dict[str, Target] = {
                         CORE + "test_closed_loop.py")),
     "thermal": Target("dpflex/core/thermal.py",
                       (CORE + "test_thermal.py", CORE + "test_solver_claims.py")),
+    # forecasts: causality (no data after t_k), skill, the uploaded rows and their validation
+    "baselines": Target("dpflex/core/forecast/baselines.py", FORECAST_TESTS),
+    "clearsky": Target("dpflex/core/forecast/clearsky.py", FORECAST_TESTS),
+    "skill": Target("dpflex/core/forecast/skill.py", FORECAST_TESTS),
+    "uploaded": Target("dpflex/core/forecast/uploaded.py", FORECAST_TESTS),
+    "forecast_csv": Target("dpflex/io/forecast_csv.py", ("tests/io/test_forecast_csv.py",)),
+    "ml": Target("dpflex/core/forecast/ml.py", FORECAST_TESTS),
+    # access: scope capped by role, key expiry and revocation, token hashing and comparison
+    "principal": Target("dpflex/api/auth/principal.py", ACCESS_TESTS, MIGRATIONS),
+    "secrets": Target("dpflex/api/auth/secrets.py", ACCESS_TESTS, MIGRATIONS),
+    "accounts": Target("dpflex/api/auth/accounts.py", ACCESS_TESTS, MIGRATIONS),
+    "dependencies": Target("dpflex/api/auth/dependencies.py", ACCESS_TESTS, MIGRATIONS),
 }
 """The modules whose claims are stated (privacy scale, guarantee and accounting; the
 solver's bound, gap and status; the envelope's bounds; the zero-order-hold physics)."""
@@ -136,11 +155,15 @@ def _children_cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def run_target(name: str, target: Target, max_children: int) -> dict[str, object]:
-    """Mutate one module; its counts, score [%], CPU and wall time [s] and survivors."""
+def run_target(name: str, target: Target, max_children: int,
+               only: tuple[str, ...] = ()) -> dict[str, object]:
+    """Mutate one module; its counts, score [%], CPU and wall time [s] and survivors.
+
+    ``only``: mutmut's own mutant-name patterns (e.g. ``dpflex.core.privacy.x_gaussian*``);
+    the other mutants of the module count as ``not_checked`` and out of the score."""
     folder = work_folder(name, target)
     cpu0, wall0 = _children_cpu_s(), time.perf_counter()
-    _mutmut(folder, "run", "--max-children", str(max_children), env=target.env,
+    _mutmut(folder, "run", "--max-children", str(max_children), *only, env=target.env,
             log=folder / "run.log")
     cpu_s, wall_s = _children_cpu_s() - cpu0, time.perf_counter() - wall0
     _mutmut(folder, "export-cicd-stats")
@@ -153,8 +176,11 @@ def run_target(name: str, target: Target, max_children: int) -> dict[str, object
             diff = _mutmut(folder, "show", match.group(1))
             survivors.append({"mutant": match.group(1), "status": match.group(2),
                               "diff": diff.strip()})
-    tested = counts["total"] - counts["skipped"]
+    checked = sum(v for k, v in counts.items() if k not in ("total", "skipped"))
+    counts["not_checked"] = counts["total"] - counts["skipped"] - checked
+    tested = checked
     return {
+        "only": list(only),
         "source": f"backend/{target.source}",
         "tests": list(target.tests),
         "env": target.env,
@@ -172,6 +198,9 @@ def main(argv: list[str] | None = None) -> int:
                         help=f"modules to mutate (default: all of {', '.join(TARGETS)})")
     parser.add_argument("--max-children", type=int, default=2,
                         help="mutants tested at once (default 2; make mutation runs niced)")
+    parser.add_argument("--only", action="append", default=[], metavar="PATTERN",
+                        help="mutmut mutant names or globs to run (repeatable); the rest of "
+                        "the module is reported as not checked")
     args = parser.parse_args(argv)
     names = args.names or list(TARGETS)
     unknown = [n for n in names if n not in TARGETS]
@@ -179,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown module(s) {', '.join(unknown)}; known: {', '.join(TARGETS)}")
     for name in names:
         print(f"mutation: {name} ({TARGETS[name].source}) ...", flush=True)
-        r = run_target(name, TARGETS[name], args.max_children)
+        r = run_target(name, TARGETS[name], args.max_children, tuple(args.only))
         print(f"mutation: {name}: {r['counts']['killed']} of {r['counts']['total']} killed "
               f"({r['score_percent']} %), {len(r['survivors'])} left, {r['cpu_s']} s CPU",
               flush=True)

@@ -179,3 +179,162 @@ def test_persistence_has_zero_skill_by_definition_and_day_persistence_is_measure
     skill_day, _ = _skill("day-persistence", site="golden", start="08-01", days=4,
                           t_step_min=30, history_days=2)
     assert np.isfinite(skill_day)
+
+
+def test_error_by_lead_matches_hand_computed_mae_rmse_nmae_and_skill():
+    # K = 4 steps, H = 2 leads; actuals and the persistence forecast of each origin
+    actual = [1.0, 2.0, 4.0, 8.0]
+    persistence_kw = [np.nan, 1.0, 2.0, 4.0]  # nothing measured before step 0
+    forecast = [[0.0, 3.0], [2.5, 5.0], [3.0, 9.0], [8.0, 100.0]]
+    by_lead = forecast_error_by_lead(forecast, actual, persistence_kw, peak_kw=10.0)
+    assert [e["lead_steps"] for e in by_lead] == [0, 1]
+    lead0, lead1 = by_lead
+    # lead 0: origins 1..3 (origin 0 has no persistence); errors 0.5, -1, 0
+    assert lead0["n"] == 3
+    assert_allclose(lead0["mae_kw"], 1.5 / 3)
+    assert_allclose(lead0["rmse_kw"], np.sqrt((0.25 + 1.0) / 3))
+    assert_allclose(lead0["nmae"], 0.5 / 10.0)
+    # persistence at lead 0: |1-2|, |2-4|, |4-8| -> 7/3
+    assert_allclose(lead0["mae_persistence_kw"], 7.0 / 3)
+    assert_allclose(lead0["skill"], 1.0 - 0.5 / (7.0 / 3))
+    # lead 1: origins 0..2 only (origin 3's target lies after the run; its 100 is never
+    # read); origin 0 has no persistence -> origins 1, 2: errors 5-4, 9-8
+    assert lead1["n"] == 2
+    assert_allclose(lead1["mae_kw"], 1.0)
+    assert_allclose(lead1["rmse_kw"], 1.0)
+    assert_allclose(lead1["mae_persistence_kw"], (abs(1.0 - 4.0) + abs(2.0 - 8.0)) / 2)
+    assert_allclose(lead1["skill"], 1.0 - 1.0 / 4.5)
+
+
+def test_error_by_lead_rmse_weighs_large_errors_and_skips_missing_forecasts():
+    by_lead = forecast_error_by_lead([[1.0], [np.nan], [5.0]], [0.0, 0.0, 0.0],
+                                     [0.0, 1.0, 1.0], peak_kw=0.5)
+    (lead0,) = by_lead
+    assert lead0["n"] == 2  # the nan forecast of origin 1 is not scored
+    assert_allclose(lead0["mae_kw"], 3.0)
+    assert_allclose(lead0["rmse_kw"], np.sqrt(13.0))
+    assert_allclose(lead0["nmae"], 6.0)  # a peak below 1 kW still gives an nMAE
+    assert_allclose(lead0["mae_persistence_kw"], 0.5)
+    assert_allclose(lead0["skill"], 1.0 - 3.0 / 0.5)
+
+
+def test_error_by_lead_is_none_where_it_is_undefined():
+    # no scorable origin: everything None, n = 0
+    (empty,) = forecast_error_by_lead([[1.0]], [1.0], [np.nan], peak_kw=5.0)
+    assert empty == {"lead_steps": 0, "n": 0, "mae_kw": None, "rmse_kw": None, "nmae": None,
+                     "mae_persistence_kw": None, "skill": None}
+    # a perfect persistence (MAE 0) has no skill ratio; a profile without PV no nMAE
+    (lead0,) = forecast_error_by_lead([[2.0], [3.0]], [1.0, 1.0], [1.0, 1.0], peak_kw=0.0)
+    assert lead0["n"] == 2 and lead0["mae_kw"] == 1.5
+    assert lead0["mae_persistence_kw"] == 0.0
+    assert lead0["skill"] is None and lead0["nmae"] is None
+
+
+def test_error_by_lead_has_one_entry_per_lead_even_after_an_unscorable_lead():
+    # lead 0 never forecast (nan), lead 1 forecast from origin 0; lead 2 lies after the run
+    forecast = [[np.nan, 3.0, 1.0], [np.nan, np.nan, np.nan]]
+    by_lead = forecast_error_by_lead(forecast, [0.0, 2.0], [1.0, 1.0], peak_kw=4.0)
+    assert [e["lead_steps"] for e in by_lead] == [0, 1, 2]
+    assert [e["n"] for e in by_lead] == [0, 1, 0]
+    assert_allclose(by_lead[1]["mae_kw"], 1.0)
+    assert_allclose(by_lead[1]["skill"], 0.0)  # persistence 1 kW is also 1 kW off
+
+
+def test_uploaded_rows_outside_the_horizon_or_between_steps_are_not_used():
+    # a row for target 4 is outside targets 1..3; it is never read
+    assert_allclose(latest_issued(np.array([0.0, 0.0]), np.array([1, 4]), np.array([5.0, 6.0]),
+                                  0.0, 1, 3), [5.0, np.nan, np.nan])
+    cal = _calendar(4)
+    t = cal.t_s
+    # issued at t_0: one row for a time between t_1 and t_2 (not a step), one for t_2
+    fc = UploadedForecast(np.array([t[0], t[0]]), np.array([t[1] + 60.0, t[2]]),
+                          np.array([7.0, 0.0]), np.array([np.nan, np.nan]),
+                          np.array([np.nan, 0.0]))
+    f = UploadedForecaster(fc)
+    f.start(cal)
+    # at t_1 (night): measured pv 0.25 kW, ghi 0.5 W/m² before
+    block = f.forecast(PastData(np.array([0.25]), np.array([15.0]), np.array([0.5]), 23.0), 2)
+    assert_allclose(block.pv_kw, [0.25, 0.0])  # target 1: no step row -> persistence
+    assert_allclose(block.ghi_w_m2, [0.5, 0.0])
+    assert_allclose(block.temp_outdoor_c, [15.0, 15.0])
+    # fallbacks counted per value: pv 1, temperature 2, ghi 1
+    assert f.describe()["fallback_values"] == 4
+
+
+def test_the_uploaded_forecaster_before_any_measurement_falls_back_to_zero_pv():
+    cal = _calendar(3)
+    fc = UploadedForecast(np.array([cal.t_s[0]]), np.array([cal.t_s[1]]), np.array([0.5]),
+                          np.array([20.0]), np.array([0.75]))
+    f = UploadedForecaster(fc)
+    f.start(cal)
+    empty = np.array([], dtype=np.float64)
+    block = f.forecast(PastData(empty, empty, empty, 23.0), 2)  # at t_0: nothing measured
+    assert_allclose(block.pv_kw, [0.0, 0.5])
+    assert_allclose(block.ghi_w_m2, [0.0, 0.75])
+    assert_allclose(block.temp_outdoor_c, [23.0, 20.0])
+
+
+def test_the_uploaded_forecaster_describes_itself_as_no_oracle_with_its_source():
+    cal = _calendar(2)
+    fc = UploadedForecast(np.array([cal.t_s[0]] * 3), np.array([cal.t_s[1]] * 3),
+                          np.array([1.0, 2.0, 3.0]), np.full(3, np.nan), np.full(3, np.nan))
+    f = UploadedForecaster(fc, source={"file": "vendor.csv"})
+    assert f.describe()["fallback_values"] == 0  # before start: nothing forecast yet
+    f.start(cal)
+    description = f.describe()
+    method = description.pop("method")
+    assert description == {"name": "uploaded", "oracle": False, "rows": 3,
+                           "source": {"file": "vendor.csv"}, "fallback_values": 0}
+    assert "latest issued_at <= t_k" in method and "persistence" in method
+    assert f.name == "uploaded" and f.oracle is False
+
+
+@pytest.mark.parametrize("steps", [1, 3])
+def test_uploaded_rows_for_the_first_and_last_steps_are_used_and_later_ones_ignored(steps):
+    cal = _calendar(steps)
+    t = cal.t_s
+    after_end = t[-1] + 6 * 3600.0
+    fc = UploadedForecast(np.full(3, t[0]), np.array([t[0], t[-1], after_end]),
+                          np.array([1.0, 3.0, 9.0]), np.full(3, np.nan), np.full(3, np.nan))
+    f = UploadedForecaster(fc)
+    f.start(cal)
+    empty = np.array([], dtype=np.float64)
+    block = f.forecast(PastData(empty, empty, empty, 23.0), steps)
+    expected = [1.0, 0.0, 3.0] if steps == 3 else [3.0]  # one step: t_0 is also the last
+    assert_allclose(block.pv_kw, expected)
+
+
+def test_day_persistence_uses_only_day_old_steps_that_are_in_the_past():
+    # 4 steps known, 2 per day: targets 4..7 read steps 2, 3; 6 and 7 lie after the past
+    assert_allclose(day_persistence([1.0, 2.0, 3.0, 4.0], 2, 4, 0.0), [3.0, 4.0, 4.0, 4.0])
+    # one step known: target 1 reads step -1 (none), target 2 step 0, target 3 step 1 (none)
+    assert_allclose(day_persistence([5.0], 2, 3, 0.0), [5.0, 5.0, 5.0])
+    assert_allclose(day_persistence([5.0, 6.0], 3, 3, 0.0), [6.0, 5.0, 6.0])
+
+
+@pytest.mark.parametrize("name", ["persistence", "day-persistence"])
+def test_the_persistence_forecasters_fall_back_hold_small_values_and_are_no_oracle(name):
+    from dpflex.core.forecast.baselines import DayPersistenceForecaster, PersistenceForecaster
+
+    f = PersistenceForecaster() if name == "persistence" else DayPersistenceForecaster()
+    f.start(_calendar(8))
+    empty = np.array([], dtype=np.float64)
+    block = f.forecast(PastData(empty, empty, empty, 21.5), 2)  # nothing measured yet
+    assert_allclose(block.pv_kw, [0.0, 0.0])
+    assert_allclose(block.temp_outdoor_c, [21.5, 21.5])
+    assert_allclose(block.ghi_w_m2, [0.0, 0.0])
+    block = f.forecast(PastData(np.array([0.25]), np.array([-3.0]), np.array([0.5]), 21.5), 2)
+    assert_allclose(block.pv_kw, [0.25, 0.25])  # dusk values are not lifted
+    assert_allclose(block.temp_outdoor_c, [-3.0, -3.0])
+    assert_allclose(block.ghi_w_m2, [0.5, 0.5])
+    description = f.describe()
+    assert description["name"] == name and description["oracle"] is False
+    assert f.oracle is False
+
+
+def test_diurnal_persistence_needs_a_full_day_and_one_step_and_stops_after_a_day():
+    assert_allclose(diurnal_persistence([], 2, 2, 9.0), [9.0, 9.0])  # nothing known
+    assert_allclose(diurnal_persistence([1.0, 2.0], 2, 2, 9.0), [2.0, 2.0])  # one day: hold
+    # a day and a step: 4 + yesterday's change from step 0 (1) to steps 1, 2; target 5
+    # lies more than a day ahead of step 2: plain persistence
+    assert_allclose(diurnal_persistence([1.0, 2.0, 4.0], 2, 3, 9.0), [5.0, 7.0, 4.0])
