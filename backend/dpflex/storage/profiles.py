@@ -81,22 +81,13 @@ def list_profiles(*, session: Session, organisation_id: int, limit: int, offset:
 
 def load_profile(*, session: Session, profile_id: int) -> Profile:
     """The stored profile as a :class:`Profile` (timestamps with their original offsets)."""
-    head = get_profile(session=session, profile_id=profile_id)
-    if head is None:
-        raise LookupError(f"profile {profile_id} does not exist")
-    rows = session.execute(
-        select(ProfilePointRow.timestamp, ProfilePointRow.pv_kw, ProfilePointRow.temp_outdoor_c,
-               ProfilePointRow.ghi_w_m2, ProfilePointRow.base_load_kw)
-        .where(ProfilePointRow.profile_id == profile_id)
-        .order_by(ProfilePointRow.step)
-    ).all()
-    stamps = tuple(datetime.fromisoformat(r[0]) for r in rows)
-    base = np.array([r[4] for r in rows], dtype=np.float64) if head.has_base_load else None
+    head = _head(session, profile_id)
+    stamps, pv, temp, ghi, base = _point_columns(session, head)
     return Profile(
-        timestamp=stamps,
-        pv_kw=np.array([r[1] for r in rows], dtype=np.float64),
-        temp_outdoor_c=np.array([r[2] for r in rows], dtype=np.float64),
-        ghi_w_m2=np.array([r[3] for r in rows], dtype=np.float64),
+        timestamp=tuple(datetime.fromisoformat(t) for t in stamps),
+        pv_kw=pv,
+        temp_outdoor_c=temp,
+        ghi_w_m2=ghi,
         t_step_h=head.t_step_h,
         base_load_kw=base,
         negative_pv_clipped=head.negative_pv_clipped,
@@ -108,13 +99,23 @@ def load_profile_series(*, session: Session, profile_id: int) -> tuple[
     """A stored profile's timestamps as stored (ISO 8601 strings, offsets kept) and its
     ``pv_kw``, ``temp_outdoor_c``, ``ghi_w_m2`` and ``base_load_kw`` (None when the profile
     has none) as float arrays, without parsing a timestamp: what a figure needs."""
+    return _point_columns(session, _head(session, profile_id))
+
+
+def _head(session: Session, profile_id: int) -> ProfileRow:
     head = get_profile(session=session, profile_id=profile_id)
     if head is None:
         raise LookupError(f"profile {profile_id} does not exist")
+    return head
+
+
+def _point_columns(session: Session, head: ProfileRow) -> tuple[
+        list[str], np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """The profile's points in step order, one column each (see load_profile_series)."""
     rows = session.execute(
         select(ProfilePointRow.timestamp, ProfilePointRow.pv_kw, ProfilePointRow.temp_outdoor_c,
                ProfilePointRow.ghi_w_m2, ProfilePointRow.base_load_kw)
-        .where(ProfilePointRow.profile_id == profile_id)
+        .where(ProfilePointRow.profile_id == head.id)
         .order_by(ProfilePointRow.step)
     ).all()
     columns = list(zip(*rows, strict=True)) if rows else [()] * 5
