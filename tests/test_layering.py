@@ -44,6 +44,16 @@ def test_the_cli_loads_the_demo_through_the_service_not_a_router():
     assert not any("routers" in n for n in names), sorted(names)
 
 
+def test_nothing_outside_storage_imports_its_codec():
+    """Storage's write side takes arrays and encodes them, as its read side decodes
+    them: the worker hands it numpy arrays, not blobs."""
+    outside = [p for p in PACKAGE.rglob("*.py") if "storage" not in p.relative_to(PACKAGE).parts]
+    assert len(outside) > 50
+    for path in outside:
+        bad = {n for n in _imports(path) if "codec" in n.split(".")}
+        assert not bad, f"{path.relative_to(PACKAGE)} imports {sorted(bad)}"
+
+
 def test_only_storage_decodes_its_blobs():
     for path in _modules("api", "figures"):
         text = path.read_text(encoding="utf-8")

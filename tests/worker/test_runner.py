@@ -14,7 +14,6 @@ from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.accounts import local_organisation_id as local_org
 from dpflex.storage.clock import utcnow
-from dpflex.storage.codec import decode_array, decode_strings
 from dpflex.storage.models import RunRow
 from dpflex.worker.reaper import local_owner_is_dead, reap_once
 from dpflex.worker.runner import RunWorker, _Monitor
@@ -57,11 +56,11 @@ def test_it_runs_a_queued_run_and_stores_compact_results(db, queue, settings):
                            ControlSpec(controller="greedy"))
     with db.read() as s:
         result = run_repo.get_result(session=s, run_id=run_id)
-    np.testing.assert_array_equal(decode_array(result.hvac_on, "i1", (24, 5)),
-                                  expected.result.hvac_on)
-    np.testing.assert_array_equal(decode_array(result.temp_indoor_c, "f8", (24, 5)),
-                                  expected.result.temp_indoor_c[:24])
-    assert decode_strings(result.building_ids) == list(expected.fleet.building_id)
+        record = run_repo.get_building_record(session=s, run_id=run_id)
+    assert record is not None
+    np.testing.assert_array_equal(record.hvac_on, expected.result.hvac_on)
+    np.testing.assert_array_equal(record.temp_indoor_c, expected.result.temp_indoor_c[:24])
+    assert record.building_ids == list(expected.fleet.building_id)
     assert len(result.hvac_on) < 24 * 5  # compressed below one byte per building-step
 
 

@@ -28,7 +28,7 @@ import numpy.typing as npt
 from sqlalchemy import CursorResult, case, delete, func, null, or_, select, update
 from sqlalchemy.orm import Session, load_only
 
-from dpflex.storage.codec import decode_array, decode_strings
+from dpflex.storage.codec import decode_array, decode_strings, encode_array, encode_strings
 from dpflex.storage.errors import ConflictError
 from dpflex.storage.models import (
     ACTIVE_STATUSES,
@@ -316,7 +316,9 @@ def release_run(*, session: Session, run_id: int, owner: str, now: datetime) -> 
 
 @dataclass(frozen=True)
 class ResultData:
-    """What :func:`store_result` writes (see :class:`RunResultRow`)."""
+    """What :func:`store_result` writes (see :class:`RunResultRow`): build it with
+    :meth:`from_arrays`, which encodes the per-building arrays as
+    :func:`get_building_record` decodes them."""
 
     steps: int
     n_buildings: int
@@ -327,6 +329,21 @@ class ResultData:
     temp_indoor_c: bytes
     manifest_json: str
     metrics: dict[str, Any]
+
+    @classmethod
+    def from_arrays(
+        cls, *, steps: int, n_buildings: int, timeseries: dict[str, Any],
+        solver: dict[str, Any], building_ids: Sequence[str], hvac_on: npt.ArrayLike,
+        temp_indoor_c: npt.ArrayLike, manifest_json: str, metrics: dict[str, Any],
+    ) -> ResultData:
+        """The stored form of a result: the N ``building_ids``, ``hvac_on`` (K, N) [0/1]
+        and ``temp_indoor_c`` (K, N) [°C] compressed (encoded before any transaction
+        opens, so the write lock is held only for the write)."""
+        return cls(steps=steps, n_buildings=n_buildings, timeseries=timeseries, solver=solver,
+                   building_ids=encode_strings(building_ids),
+                   hvac_on=encode_array(hvac_on, "i1"),
+                   temp_indoor_c=encode_array(temp_indoor_c, "f8"),
+                   manifest_json=manifest_json, metrics=metrics)
 
     @property
     def stored_bytes(self) -> int:

@@ -41,7 +41,6 @@ from dpflex.storage import forecasts as forecast_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
-from dpflex.storage.codec import encode_array, encode_strings
 from dpflex.storage.database import Database
 from dpflex.storage.models import RunStatus
 
@@ -113,14 +112,14 @@ def result_data(output: RunOutput) -> run_repo.ResultData:
     }
     r = output.result
     steps = r.steps
-    return run_repo.ResultData(
+    return run_repo.ResultData.from_arrays(
         steps=steps,
         n_buildings=output.fleet.size,
         timeseries=timeseries,
         solver=solver,
-        building_ids=encode_strings(output.fleet.building_id),
-        hvac_on=encode_array(r.hvac_on, "i1"),
-        temp_indoor_c=encode_array(r.temp_indoor_c[:steps], "f8"),
+        building_ids=output.fleet.building_id,
+        hvac_on=r.hvac_on,
+        temp_indoor_c=r.temp_indoor_c[:steps],
         manifest_json=manifest_json(output),
         metrics=output.metrics.as_dict(),
     )
