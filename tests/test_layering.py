@@ -10,9 +10,10 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "backend" / "dpflex"
 
 
-def _imports(path: Path) -> set[str]:
+def _imports(path: Path | ast.AST) -> set[str]:
+    tree = path if isinstance(path, ast.AST) else ast.parse(path.read_text(encoding="utf-8"))
     names: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             names.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom):
@@ -40,8 +41,50 @@ def test_the_services_import_nothing_of_http_nor_of_the_api():
 
 def test_the_cli_loads_the_demo_through_the_service_not_a_router():
     names = _imports(PACKAGE / "service_cli.py")
-    assert ".services.demo.load_demo" in names
+    assert ".services.demo.load_local_demo" in names
     assert not any("routers" in n for n in names), sorted(names)
+
+
+def _api(names: set[str]) -> set[str]:
+    return {n for n in names if n.lstrip(".").split(".")[0] == "api"
+            or n.startswith("dpflex.api")}
+
+
+def _serves(node: ast.AST) -> bool:
+    """``if args.command == "serve":``"""
+    return (isinstance(node, ast.If) and isinstance(node.test, ast.Compare)
+            and any(isinstance(c, ast.Constant) and c.value == "serve"
+                    for c in node.test.comparators))
+
+
+SERVE_ONLY = {"first_run_link", "_print_first_run_link"}
+"""The functions of service_cli that only ``dpflex serve`` calls: they may import the API."""
+
+
+def test_only_serve_imports_the_api_among_the_service_commands():
+    """migrate, load-demo and worker run without importing dpflex.api (the app, its
+    auth); serve builds the app and prints the first-run link."""
+    tree = ast.parse((PACKAGE / "service_cli.py").read_text(encoding="utf-8"))
+    assert not _api(_imports(PACKAGE / "cli.py"))
+    seen: set[str] = set()
+    for fn in tree.body:
+        if isinstance(fn, ast.FunctionDef) and fn.name in SERVE_ONLY:
+            seen |= _api(_imports(fn))
+            fn.body = []
+        elif isinstance(fn, ast.FunctionDef) and fn.name == "run_service_command":
+            (serve,) = [n for n in ast.walk(fn) if _serves(n)]
+            seen |= _api(_imports(serve))
+            assert "_print_first_run_link" in _calls(serve)
+            serve.body = []
+    assert ".api.app.create_app" in seen  # the rule still sees what serve imports
+    # what is left (every other command) neither imports the API nor calls what does
+    assert not _api(_imports(tree)), sorted(_api(_imports(tree)))
+    assert not SERVE_ONLY & _calls(tree)
+
+
+def _calls(tree: ast.AST) -> set[str]:
+    return {n.func.id for n in ast.walk(tree)
+            if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
 
 
 def test_nothing_outside_storage_imports_its_codec():

@@ -128,13 +128,12 @@ def run_service_command(args: argparse.Namespace) -> int:
         print(f"dpflex: database at {args.revision}")
         return 0
     if args.command == "load-demo":
-        from .api.auth.accounts import local_organisation_id
-        from .services.demo import load_demo
+        from .services.demo import load_local_demo
         from .storage.database import Database
 
         db = Database.from_settings(settings)
         try:
-            demo = load_demo(db, local_organisation_id(db))
+            demo = load_local_demo(db)
         finally:
             db.dispose()
         print(json.dumps({"created": demo.created, "fleet_id": demo.fleet.id,

@@ -1,7 +1,8 @@
 """Loading the demo: store the demo fleet and profile of an organisation once, under the
 key "demo" (idempotent, also when two requests race), and say what run to try.
 
-``POST /api/demo`` and ``dpflex load-demo`` both call :func:`load_demo`."""
+``POST /api/demo`` and ``dpflex load-demo`` (through :func:`load_local_demo`) both call
+:func:`load_demo`."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from sqlalchemy.exc import IntegrityError
 
 from dpflex.io.fleet_csv import fleet_to_csv
 from dpflex.io.profile_csv import profile_to_csv
+from dpflex.storage import accounts as account_repo
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage.clock import utcnow
@@ -108,3 +110,11 @@ def load_demo(db: Database, organisation_id: int, actor: Actor | None = None) ->
         assert fleet is not None and profile is not None
         return DemoLoad(False, fleet, profile, privacy)
     return DemoLoad(True, fleet, profile, privacy)
+
+
+def load_local_demo(db: Database) -> DemoLoad:
+    """:func:`load_demo` of ``Local`` (created when missing): what ``dpflex load-demo``
+    stores, without a server or a user."""
+    with db.write() as session:
+        organisation_id = account_repo.local_organisation_id(session=session)
+    return load_demo(db, organisation_id)
