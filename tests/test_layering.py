@@ -1,6 +1,7 @@
-"""The layers of issue 12, section 4, kept apart: the services know nothing of HTTP, the
-CLI's load-demo goes through the service (not a router), and only storage decodes its
-blobs (the API and the figures get typed arrays)."""
+"""The layers of issue 12, section 4, kept apart: the services know nothing of HTTP (the
+release service included), the CLI's commands but serve go through the services (not the
+API), and only storage encodes and decodes its blobs (the worker, the API and the
+figures hand it and get typed arrays)."""
 
 from __future__ import annotations
 
@@ -37,6 +38,27 @@ def test_the_services_import_nothing_of_http_nor_of_the_api():
             if n.split(".")[0] in ("fastapi", "starlette") or n.startswith(("dpflex.api", ".."))
         }
         assert not bad, f"{path.name} imports {sorted(bad)}"
+
+
+def test_the_release_service_lives_in_services_and_its_routers_stay_thin():
+    """Releases and the budget are services taking plain values (the organisation id, an
+    Actor, the base URL): the routers translate HTTP and draw, the service reads and
+    writes."""
+    assert not (PACKAGE / "api" / "releases.py").exists()
+    service = _imports(PACKAGE / "services" / "releases.py")
+    assert not {n for n in service if "Request" in n or "Principal" in n}, sorted(service)
+    for name in ("releases", "organisation", "privacy"):
+        path = PACKAGE / "api" / "routers" / f"{name}.py"
+        names = _imports(path)
+        assert any(n.startswith("dpflex.services.releases") for n in names), name
+        repos = {n for n in names if n.startswith("dpflex.storage.")
+                 and n.split(".")[2] in ("releases", "runs", "profiles", "audit")}
+        assert not repos, f"{name} imports {sorted(repos)}"
+        if name != "organisation":  # it reads the current budget before a patch
+            assert "db.read(" not in path.read_text(encoding="utf-8"), name
+        assert "db.write(" not in path.read_text(encoding="utf-8"), name
+    account_cli = _api(_imports(PACKAGE / "account_cli.py"))
+    assert account_cli <= {".api.auth", ".api.auth.accounts"}, sorted(account_cli)
 
 
 def test_the_cli_loads_the_demo_through_the_service_not_a_router():
@@ -103,3 +125,4 @@ def test_only_storage_decodes_its_blobs():
         names = _imports(path)
         assert not any(n.endswith("codec") or ".codec." in n or n == "zlib" for n in names), path
         assert "frombuffer" not in text and "decode_array" not in text, path
+

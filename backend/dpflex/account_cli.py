@@ -63,8 +63,9 @@ def _read_password() -> str:
 
 
 def _set_budget(db: Any, args: argparse.Namespace) -> int:
-    from .api.releases import set_budget
     from .core.errors import InvalidParameterError, PrivacyParameterError
+    from .services.audit import Actor
+    from .services.releases import set_budget
     from .storage import accounts as account_repo
 
     text = str(args.epsilon_per_day).strip()
@@ -77,8 +78,9 @@ def _set_budget(db: Any, args: argparse.Namespace) -> int:
         org = account_repo.get_organisation_by_name(session=session, name=args.org)
     if org is None:
         raise InvalidParameterError("--org", f"no organisation called {args.org!r}")
-    row = set_budget(db, org.id, epsilon_per_day=epsilon, delta=args.delta,
-                     actor="dpflex orgs set-budget (command line)")
+    actor = Actor(organisation_id=org.id, user_id=None,
+                  name="dpflex orgs set-budget (command line)")
+    row = set_budget(db, org.id, epsilon_per_day=epsilon, delta=args.delta, actor=actor)
     budget = ("not set: nothing can be released" if row.privacy_budget_epsilon_per_day is None
               else f"epsilon {row.privacy_budget_epsilon_per_day:g} per 24-hour window")
     print(f"dpflex: privacy budget of {row.name}: {budget}, delta {row.privacy_delta:g}")
@@ -86,7 +88,6 @@ def _set_budget(db: Any, args: argparse.Namespace) -> int:
 
 
 def run_account_command(args: argparse.Namespace) -> int:
-    from .api.auth import accounts
     from .config import get_settings
     from .storage.database import Database
     from .storage.migrate import check_current
@@ -95,6 +96,10 @@ def run_account_command(args: argparse.Namespace) -> int:
     db = Database.from_settings(settings)
     try:
         check_current(db.engine, settings)
+        if args.command == "orgs":
+            return _set_budget(db, args)  # through the services, not the API
+        from .api.auth import accounts
+
         if args.command == "users":
             password = _read_password() if args.password_stdin else None
             user, created = accounts.create_user(db, organisation=args.org, email=args.email,
@@ -103,8 +108,6 @@ def run_account_command(args: argparse.Namespace) -> int:
             print(f"dpflex: user {user.email} ({user.role}) of {args.org}{org_note} created"
                   f"{'' if password is not None else ', without a password'}")
             return 0
-        if args.command == "orgs":
-            return _set_budget(db, args)
         if args.keys_command == "create":
             user = accounts.user_by_email(db, args.email)
             row, key = accounts.create_key(db, user_id=user.id, scope=args.scope,

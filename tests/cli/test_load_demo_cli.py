@@ -1,5 +1,7 @@
-"""`dpflex migrate` and `dpflex load-demo` on a fresh database: they store the demo of
-Local once, and run without importing dpflex.api (only `dpflex serve` builds the app)."""
+"""`dpflex migrate`, `dpflex load-demo` and `dpflex orgs set-budget` on a fresh database:
+they store the demo of Local once and set its budget, and run without importing
+dpflex.api (only `dpflex serve` builds the app; `users` and `keys` still use
+dpflex.api.auth.accounts)."""
 
 from __future__ import annotations
 
@@ -9,7 +11,8 @@ import sys
 
 from service_support import settings_env, sqlite_settings
 
-COMMANDS = (["migrate"], ["load-demo"], ["load-demo"])
+COMMANDS = (["migrate"], ["load-demo"], ["load-demo"],
+            ["orgs", "set-budget", "--org", "Local", "--epsilon-per-day", "28.8"])
 
 SCRIPT = """
 import json, sys
@@ -21,7 +24,7 @@ for args in json.loads(sys.argv[1]):
 """
 
 
-def test_migrate_and_load_demo_store_the_demo_once_without_importing_the_api(tmp_path):
+def test_migrate_load_demo_and_set_budget_run_without_importing_the_api(tmp_path):
     env = settings_env(sqlite_settings(tmp_path))
     done = subprocess.run([sys.executable, "-c", SCRIPT, json.dumps(COMMANDS)], env=env,
                           capture_output=True, text=True, timeout=300)
@@ -34,3 +37,4 @@ def test_migrate_and_load_demo_store_the_demo_once_without_importing_the_api(tmp
     assert first["created"] is True and again["created"] is False
     assert (again["fleet_id"], again["profile_id"]) == (first["fleet_id"], first["profile_id"])
     assert first["privacy"]["mechanism"] == "laplace"
+    assert "privacy budget of Local: epsilon 28.8 per 24-hour window" in done.stdout

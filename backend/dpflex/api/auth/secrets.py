@@ -1,7 +1,7 @@
 """Tokens, API keys and password hashes (no HTTP, no SQL).
 
 - Session tokens, CSRF tokens and one-time link tokens: 256 random bits, URL-safe; only
-  their SHA-256 is stored.
+  their SHA-256 is stored (made by :mod:`dpflex.services.tokens`, as release links are).
 - API keys: ``dpf_<key id>_<secret>``: the key id (48 random bits, hex) is public and
   finds the row, the secret (192 random bits) is stored as its SHA-256 and compared in
   constant time. A fast hash is enough for a random 192-bit secret; Argon2 is for
@@ -12,7 +12,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import hmac
 import secrets
 from functools import lru_cache
@@ -20,21 +19,15 @@ from functools import lru_cache
 from pwdlib import PasswordHash
 from pwdlib.hashers.argon2 import Argon2Hasher
 
+# the tokens are the services' too (release links): made in one place
+from dpflex.services.tokens import new_token as new_token
+from dpflex.services.tokens import token_hash as token_hash
+
 KEY_PREFIX = "dpf_"
 KEY_ID_BYTES = 6
 KEY_SECRET_BYTES = 24
-TOKEN_BYTES = 32
 MIN_PASSWORD_CHARS = 10
 MAX_PASSWORD_CHARS = 1024
-
-
-def new_token() -> str:
-    return secrets.token_urlsafe(TOKEN_BYTES)
-
-
-def token_hash(token: str) -> str:
-    """SHA-256 (hex) of a token or key secret: what the database keeps."""
-    return hashlib.sha256(token.encode()).hexdigest()
 
 
 def hashes_match(secret: str, stored_hash: str) -> bool:

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Request
 
-from dpflex.core.ledger import ledger_windows
-from dpflex.storage import releases as release_repo
+from dpflex.services import releases as service
 from dpflex.storage.models import OrganisationRow
 
-from .. import releases as service
+from ..audit import actor_of
 from ..auth.dependencies import Admin, Reader
 from ..deps import DbDep
 from ..release_schemas import OrganisationPatch, PrivacyBudgetOut
@@ -18,21 +17,7 @@ router = APIRouter(prefix="/api/organisation", tags=["organisation"])
 
 
 def _budget(db: DbDep, organisation_id: int) -> PrivacyBudgetOut:
-    with db.read() as session:
-        org = session.get(OrganisationRow, organisation_id)
-        assert org is not None
-        ledgers = []
-        for ledger in release_repo.list_ledgers(session=session, organisation_id=organisation_id):
-            rows = release_repo.ledger_releases(session=session, ledger_id=ledger.id)
-            most = ledger_windows([service.steps_of(r) for r in rows]).epsilon_max
-            ledgers.append(
-                {
-                    "data_fingerprint": ledger.data_fingerprint,
-                    "releases": len(rows),
-                    "profile_ids": sorted({r.profile_id for r in rows if r.profile_id is not None}),
-                    "epsilon_max_window": most,
-                }
-            )
+    org, ledgers = service.ledger_summaries(db, organisation_id)
     body = service.budget_out(org)
     return PrivacyBudgetOut(
         organisation_id=org.id,
@@ -82,7 +67,6 @@ def patch_organisation(
         org_id,
         epsilon_per_day=epsilon,
         delta=body.privacy_delta,
-        principal=principal,
-        request=request,
+        actor=actor_of(principal, request),
     )
     return _budget(db, org_id)

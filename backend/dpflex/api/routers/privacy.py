@@ -9,14 +9,9 @@ from typing import Any
 from fastapi import APIRouter
 from pydantic import BaseModel, ConfigDict, Field
 
-from dpflex.core.errors import InvalidParameterError
-from dpflex.core.ledger import data_fingerprint
-from dpflex.core.privacy import DEFAULT_DELTA_RUN, PrivacySpec, privacy_accounting
-from dpflex.storage import profiles as profile_repo
-from dpflex.storage.errors import NotFoundError
-from dpflex.storage.models import OrganisationRow
+from dpflex.core.privacy import DEFAULT_DELTA_RUN, privacy_accounting
+from dpflex.services.releases import preview_profile
 
-from .. import releases as release_service
 from ..auth.dependencies import Reader
 from ..deps import DbDep
 from ..schemas import ERROR_RESPONSES, MAX_ID, PrivacyIn
@@ -50,42 +45,12 @@ class AccountingOut(BaseModel):
                                   "`steps` steps would spend and leave of the budget")
 
 
-def _release_preview(db: DbDep, organisation_id: int, profile_id: int, spec: PrivacySpec,
-                     steps: int) -> dict[str, Any]:
-    with db.read() as session:
-        row = profile_repo.get_profile(session=session, profile_id=profile_id,
-                                       organisation_id=organisation_id)
-        if row is None:
-            raise NotFoundError("profile", profile_id, field="profile_id")
-        if steps > row.steps:
-            raise InvalidParameterError("steps", f"must be at most the profile's {row.steps} "
-                                        f"steps, got {steps}")
-        profile = profile_repo.load_profile(session=session, profile_id=profile_id)
-        preview = release_service.preview_steps(
-            session, organisation_id, data_fingerprint(profile.timestamp, profile.pv_kw),
-            spec, list(profile.timestamp[:steps]))
-        org = session.get(OrganisationRow, organisation_id)
-        assert org is not None
-        budget = release_service.budget_out(org)
-    reason = None
-    if spec.seeded:
-        reason = "a seeded run is not private, so it cannot be released"
-    elif not budget["set"]:
-        reason = ("no privacy budget is set for your organisation: nothing can be released "
-                  "until an admin sets one")
-    elif not preview["budget"]["fits"]:
-        reason = "a release of this run would exceed the budget in a 24-hour window"
-    return {"profile_id": profile_id, "releasable": reason is None, "reason": reason,
-            "spend": preview["spend"], "budget": {**budget, **preview["budget"]},
-            "releases_on_ledger": preview["releases_on_ledger"]}
-
-
 @router.post("/accounting", response_model=AccountingOut, responses=ERROR_RESPONSES,
              summary="Privacy accounting of run settings (per step, hour, day, whole run)")
 def post_accounting(body: AccountingIn, principal: Reader, db: DbDep) -> AccountingOut:
     spec = privacy_from_request(body.privacy)
     accounting = privacy_accounting(spec, body.steps, body.t_step_h, body.delta_run)
-    release = None if body.profile_id is None else _release_preview(
+    release = None if body.profile_id is None else preview_profile(
         db, principal.organisation_id, body.profile_id, spec, body.steps)
     return AccountingOut(scale_kw=spec.scale_kw, seeded=spec.seeded, library=spec.library,
                          accounting=accounting.as_dict(), release=release)

@@ -4,23 +4,19 @@ revoke releases, the realised-noise audit of a release, a profile's ledger."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import APIRouter, Path, Query, Request, Response
 from fastapi.responses import JSONResponse
 
-from dpflex.core.ledger import data_fingerprint, ledger_windows
-from dpflex.core.realised_noise import SCOPE_SENTENCE, realised_noise_audit
+from dpflex.core.realised_noise import SCOPE_SENTENCE
 from dpflex.figures.audit import realised_noise_figure
 from dpflex.figures.ledger import LedgerMark, ledger_figure
-from dpflex.storage import profiles as profile_repo
-from dpflex.storage import releases as release_repo
-from dpflex.storage import runs as run_repo
+from dpflex.services import releases as service
 from dpflex.storage.clock import as_utc
-from dpflex.storage.errors import ConflictError, NotFoundError
-from dpflex.storage.models import OrganisationRow, ReleaseRow
+from dpflex.storage.models import ReleaseRow
 
-from .. import releases as service
+from ..audit import actor_of
 from ..auth.dependencies import Operator, Reader
 from ..deps import DbDep, ProfileId, RunId
 from ..release_schemas import ReleaseCreatedOut, ReleaseOut
@@ -56,10 +52,6 @@ def release_out(row: ReleaseRow) -> ReleaseOut:
     )
 
 
-def public_url(request: Request, token: str) -> str:
-    return f"{str(request.base_url).rstrip('/')}{service.PUBLIC_PREFIX}/{token}"
-
-
 @router.post(
     "/runs/{run_id}/releases",
     status_code=201,
@@ -71,17 +63,10 @@ def public_url(request: Request, token: str) -> str:
 def create_release(
     run_id: RunId, principal: Operator, request: Request, db: DbDep
 ) -> ReleaseCreatedOut:
-    new = service.create_release(db, run_id, principal, request)
-    out = release_out(new.row)
-    budget = {
-        "epsilon_per_day_cap": new.org.privacy_budget_epsilon_per_day,
-        "delta": float(new.org.privacy_delta),
-        "window_h": 24.0,
-        "worst_window": new.window.as_dict(),
-        "epsilon_remaining_after": new.window.epsilon_remaining_after,
-    }
+    new = service.create_release(db, run_id, actor_of(principal, request),
+                                 str(request.base_url))
     return ReleaseCreatedOut(
-        **out.model_dump(), token=new.token, url=public_url(request, new.token), budget=budget
+        **release_out(new.row).model_dump(), token=new.token, url=new.url, budget=new.budget
     )
 
 
@@ -106,27 +91,9 @@ def list_releases(
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[ReleaseOut]:
-    with db.read() as session:
-        return [
-            release_out(r)
-            for r in release_repo.list_releases(
-                session=session,
-                organisation_id=principal.organisation_id,
-                limit=limit,
-                offset=offset,
-                run_id=run_id,
-            )
-        ]
-
-
-def _get(db: DbDep, release_id: int, organisation_id: int) -> ReleaseRow:
-    with db.read() as session:
-        row = release_repo.get_release(
-            session=session, release_id=release_id, organisation_id=organisation_id
-        )
-    if row is None:
-        raise NotFoundError("release", release_id)
-    return row
+    rows = service.list_releases(db, principal.organisation_id, limit=limit, offset=offset,
+                                 run_id=run_id)
+    return [release_out(r) for r in rows]
 
 
 @router.get(
@@ -136,7 +103,7 @@ def _get(db: DbDep, release_id: int, organisation_id: int) -> ReleaseRow:
     summary="One release",
 )
 def get_release(release_id: ReleaseId, principal: Reader, db: DbDep) -> ReleaseOut:
-    return release_out(_get(db, release_id, principal.organisation_id))
+    return release_out(service.get_release(db, release_id, principal.organisation_id))
 
 
 @router.delete(
@@ -148,7 +115,7 @@ def get_release(release_id: ReleaseId, principal: Reader, db: DbDep) -> ReleaseO
 def revoke_release(
     release_id: ReleaseId, principal: Operator, request: Request, db: DbDep
 ) -> Response:
-    service.revoke(db, release_id, principal, request)
+    service.revoke(db, release_id, actor_of(principal, request))
     return Response(status_code=204)
 
 
@@ -159,26 +126,14 @@ def revoke_release(
     "the released noise)",
 )
 def get_release_audit(release_id: ReleaseId, principal: Operator, db: DbDep) -> JSONResponse:
-    row = _get(db, release_id, principal.organisation_id)
-    if row.run_id is None:
-        raise ConflictError(
-            f"release {release_id}'s run was deleted: its private results, "
-            "which the audit needs, are gone"
-        )
-    with db.read() as session:
-        result = run_repo.get_result(session=session, run_id=row.run_id, columns=["timeseries"])
-    if result is None:  # pragma: no cover - a released run has succeeded
-        raise ConflictError(f"run {row.run_id} has no stored result")
-    ts: dict[str, Any] = result.timeseries
-    audit = realised_noise_audit(ts["pv_kw"], ts["reference_kw"], ts["fleet_power_kw"])
-    timestamps = [str(t) for t in ts["timestamp"]]
+    made = service.release_audit(db, release_id, principal.organisation_id)
     return JSONResponse(
         {
-            "release_id": row.id,
-            "run_id": row.run_id,
+            "release_id": made.row.id,
+            "run_id": made.row.run_id,
             "scope": SCOPE_SENTENCE,
-            "figures": audit.figures(),
-            "figure": realised_noise_figure(timestamps, audit),
+            "figures": made.audit.figures(),
+            "figure": realised_noise_figure(made.timestamps, made.audit),
         }
     )
 
@@ -190,27 +145,8 @@ def get_release_audit(release_id: ReleaseId, principal: Operator, db: DbDep) -> 
     "against the budget, one mark per release",
 )
 def get_profile_ledger(profile_id: ProfileId, principal: Reader, db: DbDep) -> JSONResponse:
-    org_id = principal.organisation_id
-    with db.read() as session:
-        if (
-            profile_repo.get_profile(session=session, profile_id=profile_id, organisation_id=org_id)
-            is None
-        ):
-            raise NotFoundError("profile", profile_id)
-        profile = profile_repo.load_profile(session=session, profile_id=profile_id)
-        fingerprint = data_fingerprint(profile.timestamp, profile.pv_kw)
-        org = session.get(OrganisationRow, org_id)
-        assert org is not None
-        ledger = release_repo.find_ledger(
-            session=session, organisation_id=org_id, data_fingerprint=fingerprint
-        )
-        rows = (
-            []
-            if ledger is None
-            else release_repo.ledger_releases(session=session, ledger_id=ledger.id)
-        )
-    cap = org.privacy_budget_epsilon_per_day
-    windows = ledger_windows([service.steps_of(r) for r in rows])
+    ledger = service.profile_ledger(db, profile_id, principal.organisation_id)
+    windows, rows = ledger.windows, ledger.releases
     starts = [t.isoformat() for t in windows.starts]
     marks = [
         LedgerMark(
@@ -224,16 +160,16 @@ def get_profile_ledger(profile_id: ProfileId, principal: Reader, db: DbDep) -> J
         )
         for r in rows
     ]
-    most = windows.epsilon_max
+    cap = ledger.org.privacy_budget_epsilon_per_day
     return JSONResponse(
         {
             "profile_id": profile_id,
-            "data_fingerprint": fingerprint,
-            "budget": service.budget_out(org),
+            "data_fingerprint": ledger.fingerprint,
+            "budget": service.budget_out(ledger.org),
             "releases": [release_out(r).model_dump(mode="json") for r in rows],
             "windows": {"window_start": starts, "epsilon": [float(v) for v in windows.epsilon]},
-            "epsilon_max_window": most,
-            "epsilon_remaining_min": None if cap is None else max(0.0, cap - most),
+            "epsilon_max_window": windows.epsilon_max,
+            "epsilon_remaining_min": ledger.epsilon_remaining_min,
             "figure": ledger_figure(starts, windows.epsilon, cap, marks),
         }
     )

@@ -7,6 +7,10 @@ so a re-upload of the same data shares it). The check against the organisation's
 per 24-hour window and the spend are one write transaction with the organisation's row
 locked (:func:`dpflex.storage.releases.lock_organisation`): concurrent releases are
 checked one after the other, each seeing the spends of those before it.
+
+The API's release, organisation and privacy routers call these services with plain
+values (the organisation id, an :class:`~dpflex.services.audit.Actor`, the base URL the
+public link is made of); so does ``dpflex orgs set-budget``.
 """
 
 from __future__ import annotations
@@ -18,8 +22,13 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
-from dpflex.core.errors import PrivacyBudgetNotSetError, PrivacyParameterError
+from dpflex.core.errors import (
+    InvalidParameterError,
+    PrivacyBudgetNotSetError,
+    PrivacyParameterError,
+)
 from dpflex.core.ledger import (
+    LedgerWindows,
     ReleaseSteps,
     StepSpend,
     WindowSpend,
@@ -30,6 +39,7 @@ from dpflex.core.ledger import (
     worst_window,
 )
 from dpflex.core.privacy import PrivacySpec, privacy_accounting
+from dpflex.core.realised_noise import RealisedNoiseAudit, realised_noise_audit
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import releases as release_repo
 from dpflex.storage import runs as run_repo
@@ -38,9 +48,8 @@ from dpflex.storage.database import Database
 from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import OrganisationRow, ReleaseRow, RunRow, RunStatus
 
-from .audit import audit
-from .auth.principal import Principal
-from .auth.secrets import new_token, token_hash
+from .audit import Actor, record
+from .tokens import new_token, token_hash
 
 PUBLIC_PREFIX = "/public/releases"
 
@@ -94,14 +103,10 @@ def set_budget(
     *,
     epsilon_per_day: float | None,
     delta: float | None = None,
-    principal: Principal | None = None,
-    request: Any = None,
-    actor: str | None = None,
+    actor: Actor,
 ) -> OrganisationRow:
     """Set the organisation's budget (and delta, when given); audited as
-    ``budget_changed``."""
-    from dpflex.storage import audit as audit_repo
-
+    ``budget_changed`` by ``actor``."""
     with db.write() as session:
         org = release_repo.lock_organisation(session=session, organisation_id=organisation_id)
         if org is None:
@@ -120,19 +125,7 @@ def set_budget(
             epsilon_per_day=epsilon_per_day,
             delta=new_delta,
         )
-        if principal is not None:
-            audit(session, principal, request, "budget_changed", f"organisation {org.id}", detail)
-        else:
-            audit_repo.record(
-                session=session,
-                organisation_id=org.id,
-                user_id=None,
-                actor=actor or "command line",
-                action="budget_changed",
-                target=f"organisation {org.id}",
-                detail=detail,
-                now=utcnow(),
-            )
+        record(session, actor, "budget_changed", f"organisation {org.id}", detail)
         session.refresh(org)
         return org
 
@@ -369,16 +362,39 @@ def public_privacy(
     }
 
 
+def public_url(base_url: str, token: str) -> str:
+    """The public link of a release: ``base_url`` (where the API is served) and the
+    token."""
+    return f"{base_url.rstrip('/')}{PUBLIC_PREFIX}/{token}"
+
+
 @dataclass(frozen=True)
 class NewRelease:
+    """A release just made: its row, its token and public ``url`` (shown once), the
+    worst 24-hour window of its ledger with it, and the organisation (its budget)."""
+
     row: ReleaseRow
     token: str
+    url: str
     window: WindowSpend
     org: OrganisationRow
 
+    @property
+    def budget(self) -> dict[str, Any]:
+        """The budget the release was checked against, and what is left of it."""
+        return {
+            "epsilon_per_day_cap": self.org.privacy_budget_epsilon_per_day,
+            "delta": float(self.org.privacy_delta),
+            "window_h": 24.0,
+            "worst_window": self.window.as_dict(),
+            "epsilon_remaining_after": self.window.epsilon_remaining_after,
+        }
 
-def create_release(db: Database, run_id: int, principal: Principal, request: Any) -> NewRelease:
-    """Check the budget and spend it, in one transaction with the organisation locked.
+
+def create_release(db: Database, run_id: int, actor: Actor, base_url: str) -> NewRelease:
+    """Release the reference of the actor's organisation's run: check the budget and spend
+    it, in one transaction with the organisation locked; the public link is made of
+    ``base_url``.
 
     Raises
     ------
@@ -389,7 +405,7 @@ def create_release(db: Database, run_id: int, principal: Principal, request: Any
     PrivacyBudgetExceededError
         a 24-hour window of the data's ledger would exceed the budget; nothing released
     """
-    org_id = principal.organisation_id
+    org_id = actor.organisation_id
     with db.read() as session:  # the heavy reads (result, profile) before the lock
         inp = release_input(session, run_id, org_id)
     token = new_token()
@@ -427,8 +443,8 @@ def create_release(db: Database, run_id: int, principal: Principal, request: Any
                 "profile_id": inp.run.profile_id,
                 "data_fingerprint": inp.fingerprint,
                 "token_hash": token_hash(token),
-                "created_by": principal.user_id,
-                "created_by_actor": principal.actor[:400],
+                "created_by": actor.user_id,
+                "created_by_actor": actor.name[:400],
                 "created_at": now,
                 "revoked_at": None,
                 "mechanism": spend.mechanism,
@@ -444,10 +460,9 @@ def create_release(db: Database, run_id: int, principal: Principal, request: Any
                 "privacy": public_privacy(inp.spec, spend, len(inp.timestamps), inp.t_step_h),
             },
         )
-        audit(
+        record(
             session,
-            principal,
-            request,
+            actor,
             "release",
             f"release {row.id}",
             {
@@ -458,24 +473,168 @@ def create_release(db: Database, run_id: int, principal: Principal, request: Any
                 "window": window.as_dict(),
             },
         )
-        return NewRelease(row=row, token=token, window=window, org=org)
+        return NewRelease(row=row, token=token, url=public_url(base_url, token),
+                          window=window, org=org)
 
 
-def revoke(db: Database, release_id: int, principal: Principal, request: Any) -> ReleaseRow:
+def revoke(db: Database, release_id: int, actor: Actor) -> ReleaseRow:
+    """End the public link of the actor's organisation's release (its spend stays)."""
     with db.write() as session:
         row = release_repo.get_release(
-            session=session, release_id=release_id, organisation_id=principal.organisation_id
+            session=session, release_id=release_id, organisation_id=actor.organisation_id
         )
         if row is None:
             raise NotFoundError("release", release_id)
         if release_repo.revoke_release(session=session, release_id=release_id, now=utcnow()):
-            audit(
+            record(
                 session,
-                principal,
-                request,
+                actor,
                 "release_revoked",
                 f"release {release_id}",
                 {"run_id": row.run_id, "epsilon_stays_spent": row.epsilon_per_day},
             )
         session.refresh(row)
         return row
+
+
+def ledger_summaries(db: Database, organisation_id: int
+                     ) -> tuple[OrganisationRow, list[dict[str, Any]]]:
+    """The organisation and, per ledger of its data, its releases, their profiles and
+    the most epsilon any 24-hour window holds."""
+    with db.read() as session:
+        org = session.get(OrganisationRow, organisation_id)
+        assert org is not None
+        ledgers = []
+        for ledger in release_repo.list_ledgers(session=session, organisation_id=organisation_id):
+            rows = release_repo.ledger_releases(session=session, ledger_id=ledger.id)
+            most = ledger_windows([steps_of(r) for r in rows]).epsilon_max
+            ledgers.append(
+                {
+                    "data_fingerprint": ledger.data_fingerprint,
+                    "releases": len(rows),
+                    "profile_ids": sorted({r.profile_id for r in rows if r.profile_id is not None}),
+                    "epsilon_max_window": most,
+                }
+            )
+    return org, ledgers
+
+
+def preview_profile(db: Database, organisation_id: int, profile_id: int, spec: PrivacySpec,
+                    steps: int) -> dict[str, Any]:
+    """What a release of a run with ``spec`` of the profile's first ``steps`` steps would
+    spend and leave of the budget, and whether it could be made (nothing is written)."""
+    with db.read() as session:
+        row = profile_repo.get_profile(session=session, profile_id=profile_id,
+                                       organisation_id=organisation_id)
+        if row is None:
+            raise NotFoundError("profile", profile_id, field="profile_id")
+        if steps > row.steps:
+            raise InvalidParameterError("steps", f"must be at most the profile's {row.steps} "
+                                        f"steps, got {steps}")
+        profile = profile_repo.load_profile(session=session, profile_id=profile_id)
+        preview = preview_steps(
+            session, organisation_id, data_fingerprint(profile.timestamp, profile.pv_kw),
+            spec, list(profile.timestamp[:steps]))
+        org = session.get(OrganisationRow, organisation_id)
+        assert org is not None
+        budget = budget_out(org)
+    reason = None
+    if spec.seeded:
+        reason = "a seeded run is not private, so it cannot be released"
+    elif not budget["set"]:
+        reason = ("no privacy budget is set for your organisation: nothing can be released "
+                  "until an admin sets one")
+    elif not preview["budget"]["fits"]:
+        reason = "a release of this run would exceed the budget in a 24-hour window"
+    return {"profile_id": profile_id, "releasable": reason is None, "reason": reason,
+            "spend": preview["spend"], "budget": {**budget, **preview["budget"]},
+            "releases_on_ledger": preview["releases_on_ledger"]}
+
+
+def list_releases(db: Database, organisation_id: int, *, limit: int, offset: int,
+                  run_id: int | None = None) -> list[ReleaseRow]:
+    """The organisation's releases (of ``run_id``, when given), newest first."""
+    with db.read() as session:
+        return release_repo.list_releases(session=session, organisation_id=organisation_id,
+                                          limit=limit, offset=offset, run_id=run_id)
+
+
+def get_release(db: Database, release_id: int, organisation_id: int) -> ReleaseRow:
+    """The organisation's release (NotFoundError when it has none of that id)."""
+    with db.read() as session:
+        row = release_repo.get_release(
+            session=session, release_id=release_id, organisation_id=organisation_id
+        )
+    if row is None:
+        raise NotFoundError("release", release_id)
+    return row
+
+
+@dataclass(frozen=True)
+class ReleaseAudit:
+    """The realised-noise audit of a release, and the step timestamps it is drawn on."""
+
+    row: ReleaseRow
+    timestamps: list[str]
+    audit: RealisedNoiseAudit
+
+
+def release_audit(db: Database, release_id: int, organisation_id: int) -> ReleaseAudit:
+    """What the grid saw of the release's run against the noise that was released (its
+    private results: ConflictError once the run is deleted)."""
+    row = get_release(db, release_id, organisation_id)
+    if row.run_id is None:
+        raise ConflictError(
+            f"release {release_id}'s run was deleted: its private results, "
+            "which the audit needs, are gone"
+        )
+    with db.read() as session:
+        result = run_repo.get_result(session=session, run_id=row.run_id, columns=["timeseries"])
+    if result is None:  # pragma: no cover - a released run has succeeded
+        raise ConflictError(f"run {row.run_id} has no stored result")
+    ts: dict[str, Any] = result.timeseries
+    audit = realised_noise_audit(ts["pv_kw"], ts["reference_kw"], ts["fleet_power_kw"])
+    return ReleaseAudit(row=row, timestamps=[str(t) for t in ts["timestamp"]], audit=audit)
+
+
+@dataclass(frozen=True)
+class ProfileLedger:
+    """The privacy ledger of a profile's data: its fingerprint, the organisation (its
+    budget), the releases on it and the epsilon of each 24-hour window."""
+
+    fingerprint: str
+    org: OrganisationRow
+    releases: list[ReleaseRow]
+    windows: LedgerWindows
+
+    @property
+    def epsilon_remaining_min(self) -> float | None:
+        """The least budget left in any window (None: no budget set)."""
+        cap = self.org.privacy_budget_epsilon_per_day
+        return None if cap is None else max(0.0, cap - self.windows.epsilon_max)
+
+
+def profile_ledger(db: Database, profile_id: int, organisation_id: int) -> ProfileLedger:
+    """The ledger of the organisation's profile (NotFoundError when it has no such
+    profile); empty when nothing of its data was released."""
+    with db.read() as session:
+        if (
+            profile_repo.get_profile(session=session, profile_id=profile_id,
+                                     organisation_id=organisation_id)
+            is None
+        ):
+            raise NotFoundError("profile", profile_id)
+        profile = profile_repo.load_profile(session=session, profile_id=profile_id)
+        fingerprint = data_fingerprint(profile.timestamp, profile.pv_kw)
+        org = session.get(OrganisationRow, organisation_id)
+        assert org is not None
+        ledger = release_repo.find_ledger(
+            session=session, organisation_id=organisation_id, data_fingerprint=fingerprint
+        )
+        rows = (
+            []
+            if ledger is None
+            else release_repo.ledger_releases(session=session, ledger_id=ledger.id)
+        )
+    return ProfileLedger(fingerprint=fingerprint, org=org, releases=list(rows),
+                         windows=ledger_windows([steps_of(r) for r in rows]))
