@@ -126,3 +126,15 @@ def test_only_storage_decodes_its_blobs():
         assert not any(n.endswith("codec") or ".codec." in n or n == "zlib" for n in names), path
         assert "frombuffer" not in text and "decode_array" not in text, path
 
+
+def test_the_live_chart_draws_its_lines_with_the_run_tracking_trace_builder():
+    """figures.live draws no trace of its own: PV, reference and fleet power come from
+    figures.run.tracking_traces, which the run's tracking figure uses too."""
+    live = PACKAGE / "figures" / "live.py"
+    names = _imports(live)
+    assert ".run.tracking_traces" in names
+    assert not any("graph_objects" in n or n.startswith("plotly") for n in names), names
+    assert "Scatter(" not in live.read_text(encoding="utf-8")
+    tracking = next(n for n in ast.walk(ast.parse((PACKAGE / "figures" / "run.py").read_text(
+        encoding="utf-8"))) if isinstance(n, ast.FunctionDef) and n.name == "tracking_figure")
+    assert "tracking_traces" in _calls(tracking)

@@ -20,6 +20,7 @@ from dpflex.figures import (
     temperature_figure,
     tracking_figure,
 )
+from dpflex.figures.live import live_tracking_figure
 from dpflex.figures.style import time_axis
 
 UNIT = re.compile(r"\[(kW|°C|s|%|1/kW|W/m²|-)\]")
@@ -70,6 +71,23 @@ def test_tracking_figure_has_pv_reference_fleet_and_envelope_band_in_kw() -> Non
     assert "power [kW]" in _axis_titles(fig)
     assert "time (UTC)" in _axis_titles(fig)
     json.dumps(fig, allow_nan=False)  # plain JSON, no numpy, no NaN
+
+
+def test_the_live_chart_and_the_run_tracking_figure_draw_the_same_traces() -> None:
+    """One trace builder: the live tracking of a running run shows PV, the reference and
+    the fleet power as the run's tracking figure does (names, colours, units, values;
+    missing values as gaps), without the envelope band."""
+    ts: dict[str, list] = _timeseries()
+    ts["pv_kw"][3], ts["fleet_power_kw"][5], ts["reference_kw"][7] = None, math.nan, math.inf
+    run = tracking_figure(STAMPS, ts)
+    live = live_tracking_figure(STAMPS, ts["reference_kw"], ts["fleet_power_kw"], ts["pv_kw"],
+                                step=24, steps=30)
+    lines = [t for t in run["data"] if not t["name"].startswith("flexibility envelope")]
+    assert [t["name"] for t in lines] == [
+        "PV P_PV", "reference P_NetPV = P_PV − noise", "fleet power"]
+    assert live["data"] == lines
+    assert [t["y"][i] for t, i in zip(lines, (3, 7, 5), strict=True)] == [None] * 3
+    assert live["layout"]["yaxis"]["title"]["text"] == "power [kW]"
 
 
 def test_small_fleet_temperature_figure_draws_every_building_over_the_comfort_band() -> None:

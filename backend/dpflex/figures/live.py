@@ -6,9 +6,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-import plotly.graph_objects as go
 
-from .style import COLORS, new_figure, optional_values, time_axis, to_json
+from .run import tracking_traces
+from .style import new_figure, time_axis, to_json
 
 
 def live_tracking_figure(
@@ -25,36 +25,8 @@ def live_tracking_figure(
     ``steps``; the x axis runs to ``run_end`` (the start of the run's last step)."""
     x, x_title = time_axis(timestamps)
     fig = new_figure(f"Tracking so far: step {step} of {steps}", height=360)
-    fig.add_trace(
-        go.Scatter(
-            x=x,
-            y=optional_values(pv_kw),
-            name="PV P_PV",
-            mode="lines",
-            line={"color": COLORS["pv"], "width": 2},
-            hovertemplate="%{y:.2f} kW<extra>PV</extra>",
-        )
-    )
-    fig.add_trace(
-        go.Scatter(
-            x=x,
-            y=optional_values(reference_kw),
-            name="reference P_NetPV = P_PV − noise",
-            mode="lines",
-            line={"color": COLORS["reference"], "width": 1.5, "dash": "dot"},
-            hovertemplate="%{y:.2f} kW<extra>reference</extra>",
-        )
-    )
-    fig.add_trace(
-        go.Scatter(
-            x=x,
-            y=optional_values(fleet_power_kw),
-            name="fleet power",
-            mode="lines",
-            line={"color": COLORS["fleet"], "width": 2, "shape": "hv"},
-            hovertemplate="%{y:.2f} kW<extra>fleet power</extra>",
-        )
-    )
+    for trace in tracking_traces(x, pv_kw, reference_kw, fleet_power_kw):
+        fig.add_trace(trace)
     if x and run_end is not None:
         end, _ = time_axis([run_end])
         fig.update_xaxes(range=[x[0], end[0]])

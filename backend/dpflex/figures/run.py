@@ -7,7 +7,7 @@ figure dict. :func:`run_figures` builds them all from a :class:`RunFigureInput`.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -82,6 +82,28 @@ def _column(ts: Mapping[str, Sequence[Any]], name: str) -> FloatArray:
     return np.array([math.nan if v is None else float(v) for v in ts[name]], dtype=np.float64)
 
 
+def tracking_traces(x: Sequence[str], pv_kw: Iterable[float | None],
+                    reference_kw: Iterable[float | None],
+                    fleet_power_kw: Iterable[float | None]) -> list[go.Scatter]:
+    """PV, the released reference P_NetPV and the fleet power [kW] on the time axis ``x``
+    (None or nan: no value): the lines of the run's tracking figure and of the live
+    tracking of a running run."""
+    return [
+        go.Scatter(
+            x=x, y=optional_values(pv_kw), name="PV P_PV", mode="lines",
+            line={"color": COLORS["pv"], "width": 2},
+            hovertemplate="%{y:.2f} kW<extra>PV</extra>"),
+        go.Scatter(
+            x=x, y=optional_values(reference_kw), name="reference P_NetPV = P_PV − noise",
+            mode="lines", line={"color": COLORS["reference"], "width": 1.5, "dash": "dot"},
+            hovertemplate="%{y:.2f} kW<extra>reference</extra>"),
+        go.Scatter(
+            x=x, y=optional_values(fleet_power_kw), name="fleet power", mode="lines",
+            line={"color": COLORS["fleet"], "width": 2, "shape": "hv"},
+            hovertemplate="%{y:.2f} kW<extra>fleet power</extra>"),
+    ]
+
+
 def tracking_figure(timestamps: Sequence[str], ts: Mapping[str, Sequence[Any]]
                     ) -> dict[str, Any]:
     """PV, the released reference P_NetPV, the fleet power and the flexibility envelope
@@ -95,18 +117,9 @@ def tracking_figure(timestamps: Sequence[str], ts: Mapping[str, Sequence[Any]]
         line_width=1.0, line_color="rgba(0, 114, 178, 0.45)", line_shape="hv",
     ):
         fig.add_trace(trace)
-    fig.add_trace(go.Scatter(
-        x=x, y=values(_column(ts, "pv_kw")), name="PV P_PV", mode="lines",
-        line={"color": COLORS["pv"], "width": 2},
-        hovertemplate="%{y:.2f} kW<extra>PV</extra>"))
-    fig.add_trace(go.Scatter(
-        x=x, y=values(_column(ts, "reference_kw")), name="reference P_NetPV = P_PV − noise",
-        mode="lines", line={"color": COLORS["reference"], "width": 1.5, "dash": "dot"},
-        hovertemplate="%{y:.2f} kW<extra>reference</extra>"))
-    fig.add_trace(go.Scatter(
-        x=x, y=values(_column(ts, "fleet_power_kw")), name="fleet power", mode="lines",
-        line={"color": COLORS["fleet"], "width": 2, "shape": "hv"},
-        hovertemplate="%{y:.2f} kW<extra>fleet power</extra>"))
+    for trace in tracking_traces(x, _column(ts, "pv_kw"), _column(ts, "reference_kw"),
+                                 _column(ts, "fleet_power_kw")):
+        fig.add_trace(trace)
     fig.update_xaxes(title_text=x_title)
     fig.update_yaxes(title_text="power [kW]")
     return to_json(fig)
