@@ -1,7 +1,10 @@
 // Progress of a run: step k of K, elapsed and estimated remaining time, as a bar. The
 // remaining time comes from the step times measured while the page watched the run (the
 // median time per step over the recent steps, times the steps left), and says when it is
-// rough: until ROUGH_BELOW_STEPS steps have been timed.
+// rough: until ROUGH_BELOW_STEPS steps have been timed. The step times are measured on
+// the browser's monotonic clock (performance.now): the server clock (serverNow) is only
+// known to the second from Date headers, which would put up to a second of jitter into
+// every sub-second poll interval (estimates jumping from 10 s to 0.2 s and back).
 
 import { serverNow } from "./api.js";
 import { el, fmtDuration } from "./util.js";
@@ -47,7 +50,7 @@ function observe(run) {
   let samples = watched.get(run.id);
   if (!samples) { samples = []; watched.set(run.id, samples); }
   const last = samples[samples.length - 1];
-  if (!last || run.progress.step !== last.step) samples.push({ step: run.progress.step, t: serverNow() });
+  if (!last || run.progress.step !== last.step) samples.push({ step: run.progress.step, t: performance.now() });
   if (samples.length > 200) samples.splice(0, samples.length - 200);
   return samples;
 }

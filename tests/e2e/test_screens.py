@@ -266,6 +266,33 @@ def test_the_remaining_time_comes_from_the_measured_step_times(page: Any) -> Non
     assert got["jumps"]["measured"] == 50
 
 
+def test_the_remaining_time_is_timed_on_a_steady_clock(page: Any) -> None:
+    """The wall clock the page knows (the server's, from Date headers to the second)
+    jumps by up to a second between polls; the step times must not: 0.1 s per step, seen
+    every 0.7 s with the wall clock jittering by +-450 ms, still gives 0.1 s per step."""
+    page.goto("/runs")
+    got = page.evaluate("""async () => {
+        const m = await import("/js/progress.js");
+        let fake = 1e6;
+        const realNow = Date.now, realPerf = performance.now;
+        Date.now = () => fake + (Math.round(fake / 700) % 2 ? 450 : -450);
+        performance.now = () => fake;
+        const out = [];
+        try {
+            for (let poll = 0; poll <= 20; poll++) {
+                const run = {id: 987654, status: "running", started_at: null,
+                             progress: {step: 7 * poll, steps: 1000}};
+                out.push(m.timing({...run, started_at: new Date(1e6).toISOString()}).remaining);
+                fake += 700;
+            }
+        } finally { Date.now = realNow; performance.now = realPerf; }
+        return out;
+    }""")
+    # after the first poll every estimate is 0.1 s per step times the steps left
+    for poll, remaining in enumerate(got[1:], start=1):
+        assert remaining == pytest.approx(0.1 * (1000 - 7 * poll), rel=1e-6), (poll, got)
+
+
 def test_a_cancelled_runs_page_says_what_was_computed_and_that_nothing_is_published(
         page: Any, server: Server, long_inputs: dict[str, Any]) -> None:
     c = server.client
