@@ -222,6 +222,30 @@ def test_the_solver_panel_names_both_limits_the_absolute_gap_and_what_scip_did(
     screenshot(page, f"screens-solver-panel-{_size(page.viewport)}", full_page=False)
 
 
+@pytest.mark.parametrize("sized_page", VIEWPORTS, indirect=True)
+def test_the_forecast_chart_spans_the_run_when_the_value_of_information_was_not_measured(
+        sized_page: Any, runs: dict[str, Any]) -> None:
+    """The "not measured" note sits in its own panel; placed on a panel without traces it
+    fell back to the time axis at x = 0.5 ms, stretching it back to 1959."""
+    page = sized_page
+    run = runs["miqp"]
+    assert not run["control"]["value_of_information"]
+    page.goto(f"/runs/{run['id']}")
+    expect(page.locator("main")).to_have_attribute("data-charts", "drawn")
+    ranges = page.evaluate("""() => ['chart-tracking', 'chart-forecast'].map(
+        id => document.getElementById(id)._fullLayout.xaxis.range)""")
+    assert ranges[1] == ranges[0], ranges  # the forecast's time axis is the run's
+    note = page.locator("#chart-forecast .annotation", has_text="not measured")
+    expect(note).to_be_visible()
+    box, panel = note.bounding_box(), page.locator("#chart-forecast").bounding_box()
+    # in the bottom row (on a phone it is wider than its panel, so only there)
+    if page.viewport_size["width"] >= 1000:
+        assert box["x"] > panel["x"] + panel["width"] / 2, (box, panel)
+    assert box["y"] + box["height"] / 2 > panel["y"] + panel["height"] / 2, (box, panel)
+    page.locator("#forecast").scroll_into_view_if_needed()
+    screenshot(page, f"screens-forecast-panel-{_size(page.viewport)}", full_page=False)
+
+
 def test_the_comfort_card_parts_add_up_to_the_total(page: Any, runs: dict[str, Any]) -> None:
     for name in ("miqp", "greedy"):
         run = runs[name]

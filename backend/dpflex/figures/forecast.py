@@ -78,9 +78,13 @@ def forecast_figure(
                              hovertemplate="%{x}: %{y:.2f} kW<extra>RMSE</extra>"),
                       row=2, col=2)
     else:
-        fig.add_annotation(text="not measured: start the run with the value of information on",
-                           xref="x3 domain", yref="y3 domain", x=0.5, y=0.5, showarrow=False,
-                           font={"color": "#5b6675"})
+        # in paper coordinates at the middle of the empty panel: Plotly draws no axes for a
+        # panel without traces, and a "x3 domain" note then lands on the time axis at
+        # x = 0.5 ms, stretching it back to 1959
+        x3, y3 = fig.layout.xaxis3.domain, fig.layout.yaxis3.domain
+        fig.add_annotation(text="not measured: start the run<br>with the value of information on",
+                           xref="paper", yref="paper", x=(x3[0] + x3[1]) / 2,
+                           y=(y3[0] + y3[1]) / 2, showarrow=False, font={"color": "#5b6675"})
     fig.update_xaxes(title_text=x_title, row=1, col=1)
     fig.update_yaxes(title_text="PV [kW]", row=1, col=1, rangemode="tozero")
     fig.update_xaxes(title_text="lead [steps]", row=2, col=1, dtick=1)
