@@ -64,10 +64,10 @@ export async function render(main, { search }) {
   const [fleets, profiles, defaults] = await Promise.all([
     api("/api/fleets"), api("/api/profiles"), loadDefaults()]);
   const fleetSelect = el("select", { id: "run-fleet", required: true },
-    fleets.map((f) => el("option", { value: f.id }, `${f.name} (id ${f.id}, ${f.buildings} buildings)`)));
+    fleets.map((f) => el("option", { value: f.id }, `${f.name} (id ${f.id}, ${plural(f.buildings, "building")})`)));
   const profileSelect = el("select", { id: "run-profile", required: true },
     profiles.map((p) => el("option", { value: p.id },
-      `${p.name} (id ${p.id}, ${p.steps} steps of ${fmt(p.step_minutes, 1)} min)`)));
+      `${p.name} (id ${p.id}, ${plural(p.steps, "step")} of ${fmt(p.step_minutes, 1)} min)`)));
   if (search.get("fleet")) fleetSelect.value = search.get("fleet");
   if (search.get("profile")) profileSelect.value = search.get("profile");
 

@@ -103,7 +103,7 @@ export function uploadPanel({ kind, endpoint, templateHref, help, onUploaded }) 
     for (const n of numbers) {
       if (n > previous + 1) {
         body.push(el("tr", { class: "gap" },
-          el("td", { colspan: header.length + 1 }, `… ${n - previous - 1} rows …`)));
+          el("td", { colspan: header.length + 1 }, `… ${plural(n - previous - 1, "row")} …`)));
       }
       const cells = data[n - 1];
       const isBad = n === badRow;

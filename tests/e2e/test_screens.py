@@ -432,3 +432,24 @@ def test_the_new_run_form_refuses_steps_the_server_refuses_and_says_an_error_onc
     assert detail
     expect(page.locator("#launch-error")).to_have_text("Not launched: see the marked field.")
     assert page.locator("#new-run-form").inner_text().count(detail) == 1
+
+
+def test_one_building_one_cell_and_one_skipped_row_are_singular(
+        page: Any, server: Server, tmp_path: Any) -> None:
+    """The new-run pickers, the upload preview's skipped rows and the server's CSV error
+    count in the singular for one."""
+    lone = server.client.post("/api/fleets", data={"name": "one home"},
+                              files={"file": ("one.csv", fleet_csv(1), "text/csv")}).json()
+    page.goto("/new-run")
+    expect(page.locator(f"#run-fleet option[value='{lone['id']}']")).to_have_text(
+        f"one home (id {lone['id']}, 1 building)")
+    lines = fleet_csv(9).strip().splitlines()  # header and 9 rows; row 10 has one cell
+    bad = tmp_path / "ten_rows.csv"
+    bad.write_text("\n".join([*lines, "B10"]) + "\n")
+    page.goto("/fleets")
+    page.set_input_files("#fleet-file", str(bad))
+    page.get_by_role("button", name="Upload fleet").click()
+    error = page.locator(".error-box")
+    expect(error).to_contain_text("the row has 1 cell but the header has")
+    expect(page.locator(".preview-table tr.gap")).to_have_text("… 1 row …")  # row 9
+    assert re.search(r"\b1 (cells|rows|buildings)\b", page.locator("main").inner_text()) is None

@@ -252,6 +252,12 @@ def test_it_rejects_a_row_with_too_few_cells(write_csv: WriteCsv) -> None:
     assert "10 cells" in err.detail and "11 columns" in err.detail
 
 
+def test_a_row_of_one_cell_is_counted_in_the_singular(write_csv: WriteCsv) -> None:
+    err = rejected(write_csv, fleet_text(ROW_1, "B9"))
+    assert_where(err, 2, None)
+    assert "the row has 1 cell but the header has 11 columns" in err.detail
+
+
 def test_it_rejects_a_row_with_too_many_cells(write_csv: WriteCsv) -> None:
     err = rejected(write_csv, fleet_text(ROW_1 + ",1.0", ROW_2))
     assert_where(err, 1, None)

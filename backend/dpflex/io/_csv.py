@@ -197,6 +197,11 @@ def read_table(
     return split_table(text, name, error)
 
 
+def _count(n: int, noun: str) -> str:
+    """``1 cell``, ``2 cells``."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
 def _quoted(names: Sequence[str]) -> str:
     return ", ".join(f"'{n}'" for n in names)
 
@@ -292,7 +297,8 @@ def iter_records(
         if len(cells) != width:
             raise error(
                 table.file,
-                f"the row has {len(cells)} cells but the header has {width} columns",
+                f"the row has {_count(len(cells), 'cell')} but the header has "
+                f"{_count(width, 'column')}",
                 row=row,
             )
         yield row, {col: cells[i] for col, i in position.items()}
