@@ -30,9 +30,12 @@ export async function updateLiveChart(box, run) {
       await renderFigure(box.querySelector("#chart-live"), live.figure,
         `Tracking so far: PV, the private reference and the fleet power in kW, step ${live.steps_done} of ${live.steps}`);
       box.dataset.steps = String(live.steps_done);
+      const active = run.status === "queued" || run.status === "running";
       box.querySelector("#live-rmse").textContent =
-        `Tracking so far: ${live.steps_done} of ${live.steps} steps, RMSE ${fmtUnit(live.rmse_so_far_kw, "kW", 3)} ` +
-        "(fleet power − reference; the final figures come when the run has finished).";
+        `${active ? "Tracking so far" : `Tracking until the run ${run.status === "cancelled" ? "was cancelled" : "stopped"}`}: ` +
+        `${live.steps_done} of ${live.steps} steps, RMSE ${fmtUnit(live.rmse_so_far_kw, "kW", 3)} ` +
+        (active ? "(fleet power − reference; the final figures come when the run has finished)."
+          : "(fleet power − reference; the run has no final figures).");
     }
   } catch (err) {
     box.querySelector("#live-rmse").textContent = `Tracking so far: not available (${err.message}).`;

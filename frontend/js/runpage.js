@@ -119,7 +119,8 @@ export function privacyLedger(run) {
       class: a.protection === "private" ? "hint" : "warn-box" }, a.protection_note) : null,
     cancelled ? el("p", { id: "ledger-cancelled", class: "warn-box" },
       `This run was cancelled at step ${run.progress.step} of ${plural(run.progress.steps, "step")}: `,
-      `the controller computed ${plural(run.progress.step, "step")}; nothing was stored and nothing `,
+      `the controller computed ${plural(run.progress.step, "step")}; none of its results were kept `,
+      "(only the tracking seen while it ran, on this page) and nothing ",
       "is published from a cancelled run, so nothing was released. The ledger below is what the ",
       `whole run of ${plural(run.progress.steps, "step")} would have spent.`) : null,
     el("p", {}, laplace ? "Laplace mechanism, noise scale b = ΔQ / ε = " : "Gaussian mechanism, σ = ",
@@ -250,7 +251,8 @@ export async function render(main, { params }) {
         section("run-progress", "Progress", progressBar(run),
           run.status === "cancelled" ? el("p", { id: "cancelled-note" },
             `Cancelled at step ${run.progress.step} of ${run.progress.steps}: ` +
-            `${plural(run.progress.step, "step")} computed, nothing stored, nothing published.`) : null,
+            `${plural(run.progress.step, "step")} computed; no results, figures or downloads are kept ` +
+            "(only the tracking seen while it ran, below), and nothing is published.") : null,
           run.error ? el("div", { class: "error-box", role: "alert" },
             el("p", { class: "error-title" }, `The run failed: ${run.error.error}`),
             el("p", { class: "error-detail" }, run.error.detail)) : null,

@@ -339,6 +339,14 @@ def test_a_cancelled_runs_page_says_what_was_computed_and_that_nothing_is_publis
     expect(note).to_contain_text("nothing is published from a cancelled run")
     expect(page.locator("#privacy-ledger caption")).to_contain_text("nothing released")
     expect(page.locator("#cancelled-note")).to_contain_text(f"{done} step")
+    # what it shows it kept: the tracking seen while it ran, said so, no promise of more
+    expect(page.locator("#cancelled-note")).to_contain_text(
+        "no results, figures or downloads are kept (only the tracking seen while it ran")
+    expect(page.locator("#live-rmse")).to_contain_text(
+        re.compile(r"^Tracking until the run was cancelled: \d+ of 432 steps"))
+    expect(page.locator("#live-rmse")).to_contain_text("the run has no final figures")
+    text = page.locator("main").inner_text()
+    assert "nothing stored" not in text and "final figures come" not in text
     screenshot(page, "screens-run-cancelled-ledger-1280x800")
 
 
