@@ -226,7 +226,7 @@ function updateLive(live, profiles) {
     s.seeded ? el("p", { class: "badge-line" }, el("span", { class: "badge badge-danger" },
       "NOT private"), " seeded numpy noise: reproducible, for research and tests only") :
       el("p", { class: "badge-line" }, el("span", { class: "badge badge-queued", id: "protection-badge" },
-        "checking ε…"), " noise from OpenDP's vetted sampler"),
+        valid ? "checking ε…" : "not checked: see below"), " noise from OpenDP's vetted sampler"),
     el("p", { id: "protection-live", class: "hint" }),
     el("p", { class: "scale" }, "Noise scale ",
       laplace ? el("span", {}, "b = ΔQ / ε = ", fmt(s.sensitivity, 4), " kW / ", fmt(s.epsilon, 4),

@@ -429,6 +429,8 @@ def test_the_new_run_form_refuses_steps_the_server_refuses_and_says_an_error_onc
         expect(page.locator("#privacy-live-error")).to_contain_text(
             f"whole number in [2, {profile['steps']}]")
         expect(page.locator("#ledger-day")).to_have_text("…")
+        # nothing is being checked: the badge does not say it is
+        expect(page.locator("#protection-badge")).to_have_text("not checked: see below")
     page.fill("#run-steps", "2")
     expect(page.locator("#privacy-live-error")).to_have_count(0)
     expect(page.locator("#ledger-run-pure")).to_have_text("0.2")  # 2 steps x 0.1
