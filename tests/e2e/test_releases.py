@@ -6,6 +6,7 @@ spend, and an admin sets the budget on the Account page."""
 
 from __future__ import annotations
 
+import re
 import time
 from typing import Any
 
@@ -97,6 +98,10 @@ def test_publish_from_the_run_page_open_it_without_a_session_and_revoke(
         for name in PRIVATE_NAMES:
             assert name not in html, name
         assert context.cookies() == []
+        # its times follow the dashboard's rule: UTC, labelled (no raw ISO with an offset)
+        steps_row = public.get_by_role("row", name=re.compile(r"^Steps ")).inner_text()
+        assert re.search(r"\d{4}-\d\d-\d\d \d\d:\d\d UTC to \d{4}-\d\d-\d\d \d\d:\d\d UTC",
+                         steps_row), steps_row
         screenshot(public, "release_public_page")
         assert not errors, errors
         assert not [m for m in console if "Content Security Policy" in m]

@@ -16,6 +16,7 @@ import hashlib
 import html
 import json
 import re
+from datetime import UTC, datetime
 from typing import Any
 
 from fastapi import APIRouter, Request
@@ -117,6 +118,15 @@ def _minute_utc(row: ReleaseRow) -> str:
     return created.strftime("%Y-%m-%d %H:%M UTC")
 
 
+def _instant_utc(iso: str) -> str:
+    """``2016-07-10T00:00:00-05:00`` -> ``2016-07-10 05:00 UTC`` (the dashboard's one rule:
+    times in UTC, labelled); a stamp without an offset is taken as UTC."""
+    instant = datetime.fromisoformat(iso)
+    if instant.tzinfo is None:
+        instant = instant.replace(tzinfo=UTC)
+    return instant.astimezone(UTC).strftime("%Y-%m-%d %H:%M UTC")
+
+
 def page_html(row: ReleaseRow, token: str) -> str:
     p = row.privacy
     doc = document(row)
@@ -154,7 +164,8 @@ def page_html(row: ReleaseRow, token: str) -> str:
             + f"{_number(p.get('epsilon_run_approx'))} at δ = "
             f"{_number(p.get('delta_run_approx'))}",
         ),
-        ("Steps", f"{doc['steps']} of {row.t_step_h * 60:g} min, {doc['start']} to {doc['end']}"),
+        ("Steps", f"{doc['steps']} of {row.t_step_h * 60:g} min, "
+                  f"{_instant_utc(doc['start'])} to {_instant_utc(doc['end'])}"),
         ("Released", _minute_utc(row)),
     ]
     rows = "\n".join(
