@@ -222,6 +222,30 @@ def test_the_solver_panel_names_both_limits_the_absolute_gap_and_what_scip_did(
     screenshot(page, f"screens-solver-panel-{_size(page.viewport)}", full_page=False)
 
 
+@pytest.mark.parametrize("sized_page", VIEWPORTS, indirect=True)
+def test_the_forecast_chart_spans_the_run_when_the_value_of_information_was_not_measured(
+        sized_page: Any, runs: dict[str, Any]) -> None:
+    """The "not measured" note sits in its own panel; placed on a panel without traces it
+    fell back to the time axis at x = 0.5 ms, stretching it back to 1959."""
+    page = sized_page
+    run = runs["miqp"]
+    assert not run["control"]["value_of_information"]
+    page.goto(f"/runs/{run['id']}")
+    expect(page.locator("main")).to_have_attribute("data-charts", "drawn")
+    ranges = page.evaluate("""() => ['chart-tracking', 'chart-forecast'].map(
+        id => document.getElementById(id)._fullLayout.xaxis.range)""")
+    assert ranges[1] == ranges[0], ranges  # the forecast's time axis is the run's
+    note = page.locator("#chart-forecast .annotation", has_text="not measured")
+    expect(note).to_be_visible()
+    box, panel = note.bounding_box(), page.locator("#chart-forecast").bounding_box()
+    # in the bottom row (on a phone it is wider than its panel, so only there)
+    if page.viewport_size["width"] >= 1000:
+        assert box["x"] > panel["x"] + panel["width"] / 2, (box, panel)
+    assert box["y"] + box["height"] / 2 > panel["y"] + panel["height"] / 2, (box, panel)
+    page.locator("#forecast").scroll_into_view_if_needed()
+    screenshot(page, f"screens-forecast-panel-{_size(page.viewport)}", full_page=False)
+
+
 def test_the_comfort_card_parts_add_up_to_the_total(page: Any, runs: dict[str, Any]) -> None:
     for name in ("miqp", "greedy"):
         run = runs[name]
@@ -266,6 +290,33 @@ def test_the_remaining_time_comes_from_the_measured_step_times(page: Any) -> Non
     assert got["jumps"]["measured"] == 50
 
 
+def test_the_remaining_time_is_timed_on_a_steady_clock(page: Any) -> None:
+    """The wall clock the page knows (the server's, from Date headers to the second)
+    jumps by up to a second between polls; the step times must not: 0.1 s per step, seen
+    every 0.7 s with the wall clock jittering by +-450 ms, still gives 0.1 s per step."""
+    page.goto("/runs")
+    got = page.evaluate("""async () => {
+        const m = await import("/js/progress.js");
+        let fake = 1e6;
+        const realNow = Date.now, realPerf = performance.now;
+        Date.now = () => fake + (Math.round(fake / 700) % 2 ? 450 : -450);
+        performance.now = () => fake;
+        const out = [];
+        try {
+            for (let poll = 0; poll <= 20; poll++) {
+                const run = {id: 987654, status: "running", started_at: null,
+                             progress: {step: 7 * poll, steps: 1000}};
+                out.push(m.timing({...run, started_at: new Date(1e6).toISOString()}).remaining);
+                fake += 700;
+            }
+        } finally { Date.now = realNow; performance.now = realPerf; }
+        return out;
+    }""")
+    # after the first poll every estimate is 0.1 s per step times the steps left
+    for poll, remaining in enumerate(got[1:], start=1):
+        assert remaining == pytest.approx(0.1 * (1000 - 7 * poll), rel=1e-6), (poll, got)
+
+
 def test_a_cancelled_runs_page_says_what_was_computed_and_that_nothing_is_published(
         page: Any, server: Server, long_inputs: dict[str, Any]) -> None:
     c = server.client
@@ -288,6 +339,14 @@ def test_a_cancelled_runs_page_says_what_was_computed_and_that_nothing_is_publis
     expect(note).to_contain_text("nothing is published from a cancelled run")
     expect(page.locator("#privacy-ledger caption")).to_contain_text("nothing released")
     expect(page.locator("#cancelled-note")).to_contain_text(f"{done} step")
+    # what it shows it kept: the tracking seen while it ran, said so, no promise of more
+    expect(page.locator("#cancelled-note")).to_contain_text(
+        "no results, figures or downloads are kept (only the tracking seen while it ran")
+    expect(page.locator("#live-rmse")).to_contain_text(
+        re.compile(r"^Tracking until the run was cancelled: \d+ of 432 steps"))
+    expect(page.locator("#live-rmse")).to_contain_text("the run has no final figures")
+    text = page.locator("main").inner_text()
+    assert "nothing stored" not in text and "final figures come" not in text
     screenshot(page, "screens-run-cancelled-ledger-1280x800")
 
 
@@ -370,6 +429,8 @@ def test_the_new_run_form_refuses_steps_the_server_refuses_and_says_an_error_onc
         expect(page.locator("#privacy-live-error")).to_contain_text(
             f"whole number in [2, {profile['steps']}]")
         expect(page.locator("#ledger-day")).to_have_text("…")
+        # nothing is being checked: the badge does not say it is
+        expect(page.locator("#protection-badge")).to_have_text("not checked: see below")
     page.fill("#run-steps", "2")
     expect(page.locator("#privacy-live-error")).to_have_count(0)
     expect(page.locator("#ledger-run-pure")).to_have_text("0.2")  # 2 steps x 0.1
@@ -381,3 +442,24 @@ def test_the_new_run_form_refuses_steps_the_server_refuses_and_says_an_error_onc
     assert detail
     expect(page.locator("#launch-error")).to_have_text("Not launched: see the marked field.")
     assert page.locator("#new-run-form").inner_text().count(detail) == 1
+
+
+def test_one_building_one_cell_and_one_skipped_row_are_singular(
+        page: Any, server: Server, tmp_path: Any) -> None:
+    """The new-run pickers, the upload preview's skipped rows and the server's CSV error
+    count in the singular for one."""
+    lone = server.client.post("/api/fleets", data={"name": "one home"},
+                              files={"file": ("one.csv", fleet_csv(1), "text/csv")}).json()
+    page.goto("/new-run")
+    expect(page.locator(f"#run-fleet option[value='{lone['id']}']")).to_have_text(
+        f"one home (id {lone['id']}, 1 building)")
+    lines = fleet_csv(9).strip().splitlines()  # header and 9 rows; row 10 has one cell
+    bad = tmp_path / "ten_rows.csv"
+    bad.write_text("\n".join([*lines, "B10"]) + "\n")
+    page.goto("/fleets")
+    page.set_input_files("#fleet-file", str(bad))
+    page.get_by_role("button", name="Upload fleet").click()
+    error = page.locator(".error-box")
+    expect(error).to_contain_text("the row has 1 cell but the header has")
+    expect(page.locator(".preview-table tr.gap")).to_have_text("… 1 row …")  # row 9
+    assert re.search(r"\b1 (cells|rows|buildings)\b", page.locator("main").inner_text()) is None
