@@ -216,10 +216,37 @@ def test_the_solver_panel_names_both_limits_the_absolute_gap_and_what_scip_did(
     assert layout["xaxis"]["range"][1] == tracking_end  # ends where the others end
     assert layout["title"]["text"].endswith(
         "heuristics: ≤ 2e8 evaluations per step<br>SCIP: "
-        f"≤ {control['scip_work_limit']:g} nodes × sequences, "
-        f"≤ {control['solve_time_limit_s']:g} s per step")
+        f"≤ {control['scip_work_limit']:g} nodes × sequences per step<br>"
+        f"SCIP clock cap: {control['solve_time_limit_s']:g} s per step")
     page.locator("#solver").scroll_into_view_if_needed()
     screenshot(page, f"screens-solver-panel-{_size(page.viewport)}", full_page=False)
+
+
+@pytest.mark.parametrize("sized_page", VIEWPORTS, indirect=True)
+def test_the_solver_panels_title_is_whole_on_screen(
+        sized_page: Any, runs: dict[str, Any]) -> None:
+    """Every line of the solver panel's title lies inside the chart's SVG and the viewport
+    (it was cut at the top, and its SCIP line ran off a phone), above the first panel's
+    title."""
+    page = sized_page
+    page.goto(f"/runs/{runs['miqp']['id']}")
+    expect(page.locator("main")).to_have_attribute("data-charts", "drawn")
+    page.locator("#solver").scroll_into_view_if_needed()
+    svg = page.locator("#chart-solver .main-svg").first.bounding_box()
+    title = page.locator("#chart-solver .gtitle")
+    lines = title.locator("tspan.line")
+    assert lines.count() >= 3, title.inner_html()
+    first_panel = page.locator("#chart-solver .annotation", has_text="whole step time")
+    panel_top = first_panel.bounding_box()["y"]
+    width = page.viewport["width"]
+    for box in [title.bounding_box()] + [lines.nth(i).bounding_box()
+                                          for i in range(lines.count())]:
+        assert box is not None
+        assert svg["x"] <= box["x"] and box["x"] + box["width"] <= svg["x"] + svg["width"], (
+            box, svg)
+        assert svg["y"] <= box["y"] and box["y"] + box["height"] <= panel_top, (box, svg)
+        assert 0 <= box["x"] and box["x"] + box["width"] <= width, (box, width)
+    screenshot(page, f"screens-solver-title-{_size(page.viewport)}", full_page=False)
 
 
 @pytest.mark.parametrize("sized_page", VIEWPORTS, indirect=True)

@@ -185,7 +185,12 @@ def test_solver_figure_shows_time_and_gap_per_step_with_status() -> None:
     assert gap_abs["y"] == pytest.approx([0.0, 0.1, 0.0])  # objective - bound
     title = fig["layout"]["title"]["text"]
     assert title == ("Solver telemetry<br>heuristics: ≤ 2e8 evaluations per step"
-                     "<br>SCIP: ≤ 5000 nodes × sequences, ≤ 0.25 s per step")
+                     "<br>SCIP: ≤ 5000 nodes × sequences per step"
+                     "<br>SCIP clock cap: 0.25 s per step")
+    # the top margin holds the four lines and the first panel's title; hung one line
+    # below the top (Plotly draws a title of several lines a line too high)
+    assert fig["layout"]["margin"]["t"] >= 4 * 20 + 2 * 24
+    assert fig["layout"]["title"]["pad"]["t"] >= 20
     assert {"step time [s]", "gap [%]", "gap [objective units]"} <= set(_axis_titles(fig))
     assert not fig["layout"].get("annotations", [])[3:]  # only the three subplot titles
     assert all(t["type"] == "scatter" for t in fig["data"])  # no bar widens the time axis

@@ -38,6 +38,10 @@ draws as fast as a 10-building one."""
 
 SAMPLE_BUILDINGS = 3
 PERCENTILES = (5.0, 25.0, 50.0, 75.0, 95.0)
+TITLE_LINE_PX = 20
+"""Height of one line of a figure title (15 px font) [px]."""
+SUBPLOT_TITLE_PX = 24
+"""Height of a subplot's title (16 px font) above its panel [px]."""
 RUN_FIGURES = ("tracking", "forecast", "temperatures", "noise", "solver")
 """Names of the figures of a run, in page order."""
 
@@ -322,22 +326,24 @@ def solver_figure(timestamps: Sequence[str], solver: Mapping[str, Sequence[Any]]
         mantissa, exponent = f"{step_work_limit:.2e}".split("e")
         work = f"{float(mantissa):g}e{int(exponent)}"
         limits.append(f"heuristics: ≤ {work} evaluations per step")
-    scip = []
+    # one limit a line, each short enough for a phone (390 px)
     if scip_work_limit is not None:
-        scip.append(f"≤ {scip_work_limit:g} nodes × sequences")
+        limits.append(f"SCIP: ≤ {scip_work_limit:g} nodes × sequences per step")
     if solve_time_limit_s is not None:
-        scip.append(f"≤ {solve_time_limit_s:g} s")
-    if scip:
-        limits.append(f"SCIP: {', '.join(scip)} per step")
+        limits.append(f"SCIP clock cap: {solve_time_limit_s:g} s per step")
     fig = make_subplots(rows=3, cols=1, shared_xaxes=True, vertical_spacing=0.1,
                         subplot_titles=("whole step time (heuristics + SCIP)",
                                         "relative gap per step",
                                         "absolute gap (objective − bound)"))
-    title = "<br>".join(["Solver telemetry", *limits])  # one line each: fits a phone
-    style(fig, title, height=600)
-    # the title grows down from the top of the figure, above the first subplot's title
-    fig.update_layout(margin={"t": 40 + 20 * (1 + len(limits))},
-                      title={"y": 1, "yref": "container", "yanchor": "top", "pad": {"t": 10}})
+    lines = ["Solver telemetry", *limits]
+    style(fig, "<br>".join(lines), height=600 + TITLE_LINE_PX * len(limits))
+    # The title hangs from the top of the figure, the top margin holds every line of it
+    # and the first panel's title below. Plotly anchors a title of several lines by its
+    # first line, about 14 px too high (it was cut at the top with a 10 px pad): a pad of
+    # one line keeps it inside.
+    fig.update_layout(margin={"t": TITLE_LINE_PX * len(lines) + 2 * SUBPLOT_TITLE_PX},
+                      title={"y": 1, "yref": "container", "yanchor": "top",
+                             "pad": {"t": TITLE_LINE_PX}})
     fig.add_trace(go.Scatter(
         x=x, y=wall, name="whole step time", customdata=what, mode="markers+lines",
         line={"color": COLORS["time"], "width": 1}, marker={"size": 5},
