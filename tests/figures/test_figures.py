@@ -119,6 +119,13 @@ def test_large_fleet_temperature_figure_is_percentile_bands_plus_few_samples() -
     assert len(json.dumps(fig)) < 60_000
 
 
+def test_the_temperature_title_counts_one_building_in_the_singular() -> None:
+    one = temperature_figure(STAMPS, np.full((24, 1), 23.0), ["a"], None, None)
+    assert one["layout"]["title"]["text"] == "Indoor temperatures of 1 building"
+    two = temperature_figure(STAMPS, np.full((24, 2), 23.0), ["a", "b"], None, None)
+    assert two["layout"]["title"]["text"] == "Indoor temperatures of 2 buildings"
+
+
 def test_temperature_figure_without_a_band_when_the_fleet_is_gone() -> None:
     fig = temperature_figure(STAMPS, np.full((24, 2), 23.0), ["a", "b"], None, None)
     assert [t["name"] for t in fig["data"]] == ["a", "b"]
@@ -231,6 +238,8 @@ def test_compare_figure_plots_rmse_and_noise_scale_against_log_epsilon() -> None
     assert inside["y"] == [4.0, None, 1.5]
     assert scale["y"] == [30.0, 6.0, 3.0]
     assert rmse["customdata"][0] == "run 1 (laplace, miqp)"
+    assert fig["layout"]["title"]["text"] == "Comparison of 3 runs"
+    assert compare_figure(rows[:1])["layout"]["title"]["text"] == "Comparison of 1 run"
     assert fig["layout"]["xaxis"]["type"] == "log"
     assert {"tracking RMSE [kW]", "noise scale [kW]", "epsilon per step [-] (log scale)"} <= set(
         _axis_titles(fig))

@@ -12,7 +12,7 @@ from typing import Any
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from .style import COLORS, optional_values, plain_text, style, to_json
+from .style import COLORS, optional_values, plain_text, plural, style, to_json
 
 GROUP_COLORS = (COLORS["reference"], COLORS["pv"], COLORS["fleet"], COLORS["realised"],
                 "#cc79a7", COLORS["noise"])
@@ -75,7 +75,7 @@ def compare_figure(rows: Sequence[CompareRow]) -> dict[str, Any]:
     groups = sorted({r.group for r in ordered})
     fig = make_subplots(rows=1, cols=2, horizontal_spacing=0.12,
                         subplot_titles=("tracking RMSE vs epsilon", "noise scale vs epsilon"))
-    style(fig, f"Comparison of {len(ordered)} runs", height=420)
+    style(fig, f"Comparison of {plural(len(ordered), 'run')}", height=420)
     for i, group in enumerate(groups):
         mine = [r for r in ordered if r.group == group]
         eps = [r.epsilon for r in mine]

@@ -23,6 +23,7 @@ from .style import (
     new_figure,
     optional_values,
     plain_text,
+    plural,
     style,
     time_axis,
     to_json,
@@ -172,7 +173,7 @@ def temperature_figure(
     n_steps, n_buildings = temps.shape
     x, x_title = time_axis(timestamps[:n_steps])
     large = n_buildings > all_lines_max
-    title = (f"Indoor temperatures of {n_buildings} buildings"
+    title = (f"Indoor temperatures of {plural(n_buildings, 'building')}"
              + (" (percentile bands and sample buildings)" if large else ""))
     fig = new_figure(title, height=420)
     if temp_min_c is not None and temp_max_c is not None and n_buildings:
