@@ -273,6 +273,43 @@ def test_the_forecast_chart_spans_the_run_when_the_value_of_information_was_not_
     screenshot(page, f"screens-forecast-panel-{_size(page.viewport)}", full_page=False)
 
 
+def _overlap(a: dict[str, float], b: dict[str, float]) -> bool:
+    return (a["x"] < b["x"] + b["width"] and b["x"] < a["x"] + a["width"]
+            and a["y"] < b["y"] + b["height"] and b["y"] < a["y"] + a["height"])
+
+
+@pytest.mark.parametrize("sized_page", VIEWPORTS, indirect=True)
+def test_the_forecast_panel_titles_do_not_overlap(sized_page: Any, runs: dict[str, Any]) -> None:
+    """The forecast figure is built once for every screen: on a phone its panel titles ran
+    into each other and into the time axis's title. Each panel title's box meets no
+    other, nor the time axis's title and ticks, and lies on screen, as the figure's
+    title does."""
+    page = sized_page
+    page.goto(f"/runs/{runs['miqp']['id']}")
+    expect(page.locator("main")).to_have_attribute("data-charts", "drawn")
+    page.locator("#forecast").scroll_into_view_if_needed()
+    chart = page.locator("#chart-forecast")
+    titles = [chart.locator(".annotation", has_text=text).bounding_box()
+              for text in ("PV: actual and forecast", "PV forecast error", "value of")]
+    axis = [chart.locator(".g-xtitle").bounding_box(),
+            *[t.bounding_box() for t in chart.locator(".xaxislayer-above").first
+              .locator(".xtick").all()]]
+    svg = chart.locator(".main-svg").first.bounding_box()
+    width = page.viewport["width"]
+    for i, box in enumerate(titles):
+        assert box is not None
+        assert 0 <= box["x"] and box["x"] + box["width"] <= min(width, svg["x"] + svg["width"])
+        for other in titles[i + 1:] + axis:
+            assert other is not None and not _overlap(box, other), (i, box, other)
+    note = chart.locator(".annotation", has_text="not measured").bounding_box()
+    bars = chart.locator(".nsewdrag[data-subplot='x2y2']").bounding_box()
+    assert note["x"] >= bars["x"] + bars["width"], (note, bars)  # beside the bars, not on
+    heading = chart.locator(".gtitle").bounding_box()
+    assert svg["y"] <= heading["y"] and heading["x"] + heading["width"] <= width, heading
+    assert all(not _overlap(heading, box) for box in titles)
+    screenshot(page, f"screens-forecast-titles-{_size(page.viewport)}", full_page=False)
+
+
 def test_the_comfort_card_parts_add_up_to_the_total(page: Any, runs: dict[str, Any]) -> None:
     for name in ("miqp", "greedy"):
         run = runs[name]

@@ -12,7 +12,17 @@ from plotly.subplots import make_subplots
 
 from dpflex.core.forecast import forecast_error_by_lead
 
-from .style import COLORS, optional_values, plain_text, style, time_axis, to_json, values
+from .style import (
+    COLORS,
+    SUBPLOT_TITLE_PX,
+    hang_title,
+    optional_values,
+    plain_text,
+    style,
+    time_axis,
+    to_json,
+    values,
+)
 
 
 def _matrix(rows: Sequence[Sequence[Any]]) -> np.ndarray:
@@ -42,12 +52,18 @@ def forecast_figure(
     lead = forecast_error_by_lead(fc, pv, persistence, peak) if fc.size else []
     label = ("perfect (the paper's oracle: not achievable)" if forecaster == "perfect"
              else forecaster)
+    # One figure for every screen: on a phone (390 px) each bottom panel is about 110 px
+    # wide, so their titles take two short lines, and the rows stand far enough apart
+    # for those two lines below the time axis's two-line ticks and its title; the title
+    # names the forecaster on a line of its own.
     fig = make_subplots(rows=2, cols=2, specs=[[{"colspan": 2}, None], [{}, {}]],
-                        vertical_spacing=0.16, horizontal_spacing=0.12,
-                        subplot_titles=("PV: actual and forecast at its target time",
-                                        "PV forecast error by lead",
-                                        "value of information"))
-    style(fig, plain_text(f"Forecasts the controller planned on: {label}"), height=620)
+                        vertical_spacing=0.25, horizontal_spacing=0.12,
+                        subplot_titles=("PV: actual and forecast<br>at its target time",
+                                        "PV forecast error<br>by lead",
+                                        "value of<br>information"))
+    style(fig, "<br>".join(["Forecasts the controller planned on:", plain_text(label)]),
+          height=720)
+    hang_title(fig, 2, below_px=3 * SUBPLOT_TITLE_PX)
     fig.add_trace(go.Scatter(x=x, y=values(pv), name="PV actual", mode="lines",
                              line={"color": COLORS["pv"], "width": 2},
                              hovertemplate="%{y:.2f} kW<extra>actual</extra>"), row=1, col=1)
@@ -82,9 +98,11 @@ def forecast_figure(
         # panel without traces, and a "x3 domain" note then lands on the time axis at
         # x = 0.5 ms, stretching it back to 1959
         x3, y3 = fig.layout.xaxis3.domain, fig.layout.yaxis3.domain
-        fig.add_annotation(text="not measured: start the run<br>with the value of information on",
+        fig.add_annotation(text="not measured:<br>start the run<br>with the value<br>"
+                                "of information on",
                            xref="paper", yref="paper", x=(x3[0] + x3[1]) / 2,
-                           y=(y3[0] + y3[1]) / 2, showarrow=False, font={"color": "#5b6675"})
+                           y=(y3[0] + y3[1]) / 2, xanchor="center", showarrow=False,
+                           font={"color": "#5b6675"})  # "auto" anchors x > 2/3 at its right
     fig.update_xaxes(title_text=x_title, row=1, col=1)
     fig.update_yaxes(title_text="PV [kW]", row=1, col=1, rangemode="tozero")
     fig.update_xaxes(title_text="lead [steps]", row=2, col=1, dtick=1)

@@ -19,7 +19,9 @@ from plotly.subplots import make_subplots
 from .style import (
     COLORS,
     SAMPLE_COLORS,
+    TITLE_LINE_PX,
     band_traces,
+    hang_title,
     new_figure,
     optional_values,
     plain_text,
@@ -39,10 +41,6 @@ draws as fast as a 10-building one."""
 
 SAMPLE_BUILDINGS = 3
 PERCENTILES = (5.0, 25.0, 50.0, 75.0, 95.0)
-TITLE_LINE_PX = 20
-"""Height of one line of a figure title (15 px font) [px]."""
-SUBPLOT_TITLE_PX = 24
-"""Height of a subplot's title (16 px font) above its panel [px]."""
 RUN_FIGURES = ("tracking", "forecast", "temperatures", "noise", "solver")
 """Names of the figures of a run, in page order."""
 
@@ -338,13 +336,7 @@ def solver_figure(timestamps: Sequence[str], solver: Mapping[str, Sequence[Any]]
                                         "absolute gap (objective − bound)"))
     lines = ["Solver telemetry", *limits]
     style(fig, "<br>".join(lines), height=600 + TITLE_LINE_PX * len(limits))
-    # The title hangs from the top of the figure, the top margin holds every line of it
-    # and the first panel's title below. Plotly anchors a title of several lines by its
-    # first line, about 14 px too high (it was cut at the top with a 10 px pad): a pad of
-    # one line keeps it inside.
-    fig.update_layout(margin={"t": TITLE_LINE_PX * len(lines) + 2 * SUBPLOT_TITLE_PX},
-                      title={"y": 1, "yref": "container", "yanchor": "top",
-                             "pad": {"t": TITLE_LINE_PX}})
+    hang_title(fig, len(lines))  # above the first panel's title, nothing cut at the top
     fig.add_trace(go.Scatter(
         x=x, y=wall, name="whole step time", customdata=what, mode="markers+lines",
         line={"color": COLORS["time"], "width": 1}, marker={"size": 5},

@@ -122,6 +122,22 @@ def style(fig: go.Figure, title: str, *, height: int = 380) -> go.Figure:
     return fig
 
 
+TITLE_LINE_PX = 20
+"""Height of one line of a figure title (15 px font) [px]."""
+SUBPLOT_TITLE_PX = 24
+"""Height of one line of a subplot's title (16 px font) above its panel [px]."""
+
+
+def hang_title(fig: go.Figure, lines: int, *, below_px: int = 2 * SUBPLOT_TITLE_PX) -> None:
+    """Hang a title of ``lines`` lines from the top of ``fig`` with a top margin that holds
+    it and ``below_px`` under it (the first panel's title). Plotly anchors a title of
+    several lines by its first line, about 14 px too high (it was cut at the top with a
+    10 px pad): a pad of one line keeps it inside."""
+    fig.update_layout(margin={"t": TITLE_LINE_PX * lines + below_px},
+                      title={"y": 1, "yref": "container", "yanchor": "top",
+                             "pad": {"t": TITLE_LINE_PX}})
+
+
 def to_json(fig: go.Figure) -> dict[str, Any]:
     """The figure as the plain dict that ``Plotly.react(el, fig.data, fig.layout)`` takes,
     every line longer than a screen can show cut to its min/max envelope
