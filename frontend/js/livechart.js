@@ -27,8 +27,9 @@ export async function updateLiveChart(box, run) {
     const live = await api(`/api/runs/${run.id}/live`);
     if (!box.isConnected) return;
     if (live.steps_done > 0) {
+      // the figure's title says what it is for the run's status (so far, until cancelled...)
       await renderFigure(box.querySelector("#chart-live"), live.figure,
-        `Tracking so far: PV, the private reference and the fleet power in kW, step ${live.steps_done} of ${live.steps}`);
+        `${live.figure.layout?.title?.text ?? "Tracking"}: PV, the private reference and the fleet power in kW`);
       box.dataset.steps = String(live.steps_done);
       const active = run.status === "queued" || run.status === "running";
       box.querySelector("#live-rmse").textContent =

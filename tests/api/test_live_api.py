@@ -84,10 +84,13 @@ def test_the_tracking_so_far_grows_with_each_finished_step(settings, monkeypatch
         names = [t["name"] for t in live["figure"]["data"]]
         assert names == ["PV P_PV", "reference P_NetPV = P_PV − noise", "fleet power"]
         assert len(live["figure"]["data"][2]["x"]) == step
+        title = live["figure"]["layout"]["title"]["text"]
+        assert title == f"Tracking so far: step {step} of {STEPS}"
         # the axis already spans the whole run
         assert live["figure"]["layout"]["xaxis"]["range"][1].startswith(rows[-1]["timestamp"][:10])
     assert final["status"] == "succeeded" and final["steps_done"] == STEPS
     assert final["fleet_power_kw"] == pytest.approx(fleet, abs=1e-9)
+    assert final["figure"]["layout"]["title"]["text"] == f"Tracking of all {STEPS} steps"
 
 
 def test_a_released_or_reclaimed_run_starts_its_tracking_over(settings):

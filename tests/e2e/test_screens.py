@@ -409,6 +409,10 @@ def test_a_cancelled_runs_page_says_what_was_computed_and_that_nothing_is_publis
     expect(page.locator("#live-rmse")).to_contain_text(
         re.compile(r"^Tracking until the run was cancelled: \d+ of 432 steps"))
     expect(page.locator("#live-rmse")).to_contain_text("the run has no final figures")
+    expect(page.locator("#chart-live .gtitle")).to_have_text(
+        f"Tracking until it was cancelled at step {done} of 432")
+    expect(page.locator("#chart-live")).to_have_attribute(
+        "aria-label", re.compile(rf"^Tracking until it was cancelled at step {done} of 432: "))
     text = page.locator("main").inner_text()
     assert "nothing stored" not in text and "final figures come" not in text
     screenshot(page, "screens-run-cancelled-ledger-1280x800")

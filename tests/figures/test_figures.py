@@ -90,6 +90,23 @@ def test_the_live_chart_and_the_run_tracking_figure_draw_the_same_traces() -> No
     assert live["layout"]["yaxis"]["title"]["text"] == "power [kW]"
 
 
+def test_the_live_chart_says_tracking_so_far_only_while_the_run_is_active() -> None:
+    """A cancelled or failed run's live chart is all the tracking there will be: its title
+    says where it stopped, not "so far"."""
+    ts = _timeseries()
+
+    def title(status: str, step: int = 7) -> str:
+        fig = live_tracking_figure(STAMPS[:step], ts["reference_kw"][:step],
+                                   ts["fleet_power_kw"][:step], ts["pv_kw"][:step],
+                                   step=step, steps=24, status=status)
+        return str(fig["layout"]["title"]["text"])
+
+    assert title("running") == title("queued") == "Tracking so far: step 7 of 24"
+    assert title("cancelled") == "Tracking until it was cancelled at step 7 of 24"
+    assert title("failed") == "Tracking until it failed at step 7 of 24"
+    assert title("succeeded", 24) == "Tracking of all 24 steps"
+
+
 def test_small_fleet_temperature_figure_draws_every_building_over_the_comfort_band() -> None:
     temps = 23 + 0.3 * np.random.default_rng(1).standard_normal((24, 4))
     fig = temperature_figure(STAMPS, temps, ["a", "b", "c", "d"], np.full(4, 22.5),

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .run import tracking_traces
-from .style import new_figure, time_axis, to_json
+from .style import new_figure, plural, time_axis, to_json
 
 
 def live_tracking_figure(
@@ -20,11 +20,13 @@ def live_tracking_figure(
     step: int,
     steps: int,
     run_end: str | None = None,
+    status: str = "running",
 ) -> dict[str, object]:
     """PV, the reference and the fleet power [kW] of the ``step`` steps finished of
-    ``steps``; the x axis runs to ``run_end`` (the start of the run's last step)."""
+    ``steps``; the x axis runs to ``run_end`` (the start of the run's last step). The
+    title says what it is for the run's ``status`` (:func:`live_title`)."""
     x, x_title = time_axis(timestamps)
-    fig = new_figure(f"Tracking so far: step {step} of {steps}", height=360)
+    fig = new_figure(live_title(status, step, steps), height=360)
     for trace in tracking_traces(x, pv_kw, reference_kw, fleet_power_kw):
         fig.add_trace(trace)
     if x and run_end is not None:
@@ -33,6 +35,20 @@ def live_tracking_figure(
     fig.update_xaxes(title_text=x_title)
     fig.update_yaxes(title_text="power [kW]")
     return to_json(fig)
+
+
+def live_title(status: str, step: int, steps: int) -> str:
+    """What the live chart shows for a run in ``status`` with ``step`` of ``steps`` steps
+    finished: the tracking so far while it is queued or running, the tracking until it
+    stopped once it was cancelled or failed (no more will come), all of it once it
+    succeeded."""
+    if status == "cancelled":
+        return f"Tracking until it was cancelled at step {step} of {steps}"
+    if status == "failed":
+        return f"Tracking until it failed at step {step} of {steps}"
+    if status == "succeeded":
+        return f"Tracking of all {plural(steps, 'step')}"
+    return f"Tracking so far: step {step} of {steps}"
 
 
 def rmse_so_far_kw(

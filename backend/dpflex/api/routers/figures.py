@@ -238,7 +238,7 @@ def get_run_live(run_id: RunId, principal: Reader, db: DbDep) -> JSONResponse:
     done = int(data["steps_done"])
     figure = live_tracking_figure(
         data["timestamp"], data["reference_kw"], data["fleet_power_kw"], data["pv_kw"],
-        step=done, steps=steps, run_end=data.get("run_end"))
+        step=done, steps=steps, run_end=data.get("run_end"), status=status)
     return JSONResponse({
         "run_id": run_id, "status": status, "steps_done": done, "steps": steps,
         "rmse_so_far_kw": rmse_so_far_kw(data["reference_kw"], data["fleet_power_kw"]),
