@@ -41,11 +41,13 @@ TEXT_LINE = r'^\s*[rbfu]*".*"[\s,)]*$'
 the accounting's explanation) are not mutated: their mutants change wording only."""
 
 CORE = "tests/core/"
-SOLVER_TESTS = (
+SOLVER_TESTS = (  # bound, gap, status vs brute force; the step budget; SCIP's record; soft band
     CORE + "test_solver_claims.py",
     CORE + "test_bounds.py",
     CORE + "test_controllers.py",
     CORE + "test_step_budget.py",
+    CORE + "test_scip_record.py",
+    CORE + "test_cold_drift.py",
 )
 
 FORECAST_TESTS = (CORE + "test_forecasters.py", CORE + "test_forecast_causality.py")
