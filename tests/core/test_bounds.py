@@ -2,13 +2,16 @@
 
 import itertools
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from dataclasses import replace
 
 import numpy as np
 import pytest
+from pyscipopt import Model, quicksum
 
+from dpflex.core.choice_problem import ChoiceProblem
 from dpflex.core.control import StepContext
 from dpflex.core.envelope import unit_freedom
-from dpflex.core.lagrangian import dual_value, lagrangian_dual
+from dpflex.core.lagrangian import _smoothed_dual, dual_value, lagrangian_dual
 from dpflex.core.mpc import (
     MiqpSettings,
     build_choice_problem,
@@ -61,6 +64,97 @@ def test_lagrangian_bound_is_below_the_enumerated_optimum(seed):
     # reduced-cost fixing never removes an optimal sequence
     keep = surviving_sequences(problem, start, dual)
     assert keep[np.arange(len(arg)), arg].all()
+
+
+def _relaxation_upper(problem):
+    """An upper bound on the convex relaxation's optimum (each building a fractional mix of
+    its allowed sequences): the exact objective of the point SCIP finds for that continuous
+    problem, modelled here from the definition and not through ScipChoiceModel."""
+    n, n_seq = problem.cost.shape
+    power, seqs, ref, w = (problem.power_per_unit_kw, problem.seqs, problem.reference_kw,
+                           problem.weights)
+    allowed = np.isfinite(problem.cost)
+    m = Model()
+    m.hideOutput()
+    m.setParam("numerics/feastol", 1e-9)
+    x = [[m.addVar(lb=0.0, ub=1.0 if allowed[j, s] else 0.0) for s in range(n_seq)]
+         for j in range(n)]
+    for j in range(n):
+        m.addCons(quicksum(x[j]) == 1)
+    etas = []
+    for t in range(len(ref)):
+        err = m.addVar(lb=None)
+        m.addCons(quicksum(float(power[j] * seqs[s, t]) * x[j][s]
+                           for j in range(n) for s in range(n_seq)) - float(ref[t]) == err)
+        etas.append(m.addVar(lb=0.0))
+        m.addCons(etas[-1] >= float(w[t]) * err * err)
+    m.setObjective(quicksum(etas) + quicksum(float(problem.cost[j, s]) * x[j][s]
+                                             for j in range(n) for s in range(n_seq)
+                                             if allowed[j, s]))
+    m.optimize()
+    mix = np.clip([[m.getVal(v) for v in row] for row in x], 0.0, None)
+    mix /= mix.sum(axis=1, keepdims=True)  # exactly feasible: its objective is an upper bound
+    agg = power @ (mix @ seqs)
+    return float(w @ (agg - ref) ** 2 + np.where(allowed, problem.cost, 0.0).ravel() @ mix.ravel()
+                 + problem.offset)
+
+
+UNEVEN_WEIGHTS = np.array([3.0, 1.0, 0.5])
+"""w_t Q other than 1 on each step (with 1 the w of g(λ)'s -λ²/(4 w) multiplies or divides
+alike)."""
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_dual_climbs_to_the_convex_relaxation_bound(seed):
+    # the dual's maximum is the convex relaxation's optimum, and the climb ends within
+    # τ_last N log S <= scale / 1000 of it (lagrangian_dual): from the incumbent's prices
+    # (far below: the Frank-Wolfe bound) the bound reached is that close to the relaxation
+    problem = _problem(seed)
+    if seed % 2:
+        problem = replace(problem, weights=UNEVEN_WEIGHTS)
+    start = local_search(problem, np.argmin(problem.cost, axis=1))
+    err = problem.aggregate_kw(start) - problem.reference_kw
+    scale = problem.objective(start) - problem.offset
+    dual = lagrangian_dual(problem, 2 * problem.weights * err, scale=scale)
+    relaxed = _relaxation_upper(problem)
+    assert dual.bound <= relaxed + 1e-9 * max(1.0, relaxed)  # weak duality, relaxation too
+    assert dual.bound >= relaxed - 1e-3 * scale
+    # the best response is the one to the prices returned
+    np.testing.assert_array_equal(dual.best_response, dual_value(problem, dual.prices)[1])
+    assert dual_value(problem, dual.prices)[0] == pytest.approx(dual.bound, rel=1e-12)
+
+
+@pytest.mark.parametrize("tau", [2.0, 0.05])
+@pytest.mark.parametrize("seed", range(3))
+def test_the_smoothed_dual_is_a_close_lower_bound_with_its_own_slope_and_curvature(seed, tau):
+    # g - τ N log S <= g_τ <= g (lagrangian_dual), and the gradient and Hessian returned are
+    # those of g_τ (central differences of the value and of the gradient)
+    problem = replace(_problem(seed), weights=UNEVEN_WEIGHTS)
+    n, n_seq = problem.cost.shape
+    rng = np.random.default_rng(seed)
+    h = 1e-5
+    for prices in rng.normal(0.0, 5.0, (5, problem.seqs.shape[1])):
+        exact = dual_value(problem, prices)[0]
+        value, grad, hess = _smoothed_dual(problem, prices, tau)
+        assert exact - tau * n * np.log(n_seq) - 1e-9 <= value <= exact + 1e-9
+        for t, step in enumerate(np.eye(len(prices)) * h):
+            up, grad_up, _ = _smoothed_dual(problem, prices + step, tau)
+            down, grad_down, _ = _smoothed_dual(problem, prices - step, tau)
+            assert grad[t] == pytest.approx((up - down) / (2 * h), rel=1e-5, abs=1e-5)
+            np.testing.assert_allclose(hess[:, t], (grad_up - grad_down) / (2 * h),
+                                       rtol=1e-4, atol=1e-4)
+
+
+def test_the_dual_of_a_one_unit_step_reaches_its_hand_computed_maximum():
+    # one 2 kW unit, one step, reference 1 kW, no comfort cost: every plan misses by 1 kW
+    # (objective 1), the relaxation runs it half the step (0). g(λ) = -λ - λ²/4 + min(0, 2λ)
+    # is largest (0) at λ = 0; the all-OFF incumbent prices λ = 2 (0 - 1) = -2, g = -3
+    problem = ChoiceProblem(np.array([[0.0], [1.0]]), np.array([2.0]), np.zeros((1, 2)), 0.0,
+                            np.array([1.0]), np.array([1.0]))
+    assert dual_value(problem, np.array([-2.0]))[0] == pytest.approx(-3.0, rel=1e-12)
+    dual = lagrangian_dual(problem, np.array([-2.0]), scale=1.0)
+    assert -1e-3 <= dual.bound <= 1e-12
+    assert abs(dual.prices[0]) <= 0.1
 
 
 @pytest.mark.parametrize("seed", range(4))
