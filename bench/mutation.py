@@ -77,7 +77,8 @@ TARGETS: dict[str, Target] = {
     "mpc": Target("dpflex/core/mpc.py", SOLVER_TESTS),
     "choice_problem": Target("dpflex/core/choice_problem.py", SOLVER_TESTS),
     "lagrangian": Target("dpflex/core/lagrangian.py", SOLVER_TESTS),
-    "scip_choice": Target("dpflex/core/scip_choice.py", SOLVER_TESTS),
+    # only the tests that run SCIP (a survivor runs every covering test: 5 s, not 12 s)
+    "scip_choice": Target("dpflex/core/scip_choice.py", (*SOLVER_TESTS, "-kscip")),
     "sequences": Target("dpflex/core/sequences.py", (CORE + "test_sequences.py", *SOLVER_TESTS)),
     "envelope": Target("dpflex/core/envelope.py",
                        (CORE + "test_controllers.py", CORE + "test_solver_claims.py",

@@ -117,12 +117,18 @@ def test_an_error_raised_by_the_stop_check_inside_scip_reaches_the_caller():
     class Stopping(Exception):
         pass
 
+    calls = []
+
     def stop():
+        calls.append(1)
         raise Stopping("worker stopping")
 
     with pytest.raises(Stopping):
         scip.solve(problem.cost, problem.reference_kw, keep, incumbent, time_limit_s=60.0,
                    mip_gap=0.0, should_stop=stop)
+    # SCIP stopped at the first error, not asked again until its own limits end the solve
+    assert len(calls) == 1
+    assert scip.m.getStatus() == "userinterrupt"
 
 
 def test_step_budget_counts_and_stops():
