@@ -26,7 +26,7 @@ import pytest
 from brute_force import Enumerated, assert_claims_hold, enumerate_step
 from dpflex.core.control import SolveStatus, StepContext, StepStats
 from dpflex.core.envelope import unit_freedom
-from dpflex.core.mpc import MiqpController, MiqpSettings
+from dpflex.core.mpc import MiqpController, MiqpSettings, build_choice_problem
 from dpflex.core.sequences import ComfortWeights
 from dpflex.core.thermal import DiscreteThermalModel
 from factories import make_fleet
@@ -37,8 +37,12 @@ HORIZON_STEPS = 3
 
 def solve_enumerable_step(seed: int, n: int, settings: MiqpSettings, *,
                           temp_range_c: tuple[float, float] = (22.5, 23.5),
+                          comfort_best_reference: bool = False,
                           ) -> tuple[Enumerated, StepStats, tuple[int, ...]]:
-    """One random step (seeded) solved by the controller and by brute force."""
+    """One random step (seeded) solved by the controller and by brute force.
+
+    ``comfort_best_reference``: the reference is the power the comfort-best plan draws
+    (instead of a random one)."""
     rng = np.random.default_rng(seed)
     fleet = make_fleet(n, seed=seed)
     temp0 = rng.uniform(*temp_range_c, n)
@@ -47,6 +51,10 @@ def solve_enumerable_step(seed: int, n: int, settings: MiqpSettings, *,
     ref = rng.uniform(0, n * 5.6, HORIZON_STEPS)
     model = DiscreteThermalModel.for_fleet(fleet, T_STEP_H)
     drive = model.drive_c(t_out, ghi)
+    if comfort_best_reference:
+        ctx = StepContext(0, temp0, drive, ref, unit_freedom(model, temp0, drive[0]))
+        problem = build_choice_problem(model, ctx, settings)
+        ref = problem.aggregate_kw(np.argmin(problem.cost, axis=1))
     ctrl = MiqpController(settings)
     ctrl.reset(model)
     decision = ctrl.decide(StepContext(0, temp0, drive, ref, unit_freedom(model, temp0, drive[0])))
@@ -146,3 +154,20 @@ def test_claims_hold_where_only_the_applied_step_rule_keeps_units_in_their_band(
     assert_claims_hold(truth, stats, first, 0.0)
     if scip:
         assert stats.objective == pytest.approx(truth.optimum, rel=1e-9)
+
+
+@pytest.mark.parametrize("scip", [True, False], ids=["scip", "decomposition-only"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_step_with_nothing_avoidable_reports_gap_zero_and_optimal(seed, scip):
+    # the reference is what the comfort-best plan draws: the optimum is the unavoidable
+    # comfort cost alone (brute force), so the gap (objective - bound) / (objective -
+    # unavoidable) is 0/0 and reported 0, the step optimal
+    settings = MiqpSettings(horizon_steps=HORIZON_STEPS, mip_gap=0.0, solve_time_limit_s=10.0,
+                            scip_max_buildings=2000 if scip else 0)
+    truth, stats, first = solve_enumerable_step(seed, 3, settings, comfort_best_reference=True)
+    assert truth.optimum == pytest.approx(truth.offset, rel=1e-12)
+    assert stats.objective == pytest.approx(truth.offset, rel=1e-12)
+    assert truth.best_by_first[first] == pytest.approx(truth.offset, rel=1e-12)
+    assert stats.gap == 0.0
+    assert stats.status == SolveStatus.OPTIMAL
+    assert stats.extra["scip_ran"] == 0.0  # nothing left for SCIP to close
