@@ -11,7 +11,7 @@ from pyscipopt import Model, quicksum
 from dpflex.core.choice_problem import ChoiceProblem
 from dpflex.core.control import StepContext
 from dpflex.core.envelope import unit_freedom
-from dpflex.core.lagrangian import _smoothed_dual, dual_value, lagrangian_dual
+from dpflex.core.lagrangian import DualResult, _smoothed_dual, dual_value, lagrangian_dual
 from dpflex.core.mpc import (
     MiqpSettings,
     build_choice_problem,
@@ -65,6 +65,44 @@ def test_lagrangian_bound_is_below_the_enumerated_optimum(seed):
     keep = surviving_sequences(problem, start, dual)
     assert keep[np.arange(len(arg)), arg].all()
 
+
+@pytest.mark.parametrize("seed", range(6))
+def test_pruning_keeps_every_plan_better_than_the_incumbent_and_removes_what_cannot_be(seed):
+    # surviving_sequences: a sequence whose comfort cost alone exceeds the incumbent's
+    # avoidable objective is out, and so is one whose Lagrangian lower bound g(λ) + rc_js
+    # (rc_js: how much dearer s is than j's best response at the prices, priced as
+    # c_js + Σ_t λ_t P_j seq_s(t)) exceeds the incumbent; every plan better than the
+    # incumbent (brute force) keeps all its sequences. Duals: climbed, and the Frank-Wolfe
+    # prices of the start alone (what a spent budget leaves), whose bound is weak
+    problem = _problem(seed)
+    n, n_seq = problem.cost.shape
+    rows = np.arange(n)
+    start = np.argmin(problem.cost, axis=1)
+    incumbent = local_search(problem, start)
+    upper = problem.objective(incumbent)
+    prices = 2 * problem.weights * (problem.aggregate_kw(start) - problem.reference_kw)
+    value, best_response, _ = dual_value(problem, prices)
+    at_start = DualResult(value, prices, best_response, 1)
+    climbed = lagrangian_dual(problem, prices, scale=problem.objective(start) - problem.offset)
+    plans = np.array(list(itertools.product(range(n_seq), repeat=n)))
+    better = [p for p in plans if np.all(np.isfinite(problem.cost[rows, p]))
+              and problem.objective(p) < upper]
+    margin = 1e-6 * max(1.0, upper)
+    comfort_out = problem.cost > upper - problem.offset + margin
+    comfort_in = problem.cost < upper - problem.offset - margin
+    # the comfort test alone (no dual)
+    keep = surviving_sequences(problem, incumbent, None)
+    assert not keep[comfort_out].any() and keep[comfort_in].all()
+    for dual in (climbed, at_start):
+        keep = surviving_sequences(problem, incumbent, dual)
+        assert keep[rows, incumbent].all()
+        for plan in better:
+            assert keep[rows, plan].all(), plan
+        priced = problem.cost + problem.power_per_unit_kw[:, None] * (problem.seqs @ dual.prices)
+        lower = dual.bound + priced - priced.min(axis=1, keepdims=True)
+        assert not keep[comfort_out].any()
+        assert not keep[lower > upper + margin].any()
+        assert keep[comfort_in & (lower < upper - margin)].all()
 
 def _relaxation_upper(problem):
     """An upper bound on the convex relaxation's optimum (each building a fractional mix of
