@@ -87,6 +87,32 @@ def test_the_step_asks_its_stop_check_between_phases():
     assert stop.calls >= 5  # building, local searches, dual iterations, pair moves
 
 
+def _cancel_points(settings, n=N_BUILDINGS):
+    """Where a step is cancelled when its stop check says stop from its k-th call on,
+    k = 1, 2, ... until the step ends without being cancelled (the messages users see)."""
+    points = []
+    while True:
+        stop = _CountingStop(len(points))
+        model, ctx = _step(n=n, should_stop=stop)
+        try:
+            _decide(settings, model, ctx)
+        except RunCancelledError as err:
+            points.append(str(err).removeprefix("cancelled during the step (").rstrip(")"))
+        else:
+            return points
+
+
+def test_every_phase_of_the_step_looks_at_its_budget_and_stop_check():
+    # the local searches from the starts, the dual, the local search from its best
+    # response and the pair moves each look at the budget and the stop check
+    points = _cancel_points(MiqpSettings(mip_gap=0.0, scip_max_buildings=0), n=30)
+    assert points[:2] == ["building the step", "local search"]
+    assert "dual iteration" in points and "pair moves" in points
+    after_dual = len(points) - points[::-1].index("dual iteration")
+    assert points[after_dual] == "local search"  # the dual's best response, repaired
+    assert points.index("pair moves") > after_dual
+
+
 def _scip_problem():
     model, ctx = _step(n=40)
     settings = MiqpSettings()
