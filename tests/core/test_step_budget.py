@@ -113,6 +113,44 @@ def test_every_phase_of_the_step_looks_at_its_budget_and_stop_check():
     assert points.index("pair moves") > after_dual
 
 
+def _short_step(n, should_stop=None):
+    """A step of ``n`` buildings over 3 steps ahead (8 sequences each)."""
+    fleet = make_fleet(n, seed=4)
+    model = DiscreteThermalModel.for_fleet(fleet, 1 / 6)
+    drive = model.drive_c(np.full(3, 31.0), np.full(3, 700.0))
+    ref = np.random.default_rng(4).uniform(0.3, 0.6, 3) * fleet.hvac_power_kw.sum()
+    ctx = StepContext(0, fleet.temp_initial_c, drive, ref,
+                      unit_freedom(model, fleet.temp_initial_c, drive[0]), should_stop)
+    return model, ctx
+
+
+@pytest.mark.parametrize(("scip_max_buildings", "ran"), [(12, 1.0), (11, 0.0), (8, 0.0)])
+def test_scip_runs_up_to_scip_max_buildings_counted_in_buildings(scip_max_buildings, ran):
+    # 12 buildings, 8 sequences each, a gap the heuristics leave open: SCIP runs at 12 and
+    # is skipped below (also where the 8 sequences would fit under the limit)
+    model, ctx = _short_step(12)
+    d = _decide(MiqpSettings(horizon_steps=3, mip_gap=0.0, scip_max_buildings=scip_max_buildings,
+                             solve_time_limit_s=30.0), model, ctx)
+    assert d.stats.extra["scip_ran"] == ran
+
+
+def test_a_stop_request_during_the_steps_scip_solve_cancels_it_there():
+    # the stop check says stop from the call after the last one before SCIP: SCIP asks it
+    # (after its first LP) and the step is cancelled inside SCIP
+    settings = MiqpSettings(horizon_steps=3, mip_gap=0.0, solve_time_limit_s=30.0)
+    for k in range(200):
+        model, ctx = _short_step(12, _CountingStop(k))
+        with pytest.raises(RunCancelledError) as err:
+            _decide(settings, model, ctx)
+        if "before SCIP" in str(err.value):
+            break
+    else:
+        pytest.fail("the step never reached SCIP")
+    model, ctx = _short_step(12, _CountingStop(k + 1))
+    with pytest.raises(RunCancelledError, match=r"\(SCIP\)"):
+        _decide(settings, model, ctx)
+
+
 def _scip_problem():
     model, ctx = _step(n=40)
     settings = MiqpSettings()
