@@ -44,3 +44,18 @@ def test_scip_is_said_to_certify_only_the_steps_it_ran_and_proved() -> None:
         if extra["scip_ran"] == 1.0:
             assert extra["scip_certified"] == 1.0  # gap 0 within 10 s: proved
     assert sum(extra["scip_ran"] for _o, extra, _s, _ob in records) > 0
+
+
+@pytest.mark.parametrize("mip_gap", [0.05, 0.3])
+def test_scip_stopped_at_a_loose_gap_is_said_to_certify_what_it_proved(mip_gap) -> None:
+    # at a loose gap SCIP stops at its gap limit, not at "optimal": that is proved too
+    # (within the tolerance, brute force), and said so
+    settings = MiqpSettings(horizon_steps=HORIZON_STEPS, mip_gap=mip_gap, solve_time_limit_s=10.0)
+    ran = 0
+    for seed in range(12):
+        truth, stats, _ = solve_enumerable_step(seed, 4, settings)
+        if stats.extra["scip_ran"] == 1.0:
+            ran += 1
+            assert stats.extra["scip_certified"] == 1.0
+            assert stats.objective <= truth.optimum + mip_gap * (stats.objective - truth.offset)
+    assert ran > 0

@@ -1,5 +1,7 @@
 """The per-step work budget and the stop check inside a step (issue 9)."""
 
+import time
+
 import numpy as np
 import pytest
 
@@ -132,6 +134,22 @@ def test_scip_runs_up_to_scip_max_buildings_counted_in_buildings(scip_max_buildi
     d = _decide(MiqpSettings(horizon_steps=3, mip_gap=0.0, scip_max_buildings=scip_max_buildings,
                              solve_time_limit_s=30.0), model, ctx)
     assert d.stats.extra["scip_ran"] == ran
+
+
+def test_a_step_whose_scip_solve_ends_at_its_node_limit_says_work_limit():
+    # SCIP's work limit (1 node x sequences: the root alone) ends the solve with the gap
+    # open, the heuristics' budget unspent: the limit that ended it is work, not the clock;
+    # the wall time reported is that of the call
+    model, ctx = _short_step(12)
+    settings = MiqpSettings(horizon_steps=3, mip_gap=0.0, scip_work_limit=1,
+                            solve_time_limit_s=30.0)
+    t0 = time.perf_counter()
+    d = _decide(settings, model, ctx)
+    elapsed = time.perf_counter() - t0
+    assert d.stats.extra["scip_ran"] == 1.0 and d.stats.gap > 0.0
+    assert d.stats.extra["work_evaluations"] < settings.step_work_limit
+    assert d.stats.status == SolveStatus.WORK_LIMIT
+    assert 0.0 < d.stats.wall_s <= elapsed
 
 
 def test_a_stop_request_during_the_steps_scip_solve_cancels_it_there():
