@@ -189,7 +189,10 @@ def test_the_dual_of_a_one_unit_step_reaches_its_hand_computed_maximum():
     # is largest (0) at λ = 0; the all-OFF incumbent prices λ = 2 (0 - 1) = -2, g = -3
     problem = ChoiceProblem(np.array([[0.0], [1.0]]), np.array([2.0]), np.zeros((1, 2)), 0.0,
                             np.array([1.0]), np.array([1.0]))
-    assert dual_value(problem, np.array([-2.0]))[0] == pytest.approx(-3.0, rel=1e-12)
+    value, best_response, aggregate_kw = dual_value(problem, np.array([-2.0]))
+    assert value == pytest.approx(-3.0, rel=1e-12)
+    # at λ = -2 running costs -4 < 0: the best response is ON, drawing 2 kW
+    assert best_response.tolist() == [1] and aggregate_kw.tolist() == [2.0]
     dual = lagrangian_dual(problem, np.array([-2.0]), scale=1.0)
     assert -1e-3 <= dual.bound <= 1e-12
     assert abs(dual.prices[0]) <= 0.1
