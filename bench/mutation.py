@@ -41,11 +41,13 @@ TEXT_LINE = r'^\s*[rbfu]*".*"[\s,)]*$'
 the accounting's explanation) are not mutated: their mutants change wording only."""
 
 CORE = "tests/core/"
-SOLVER_TESTS = (
+SOLVER_TESTS = (  # bound, gap, status vs brute force; the step budget; SCIP's record; soft band
     CORE + "test_solver_claims.py",
     CORE + "test_bounds.py",
     CORE + "test_controllers.py",
     CORE + "test_step_budget.py",
+    CORE + "test_scip_record.py",
+    CORE + "test_cold_drift.py",
 )
 
 FORECAST_TESTS = (CORE + "test_forecasters.py", CORE + "test_forecast_causality.py")
@@ -75,7 +77,8 @@ TARGETS: dict[str, Target] = {
     "mpc": Target("dpflex/core/mpc.py", SOLVER_TESTS),
     "choice_problem": Target("dpflex/core/choice_problem.py", SOLVER_TESTS),
     "lagrangian": Target("dpflex/core/lagrangian.py", SOLVER_TESTS),
-    "scip_choice": Target("dpflex/core/scip_choice.py", SOLVER_TESTS),
+    # only the tests that run SCIP (a survivor runs every covering test: 5 s, not 12 s)
+    "scip_choice": Target("dpflex/core/scip_choice.py", (*SOLVER_TESTS, "-kscip")),
     "sequences": Target("dpflex/core/sequences.py", (CORE + "test_sequences.py", *SOLVER_TESTS)),
     "envelope": Target("dpflex/core/envelope.py",
                        (CORE + "test_controllers.py", CORE + "test_solver_claims.py",

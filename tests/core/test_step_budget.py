@@ -1,5 +1,7 @@
 """The per-step work budget and the stop check inside a step (issue 9)."""
 
+import time
+
 import numpy as np
 import pytest
 
@@ -87,6 +89,86 @@ def test_the_step_asks_its_stop_check_between_phases():
     assert stop.calls >= 5  # building, local searches, dual iterations, pair moves
 
 
+def _cancel_points(settings, n=N_BUILDINGS):
+    """Where a step is cancelled when its stop check says stop from its k-th call on,
+    k = 1, 2, ... until the step ends without being cancelled (the messages users see)."""
+    points = []
+    while True:
+        stop = _CountingStop(len(points))
+        model, ctx = _step(n=n, should_stop=stop)
+        try:
+            _decide(settings, model, ctx)
+        except RunCancelledError as err:
+            points.append(str(err).removeprefix("cancelled during the step (").rstrip(")"))
+        else:
+            return points
+
+
+def test_every_phase_of_the_step_looks_at_its_budget_and_stop_check():
+    # the local searches from the starts, the dual, the local search from its best
+    # response and the pair moves each look at the budget and the stop check
+    points = _cancel_points(MiqpSettings(mip_gap=0.0, scip_max_buildings=0), n=30)
+    assert points[:2] == ["building the step", "local search"]
+    assert "dual iteration" in points and "pair moves" in points
+    after_dual = len(points) - points[::-1].index("dual iteration")
+    assert points[after_dual] == "local search"  # the dual's best response, repaired
+    assert points.index("pair moves") > after_dual
+
+
+def _short_step(n, should_stop=None):
+    """A step of ``n`` buildings over 3 steps ahead (8 sequences each)."""
+    fleet = make_fleet(n, seed=4)
+    model = DiscreteThermalModel.for_fleet(fleet, 1 / 6)
+    drive = model.drive_c(np.full(3, 31.0), np.full(3, 700.0))
+    ref = np.random.default_rng(4).uniform(0.3, 0.6, 3) * fleet.hvac_power_kw.sum()
+    ctx = StepContext(0, fleet.temp_initial_c, drive, ref,
+                      unit_freedom(model, fleet.temp_initial_c, drive[0]), should_stop)
+    return model, ctx
+
+
+@pytest.mark.parametrize(("scip_max_buildings", "ran"), [(12, 1.0), (11, 0.0), (8, 0.0)])
+def test_scip_runs_up_to_scip_max_buildings_counted_in_buildings(scip_max_buildings, ran):
+    # 12 buildings, 8 sequences each, a gap the heuristics leave open: SCIP runs at 12 and
+    # is skipped below (also where the 8 sequences would fit under the limit)
+    model, ctx = _short_step(12)
+    d = _decide(MiqpSettings(horizon_steps=3, mip_gap=0.0, scip_max_buildings=scip_max_buildings,
+                             solve_time_limit_s=30.0), model, ctx)
+    assert d.stats.extra["scip_ran"] == ran
+
+
+def test_a_step_whose_scip_solve_ends_at_its_node_limit_says_work_limit():
+    # SCIP's work limit (1 node x sequences: the root alone) ends the solve with the gap
+    # open, the heuristics' budget unspent: the limit that ended it is work, not the clock;
+    # the wall time reported is that of the call
+    model, ctx = _short_step(12)
+    settings = MiqpSettings(horizon_steps=3, mip_gap=0.0, scip_work_limit=1,
+                            solve_time_limit_s=30.0)
+    t0 = time.perf_counter()
+    d = _decide(settings, model, ctx)
+    elapsed = time.perf_counter() - t0
+    assert d.stats.extra["scip_ran"] == 1.0 and d.stats.gap > 0.0
+    assert d.stats.extra["work_evaluations"] < settings.step_work_limit
+    assert d.stats.status == SolveStatus.WORK_LIMIT
+    assert 0.0 < d.stats.wall_s <= elapsed
+
+
+def test_a_stop_request_during_the_steps_scip_solve_cancels_it_there():
+    # the stop check says stop from the call after the last one before SCIP: SCIP asks it
+    # (after its first LP) and the step is cancelled inside SCIP
+    settings = MiqpSettings(horizon_steps=3, mip_gap=0.0, solve_time_limit_s=30.0)
+    for k in range(200):
+        model, ctx = _short_step(12, _CountingStop(k))
+        with pytest.raises(RunCancelledError) as err:
+            _decide(settings, model, ctx)
+        if "before SCIP" in str(err.value):
+            break
+    else:
+        pytest.fail("the step never reached SCIP")
+    model, ctx = _short_step(12, _CountingStop(k + 1))
+    with pytest.raises(RunCancelledError, match=r"\(SCIP\)"):
+        _decide(settings, model, ctx)
+
+
 def _scip_problem():
     model, ctx = _step(n=40)
     settings = MiqpSettings()
@@ -117,12 +199,18 @@ def test_an_error_raised_by_the_stop_check_inside_scip_reaches_the_caller():
     class Stopping(Exception):
         pass
 
+    calls = []
+
     def stop():
+        calls.append(1)
         raise Stopping("worker stopping")
 
     with pytest.raises(Stopping):
         scip.solve(problem.cost, problem.reference_kw, keep, incumbent, time_limit_s=60.0,
                    mip_gap=0.0, should_stop=stop)
+    # SCIP stopped at the first error, not asked again until its own limits end the solve
+    assert len(calls) == 1
+    assert scip.m.getStatus() == "userinterrupt"
 
 
 def test_step_budget_counts_and_stops():
