@@ -284,6 +284,17 @@ def test_seeded_release_never_invokes_opendp_and_says_numpy(
     assert release.library.endswith("(reproducible, not private)")
 
 
+@pytest.mark.parametrize(("make_spec", "draw"), [(laplace_spec, "laplace"),
+                                                 (gaussian_spec, "normal")])
+def test_a_seeded_release_names_the_numpy_draw_of_its_own_mechanism(
+    make_spec: Callable[..., PrivacySpec], draw: str
+) -> None:
+    # the label is set by the path that drew the noise, not copied from the spec
+    release = release_reference_kw(make_spec(seed=3), np.ones(4))
+    assert release.library == (
+        f"numpy {np.__version__} default_rng(3).{draw} (reproducible, not private)")
+
+
 def test_default_release_differs_between_calls() -> None:
     spec = laplace_spec()
     first = release_reference_kw(spec, np.zeros(50)).noise_kw
@@ -333,6 +344,15 @@ def test_sample_noise_has_requested_length_and_rejects_negative_n() -> None:
     assert err.value.parameter == "n"
 
 
+def test_sample_noise_of_zero_draws_is_empty_and_n_must_be_a_non_negative_integer() -> None:
+    assert sample_noise_kw(laplace_spec(), 0).shape == (0,)
+    assert sample_noise_kw(laplace_spec(seed=1), 0).shape == (0,)
+    for n in (-1, True, 1.5, "3"):
+        with pytest.raises(PrivacyParameterError, match="non-negative integer") as err:
+            sample_noise_kw(laplace_spec(), n)  # type: ignore[arg-type]
+        assert err.value.parameter == "n"
+
+
 def test_seeded_sample_noise_matches_seeded_release_noise() -> None:
     spec = laplace_spec(seed=5)
     pv = np.linspace(1.0, 9.0, 64)
@@ -362,6 +382,22 @@ def test_gaussian_noise_follows_normal_of_scale_sigma(seed: int | None) -> None:
     noise = sample_noise_kw(spec, KS_DRAWS)
     # false-failure rate 1e-6 per test run
     assert ks_pvalue(noise, spec.scale_kw, "norm") >= KS_P_MIN
+
+
+@pytest.mark.parametrize("seed", [None, 2024], ids=["opendp", "seeded-numpy"])
+@pytest.mark.parametrize(("make_spec", "std_per_scale"), [(laplace_spec, math.sqrt(2.0)),
+                                                          (gaussian_spec, 1.0)])
+def test_noise_is_centred_on_zero(
+    make_spec: Callable[..., PrivacySpec], std_per_scale: float, seed: int | None
+) -> None:
+    """The sample mean of n draws lies within 5 standard errors of 0. False-failure rate
+    P(|Z| > 5) = 5.7e-7 per run of the OpenDP case (CLT); the seeded case is fixed (it
+    passes or fails on every run). Seeded draws are cheap, so they use n = 100 000: a mean
+    off by 1 kW (sigma = 15.3 kW here, 5 standard errors = 0.24 kW) is caught."""
+    spec = make_spec(seed=seed)
+    n = KS_DRAWS if seed is None else 100_000
+    noise = sample_noise_kw(spec, n)
+    assert abs(float(noise.mean())) <= 5.0 * std_per_scale * spec.scale_kw / math.sqrt(n)
 
 
 @pytest.mark.parametrize("factor", [1.25, 0.8])
