@@ -27,6 +27,7 @@ from dpflex.core.privacy import (
     privacy_accounting,
     release_reference_kw,
     sample_noise_kw,
+    zcdp_to_epsilon,
 )
 
 FAST_STATISTICS = os.environ.get("DPFLEX_FAST_STATISTICS") == "1"
@@ -596,4 +597,33 @@ def test_accounting_rejects_invalid_run_parameters(
     args: dict[str, float] = {"n_steps": 10, "t_step_h": 1.0, "delta_run": 1e-6} | kwargs
     with pytest.raises(PrivacyParameterError) as err:
         privacy_accounting(laplace_spec(), **args)  # type: ignore[arg-type]
+    assert err.value.parameter == parameter
+
+
+@pytest.mark.parametrize(("rho", "delta", "epsilon"), [
+    (0.5, 1e-6, 5.2215344445),     # one Laplace step at epsilon = 1 (rho = 1/2)
+    (0.005, 1e-5, 0.3752612357),
+    (2.0, 1e-9, 14.1501475539),
+])
+def test_zcdp_to_epsilon_is_the_canonne_kamath_steinke_conversion(
+    rho: float, delta: float, epsilon: float
+) -> None:
+    """epsilon = min over alpha > 1 of alpha rho + (ln(1/delta) + (alpha - 1) ln(1 - 1/alpha)
+    - ln alpha) / (alpha - 1) (Canonne, Kamath & Steinke 2020), minimised by hand (scipy, bounded
+    scalar search to 1e-12; the minimising alpha is 5.91, 40.5 and 4.11). It is below
+    Bun & Steinke's rho + 2 sqrt(rho ln(1/delta)) (5.757, 0.485, 14.876)."""
+    got = zcdp_to_epsilon(rho, delta)
+    assert got == pytest.approx(epsilon, rel=1e-9)
+    assert got < rho + 2.0 * math.sqrt(rho * math.log(1.0 / delta))
+
+
+@pytest.mark.parametrize(("rho", "delta", "parameter"), [
+    (0.0, 1e-6, "rho"), (-0.5, 1e-6, "rho"), (math.inf, 1e-6, "rho"), (math.nan, 1e-6, "rho"),
+    (0.5, 0.0, "delta"), (0.5, 1.0, "delta"), (0.5, math.nan, "delta"),
+])
+def test_zcdp_to_epsilon_names_the_bad_parameter(
+    rho: float, delta: float, parameter: str
+) -> None:
+    with pytest.raises(PrivacyParameterError) as err:
+        zcdp_to_epsilon(rho, delta)
     assert err.value.parameter == parameter
