@@ -516,6 +516,23 @@ def test_gaussian_sigma_search_survives_budgets_that_overflow_opendp() -> None:
     assert acc.epsilon_per_step == pytest.approx(1e-4, rel=1e-6)
 
 
+@pytest.mark.parametrize(("n_steps", "how"), [
+    (1, "a single step"),
+    (2, "the 2 steps composed by OpenDP make_composition (rho adds up)"),
+    (4096, "the 4096 steps composed by OpenDP make_composition (rho adds up)"),
+    (4097, "the 4097 steps composed analytically as 4097 x rho"),
+])
+def test_the_run_composes_rho_step_by_step_and_the_method_says_how(
+    n_steps: int, how: str
+) -> None:
+    """Laplace at epsilon 1: rho = 1/2 a step, n/2 for the run; OpenDP composes up to
+    MAX_OPENDP_COMPOSITION = 4096 steps itself, beyond it rho is added analytically."""
+    acc = privacy_accounting(laplace_spec(epsilon=1.0), n_steps, 1 / 6)
+    assert acc.rho_per_step == pytest.approx(0.5, rel=1e-12)
+    assert acc.rho_run == pytest.approx(n_steps / 2, rel=1e-12)
+    assert how in acc.method
+
+
 def test_accounting_for_15_minute_steps() -> None:
     acc = privacy_accounting(laplace_spec(epsilon=0.2), n_steps=3 * 96, t_step_h=0.25)
     assert acc.steps_per_hour == 4 and acc.steps_per_day == 96
