@@ -71,7 +71,9 @@ class Target:
 
 
 TARGETS: dict[str, Target] = {
-    "privacy": Target("dpflex/core/privacy.py", (CORE + "test_privacy.py",), FAST_STATISTICS),
+    "privacy": Target("dpflex/core/privacy.py",
+                      (CORE + "test_privacy.py", CORE + "test_privacy_protection.py"),
+                      FAST_STATISTICS),
     "mpc": Target("dpflex/core/mpc.py", SOLVER_TESTS),
     "choice_problem": Target("dpflex/core/choice_problem.py", SOLVER_TESTS),
     "lagrangian": Target("dpflex/core/lagrangian.py", SOLVER_TESTS),
