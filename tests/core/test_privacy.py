@@ -336,6 +336,17 @@ def test_release_rejects_pv_that_is_not_a_finite_vector(pv: object) -> None:
 def test_release_of_empty_vector_is_empty() -> None:
     release = release_reference_kw(laplace_spec(), np.empty(0))
     assert release.reference_kw.shape == (0,) and release.noise_kw.shape == (0,)
+    assert release.seeded is False and release.library.startswith("opendp ")
+
+
+@pytest.mark.parametrize("make_spec", [laplace_spec, gaussian_spec])
+def test_an_unseeded_release_of_one_step_is_one_noisy_value(
+    make_spec: Callable[..., PrivacySpec]
+) -> None:
+    release = release_reference_kw(make_spec(), [5.0])
+    assert release.reference_kw.shape == release.noise_kw.shape == (1,)
+    assert release.noise_kw[0] != 0.0
+    assert release.reference_kw[0] == pytest.approx(5.0 - release.noise_kw[0], abs=1e-12)
 
 
 def test_sample_noise_has_requested_length_and_rejects_negative_n() -> None:
@@ -495,6 +506,7 @@ def test_accounting_approx_is_below_pure_for_long_runs() -> None:
     acc = privacy_accounting(laplace_spec(epsilon=0.1), n_steps=432, t_step_h=1 / 6)
     assert acc.epsilon_run_pure is not None
     assert acc.epsilon_run_approx < acc.epsilon_run_pure
+    assert "(the zCDP figure is the smaller)." in acc.method
 
 
 def test_accounting_approx_never_exceeds_pure_for_short_runs() -> None:
@@ -502,12 +514,13 @@ def test_accounting_approx_never_exceeds_pure_for_short_runs() -> None:
     assert acc.epsilon_run_pure == pytest.approx(0.1)
     assert acc.epsilon_run_approx == acc.epsilon_run_pure
     assert "minimum" in acc.method
+    assert "(basic composition is the smaller here, so it is reported)." in acc.method
 
 
 def test_accounting_falls_back_to_pure_when_opendp_conversion_overflows() -> None:
     acc = privacy_accounting(laplace_spec(epsilon=1000.0), n_steps=432, t_step_h=1 / 6)
     assert acc.epsilon_run_approx == acc.epsilon_run_pure == pytest.approx(432_000.0)
-    assert "overflowed" in acc.method
+    assert "(OpenDP's conversion overflowed, so basic composition is reported)." in acc.method
 
 
 def test_gaussian_sigma_search_survives_budgets_that_overflow_opendp() -> None:
@@ -587,6 +600,24 @@ def test_gaussian_accounting_is_finite_and_per_step_matches_spec() -> None:
     sigma = spec.scale_kw
     assert acc.rho_per_step == pytest.approx(2.0**2 / (2 * sigma**2))
     assert acc.rho_run == pytest.approx(432 * acc.rho_per_step)
+
+
+def test_gaussian_hours_days_and_run_beyond_opendps_composition_limit_add_rho() -> None:
+    """Half-second steps for one day: 7 200 steps an hour and 172 800 a day, all above
+    MAX_OPENDP_COMPOSITION (4 096), so the hour, the day and the run add rho analytically;
+    each is converted at delta_run by the conversion checked by hand above."""
+    spec = gaussian_spec(epsilon=0.5, sensitivity_kw=2.0, delta=1e-5)
+    acc = privacy_accounting(spec, n_steps=172_800, t_step_h=1 / 7200, delta_run=1e-6)
+    rho = 2.0**2 / (2 * spec.scale_kw**2)
+    assert acc.rho_per_step == pytest.approx(rho)
+    assert (acc.steps_per_hour, acc.steps_per_day, acc.steps) == (7200, 172_800, 172_800)
+    assert acc.epsilon_per_hour == pytest.approx(zcdp_to_epsilon(7200 * rho, 1e-6))
+    assert acc.epsilon_per_day == pytest.approx(zcdp_to_epsilon(172_800 * rho, 1e-6))
+    assert acc.epsilon_run_approx == acc.epsilon_per_day
+    assert acc.rho_run == pytest.approx(172_800 * rho)
+    assert acc.delta_run_approx == 1e-6 and acc.delta_per_step == 1e-5
+    assert acc.method.startswith("Gaussian mechanism, sigma = ")
+    assert "the 172800 steps composed analytically as 172800 x rho" in acc.method
 
 
 @pytest.mark.parametrize("make_spec", [laplace_spec, gaussian_spec])
