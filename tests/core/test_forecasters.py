@@ -18,6 +18,7 @@ from dpflex.core.forecast import (
 )
 from dpflex.core.forecast.baselines import day_persistence, diurnal_persistence, persistence
 from dpflex.core.forecast.clearsky import (
+    ClearSkyPersistenceForecaster,
     SiteLocation,
     clearsky_envelope,
     clearsky_index,
@@ -75,6 +76,36 @@ def test_pvlib_clear_sky_is_zero_at_night_and_peaks_near_solar_noon():
     assert ghi[7] == 0.0 and ghi[8] == 0.0  # 01:30 and 02:30 local (UTC-7)
     assert int(np.argmax(ghi)) in (18, 19)  # solar noon in Golden is about 19:00 UTC
     assert 900 < ghi.max() < 1100
+
+
+def test_pvlib_clear_sky_is_haurwitz_at_the_step_mid_points():
+    """Haurwitz (1945): GHI = 1098 cos z exp(-0.059 / cos z) [W/m²] with z the apparent
+    zenith (pvlib's solar position of the site), taken at the middle of each step: a 1 h
+    step from 10:00 UTC is the sky at 10:30, a 15-minute step from 10:00 the sky at
+    10:07:30."""
+    import pandas as pd
+    from pvlib.location import Location
+
+    site = SiteLocation(48.1, 11.6)
+    start = datetime(2024, 6, 21, 10, tzinfo=UTC)
+    for step_h, mid in ((1.0, timedelta(minutes=30)), (0.25, timedelta(seconds=450))):
+        sun = Location(48.1, 11.6, tz="UTC").get_solarposition(pd.DatetimeIndex([start + mid]))
+        zenith = sun["apparent_zenith"].iloc[0]
+        cos_z = np.cos(np.radians(zenith))
+        want = 1098.0 * cos_z * np.exp(-0.059 / cos_z)
+        assert pvlib_clearsky_ghi([start.timestamp()], step_h, site)[0] == pytest.approx(
+            want, rel=1e-9)
+    # a 2 h step is the instant in its middle (a step of length 0)
+    assert pvlib_clearsky_ghi([start.timestamp()], 2.0, site)[0] == pytest.approx(
+        pvlib_clearsky_ghi([start.timestamp() + 3600.0], 0.0, site)[0], rel=1e-12)
+
+
+def test_the_clear_sky_forecaster_describes_its_curve():
+    at = ClearSkyPersistenceForecaster(location=SiteLocation(48.1, 11.6)).describe()
+    assert at["clear_sky_curve"] == "pvlib clear-sky GHI (Haurwitz) at 48.100, 11.600"
+    assert at["oracle"] is False
+    env = ClearSkyPersistenceForecaster(envelope_days=7).describe()
+    assert env["clear_sky_curve"].startswith("envelope of the past 7 days of the same profile")
 
 
 def _calendar(n: int, steps_per_day: int = 4, n_history: int = 0) -> StepCalendar:
