@@ -101,9 +101,11 @@ def test_pvlib_clear_sky_is_haurwitz_at_the_step_mid_points():
 
 
 def test_the_clear_sky_forecaster_describes_its_curve():
-    at = ClearSkyPersistenceForecaster(location=SiteLocation(48.1, 11.6)).describe()
+    at = ClearSkyPersistenceForecaster(window_h=2.0, location=SiteLocation(48.1, 11.6)).describe()
     assert at["clear_sky_curve"] == "pvlib clear-sky GHI (Haurwitz) at 48.100, 11.600"
-    assert at["oracle"] is False
+    assert (at["name"], at["oracle"], at["window_h"], at["envelope_days"]) == (
+        "clearsky-persistence", False, 2.0, 14)
+    assert "over the last 2 h" in at["method"] and "clipped to [0, 1.2]" in at["method"]
     env = ClearSkyPersistenceForecaster(envelope_days=7).describe()
     assert env["clear_sky_curve"].startswith("envelope of the past 7 days of the same profile")
 
