@@ -18,6 +18,7 @@ from dpflex.core.forecast import (
 )
 from dpflex.core.forecast.baselines import day_persistence, diurnal_persistence, persistence
 from dpflex.core.forecast.clearsky import (
+    ClearSkyCurves,
     ClearSkyPersistenceForecaster,
     SiteLocation,
     clearsky_envelope,
@@ -98,6 +99,20 @@ def test_pvlib_clear_sky_is_haurwitz_at_the_step_mid_points():
     # a 2 h step is the instant in its middle (a step of length 0)
     assert pvlib_clearsky_ghi([start.timestamp()], 2.0, site)[0] == pytest.approx(
         pvlib_clearsky_ghi([start.timestamp() + 3600.0], 0.0, site)[0], rel=1e-12)
+
+
+def test_with_a_location_the_clear_sky_curve_is_pvlibs_scaled_to_the_measured_peak():
+    # PV measured at exactly 4 kW per 1000 W/m² of clear sky: the curve ahead is the same
+    # 4 kW per 1000 W/m² of pvlib's clear sky at those steps (a second day of hourly steps)
+    site = SiteLocation(39.742, -105.18)
+    start = datetime(2016, 7, 10, tzinfo=UTC)
+    cal = StepCalendar.of([start + timedelta(hours=h) for h in range(48)], 1.0, 0)
+    ghi = pvlib_clearsky_ghi(cal.t_s, 1.0, site)
+    curves = ClearSkyCurves(cal, 14, site)
+    past = 0.004 * ghi[:30]
+    assert_allclose(curves.at(past, np.arange(30, 48)), 0.004 * ghi[30:48], rtol=1e-12)
+    assert curves.at(np.zeros(30), np.arange(30, 48)) is None  # no sun measured yet
+    assert ClearSkyCurves(cal, 14, None).curve is None
 
 
 def test_the_clear_sky_forecaster_describes_its_curve():
