@@ -112,7 +112,20 @@ def test_with_a_location_the_clear_sky_curve_is_pvlibs_scaled_to_the_measured_pe
     past = 0.004 * ghi[:30]
     assert_allclose(curves.at(past, np.arange(30, 48)), 0.004 * ghi[30:48], rtol=1e-12)
     assert curves.at(np.zeros(30), np.arange(30, 48)) is None  # no sun measured yet
+    assert curves.at(np.zeros(0), np.arange(5)) is None  # nothing measured yet (first step)
     assert ClearSkyCurves(cal, 14, None).curve is None
+    # the scale is the largest value of the last envelope_days days over the curve's
+    # largest value in them: day 1 at 8 kW per 1000 W/m², day 2 at 4 -> 4 with 1 day kept
+    cal3 = StepCalendar.of([start + timedelta(hours=h) for h in range(72)], 1.0, 0)
+    ghi3 = pvlib_clearsky_ghi(cal3.t_s, 1.0, site)
+    two_days = np.concatenate([0.008 * ghi3[:24], 0.004 * ghi3[24:48]])
+    assert_allclose(ClearSkyCurves(cal3, 1, site).at(two_days, np.arange(48, 72)),
+                    0.004 * ghi3[48:72], rtol=1e-12)
+    # every past step counts, the first one too: a 10 kW first step sets the scale
+    spike = 0.004 * ghi[:20]
+    spike[0] = 10.0
+    assert_allclose(curves.at(spike, np.arange(20, 30)),
+                    ghi[20:30] * 10.0 / ghi[:20].max(), rtol=1e-12)
 
 
 def test_the_clear_sky_forecaster_describes_its_curve():
