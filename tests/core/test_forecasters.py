@@ -112,6 +112,8 @@ def test_with_a_location_the_clear_sky_curve_is_pvlibs_scaled_to_the_measured_pe
     past = 0.004 * ghi[:30]
     assert_allclose(curves.at(past, np.arange(30, 48)), 0.004 * ghi[30:48], rtol=1e-12)
     assert curves.at(np.zeros(30), np.arange(30, 48)) is None  # no sun measured yet
+    assert_allclose(curves.at(0.0002 * ghi[:30], np.arange(30, 48)),  # a peak below 1 kW
+                    0.0002 * ghi[30:48], rtol=1e-12)
     assert curves.at(np.zeros(0), np.arange(5)) is None  # nothing measured yet (first step)
     assert ClearSkyCurves(cal, 14, None).curve is None
     # the scale is the largest value of the last envelope_days days over the curve's
