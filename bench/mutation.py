@@ -73,7 +73,9 @@ class Target:
 
 
 TARGETS: dict[str, Target] = {
-    "privacy": Target("dpflex/core/privacy.py", (CORE + "test_privacy.py",), FAST_STATISTICS),
+    "privacy": Target("dpflex/core/privacy.py",
+                      (CORE + "test_privacy.py", CORE + "test_privacy_protection.py"),
+                      FAST_STATISTICS),
     "mpc": Target("dpflex/core/mpc.py", SOLVER_TESTS),
     "choice_problem": Target("dpflex/core/choice_problem.py", SOLVER_TESTS),
     "lagrangian": Target("dpflex/core/lagrangian.py", SOLVER_TESTS),
@@ -81,7 +83,8 @@ TARGETS: dict[str, Target] = {
     "scip_choice": Target("dpflex/core/scip_choice.py", (*SOLVER_TESTS, "-kscip")),
     "sequences": Target("dpflex/core/sequences.py", (CORE + "test_sequences.py", *SOLVER_TESTS)),
     "envelope": Target("dpflex/core/envelope.py",
-                       (CORE + "test_controllers.py", CORE + "test_solver_claims.py",
+                       (CORE + "test_envelope.py", CORE + "test_controllers.py",
+                        CORE + "test_solver_claims.py",
                         CORE + "test_closed_loop.py")),
     "thermal": Target("dpflex/core/thermal.py",
                       (CORE + "test_thermal.py", CORE + "test_solver_claims.py")),

@@ -18,6 +18,8 @@ from dpflex.core.forecast import (
 )
 from dpflex.core.forecast.baselines import day_persistence, diurnal_persistence, persistence
 from dpflex.core.forecast.clearsky import (
+    ClearSkyCurves,
+    ClearSkyPersistenceForecaster,
     SiteLocation,
     clearsky_envelope,
     clearsky_index,
@@ -75,6 +77,67 @@ def test_pvlib_clear_sky_is_zero_at_night_and_peaks_near_solar_noon():
     assert ghi[7] == 0.0 and ghi[8] == 0.0  # 01:30 and 02:30 local (UTC-7)
     assert int(np.argmax(ghi)) in (18, 19)  # solar noon in Golden is about 19:00 UTC
     assert 900 < ghi.max() < 1100
+
+
+def test_pvlib_clear_sky_is_haurwitz_at_the_step_mid_points():
+    """Haurwitz (1945): GHI = 1098 cos z exp(-0.059 / cos z) [W/m²] with z the apparent
+    zenith (pvlib's solar position of the site), taken at the middle of each step: a 1 h
+    step from 10:00 UTC is the sky at 10:30, a 15-minute step from 10:00 the sky at
+    10:07:30."""
+    import pandas as pd
+    from pvlib.location import Location
+
+    site = SiteLocation(48.1, 11.6)
+    start = datetime(2024, 6, 21, 10, tzinfo=UTC)
+    for step_h, mid in ((1.0, timedelta(minutes=30)), (0.25, timedelta(seconds=450))):
+        sun = Location(48.1, 11.6, tz="UTC").get_solarposition(pd.DatetimeIndex([start + mid]))
+        zenith = sun["apparent_zenith"].iloc[0]
+        cos_z = np.cos(np.radians(zenith))
+        want = 1098.0 * cos_z * np.exp(-0.059 / cos_z)
+        assert pvlib_clearsky_ghi([start.timestamp()], step_h, site)[0] == pytest.approx(
+            want, rel=1e-9)
+    # a 2 h step is the instant in its middle (a step of length 0)
+    assert pvlib_clearsky_ghi([start.timestamp()], 2.0, site)[0] == pytest.approx(
+        pvlib_clearsky_ghi([start.timestamp() + 3600.0], 0.0, site)[0], rel=1e-12)
+
+
+def test_with_a_location_the_clear_sky_curve_is_pvlibs_scaled_to_the_measured_peak():
+    # PV measured at exactly 4 kW per 1000 W/m² of clear sky: the curve ahead is the same
+    # 4 kW per 1000 W/m² of pvlib's clear sky at those steps (a second day of hourly steps)
+    site = SiteLocation(39.742, -105.18)
+    start = datetime(2016, 7, 10, tzinfo=UTC)
+    cal = StepCalendar.of([start + timedelta(hours=h) for h in range(48)], 1.0, 0)
+    ghi = pvlib_clearsky_ghi(cal.t_s, 1.0, site)
+    curves = ClearSkyCurves(cal, 14, site)
+    past = 0.004 * ghi[:30]
+    assert_allclose(curves.at(past, np.arange(30, 48)), 0.004 * ghi[30:48], rtol=1e-12)
+    assert curves.at(np.zeros(30), np.arange(30, 48)) is None  # no sun measured yet
+    assert_allclose(curves.at(0.0002 * ghi[:30], np.arange(30, 48)),  # a peak below 1 kW
+                    0.0002 * ghi[30:48], rtol=1e-12)
+    assert curves.at(np.zeros(0), np.arange(5)) is None  # nothing measured yet (first step)
+    assert ClearSkyCurves(cal, 14, None).curve is None
+    # the scale is the largest value of the last envelope_days days over the curve's
+    # largest value in them: day 1 at 8 kW per 1000 W/m², day 2 at 4 -> 4 with 1 day kept
+    cal3 = StepCalendar.of([start + timedelta(hours=h) for h in range(72)], 1.0, 0)
+    ghi3 = pvlib_clearsky_ghi(cal3.t_s, 1.0, site)
+    two_days = np.concatenate([0.008 * ghi3[:24], 0.004 * ghi3[24:48]])
+    assert_allclose(ClearSkyCurves(cal3, 1, site).at(two_days, np.arange(48, 72)),
+                    0.004 * ghi3[48:72], rtol=1e-12)
+    # every past step counts, the first one too: a 10 kW first step sets the scale
+    spike = 0.004 * ghi[:20]
+    spike[0] = 10.0
+    assert_allclose(curves.at(spike, np.arange(20, 30)),
+                    ghi[20:30] * 10.0 / ghi[:20].max(), rtol=1e-12)
+
+
+def test_the_clear_sky_forecaster_describes_its_curve():
+    at = ClearSkyPersistenceForecaster(window_h=2.0, location=SiteLocation(48.1, 11.6)).describe()
+    assert at["clear_sky_curve"] == "pvlib clear-sky GHI (Haurwitz) at 48.100, 11.600"
+    assert (at["name"], at["oracle"], at["window_h"], at["envelope_days"]) == (
+        "clearsky-persistence", False, 2.0, 14)
+    assert "over the last 2 h" in at["method"] and "clipped to [0, 1.2]" in at["method"]
+    env = ClearSkyPersistenceForecaster(envelope_days=7).describe()
+    assert env["clear_sky_curve"].startswith("envelope of the past 7 days of the same profile")
 
 
 def _calendar(n: int, steps_per_day: int = 4, n_history: int = 0) -> StepCalendar:

@@ -27,6 +27,7 @@ from dpflex.core.privacy import (
     privacy_accounting,
     release_reference_kw,
     sample_noise_kw,
+    zcdp_to_epsilon,
 )
 
 FAST_STATISTICS = os.environ.get("DPFLEX_FAST_STATISTICS") == "1"
@@ -284,6 +285,17 @@ def test_seeded_release_never_invokes_opendp_and_says_numpy(
     assert release.library.endswith("(reproducible, not private)")
 
 
+@pytest.mark.parametrize(("make_spec", "draw"), [(laplace_spec, "laplace"),
+                                                 (gaussian_spec, "normal")])
+def test_a_seeded_release_names_the_numpy_draw_of_its_own_mechanism(
+    make_spec: Callable[..., PrivacySpec], draw: str
+) -> None:
+    # the label is set by the path that drew the noise, not copied from the spec
+    release = release_reference_kw(make_spec(seed=3), np.ones(4))
+    assert release.library == (
+        f"numpy {np.__version__} default_rng(3).{draw} (reproducible, not private)")
+
+
 def test_default_release_differs_between_calls() -> None:
     spec = laplace_spec()
     first = release_reference_kw(spec, np.zeros(50)).noise_kw
@@ -324,6 +336,17 @@ def test_release_rejects_pv_that_is_not_a_finite_vector(pv: object) -> None:
 def test_release_of_empty_vector_is_empty() -> None:
     release = release_reference_kw(laplace_spec(), np.empty(0))
     assert release.reference_kw.shape == (0,) and release.noise_kw.shape == (0,)
+    assert release.seeded is False and release.library.startswith("opendp ")
+
+
+@pytest.mark.parametrize("make_spec", [laplace_spec, gaussian_spec])
+def test_an_unseeded_release_of_one_step_is_one_noisy_value(
+    make_spec: Callable[..., PrivacySpec]
+) -> None:
+    release = release_reference_kw(make_spec(), [5.0])
+    assert release.reference_kw.shape == release.noise_kw.shape == (1,)
+    assert release.noise_kw[0] != 0.0
+    assert release.reference_kw[0] == pytest.approx(5.0 - release.noise_kw[0], abs=1e-12)
 
 
 def test_sample_noise_has_requested_length_and_rejects_negative_n() -> None:
@@ -331,6 +354,15 @@ def test_sample_noise_has_requested_length_and_rejects_negative_n() -> None:
     with pytest.raises(PrivacyParameterError) as err:
         sample_noise_kw(laplace_spec(), -1)
     assert err.value.parameter == "n"
+
+
+def test_sample_noise_of_zero_draws_is_empty_and_n_must_be_a_non_negative_integer() -> None:
+    assert sample_noise_kw(laplace_spec(), 0).shape == (0,)
+    assert sample_noise_kw(laplace_spec(seed=1), 0).shape == (0,)
+    for n in (-1, True, 1.5, "3"):
+        with pytest.raises(PrivacyParameterError, match="non-negative integer") as err:
+            sample_noise_kw(laplace_spec(), n)  # type: ignore[arg-type]
+        assert err.value.parameter == "n"
 
 
 def test_seeded_sample_noise_matches_seeded_release_noise() -> None:
@@ -362,6 +394,22 @@ def test_gaussian_noise_follows_normal_of_scale_sigma(seed: int | None) -> None:
     noise = sample_noise_kw(spec, KS_DRAWS)
     # false-failure rate 1e-6 per test run
     assert ks_pvalue(noise, spec.scale_kw, "norm") >= KS_P_MIN
+
+
+@pytest.mark.parametrize("seed", [None, 2024], ids=["opendp", "seeded-numpy"])
+@pytest.mark.parametrize(("make_spec", "std_per_scale"), [(laplace_spec, math.sqrt(2.0)),
+                                                          (gaussian_spec, 1.0)])
+def test_noise_is_centred_on_zero(
+    make_spec: Callable[..., PrivacySpec], std_per_scale: float, seed: int | None
+) -> None:
+    """The sample mean of n draws lies within 5 standard errors of 0. False-failure rate
+    P(|Z| > 5) = 5.7e-7 per run of the OpenDP case (CLT); the seeded case is fixed (it
+    passes or fails on every run). Seeded draws are cheap, so they use n = 100 000: a mean
+    off by 1 kW (sigma = 15.3 kW here, 5 standard errors = 0.24 kW) is caught."""
+    spec = make_spec(seed=seed)
+    n = KS_DRAWS if seed is None else 100_000
+    noise = sample_noise_kw(spec, n)
+    assert abs(float(noise.mean())) <= 5.0 * std_per_scale * spec.scale_kw / math.sqrt(n)
 
 
 @pytest.mark.parametrize("factor", [1.25, 0.8])
@@ -458,6 +506,7 @@ def test_accounting_approx_is_below_pure_for_long_runs() -> None:
     acc = privacy_accounting(laplace_spec(epsilon=0.1), n_steps=432, t_step_h=1 / 6)
     assert acc.epsilon_run_pure is not None
     assert acc.epsilon_run_approx < acc.epsilon_run_pure
+    assert "(the zCDP figure is the smaller)." in acc.method
 
 
 def test_accounting_approx_never_exceeds_pure_for_short_runs() -> None:
@@ -465,18 +514,36 @@ def test_accounting_approx_never_exceeds_pure_for_short_runs() -> None:
     assert acc.epsilon_run_pure == pytest.approx(0.1)
     assert acc.epsilon_run_approx == acc.epsilon_run_pure
     assert "minimum" in acc.method
+    assert "(basic composition is the smaller here, so it is reported)." in acc.method
 
 
 def test_accounting_falls_back_to_pure_when_opendp_conversion_overflows() -> None:
     acc = privacy_accounting(laplace_spec(epsilon=1000.0), n_steps=432, t_step_h=1 / 6)
     assert acc.epsilon_run_approx == acc.epsilon_run_pure == pytest.approx(432_000.0)
-    assert "overflowed" in acc.method
+    assert "(OpenDP's conversion overflowed, so basic composition is reported)." in acc.method
 
 
 def test_gaussian_sigma_search_survives_budgets_that_overflow_opendp() -> None:
     spec = gaussian_spec(epsilon=1e-4, sensitivity_kw=1000.0, delta=0.5)
     acc = privacy_accounting(spec, n_steps=1, t_step_h=1.0)
     assert acc.epsilon_per_step == pytest.approx(1e-4, rel=1e-6)
+
+
+@pytest.mark.parametrize(("n_steps", "how"), [
+    (1, "a single step"),
+    (2, "the 2 steps composed by OpenDP make_composition (rho adds up)"),
+    (4096, "the 4096 steps composed by OpenDP make_composition (rho adds up)"),
+    (4097, "the 4097 steps composed analytically as 4097 x rho"),
+])
+def test_the_run_composes_rho_step_by_step_and_the_method_says_how(
+    n_steps: int, how: str
+) -> None:
+    """Laplace at epsilon 1: rho = 1/2 a step, n/2 for the run; OpenDP composes up to
+    MAX_OPENDP_COMPOSITION = 4096 steps itself, beyond it rho is added analytically."""
+    acc = privacy_accounting(laplace_spec(epsilon=1.0), n_steps, 1 / 6)
+    assert acc.rho_per_step == pytest.approx(0.5, rel=1e-12)
+    assert acc.rho_run == pytest.approx(n_steps / 2, rel=1e-12)
+    assert how in acc.method
 
 
 def test_accounting_for_15_minute_steps() -> None:
@@ -535,6 +602,24 @@ def test_gaussian_accounting_is_finite_and_per_step_matches_spec() -> None:
     assert acc.rho_run == pytest.approx(432 * acc.rho_per_step)
 
 
+def test_gaussian_hours_days_and_run_beyond_opendps_composition_limit_add_rho() -> None:
+    """Half-second steps for one day: 7 200 steps an hour and 172 800 a day, all above
+    MAX_OPENDP_COMPOSITION (4 096), so the hour, the day and the run add rho analytically;
+    each is converted at delta_run by the conversion checked by hand above."""
+    spec = gaussian_spec(epsilon=0.5, sensitivity_kw=2.0, delta=1e-5)
+    acc = privacy_accounting(spec, n_steps=172_800, t_step_h=1 / 7200, delta_run=1e-6)
+    rho = 2.0**2 / (2 * spec.scale_kw**2)
+    assert acc.rho_per_step == pytest.approx(rho)
+    assert (acc.steps_per_hour, acc.steps_per_day, acc.steps) == (7200, 172_800, 172_800)
+    assert acc.epsilon_per_hour == pytest.approx(zcdp_to_epsilon(7200 * rho, 1e-6))
+    assert acc.epsilon_per_day == pytest.approx(zcdp_to_epsilon(172_800 * rho, 1e-6))
+    assert acc.epsilon_run_approx == acc.epsilon_per_day
+    assert acc.rho_run == pytest.approx(172_800 * rho)
+    assert acc.delta_run_approx == 1e-6 and acc.delta_per_step == 1e-5
+    assert acc.method.startswith("Gaussian mechanism, sigma = ")
+    assert "the 172800 steps composed analytically as 172800 x rho" in acc.method
+
+
 @pytest.mark.parametrize("make_spec", [laplace_spec, gaussian_spec])
 def test_accounting_as_dict_is_strict_json(make_spec: Callable[..., PrivacySpec]) -> None:
     acc = privacy_accounting(make_spec(), n_steps=10, t_step_h=0.5)
@@ -560,4 +645,33 @@ def test_accounting_rejects_invalid_run_parameters(
     args: dict[str, float] = {"n_steps": 10, "t_step_h": 1.0, "delta_run": 1e-6} | kwargs
     with pytest.raises(PrivacyParameterError) as err:
         privacy_accounting(laplace_spec(), **args)  # type: ignore[arg-type]
+    assert err.value.parameter == parameter
+
+
+@pytest.mark.parametrize(("rho", "delta", "epsilon"), [
+    (0.5, 1e-6, 5.2215344445),     # one Laplace step at epsilon = 1 (rho = 1/2)
+    (0.005, 1e-5, 0.3752612357),
+    (2.0, 1e-9, 14.1501475539),
+])
+def test_zcdp_to_epsilon_is_the_canonne_kamath_steinke_conversion(
+    rho: float, delta: float, epsilon: float
+) -> None:
+    """epsilon = min over alpha > 1 of alpha rho + (ln(1/delta) + (alpha - 1) ln(1 - 1/alpha)
+    - ln alpha) / (alpha - 1) (Canonne, Kamath & Steinke 2020), minimised by hand (scipy, bounded
+    scalar search to 1e-12; the minimising alpha is 5.91, 40.5 and 4.11). It is below
+    Bun & Steinke's rho + 2 sqrt(rho ln(1/delta)) (5.757, 0.485, 14.876)."""
+    got = zcdp_to_epsilon(rho, delta)
+    assert got == pytest.approx(epsilon, rel=1e-9)
+    assert got < rho + 2.0 * math.sqrt(rho * math.log(1.0 / delta))
+
+
+@pytest.mark.parametrize(("rho", "delta", "parameter"), [
+    (0.0, 1e-6, "rho"), (-0.5, 1e-6, "rho"), (math.inf, 1e-6, "rho"), (math.nan, 1e-6, "rho"),
+    (0.5, 0.0, "delta"), (0.5, 1.0, "delta"), (0.5, math.nan, "delta"),
+])
+def test_zcdp_to_epsilon_names_the_bad_parameter(
+    rho: float, delta: float, parameter: str
+) -> None:
+    with pytest.raises(PrivacyParameterError) as err:
+        zcdp_to_epsilon(rho, delta)
     assert err.value.parameter == parameter
