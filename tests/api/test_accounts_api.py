@@ -5,6 +5,7 @@ user management, per-organisation quotas and the audit log."""
 from __future__ import annotations
 
 import contextlib
+import os
 from datetime import timedelta
 
 import pytest
@@ -13,10 +14,11 @@ from sqlalchemy import update
 
 from dpflex.api.app import create_app
 from dpflex.api.auth import accounts, secrets
+from dpflex.core.errors import InvalidParameterError
 from dpflex.storage import runs as run_repo
-from dpflex.storage.clock import utcnow
+from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.models import SessionRow
+from dpflex.storage.models import ApiKeyRow, SessionRow
 from service_support import bearer, create_key, fleet_csv, profile_csv, run_body, upload_fleet
 
 PASSWORD = "a long enough password"
@@ -290,3 +292,71 @@ def test_an_uploaded_forecast_counts_in_the_stored_bytes_quota(settings, admin_k
     # the fleet, the profile and the stored (compressed) forecast arrays
     assert len(fleet.encode()) + len(profile.encode()) < used
     assert used < len(fleet.encode()) + len(profile.encode()) + len(forecast)
+
+
+def _cli(settings, monkeypatch, capsys, *args):
+    """``dpflex ARGS`` in this process (so mutation testing reaches it): exit code, out, err."""
+    from dpflex.cli import main
+    from dpflex.config import get_settings
+    from service_support import settings_env
+
+    for name in [k for k in os.environ if k.startswith("DPFLEX_")]:
+        monkeypatch.delenv(name)
+    for name, value in settings_env(settings).items():
+        if name.startswith("DPFLEX_"):
+            monkeypatch.setenv(name, value)
+    get_settings.cache_clear()
+    capsys.readouterr()
+    try:
+        code = main(list(args))
+    finally:
+        get_settings.cache_clear()
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_a_key_expires_after_1_to_3650_days_from_the_command_line_and_the_api(
+        settings, client, monkeypatch, capsys):
+    _user(settings)
+    for days in (1, 3650):
+        before = utcnow()
+        code, out, err = _cli(settings, monkeypatch, capsys, "keys", "create", "--email",
+                              "op@example.org", "--scope", "read", "--expires-days", str(days))
+        assert code == 0, err
+        key = out.strip().splitlines()[-1]
+        assert key.startswith("dpf_")
+        db = Database.from_settings(settings)
+        try:
+            with db.read() as session:
+                row = session.get(ApiKeyRow, key.split("_")[1])
+                expires = as_utc(row.expires_at)
+        finally:
+            db.dispose()
+        assert before + timedelta(days=days) <= expires <= utcnow() + timedelta(days=days)
+        assert expires.isoformat() in err
+        made = client.post("/api/keys", json={"scope": "read", "expires_days": days})
+        assert made.status_code == 201, made.text
+    for days in (0, 3651):
+        code, out, err = _cli(settings, monkeypatch, capsys, "keys", "create", "--email",
+                              "op@example.org", "--scope", "read", "--expires-days", str(days))
+        assert code == 2 and "dpf_" not in out
+        assert f"expires_days: must be in [1, 3650], got {days}" in err
+        refused = client.post("/api/keys", json={"scope": "read", "expires_days": days})
+        assert refused.status_code == 422 and refused.json()["field"] == "expires_days"
+
+
+def test_a_keys_scope_and_expiry_are_checked_and_a_refusal_names_its_field(settings):
+    user = _user(settings)
+    db = Database.from_settings(settings)
+    try:
+        for kwargs, field, says in (
+                ({"scope": "root"}, "scope", "must be one of read, operate, admin, got 'root'"),
+                ({"scope": "read", "expires_days": 0}, "expires_days",
+                 "must be in [1, 3650], got 0"),
+                ({"scope": "read", "expires_days": 3651}, "expires_days",
+                 "must be in [1, 3650], got 3651")):
+            with pytest.raises(InvalidParameterError) as refused:
+                accounts.create_key(db, user_id=user.id, **kwargs)
+            assert refused.value.parameter == field and refused.value.detail == says
+    finally:
+        db.dispose()
