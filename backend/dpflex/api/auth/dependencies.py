@@ -156,17 +156,24 @@ def authenticate(
     return principal
 
 
+def check_scope(principal: Principal, needed: str, *, account: bool = False) -> None:
+    """403 (:class:`PermissionDeniedError`) unless ``principal`` may do what needs scope
+    ``needed``; with ``account`` (the caller's own credentials) a key must also be of scope
+    admin. Called on every request by the dependencies of :func:`_require`."""
+    if account and principal.via == "key" and principal.scope != "admin":
+        raise PermissionDeniedError(
+            f"a key of scope '{principal.scope}' cannot manage credentials; sign in, "
+            "or use a key of scope 'admin'")
+    if not principal.allows(needed):
+        what = f"key of scope '{principal.scope}'" if principal.via == "key" else (
+            f"role '{principal.role}'")
+        raise PermissionDeniedError(f"this needs scope '{needed}'; your {what} does not "
+                                    "allow it")
+
+
 def _require(needed: str, *, account: bool = False) -> Callable[..., Principal]:
     def dependency(principal: Annotated[Principal, Depends(authenticate)]) -> Principal:
-        if account and principal.via == "key" and principal.scope != "admin":
-            raise PermissionDeniedError(
-                f"a key of scope '{principal.scope}' cannot manage credentials; sign in, "
-                "or use a key of scope 'admin'")
-        if not principal.allows(needed):
-            what = f"key of scope '{principal.scope}'" if principal.via == "key" else (
-                f"role '{principal.role}'")
-            raise PermissionDeniedError(f"this needs scope '{needed}'; your {what} does not "
-                                        "allow it")
+        check_scope(principal, needed, account=account)
         return principal
 
     dependency.dpflex_scope = "account" if account else needed  # type: ignore[attr-defined]
