@@ -18,6 +18,7 @@ from dpflex.core.errors import InvalidParameterError
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
+from dpflex.storage.errors import ConflictError
 from dpflex.storage.models import ApiKeyRow, SessionRow
 from service_support import bearer, create_key, fleet_csv, profile_csv, run_body, upload_fleet
 
@@ -358,5 +359,74 @@ def test_a_keys_scope_and_expiry_are_checked_and_a_refusal_names_its_field(setti
             with pytest.raises(InvalidParameterError) as refused:
                 accounts.create_key(db, user_id=user.id, **kwargs)
             assert refused.value.parameter == field and refused.value.detail == says
+    finally:
+        db.dispose()
+
+
+def test_a_new_users_role_email_organisation_and_password_are_checked_by_field(settings):
+    db = Database.from_settings(settings)
+    try:
+        good = {"organisation": "Local", "email": "a@example.org", "role": "viewer",
+                "password": PASSWORD}
+        for change, field in (({"role": "root"}, "role"), ({"email": "no-at-sign"}, "email"),
+                              ({"email": "a@b@c"}, "email"), ({"organisation": "  "}, "org"),
+                              ({"organisation": "x" * 201}, "org"),
+                              ({"password": "too short"}, "password")):
+            with pytest.raises(InvalidParameterError) as refused:
+                accounts.create_user(db, **(good | change))
+            assert refused.value.parameter == field, change
+        assert "got 'root'" in str(pytest.raises(
+            InvalidParameterError, accounts.create_user, db, **(good | {"role": "root"})).value)
+        user, created = accounts.create_user(db, **(good | {"organisation": "x" * 200,
+                                                            "email": " A@Example.ORG "}))
+        assert created and user.email == "a@example.org" and user.role == "viewer"
+        assert secrets.verify_password(PASSWORD, user.password_hash)
+        with pytest.raises(ConflictError) as taken:  # e-mails are unique, in any case
+            accounts.create_user(db, **(good | {"email": "a@EXAMPLE.org"}))
+        assert taken.value.field == "email"
+        keyless, created = accounts.create_user(db, **(good | {"organisation": "x" * 200,
+                                                               "email": "b@example.org",
+                                                               "password": None}))
+        assert not created and keyless.password_hash is None
+        assert keyless.organisation_id == user.organisation_id
+        # an admin's API call: into the admin's organisation, the same checks
+        for change, field in (({"role": "root"}, "role"), ({"email": "nope"}, "email"),
+                              ({"password": "too short"}, "password")):
+            args = {"email": "c@example.org", "role": "operator", "password": PASSWORD}
+            with pytest.raises(InvalidParameterError) as refused:
+                accounts.create_user_in(db, organisation_id=user.organisation_id,
+                                        **(args | change))
+            assert refused.value.parameter == field, change
+        with pytest.raises(ConflictError) as taken:
+            accounts.create_user_in(db, organisation_id=user.organisation_id,
+                                    email="B@example.org", role="viewer", password=PASSWORD)
+        assert taken.value.field == "email"
+        made = accounts.create_user_in(db, organisation_id=user.organisation_id,
+                                       email="C@example.org", role="operator", password=PASSWORD)
+        assert (made.email, made.role, made.organisation_id) == (
+            "c@example.org", "operator", user.organisation_id)
+        assert secrets.verify_password(PASSWORD, made.password_hash)
+    finally:
+        db.dispose()
+
+
+def test_a_key_revoked_from_the_command_line_is_refused_and_an_unknown_one_named(
+        settings, monkeypatch, capsys):
+    key = create_key(settings)
+    key_id = key.split("_")[1]
+    app = create_app(settings.model_copy(update={"embedded_worker": False}))
+    with TestClient(app, headers=bearer(key)) as client:
+        assert client.get("/api/runs").status_code == 200
+        code, out, _ = _cli(settings, monkeypatch, capsys, "keys", "revoke", key_id)
+        assert code == 0 and key_id in out
+        assert client.get("/api/runs").status_code == 401
+    code, _, err = _cli(settings, monkeypatch, capsys, "keys", "revoke", "0123456789ab")
+    assert code == 2 and "KEY_ID: no API key with id 0123456789ab" in err
+    db = Database.from_settings(settings)
+    try:
+        with pytest.raises(InvalidParameterError) as unknown:
+            accounts.user_by_email(db, " Nobody@Example.org ")
+        assert unknown.value.parameter == "email"
+        assert unknown.value.detail == "no user with e-mail nobody@example.org"
     finally:
         db.dispose()
