@@ -14,6 +14,7 @@ from sqlalchemy import update
 
 from dpflex.api.app import create_app
 from dpflex.api.auth import accounts, secrets
+from dpflex.api.auth.errors import AuthenticationError
 from dpflex.core.errors import InvalidParameterError
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import as_utc, utcnow
@@ -359,6 +360,11 @@ def test_a_keys_scope_and_expiry_are_checked_and_a_refusal_names_its_field(setti
             with pytest.raises(InvalidParameterError) as refused:
                 accounts.create_key(db, user_id=user.id, **kwargs)
             assert refused.value.parameter == field and refused.value.detail == says
+        row, _ = accounts.create_key(db, user_id=user.id, scope="read", label="nightly export")
+        assert row.label == "nightly export" and row.expires_at is None
+        with pytest.raises(AuthenticationError, match="^the user of this request no longer "
+                           "exists$"):
+            accounts.create_key(db, user_id=user.id + 1000, scope="read")
     finally:
         db.dispose()
 
