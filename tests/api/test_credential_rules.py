@@ -10,7 +10,9 @@ import itertools
 
 import pytest
 
-from dpflex.api.auth.principal import effective_scope, scope_allows
+from dpflex.api.auth.dependencies import check_scope
+from dpflex.api.auth.errors import PermissionDeniedError
+from dpflex.api.auth.principal import Principal, effective_scope, scope_allows
 from dpflex.api.auth.secrets import (
     hash_password,
     hashes_match,
@@ -110,3 +112,29 @@ def test_a_missing_or_malformed_password_hash_never_matches():
     # a stored value that is not an Argon2 hash signs nobody in, not even with itself
     assert not verify_password("not-a-hash", "not-a-hash")
     assert not verify_password("x", "$argon2id$v=19$broken")
+
+
+@pytest.mark.parametrize(("via", "role", "key_scope"),
+                         [("session", r, None) for r in ROLE_GRANTS]
+                         + [("key", r, s) for r in ROLE_GRANTS for s in LEVEL])
+def test_a_route_dependency_lets_through_what_the_scope_allows_and_says_why_not(
+        via, role, key_scope):
+    scope = effective_scope(role, key_scope)
+    who = Principal(user_id=1, email="u@example.org", role=role, organisation_id=1,
+                    scope=scope, via=via, key_id="0123456789ab" if via == "key" else None)
+    yours = f"key of scope '{scope}'" if via == "key" else f"role '{role}'"
+    for needed, account in itertools.product(LEVEL, (False, True)):
+        # the caller's own credentials: any session, a key only of scope admin
+        allowed = LEVEL[scope] >= LEVEL[needed] and not (
+            account and via == "key" and scope != "admin")
+        if allowed:
+            check_scope(who, needed, account=account)
+            continue
+        with pytest.raises(PermissionDeniedError) as refused:
+            check_scope(who, needed, account=account)
+        if account and via == "key" and scope != "admin":
+            assert str(refused.value).startswith(f"a key of scope '{scope}' cannot manage "
+                                                 "credentials")
+        else:
+            assert str(refused.value) == (f"this needs scope '{needed}'; your {yours} does "
+                                          "not allow it")

@@ -156,7 +156,7 @@ def authenticate(
     return principal
 
 
-def check_scope(principal: Principal, needed: str, *, account: bool = False) -> None:
+def check_scope(principal: Principal, needed: str, *, account: bool) -> None:
     """403 (:class:`PermissionDeniedError`) unless ``principal`` may do what needs scope
     ``needed``; with ``account`` (the caller's own credentials) a key must also be of scope
     admin. Called on every request by the dependencies of :func:`_require`."""
