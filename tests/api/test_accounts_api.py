@@ -395,18 +395,21 @@ def test_a_new_users_role_email_organisation_and_password_are_checked_by_field(s
                                                                "password": None}))
         assert not created and keyless.password_hash is None
         assert keyless.organisation_id == user.organisation_id
-        # an admin's API call: into the admin's organisation, the same checks
-        for change, field in (({"role": "root"}, "role"), ({"email": "nope"}, "email"),
-                              ({"password": "too short"}, "password")):
+        # an admin's API call: into the admin's organisation, the same checks and words
+        for change, field, says in (
+                ({"role": "root"}, "role", "must be one of viewer, operator, admin, got 'root'"),
+                ({"email": "nope"}, "email", "'nope' is not an e-mail address"),
+                ({"password": "too short"}, "password", "must have at least 10 characters")):
             args = {"email": "c@example.org", "role": "operator", "password": PASSWORD}
             with pytest.raises(InvalidParameterError) as refused:
                 accounts.create_user_in(db, organisation_id=user.organisation_id,
                                         **(args | change))
-            assert refused.value.parameter == field, change
+            assert (refused.value.parameter, refused.value.detail) == (field, says), change
         with pytest.raises(ConflictError) as taken:
             accounts.create_user_in(db, organisation_id=user.organisation_id,
                                     email="B@example.org", role="viewer", password=PASSWORD)
         assert taken.value.field == "email"
+        assert taken.value.detail == "a user with e-mail b@example.org already exists"
         made = accounts.create_user_in(db, organisation_id=user.organisation_id,
                                        email="C@example.org", role="operator", password=PASSWORD)
         assert (made.email, made.role, made.organisation_id) == (
