@@ -381,8 +381,11 @@ def test_a_new_users_role_email_organisation_and_password_are_checked_by_field(s
             with pytest.raises(InvalidParameterError) as refused:
                 accounts.create_user(db, **(good | change))
             assert refused.value.parameter == field, change
-        assert "got 'root'" in str(pytest.raises(
-            InvalidParameterError, accounts.create_user, db, **(good | {"role": "root"})).value)
+            if field == "role":
+                assert refused.value.detail == ("must be one of viewer, operator, admin, "
+                                                "got 'root'")
+            if field == "org":
+                assert refused.value.detail == "an organisation name has 1 to 200 characters"
         user, created = accounts.create_user(db, **(good | {"organisation": "x" * 200,
                                                             "email": " A@Example.ORG "}))
         assert created and user.email == "a@example.org" and user.role == "viewer"
@@ -390,6 +393,7 @@ def test_a_new_users_role_email_organisation_and_password_are_checked_by_field(s
         with pytest.raises(ConflictError) as taken:  # e-mails are unique, in any case
             accounts.create_user(db, **(good | {"email": "a@EXAMPLE.org"}))
         assert taken.value.field == "email"
+        assert taken.value.detail == "a user with e-mail a@example.org already exists"
         keyless, created = accounts.create_user(db, **(good | {"organisation": "x" * 200,
                                                                "email": "b@example.org",
                                                                "password": None}))
