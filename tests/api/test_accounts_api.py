@@ -5,6 +5,7 @@ user management, per-organisation quotas and the audit log."""
 from __future__ import annotations
 
 import contextlib
+import os
 from datetime import timedelta
 
 import pytest
@@ -13,10 +14,13 @@ from sqlalchemy import update
 
 from dpflex.api.app import create_app
 from dpflex.api.auth import accounts, secrets
+from dpflex.api.auth.errors import AuthenticationError
+from dpflex.core.errors import InvalidParameterError
 from dpflex.storage import runs as run_repo
-from dpflex.storage.clock import utcnow
+from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.models import SessionRow
+from dpflex.storage.errors import ConflictError
+from dpflex.storage.models import ApiKeyRow, SessionRow
 from service_support import bearer, create_key, fleet_csv, profile_csv, run_body, upload_fleet
 
 PASSWORD = "a long enough password"
@@ -290,3 +294,152 @@ def test_an_uploaded_forecast_counts_in_the_stored_bytes_quota(settings, admin_k
     # the fleet, the profile and the stored (compressed) forecast arrays
     assert len(fleet.encode()) + len(profile.encode()) < used
     assert used < len(fleet.encode()) + len(profile.encode()) + len(forecast)
+
+
+def _cli(settings, monkeypatch, capsys, *args):
+    """``dpflex ARGS`` in this process (so mutation testing reaches it): exit code, out, err."""
+    from dpflex.cli import main
+    from dpflex.config import get_settings
+    from service_support import settings_env
+
+    for name in [k for k in os.environ if k.startswith("DPFLEX_")]:
+        monkeypatch.delenv(name)
+    for name, value in settings_env(settings).items():
+        if name.startswith("DPFLEX_"):
+            monkeypatch.setenv(name, value)
+    get_settings.cache_clear()
+    capsys.readouterr()
+    try:
+        code = main(list(args))
+    finally:
+        get_settings.cache_clear()
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_a_key_expires_after_1_to_3650_days_from_the_command_line_and_the_api(
+        settings, client, monkeypatch, capsys):
+    _user(settings)
+    for days in (1, 3650):
+        before = utcnow()
+        code, out, err = _cli(settings, monkeypatch, capsys, "keys", "create", "--email",
+                              "op@example.org", "--scope", "read", "--expires-days", str(days))
+        assert code == 0, err
+        key = out.strip().splitlines()[-1]
+        assert key.startswith("dpf_")
+        db = Database.from_settings(settings)
+        try:
+            with db.read() as session:
+                row = session.get(ApiKeyRow, key.split("_")[1])
+                expires = as_utc(row.expires_at)
+        finally:
+            db.dispose()
+        assert before + timedelta(days=days) <= expires <= utcnow() + timedelta(days=days)
+        assert expires.isoformat() in err
+        made = client.post("/api/keys", json={"scope": "read", "expires_days": days})
+        assert made.status_code == 201, made.text
+    for days in (0, 3651):
+        code, out, err = _cli(settings, monkeypatch, capsys, "keys", "create", "--email",
+                              "op@example.org", "--scope", "read", "--expires-days", str(days))
+        assert code == 2 and "dpf_" not in out
+        assert f"expires_days: must be in [1, 3650], got {days}" in err
+        refused = client.post("/api/keys", json={"scope": "read", "expires_days": days})
+        assert refused.status_code == 422 and refused.json()["field"] == "expires_days"
+
+
+def test_a_keys_scope_and_expiry_are_checked_and_a_refusal_names_its_field(settings):
+    user = _user(settings)
+    db = Database.from_settings(settings)
+    try:
+        for kwargs, field, says in (
+                ({"scope": "root"}, "scope", "must be one of read, operate, admin, got 'root'"),
+                ({"scope": "read", "expires_days": 0}, "expires_days",
+                 "must be in [1, 3650], got 0"),
+                ({"scope": "read", "expires_days": 3651}, "expires_days",
+                 "must be in [1, 3650], got 3651")):
+            with pytest.raises(InvalidParameterError) as refused:
+                accounts.create_key(db, user_id=user.id, **kwargs)
+            assert refused.value.parameter == field and refused.value.detail == says
+        row, _ = accounts.create_key(db, user_id=user.id, scope="read", label="nightly export")
+        assert row.label == "nightly export" and row.expires_at is None
+        with pytest.raises(AuthenticationError, match="^the user of this request no longer "
+                           "exists$"):
+            accounts.create_key(db, user_id=user.id + 1000, scope="read")
+    finally:
+        db.dispose()
+
+
+def test_a_new_users_role_email_organisation_and_password_are_checked_by_field(settings):
+    db = Database.from_settings(settings)
+    try:
+        good = {"organisation": "Local", "email": "a@example.org", "role": "viewer",
+                "password": PASSWORD}
+        for change, field in (({"role": "root"}, "role"), ({"email": "no-at-sign"}, "email"),
+                              ({"email": "a@b@c"}, "email"), ({"organisation": "  "}, "org"),
+                              ({"organisation": "x" * 201}, "org"),
+                              ({"password": "too short"}, "password")):
+            with pytest.raises(InvalidParameterError) as refused:
+                accounts.create_user(db, **(good | change))
+            assert refused.value.parameter == field, change
+            if field == "role":
+                assert refused.value.detail == ("must be one of viewer, operator, admin, "
+                                                "got 'root'")
+            if field == "org":
+                assert refused.value.detail == "an organisation name has 1 to 200 characters"
+        user, created = accounts.create_user(db, **(good | {"organisation": "x" * 200,
+                                                            "email": " A@Example.ORG "}))
+        assert created and user.email == "a@example.org" and user.role == "viewer"
+        assert secrets.verify_password(PASSWORD, user.password_hash)
+        with pytest.raises(ConflictError) as taken:  # e-mails are unique, in any case
+            accounts.create_user(db, **(good | {"email": "a@EXAMPLE.org"}))
+        assert taken.value.field == "email"
+        assert taken.value.detail == "a user with e-mail a@example.org already exists"
+        keyless, created = accounts.create_user(db, **(good | {"organisation": "x" * 200,
+                                                               "email": "b@example.org",
+                                                               "password": None}))
+        assert not created and keyless.password_hash is None
+        assert keyless.organisation_id == user.organisation_id
+        # an admin's API call: into the admin's organisation, the same checks and words
+        for change, field, says in (
+                ({"role": "root"}, "role", "must be one of viewer, operator, admin, got 'root'"),
+                ({"email": "nope"}, "email", "'nope' is not an e-mail address"),
+                ({"password": "too short"}, "password", "must have at least 10 characters")):
+            args = {"email": "c@example.org", "role": "operator", "password": PASSWORD}
+            with pytest.raises(InvalidParameterError) as refused:
+                accounts.create_user_in(db, organisation_id=user.organisation_id,
+                                        **(args | change))
+            assert (refused.value.parameter, refused.value.detail) == (field, says), change
+        with pytest.raises(ConflictError) as taken:
+            accounts.create_user_in(db, organisation_id=user.organisation_id,
+                                    email="B@example.org", role="viewer", password=PASSWORD)
+        assert taken.value.field == "email"
+        assert taken.value.detail == "a user with e-mail b@example.org already exists"
+        made = accounts.create_user_in(db, organisation_id=user.organisation_id,
+                                       email="C@example.org", role="operator", password=PASSWORD)
+        assert (made.email, made.role, made.organisation_id) == (
+            "c@example.org", "operator", user.organisation_id)
+        assert secrets.verify_password(PASSWORD, made.password_hash)
+    finally:
+        db.dispose()
+
+
+def test_a_key_revoked_from_the_command_line_is_refused_and_an_unknown_one_named(
+        settings, monkeypatch, capsys):
+    key = create_key(settings)
+    key_id = key.split("_")[1]
+    app = create_app(settings.model_copy(update={"embedded_worker": False}))
+    with TestClient(app, headers=bearer(key)) as client:
+        assert client.get("/api/runs").status_code == 200
+        code, out, _ = _cli(settings, monkeypatch, capsys, "keys", "revoke", key_id)
+        assert code == 0 and key_id in out
+        assert client.get("/api/runs").status_code == 401
+    code, _, err = _cli(settings, monkeypatch, capsys, "keys", "revoke", "0123456789ab")
+    assert code == 2 and "KEY_ID: no API key with id 0123456789ab" in err
+    db = Database.from_settings(settings)
+    try:
+        with pytest.raises(InvalidParameterError) as unknown:
+            accounts.user_by_email(db, " Nobody@Example.org ")
+        assert unknown.value.parameter == "email"
+        assert unknown.value.detail == "no user with e-mail nobody@example.org"
+    finally:
+        db.dispose()
