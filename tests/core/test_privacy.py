@@ -143,6 +143,72 @@ def test_spec_refuses_a_noise_scale_above_the_stated_maximum() -> None:
     assert err.value.parameter == "epsilon" and "noise scale" in str(err.value)
 
 
+_LAPLACE = {"epsilon": 1.0, "sensitivity_kw": 1.0}
+
+
+@pytest.mark.parametrize(("refused", "message"), [
+    (lambda: PrivacySpec(epsilon="0.1", sensitivity_kw=1.0),
+     "epsilon: must be a number, got '0.1'"),
+    (lambda: PrivacySpec(epsilon=math.nan, sensitivity_kw=1.0),
+     "epsilon: must be a finite number, got nan"),
+    (lambda: PrivacySpec(epsilon=0.0, sensitivity_kw=1.0),
+     "epsilon: must lie in [1e-06, 1000], got 0.0"),
+    (lambda: PrivacySpec(epsilon=1.0, sensitivity_kw=2e6),
+     "sensitivity_kw: must lie in [1e-06, 1e+06], got 2000000.0"),
+    (lambda: PrivacySpec(epsilon=1.0, sensitivity_kw=1.0, delta=1.0),
+     "delta: must lie in [1e-20, 1) (strictly below 1), got 1.0"),
+    (lambda: PrivacySpec(mechanism="gaussian", epsilon=1.0, sensitivity_kw=1.0),
+     "delta: the gaussian mechanism needs a delta strictly between 0 and 1"),
+    (lambda: PrivacySpec(mechanism="x", epsilon=1.0, sensitivity_kw=1.0),
+     "mechanism: must be one of laplace, gaussian, got 'x'"),
+    (lambda: PrivacySpec(epsilon=1.0, sensitivity_kw=1.0, seed=1.5),
+     "seed: must be None or a non-negative integer, got 1.5"),
+    (lambda: PrivacySpec(epsilon=1.0, sensitivity_kw=1.0, seed=-1),
+     "seed: must be a non-negative integer, got -1"),
+    (lambda: PrivacySpec(epsilon=1e-6, sensitivity_kw=1.001e3),
+     "epsilon: with sensitivity_kw = 1001 kW the noise scale would be 1.001e+09 kW; at most "
+     "1e+09 kW is accepted (raise epsilon or lower sensitivity_kw)"),
+    (lambda: zcdp_to_epsilon(0.0, 1e-6), "rho: must be a finite number > 0, got 0.0"),
+    (lambda: privacy_accounting(PrivacySpec(**_LAPLACE), n_steps=10, t_step_h=-1.0,
+                                delta_run=1e-6),
+     "t_step_h: must be a finite number > 0, got -1.0"),
+    (lambda: release_reference_kw(PrivacySpec(**_LAPLACE), np.ones((2, 3))),
+     "pv_kw: must be a 1-D vector (one value per step), got shape (2, 3)"),
+    # the first step that is not finite is the one named
+    (lambda: release_reference_kw(PrivacySpec(**_LAPLACE), [1.0, 2.0, np.nan, np.inf]),
+     "pv_kw: must be finite, step 2 is nan"),
+], ids=["epsilon-text", "epsilon-nan", "epsilon-range", "sensitivity-range", "delta-range",
+        "gaussian-no-delta", "mechanism", "seed-type", "seed-negative", "scale", "rho",
+        "t_step_h", "pv-2-D", "pv-finite"])
+def test_each_refusal_names_the_field_and_says_what_is_accepted(
+    refused: Callable[[], object], message: str
+) -> None:
+    with pytest.raises(PrivacyParameterError) as err:
+        refused()
+    assert str(err.value) == message
+    assert err.value.parameter == message.split(":")[0]
+
+
+def test_accepted_fields_are_stored_as_plain_python_numbers() -> None:
+    # numpy scalars and ints come in; the spec keeps the checked float / int, so the JSON of
+    # a run and OpenDP's float-typed measurements see exactly the value that was checked
+    spec = PrivacySpec(mechanism="gaussian", epsilon=np.float32(0.5), sensitivity_kw=2,
+                       delta=np.float64(1e-5), seed=np.int64(3))
+    for name, kind, value in (("epsilon", float, 0.5), ("sensitivity_kw", float, 2.0),
+                              ("delta", float, 1e-5), ("seed", int, 3)):
+        assert type(getattr(spec, name)) is kind, name
+        assert getattr(spec, name) == value, name
+    assert vars(spec).keys() == {"mechanism", "epsilon", "sensitivity_kw", "delta", "seed"}
+
+
+def test_pv_that_is_not_numbers_is_refused_as_pv_kw_with_the_reason() -> None:
+    with pytest.raises(PrivacyParameterError) as err:
+        release_reference_kw(PrivacySpec(**_LAPLACE), ["a", "b"])  # type: ignore[arg-type]
+    assert err.value.parameter == "pv_kw"
+    assert str(err.value).startswith("pv_kw: must be a vector of numbers [kW]: ")
+    assert "'a'" in str(err.value)  # numpy's own reason follows
+
+
 def test_spec_fields_are_keyword_only_so_no_budget_is_silently_defaulted() -> None:
     with pytest.raises(TypeError):
         PrivacySpec("laplace", 0.1, 1.0)  # type: ignore[call-arg]
