@@ -201,6 +201,14 @@ def test_accepted_fields_are_stored_as_plain_python_numbers() -> None:
     assert vars(spec).keys() == {"mechanism", "epsilon", "sensitivity_kw", "delta", "seed"}
 
 
+def test_seed_zero_is_a_non_negative_seed_and_is_accepted() -> None:
+    spec = PrivacySpec(epsilon=1.0, sensitivity_kw=1.0, seed=0)
+    assert spec.seed == 0 and spec.seeded
+    with pytest.raises(PrivacyParameterError) as err:
+        PrivacySpec(epsilon=1.0, sensitivity_kw=1.0, seed=-1)
+    assert err.value.parameter == "seed"
+
+
 def test_pv_that_is_not_numbers_is_refused_as_pv_kw_with_the_reason() -> None:
     with pytest.raises(PrivacyParameterError) as err:
         release_reference_kw(PrivacySpec(**_LAPLACE), ["a", "b"])  # type: ignore[arg-type]
