@@ -233,3 +233,13 @@ def test_control_spec_rejects_an_unbounded_step(field, value):
     with pytest.raises(InvalidParameterError) as info:
         ControlSpec(**{field: value})
     assert info.value.parameter == field
+
+
+@pytest.mark.parametrize("time_limit_s", [0.0, 0.2, 3.0])
+def test_scip_gets_the_steps_remaining_time_as_its_limit_floored_at_10_ms(time_limit_s):
+    # a step whose budget is nearly spent hands SCIP what is left (at least 10 ms, SCIP's
+    # limit must be positive), not a second of its own
+    problem, scip, keep, incumbent = _scip_problem()
+    scip.solve(problem.cost, problem.reference_kw, keep, incumbent, time_limit_s=time_limit_s,
+               mip_gap=1e-3)
+    assert scip.m.getParam("limits/time") == pytest.approx(max(time_limit_s, 0.01), abs=1e-12)
