@@ -101,12 +101,6 @@ def predict_temperatures_c(
     return temps
 
 
-def band_violation_c(model: DiscreteThermalModel, temps_c: FloatArray) -> FloatArray:
-    """Distance outside the comfort band [°C], same shape as ``temps_c`` (N, ...)."""
-    above, below = band_exits_c(model, temps_c)
-    return above + below
-
-
 def band_exits_c(model: DiscreteThermalModel, temps_c: FloatArray) -> tuple[FloatArray, FloatArray]:
     """(distance above temp_max_c, distance below temp_min_c) [°C], each shaped like
     ``temps_c`` (N, ...)."""
