@@ -130,6 +130,53 @@ def test_with_a_location_the_clear_sky_curve_is_pvlibs_scaled_to_the_measured_pe
                     ghi[20:30] * 10.0 / ghi[:20].max(), rtol=1e-12)
 
 
+def test_with_a_location_a_curve_exists_once_pv_was_measured_under_any_sun():
+    # Denver, 10 July 2016, minute steps from 11:00 UTC: pvlib's clear sky is 0 until the
+    # step at 11:45 (sunrise), then a few 1e-11 .. 1e-5 W/m² (the sun at the horizon)
+    site = SiteLocation(39.742, -105.18)
+    start = datetime(2016, 7, 10, 11, 0, tzinfo=UTC)
+    cal = StepCalendar.of([start + timedelta(minutes=m) for m in range(180)], 1 / 60, 0)
+    ghi = pvlib_clearsky_ghi(cal.t_s, 1 / 60, site)
+    assert ghi[:45].max() == 0.0 and 0.0 < ghi[45] < ghi[46] < 1.0
+    curves = ClearSkyCurves(cal, 14, site)
+    # a sensor offset of 0.01 kW measured at night only: no curve (no division by a clear
+    # sky of 0), and the forecaster holds the last value, finite
+    night = np.full(45, 0.01)
+    assert curves.at(night, np.arange(45, 60)) is None
+    f = ClearSkyPersistenceForecaster(location=site)
+    f.start(cal)
+    block = f.forecast(PastData(night, np.full(45, 15.0), np.zeros(45), 20.0), 5)
+    assert_allclose(block.pv_kw, np.full(5, 0.01))
+    # the same offset measured up to 11:46: the curve is scaled to it, however small the
+    # clear sky over the past (its peak is ghi[46], 3.4e-5 W/m², not 1 W/m²)
+    dawn = np.full(47, 0.01)
+    assert_allclose(curves.at(dawn, np.arange(47, 180)), ghi[47:180] * (0.01 / ghi[46]),
+                    rtol=1e-12)
+
+
+def test_without_a_location_one_day_of_past_is_enough_for_the_envelope():
+    # 4 slots of 6 h; one day measured: 0, 0, 6, 1. Envelope: the day itself, smoothed
+    # over 5 circular slots (of 4: slot i + 2 counted twice):
+    #   slot 0: (6 + 1 + 0 + 0 + 6) / 5 = 2.6, slot 1: (1 + 0 + 0 + 6 + 1) / 5 = 1.6,
+    #   slot 2: (0 + 0 + 6 + 1 + 0) / 5 = 1.4, slot 3: (0 + 6 + 1 + 0 + 0) / 5 = 1.4
+    cal = _calendar(8)
+    curves = ClearSkyCurves(cal, 14, None)
+    day = np.array([0.0, 0.0, 6.0, 1.0])
+    assert_allclose(curves.at(day, np.arange(8)), [2.6, 1.6, 1.4, 1.4] * 2)
+    assert curves.at(day[:3], np.arange(8)) is None  # less than a day: no envelope
+    # the forecaster: window of 1 step (1 h of 6-h steps); k = 1 / 1.4 (slot 3 is lit:
+    # 1.4 > 0.1 x peak 2.6), times the envelope ahead (slots 0, 1): 2.6 / 1.4, 1.6 / 1.4
+    f = ClearSkyPersistenceForecaster()
+    f.start(cal)
+    block = f.forecast(PastData(day, np.full(4, 15.0), 100.0 * day, 20.0), 2)
+    assert_allclose(block.pv_kw, [2.6 / 1.4, 1.6 / 1.4])
+    assert_allclose(block.ghi_w_m2, [260.0 / 1.4, 160.0 / 1.4])
+    # with a step less, persistence of the last value
+    short = f.forecast(PastData(day[:3], np.full(3, 15.0), 100.0 * day[:3], 20.0), 2)
+    assert_allclose(short.pv_kw, [6.0, 6.0])
+    assert_allclose(short.ghi_w_m2, [600.0, 600.0])
+
+
 def test_the_clear_sky_forecaster_describes_its_curve():
     at = ClearSkyPersistenceForecaster(window_h=2.0, location=SiteLocation(48.1, 11.6)).describe()
     assert at["clear_sky_curve"] == "pvlib clear-sky GHI (Haurwitz) at 48.100, 11.600"
