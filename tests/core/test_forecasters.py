@@ -26,7 +26,7 @@ from dpflex.core.forecast.clearsky import (
     clearsky_persistence,
     pvlib_clearsky_ghi,
 )
-from dpflex.core.forecast.ml import feature_matrix
+from dpflex.core.forecast.ml import MlForecaster, feature_matrix
 from dpflex.core.forecast.uploaded import UploadedForecaster, latest_issued
 from dpflex.scenarios.measured import measured_profile
 
@@ -243,6 +243,36 @@ def test_ml_features_of_an_origin_use_only_the_steps_before_it():
                                scale=10.0)
     assert_allclose(x2, x)
     assert_allclose(base2, base)
+
+
+def _sunny_days(n: int) -> np.ndarray:
+    """Hourly PV [kW] of identical clear days: 5 sin(pi (hour - 6) / 12) by day, 0 by night."""
+    hour = np.arange(n) % 24
+    return np.maximum(5.0 * np.sin(np.pi * (hour - 6) / 12), 0.0)
+
+
+@pytest.mark.parametrize(("horizon", "window_h", "days", "rows"), [
+    # origins 26 (a day + 2 steps) .. 47, leads 0..5, targets before 48: 6 x 22 - 15
+    (6, 1.0, 2, 6 * 22 - (0 + 1 + 2 + 3 + 4 + 5)),
+    # a 30-step window: origins from 30 (window > a day + 2), 72 steps: 6 x 42 - 15
+    (6, 30.0, 3, 6 * 42 - 15),
+    # a horizon beyond the day: leads 0..22 only (lead < steps_per_day), origins 26 .. 71:
+    # sum over h = 0..22 of 46 - h
+    (30, 1.0, 3, 23 * 46 - sum(range(23))),
+])
+def test_ml_trains_on_every_origin_and_lead_whose_target_is_in_the_past(horizon, window_h,
+                                                                        days, rows):
+    cal = _calendar(96, steps_per_day=24)
+    f = MlForecaster(horizon_steps=horizon, min_train_days=days, window_h=window_h)
+    f.start(cal)
+    n = 24 * days
+    pv = _sunny_days(n)
+    f.forecast(PastData(pv[: n - 1], np.full(n - 1, 15.0), 200.0 * pv[: n - 1], 20.0), 6)
+    assert f.trainings == []  # a step short of the days asked for: no fit yet
+    f.forecast(PastData(pv, np.full(n, 15.0), 200.0 * pv, 20.0), 6)
+    (record,) = f.trainings
+    assert record["rows"] == rows
+    assert (record["at_global_step"], record["training_steps"]) == (n, [0, n])
 
 
 # -- skill on held-back measured data ----------------------------------------------------
