@@ -275,6 +275,66 @@ def test_ml_trains_on_every_origin_and_lead_whose_target_is_in_the_past(horizon,
     assert (record["at_global_step"], record["training_steps"]) == (n, [0, n])
 
 
+def test_ml_forecast_is_clear_sky_persistence_plus_the_learned_residual():
+    cal = _calendar(120, steps_per_day=24)
+    pv = _sunny_days(120) * (1.0 + 0.1 * np.sin(np.arange(120) / 7.0))  # some clouds
+
+    def past(n: int) -> PastData:
+        return PastData(pv[:n], np.full(n, 15.0), 200.0 * pv[:n], 20.0)
+
+    f = MlForecaster(horizon_steps=6, min_train_days=3)
+    f.start(cal)
+    ref = ClearSkyPersistenceForecaster()
+    ref.start(cal)
+    # until the first fit (3 days), exactly clear-sky persistence
+    before, weather = f.forecast(past(71), 6), ref.forecast(past(71), 6)
+    assert_allclose(before.pv_kw, weather.pv_kw, rtol=0, atol=0)
+    assert f.trainings == []
+    for n in (72, 82, 90):  # midnight (the fit), 10:00, 18:00
+        block, weather = f.forecast(past(n), 6), ref.forecast(past(n), 6)
+        # the weather as clear-sky persistence
+        assert_allclose(block.temp_outdoor_c, weather.temp_outdoor_c, rtol=0, atol=0)
+        assert_allclose(block.ghi_w_m2, weather.ghi_w_m2, rtol=0, atol=0)
+        # PV: the last step's clear-sky persistence plus the model's residual, x the past
+        # peak; within [0, 1.2 x the clear-sky peak] and 0 where the clear sky is 0
+        cs = ClearSkyCurves(cal, 14, None).at(pv[:n], np.arange(n + 6))
+        x, base = feature_matrix(pv[:n], cs, cal.slot, 24, 1, np.full(6, n), np.arange(6),
+                                 scale=pv[:72].max())
+        assert f._scale == pv[:72].max()  # the peak of the data of the fit
+        expected = np.clip(base + pv[:72].max() * f._model.predict(x), 0.0, 1.2 * cs.max())
+        expected[cs[n:] <= 0] = 0.0
+        assert_allclose(block.pv_kw, expected, rtol=1e-12, atol=1e-12)
+        assert np.all(block.pv_kw >= 0) and np.all(block.pv_kw <= 1.2 * cs.max())
+        assert not np.allclose(block.pv_kw, weather.pv_kw)  # the model is used
+    assert len(f.trainings) == 1  # refitted only at the next midnight
+    assert_allclose(f.forecast(past(72), 6).pv_kw[:5], 0.0, atol=0)  # night: exactly 0
+
+
+class _ResidualOf:
+    """A stand-in model whose residual is ``value`` for every row."""
+
+    def __init__(self, value: float) -> None:
+        self.value = value
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        return np.full(x.shape[0], self.value)
+
+
+def test_ml_forecast_stays_within_zero_and_the_clear_sky_bound_whatever_the_model_says():
+    cal = _calendar(120, steps_per_day=24)
+    pv = _sunny_days(120)
+    f = MlForecaster(horizon_steps=6, min_train_days=3)
+    f.start(cal)
+    f.forecast(PastData(pv[:72], np.full(72, 15.0), 200.0 * pv[:72], 20.0), 6)  # the fit
+    cs = ClearSkyCurves(cal, 14, None).at(pv[:76], np.arange(82))
+    assert cs[76] == 0.0 and cs[77:82].min() > 0  # 04:00 dark, 05:00 .. 09:00 lit (smoothed)
+    for residual, expected in ((10.0, 1.2 * cs.max()), (-10.0, 0.0)):
+        f._model = _ResidualOf(residual)  # 10 x the past peak above / below the clear sky
+        block = f.forecast(PastData(pv[:76], np.full(76, 15.0), 200.0 * pv[:76], 20.0), 6)
+        # 0 where the clear sky is 0, else clipped to [0, 1.2 x the clear-sky peak]
+        assert_allclose(block.pv_kw, np.where(cs[76:82] > 0, expected, 0.0), rtol=1e-12)
+
+
 # -- skill on held-back measured data ----------------------------------------------------
 
 def _skill(name: str, *, site: str, start: str, days: int, t_step_min: int,
