@@ -254,6 +254,8 @@ def _sunny_days(n: int) -> np.ndarray:
 @pytest.mark.parametrize(("horizon", "window_h", "days", "rows"), [
     # origins 26 (a day + 2 steps) .. 47, leads 0..5, targets before 48: 6 x 22 - 15
     (6, 1.0, 2, 6 * 22 - (0 + 1 + 2 + 3 + 4 + 5)),
+    # leads 0..4: 5 x 22 - 10 = 100 rows, the fewest a fit is made from
+    (5, 1.0, 2, 5 * 22 - 10),
     # a 30-step window: origins from 30 (window > a day + 2), 72 steps: 6 x 42 - 15
     (6, 30.0, 3, 6 * 42 - 15),
     # a horizon beyond the day: leads 0..22 only (lead < steps_per_day), origins 26 .. 71:
@@ -273,6 +275,15 @@ def test_ml_trains_on_every_origin_and_lead_whose_target_is_in_the_past(horizon,
     (record,) = f.trainings
     assert record["rows"] == rows
     assert (record["at_global_step"], record["training_steps"]) == (n, [0, n])
+
+
+def test_ml_scales_features_and_residual_by_the_past_peak_even_below_1_kw():
+    cal = _calendar(96, steps_per_day=24)
+    pv = 0.1 * _sunny_days(48)  # a 0.5 kW peak
+    f = MlForecaster(horizon_steps=6, min_train_days=2)
+    f.start(cal)
+    f.forecast(PastData(pv, np.full(48, 15.0), 200.0 * pv, 20.0), 6)
+    assert len(f.trainings) == 1 and f._scale == pytest.approx(0.5, rel=1e-12)
 
 
 def test_ml_forecast_is_clear_sky_persistence_plus_the_learned_residual():
