@@ -277,6 +277,45 @@ def test_ml_trains_on_every_origin_and_lead_whose_target_is_in_the_past(horizon,
     assert (record["at_global_step"], record["training_steps"]) == (n, [0, n])
 
 
+def test_ml_validates_each_fit_on_the_last_day_of_its_training_data():
+    cal = _calendar(168, steps_per_day=24)
+    pv = _sunny_days(144) * (1.0 + 0.1 * np.sin(np.arange(144) / 7.0))
+    f = MlForecaster(horizon_steps=6, min_train_days=6)
+    f.start(cal)
+    f.forecast(PastData(pv, np.full(144, 15.0), 200.0 * pv, 20.0), 6)
+    (record,) = f.trainings
+    # pairs (origin 26..143, lead 0..5) with target < 144; held out: target >= 120
+    pairs = np.array([(o, h) for o in range(26, 144) for h in range(6) if o + h < 144]).T
+    target = pairs.sum(axis=0)
+    held = target >= 120
+    assert record["rows"] == 6 * 118 - 15 == target.size and held.sum() == 144
+    validation = record["validation"]
+    assert validation["held_out"] == "the last day of the training data"
+    assert validation["rows"] == 144
+    mae = validation["mae"]
+    # persistence: the value before the origin held for the target
+    o, h = pairs[:, held]
+    assert mae["persistence_kw"] == pytest.approx(
+        np.mean([abs(pv[oi - 1] - pv[oi + hi]) for oi, hi in zip(o, h, strict=True)]),
+        rel=1e-12)
+    # clear-sky persistence of the last step (the ML's base), from the past of each origin
+    cs = ClearSkyCurves(cal, 14, None).at(pv, np.arange(144))
+    x, base = feature_matrix(pv, cs, cal.slot, 24, 1, *pairs, scale=pv.max())
+    assert mae["clearsky_persistence_kw"] == pytest.approx(
+        np.mean(np.abs(base[held] - pv[target[held]])), rel=1e-12)
+    # the ML: a model fitted on the other rows only (target < 120), on the held-out rows
+    from sklearn.ensemble import HistGradientBoostingRegressor
+
+    from dpflex.core.forecast.ml import _MODEL_SETTINGS
+
+    y = (pv[target] - base) / pv.max()
+    model = HistGradientBoostingRegressor(**_MODEL_SETTINGS).fit(x[~held], y[~held])
+    with_ml = np.maximum(base[held] + pv.max() * model.predict(x[held]), 0.0)
+    assert mae["ml_kw"] == pytest.approx(np.mean(np.abs(with_ml - pv[target[held]])),
+                                         rel=1e-9)
+    assert mae["ml_kw"] < mae["clearsky_persistence_kw"]  # the residual model helps here
+
+
 def test_ml_scales_features_and_residual_by_the_past_peak_even_below_1_kw():
     cal = _calendar(96, steps_per_day=24)
     pv = 0.1 * _sunny_days(48)  # a 0.5 kW peak
