@@ -317,12 +317,13 @@ def test_ml_validates_each_fit_on_the_last_day_of_its_training_data():
 
 
 def test_ml_scales_features_and_residual_by_the_past_peak_even_below_1_kw():
-    cal = _calendar(96, steps_per_day=24)
+    cal = _calendar(96, steps_per_day=24, n_history=30)  # the run starts at step 30
     pv = 0.1 * _sunny_days(48)  # a 0.5 kW peak
     f = MlForecaster(horizon_steps=6, min_train_days=2)
     f.start(cal)
     f.forecast(PastData(pv, np.full(48, 15.0), 200.0 * pv, 20.0), 6)
     assert len(f.trainings) == 1 and f._scale == pytest.approx(0.5, rel=1e-12)
+    assert (f.trainings[0]["at_global_step"], f.trainings[0]["at_run_step"]) == (48, 18)
 
 
 def test_ml_forecast_is_clear_sky_persistence_plus_the_learned_residual():
