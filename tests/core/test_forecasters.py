@@ -251,19 +251,22 @@ def _sunny_days(n: int) -> np.ndarray:
     return np.maximum(5.0 * np.sin(np.pi * (hour - 6) / 12), 0.0)
 
 
-@pytest.mark.parametrize(("horizon", "window_h", "days", "rows"), [
+@pytest.mark.parametrize(("horizon", "window_h", "days", "rows", "validated"), [
     # origins 26 (a day + 2 steps) .. 47, leads 0..5, targets before 48: 6 x 22 - 15
-    (6, 1.0, 2, 6 * 22 - (0 + 1 + 2 + 3 + 4 + 5)),
+    (6, 1.0, 2, 6 * 22 - (0 + 1 + 2 + 3 + 4 + 5), False),
     # leads 0..4: 5 x 22 - 10 = 100 rows, the fewest a fit is made from
-    (5, 1.0, 2, 5 * 22 - 10),
+    (5, 1.0, 2, 5 * 22 - 10, False),
     # a 30-step window: origins from 30 (window > a day + 2), 72 steps: 6 x 42 - 15
-    (6, 30.0, 3, 6 * 42 - 15),
+    (6, 30.0, 3, 6 * 42 - 15, False),
     # a horizon beyond the day: leads 0..22 only (lead < steps_per_day), origins 26 .. 71:
     # sum over h = 0..22 of 46 - h
-    (30, 1.0, 3, 23 * 46 - sum(range(23))),
+    (30, 1.0, 3, 23 * 46 - sum(range(23)), True),
+    # 3 days, leads 0..4: 5 x 46 - 10 rows, of which 5 x 22 - 10 = 100 (target < 48)
+    # outside the held-out day, the fewest a validation is made from
+    (5, 1.0, 3, 5 * 46 - 10, True),
 ])
 def test_ml_trains_on_every_origin_and_lead_whose_target_is_in_the_past(horizon, window_h,
-                                                                        days, rows):
+                                                                        days, rows, validated):
     cal = _calendar(96, steps_per_day=24)
     f = MlForecaster(horizon_steps=horizon, min_train_days=days, window_h=window_h)
     f.start(cal)
@@ -275,6 +278,8 @@ def test_ml_trains_on_every_origin_and_lead_whose_target_is_in_the_past(horizon,
     (record,) = f.trainings
     assert record["rows"] == rows
     assert (record["at_global_step"], record["training_steps"]) == (n, [0, n])
+    # validated when at least 100 rows are left outside the last day
+    assert ("validation" in record) == validated
 
 
 def test_ml_validates_each_fit_on_the_last_day_of_its_training_data():
