@@ -321,6 +321,32 @@ def test_ml_validates_each_fit_on_the_last_day_of_its_training_data():
     assert mae["ml_kw"] < mae["clearsky_persistence_kw"]  # the residual model helps here
 
 
+def test_ml_refits_at_each_local_midnight_and_uses_the_model_for_leads_within_a_day():
+    cal = _calendar(121, steps_per_day=24)
+    pv = _sunny_days(121) * (1.0 + 0.1 * np.sin(np.arange(121) / 7.0))
+
+    def past(n: int) -> PastData:
+        return PastData(pv[:n], np.full(n, 15.0), 200.0 * pv[:n], 20.0)
+
+    f = MlForecaster(horizon_steps=6, min_train_days=3)
+    f.start(cal)
+    ref = ClearSkyPersistenceForecaster()
+    ref.start(cal)
+    for n in range(72, 121):
+        f.forecast(past(n), 6)
+        if n == 96:
+            f.forecast(past(96), 6)  # the same midnight again: no second fit
+    assert [r["at_global_step"] for r in f.trainings] == [72, 96, 120]
+    # one lead: the model's first lead; a day or more ahead: clear-sky persistence
+    assert_allclose(f.forecast(past(106), 1).pv_kw, f.forecast(past(106), 6).pv_kw[:1],
+                    rtol=0, atol=0)
+    assert not np.allclose(f.forecast(past(106), 1).pv_kw, ref.forecast(past(106), 1).pv_kw)
+    assert_allclose(f.forecast(past(97), 24).pv_kw, ref.forecast(past(97), 24).pv_kw,
+                    rtol=0, atol=0)
+    # at the calendar's end (nothing ahead) an empty forecast, no fit
+    assert f.forecast(past(121), 6).pv_kw.shape == (0,) and len(f.trainings) == 3
+
+
 def test_ml_scales_features_and_residual_by_the_past_peak_even_below_1_kw():
     cal = _calendar(96, steps_per_day=24, n_history=30)  # the run starts at step 30
     pv = 0.1 * _sunny_days(48)  # a 0.5 kW peak
