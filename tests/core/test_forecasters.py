@@ -402,9 +402,10 @@ class _ResidualOf:
         return np.full(x.shape[0], self.value)
 
 
-def test_ml_forecast_stays_within_zero_and_the_clear_sky_bound_whatever_the_model_says():
+@pytest.mark.parametrize("peak_kw", [5.0, 0.5])
+def test_ml_forecast_stays_within_zero_and_the_clear_sky_bound_whatever_the_model_says(peak_kw):
     cal = _calendar(120, steps_per_day=24)
-    pv = _sunny_days(120)
+    pv = _sunny_days(120) * (peak_kw / 5.0)
     f = MlForecaster(horizon_steps=6, min_train_days=3)
     f.start(cal)
     f.forecast(PastData(pv[:72], np.full(72, 15.0), 200.0 * pv[:72], 20.0), 6)  # the fit
