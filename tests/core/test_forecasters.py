@@ -26,7 +26,7 @@ from dpflex.core.forecast.clearsky import (
     clearsky_persistence,
     pvlib_clearsky_ghi,
 )
-from dpflex.core.forecast.ml import feature_matrix
+from dpflex.core.forecast.ml import MlForecaster, feature_matrix
 from dpflex.core.forecast.uploaded import UploadedForecaster, latest_issued
 from dpflex.scenarios.measured import measured_profile
 
@@ -130,6 +130,53 @@ def test_with_a_location_the_clear_sky_curve_is_pvlibs_scaled_to_the_measured_pe
                     ghi[20:30] * 10.0 / ghi[:20].max(), rtol=1e-12)
 
 
+def test_with_a_location_a_curve_exists_once_pv_was_measured_under_any_sun():
+    # Denver, 10 July 2016, minute steps from 11:00 UTC: pvlib's clear sky is 0 until the
+    # step at 11:45 (sunrise), then a few 1e-11 .. 1e-5 W/m² (the sun at the horizon)
+    site = SiteLocation(39.742, -105.18)
+    start = datetime(2016, 7, 10, 11, 0, tzinfo=UTC)
+    cal = StepCalendar.of([start + timedelta(minutes=m) for m in range(180)], 1 / 60, 0)
+    ghi = pvlib_clearsky_ghi(cal.t_s, 1 / 60, site)
+    assert ghi[:45].max() == 0.0 and 0.0 < ghi[45] < ghi[46] < 1.0
+    curves = ClearSkyCurves(cal, 14, site)
+    # a sensor offset of 0.01 kW measured at night only: no curve (no division by a clear
+    # sky of 0), and the forecaster holds the last value, finite
+    night = np.full(45, 0.01)
+    assert curves.at(night, np.arange(45, 60)) is None
+    f = ClearSkyPersistenceForecaster(location=site)
+    f.start(cal)
+    block = f.forecast(PastData(night, np.full(45, 15.0), np.zeros(45), 20.0), 5)
+    assert_allclose(block.pv_kw, np.full(5, 0.01))
+    # the same offset measured up to 11:46: the curve is scaled to it, however small the
+    # clear sky over the past (its peak is ghi[46], 3.4e-5 W/m², not 1 W/m²)
+    dawn = np.full(47, 0.01)
+    assert_allclose(curves.at(dawn, np.arange(47, 180)), ghi[47:180] * (0.01 / ghi[46]),
+                    rtol=1e-12)
+
+
+def test_without_a_location_one_day_of_past_is_enough_for_the_envelope():
+    # 4 slots of 6 h; one day measured: 0, 0, 6, 1. Envelope: the day itself, smoothed
+    # over 5 circular slots (of 4: slot i + 2 counted twice):
+    #   slot 0: (6 + 1 + 0 + 0 + 6) / 5 = 2.6, slot 1: (1 + 0 + 0 + 6 + 1) / 5 = 1.6,
+    #   slot 2: (0 + 0 + 6 + 1 + 0) / 5 = 1.4, slot 3: (0 + 6 + 1 + 0 + 0) / 5 = 1.4
+    cal = _calendar(8)
+    curves = ClearSkyCurves(cal, 14, None)
+    day = np.array([0.0, 0.0, 6.0, 1.0])
+    assert_allclose(curves.at(day, np.arange(8)), [2.6, 1.6, 1.4, 1.4] * 2)
+    assert curves.at(day[:3], np.arange(8)) is None  # less than a day: no envelope
+    # the forecaster: window of 1 step (1 h of 6-h steps); k = 1 / 1.4 (slot 3 is lit:
+    # 1.4 > 0.1 x peak 2.6), times the envelope ahead (slots 0, 1): 2.6 / 1.4, 1.6 / 1.4
+    f = ClearSkyPersistenceForecaster()
+    f.start(cal)
+    block = f.forecast(PastData(day, np.full(4, 15.0), 100.0 * day, 20.0), 2)
+    assert_allclose(block.pv_kw, [2.6 / 1.4, 1.6 / 1.4])
+    assert_allclose(block.ghi_w_m2, [260.0 / 1.4, 160.0 / 1.4])
+    # with a step less, persistence of the last value
+    short = f.forecast(PastData(day[:3], np.full(3, 15.0), 100.0 * day[:3], 20.0), 2)
+    assert_allclose(short.pv_kw, [6.0, 6.0])
+    assert_allclose(short.ghi_w_m2, [600.0, 600.0])
+
+
 def test_the_clear_sky_forecaster_describes_its_curve():
     at = ClearSkyPersistenceForecaster(window_h=2.0, location=SiteLocation(48.1, 11.6)).describe()
     assert at["clear_sky_curve"] == "pvlib clear-sky GHI (Haurwitz) at 48.100, 11.600"
@@ -196,6 +243,179 @@ def test_ml_features_of_an_origin_use_only_the_steps_before_it():
                                scale=10.0)
     assert_allclose(x2, x)
     assert_allclose(base2, base)
+
+
+def _sunny_days(n: int) -> np.ndarray:
+    """Hourly PV [kW] of identical clear days: 5 sin(pi (hour - 6) / 12) by day, 0 by night."""
+    hour = np.arange(n) % 24
+    return np.maximum(5.0 * np.sin(np.pi * (hour - 6) / 12), 0.0)
+
+
+@pytest.mark.parametrize(("horizon", "window_h", "days", "rows", "validated"), [
+    # origins 26 (a day + 2 steps) .. 47, leads 0..5, targets before 48: 6 x 22 - 15
+    (6, 1.0, 2, 6 * 22 - (0 + 1 + 2 + 3 + 4 + 5), False),
+    # leads 0..4: 5 x 22 - 10 = 100 rows, the fewest a fit is made from
+    (5, 1.0, 2, 5 * 22 - 10, False),
+    # a 30-step window: origins from 30 (window > a day + 2), 72 steps: 6 x 42 - 15
+    (6, 30.0, 3, 6 * 42 - 15, False),
+    # a horizon beyond the day: leads 0..22 only (lead < steps_per_day), origins 26 .. 71:
+    # sum over h = 0..22 of 46 - h
+    (30, 1.0, 3, 23 * 46 - sum(range(23)), True),
+    # 3 days, leads 0..4: 5 x 46 - 10 rows, of which 5 x 22 - 10 = 100 (target < 48)
+    # outside the held-out day, the fewest a validation is made from
+    (5, 1.0, 3, 5 * 46 - 10, True),
+])
+def test_ml_trains_on_every_origin_and_lead_whose_target_is_in_the_past(horizon, window_h,
+                                                                        days, rows, validated):
+    cal = _calendar(96, steps_per_day=24)
+    f = MlForecaster(horizon_steps=horizon, min_train_days=days, window_h=window_h)
+    f.start(cal)
+    n = 24 * days
+    pv = _sunny_days(n)
+    f.forecast(PastData(pv[: n - 1], np.full(n - 1, 15.0), 200.0 * pv[: n - 1], 20.0), 6)
+    assert f.trainings == []  # a step short of the days asked for: no fit yet
+    f.forecast(PastData(pv, np.full(n, 15.0), 200.0 * pv, 20.0), 6)
+    (record,) = f.trainings
+    assert record["rows"] == rows
+    assert (record["at_global_step"], record["training_steps"]) == (n, [0, n])
+    # validated when at least 100 rows are left outside the last day
+    assert ("validation" in record) == validated
+
+
+def test_ml_validates_each_fit_on_the_last_day_of_its_training_data():
+    cal = _calendar(168, steps_per_day=24)
+    pv = _sunny_days(144) * (1.0 + 0.1 * np.sin(np.arange(144) / 7.0))
+    f = MlForecaster(horizon_steps=6, min_train_days=6)
+    f.start(cal)
+    f.forecast(PastData(pv, np.full(144, 15.0), 200.0 * pv, 20.0), 6)
+    (record,) = f.trainings
+    # pairs (origin 26..143, lead 0..5) with target < 144; held out: target >= 120
+    pairs = np.array([(o, h) for o in range(26, 144) for h in range(6) if o + h < 144]).T
+    target = pairs.sum(axis=0)
+    held = target >= 120
+    assert record["rows"] == 6 * 118 - 15 == target.size and held.sum() == 144
+    validation = record["validation"]
+    assert validation["held_out"] == "the last day of the training data"
+    assert validation["rows"] == 144
+    mae = validation["mae"]
+    # persistence: the value before the origin held for the target
+    o, h = pairs[:, held]
+    assert mae["persistence_kw"] == pytest.approx(
+        np.mean([abs(pv[oi - 1] - pv[oi + hi]) for oi, hi in zip(o, h, strict=True)]),
+        rel=1e-12)
+    # clear-sky persistence of the last step (the ML's base), from the past of each origin
+    cs = ClearSkyCurves(cal, 14, None).at(pv, np.arange(144))
+    x, base = feature_matrix(pv, cs, cal.slot, 24, 1, *pairs, scale=pv.max())
+    assert mae["clearsky_persistence_kw"] == pytest.approx(
+        np.mean(np.abs(base[held] - pv[target[held]])), rel=1e-12)
+    # the ML: a model fitted on the other rows only (target < 120), on the held-out rows
+    from sklearn.ensemble import HistGradientBoostingRegressor
+
+    from dpflex.core.forecast.ml import _MODEL_SETTINGS
+
+    y = (pv[target] - base) / pv.max()
+    model = HistGradientBoostingRegressor(**_MODEL_SETTINGS).fit(x[~held], y[~held])
+    with_ml = np.maximum(base[held] + pv.max() * model.predict(x[held]), 0.0)
+    assert mae["ml_kw"] == pytest.approx(np.mean(np.abs(with_ml - pv[target[held]])),
+                                         rel=1e-9)
+    assert mae["ml_kw"] < mae["clearsky_persistence_kw"]  # the residual model helps here
+
+
+def test_ml_refits_at_each_local_midnight_and_uses_the_model_for_leads_within_a_day():
+    cal = _calendar(121, steps_per_day=24)
+    pv = _sunny_days(121) * (1.0 + 0.1 * np.sin(np.arange(121) / 7.0))
+
+    def past(n: int) -> PastData:
+        return PastData(pv[:n], np.full(n, 15.0), 200.0 * pv[:n], 20.0)
+
+    f = MlForecaster(horizon_steps=6, min_train_days=3)
+    f.start(cal)
+    ref = ClearSkyPersistenceForecaster()
+    ref.start(cal)
+    for n in range(72, 121):
+        f.forecast(past(n), 6)
+        if n == 96:
+            f.forecast(past(96), 6)  # the same midnight again: no second fit
+    assert [r["at_global_step"] for r in f.trainings] == [72, 96, 120]
+    # one lead: the model's first lead; a day or more ahead: clear-sky persistence
+    assert_allclose(f.forecast(past(106), 1).pv_kw, f.forecast(past(106), 6).pv_kw[:1],
+                    rtol=0, atol=0)
+    assert not np.allclose(f.forecast(past(106), 1).pv_kw, ref.forecast(past(106), 1).pv_kw)
+    assert_allclose(f.forecast(past(97), 24).pv_kw, ref.forecast(past(97), 24).pv_kw,
+                    rtol=0, atol=0)
+    # at the calendar's end (nothing ahead) an empty forecast, no fit
+    assert f.forecast(past(121), 6).pv_kw.shape == (0,) and len(f.trainings) == 3
+
+
+def test_ml_scales_features_and_residual_by_the_past_peak_even_below_1_kw():
+    cal = _calendar(96, steps_per_day=24, n_history=30)  # the run starts at step 30
+    pv = 0.1 * _sunny_days(48)  # a 0.5 kW peak
+    f = MlForecaster(horizon_steps=6, min_train_days=2)
+    f.start(cal)
+    f.forecast(PastData(pv, np.full(48, 15.0), 200.0 * pv, 20.0), 6)
+    assert len(f.trainings) == 1 and f._scale == pytest.approx(0.5, rel=1e-12)
+    assert (f.trainings[0]["at_global_step"], f.trainings[0]["at_run_step"]) == (48, 18)
+
+
+def test_ml_forecast_is_clear_sky_persistence_plus_the_learned_residual():
+    cal = _calendar(120, steps_per_day=24)
+    pv = _sunny_days(120) * (1.0 + 0.1 * np.sin(np.arange(120) / 7.0))  # some clouds
+
+    def past(n: int) -> PastData:
+        return PastData(pv[:n], np.full(n, 15.0), 200.0 * pv[:n], 20.0)
+
+    f = MlForecaster(horizon_steps=6, min_train_days=3)
+    f.start(cal)
+    ref = ClearSkyPersistenceForecaster()
+    ref.start(cal)
+    # until the first fit (3 days), exactly clear-sky persistence
+    before, weather = f.forecast(past(71), 6), ref.forecast(past(71), 6)
+    assert_allclose(before.pv_kw, weather.pv_kw, rtol=0, atol=0)
+    assert f.trainings == []
+    for n in (72, 82, 90):  # midnight (the fit), 10:00, 18:00
+        block, weather = f.forecast(past(n), 6), ref.forecast(past(n), 6)
+        # the weather as clear-sky persistence
+        assert_allclose(block.temp_outdoor_c, weather.temp_outdoor_c, rtol=0, atol=0)
+        assert_allclose(block.ghi_w_m2, weather.ghi_w_m2, rtol=0, atol=0)
+        # PV: the last step's clear-sky persistence plus the model's residual, x the past
+        # peak; within [0, 1.2 x the clear-sky peak] and 0 where the clear sky is 0
+        cs = ClearSkyCurves(cal, 14, None).at(pv[:n], np.arange(n + 6))
+        x, base = feature_matrix(pv[:n], cs, cal.slot, 24, 1, np.full(6, n), np.arange(6),
+                                 scale=pv[:72].max())
+        assert f._scale == pv[:72].max()  # the peak of the data of the fit
+        expected = np.clip(base + pv[:72].max() * f._model.predict(x), 0.0, 1.2 * cs.max())
+        expected[cs[n:] <= 0] = 0.0
+        assert_allclose(block.pv_kw, expected, rtol=1e-12, atol=1e-12)
+        assert np.all(block.pv_kw >= 0) and np.all(block.pv_kw <= 1.2 * cs.max())
+        assert not np.allclose(block.pv_kw, weather.pv_kw)  # the model is used
+    assert len(f.trainings) == 1  # refitted only at the next midnight
+    assert_allclose(f.forecast(past(72), 6).pv_kw[:5], 0.0, atol=0)  # night: exactly 0
+
+
+class _ResidualOf:
+    """A stand-in model whose residual is ``value`` for every row."""
+
+    def __init__(self, value: float) -> None:
+        self.value = value
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        return np.full(x.shape[0], self.value)
+
+
+@pytest.mark.parametrize("peak_kw", [5.0, 0.5])
+def test_ml_forecast_stays_within_zero_and_the_clear_sky_bound_whatever_the_model_says(peak_kw):
+    cal = _calendar(120, steps_per_day=24)
+    pv = _sunny_days(120) * (peak_kw / 5.0)
+    f = MlForecaster(horizon_steps=6, min_train_days=3)
+    f.start(cal)
+    f.forecast(PastData(pv[:72], np.full(72, 15.0), 200.0 * pv[:72], 20.0), 6)  # the fit
+    cs = ClearSkyCurves(cal, 14, None).at(pv[:76], np.arange(82))
+    assert cs[76] == 0.0 and cs[77:82].min() > 0  # 04:00 dark, 05:00 .. 09:00 lit (smoothed)
+    for residual, expected in ((10.0, 1.2 * cs.max()), (-10.0, 0.0)):
+        f._model = _ResidualOf(residual)  # 10 x the past peak above / below the clear sky
+        block = f.forecast(PastData(pv[:76], np.full(76, 15.0), 200.0 * pv[:76], 20.0), 6)
+        # 0 where the clear sky is 0, else clipped to [0, 1.2 x the clear-sky peak]
+        assert_allclose(block.pv_kw, np.where(cs[76:82] > 0, expected, 0.0), rtol=1e-12)
 
 
 # -- skill on held-back measured data ----------------------------------------------------
