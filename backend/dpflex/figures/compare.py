@@ -12,7 +12,9 @@ from typing import Any
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from .style import COLORS, optional_values, plain_text, plural, style, to_json
+from dpflex.text import plural
+
+from .style import COLORS, optional_values, plain_text, style, to_json
 
 GROUP_COLORS = (COLORS["reference"], COLORS["pv"], COLORS["fleet"], COLORS["realised"],
                 "#cc79a7", COLORS["noise"])

@@ -7,8 +7,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from dpflex.text import plural
+
 from .run import tracking_traces
-from .style import new_figure, plural, time_axis, to_json
+from .style import new_figure, time_axis, to_json
 
 
 def live_tracking_figure(

@@ -16,6 +16,8 @@ import numpy.typing as npt
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
+from dpflex.text import plural
+
 from .style import (
     COLORS,
     SAMPLE_COLORS,
@@ -25,7 +27,6 @@ from .style import (
     new_figure,
     optional_values,
     plain_text,
-    plural,
     style,
     time_axis,
     to_json,

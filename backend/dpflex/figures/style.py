@@ -70,11 +70,6 @@ def plain_text(text: object) -> str:
     return str(text).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
 
 
-def plural(n: int, noun: str) -> str:
-    """``n`` and ``noun``, in the plural unless ``n`` is 1: "1 building", "6 buildings"."""
-    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
-
-
 def values(array: npt.ArrayLike, digits: int = ROUND_DIGITS) -> list[float | None]:
     """A JSON-ready list: rounded floats, None for missing (nan/inf) values."""
     arr = np.asarray(array, dtype=np.float64).ravel()

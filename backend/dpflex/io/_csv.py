@@ -19,6 +19,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 from dpflex.core.errors import InputFileError
+from dpflex.text import plural
 
 #: What the readers accept as ``source``: a path, or the raw bytes of an uploaded file.
 CsvSource = str | os.PathLike[str] | bytes | bytearray | memoryview
@@ -197,11 +198,6 @@ def read_table(
     return split_table(text, name, error)
 
 
-def _count(n: int, noun: str) -> str:
-    """``1 cell``, ``2 cells``."""
-    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
-
-
 def _quoted(names: Sequence[str]) -> str:
     return ", ".join(f"'{n}'" for n in names)
 
@@ -297,8 +293,8 @@ def iter_records(
         if len(cells) != width:
             raise error(
                 table.file,
-                f"the row has {_count(len(cells), 'cell')} but the header has "
-                f"{_count(width, 'column')}",
+                f"the row has {plural(len(cells), 'cell')} but the header has "
+                f"{plural(width, 'column')}",
                 row=row,
             )
         yield row, {col: cells[i] for col, i in position.items()}
