@@ -3,6 +3,7 @@ clear-sky and ML forecasters on held-back measured data (DOMAIN sections 7 and 9
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from datetime import UTC, datetime, timedelta, timezone
 
 import numpy as np
@@ -321,9 +322,14 @@ def test_ml_validates_each_fit_on_the_last_day_of_its_training_data():
     assert mae["ml_kw"] < mae["clearsky_persistence_kw"]  # the residual model helps here
 
 
-def test_ml_refits_at_each_local_midnight_and_uses_the_model_for_leads_within_a_day():
-    cal = _calendar(121, steps_per_day=24)
-    pv = _sunny_days(121) * (1.0 + 0.1 * np.sin(np.arange(121) / 7.0))
+def _cloudy_ml_setup(n_steps: int) -> tuple[
+        StepCalendar, np.ndarray, Callable[[int], PastData], MlForecaster,
+        ClearSkyPersistenceForecaster]:
+    """Hourly sunny days with some clouds over ``n_steps`` steps: the calendar, the PV
+    [kW], the past of its first n steps, an ML forecaster (fit after 3 days, 6 steps
+    ahead) and clear-sky persistence, both started."""
+    cal = _calendar(n_steps, steps_per_day=24)
+    pv = _sunny_days(n_steps) * (1.0 + 0.1 * np.sin(np.arange(n_steps) / 7.0))  # some clouds
 
     def past(n: int) -> PastData:
         return PastData(pv[:n], np.full(n, 15.0), 200.0 * pv[:n], 20.0)
@@ -332,6 +338,11 @@ def test_ml_refits_at_each_local_midnight_and_uses_the_model_for_leads_within_a_
     f.start(cal)
     ref = ClearSkyPersistenceForecaster()
     ref.start(cal)
+    return cal, pv, past, f, ref
+
+
+def test_ml_refits_at_each_local_midnight_and_uses_the_model_for_leads_within_a_day():
+    cal, pv, past, f, ref = _cloudy_ml_setup(121)
     for n in range(72, 121):
         f.forecast(past(n), 6)
         if n == 96:
@@ -358,16 +369,7 @@ def test_ml_scales_features_and_residual_by_the_past_peak_even_below_1_kw():
 
 
 def test_ml_forecast_is_clear_sky_persistence_plus_the_learned_residual():
-    cal = _calendar(120, steps_per_day=24)
-    pv = _sunny_days(120) * (1.0 + 0.1 * np.sin(np.arange(120) / 7.0))  # some clouds
-
-    def past(n: int) -> PastData:
-        return PastData(pv[:n], np.full(n, 15.0), 200.0 * pv[:n], 20.0)
-
-    f = MlForecaster(horizon_steps=6, min_train_days=3)
-    f.start(cal)
-    ref = ClearSkyPersistenceForecaster()
-    ref.start(cal)
+    cal, pv, past, f, ref = _cloudy_ml_setup(120)
     # until the first fit (3 days), exactly clear-sky persistence
     before, weather = f.forecast(past(71), 6), ref.forecast(past(71), 6)
     assert_allclose(before.pv_kw, weather.pv_kw, rtol=0, atol=0)
