@@ -167,6 +167,29 @@ def test_a_revoked_link_answers_like_one_that_never_existed(client, world):
     assert "release" in actions and "release_revoked" in actions and "budget_changed" in actions
 
 
+def test_a_browser_opening_a_revoked_or_wrong_link_gets_a_page_not_json(client, world):
+    set_budget(client, 100.0)
+    made = _release(client, world["run_id"]).json()
+    path = "/" + made["url"].split("://", 1)[1].split("/", 1)[1]
+    browser = {"Authorization": "", "Accept": "text/html,application/xhtml+xml,*/*;q=0.8"}
+    assert client.get(path, headers=browser).status_code == 200
+    assert client.delete(f"/api/releases/{made['id']}").status_code == 204
+    unknown = path[:-4] + ("aaaa" if not path.endswith("aaaa") else "bbbb")
+    short = path.rsplit("/", 1)[0] + "/12"
+    pages = [client.get(p, headers=browser) for p in (path, unknown, short)]
+    assert {a.status_code for a in pages} == {404}
+    assert len({a.text for a in pages}) == 1  # revoked and never existed: one answer
+    page = pages[0]
+    assert page.headers["content-type"].startswith("text/html")
+    assert "<h1>No such release</h1>" in page.text and "revoked" in page.text
+    assert page.headers["x-robots-tag"].startswith("noindex")
+    assert page.headers["cache-control"] == "no-store"
+    assert made["token"] not in page.text
+    # scripts asking for the data files keep the JSON error, even with a browser's Accept
+    data = client.get(path + ".json", headers=browser)
+    assert data.status_code == 404 and data.json()["error"] == "NotFoundError"
+
+
 def test_a_seeded_run_cannot_be_released(client, world):
     set_budget(client, 100.0)
     seeded = succeeded_run(client, world["fleet_id"], world["profile_id"], seed=11)

@@ -125,6 +125,7 @@ def test_publish_from_the_run_page_open_it_without_a_session_and_revoke(
         page.wait_for_selector("#release-table .badge-cancelled")
         gone = public.goto(url)
         assert gone is not None and gone.status == 404
+        assert public.inner_text("h1") == "No such release"  # a page, not raw JSON
         # the epsilon stays spent: the same budget now leaves 12, not 24
         page.wait_for_selector("#release-spend:has-text('0 would remain')")
     finally:

@@ -31,6 +31,7 @@ from dpflex.storage.models import ReleaseRow
 from ..auth.secrets import token_hash
 from ..deps import DbDep
 from ..errors import error_body
+from .frontend import wants_page
 
 router = APIRouter(prefix="/public/releases", tags=["public"])
 
@@ -39,10 +40,43 @@ _HEADERS = {"x-robots-tag": "noindex, nofollow, noarchive", "referrer-policy": "
 NOT_FOUND_DETAIL = "no such release (the link is wrong, or it was revoked)"
 
 
+NOT_FOUND_PAGE = f"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<meta name="robots" content="noindex, nofollow">
+<meta name="referrer" content="no-referrer">
+<title>No such release</title>
+<style>
+body {{ font-family: system-ui, sans-serif; margin: 0 auto; max-width: 60rem;
+       padding: 1rem; color: #1f2933; }}
+</style>
+</head><body>
+<main>
+<h1>No such release</h1>
+<p id="release-not-found">There is {NOT_FOUND_DETAIL}. Ask the aggregator who published it
+for a current link.</p>
+</main>
+</body></html>
+"""
+"""What a browser opening a wrong or revoked link sees (the same page for both)."""
+
+
 def _not_found() -> JSONResponse:
     return JSONResponse(
         error_body("NotFoundError", NOT_FOUND_DETAIL),
         status_code=404,
+        headers={**_HEADERS, "cache-control": "no-store"},
+    )
+
+
+def _page_not_found(request: Request) -> Response:
+    """The page route's 404: a page for a browser, the JSON error for scripts."""
+    if not wants_page(request.scope):
+        return _not_found()
+    return Response(
+        NOT_FOUND_PAGE,
+        status_code=404,
+        media_type="text/html; charset=utf-8",
         headers={**_HEADERS, "cache-control": "no-store"},
     )
 
@@ -219,5 +253,5 @@ th, td {{ text-align: left; padding: 0.3rem 0.8rem 0.3rem 0; vertical-align: top
 def public_page(token: str, request: Request, db: DbDep) -> Response:
     row = _find(db, token)
     if row is None:
-        return _not_found()
+        return _page_not_found(request)
     return _answer(request, page_html(row, token).encode(), "text/html; charset=utf-8")
