@@ -126,3 +126,42 @@ def test_a_released_or_reclaimed_run_starts_its_tracking_over(settings):
             assert client.get(f"/api/runs/{run_id}/live").json()["steps_done"] == 0
         finally:
             db.dispose()
+
+
+def test_a_cancelled_run_keeps_the_tracking_of_every_step_it_counts(settings, monkeypatch):
+    # no heartbeat between steps: the last one written before the cancel is stale, so the
+    # kept tracking must come from the end of the run, not from the last heartbeat
+    s0 = settings.model_copy(update={"embedded_worker": False, "heartbeat_s": 3000.0,
+                                     "lease_s": 3600.0, "cancel_poll_s": 0.0})
+    key = create_key(s0)
+    cancel_after = 3
+    with TestClient(create_app(s0), headers=bearer(key)) as client:
+        fleet_id = upload_fleet(client, fleet_csv(3)).json()["id"]
+        profile_id = upload_profile(client, profile_csv(3)).json()["id"]
+        run_id = client.post("/api/runs", json=run_body(fleet_id, profile_id, steps=STEPS)).json()[
+            "id"
+        ]
+        real = runner.execute_run
+
+        def cancelled_midway(*args, progress, **kwargs):
+            def progress_then_cancel(step: int, steps: int) -> None:
+                progress(step, steps)
+                if step == cancel_after:
+                    assert client.post(f"/api/runs/{run_id}/cancel").status_code == 202
+
+            return real(*args, progress=progress_then_cancel, **kwargs)
+
+        monkeypatch.setattr(runner, "execute_run", cancelled_midway)
+        db = Database.from_settings(s0)
+        queue = RunQueue.from_settings(s0)
+        try:
+            assert RunWorker(db=db, queue=queue, settings=s0).process(run_id) == "cancelled"
+        finally:
+            queue.close()
+            db.dispose()
+        run = client.get(f"/api/runs/{run_id}").json()
+        live = client.get(f"/api/runs/{run_id}/live").json()
+    assert run["status"] == "cancelled" and run["progress"]["step"] == cancel_after
+    assert live["status"] == "cancelled"
+    assert live["steps_done"] == cancel_after
+    assert len(live["reference_kw"]) == len(live["fleet_power_kw"]) == cancel_after

@@ -286,12 +286,17 @@ def finish_run(
     now: datetime,
     error: dict[str, Any] | None = None,
     progress_step: int | None = None,
+    live: dict[str, Any] | None = None,
 ) -> bool:
-    """End a running run owned by ``owner`` as failed or cancelled."""
+    """End a running run owned by ``owner`` as failed or cancelled; ``live``: the tracking
+    of every step it finished (as :func:`heartbeat` writes it), so that what the run page
+    keeps agrees with ``progress_step`` and not with the last heartbeat before the end."""
     values: dict[str, Any] = {"status": status, "finished_at": now, "error": error,
                               "lease_owner": None, "lease_expires_at": None}
     if progress_step is not None:
         values["progress_step"] = progress_step
+    if live is not None:
+        values["metrics"] = {LIVE_KEY: live}
     result = session.execute(
         update(RunRow).where(RunRow.id == run_id, RunRow.status == R, RunRow.lease_owner == owner)
         .values(**values).execution_options(synchronize_session=False)

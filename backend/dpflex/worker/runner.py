@@ -268,7 +268,7 @@ class RunWorker:
                 stored = run_repo.store_result(session=session, run_id=run_id,
                                                owner=self.owner, data=data, now=utcnow())
         except RunCancelledError:
-            return self._finish(run_id, RunStatus.CANCELLED.value, None, monitor.step)
+            return self._finish(run_id, RunStatus.CANCELLED.value, None, monitor)
         except WorkerStopping:
             with self.db.write() as session:
                 released = run_repo.release_run(session=session, run_id=run_id,
@@ -281,10 +281,10 @@ class RunWorker:
             log.warning("run %s: lease lost; another worker owns it now", run_id)
             return "lost"
         except DpflexError as err:
-            return self._finish(run_id, RunStatus.FAILED.value, _error(err), monitor.step)
+            return self._finish(run_id, RunStatus.FAILED.value, _error(err), monitor)
         except Exception as err:  # the job boundary: record any failure on the run row
             log.exception("run %s failed", run_id)
-            return self._finish(run_id, RunStatus.FAILED.value, _error(err), monitor.step)
+            return self._finish(run_id, RunStatus.FAILED.value, _error(err), monitor)
         if not stored:
             log.warning("run %s: lease lost before the result was written", run_id)
             return "lost"
@@ -339,12 +339,12 @@ class RunWorker:
                            uploaded_source=uploaded_source)
 
     def _finish(self, run_id: int, status: str, error: dict[str, Any] | None,
-                step: int) -> str:
+                monitor: _Monitor) -> str:
         try:
             with self.db.write() as session:
                 ok = run_repo.finish_run(session=session, run_id=run_id, owner=self.owner,
                                          status=status, now=utcnow(), error=error,
-                                         progress_step=step)
+                                         progress_step=monitor.step, live=monitor.live())
         except SQLAlchemyError:
             # the database cannot record it now: the lease expires and the reaper retries
             # the run (or cancels it) once the database answers again
