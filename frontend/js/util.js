@@ -50,13 +50,16 @@ export function fmtUnit(value, unit, digits = 2) {
   return text === "–" ? text : `${text} ${unit}`;
 }
 
-/** Seconds as "1 h 02 min", "3 min 05 s", "12.3 s". */
+/** Seconds as "1 h 02 min", "3 min 05 s", "42 s", "9.5 s". */
 export function fmtDuration(seconds) {
   if (seconds === null || seconds === undefined || !Number.isFinite(seconds)) return "–";
-  const s = Math.max(0, seconds);
-  if (s < 60) return `${s.toFixed(s < 10 ? 1 : 0)} s`;
-  const m = Math.floor(s / 60);
-  if (m < 60) return `${m} min ${String(Math.round(s % 60)).padStart(2, "0")} s`;
+  // round once, to what is shown, before splitting: 179.6 s is "3 min 00 s", never "2 min 60 s"
+  const tenths = Math.round(Math.max(0, seconds) * 10) / 10;
+  if (tenths < 10) return `${tenths.toFixed(1)} s`;
+  const s = Math.round(tenths);
+  if (s < 60) return `${s} s`;
+  if (s < 3600) return `${Math.floor(s / 60)} min ${String(s % 60).padStart(2, "0")} s`;
+  const m = Math.round(s / 60);
   return `${Math.floor(m / 60)} h ${String(m % 60).padStart(2, "0")} min`;
 }
 

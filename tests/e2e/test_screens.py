@@ -354,6 +354,19 @@ def test_the_remaining_time_comes_from_the_measured_step_times(page: Any) -> Non
     assert got["jumps"]["measured"] == 50
 
 
+def test_durations_round_before_they_split_into_minutes_and_seconds(page: Any) -> None:
+    """Seen on the demo while it ran: "about 2 min 60 s left" (179.6 s rounded its seconds
+    after taking the minutes); every carry goes into the next unit."""
+    page.goto("/runs")
+    got = page.evaluate("""async () => {
+        const m = await import("/js/util.js");
+        return [9.94, 9.96, 42.4, 59.6, 61, 179.6, 3599.6, 3629, 3659.9, 7199.9]
+            .map((s) => m.fmtDuration(s));
+    }""")
+    assert got == ["9.9 s", "10 s", "42 s", "1 min 00 s", "1 min 01 s", "3 min 00 s",
+                   "1 h 00 min", "1 h 00 min", "1 h 01 min", "2 h 00 min"]
+
+
 def test_the_remaining_time_is_timed_on_a_steady_clock(page: Any) -> None:
     """The wall clock the page knows (the server's, from Date headers to the second)
     jumps by up to a second between polls; the step times must not: 0.1 s per step, seen
