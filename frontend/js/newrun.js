@@ -260,6 +260,7 @@ async function updateAccounting(live, profiles) {
   const s = settings(profiles);
   if (!(s.epsilon > 0 && s.sensitivity > 0 && s.profile && !stepsError(s))) {
     live.dataset.pending = "";  // an answer still on its way is for settings no longer shown
+    clearPreviewMarks();  // the preview says what is wrong now
     return;
   }
   const privacy = { mechanism: s.mechanism, epsilon: s.epsilon, sensitivity_kw: s.sensitivity };
@@ -277,6 +278,7 @@ async function updateAccounting(live, profiles) {
         (out.release.releasable || !out.release.reason ? "" : ` (${out.release.reason})`);
       release.className = out.release.releasable ? "hint" : "warn-box";
     }
+    clearPreviewMarks();
     showAccounting(live, out, s.mechanism === "laplace");
     showProtection(live, out);
     live.dataset.accounting = "ready";
@@ -286,9 +288,33 @@ async function updateAccounting(live, profiles) {
       live.querySelector(`#${id}`).textContent = "–";
     }
     if (s.mechanism === "laplace") live.querySelector("#ledger-run-pure").textContent = "–";
+    // The server refuses these settings: the preview says so (nothing is "checking" any
+    // more, nothing would be published) and, when the server names the field, the reason
+    // is said once, at that field, as the launch would say it.
+    const badgeNode = live.querySelector("#protection-badge");
+    if (badgeNode) { badgeNode.textContent = "refused"; badgeNode.className = "badge badge-danger"; }
+    const release = live.querySelector("#release-live");
+    if (release) { release.textContent = ""; release.className = "hint"; }
+    const input = err instanceof ApiError && err.field ? FIELD_INPUT[err.field] : null;
     const note = live.querySelector(".accounting-error") ||
-      live.appendChild(el("p", { class: "field-error accounting-error" }));
-    note.textContent = err.message;
+      live.appendChild(el("p", { class: "error-detail accounting-error", id: "accounting-error" }));
+    if (input && document.getElementById(`${input}-error`)) {
+      markField(input, err.body?.detail || err.message, { focus: false, fromPreview: true });
+      note.textContent = "Not checked: the server refuses these settings (see the marked field).";
+    } else {
+      note.textContent = err.message;
+    }
+  }
+}
+
+/** Take back the field marks the preview made (its settings are accepted now). */
+function clearPreviewMarks() {
+  for (const node of document.querySelectorAll(".field-error[data-from-preview]")) {
+    node.hidden = true;
+    node.textContent = "";
+    node.removeAttribute("data-from-preview");
+    const input = document.getElementById(node.id.replace(/-error$/, ""));
+    input?.removeAttribute("aria-invalid");
   }
 }
 
@@ -341,15 +367,20 @@ function clearFieldErrors(form) {
   for (const node of form.querySelectorAll("[aria-invalid]")) node.removeAttribute("aria-invalid");
 }
 
-function markField(inputId, message) {
+function markField(inputId, message, { focus = true, fromPreview = false } = {}) {
   const input = document.getElementById(inputId);
   const note = document.getElementById(`${inputId}-error`);
   if (input) {
     input.setAttribute("aria-invalid", "true");
     input.closest("details")?.setAttribute("open", "");
-    input.focus();
+    if (focus) input.focus();
   }
-  if (note) { note.textContent = message; note.hidden = false; }
+  if (note) {
+    note.textContent = message;
+    note.hidden = false;
+    if (fromPreview) note.dataset.fromPreview = "1";
+    else note.removeAttribute("data-from-preview");
+  }
 }
 
 function sweepValues(epsilon) {

@@ -525,6 +525,33 @@ def test_the_new_run_form_refuses_steps_the_server_refuses_and_says_an_error_onc
     assert page.locator("#new-run-form").inner_text().count(detail) == 1
 
 
+def test_the_privacy_preview_says_when_the_server_refuses_epsilon_and_says_it_once(
+        page: Any, runs: dict[str, Any]) -> None:
+    """Seen on the demo: epsilon 1e9 (the server takes [1e-6, 1e3]) left the preview
+    "checking ε…" and "Checking what publishing this run would spend…" for good, with the
+    server's reason below it, and after Launch the same reason again at the field."""
+    page.goto(f"/new-run?fleet={runs['fleet']['id']}&profile={runs['profile']['id']}")
+    expect(page.locator("#protection-badge")).to_have_text("private")
+    page.fill("#run-epsilon", "1e9")
+    expect(page.locator("#protection-badge")).to_have_text("refused")
+    expect(page.locator("#accounting-error")).to_have_text(
+        "Not checked: the server refuses these settings (see the marked field).")
+    expect(page.locator("#run-epsilon-error")).to_contain_text("1000")
+    expect(page.locator("#run-epsilon")).to_have_attribute("aria-invalid", "true")
+    expect(page.locator("#release-live")).to_have_text("")
+    detail = page.locator("#run-epsilon-error").inner_text()
+    page.get_by_role("button", name="Launch run").click()
+    expect(page.locator("#launch-error")).to_have_text("Not launched: see the marked field.")
+    expect(page.locator("#run-epsilon-error")).to_have_text(detail)
+    assert page.locator("main").inner_text().count(detail) == 1
+    # accepted again: the mark goes, the preview checks and badges it
+    page.fill("#run-epsilon", "1000")
+    expect(page.locator("#protection-badge")).to_have_text("no meaningful protection")
+    expect(page.locator("#run-epsilon-error")).to_be_hidden()
+    expect(page.locator("#run-epsilon")).not_to_have_attribute("aria-invalid", "true")
+    screenshot(page, "screens-preview-refused-epsilon")
+
+
 def test_one_building_one_cell_and_one_skipped_row_are_singular(
         page: Any, server: Server, tmp_path: Any) -> None:
     """The new-run pickers, the upload preview's skipped rows and the server's CSV error
