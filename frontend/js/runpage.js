@@ -50,7 +50,9 @@ export function kpiCards(run) {
       `${fmtUnit(m.energy_kwh, "kWh", 1)}`),
     kpi("kpi-solver", "Whole step time, total", fmtUnit(m.solve_time_total_s, "s", 2),
       `median ${fmtUnit(m.solve_time_median_s, "s", 4)}, p95 ${fmtUnit(m.solve_time_p95_s, "s", 4)}, ` +
-      `max ${fmtUnit(m.solve_time_max_s, "s", 3)} per step (heuristics and SCIP). ` + solverLimits(run)),
+      `max ${fmtUnit(m.solve_time_max_s, "s", 3)} per step ` +
+      `(${(run.control || {}).controller === "greedy" ? "the greedy controller, no SCIP" : "heuristics and SCIP"}). ` +
+      solverLimits(run)),
     kpi("kpi-gap", "Optimality gap per step",
       m.gap_median === null || m.gap_median === undefined ? "no proven bound"
         : `median ${fmt(100 * m.gap_median, 3)} %`,

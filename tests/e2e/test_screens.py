@@ -222,6 +222,28 @@ def test_the_solver_panel_names_both_limits_the_absolute_gap_and_what_scip_did(
     screenshot(page, f"screens-solver-panel-{_size(page.viewport)}", full_page=False)
 
 
+def test_a_greedy_runs_solver_panel_does_not_credit_scip(page: Any,
+                                                         runs: dict[str, Any]) -> None:
+    """Seen on the demo: a greedy run's step times were labelled "(heuristics and SCIP)"
+    on the card and "whole step time (heuristics + SCIP)" on the chart; it runs no SCIP."""
+    greedy, miqp = runs["greedy"], runs["miqp"]
+    page.goto(f"/runs/{greedy['id']}")
+    expect(page.locator("main")).to_have_attribute("data-charts", "drawn")
+    card = page.locator("#kpi-solver")
+    expect(card).to_contain_text("per step (the greedy controller, no SCIP)")
+    expect(card).not_to_contain_text("heuristics and SCIP")
+    titles = page.evaluate("""() => document.getElementById('chart-solver').layout.annotations
+        .map(a => a.text)""")
+    assert "whole step time (greedy, no SCIP)" in titles, titles
+    assert not any("SCIP)" in t and "heuristics" in t for t in titles), titles
+    page.goto(f"/runs/{miqp['id']}")
+    expect(page.locator("main")).to_have_attribute("data-charts", "drawn")
+    expect(page.locator("#kpi-solver")).to_contain_text("per step (heuristics and SCIP)")
+    titles = page.evaluate("""() => document.getElementById('chart-solver').layout.annotations
+        .map(a => a.text)""")
+    assert "whole step time (heuristics + SCIP)" in titles, titles
+
+
 @pytest.mark.parametrize("sized_page", VIEWPORTS, indirect=True)
 def test_the_solver_panels_title_is_whole_on_screen(
         sized_page: Any, runs: dict[str, Any]) -> None:

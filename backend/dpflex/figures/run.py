@@ -304,8 +304,10 @@ def scip_words(solver: Mapping[str, Sequence[Any]], step: int) -> str:
 def solver_figure(timestamps: Sequence[str], solver: Mapping[str, Sequence[Any]], *,
                   solve_time_limit_s: float | None = None,
                   step_work_limit: int | None = None,
-                  scip_work_limit: int | None = None) -> dict[str, Any]:
-    """Per-step whole step time [s] (heuristics and SCIP), relative optimality gap [%] and
+                  scip_work_limit: int | None = None,
+                  controller: str = "miqp") -> dict[str, Any]:
+    """Per-step whole step time [s] (heuristics and SCIP; the greedy controller's own
+    step for ``controller="greedy"``, which runs no SCIP), relative optimality gap [%] and
     absolute gap [objective units], with each step's status and what SCIP did in the
     hover. ``solve_time_limit_s`` (SCIP's clock cap: it binds SCIP only) is drawn as a
     line on the time panel; ``step_work_limit`` (it bounds the heuristics) and
@@ -331,8 +333,10 @@ def solver_figure(timestamps: Sequence[str], solver: Mapping[str, Sequence[Any]]
         limits.append(f"SCIP: ≤ {scip_work_limit:g} nodes × sequences per step")
     if solve_time_limit_s is not None:
         limits.append(f"SCIP clock cap: {solve_time_limit_s:g} s per step")
+    step_title = ("whole step time (heuristics + SCIP)" if controller == "miqp"
+                  else f"whole step time ({controller}, no SCIP)")
     fig = make_subplots(rows=3, cols=1, shared_xaxes=True, vertical_spacing=0.1,
-                        subplot_titles=("whole step time (heuristics + SCIP)",
+                        subplot_titles=(step_title,
                                         "relative gap per step",
                                         "absolute gap (objective − bound)"))
     lines = ["Solver telemetry", *limits]
@@ -398,7 +402,8 @@ def run_figure(data: RunFigureInput, name: str) -> dict[str, Any]:
         return solver_figure(data.timestamps, data.solver,
                              solve_time_limit_s=None if limit is None else float(limit),
                              step_work_limit=None if work is None else int(work),
-                             scip_work_limit=None if scip is None else int(scip))
+                             scip_work_limit=None if scip is None else int(scip),
+                             controller=str(data.control.get("controller", "miqp")))
     if name == "forecast":
         from .forecast import forecast_figure
 
