@@ -119,7 +119,11 @@ export function privacyLedger(run) {
         : "Noise drawn by OpenDP's vetted sampler.", " ", el("span", { class: "hint" }, p.library)),
     a.protection_note ? el("p", { id: "protection-note",
       class: a.protection === "private" ? "hint" : "warn-box" }, a.protection_note) : null,
-    cancelled ? el("p", { id: "ledger-cancelled", class: "warn-box" },
+    cancelled && !run.progress.step ? el("p", { id: "ledger-cancelled", class: "warn-box" },
+      "This run was cancelled before its first step: nothing was computed and nothing was ",
+      `released. The ledger below is what the whole run of ${plural(run.progress.steps, "step")} `,
+      "would have spent.") : null,
+    cancelled && run.progress.step ? el("p", { id: "ledger-cancelled", class: "warn-box" },
       `This run was cancelled at step ${run.progress.step} of ${plural(run.progress.steps, "step")}: `,
       `the controller computed ${plural(run.progress.step, "step")}; none of its results were kept `,
       "(only the tracking seen while it ran, on this page) and nothing ",
@@ -251,7 +255,9 @@ export async function render(main, { params }) {
     if (run.status !== "succeeded") {
       setChildren(body,
         section("run-progress", "Progress", progressBar(run),
-          run.status === "cancelled" ? el("p", { id: "cancelled-note" },
+          run.status === "cancelled" && !run.progress.step ? el("p", { id: "cancelled-note" },
+            "Cancelled before its first step: nothing was computed, kept or published.") : null,
+          run.status === "cancelled" && run.progress.step ? el("p", { id: "cancelled-note" },
             `Cancelled at step ${run.progress.step} of ${run.progress.steps}: ` +
             `${plural(run.progress.step, "step")} computed; no results, figures or downloads are kept ` +
             "(only the tracking seen while it ran, below), and nothing is published.") : null,

@@ -453,6 +453,31 @@ def test_a_cancelled_runs_page_says_what_was_computed_and_that_nothing_is_publis
     screenshot(page, "screens-run-cancelled-ledger-1280x800")
 
 
+def test_a_run_cancelled_while_queued_says_nothing_was_computed(
+        page: Any, server: Server, long_inputs: dict[str, Any]) -> None:
+    """Seen on the demo: a run cancelled while queued said "Cancelled at step 0 of 432: 0
+    steps computed; ... (only the tracking seen while it ran, below)", with nothing below."""
+    c = server.client
+    body = {"fleet_id": long_inputs["fleet"]["id"], "profile_id": long_inputs["profile"]["id"],
+            "privacy": {"mechanism": "laplace", "epsilon": 0.1, "sensitivity_kw": 3.0},
+            "control": {"controller": "miqp"}}
+    busy = c.post("/api/runs", json=body).json()["id"]  # keeps the one worker busy
+    queued = c.post("/api/runs", json=body).json()["id"]
+    try:
+        assert c.post(f"/api/runs/{queued}/cancel").status_code == 200  # queued: at once
+        page.goto(f"/runs/{queued}")
+        expect(page.locator(".run-header .badge")).to_have_text("cancelled")
+        expect(page.locator("#cancelled-note")).to_have_text(
+            "Cancelled before its first step: nothing was computed, kept or published.")
+        expect(page.locator("#ledger-cancelled")).to_contain_text(
+            "cancelled before its first step: nothing was computed and nothing was released")
+        text = page.locator("main").inner_text()
+        assert "0 steps computed" not in text and "while it ran" not in text
+        screenshot(page, "screens-run-cancelled-queued-1280x800")
+    finally:
+        c.post(f"/api/runs/{busy}/cancel")
+
+
 @pytest.mark.parametrize("sized_page", VIEWPORTS, indirect=True)
 def test_a_large_epsilon_is_warned_about_and_never_badged_private(
         sized_page: Any, runs: dict[str, Any]) -> None:
