@@ -38,7 +38,15 @@ function pager(id, offset, limit, total, go) {
 /** /fleets/{id}: the fleet's buildings, PAGE at a time. */
 export async function render(main, { params, search }) {
   const id = Number(params[0]);
-  const fleet = await api(`/api/fleets/${id}`);
+  let fleet;
+  try {
+    fleet = await api(`/api/fleets/${id}`);
+  } catch (err) {  // e.g. a deleted fleet: said as the run page says it, with a way back
+    setChildren(main, el("h1", {}, `Fleet ${id}`),
+      el("p", { class: "error-detail" }, err.message),
+      el("p", {}, el("a", { href: "/fleets" }, "Back to the fleets")));
+    return;
+  }
   const holder = el("div", { id: "buildings-table" });
   setChildren(main,
     el("p", {}, el("a", { href: "/fleets" }, "← Fleets")),

@@ -115,6 +115,20 @@ def test_an_unknown_address_shows_the_dashboards_not_found_page(sized_page: Any)
     expect(page.locator("header nav")).to_be_visible()
 
 
+def test_a_missing_fleet_says_so_like_a_missing_run_with_a_way_back(page: Any) -> None:
+    """Seen on the demo: /fleets/99 said "This page could not be shown" (the router's
+    catch-all) where /runs/999 says "Run #999", the reason and a link back."""
+    page.goto("/fleets/999999")
+    expect(page.locator("main")).to_have_attribute("data-state", "ready")
+    expect(page.locator("main h1")).to_have_text("Fleet 999999")
+    expect(page.locator("main .error-detail")).to_contain_text("fleet 999999 does not exist")
+    expect(page.get_by_role("link", name="Back to the fleets")).to_have_attribute("href", "/fleets")
+    assert "could not be shown" not in page.locator("main").inner_text()
+    page.goto("/runs/999999")
+    expect(page.locator("main h1")).to_have_text("Run #999999")
+    expect(page.get_by_role("link", name="Back to the runs")).to_be_visible()
+
+
 @pytest.mark.parametrize("sized_page", [VIEWPORTS[0]], indirect=True)
 def test_a_running_run_is_followed_without_asking_for_figures_it_does_not_have(
         sized_page: Any, server: Server, long_inputs: dict[str, Any]) -> None:
