@@ -287,6 +287,17 @@ def test_the_fleet_page_pages_its_buildings_and_a_run_shows_who_left_the_band(
     expect(trace).to_have_attribute("data-traces", "4")
     _no_sideways_scroll(page)
     trace.scroll_into_view_if_needed()
+    # its title is whole on screen (in one line it ran off a phone)
+    svg = trace.locator(".main-svg").first.bounding_box()
+    title = trace.locator(".gtitle")
+    expect(title).to_contain_text(f"Building {first['building_id']}")
+    lines = title.locator("tspan.line")
+    for box in [title.bounding_box()] + [lines.nth(i).bounding_box()
+                                          for i in range(lines.count())]:
+        assert box is not None
+        assert svg["x"] <= box["x"] and box["x"] + box["width"] <= svg["x"] + svg["width"], (
+            box, svg)
+        assert svg["y"] <= box["y"], (box, svg)
     _shot(page, tmp_path, "run-buildings-trace")
 
 

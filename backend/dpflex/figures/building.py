@@ -11,7 +11,17 @@ import numpy.typing as npt
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from .style import COLORS, band_traces, plain_text, style, time_axis, to_json, values
+from .style import (
+    COLORS,
+    TITLE_LINE_PX,
+    band_traces,
+    hang_title,
+    plain_text,
+    style,
+    time_axis,
+    to_json,
+    values,
+)
 
 
 def building_trace_figure(
@@ -30,7 +40,9 @@ def building_trace_figure(
     fig = make_subplots(
         rows=2, cols=1, shared_xaxes=True, row_heights=[0.72, 0.28], vertical_spacing=0.08
     )
-    style(fig, f"Building {plain_text(building_id)}: indoor temperature and HVAC", height=420)
+    # two lines: one ran off a phone (390 px) under the chart's buttons
+    style(fig, f"Building {plain_text(building_id)}<br>indoor temperature and HVAC", height=440)
+    hang_title(fig, 2, below_px=TITLE_LINE_PX)
     if temp_min_c is not None and temp_max_c is not None:
         for trace in band_traces(
             x,
