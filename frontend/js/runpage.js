@@ -50,7 +50,9 @@ export function kpiCards(run) {
       `${fmtUnit(m.energy_kwh, "kWh", 1)}`),
     kpi("kpi-solver", "Whole step time, total", fmtUnit(m.solve_time_total_s, "s", 2),
       `median ${fmtUnit(m.solve_time_median_s, "s", 4)}, p95 ${fmtUnit(m.solve_time_p95_s, "s", 4)}, ` +
-      `max ${fmtUnit(m.solve_time_max_s, "s", 3)} per step (heuristics and SCIP). ` + solverLimits(run)),
+      `max ${fmtUnit(m.solve_time_max_s, "s", 3)} per step ` +
+      `(${(run.control || {}).controller === "greedy" ? "the greedy controller, no SCIP" : "heuristics and SCIP"}). ` +
+      solverLimits(run)),
     kpi("kpi-gap", "Optimality gap per step",
       m.gap_median === null || m.gap_median === undefined ? "no proven bound"
         : `median ${fmt(100 * m.gap_median, 3)} %`,
@@ -117,7 +119,11 @@ export function privacyLedger(run) {
         : "Noise drawn by OpenDP's vetted sampler.", " ", el("span", { class: "hint" }, p.library)),
     a.protection_note ? el("p", { id: "protection-note",
       class: a.protection === "private" ? "hint" : "warn-box" }, a.protection_note) : null,
-    cancelled ? el("p", { id: "ledger-cancelled", class: "warn-box" },
+    cancelled && !run.progress.step ? el("p", { id: "ledger-cancelled", class: "warn-box" },
+      "This run was cancelled before its first step: nothing was computed and nothing was ",
+      `released. The ledger below is what the whole run of ${plural(run.progress.steps, "step")} `,
+      "would have spent.") : null,
+    cancelled && run.progress.step ? el("p", { id: "ledger-cancelled", class: "warn-box" },
       `This run was cancelled at step ${run.progress.step} of ${plural(run.progress.steps, "step")}: `,
       `the controller computed ${plural(run.progress.step, "step")}; none of its results were kept `,
       "(only the tracking seen while it ran, on this page) and nothing ",
@@ -249,7 +255,9 @@ export async function render(main, { params }) {
     if (run.status !== "succeeded") {
       setChildren(body,
         section("run-progress", "Progress", progressBar(run),
-          run.status === "cancelled" ? el("p", { id: "cancelled-note" },
+          run.status === "cancelled" && !run.progress.step ? el("p", { id: "cancelled-note" },
+            "Cancelled before its first step: nothing was computed, kept or published.") : null,
+          run.status === "cancelled" && run.progress.step ? el("p", { id: "cancelled-note" },
             `Cancelled at step ${run.progress.step} of ${run.progress.steps}: ` +
             `${plural(run.progress.step, "step")} computed; no results, figures or downloads are kept ` +
             "(only the tracking seen while it ran, below), and nothing is published.") : null,

@@ -115,6 +115,20 @@ def test_an_unknown_address_shows_the_dashboards_not_found_page(sized_page: Any)
     expect(page.locator("header nav")).to_be_visible()
 
 
+def test_a_missing_fleet_says_so_like_a_missing_run_with_a_way_back(page: Any) -> None:
+    """Seen on the demo: /fleets/99 said "This page could not be shown" (the router's
+    catch-all) where /runs/999 says "Run #999", the reason and a link back."""
+    page.goto("/fleets/999999")
+    expect(page.locator("main")).to_have_attribute("data-state", "ready")
+    expect(page.locator("main h1")).to_have_text("Fleet 999999")
+    expect(page.locator("main .error-detail")).to_contain_text("fleet 999999 does not exist")
+    expect(page.get_by_role("link", name="Back to the fleets")).to_have_attribute("href", "/fleets")
+    assert "could not be shown" not in page.locator("main").inner_text()
+    page.goto("/runs/999999")
+    expect(page.locator("main h1")).to_have_text("Run #999999")
+    expect(page.get_by_role("link", name="Back to the runs")).to_be_visible()
+
+
 @pytest.mark.parametrize("sized_page", [VIEWPORTS[0]], indirect=True)
 def test_a_running_run_is_followed_without_asking_for_figures_it_does_not_have(
         sized_page: Any, server: Server, long_inputs: dict[str, Any]) -> None:
@@ -220,6 +234,28 @@ def test_the_solver_panel_names_both_limits_the_absolute_gap_and_what_scip_did(
         f"SCIP clock cap: {control['solve_time_limit_s']:g} s per step")
     page.locator("#solver").scroll_into_view_if_needed()
     screenshot(page, f"screens-solver-panel-{_size(page.viewport)}", full_page=False)
+
+
+def test_a_greedy_runs_solver_panel_does_not_credit_scip(page: Any,
+                                                         runs: dict[str, Any]) -> None:
+    """Seen on the demo: a greedy run's step times were labelled "(heuristics and SCIP)"
+    on the card and "whole step time (heuristics + SCIP)" on the chart; it runs no SCIP."""
+    greedy, miqp = runs["greedy"], runs["miqp"]
+    page.goto(f"/runs/{greedy['id']}")
+    expect(page.locator("main")).to_have_attribute("data-charts", "drawn")
+    card = page.locator("#kpi-solver")
+    expect(card).to_contain_text("per step (the greedy controller, no SCIP)")
+    expect(card).not_to_contain_text("heuristics and SCIP")
+    titles = page.evaluate("""() => document.getElementById('chart-solver').layout.annotations
+        .map(a => a.text)""")
+    assert "whole step time (greedy, no SCIP)" in titles, titles
+    assert not any("SCIP)" in t and "heuristics" in t for t in titles), titles
+    page.goto(f"/runs/{miqp['id']}")
+    expect(page.locator("main")).to_have_attribute("data-charts", "drawn")
+    expect(page.locator("#kpi-solver")).to_contain_text("per step (heuristics and SCIP)")
+    titles = page.evaluate("""() => document.getElementById('chart-solver').layout.annotations
+        .map(a => a.text)""")
+    assert "whole step time (heuristics + SCIP)" in titles, titles
 
 
 @pytest.mark.parametrize("sized_page", VIEWPORTS, indirect=True)
@@ -354,6 +390,19 @@ def test_the_remaining_time_comes_from_the_measured_step_times(page: Any) -> Non
     assert got["jumps"]["measured"] == 50
 
 
+def test_durations_round_before_they_split_into_minutes_and_seconds(page: Any) -> None:
+    """Seen on the demo while it ran: "about 2 min 60 s left" (179.6 s rounded its seconds
+    after taking the minutes); every carry goes into the next unit."""
+    page.goto("/runs")
+    got = page.evaluate("""async () => {
+        const m = await import("/js/util.js");
+        return [9.94, 9.96, 42.4, 59.6, 61, 179.6, 3599.6, 3629, 3659.9, 7199.9]
+            .map((s) => m.fmtDuration(s));
+    }""")
+    assert got == ["9.9 s", "10 s", "42 s", "1 min 00 s", "1 min 01 s", "3 min 00 s",
+                   "1 h 00 min", "1 h 00 min", "1 h 01 min", "2 h 00 min"]
+
+
 def test_the_remaining_time_is_timed_on_a_steady_clock(page: Any) -> None:
     """The wall clock the page knows (the server's, from Date headers to the second)
     jumps by up to a second between polls; the step times must not: 0.1 s per step, seen
@@ -416,6 +465,31 @@ def test_a_cancelled_runs_page_says_what_was_computed_and_that_nothing_is_publis
     text = page.locator("main").inner_text()
     assert "nothing stored" not in text and "final figures come" not in text
     screenshot(page, "screens-run-cancelled-ledger-1280x800")
+
+
+def test_a_run_cancelled_while_queued_says_nothing_was_computed(
+        page: Any, server: Server, long_inputs: dict[str, Any]) -> None:
+    """Seen on the demo: a run cancelled while queued said "Cancelled at step 0 of 432: 0
+    steps computed; ... (only the tracking seen while it ran, below)", with nothing below."""
+    c = server.client
+    body = {"fleet_id": long_inputs["fleet"]["id"], "profile_id": long_inputs["profile"]["id"],
+            "privacy": {"mechanism": "laplace", "epsilon": 0.1, "sensitivity_kw": 3.0},
+            "control": {"controller": "miqp"}}
+    busy = c.post("/api/runs", json=body).json()["id"]  # keeps the one worker busy
+    queued = c.post("/api/runs", json=body).json()["id"]
+    try:
+        assert c.post(f"/api/runs/{queued}/cancel").status_code == 200  # queued: at once
+        page.goto(f"/runs/{queued}")
+        expect(page.locator(".run-header .badge")).to_have_text("cancelled")
+        expect(page.locator("#cancelled-note")).to_have_text(
+            "Cancelled before its first step: nothing was computed, kept or published.")
+        expect(page.locator("#ledger-cancelled")).to_contain_text(
+            "cancelled before its first step: nothing was computed and nothing was released")
+        text = page.locator("main").inner_text()
+        assert "0 steps computed" not in text and "while it ran" not in text
+        screenshot(page, "screens-run-cancelled-queued-1280x800")
+    finally:
+        c.post(f"/api/runs/{busy}/cancel")
 
 
 @pytest.mark.parametrize("sized_page", VIEWPORTS, indirect=True)
@@ -510,6 +584,33 @@ def test_the_new_run_form_refuses_steps_the_server_refuses_and_says_an_error_onc
     assert detail
     expect(page.locator("#launch-error")).to_have_text("Not launched: see the marked field.")
     assert page.locator("#new-run-form").inner_text().count(detail) == 1
+
+
+def test_the_privacy_preview_says_when_the_server_refuses_epsilon_and_says_it_once(
+        page: Any, runs: dict[str, Any]) -> None:
+    """Seen on the demo: epsilon 1e9 (the server takes [1e-6, 1e3]) left the preview
+    "checking ε…" and "Checking what publishing this run would spend…" for good, with the
+    server's reason below it, and after Launch the same reason again at the field."""
+    page.goto(f"/new-run?fleet={runs['fleet']['id']}&profile={runs['profile']['id']}")
+    expect(page.locator("#protection-badge")).to_have_text("private")
+    page.fill("#run-epsilon", "1e9")
+    expect(page.locator("#protection-badge")).to_have_text("refused")
+    expect(page.locator("#accounting-error")).to_have_text(
+        "Not checked: the server refuses these settings (see the marked field).")
+    expect(page.locator("#run-epsilon-error")).to_contain_text("1000")
+    expect(page.locator("#run-epsilon")).to_have_attribute("aria-invalid", "true")
+    expect(page.locator("#release-live")).to_have_text("")
+    detail = page.locator("#run-epsilon-error").inner_text()
+    page.get_by_role("button", name="Launch run").click()
+    expect(page.locator("#launch-error")).to_have_text("Not launched: see the marked field.")
+    expect(page.locator("#run-epsilon-error")).to_have_text(detail)
+    assert page.locator("main").inner_text().count(detail) == 1
+    # accepted again: the mark goes, the preview checks and badges it
+    page.fill("#run-epsilon", "1000")
+    expect(page.locator("#protection-badge")).to_have_text("no meaningful protection")
+    expect(page.locator("#run-epsilon-error")).to_be_hidden()
+    expect(page.locator("#run-epsilon")).not_to_have_attribute("aria-invalid", "true")
+    screenshot(page, "screens-preview-refused-epsilon")
 
 
 def test_one_building_one_cell_and_one_skipped_row_are_singular(
