@@ -190,7 +190,7 @@ def end_session(db: Database, token: str) -> None:
 
 
 def change_password(db: Database, *, user_id: int, current_password: str | None,
-                    new_password: str, revoke_api_keys: bool = True) -> tuple[int, int]:
+                    new_password: str, revoke_api_keys: bool) -> tuple[int, int]:
     """Set a new password (the current one must match, unless none was ever set), end
     every session of the user and, with ``revoke_api_keys``, revoke every key of theirs.
     Returns the numbers of sessions ended and of keys revoked."""
@@ -247,12 +247,6 @@ def sign_in_with_link(db: Database, settings: Settings, token: str) -> NewSessio
         raise AuthenticationError("this sign-in link is unknown, used or expired; restart "
                                   "`dpflex serve` for a new one, or sign in with a password")
     return start_session(db, settings, user)
-
-
-def local_organisation_id(db: Database) -> int:
-    """The id of ``Local`` (created when missing): where ``dpflex load-demo`` stores."""
-    with db.write() as session:
-        return account_repo.local_organisation_id(session=session)
 
 
 def user_by_email(db: Database, email: str) -> UserRow:
