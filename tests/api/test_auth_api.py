@@ -157,6 +157,7 @@ def test_unknown_email_and_wrong_password_get_the_same_answer(settings, anonymou
     unknown = _sign_in(anonymous, email="nobody@example.org")
     assert wrong.status_code == unknown.status_code == 401
     assert wrong.json() == unknown.json()
+    assert wrong.json()["detail"] == "wrong e-mail or password"  # which one, it does not say
 
 
 def test_the_first_run_link_signs_in_once(settings, anonymous):
