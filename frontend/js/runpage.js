@@ -44,7 +44,8 @@ export function kpiCards(run) {
         fmtUnit(m.above_band_after_on_degh, "°C·h", 3), ", drifting too cold while OFF ",
         fmtUnit(m.below_band_drift_off_degh, "°C·h", 3), ".")),
     kpi("kpi-switches", "Switches", fmt(m.switches_total, 0),
-      `${fmt(m.switches_per_unit_per_day_mean, 2)} per unit per day (max ${fmt(m.switches_per_unit_max, 0)} per unit)`),
+      `${fmt(m.switches_per_unit_per_day_mean, 2)} per unit per day on average; the most-switched unit ` +
+      `switched ${fmt(m.switches_per_unit_max, 0)} times over the whole run`),
     kpi("kpi-pv", "PV absorbed by the fleet", fmtUnit(m.pv_absorbed_kwh, "kWh", 1),
       `${pct(m.pv_absorbed_fraction)} of ${fmtUnit(m.pv_energy_kwh, "kWh", 1)} PV; fleet used ` +
       `${fmtUnit(m.energy_kwh, "kWh", 1)}`),
@@ -59,7 +60,7 @@ export function kpiCards(run) {
       m.gap_median === null || m.gap_median === undefined
         ? "The greedy controller proves no bound."
         : `p95 ${fmt(100 * m.gap_p95, 3)} %; absolute: median ${fmt(m.gap_abs_median, 4)}, ` +
-          `p95 ${fmt(m.gap_abs_p95, 4)} objective units. ${scipWords(m)}`));
+          `p95 ${fmt(m.gap_abs_p95, 4)} objective units. ${scipWords(m, run.control || {})}`));
 }
 
 /** The run's privacy badge: seeded noise, or what its per-step ε protects (server's words). */
@@ -83,12 +84,15 @@ function solverLimits(run) {
 }
 
 /** What SCIP did over the run, in plain words. */
-function scipWords(m) {
+function scipWords(m, control) {
   if (m.steps_scip_ran === undefined || m.steps_scip_ran === null) return "";
   const k = m.steps;
+  // "optimal" is SCIP's: proven within the run's relative gap setting, not a zero gap
+  const within = control.mip_gap === undefined ? ""
+    : ` (proven within the ${fmt(100 * control.mip_gap, 3)} % gap setting)`;
   return `SCIP ran at ${m.steps_scip_ran} of ${plural(k, "step")}: it improved the ` +
     `heuristics' plan at ${plural(m.steps_scip_improved, "step")} and certified it optimal at ` +
-    `${plural(m.steps_scip_certified, "step")}; ${m.steps_optimal ?? 0} ${m.steps_optimal === 1 ? "step was" : "steps were"} optimal in all, ` +
+    `${plural(m.steps_scip_certified, "step")}; ${m.steps_optimal ?? 0} ${m.steps_optimal === 1 ? "step was" : "steps were"} optimal${within} in all, ` +
     `${m.steps_time_limit ?? 0} stopped at the time limit, ${m.steps_work_limit ?? 0} at the work limit.`;
 }
 

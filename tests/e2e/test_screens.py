@@ -220,6 +220,11 @@ def test_the_solver_panel_names_both_limits_the_absolute_gap_and_what_scip_did(
         f"SCIP ran at {m['steps_scip_ran']} of {m['steps']} steps: it improved the heuristics' "
         f"plan at {m['steps_scip_improved']} step")
     expect(gap).to_contain_text(f"certified it optimal at {m['steps_scip_certified']} step")
+    expect(gap).to_contain_text(
+        f"optimal (proven within the {100 * control['mip_gap']:g} % gap setting) in all")
+    switches = page.locator("#kpi-switches")
+    expect(switches).to_contain_text(
+        f"the most-switched unit switched {m['switches_per_unit_max']:,} times over the whole run")
     layout = page.evaluate("() => document.getElementById('chart-solver').layout")
     names = page.evaluate("() => document.getElementById('chart-solver').data.map(t => t.name)")
     assert names == ["whole step time",
