@@ -246,6 +246,78 @@ def test_ml_features_of_an_origin_use_only_the_steps_before_it():
     assert_allclose(base2, base)
 
 
+# (cs past, PV past, cs ahead) of the 8-step blocks [8i, 8i + 8) of a 72-step series
+# (4 steps a day, a 2-step window), the origin at 8i + 4; the clear sky in 1/16 kW, its
+# peak 10/16 = 0.625 kW, so "sunny" is a window sum > 0.1 x 0.625 x 2 = 2/16 and "lit" a
+# last step > 1/16. Hand-computed k (window index, else the index of the last day, else 1)
+# and k_last (the last step's index when lit, else k), both clipped to [0, 1.2]:
+_FEATURE_BLOCKS = [
+    # sunny, k = 0.7 / 1.0; lit, k_last = 0.3 / 0.375
+    ((2, 4, 10, 6), (0.1, 0.3, 0.4, 0.3), (8, 6, 4, 2), 0.7, 0.8),
+    # sunny, k = 0.75 / 0.5 = 1.5 -> 1.2; k_last = 0.35 / 0.25 = 1.4 -> 1.2
+    ((4, 4, 4, 4), (0.3, 0.1, 0.4, 0.35), (10, 8, 6, 4), 1.2, 1.2),
+    # sunny, k = -0.05 / 0.5 -> 0; k_last = -0.1 / 0.25 -> 0 (a sensor offset below 0)
+    ((6, 6, 4, 4), (0.2, 0.1, 0.05, -0.1), (4, 3, 2, 1), 0.0, 0.0),
+    # window 2/16 (not above the threshold): the day's 0.75 / (20/16) = 0.6; last step
+    # 1/16 (not above): k_last = k
+    ((10, 8, 1, 1), (0.4, 0.3, 0.02, 0.03), (0, 0, 2, 4), 0.6, 0.6),
+    # window 1/16: the day's 0.85 / (10/16) = 1.36 -> 1.2; dark last step
+    ((5, 4, 1, 0), (0.5, 0.3, 0.05, 0.0), (1, 3, 5, 7), 1.2, 1.2),
+    # window 1/16: the day's -0.05 / (5/16) -> 0
+    ((2, 2, 1, 0), (-0.01, -0.02, -0.01, -0.01), (2, 4, 6, 8), 0.0, 0.0),
+    # a day without clear sky: 1
+    ((0, 0, 0, 0), (0.0, 0.01, -0.02, 0.0), (0, 2, 4, 6), 1.0, 1.0),
+    # window 3/16, sunny (not with the peak floored at 1 kW, nor above 0.1 / peak x 2):
+    # 0.15 / (3/16) = 0.8, not the day's 0.2 / (5/16); last step 1.5/16 lit: 0.05 / (1.5/16)
+    ((2, 0, 1.5, 1.5), (0.05, 0.0, 0.1, 0.05), (3, 5, 7, 9), 0.8, 0.05 * 16 / 1.5),
+]
+
+
+def test_ml_features_match_hand_computed_values_for_each_rule_of_the_clear_sky_index():
+    cs, pv = np.zeros(72), np.zeros(72)
+    for i, (cs_past, pv_past, cs_ahead, _, _) in enumerate(_FEATURE_BLOCKS, start=1):
+        cs[8 * i: 8 * i + 8] = np.array([*cs_past, *cs_ahead]) / 16
+        pv[8 * i: 8 * i + 8] = [*pv_past, 5.0, 5.0, 5.0, 5.0]  # from the origin on: unused
+    origins = np.repeat(np.arange(12, 72, 8), 4)
+    leads = np.tile(np.arange(4), 8)
+    x, base = feature_matrix(pv, cs, np.arange(72) % 4, 4, 2, origins, leads, scale=2.0)
+    assert x.shape == (32, 10) and x.dtype == np.float64 and base.dtype == np.float64
+    for i, (_, pv_past, cs_ahead, k, k_last) in enumerate(_FEATURE_BLOCKS):
+        rows = slice(4 * i, 4 * i + 4)
+        cs_t = np.array(cs_ahead) / 16
+        expected = np.column_stack([
+            [0.0, 1.0, 2.0, 3.0], cs_t / 2.0, np.full(4, k),
+            np.full(4, pv_past[3] / 2.0), np.full(4, pv_past[2] / 2.0),  # last two values
+            np.array(pv_past) / 2.0,  # one day before each target: the origin's past day
+            [0.0, 1.0, 0.0, -1.0], [1.0, 0.0, -1.0, 0.0],  # target slots 0, 1, 2, 3 of 4
+            k * cs_t / 2.0, k_last * cs_t / 2.0,
+        ])
+        assert_allclose(x[rows], expected, rtol=1e-12, atol=1e-15, err_msg=f"block {i + 1}")
+        assert_allclose(base[rows], k_last * cs_t, rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("poison", [np.nan, 1e9, "cut"])
+def test_ml_features_of_every_origin_ignore_the_values_from_the_origin_on(poison):
+    spd, days = 8, 5
+    n_steps = spd * days
+    cs = np.tile([0.0, 0.0, 0.2, 0.6, 1.0, 0.7, 0.3, 0.0], days)  # known ahead
+    pv = cs * (0.6 + 0.4 * np.sin(np.arange(n_steps) / 3.0)) - 0.01 * (cs == 0)
+    slot = np.arange(n_steps) % spd
+    for n in range(spd + 2, n_steps - 1):
+        leads = np.arange(min(spd, n_steps - n))
+        origins = np.full(leads.size, n)
+        x, base = feature_matrix(pv, cs, slot, spd, 3, origins, leads, scale=0.9)
+        if poison == "cut":
+            seen = pv[:n]  # only the past, as the forecaster has it
+        else:
+            seen = pv.copy()
+            seen[n:] = poison
+        x2, base2 = feature_matrix(seen, cs, slot, spd, 3, origins, leads, scale=0.9)
+        assert np.isfinite(x).all() and np.isfinite(base).all()
+        assert_allclose(x2, x, rtol=0, atol=0, err_msg=f"origin {n}")
+        assert_allclose(base2, base, rtol=0, atol=0, err_msg=f"origin {n}")
+
+
 def _sunny_days(n: int) -> np.ndarray:
     """Hourly PV [kW] of identical clear days: 5 sin(pi (hour - 6) / 12) by day, 0 by night."""
     hour = np.arange(n) % 24
