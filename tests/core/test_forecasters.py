@@ -394,6 +394,149 @@ def test_ml_validates_each_fit_on_the_last_day_of_its_training_data():
     assert mae["ml_kw"] < mae["clearsky_persistence_kw"]  # the residual model helps here
 
 
+class _FitRecorder:
+    """A stand-in for ``MlForecaster._fit``: records each (x, y) it is given and returns a
+    model whose residual is 0.5 x the last value's feature - 0.1 (below 0 at night)."""
+
+    def __init__(self) -> None:
+        self.fits: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def __call__(self, x: np.ndarray, y: np.ndarray) -> _LinearResidual:
+        self.fits.append((x.copy(), y.copy()))
+        return _LinearResidual()
+
+
+class _LinearResidual:
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        return 0.5 * x[:, 3] - 0.1
+
+
+def test_ml_validation_record_is_each_forecasts_mae_on_the_held_out_last_day():
+    cal = _calendar(120, steps_per_day=24)
+    pv = _sunny_days(98) * (1.0 + 0.1 * np.sin(np.arange(98) / 7.0))
+    f = MlForecaster(horizon_steps=6, min_train_days=4)
+    f.start(cal)
+    f._fit = fits = _FitRecorder()  # type: ignore[method-assign]
+    block = f.forecast(PastData(pv[:96], np.full(96, 15.0), 200.0 * pv[:96], 20.0), 6)
+    # pairs (origin 26..95, lead 0..5) with target < 96; held out: target >= 72
+    o, h = np.array([(o, h) for o in range(26, 96) for h in range(6) if o + h < 96]).T
+    held = o + h >= 72
+    scale = pv[:96].max()
+    cs = ClearSkyCurves(cal, 14, None).at(pv[:96], np.arange(96))
+    x, base = feature_matrix(pv[:96], cs, cal.slot, 24, 1, o, h, scale=scale)
+    y = (pv[o + h] - base) / scale
+    # first fitted without the last day, then on every row
+    assert len(fits.fits) == 2
+    for (x_fit, y_fit), rows in zip(fits.fits, (~held, np.full(o.size, True)), strict=True):
+        assert_allclose(x_fit, x[rows], rtol=0, atol=0)
+        assert_allclose(y_fit, y[rows], rtol=0, atol=0)
+    truth = pv[o[held] + h[held]]
+    with_ml = np.maximum(base[held] + scale * (0.5 * x[held, 3] - 0.1), 0.0)
+    assert np.any(base[held] + scale * (0.5 * x[held, 3] - 0.1) < 0)  # the floor at 0 counts
+    (record,) = f.trainings
+    assert set(record) == {"at_global_step", "at_run_step", "training_steps", "rows",
+                           "validation"}
+    assert (record["at_global_step"], record["at_run_step"], record["training_steps"],
+            record["rows"]) == (96, 96, [0, 96], o.size)
+    validation = record["validation"]
+    assert set(validation) == {"held_out", "rows", "mae"}
+    assert validation["held_out"] == "the last day of the training data"
+    assert validation["rows"] == held.sum() == 144
+    assert validation["mae"] == pytest.approx({
+        "ml_kw": np.mean(np.abs(with_ml - truth)),
+        "clearsky_persistence_kw": np.mean(np.abs(base[held] - truth)),
+        "persistence_kw": np.mean(np.abs(pv[o[held] - 1] - truth)),
+    }, rel=1e-12)
+    # the model of all rows forecasts, in units of the past peak, from the fit on
+    for n, forecast in ((96, block), (97, None)):
+        forecast = forecast or f.forecast(
+            PastData(pv[:n], np.full(n, 15.0), 200.0 * pv[:n], 20.0), 6)
+        cs_n = ClearSkyCurves(cal, 14, None).at(pv[:n], np.arange(n + 6))
+        xn, bn = feature_matrix(pv[:n], cs_n, cal.slot, 24, 1, np.full(6, n), np.arange(6),
+                                scale=scale)
+        expected = np.clip(bn + scale * (0.5 * xn[:, 3] - 0.1), 0.0, 1.2 * cs_n.max())
+        expected[cs_n[n:] <= 0] = 0.0
+        assert_allclose(forecast.pv_kw, expected, rtol=1e-12, atol=1e-12)
+    assert len(fits.fits) == 2  # no refit before the next midnight
+
+
+def test_ml_window_is_window_h_in_steps_of_the_calendar():
+    cal = _calendar(200, steps_per_day=96)  # 15-minute steps: 1 h is 4 steps
+    pv = np.maximum(np.sin(np.pi * (np.arange(192) % 96 - 24) / 48), 0.0) * (
+        1.0 + 0.2 * np.sin(np.arange(192) / 3.0))
+    f = MlForecaster(horizon_steps=2, min_train_days=2, window_h=1.0)
+    f.start(cal)
+    f._fit = fits = _FitRecorder()  # type: ignore[method-assign]
+    f.forecast(PastData(pv, np.full(192, 15.0), 200.0 * pv, 20.0), 2)
+    o, h = np.array([(o, h) for o in range(98, 192) for h in range(2) if o + h < 192]).T
+    cs = ClearSkyCurves(cal, 14, None).at(pv, np.arange(192))
+    x4, _ = feature_matrix(pv, cs, cal.slot, 96, 4, o, h, scale=pv.max())
+    x1, _ = feature_matrix(pv, cs, cal.slot, 96, 1, o, h, scale=pv.max())
+    assert not np.allclose(x4[:, 2], x1[:, 2])
+    assert_allclose(fits.fits[-1][0], x4, rtol=0, atol=0)
+
+
+def test_ml_describes_its_model_features_curve_and_fits():
+    cal = _calendar(120, steps_per_day=24)
+    pv = _sunny_days(96)
+    f = MlForecaster(min_train_days=4)
+    f.start(cal)
+    f._fit = _FitRecorder()  # type: ignore[method-assign]
+    f.forecast(PastData(pv, np.full(96, 15.0), 200.0 * pv, 20.0), 6)
+    from dpflex.core.forecast.ml import _MODEL_SETTINGS, FEATURES
+
+    d = f.describe()
+    assert (d["name"], d["oracle"]) == ("ml", False)
+    assert d["model_settings"] == _MODEL_SETTINGS and d["features"] == list(FEATURES)
+    assert len(FEATURES) == 10 and "4 full days" in d["training"]
+    assert d["trainings"] == f.trainings and len(d["trainings"]) == 1
+    # the defaults: clear-sky persistence over the last hour, the envelope of 14 days
+    assert d["clear_sky_curve"] == ClearSkyPersistenceForecaster().describe()["clear_sky_curve"]
+    assert d["clear_sky_curve"].startswith("envelope of the past 14 days")
+    assert d["weather"] == "as clearsky-persistence"
+    site = MlForecaster(location=SiteLocation(39.742, -105.18)).describe()
+    assert site["clear_sky_curve"] == "pvlib clear-sky GHI (Haurwitz) at 39.742, -105.180"
+
+
+def test_ml_weather_and_its_forecast_before_a_fit_are_clear_sky_persistence_with_its_settings():
+    cal = _calendar(120, steps_per_day=24)
+    pv = _sunny_days(72) * np.repeat([1.0, 0.6, 0.9], 24) * (
+        1.0 + 0.1 * np.sin(np.arange(72) / 2.0))  # days unlike each other, some clouds
+    # at 16:00 of the third day (the sun up, the windows of 1 h and 3 h differ)
+    past = PastData(pv[:64], 15.0 + np.sin(np.arange(64)), 200.0 * pv[:64], 20.0)
+    f = MlForecaster(window_h=3.0, envelope_days=1, min_train_days=4)
+    f.start(cal)
+    ref, default = (ClearSkyPersistenceForecaster(window_h=3.0, envelope_days=1),
+                    ClearSkyPersistenceForecaster())
+    ref.start(cal)
+    default.start(cal)
+    block, expected = f.forecast(past, 6), ref.forecast(past, 6)
+    for got, want in ((block.pv_kw, expected.pv_kw), (block.ghi_w_m2, expected.ghi_w_m2),
+                      (block.temp_outdoor_c, expected.temp_outdoor_c)):
+        assert_allclose(got, want, rtol=0, atol=0)
+    assert not np.allclose(block.pv_kw, default.forecast(past, 6).pv_kw)
+    assert "2 full days" in MlForecaster().describe()["training"]  # the product's default
+
+
+def test_ml_with_a_location_forecasts_from_pvlibs_curve():
+    site = SiteLocation(39.742, -105.18)
+    cal = _calendar(60, steps_per_day=24)
+    cs_site = pvlib_clearsky_ghi(cal.t_s, 1.0, site)
+    pv = 5.0 * cs_site[:48] / cs_site.max() * (1.0 + 0.1 * np.sin(np.arange(48) / 7.0))
+    f = MlForecaster(min_train_days=2, location=site)
+    f.start(cal)
+    f._fit = _FitRecorder()  # type: ignore[method-assign]
+    block = f.forecast(PastData(pv, np.full(48, 15.0), 200.0 * pv, 20.0), 6)
+    assert len(f.trainings) == 1
+    cs = ClearSkyCurves(cal, 14, site).at(pv, np.arange(54))
+    assert not np.allclose(cs, ClearSkyCurves(cal, 14, None).at(pv, np.arange(54)))
+    x, base = feature_matrix(pv, cs, cal.slot, 24, 1, np.full(6, 48), np.arange(6),
+                             scale=pv.max())
+    expected = np.clip(base + pv.max() * (0.5 * x[:, 3] - 0.1), 0.0, 1.2 * cs.max())
+    expected[cs[48:] <= 0] = 0.0
+    assert_allclose(block.pv_kw, expected, rtol=1e-12, atol=1e-12)
+
+
 def _cloudy_ml_setup(n_steps: int) -> tuple[
         StepCalendar, np.ndarray, Callable[[int], PastData], MlForecaster,
         ClearSkyPersistenceForecaster]:
