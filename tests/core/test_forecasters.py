@@ -25,7 +25,9 @@ from dpflex.core.forecast.clearsky import (
     clearsky_envelope,
     clearsky_index,
     clearsky_persistence,
+    day_index,
     pvlib_clearsky_ghi,
+    smooth_daily,
 )
 from dpflex.core.forecast.ml import MlForecaster, feature_matrix
 from dpflex.core.forecast.uploaded import UploadedForecaster, latest_issued
@@ -69,6 +71,77 @@ def test_clearsky_persistence_holds_the_index_of_the_window():
     assert clearsky_index([0.1, 0.1], [0.5, 0.5], 2, clearsky_peak=10.0, prior=0.7) == 0.7
     # clipped to 1.2 (cloud enhancement is bounded)
     assert clearsky_index([9, 9], [5, 5], 2, clearsky_peak=5.0, prior=0.7) == 1.2
+
+
+def test_day_index_is_the_last_days_index_clipped_else_1():
+    cs = np.array([9.0, 0.0, 2.0, 4.0, 2.0])  # 4 slots a day; the last day: 0, 2, 4, 2
+    assert day_index(np.array([0.0, 0.0, 1.0, 2.0, 1.0]), cs, 4) == 0.5  # 4 / 8, not step 0
+    assert day_index(np.array([9.0, 9.0, 9.0, 9.0, 9.0]), cs, 4) == 1.2  # 36 / 8 -> 1.2
+    assert day_index(np.array([0.0, 0.0, -1.0, 0.0, 0.0]), cs, 4) == 0.0  # below 0 -> 0
+    assert day_index(np.array([0.0, 1.0, 1.0, 1.0]), np.array([0.0, 2.0, 2.0, 2.0]), 4) == 0.5
+    assert day_index(np.array([1.0, 1.0, 1.0]), np.array([2.0, 2.0, 2.0]), 4) == 1.0  # < a day
+    assert day_index(np.array([0.5, 0.5, 0.5, 0.5]), np.zeros(4), 4) == 1.0  # no sun
+    assert day_index(np.array([0.1, 0.1, 0.1, 0.1]), np.full(4, 0.25), 4) == 0.4  # sum 1
+
+
+def test_smooth_daily_averages_circular_neighbours_and_leaves_unseen_slots_out():
+    curve = np.array([3.0, np.nan, 6.0, 0.0, 9.0])
+    assert smooth_daily(curve, 1) is curve
+    out = smooth_daily(curve, 3)
+    # slot 0: (9 + 3) / 2 (slot 1 unseen), 2: (6 + 0) / 2, 3: (6 + 0 + 9) / 3,
+    # 4: (0 + 9 + 3) / 3
+    assert_allclose(out, [6.0, np.nan, 3.0, 5.0, 4.0])
+    assert_allclose(smooth_daily(np.array([1.0, 2.0, 4.0, 8.0, 16.0]), 5), np.full(5, 31 / 5))
+    assert np.isnan(smooth_daily(np.full(3, np.nan), 3)).all()
+
+
+def test_clearsky_index_is_the_window_mean_index_when_the_sun_is_up():
+    # window 2 of 3 steps: (1 + 1) / (2 + 2) = 0.5; step 0 (9, 9) outside the window
+    assert clearsky_index([9.0, 1.0, 1.0], [9.0, 2.0, 2.0], 2, 10.0, prior=0.7) == 0.5
+    # mean clear sky 2 of a peak 10: above 0.1 x 10 = 1 (a sum 4 > 0.1 x 10 x 2 = 2) ...
+    assert clearsky_index([0.4, 0.4], [1.0, 1.0], 2, 10.0, prior=0.7) == 0.7  # ... 1: not
+    assert clearsky_index([0.4, 0.4], [1.1, 1.1], 2, 10.0, prior=0.7) == pytest.approx(0.8 / 2.2)
+    assert clearsky_index([-1.0, 0.5], [2.0, 2.0], 2, 10.0, prior=0.7) == 0.0  # below 0
+    assert clearsky_index([], [], 2, 10.0, prior=0.7) == 0.7  # nothing measured
+    assert clearsky_index([1.0], [2.0], 1, 1.0, prior=0.7) == 0.5  # peak 1: threshold 0.1
+    assert clearsky_index([1.0], [0.5], 1, 8.0, prior=0.7) == 0.7  # threshold 0.8
+
+
+def test_clearsky_persistence_takes_the_peak_over_the_past_and_ahead():
+    # past clear sky 1, 1 (peak 1 alone: sunny); ahead 30: the peak is 30, so the mean 1 is
+    # below 0.1 x 30 -> the prior
+    assert_allclose(clearsky_persistence([0.5, 0.5], [1.0, 1.0], [30.0], 2, 0.9), [27.0])
+    assert_allclose(clearsky_persistence([0.5, 0.5], [1.0, 1.0], [5.0], 2, 0.9), [2.5])
+    # unseen (nan) slots ahead do not hide the peak
+    assert_allclose(clearsky_persistence([0.5, 0.5], [1.0, np.nan], [30.0, np.nan], 1, 0.9),
+                    [27.0, np.nan])
+
+
+def test_clearsky_persistence_forecaster_uses_the_last_days_index_at_dawn_and_never_below_0():
+    # 8 slots of 3 h; two days measured and the first slot of the third; at slot 1 the
+    # 3-h window (slot 0) has no clear sky: the prior is the index of the last 8 steps
+    cal = _calendar(24, steps_per_day=8)
+    pv = np.array([0, 0, 0, 3, 8, 5, 0, 0, 0, 0, 0, 2, 6, 4, 0, 0, 0], dtype=float)
+    temp = 15.0 + np.arange(17) % 8 + 0.1 * np.arange(17)
+    f = ClearSkyPersistenceForecaster(window_h=3.0)
+    f.start(cal)
+    block = f.forecast(PastData(pv, temp, 100.0 * pv, 20.0), 3)
+    env = ClearSkyCurves(cal, 14, None).at(pv, np.arange(20))
+    k = pv[9:17].sum() / env[9:17].sum()
+    assert env[16] == 0.0 and 0 < k < 1
+    assert_allclose(block.pv_kw, k * env[17:20], rtol=1e-12)
+    assert_allclose(block.ghi_w_m2, 100.0 * k * env[17:20], rtol=1e-12)
+    # outdoor temperature: diurnal persistence, the last value plus yesterday's change
+    assert_allclose(block.temp_outdoor_c, temp[16] + temp[9:12] - temp[8], rtol=1e-12)
+    # before a day is known: persistence, but not below 0 (a sensor offset)
+    short = f.forecast(PastData(np.array([0.0, -0.01]), temp[:2], np.array([0.0, -1.0]),
+                                20.0), 2)
+    assert_allclose(short.pv_kw, [0.0, 0.0], atol=0)
+    assert_allclose(short.ghi_w_m2, [0.0, 0.0], atol=0)
+    # at the calendar's end: only the steps left
+    full = np.r_[pv, pv[:6]]
+    assert f.forecast(PastData(full, np.r_[temp, temp[:6]], 100.0 * full, 20.0),
+                      3).pv_kw.shape == (1,)
 
 
 def test_pvlib_clear_sky_is_zero_at_night_and_peaks_near_solar_noon():
