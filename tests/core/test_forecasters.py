@@ -23,6 +23,7 @@ from dpflex.core.forecast.clearsky import (
     ClearSkyPersistenceForecaster,
     SiteLocation,
     clearsky_envelope,
+    clearsky_forecast,
     clearsky_index,
     clearsky_persistence,
     day_index,
@@ -93,6 +94,9 @@ def test_smooth_daily_averages_circular_neighbours_and_leaves_unseen_slots_out()
     assert_allclose(out, [6.0, np.nan, 3.0, 5.0, 4.0])
     assert_allclose(smooth_daily(np.array([1.0, 2.0, 4.0, 8.0, 16.0]), 5), np.full(5, 31 / 5))
     assert np.isnan(smooth_daily(np.full(3, np.nan), 3)).all()
+    # a slot seen alone keeps its value
+    assert_allclose(smooth_daily(np.array([np.nan, 5.0, np.nan, np.nan]), 3),
+                    [np.nan, 5.0, np.nan, np.nan])
 
 
 def test_clearsky_index_is_the_window_mean_index_when_the_sun_is_up():
@@ -112,6 +116,10 @@ def test_clearsky_persistence_takes_the_peak_over_the_past_and_ahead():
     # below 0.1 x 30 -> the prior
     assert_allclose(clearsky_persistence([0.5, 0.5], [1.0, 1.0], [30.0], 2, 0.9), [27.0])
     assert_allclose(clearsky_persistence([0.5, 0.5], [1.0, 1.0], [5.0], 2, 0.9), [2.5])
+    # a clear sky below 1 (kW of a small system): the peak 0.5 is not floored at 1
+    assert_allclose(clearsky_persistence([0.04, 0.04], [0.08, 0.08], [0.5], 2, 0.9), [0.25])
+    # nothing measured: the prior
+    assert_allclose(clearsky_persistence([], [], [5.0], 2, 0.9), [4.5])
     # unseen (nan) slots ahead do not hide the peak
     assert_allclose(clearsky_persistence([0.5, 0.5], [1.0, np.nan], [30.0, np.nan], 1, 0.9),
                     [27.0, np.nan])
@@ -138,10 +146,15 @@ def test_clearsky_persistence_forecaster_uses_the_last_days_index_at_dawn_and_ne
                                 20.0), 2)
     assert_allclose(short.pv_kw, [0.0, 0.0], atol=0)
     assert_allclose(short.ghi_w_m2, [0.0, 0.0], atol=0)
-    # at the calendar's end: only the steps left
-    full = np.r_[pv, pv[:6]]
-    assert f.forecast(PastData(full, np.r_[temp, temp[:6]], 100.0 * full, 20.0),
-                      3).pv_kw.shape == (1,)
+    # nothing measured yet (a run without history): 0
+    none = f.forecast(PastData(np.zeros(0), np.zeros(0), np.zeros(0), 20.0), 2)
+    assert_allclose(none.pv_kw, [0.0, 0.0], atol=0)
+    assert_allclose(none.ghi_w_m2, [0.0, 0.0], atol=0)
+    # at the calendar's end: only the steps left, then nothing
+    for n, left in ((23, 1), (24, 0)):
+        full = np.r_[pv, pv[: n - 17]]
+        got = f.forecast(PastData(full, np.r_[temp, temp[: n - 17]], 100.0 * full, 20.0), 3)
+        assert got.pv_kw.shape == got.ghi_w_m2.shape == (left,)
 
 
 def test_pvlib_clear_sky_is_zero_at_night_and_peaks_near_solar_noon():
@@ -257,6 +270,7 @@ def test_the_clear_sky_forecaster_describes_its_curve():
     assert (at["name"], at["oracle"], at["window_h"], at["envelope_days"]) == (
         "clearsky-persistence", False, 2.0, 14)
     assert "over the last 2 h" in at["method"] and "clipped to [0, 1.2]" in at["method"]
+    assert ClearSkyPersistenceForecaster().describe()["window_h"] == 1.0  # the last hour
     env = ClearSkyPersistenceForecaster(envelope_days=7).describe()
     assert env["clear_sky_curve"].startswith("envelope of the past 7 days of the same profile")
 
@@ -608,6 +622,17 @@ def test_ml_with_a_location_forecasts_from_pvlibs_curve():
     expected = np.clip(base + pv.max() * (0.5 * x[:, 3] - 0.1), 0.0, 1.2 * cs.max())
     expected[cs[48:] <= 0] = 0.0
     assert_allclose(block.pv_kw, expected, rtol=1e-12, atol=1e-12)
+    # its weather, and the clear-sky forecaster's PV and GHI, from the located curves too
+    ref = ClearSkyPersistenceForecaster(location=site)
+    ref.start(cal)
+    located = ref.forecast(PastData(pv, np.full(48, 15.0), 200.0 * pv, 20.0), 6)
+    assert_allclose(located.pv_kw, clearsky_forecast(ClearSkyCurves(cal, 14, site), pv, 6, 1),
+                    rtol=1e-12)
+    assert_allclose(located.ghi_w_m2, block.ghi_w_m2, rtol=0, atol=0)
+    assert_allclose(block.ghi_w_m2, clearsky_forecast(ClearSkyCurves(cal, 14, site), 200.0 * pv,
+                                                      6, 1), rtol=1e-12)
+    assert not np.allclose(block.ghi_w_m2, clearsky_forecast(ClearSkyCurves(cal, 14, None),
+                                                             200.0 * pv, 6, 1))
 
 
 def _cloudy_ml_setup(n_steps: int) -> tuple[
