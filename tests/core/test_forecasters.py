@@ -264,6 +264,22 @@ def test_without_a_location_one_day_of_past_is_enough_for_the_envelope():
     assert_allclose(short.ghi_w_m2, [600.0, 600.0])
 
 
+def test_without_a_location_a_slot_not_seen_yet_has_no_clear_sky():
+    # the day of 23 local hours (Berlin, 2016-03-27): a day of hourly past has no 02:00
+    from zoneinfo import ZoneInfo
+
+    start = datetime(2016, 3, 26, 23, tzinfo=UTC)  # 00:00 local
+    cal = StepCalendar.of([(start + timedelta(hours=i)).astimezone(ZoneInfo("Europe/Berlin"))
+                           for i in range(30)], 1.0, 0)
+    assert cal.slot[:24].tolist() == [0, 1, *range(3, 24), 0] and cal.slot[25] == 2
+    pv = np.maximum(np.sin(np.pi * (cal.slot[:24] - 6) / 12), 0.0)
+    cs = ClearSkyCurves(cal, 14, None).at(pv, np.arange(30))
+    assert cs[25] == 0.0  # slot 2 unseen: no clear sky, not a made-up one
+    f = ClearSkyPersistenceForecaster()
+    f.start(cal)
+    assert f.forecast(PastData(pv, np.full(24, 5.0), 100.0 * pv, 5.0), 3).pv_kw[1] == 0.0
+
+
 def test_the_clear_sky_forecaster_describes_its_curve():
     at = ClearSkyPersistenceForecaster(window_h=2.0, location=SiteLocation(48.1, 11.6)).describe()
     assert at["clear_sky_curve"] == "pvlib clear-sky GHI (Haurwitz) at 48.100, 11.600"
