@@ -23,9 +23,12 @@ from dpflex.core.forecast.clearsky import (
     ClearSkyPersistenceForecaster,
     SiteLocation,
     clearsky_envelope,
+    clearsky_forecast,
     clearsky_index,
     clearsky_persistence,
+    day_index,
     pvlib_clearsky_ghi,
+    smooth_daily,
 )
 from dpflex.core.forecast.ml import MlForecaster, feature_matrix
 from dpflex.core.forecast.uploaded import UploadedForecaster, latest_issued
@@ -69,6 +72,89 @@ def test_clearsky_persistence_holds_the_index_of_the_window():
     assert clearsky_index([0.1, 0.1], [0.5, 0.5], 2, clearsky_peak=10.0, prior=0.7) == 0.7
     # clipped to 1.2 (cloud enhancement is bounded)
     assert clearsky_index([9, 9], [5, 5], 2, clearsky_peak=5.0, prior=0.7) == 1.2
+
+
+def test_day_index_is_the_last_days_index_clipped_else_1():
+    cs = np.array([9.0, 0.0, 2.0, 4.0, 2.0])  # 4 slots a day; the last day: 0, 2, 4, 2
+    assert day_index(np.array([0.0, 0.0, 1.0, 2.0, 1.0]), cs, 4) == 0.5  # 4 / 8, not step 0
+    assert day_index(np.array([9.0, 9.0, 9.0, 9.0, 9.0]), cs, 4) == 1.2  # 36 / 8 -> 1.2
+    assert day_index(np.array([0.0, 0.0, -1.0, 0.0, 0.0]), cs, 4) == 0.0  # below 0 -> 0
+    assert day_index(np.array([0.0, 1.0, 1.0, 1.0]), np.array([0.0, 2.0, 2.0, 2.0]), 4) == 0.5
+    assert day_index(np.array([1.0, 1.0, 1.0]), np.array([2.0, 2.0, 2.0]), 4) == 1.0  # < a day
+    assert day_index(np.array([0.5, 0.5, 0.5, 0.5]), np.zeros(4), 4) == 1.0  # no sun
+    assert day_index(np.array([0.1, 0.1, 0.1, 0.1]), np.full(4, 0.25), 4) == 0.4  # sum 1
+
+
+def test_smooth_daily_averages_circular_neighbours_and_leaves_unseen_slots_out():
+    curve = np.array([3.0, np.nan, 6.0, 0.0, 9.0])
+    assert smooth_daily(curve, 1) is curve
+    out = smooth_daily(curve, 3)
+    # slot 0: (9 + 3) / 2 (slot 1 unseen), 2: (6 + 0) / 2, 3: (6 + 0 + 9) / 3,
+    # 4: (0 + 9 + 3) / 3
+    assert_allclose(out, [6.0, np.nan, 3.0, 5.0, 4.0])
+    assert_allclose(smooth_daily(np.array([1.0, 2.0, 4.0, 8.0, 16.0]), 5), np.full(5, 31 / 5))
+    assert np.isnan(smooth_daily(np.full(3, np.nan), 3)).all()
+    # a slot seen alone keeps its value
+    assert_allclose(smooth_daily(np.array([np.nan, 5.0, np.nan, np.nan]), 3),
+                    [np.nan, 5.0, np.nan, np.nan])
+
+
+def test_clearsky_index_is_the_window_mean_index_when_the_sun_is_up():
+    # window 2 of 3 steps: (1 + 1) / (2 + 2) = 0.5; step 0 (9, 9) outside the window
+    assert clearsky_index([9.0, 1.0, 1.0], [9.0, 2.0, 2.0], 2, 10.0, prior=0.7) == 0.5
+    # mean clear sky 2 of a peak 10: above 0.1 x 10 = 1 (a sum 4 > 0.1 x 10 x 2 = 2) ...
+    assert clearsky_index([0.4, 0.4], [1.0, 1.0], 2, 10.0, prior=0.7) == 0.7  # ... 1: not
+    assert clearsky_index([0.4, 0.4], [1.1, 1.1], 2, 10.0, prior=0.7) == pytest.approx(0.8 / 2.2)
+    assert clearsky_index([-1.0, 0.5], [2.0, 2.0], 2, 10.0, prior=0.7) == 0.0  # below 0
+    assert clearsky_index([], [], 2, 10.0, prior=0.7) == 0.7  # nothing measured
+    assert clearsky_index([1.0], [2.0], 1, 1.0, prior=0.7) == 0.5  # peak 1: threshold 0.1
+    assert clearsky_index([1.0], [0.5], 1, 8.0, prior=0.7) == 0.7  # threshold 0.8
+
+
+def test_clearsky_persistence_takes_the_peak_over_the_past_and_ahead():
+    # past clear sky 1, 1 (peak 1 alone: sunny); ahead 30: the peak is 30, so the mean 1 is
+    # below 0.1 x 30 -> the prior
+    assert_allclose(clearsky_persistence([0.5, 0.5], [1.0, 1.0], [30.0], 2, 0.9), [27.0])
+    assert_allclose(clearsky_persistence([0.5, 0.5], [1.0, 1.0], [5.0], 2, 0.9), [2.5])
+    # a clear sky below 1 (kW of a small system): the peak 0.5 is not floored at 1
+    assert_allclose(clearsky_persistence([0.04, 0.04], [0.08, 0.08], [0.5], 2, 0.9), [0.25])
+    # nothing measured: the prior
+    assert_allclose(clearsky_persistence([], [], [5.0], 2, 0.9), [4.5])
+    # unseen (nan) slots ahead do not hide the peak
+    assert_allclose(clearsky_persistence([0.5, 0.5], [1.0, np.nan], [30.0, np.nan], 1, 0.9),
+                    [27.0, np.nan])
+
+
+def test_clearsky_persistence_forecaster_uses_the_last_days_index_at_dawn_and_never_below_0():
+    # 8 slots of 3 h; two days measured and the first slot of the third; at slot 1 the
+    # 3-h window (slot 0) has no clear sky: the prior is the index of the last 8 steps
+    cal = _calendar(24, steps_per_day=8)
+    pv = np.array([0, 0, 0, 3, 8, 5, 0, 0, 0, 0, 0, 2, 6, 4, 0, 0, 0], dtype=float)
+    temp = 15.0 + np.arange(17) % 8 + 0.1 * np.arange(17)
+    f = ClearSkyPersistenceForecaster(window_h=3.0)
+    f.start(cal)
+    block = f.forecast(PastData(pv, temp, 100.0 * pv, 20.0), 3)
+    env = ClearSkyCurves(cal, 14, None).at(pv, np.arange(20))
+    k = pv[9:17].sum() / env[9:17].sum()
+    assert env[16] == 0.0 and 0 < k < 1
+    assert_allclose(block.pv_kw, k * env[17:20], rtol=1e-12)
+    assert_allclose(block.ghi_w_m2, 100.0 * k * env[17:20], rtol=1e-12)
+    # outdoor temperature: diurnal persistence, the last value plus yesterday's change
+    assert_allclose(block.temp_outdoor_c, temp[16] + temp[9:12] - temp[8], rtol=1e-12)
+    # before a day is known: persistence, but not below 0 (a sensor offset)
+    short = f.forecast(PastData(np.array([0.0, -0.01]), temp[:2], np.array([0.0, -1.0]),
+                                20.0), 2)
+    assert_allclose(short.pv_kw, [0.0, 0.0], atol=0)
+    assert_allclose(short.ghi_w_m2, [0.0, 0.0], atol=0)
+    # nothing measured yet (a run without history): 0
+    none = f.forecast(PastData(np.zeros(0), np.zeros(0), np.zeros(0), 20.0), 2)
+    assert_allclose(none.pv_kw, [0.0, 0.0], atol=0)
+    assert_allclose(none.ghi_w_m2, [0.0, 0.0], atol=0)
+    # at the calendar's end: only the steps left, then nothing
+    for n, left in ((23, 1), (24, 0)):
+        full = np.r_[pv, pv[: n - 17]]
+        got = f.forecast(PastData(full, np.r_[temp, temp[: n - 17]], 100.0 * full, 20.0), 3)
+        assert got.pv_kw.shape == got.ghi_w_m2.shape == (left,)
 
 
 def test_pvlib_clear_sky_is_zero_at_night_and_peaks_near_solar_noon():
@@ -178,12 +264,29 @@ def test_without_a_location_one_day_of_past_is_enough_for_the_envelope():
     assert_allclose(short.ghi_w_m2, [600.0, 600.0])
 
 
+def test_without_a_location_a_slot_not_seen_yet_has_no_clear_sky():
+    # the day of 23 local hours (Berlin, 2016-03-27): a day of hourly past has no 02:00
+    from zoneinfo import ZoneInfo
+
+    start = datetime(2016, 3, 26, 23, tzinfo=UTC)  # 00:00 local
+    cal = StepCalendar.of([(start + timedelta(hours=i)).astimezone(ZoneInfo("Europe/Berlin"))
+                           for i in range(30)], 1.0, 0)
+    assert cal.slot[:24].tolist() == [0, 1, *range(3, 24), 0] and cal.slot[25] == 2
+    pv = np.maximum(np.sin(np.pi * (cal.slot[:24] - 6) / 12), 0.0)
+    cs = ClearSkyCurves(cal, 14, None).at(pv, np.arange(30))
+    assert cs[25] == 0.0  # slot 2 unseen: no clear sky, not a made-up one
+    f = ClearSkyPersistenceForecaster()
+    f.start(cal)
+    assert f.forecast(PastData(pv, np.full(24, 5.0), 100.0 * pv, 5.0), 3).pv_kw[1] == 0.0
+
+
 def test_the_clear_sky_forecaster_describes_its_curve():
     at = ClearSkyPersistenceForecaster(window_h=2.0, location=SiteLocation(48.1, 11.6)).describe()
     assert at["clear_sky_curve"] == "pvlib clear-sky GHI (Haurwitz) at 48.100, 11.600"
     assert (at["name"], at["oracle"], at["window_h"], at["envelope_days"]) == (
         "clearsky-persistence", False, 2.0, 14)
     assert "over the last 2 h" in at["method"] and "clipped to [0, 1.2]" in at["method"]
+    assert ClearSkyPersistenceForecaster().describe()["window_h"] == 1.0  # the last hour
     env = ClearSkyPersistenceForecaster(envelope_days=7).describe()
     assert env["clear_sky_curve"].startswith("envelope of the past 7 days of the same profile")
 
@@ -244,6 +347,78 @@ def test_ml_features_of_an_origin_use_only_the_steps_before_it():
                                scale=10.0)
     assert_allclose(x2, x)
     assert_allclose(base2, base)
+
+
+# (cs past, PV past, cs ahead) of the 8-step blocks [8i, 8i + 8) of a 72-step series
+# (4 steps a day, a 2-step window), the origin at 8i + 4; the clear sky in 1/16 kW, its
+# peak 10/16 = 0.625 kW, so "sunny" is a window sum > 0.1 x 0.625 x 2 = 2/16 and "lit" a
+# last step > 1/16. Hand-computed k (window index, else the index of the last day, else 1)
+# and k_last (the last step's index when lit, else k), both clipped to [0, 1.2]:
+_FEATURE_BLOCKS = [
+    # sunny, k = 0.7 / 1.0; lit, k_last = 0.3 / 0.375
+    ((2, 4, 10, 6), (0.1, 0.3, 0.4, 0.3), (8, 6, 4, 2), 0.7, 0.8),
+    # sunny, k = 0.75 / 0.5 = 1.5 -> 1.2; k_last = 0.35 / 0.25 = 1.4 -> 1.2
+    ((4, 4, 4, 4), (0.3, 0.1, 0.4, 0.35), (10, 8, 6, 4), 1.2, 1.2),
+    # sunny, k = -0.05 / 0.5 -> 0; k_last = -0.1 / 0.25 -> 0 (a sensor offset below 0)
+    ((6, 6, 4, 4), (0.2, 0.1, 0.05, -0.1), (4, 3, 2, 1), 0.0, 0.0),
+    # window 2/16 (not above the threshold): the day's 0.75 / (20/16) = 0.6; last step
+    # 1/16 (not above): k_last = k
+    ((10, 8, 1, 1), (0.4, 0.3, 0.02, 0.03), (0, 0, 2, 4), 0.6, 0.6),
+    # window 1/16: the day's 0.85 / (10/16) = 1.36 -> 1.2; dark last step
+    ((5, 4, 1, 0), (0.5, 0.3, 0.05, 0.0), (1, 3, 5, 7), 1.2, 1.2),
+    # window 1/16: the day's -0.05 / (5/16) -> 0
+    ((2, 2, 1, 0), (-0.01, -0.02, -0.01, -0.01), (2, 4, 6, 8), 0.0, 0.0),
+    # a day without clear sky: 1
+    ((0, 0, 0, 0), (0.0, 0.01, -0.02, 0.0), (0, 2, 4, 6), 1.0, 1.0),
+    # window 3/16, sunny (not with the peak floored at 1 kW, nor above 0.1 / peak x 2):
+    # 0.15 / (3/16) = 0.8, not the day's 0.2 / (5/16); last step 1.5/16 lit: 0.05 / (1.5/16)
+    ((2, 0, 1.5, 1.5), (0.05, 0.0, 0.1, 0.05), (3, 5, 7, 9), 0.8, 0.05 * 16 / 1.5),
+]
+
+
+def test_ml_features_match_hand_computed_values_for_each_rule_of_the_clear_sky_index():
+    cs, pv = np.zeros(72), np.zeros(72)
+    for i, (cs_past, pv_past, cs_ahead, _, _) in enumerate(_FEATURE_BLOCKS, start=1):
+        cs[8 * i: 8 * i + 8] = np.array([*cs_past, *cs_ahead]) / 16
+        pv[8 * i: 8 * i + 8] = [*pv_past, 5.0, 5.0, 5.0, 5.0]  # from the origin on: unused
+    origins = np.repeat(np.arange(12, 72, 8), 4)
+    leads = np.tile(np.arange(4), 8)
+    x, base = feature_matrix(pv, cs, np.arange(72) % 4, 4, 2, origins, leads, scale=2.0)
+    assert x.shape == (32, 10) and x.dtype == np.float64 and base.dtype == np.float64
+    for i, (_, pv_past, cs_ahead, k, k_last) in enumerate(_FEATURE_BLOCKS):
+        rows = slice(4 * i, 4 * i + 4)
+        cs_t = np.array(cs_ahead) / 16
+        expected = np.column_stack([
+            [0.0, 1.0, 2.0, 3.0], cs_t / 2.0, np.full(4, k),
+            np.full(4, pv_past[3] / 2.0), np.full(4, pv_past[2] / 2.0),  # last two values
+            np.array(pv_past) / 2.0,  # one day before each target: the origin's past day
+            [0.0, 1.0, 0.0, -1.0], [1.0, 0.0, -1.0, 0.0],  # target slots 0, 1, 2, 3 of 4
+            k * cs_t / 2.0, k_last * cs_t / 2.0,
+        ])
+        assert_allclose(x[rows], expected, rtol=1e-12, atol=1e-15, err_msg=f"block {i + 1}")
+        assert_allclose(base[rows], k_last * cs_t, rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("poison", [np.nan, 1e9, "cut"])
+def test_ml_features_of_every_origin_ignore_the_values_from_the_origin_on(poison):
+    spd, days = 8, 5
+    n_steps = spd * days
+    cs = np.tile([0.0, 0.0, 0.2, 0.6, 1.0, 0.7, 0.3, 0.0], days)  # known ahead
+    pv = cs * (0.6 + 0.4 * np.sin(np.arange(n_steps) / 3.0)) - 0.01 * (cs == 0)
+    slot = np.arange(n_steps) % spd
+    for n in range(spd + 2, n_steps - 1):
+        leads = np.arange(min(spd, n_steps - n))
+        origins = np.full(leads.size, n)
+        x, base = feature_matrix(pv, cs, slot, spd, 3, origins, leads, scale=0.9)
+        if poison == "cut":
+            seen = pv[:n]  # only the past, as the forecaster has it
+        else:
+            seen = pv.copy()
+            seen[n:] = poison
+        x2, base2 = feature_matrix(seen, cs, slot, spd, 3, origins, leads, scale=0.9)
+        assert np.isfinite(x).all() and np.isfinite(base).all()
+        assert_allclose(x2, x, rtol=0, atol=0, err_msg=f"origin {n}")
+        assert_allclose(base2, base, rtol=0, atol=0, err_msg=f"origin {n}")
 
 
 def _sunny_days(n: int) -> np.ndarray:
@@ -320,6 +495,160 @@ def test_ml_validates_each_fit_on_the_last_day_of_its_training_data():
     assert mae["ml_kw"] == pytest.approx(np.mean(np.abs(with_ml - pv[target[held]])),
                                          rel=1e-9)
     assert mae["ml_kw"] < mae["clearsky_persistence_kw"]  # the residual model helps here
+
+
+class _FitRecorder:
+    """A stand-in for ``MlForecaster._fit``: records each (x, y) it is given and returns a
+    model whose residual is 0.5 x the last value's feature - 0.1 (below 0 at night)."""
+
+    def __init__(self) -> None:
+        self.fits: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def __call__(self, x: np.ndarray, y: np.ndarray) -> _LinearResidual:
+        self.fits.append((x.copy(), y.copy()))
+        return _LinearResidual()
+
+
+class _LinearResidual:
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        return 0.5 * x[:, 3] - 0.1
+
+
+def test_ml_validation_record_is_each_forecasts_mae_on_the_held_out_last_day():
+    cal = _calendar(120, steps_per_day=24)
+    pv = _sunny_days(98) * (1.0 + 0.1 * np.sin(np.arange(98) / 7.0))
+    f = MlForecaster(horizon_steps=6, min_train_days=4)
+    f.start(cal)
+    f._fit = fits = _FitRecorder()  # type: ignore[method-assign]
+    block = f.forecast(PastData(pv[:96], np.full(96, 15.0), 200.0 * pv[:96], 20.0), 6)
+    # pairs (origin 26..95, lead 0..5) with target < 96; held out: target >= 72
+    o, h = np.array([(o, h) for o in range(26, 96) for h in range(6) if o + h < 96]).T
+    held = o + h >= 72
+    scale = pv[:96].max()
+    cs = ClearSkyCurves(cal, 14, None).at(pv[:96], np.arange(96))
+    x, base = feature_matrix(pv[:96], cs, cal.slot, 24, 1, o, h, scale=scale)
+    y = (pv[o + h] - base) / scale
+    # first fitted without the last day, then on every row
+    assert len(fits.fits) == 2
+    for (x_fit, y_fit), rows in zip(fits.fits, (~held, np.full(o.size, True)), strict=True):
+        assert_allclose(x_fit, x[rows], rtol=0, atol=0)
+        assert_allclose(y_fit, y[rows], rtol=0, atol=0)
+    truth = pv[o[held] + h[held]]
+    with_ml = np.maximum(base[held] + scale * (0.5 * x[held, 3] - 0.1), 0.0)
+    assert np.any(base[held] + scale * (0.5 * x[held, 3] - 0.1) < 0)  # the floor at 0 counts
+    (record,) = f.trainings
+    assert set(record) == {"at_global_step", "at_run_step", "training_steps", "rows",
+                           "validation"}
+    assert (record["at_global_step"], record["at_run_step"], record["training_steps"],
+            record["rows"]) == (96, 96, [0, 96], o.size)
+    validation = record["validation"]
+    assert set(validation) == {"held_out", "rows", "mae"}
+    assert validation["held_out"] == "the last day of the training data"
+    assert validation["rows"] == held.sum() == 144
+    assert validation["mae"] == pytest.approx({
+        "ml_kw": np.mean(np.abs(with_ml - truth)),
+        "clearsky_persistence_kw": np.mean(np.abs(base[held] - truth)),
+        "persistence_kw": np.mean(np.abs(pv[o[held] - 1] - truth)),
+    }, rel=1e-12)
+    # the model of all rows forecasts, in units of the past peak, from the fit on
+    for n, forecast in ((96, block), (97, None)):
+        forecast = forecast or f.forecast(
+            PastData(pv[:n], np.full(n, 15.0), 200.0 * pv[:n], 20.0), 6)
+        cs_n = ClearSkyCurves(cal, 14, None).at(pv[:n], np.arange(n + 6))
+        xn, bn = feature_matrix(pv[:n], cs_n, cal.slot, 24, 1, np.full(6, n), np.arange(6),
+                                scale=scale)
+        expected = np.clip(bn + scale * (0.5 * xn[:, 3] - 0.1), 0.0, 1.2 * cs_n.max())
+        expected[cs_n[n:] <= 0] = 0.0
+        assert_allclose(forecast.pv_kw, expected, rtol=1e-12, atol=1e-12)
+    assert len(fits.fits) == 2  # no refit before the next midnight
+
+
+def test_ml_window_is_window_h_in_steps_of_the_calendar():
+    cal = _calendar(200, steps_per_day=96)  # 15-minute steps: 1 h is 4 steps
+    pv = np.maximum(np.sin(np.pi * (np.arange(192) % 96 - 24) / 48), 0.0) * (
+        1.0 + 0.2 * np.sin(np.arange(192) / 3.0))
+    f = MlForecaster(horizon_steps=2, min_train_days=2, window_h=1.0)
+    f.start(cal)
+    f._fit = fits = _FitRecorder()  # type: ignore[method-assign]
+    f.forecast(PastData(pv, np.full(192, 15.0), 200.0 * pv, 20.0), 2)
+    o, h = np.array([(o, h) for o in range(98, 192) for h in range(2) if o + h < 192]).T
+    cs = ClearSkyCurves(cal, 14, None).at(pv, np.arange(192))
+    x4, _ = feature_matrix(pv, cs, cal.slot, 96, 4, o, h, scale=pv.max())
+    x1, _ = feature_matrix(pv, cs, cal.slot, 96, 1, o, h, scale=pv.max())
+    assert not np.allclose(x4[:, 2], x1[:, 2])
+    assert_allclose(fits.fits[-1][0], x4, rtol=0, atol=0)
+
+
+def test_ml_describes_its_model_features_curve_and_fits():
+    cal = _calendar(120, steps_per_day=24)
+    pv = _sunny_days(96)
+    f = MlForecaster(min_train_days=4)
+    f.start(cal)
+    f._fit = _FitRecorder()  # type: ignore[method-assign]
+    f.forecast(PastData(pv, np.full(96, 15.0), 200.0 * pv, 20.0), 6)
+    from dpflex.core.forecast.ml import _MODEL_SETTINGS, FEATURES
+
+    d = f.describe()
+    assert (d["name"], d["oracle"]) == ("ml", False)
+    assert d["model_settings"] == _MODEL_SETTINGS and d["features"] == list(FEATURES)
+    assert len(FEATURES) == 10 and "4 full days" in d["training"]
+    assert d["trainings"] == f.trainings and len(d["trainings"]) == 1
+    # the defaults: clear-sky persistence over the last hour, the envelope of 14 days
+    assert d["clear_sky_curve"] == ClearSkyPersistenceForecaster().describe()["clear_sky_curve"]
+    assert d["clear_sky_curve"].startswith("envelope of the past 14 days")
+    assert d["weather"] == "as clearsky-persistence"
+    site = MlForecaster(location=SiteLocation(39.742, -105.18)).describe()
+    assert site["clear_sky_curve"] == "pvlib clear-sky GHI (Haurwitz) at 39.742, -105.180"
+
+
+def test_ml_weather_and_its_forecast_before_a_fit_are_clear_sky_persistence_with_its_settings():
+    cal = _calendar(120, steps_per_day=24)
+    pv = _sunny_days(72) * np.repeat([1.0, 0.6, 0.9], 24) * (
+        1.0 + 0.1 * np.sin(np.arange(72) / 2.0))  # days unlike each other, some clouds
+    # at 16:00 of the third day (the sun up, the windows of 1 h and 3 h differ)
+    past = PastData(pv[:64], 15.0 + np.sin(np.arange(64)), 200.0 * pv[:64], 20.0)
+    f = MlForecaster(window_h=3.0, envelope_days=1, min_train_days=4)
+    f.start(cal)
+    ref, default = (ClearSkyPersistenceForecaster(window_h=3.0, envelope_days=1),
+                    ClearSkyPersistenceForecaster())
+    ref.start(cal)
+    default.start(cal)
+    block, expected = f.forecast(past, 6), ref.forecast(past, 6)
+    for got, want in ((block.pv_kw, expected.pv_kw), (block.ghi_w_m2, expected.ghi_w_m2),
+                      (block.temp_outdoor_c, expected.temp_outdoor_c)):
+        assert_allclose(got, want, rtol=0, atol=0)
+    assert not np.allclose(block.pv_kw, default.forecast(past, 6).pv_kw)
+    assert "2 full days" in MlForecaster().describe()["training"]  # the product's default
+
+
+def test_ml_with_a_location_forecasts_from_pvlibs_curve():
+    site = SiteLocation(39.742, -105.18)
+    cal = _calendar(60, steps_per_day=24)
+    cs_site = pvlib_clearsky_ghi(cal.t_s, 1.0, site)
+    pv = 5.0 * cs_site[:48] / cs_site.max() * (1.0 + 0.1 * np.sin(np.arange(48) / 7.0))
+    f = MlForecaster(min_train_days=2, location=site)
+    f.start(cal)
+    f._fit = _FitRecorder()  # type: ignore[method-assign]
+    block = f.forecast(PastData(pv, np.full(48, 15.0), 200.0 * pv, 20.0), 6)
+    assert len(f.trainings) == 1
+    cs = ClearSkyCurves(cal, 14, site).at(pv, np.arange(54))
+    assert not np.allclose(cs, ClearSkyCurves(cal, 14, None).at(pv, np.arange(54)))
+    x, base = feature_matrix(pv, cs, cal.slot, 24, 1, np.full(6, 48), np.arange(6),
+                             scale=pv.max())
+    expected = np.clip(base + pv.max() * (0.5 * x[:, 3] - 0.1), 0.0, 1.2 * cs.max())
+    expected[cs[48:] <= 0] = 0.0
+    assert_allclose(block.pv_kw, expected, rtol=1e-12, atol=1e-12)
+    # its weather, and the clear-sky forecaster's PV and GHI, from the located curves too
+    ref = ClearSkyPersistenceForecaster(location=site)
+    ref.start(cal)
+    located = ref.forecast(PastData(pv, np.full(48, 15.0), 200.0 * pv, 20.0), 6)
+    assert_allclose(located.pv_kw, clearsky_forecast(ClearSkyCurves(cal, 14, site), pv, 6, 1),
+                    rtol=1e-12)
+    assert_allclose(located.ghi_w_m2, block.ghi_w_m2, rtol=0, atol=0)
+    assert_allclose(block.ghi_w_m2, clearsky_forecast(ClearSkyCurves(cal, 14, site), 200.0 * pv,
+                                                      6, 1), rtol=1e-12)
+    assert not np.allclose(block.ghi_w_m2, clearsky_forecast(ClearSkyCurves(cal, 14, None),
+                                                             200.0 * pv, 6, 1))
 
 
 def _cloudy_ml_setup(n_steps: int) -> tuple[
