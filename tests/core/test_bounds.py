@@ -236,3 +236,32 @@ def test_per_building_subproblems_give_the_same_problem_through_an_executor(pool
         chunked = build_choice_problem(model, ctx, MiqpSettings(), executor, chunk_buildings=7)
     np.testing.assert_array_equal(serial.cost, chunked.cost)
     assert serial.offset == chunked.offset
+
+
+def test_a_fleet_larger_than_a_chunk_without_an_executor_is_built_in_process():
+    # chunk_buildings only matters with an executor: without one the fleet is built in one
+    # piece whatever its size (here 30 buildings, chunks of 7)
+    fleet = make_fleet(30, seed=3)
+    model = DiscreteThermalModel.for_fleet(fleet, 1 / 6)
+    drive = model.drive_c(np.full(6, 31.0), np.linspace(200, 800, 6))
+    ctx = StepContext(0, fleet.temp_initial_c, drive, np.full(6, 60.0),
+                      unit_freedom(model, fleet.temp_initial_c, drive[0]))
+    serial = build_choice_problem(model, ctx, MiqpSettings())
+    small_chunks = build_choice_problem(model, ctx, MiqpSettings(), None, chunk_buildings=7)
+    np.testing.assert_array_equal(serial.cost, small_chunks.cost)
+    assert serial.offset == small_chunks.offset
+
+
+def test_the_step_problem_blocks_moves_as_max_blocks_says():
+    # 4 steps in at most 2 blocks: the applied step is a block of its own, the other three
+    # one block, so each building chooses among 4 sequences (16 without blocking)
+    problem = _problem(0, n=3, horizon=4)
+    assert problem.seqs.shape == (16, 4)
+    fleet = make_fleet(3, seed=0)
+    model = DiscreteThermalModel.for_fleet(fleet, 0.25)
+    temps = np.full(3, 23.0)
+    drive = model.drive_c(np.full(4, 30.0), np.full(4, 500.0))
+    ctx = StepContext(0, temps, drive, np.full(4, 5.0), unit_freedom(model, temps, drive[0]))
+    blocked = build_choice_problem(model, ctx, MiqpSettings(horizon_steps=4, max_blocks=2))
+    assert sorted(map(tuple, blocked.seqs.astype(int).tolist())) == [
+        (0, 0, 0, 0), (0, 1, 1, 1), (1, 0, 0, 0), (1, 1, 1, 1)]

@@ -139,6 +139,19 @@ def test_claims_hold_with_other_first_step_and_comfort_weights():
     assert truth.optimum != pytest.approx(base.optimum)  # the weights change the problem
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_scip_at_gap_zero_reports_the_optimum_with_a_tracking_weight_other_than_one(seed):
+    # Q = 0.4 and a first-step multiplier 3: the applied step weighs 1.2, the others 0.4
+    # (brute force writes w_t Q out again); every other test runs with Q = 1, where
+    # "w_1 = multiplier" and "w_1 = multiplier x Q" agree
+    settings = MiqpSettings(horizon_steps=HORIZON_STEPS, mip_gap=0.0, solve_time_limit_s=10.0,
+                            tracking_weight_per_kw2=0.4, first_step_weight=3.0)
+    truth, stats, first = solve_enumerable_step(seed, 3, settings)
+    assert_claims_hold(truth, stats, first, 0.0)
+    assert stats.status == SolveStatus.OPTIMAL
+    assert stats.objective == pytest.approx(truth.optimum, rel=1e-9)
+
+
 LOW_PENALTY = ComfortWeights(0.1, 1.0, 1.0)
 """Band penalties low enough that tracking would take a unit out of its band on the applied
 step: only the applied-step rule keeps it inside."""
