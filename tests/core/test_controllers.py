@@ -5,7 +5,13 @@ from brute_force import assert_claims_hold, enumerate_step
 from dpflex.core.control import SolveStatus, StepContext
 from dpflex.core.envelope import flexibility_envelope_kw, unit_freedom
 from dpflex.core.greedy import GreedyController, priority_stack_on
-from dpflex.core.mpc import MiqpController, MiqpSettings, build_choice_problem, local_search
+from dpflex.core.mpc import (
+    MiqpController,
+    MiqpSettings,
+    build_choice_problem,
+    local_search,
+    nearest_sequence,
+)
 from dpflex.core.sequences import ComfortWeights, block_lengths, candidate_sequences
 from dpflex.core.thermal import DiscreteThermalModel
 from factories import make_fleet
@@ -53,6 +59,15 @@ def test_block_lengths_keep_short_horizons_free_and_block_long_ones():
     seqs = candidate_sequences(3)
     assert seqs.shape == (8, 3)
     assert len({tuple(r) for r in seqs}) == 8
+
+
+def test_the_shifted_plan_starts_from_the_hamming_nearest_blocked_sequence():
+    # 4 steps in 2 blocks: 0000, 0111, 1000, 1111; a shifted plan 0110 is one step from
+    # 0111, two from 0000, three from 1000 and 1111
+    seqs = candidate_sequences(4, 2)
+    wanted = np.array([[0, 1, 1, 0], [1, 0, 0, 1], [1, 1, 1, 1]], dtype=float)
+    nearest = [tuple(r) for r in seqs[nearest_sequence(seqs, wanted)].astype(int).tolist()]
+    assert nearest == [(0, 1, 1, 1), (1, 0, 0, 0), (1, 1, 1, 1)]
 
 
 @pytest.mark.parametrize("t_out_range_c", [(22.0, 34.0), (12.0, 20.0)])  # day; cool night

@@ -152,6 +152,31 @@ def test_scip_at_gap_zero_reports_the_optimum_with_a_tracking_weight_other_than_
     assert stats.objective == pytest.approx(truth.optimum, rel=1e-9)
 
 
+def test_scip_solves_the_steps_at_the_end_of_a_run_with_the_shorter_horizon():
+    # at the end of a profile the horizon shrinks (3 steps, then 2, then 1): one controller,
+    # SCIP at gap 0 on every step, each step's objective the brute-force optimum of its own
+    # horizon (a SCIP model is kept per horizon length)
+    settings = MiqpSettings(horizon_steps=HORIZON_STEPS, mip_gap=0.0, solve_time_limit_s=10.0)
+    rng = np.random.default_rng(4)
+    fleet = make_fleet(3, seed=4)
+    model = DiscreteThermalModel.for_fleet(fleet, T_STEP_H)
+    ctrl = MiqpController(settings)
+    ctrl.reset(model)
+    ran = []
+    for horizon in (3, 2, 1, 3):
+        temp0 = rng.uniform(22.5, 23.5, 3)
+        t_out, ghi = rng.uniform(24, 34, horizon), rng.uniform(0, 900, horizon)
+        ref = rng.uniform(0, 3 * 5.6, horizon)
+        drive = model.drive_c(t_out, ghi)
+        stats = ctrl.decide(StepContext(0, temp0, drive, ref,
+                                        unit_freedom(model, temp0, drive[0]))).stats
+        truth = enumerate_step(fleet, temp0, t_out, ghi, ref, settings, T_STEP_H)
+        assert stats.status == SolveStatus.OPTIMAL
+        assert stats.objective == pytest.approx(truth.optimum, rel=1e-9)
+        ran.append(stats.extra["scip_ran"])
+    assert ran[:2] == [1.0, 1.0]  # SCIP ran on a 3-step and then a 2-step horizon
+
+
 LOW_PENALTY = ComfortWeights(0.1, 1.0, 1.0)
 """Band penalties low enough that tracking would take a unit out of its band on the applied
 step: only the applied-step rule keeps it inside."""
