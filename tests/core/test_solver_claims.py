@@ -153,9 +153,10 @@ def test_scip_at_gap_zero_reports_the_optimum_with_a_tracking_weight_other_than_
 
 
 def test_scip_solves_the_steps_at_the_end_of_a_run_with_the_shorter_horizon():
-    # at the end of a profile the horizon shrinks (3 steps, then 2, then 1): one controller,
-    # SCIP at gap 0 on every step, each step's objective the brute-force optimum of its own
-    # horizon (a SCIP model is kept per horizon length)
+    # at the end of a profile the horizon shrinks (3 steps, then 2, then 1; and here grows
+    # again, the previous plan then padded to start the search): one controller, SCIP at
+    # gap 0 on every step, each step's objective the brute-force optimum of its own horizon
+    # (a SCIP model is kept per horizon length)
     settings = MiqpSettings(horizon_steps=HORIZON_STEPS, mip_gap=0.0, solve_time_limit_s=10.0)
     rng = np.random.default_rng(4)
     fleet = make_fleet(3, seed=4)
@@ -163,7 +164,7 @@ def test_scip_solves_the_steps_at_the_end_of_a_run_with_the_shorter_horizon():
     ctrl = MiqpController(settings)
     ctrl.reset(model)
     ran = []
-    for horizon in (3, 2, 1, 3):
+    for horizon in (3, 2, 3, 1, 3):
         temp0 = rng.uniform(22.5, 23.5, 3)
         t_out, ghi = rng.uniform(24, 34, horizon), rng.uniform(0, 900, horizon)
         ref = rng.uniform(0, 3 * 5.6, horizon)
