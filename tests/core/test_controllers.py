@@ -61,6 +61,14 @@ def test_block_lengths_keep_short_horizons_free_and_block_long_ones():
     assert len({tuple(r) for r in seqs}) == 8
 
 
+def test_miqp_refuses_to_decide_before_reset():
+    fleet = make_fleet(2, seed=0)
+    model = DiscreteThermalModel.for_fleet(fleet, 0.25)
+    ctx = _context(model, [23.0, 23.0], np.full(3, 30.0), np.full(3, 500.0), np.full(3, 5.0))
+    with pytest.raises(RuntimeError, match=r"reset\(\) must be called before decide\(\)"):
+        MiqpController(MiqpSettings(horizon_steps=3)).decide(ctx)
+
+
 def test_the_shifted_plan_starts_from_the_hamming_nearest_blocked_sequence():
     # 4 steps in 2 blocks: 0000, 0111, 1000, 1111; a shifted plan 0110 is one step from
     # 0111, two from 0000, three from 1000 and 1111
