@@ -106,13 +106,16 @@ def _cancel_points(settings, n=N_BUILDINGS):
 
 def test_every_phase_of_the_step_looks_at_its_budget_and_stop_check():
     # the local searches from the starts, the dual, the local search from its best
-    # response and the pair moves each look at the budget and the stop check
+    # response, the pair moves and the local search after them each look at the budget
+    # and the stop check
     points = _cancel_points(MiqpSettings(mip_gap=0.0, scip_max_buildings=0), n=30)
     assert points[:2] == ["building the step", "local search"]
     assert "dual iteration" in points and "pair moves" in points
     after_dual = len(points) - points[::-1].index("dual iteration")
     assert points[after_dual] == "local search"  # the dual's best response, repaired
     assert points.index("pair moves") > after_dual
+    after_pairs = len(points) - points[::-1].index("pair moves")
+    assert "local search" in points[after_pairs:]  # the pair moves' plan, repaired
 
 
 def _short_step(n, should_stop=None):
