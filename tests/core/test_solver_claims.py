@@ -139,6 +139,45 @@ def test_claims_hold_with_other_first_step_and_comfort_weights():
     assert truth.optimum != pytest.approx(base.optimum)  # the weights change the problem
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_scip_at_gap_zero_reports_the_optimum_with_a_tracking_weight_other_than_one(seed):
+    # Q = 0.4 and a first-step multiplier 3: the applied step weighs 1.2, the others 0.4
+    # (brute force writes w_t Q out again); every other test runs with Q = 1, where
+    # "w_1 = multiplier" and "w_1 = multiplier x Q" agree
+    settings = MiqpSettings(horizon_steps=HORIZON_STEPS, mip_gap=0.0, solve_time_limit_s=10.0,
+                            tracking_weight_per_kw2=0.4, first_step_weight=3.0)
+    truth, stats, first = solve_enumerable_step(seed, 3, settings)
+    assert_claims_hold(truth, stats, first, 0.0)
+    assert stats.status == SolveStatus.OPTIMAL
+    assert stats.objective == pytest.approx(truth.optimum, rel=1e-9)
+
+
+def test_scip_solves_the_steps_at_the_end_of_a_run_with_the_shorter_horizon():
+    # at the end of a profile the horizon shrinks (3 steps, then 2, then 1; and here grows
+    # again, the previous plan then padded to start the search): one controller, SCIP at
+    # gap 0 on every step, each step's objective the brute-force optimum of its own horizon
+    # (a SCIP model is kept per horizon length)
+    settings = MiqpSettings(horizon_steps=HORIZON_STEPS, mip_gap=0.0, solve_time_limit_s=10.0)
+    rng = np.random.default_rng(4)
+    fleet = make_fleet(3, seed=4)
+    model = DiscreteThermalModel.for_fleet(fleet, T_STEP_H)
+    ctrl = MiqpController(settings)
+    ctrl.reset(model)
+    ran = []
+    for horizon in (3, 2, 3, 1, 3):
+        temp0 = rng.uniform(22.5, 23.5, 3)
+        t_out, ghi = rng.uniform(24, 34, horizon), rng.uniform(0, 900, horizon)
+        ref = rng.uniform(0, 3 * 5.6, horizon)
+        drive = model.drive_c(t_out, ghi)
+        stats = ctrl.decide(StepContext(0, temp0, drive, ref,
+                                        unit_freedom(model, temp0, drive[0]))).stats
+        truth = enumerate_step(fleet, temp0, t_out, ghi, ref, settings, T_STEP_H)
+        assert stats.status == SolveStatus.OPTIMAL
+        assert stats.objective == pytest.approx(truth.optimum, rel=1e-9)
+        ran.append(stats.extra["scip_ran"])
+    assert ran[:2] == [1.0, 1.0]  # SCIP ran on a 3-step and then a 2-step horizon
+
+
 LOW_PENALTY = ComfortWeights(0.1, 1.0, 1.0)
 """Band penalties low enough that tracking would take a unit out of its band on the applied
 step: only the applied-step rule keeps it inside."""
