@@ -111,7 +111,8 @@ def _toml_value(value: object) -> str:
     return json.dumps(value)  # strings and numbers: JSON's spelling is TOML's
 
 
-def work_folder(name: str, target: Target, root: Path = WORK) -> Path:
+def work_folder(name: str, target: Target, root: Path = WORK,
+                timeout_multiplier: float = 10.0) -> Path:
     """A fresh ``ROOT/NAME`` laid out the way mutmut expects (see module docstring)."""
     folder = root / name
     if folder.exists():
@@ -132,7 +133,7 @@ def work_folder(name: str, target: Target, root: Path = WORK) -> Path:
         # mutants that the tests do kill (a forked worker also recomputes what the stats
         # run had cached, e.g. the Gaussian sigma)
         "timeout_constant": 30.0,
-        "timeout_multiplier": 10.0,
+        "timeout_multiplier": timeout_multiplier,
         "do_not_mutate_patterns": [TEXT_LINE],
     }
     lines = ["[tool.mutmut]"] + [f"{k} = {_toml_value(v)}" for k, v in mutmut.items()]
@@ -162,12 +163,12 @@ def _children_cpu_s() -> float:
 
 
 def run_target(name: str, target: Target, max_children: int,
-               only: tuple[str, ...] = ()) -> dict[str, object]:
+               only: tuple[str, ...] = (), timeout_multiplier: float = 10.0) -> dict[str, object]:
     """Mutate one module; its counts, score [%], CPU and wall time [s] and survivors.
 
     ``only``: mutmut's own mutant-name patterns (e.g. ``dpflex.core.privacy.x_gaussian*``);
     the other mutants of the module count as ``not_checked`` and out of the score."""
-    folder = work_folder(name, target)
+    folder = work_folder(name, target, timeout_multiplier=timeout_multiplier)
     cpu0, wall0 = _children_cpu_s(), time.perf_counter()
     _mutmut(folder, "run", "--max-children", str(max_children), *only, env=target.env,
             log=folder / "run.log")
@@ -187,6 +188,7 @@ def run_target(name: str, target: Target, max_children: int,
     tested = checked
     return {
         "only": list(only),
+        "timeout_multiplier": timeout_multiplier,
         "source": f"backend/{target.source}",
         "tests": list(target.tests),
         "env": target.env,
@@ -207,6 +209,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", action="append", default=[], metavar="PATTERN",
                         help="mutmut mutant names or globs to run (repeatable); the rest of "
                         "the module is reported as not checked")
+    parser.add_argument("--timeout-multiplier", type=float, default=10.0, metavar="X",
+                        help="a mutant's wall time limit is (estimate + 30 s) x X (default 10); "
+                        "lower it for mutants that hang (a broken Gaussian sigma search)")
     args = parser.parse_args(argv)
     names = args.names or list(TARGETS)
     unknown = [n for n in names if n not in TARGETS]
@@ -214,7 +219,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown module(s) {', '.join(unknown)}; known: {', '.join(TARGETS)}")
     for name in names:
         print(f"mutation: {name} ({TARGETS[name].source}) ...", flush=True)
-        r = run_target(name, TARGETS[name], args.max_children, tuple(args.only))
+        r = run_target(name, TARGETS[name], args.max_children, tuple(args.only),
+                       args.timeout_multiplier)
         print(f"mutation: {name}: {r['counts']['killed']} of {r['counts']['total']} killed "
               f"({r['score_percent']} %), {len(r['survivors'])} left, {r['cpu_s']} s CPU",
               flush=True)

@@ -2,10 +2,26 @@
 
 from __future__ import annotations
 
+import os
+from collections.abc import Iterator
+
 import numpy as np
 import pytest
 
+from dpflex.core import privacy
 from dpflex.core.fleet import Fleet
+
+
+@pytest.fixture(autouse=True)
+def _uncached_privacy_under_mutmut_stats() -> Iterator[None]:
+    """In mutmut's stats run (``make mutation``), every test computes its Gaussian sigma and
+    OpenDP measurements afresh: mutmut runs a mutant against the tests it saw call the
+    mutated function, and with the caches kept only the first test of each (epsilon, delta,
+    sensitivity) reached ``_search_gaussian_sigma_kw`` (3 tests of the privacy selection)."""
+    if os.environ.get("MUTANT_UNDER_TEST") == "stats":
+        privacy._gaussian_sigma_kw.cache_clear()
+        privacy._cached_measurement.cache_clear()
+    yield
 
 
 @pytest.fixture
