@@ -74,7 +74,8 @@ class Target:
 
 TARGETS: dict[str, Target] = {
     "privacy": Target("dpflex/core/privacy.py",
-                      (CORE + "test_privacy.py", CORE + "test_privacy_protection.py"),
+                      (CORE + "test_privacy.py", CORE + "test_privacy_protection.py",
+                       CORE + "test_privacy_sigma.py"),
                       FAST_STATISTICS),
     "mpc": Target("dpflex/core/mpc.py", SOLVER_TESTS),
     "choice_problem": Target("dpflex/core/choice_problem.py", SOLVER_TESTS),
