@@ -54,9 +54,12 @@ export function describeError(status, body, text) {
   if (body.row !== null && body.row !== undefined) {
     where.push(body.row === 0 ? "the header row" : `row ${body.row} (line ${body.row + 1})`);
   }
-  if (body.column) where.push(`column "${body.column}"`);
-  if (body.field && !body.file) where.push(`setting "${body.field}"`);
   const detail = body.detail || body.error || "no details given";
+  // a detail that names its column already ("missing column: 'cop'") is not prefixed again
+  if (body.column && !String(detail).includes(`'${body.column}'`)) {
+    where.push(`column "${body.column}"`);
+  }
+  if (body.field && !body.file) where.push(`setting "${body.field}"`);
   return where.length ? `${lead}: ${where.join(", ")}: ${detail}` : `${lead}: ${detail}`;
 }
 

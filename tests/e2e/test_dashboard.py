@@ -65,6 +65,21 @@ def test_a_bad_fleet_csv_shows_the_servers_error_at_its_row_and_column(
     expect(page.locator("#fleet-list")).not_to_contain_text("bad_fleet")
 
 
+def test_a_fleet_without_a_column_names_it_once(page: Any, tmp_path: Path) -> None:
+    lines = fleet_csv(3).splitlines()
+    header = lines[0].split(",")
+    drop = header.index("cop")
+    bad = tmp_path / "no_cop.csv"
+    bad.write_text("\n".join(",".join(c for i, c in enumerate(line.split(",")) if i != drop)
+                             for line in lines) + "\n")
+    page.goto("/fleets")
+    page.set_input_files("#fleet-file", str(bad))
+    page.get_by_role("button", name="Upload fleet").click()
+    error = page.locator(".error-box")
+    expect(error).to_contain_text("the header row: missing column: 'cop'")
+    assert 'column "cop"' not in error.inner_text()  # was: column "cop": missing column: 'cop'
+
+
 def test_a_fleet_uploaded_by_file_picker_is_listed_and_can_be_deleted(
         page: Any, tmp_path: Path) -> None:
     good = tmp_path / "picker_fleet.csv"
