@@ -3,7 +3,21 @@
 // only if the run was seeded), for the operator to change and launch.
 
 import { api } from "./api.js";
-import { el } from "./util.js";
+import { el, fmt } from "./util.js";
+
+/** Words for the settings the form has no field for (a cloned run keeps them as they were). */
+const CARRIED_WORDS = {
+  robust_margin: "planning band tightened by the learned forecast error",
+  mip_gap: "SCIP's relative gap setting",
+  scip_max_buildings: "SCIP used up to this many buildings",
+};
+
+function carriedText(name, value) {
+  const words = CARRIED_WORDS[name] || name.replaceAll("_", " ");
+  if (typeof value === "boolean") return `${words}: ${value ? "on" : "off"}`;
+  if (name === "mip_gap") return `${words}: ${fmt(100 * value, 3)} %`;
+  return `${words}: ${typeof value === "number" ? fmt(value, 6) : value}`;
+}
 
 /** The "Run again" link of a run's page. */
 export function runAgainLink(run) {
@@ -60,7 +74,7 @@ export async function fillFromRun(runId, form, fieldInput, profiles) {
     `Settings of run #${run.id} (${run.fleet_name} · ${run.profile_name}, ${run.control.controller}, ` +
     `ε = ${p.epsilon}${seeded ? `, seed ${p.seed}` : ""}): change what you want and launch.`,
     Object.keys(carry).length ? ` Kept as they were: ${Object.entries(carry)
-      .map(([k, v]) => `${k} = ${v}`).join(", ")}.` : "",
+      .map(([k, v]) => carriedText(k, v)).join("; ")}.` : "",
     missing.length ? ` Choose again: ${missing.join("; ")}.` : "");
   form.prepend(note);
   form.dispatchEvent(new Event("change"));

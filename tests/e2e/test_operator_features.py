@@ -142,7 +142,9 @@ def test_run_again_opens_the_form_filled_with_the_runs_settings(
     expect(page.locator("#run-controller")).to_have_value("miqp")
     expect(page.locator("#run-forecast")).to_have_value("persistence")
     expect(page.locator("#run-horizon")).to_have_value("3")
-    expect(page.locator("#clone-note")).to_contain_text("robust_margin = false")
+    expect(page.locator("#clone-note")).to_contain_text(
+        "planning band tightened by the learned forecast error: off")  # words, not field names
+    expect(page.locator("#clone-note")).not_to_contain_text("robust_margin")
     _no_sideways_scroll(page)
     _shot(page, tmp_path, "run-again-form")
     page.locator("#run-epsilon").fill("0.9")
