@@ -86,7 +86,11 @@ class Server:
         except RuntimeError as err:
             self.stop()
             raise RuntimeError(f"{err}: {self.read_log()}") from err
-        self.client = httpx.Client(base_url=self.url, timeout=30, headers=bearer(self.key))
+        # idle connections dropped after 1 s, well inside uvicorn's 5 s keep-alive: reusing
+        # one the server was closing failed a poll in CI ("Server disconnected without
+        # sending a response")
+        self.client = httpx.Client(base_url=self.url, timeout=30, headers=bearer(self.key),
+                                   limits=httpx.Limits(keepalive_expiry=1.0))
 
     def session_cookie(self, email: str = ADMIN_EMAIL, password: str = ADMIN_PASSWORD) -> str:
         """A new session of the user (POST /api/session): the cookie's value."""

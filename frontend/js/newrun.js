@@ -278,7 +278,7 @@ async function updateAccounting(live, profiles) {
         (out.release.releasable || !out.release.reason ? "" : ` (${out.release.reason})`);
       release.className = out.release.releasable ? "hint" : "warn-box";
     }
-    clearPreviewMarks();
+    clearPreviewMarks({ accepted: true });
     showAccounting(live, out, s.mechanism === "laplace");
     showProtection(live, out);
     live.dataset.accounting = "ready";
@@ -300,16 +300,29 @@ async function updateAccounting(live, profiles) {
       live.appendChild(el("p", { class: "error-detail accounting-error", id: "accounting-error" }));
     if (input && document.getElementById(`${input}-error`)) {
       markField(input, err.body?.detail || err.message, { focus: false, fromPreview: true });
-      note.textContent = "Not checked: the server refuses these settings (see the marked field).";
+      const word = err.field.split(".").pop().replace(/_kw$/, "").replaceAll("_", " ");
+      note.textContent = `Not checked: the server refuses this ${word} (see the marked field).`;
     } else {
       note.textContent = err.message;
     }
   }
 }
 
-/** Take back the field marks the preview made (its settings are accepted now). */
-function clearPreviewMarks() {
-  for (const node of document.querySelectorAll(".field-error[data-from-preview]")) {
+/** The inputs whose values the preview's accounting request sends (and so checks). */
+const PREVIEW_INPUTS = ["run-profile", "run-steps", "run-mechanism", "run-epsilon",
+  "run-sensitivity", "run-delta"];
+
+/** Take back the field marks the preview made; once the server has `accepted` the
+ * preview's settings, also a launch's marks on the fields the preview sent. */
+function clearPreviewMarks({ accepted = false } = {}) {
+  const marks = [...document.querySelectorAll(".field-error[data-from-preview]")];
+  if (accepted) {
+    for (const id of PREVIEW_INPUTS) {
+      const node = document.getElementById(`${id}-error`);
+      if (node && !node.hidden && !marks.includes(node)) marks.push(node);
+    }
+  }
+  for (const node of marks) {
     node.hidden = true;
     node.textContent = "";
     node.removeAttribute("data-from-preview");

@@ -601,7 +601,7 @@ def test_the_privacy_preview_says_when_the_server_refuses_epsilon_and_says_it_on
     page.fill("#run-epsilon", "1e9")
     expect(page.locator("#protection-badge")).to_have_text("refused")
     expect(page.locator("#accounting-error")).to_have_text(
-        "Not checked: the server refuses these settings (see the marked field).")
+        "Not checked: the server refuses this epsilon (see the marked field).")
     expect(page.locator("#run-epsilon-error")).to_contain_text("1000")
     expect(page.locator("#run-epsilon")).to_have_attribute("aria-invalid", "true")
     expect(page.locator("#release-live")).to_have_text("")
