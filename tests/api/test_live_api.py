@@ -27,6 +27,17 @@ from service_support import (
 STEPS = 5
 
 
+def _process(settings, run_id: int) -> str:
+    """Run ``run_id`` in this process with a real worker; what the worker says it did."""
+    db = Database.from_settings(settings)
+    queue = RunQueue.from_settings(settings)
+    try:
+        return RunWorker(db=db, queue=queue, settings=settings).process(run_id)
+    finally:
+        queue.close()
+        db.dispose()
+
+
 def test_the_tracking_so_far_grows_with_each_finished_step(settings, monkeypatch):
     s0 = settings.model_copy(update={"embedded_worker": False, "heartbeat_s": 0.0})
     key = create_key(s0)
@@ -56,13 +67,7 @@ def test_the_tracking_so_far_grows_with_each_finished_step(settings, monkeypatch
             return real(*args, progress=progress_and_look, **kwargs)
 
         monkeypatch.setattr(runner, "execute_run", watched)
-        db = Database.from_settings(s0)
-        queue = RunQueue.from_settings(s0)
-        try:
-            assert RunWorker(db=db, queue=queue, settings=s0).process(run_id) == "succeeded"
-        finally:
-            queue.close()
-            db.dispose()
+        assert _process(s0, run_id) == "succeeded"
         final = client.get(f"/api/runs/{run_id}/live").json()
         ts_csv = client.get(f"/api/runs/{run_id}/timeseries.csv").text.splitlines()
     header = ts_csv[0].split(",")
@@ -152,13 +157,7 @@ def test_a_cancelled_run_keeps_the_tracking_of_every_step_it_counts(settings, mo
             return real(*args, progress=progress_then_cancel, **kwargs)
 
         monkeypatch.setattr(runner, "execute_run", cancelled_midway)
-        db = Database.from_settings(s0)
-        queue = RunQueue.from_settings(s0)
-        try:
-            assert RunWorker(db=db, queue=queue, settings=s0).process(run_id) == "cancelled"
-        finally:
-            queue.close()
-            db.dispose()
+        assert _process(s0, run_id) == "cancelled"
         run = client.get(f"/api/runs/{run_id}").json()
         live = client.get(f"/api/runs/{run_id}/live").json()
     assert run["status"] == "cancelled" and run["progress"]["step"] == cancel_after

@@ -224,13 +224,19 @@ def test_a_reused_scip_model_solves_each_step_like_a_fresh_one():
         assert problem.objective(b.choice) == pytest.approx(best, rel=1e-6)
 
 
-@pytest.mark.parametrize("pool", [ThreadPoolExecutor, ProcessPoolExecutor])
-def test_per_building_subproblems_give_the_same_problem_through_an_executor(pool):
+def _thirty_buildings_step() -> tuple[DiscreteThermalModel, StepContext]:
+    """The first step of a 30-building fleet on a hot, sunny hour (10-min steps)."""
     fleet = make_fleet(30, seed=3)
     model = DiscreteThermalModel.for_fleet(fleet, 1 / 6)
     drive = model.drive_c(np.full(6, 31.0), np.linspace(200, 800, 6))
     ctx = StepContext(0, fleet.temp_initial_c, drive, np.full(6, 60.0),
                       unit_freedom(model, fleet.temp_initial_c, drive[0]))
+    return model, ctx
+
+
+@pytest.mark.parametrize("pool", [ThreadPoolExecutor, ProcessPoolExecutor])
+def test_per_building_subproblems_give_the_same_problem_through_an_executor(pool):
+    model, ctx = _thirty_buildings_step()
     serial = build_choice_problem(model, ctx, MiqpSettings())
     with pool(max_workers=2) as executor:
         chunked = build_choice_problem(model, ctx, MiqpSettings(), executor, chunk_buildings=7)
@@ -241,11 +247,7 @@ def test_per_building_subproblems_give_the_same_problem_through_an_executor(pool
 def test_a_fleet_larger_than_a_chunk_without_an_executor_is_built_in_process():
     # chunk_buildings only matters with an executor: without one the fleet is built in one
     # piece whatever its size (here 30 buildings, chunks of 7)
-    fleet = make_fleet(30, seed=3)
-    model = DiscreteThermalModel.for_fleet(fleet, 1 / 6)
-    drive = model.drive_c(np.full(6, 31.0), np.linspace(200, 800, 6))
-    ctx = StepContext(0, fleet.temp_initial_c, drive, np.full(6, 60.0),
-                      unit_freedom(model, fleet.temp_initial_c, drive[0]))
+    model, ctx = _thirty_buildings_step()
     serial = build_choice_problem(model, ctx, MiqpSettings())
     small_chunks = build_choice_problem(model, ctx, MiqpSettings(), None, chunk_buildings=7)
     np.testing.assert_array_equal(serial.cost, small_chunks.cost)
