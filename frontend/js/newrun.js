@@ -323,12 +323,16 @@ function clearPreviewMarks({ accepted = false } = {}) {
     }
   }
   for (const node of marks) {
-    node.hidden = true;
-    node.textContent = "";
-    node.removeAttribute("data-from-preview");
-    const input = document.getElementById(node.id.replace(/-error$/, ""));
-    input?.removeAttribute("aria-invalid");
+    clearMark(node);
+    document.getElementById(node.id.replace(/-error$/, ""))?.removeAttribute("aria-invalid");
   }
+}
+
+/** Empty and hide one field's error note. */
+function clearMark(node) {
+  node.hidden = true;
+  node.textContent = "";
+  node.removeAttribute("data-from-preview");
 }
 
 /** The server's accounting in the table: every ε, the noise scale, and how each was composed. */
@@ -376,7 +380,7 @@ function showProtection(live, out) {
 }
 
 function clearFieldErrors(form) {
-  for (const node of form.querySelectorAll(".field-error")) { node.hidden = true; node.textContent = ""; }
+  for (const node of form.querySelectorAll(".field-error")) clearMark(node);
   for (const node of form.querySelectorAll("[aria-invalid]")) node.removeAttribute("aria-invalid");
 }
 

@@ -123,15 +123,14 @@ export function privacyLedger(run) {
         : "Noise drawn by OpenDP's vetted sampler.", " ", el("span", { class: "hint" }, p.library)),
     a.protection_note ? el("p", { id: "protection-note",
       class: a.protection === "private" ? "hint" : "warn-box" }, a.protection_note) : null,
-    cancelled && !run.progress.step ? el("p", { id: "ledger-cancelled", class: "warn-box" },
-      "This run was cancelled before its first step: nothing was computed and nothing was ",
-      `released. The ledger below is what the whole run of ${plural(run.progress.steps, "step")} `,
-      "would have spent.") : null,
-    cancelled && run.progress.step ? el("p", { id: "ledger-cancelled", class: "warn-box" },
-      `This run was cancelled at step ${run.progress.step} of ${plural(run.progress.steps, "step")}: `,
-      `the controller computed ${plural(run.progress.step, "step")}; none of its results were kept `,
-      "(only the tracking seen while it ran, on this page) and nothing ",
-      "is published from a cancelled run, so nothing was released. The ledger below is what the ",
+    cancelled ? el("p", { id: "ledger-cancelled", class: "warn-box" },
+      ...(run.progress.step
+        ? [`This run was cancelled at step ${run.progress.step} of ${plural(run.progress.steps, "step")}: `,
+          `the controller computed ${plural(run.progress.step, "step")}; none of its results were kept `,
+          "(only the tracking seen while it ran, on this page) and nothing ",
+          "is published from a cancelled run, so nothing was released. The ledger below is what the "]
+        : ["This run was cancelled before its first step: nothing was computed and nothing was ",
+          "released. The ledger below is what the "]),
       `whole run of ${plural(run.progress.steps, "step")} would have spent.`) : null,
     el("p", {}, laplace ? "Laplace mechanism, noise scale b = ΔQ / ε = " : "Gaussian mechanism, σ = ",
       laplace ? `${fmt(p.sensitivity_kw, 4)} kW / ${fmt(p.epsilon, 4)} = ` : "",
@@ -259,12 +258,11 @@ export async function render(main, { params }) {
     if (run.status !== "succeeded") {
       setChildren(body,
         section("run-progress", "Progress", progressBar(run),
-          run.status === "cancelled" && !run.progress.step ? el("p", { id: "cancelled-note" },
-            "Cancelled before its first step: nothing was computed, kept or published.") : null,
-          run.status === "cancelled" && run.progress.step ? el("p", { id: "cancelled-note" },
-            `Cancelled at step ${run.progress.step} of ${run.progress.steps}: ` +
-            `${plural(run.progress.step, "step")} computed; no results, figures or downloads are kept ` +
-            "(only the tracking seen while it ran, below), and nothing is published.") : null,
+          run.status === "cancelled" ? el("p", { id: "cancelled-note" }, run.progress.step
+            ? `Cancelled at step ${run.progress.step} of ${run.progress.steps}: ` +
+              `${plural(run.progress.step, "step")} computed; no results, figures or downloads are kept ` +
+              "(only the tracking seen while it ran, below), and nothing is published."
+            : "Cancelled before its first step: nothing was computed, kept or published.") : null,
           run.error ? el("div", { class: "error-box", role: "alert" },
             el("p", { class: "error-title" }, `The run failed: ${run.error.error}`),
             el("p", { class: "error-detail" }, run.error.detail)) : null,
