@@ -40,16 +40,20 @@ _HEADERS = {"x-robots-tag": "noindex, nofollow, noarchive", "referrer-policy": "
 NOT_FOUND_DETAIL = "no such release (the link is wrong, or it was revoked)"
 
 
-NOT_FOUND_PAGE = f"""<!doctype html>
+PAGE_HEAD = """<!doctype html>
 <html lang="en"><head><meta charset="utf-8">
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <meta name="robots" content="noindex, nofollow">
 <meta name="referrer" content="no-referrer">
-<title>No such release</title>
+"""
+"""The start of every public page: not indexed, never sent on as a referrer."""
+BODY_CSS = """body { font-family: system-ui, sans-serif; margin: 0 auto; max-width: 60rem;
+       padding: 1rem; color: #1f2933; }
+"""
+
+NOT_FOUND_PAGE = f"""{PAGE_HEAD}<title>No such release</title>
 <style>
-body {{ font-family: system-ui, sans-serif; margin: 0 auto; max-width: 60rem;
-       padding: 1rem; color: #1f2933; }}
-</style>
+{BODY_CSS}</style>
 </head><body>
 <main>
 <h1>No such release</h1>
@@ -214,16 +218,9 @@ def page_html(row: ReleaseRow, token: str) -> str:
     )
     note = str(p.get("protection_note") or "")
     base = f"/public/releases/{html.escape(token)}"
-    return f"""<!doctype html>
-<html lang="en"><head><meta charset="utf-8">
-<meta name="viewport" content="width=device-width, initial-scale=1">
-<meta name="robots" content="noindex, nofollow">
-<meta name="referrer" content="no-referrer">
-<title>Released PV reference (differentially private)</title>
+    return f"""{PAGE_HEAD}<title>Released PV reference (differentially private)</title>
 <style>
-body {{ font-family: system-ui, sans-serif; margin: 0 auto; max-width: 60rem;
-       padding: 1rem; color: #1f2933; }}
-table {{ border-collapse: collapse; margin: 1rem 0; }}
+{BODY_CSS}table {{ border-collapse: collapse; margin: 1rem 0; }}
 th, td {{ text-align: left; padding: 0.3rem 0.8rem 0.3rem 0; vertical-align: top; }}
 #release-chart {{ min-height: 420px; }}
 .scope {{ background: #f3f6f9; padding: 0.8rem; border-left: 4px solid #0072b2; }}
