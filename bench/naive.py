@@ -1,5 +1,5 @@
-"""The straightforward formulation, for comparison: DOMAIN section 5 written in cvxpy with
-temperatures as variables and handed to SCIP, rebuilt at every step."""
+"""The straightforward formulation, for comparison: the control problem of docs/model.md written in
+cvxpy with temperatures as variables and handed to SCIP, rebuilt at every step."""
 
 from __future__ import annotations
 
@@ -39,7 +39,8 @@ class NaiveCvxpyController:
         for t in range(horizon):
             cons.append(temp[:, t + 1] == cp.multiply(model.decay, temp[:, t]) + ctx.drive_c[t]
                         - cp.multiply(model.cooling_drop_c, u[:, t]))
-        # the soft band charges below it only while ON (OFF below is drift, DOMAIN section 2):
+        # the soft band charges below it only while ON (OFF below is drift,
+        # docs/model.md, Cooling-only drift):
         # big-M on the lower side, M larger than any temperature difference reachable
         big_m = 100.0
         cons += [temp[:, 1:] <= fleet.temp_max_c[:, None] + slack,

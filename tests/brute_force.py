@@ -1,8 +1,9 @@
 """Brute force over every on/off plan of one MPC step, independent of the solver's code.
 
-The objective of DOMAIN section 5 is written out again from the zero-order-hold physics of
-DOMAIN section 2, so a solver's reported objective, bound, gap and status can be checked
-against the true optimum of instances small enough to enumerate (3-4 buildings, 3 steps).
+The objective (docs/model.md, Control problem) is written out again from the zero-order-hold
+physics (docs/model.md, Thermal model), so a solver's reported objective, bound, gap and
+status can be checked against the true optimum of instances small enough to enumerate
+(3-4 buildings, 3 steps).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ class Enumerated:
 
 def zoh_temperatures_c(fleet: Fleet, temp0_c: np.ndarray, u: np.ndarray, t_out_c: np.ndarray,
                        ghi_w_m2: np.ndarray, t_step_h: float) -> np.ndarray:
-    """DOMAIN section 2 written out: temperatures at the END of each step, (H, N) [°C]."""
+    """The thermal model (docs/model.md): temperatures at the END of each step, (H, N) [°C]."""
     r, c = fleet.thermal_resistance_c_per_kw, fleet.thermal_capacitance_kwh_per_c
     a = np.exp(-t_step_h / (r * c))
     temps, temp = [], np.asarray(temp0_c, dtype=float)
@@ -68,7 +69,7 @@ def enumerate_step(fleet: Fleet, temp0_c: np.ndarray, t_out_c: np.ndarray, ghi_w
         temps = zoh_temperatures_c(fleet, temp0_c, np.repeat(seq[:, None], n, axis=1),
                                    t_out_c, ghi_w_m2, t_step_h)
         # the soft band charges every step above it, and below it only while ON: OFF below
-        # the band is drift (DOMAIN section 2)
+        # the band is drift (docs/model.md, Cooling-only drift)
         above = np.maximum(temps - fleet.temp_max_c, 0.0)
         below = np.maximum(fleet.temp_min_c - temps, 0.0)
         viol = above + below * seq[:, None]

@@ -12,7 +12,7 @@ from dpflex.core.profile import Profile
 
 
 def make_fleet(n: int, *, seed: int = 0, temp_initial_c: float | None = None) -> Fleet:
-    """A heterogeneous fleet of ``n`` buildings (±10 % around DOMAIN's typical values)."""
+    """A heterogeneous fleet of ``n`` buildings (±10 % around docs/model.md's typical values)."""
     rng = np.random.default_rng(seed)
 
     def spread() -> np.ndarray:

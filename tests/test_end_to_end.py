@@ -22,7 +22,7 @@ FAST_MIQP = ControlSpec(solve_time_limit_s=0.05)
 
 
 def resimulate(fleet_csv, profile_csv, buildings_csv):
-    """DOMAIN section 2, written out again from the exported files alone."""
+    """The thermal model (docs/model.md), written out again from the exported files alone."""
     fl = pd.read_csv(fleet_csv, dtype={"building_id": str}).set_index("building_id")
     pr = pd.read_csv(profile_csv)
     bl = pd.read_csv(buildings_csv, dtype={"building_id": str})

@@ -67,7 +67,7 @@ def _parser() -> argparse.ArgumentParser:
     src = sim.add_argument_group("inputs")
     src.add_argument("--demo", action="store_true",
                      help="the paper's case: 100 buildings, 432 ten-minute steps of July")
-    src.add_argument("--fleet", type=Path, help="fleet CSV (DOMAIN section 6)")
+    src.add_argument("--fleet", type=Path, help="fleet CSV (docs/formats.md)")
     src.add_argument("--profile", type=Path, help="PV and weather profile CSV")
     prv = sim.add_argument_group("privacy")
     prv.add_argument("--epsilon", type=float, help="per-step epsilon (demo: 0.1)")
@@ -88,7 +88,7 @@ def _parser() -> argparse.ArgumentParser:
     ctl.add_argument("--time-limit-s", type=float, default=defaults.solve_time_limit_s,
                      help="SCIP wall-clock safety cap per step [s] (work limits end a solve)")
     ctl.add_argument("--steps", type=int, help="run only the first N steps of the profile")
-    fc = sim.add_argument_group("forecasts (DOMAIN section 9)")
+    fc = sim.add_argument_group("forecasts (docs/forecasts.md)")
     fc.add_argument("--forecast", choices=FORECASTERS, default=defaults.forecast,
                     help="what the controller knows of the future (default: "
                     f"{defaults.forecast}); 'perfect' is the paper's oracle, not achievable")

@@ -49,16 +49,16 @@ PRIVACY_SCOPE = (
 )
 
 FORMULATION = (
-    "DOMAIN section 5 per step: min sum_t w_t Q (sum_j P_j u_j(t) - r(t))^2 + sum_j "
-    "[R_w sum_t (T_j(t) - setpoint_j)^2 + soft-band penalty], u binary; solved exactly as a "
-    "choice of one on/off sequence per building (temperatures eliminated in closed form; "
+    "Per step (docs/model.md, Control problem): min sum_t w_t Q (sum_j P_j u_j(t) - r(t))^2 "
+    "+ sum_j [R_w sum_t (T_j(t) - setpoint_j)^2 + soft-band penalty], u binary; solved exactly "
+    "as a choice of one on/off sequence per building (temperatures eliminated in closed form; "
     "move blocking above 8 free decisions); on the applied step a choice that leaves the "
     "band while the other keeps the unit inside is excluded. Incumbent: local search from "
     "the shifted previous plan, the priority stack and the Lagrangian best response, plus "
     "pair moves; bound: Lagrangian dual (= convex relaxation); SCIP (one model per fleet "
     "and horizon, updated each step) while the gap exceeds mip_gap, up to "
     "solve_time_limit_s. The controller plans on forecasts issued at the start of each step "
-    "from the past only (DOMAIN section 9; see forecast), unless forecast is 'perfect' (the "
+    "from the past only (docs/forecasts.md; see forecast), unless forecast is 'perfect' (the "
     "paper's oracle)."
 )
 

@@ -53,7 +53,7 @@ export async function render(main, { params, search }) {
     el("h1", {}, `Fleet ${fleet.name}`),
     el("p", { class: "lede" }, `${plural(fleet.buildings, "building")}, total HVAC power `,
       `${fmt(fleet.hvac_power_total_kw, 1)} kW. Thermal model: R and C of each building, `,
-      "its comfort band and HVAC power (DOMAIN section 2)."),
+      "its comfort band and HVAC power (docs/model.md, Thermal model)."),
     holder);
   async function show(offset) {
     const page = await api(`/api/fleets/${id}/buildings${query({ limit: PAGE, offset })}`);

@@ -1,7 +1,7 @@
 // Draw the server-built Plotly figures (dpflex.figures) with Plotly.react.
 // Plotly itself is /vendor/plotly.min.js, served by dpflex from the plotly package.
 
-// The one Plotly config of the dashboard. The figures hold private data (DOMAIN 10), so
+// The one Plotly config of the dashboard. The figures hold private data (docs/privacy.md), so
 // nothing may send them away: no Plotly logo link and no "Share chart" button (Plotly 4
 // shows one by default, posting the figure to plotlyServerURL), nor the older Chart
 // Studio buttons. PNG export stays (drawn in the browser).

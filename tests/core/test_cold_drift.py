@@ -1,7 +1,7 @@
 """The soft band charges what control causes: above the band, and below it while ON.
 
-OFF below the band is free-floating drift on a cool night (DOMAIN section 2). When the
-MPC charged that drift at the band's 1e5 per °C, it refused cooling the reference asked
+OFF below the band is free-floating drift on a cool night (docs/model.md, Cooling-only drift).
+When the MPC charged that drift at the band's 1e5 per °C, it refused cooling the reference asked
 for now, so that a building would not drift below its band a step later, and lost to the
 greedy on the bench's evening steps (Greensboro, 30-min steps, September).
 """

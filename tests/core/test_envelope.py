@@ -1,4 +1,4 @@
-"""The flexibility envelope and the applied-step rule (DOMAIN section 3), by hand.
+"""The flexibility envelope and the applied-step rule (docs/model.md), by hand.
 
 Five identical buildings (R = 2 °C/kW, C = 10 kWh/°C, cop P = 14 kW) over a 10-minute step
 at 30 °C and 800 W/m²: a = exp(-1/120) = 0.9917012, the free drive (1 - a)(30 + 2 (2.4 + 1))

@@ -1,4 +1,4 @@
-"""The controller never sees the future (DOMAIN section 9), and its decisions reproduce.
+"""The controller never sees the future (docs/forecasts.md), and its decisions reproduce.
 
 Perturbing the profile's actuals from step m on (step m's own values are still future when
 its decision is taken) and the uploaded forecasts issued after t_m must leave every

@@ -1,5 +1,5 @@
 """Each forecaster against values computed by hand on tiny series, and the skill of the
-clear-sky and ML forecasters on held-back measured data (DOMAIN sections 7 and 9)."""
+clear-sky and ML forecasters on held-back measured data (docs/data.md and docs/forecasts.md)."""
 
 from __future__ import annotations
 

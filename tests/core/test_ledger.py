@@ -1,4 +1,4 @@
-"""Tests of the privacy budget ledger (DOMAIN section 10) against hand-computed values."""
+"""Tests of the privacy budget ledger (docs/privacy.md) against hand-computed values."""
 
 from __future__ import annotations
 

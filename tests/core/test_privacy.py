@@ -1,4 +1,4 @@
-"""Tests of the privacy noise and its accounting (DOMAIN section 4).
+"""Tests of the privacy noise and its accounting (docs/privacy.md).
 
 Statistical tests use the unseeded OpenDP sampler, so they are random; each states its
 false-failure rate. Tests of a *wrong* mechanism draw from a fixed-seed numpy generator,

@@ -1,4 +1,4 @@
-"""Move blocking and the candidate sequences (DOMAIN section 8)."""
+"""Move blocking and the candidate sequences (docs/solver.md)."""
 
 from __future__ import annotations
 
@@ -97,7 +97,8 @@ def test_the_penalty_uses_each_buildings_own_band_and_setpoint():
 def test_predicted_temperatures_and_comfort_cost_match_the_physics_written_out(seed):
     # every on/off plan of 4 steps, three buildings starting around the band, a warm sunny
     # then cool horizon: temperatures and the soft-band cost against tests/brute_force.py's
-    # DOMAIN section 2 (zero-order hold) and section 5 (above always, below only while ON)
+    # docs/model.md, Thermal model (zero-order hold) and Control problem (above always,
+    # below only while ON)
     rng = np.random.default_rng(seed)
     fleet = make_fleet(3, seed=seed)
     fleet = replace(fleet, temp_min_c=np.array([22.5, 22.0, 23.0]),

@@ -1,8 +1,8 @@
 """The MIQP step's reported objective, bound, gap and status, checked against brute force.
 
 Every instance is small enough (3-4 buildings, 3 steps ahead) to enumerate every on/off
-plan, with the objective of DOMAIN section 5 written out here again from the
-zero-order-hold physics of DOMAIN section 2 (not through the solver's code). The steps
+plan, with the objective (docs/model.md, Control problem) written out here again from the
+zero-order-hold physics (docs/model.md, Thermal model; not through the solver's code). The steps
 are solved under limits that do NOT reach optimality on some of them: the decomposition
 path alone (SCIP skipped), a work budget spent (both deterministic) or SCIP stopped at a
 loose gap. The

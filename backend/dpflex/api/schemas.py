@@ -66,7 +66,7 @@ class ProfileOut(BaseModel):
 
 
 class PrivacyIn(BaseModel):
-    """Noise of the released reference (DOMAIN section 4)."""
+    """Noise of the released reference (docs/privacy.md)."""
 
     model_config = ConfigDict(extra="forbid")
     mechanism: Literal["laplace", "gaussian"] = "laplace"
@@ -78,7 +78,7 @@ class PrivacyIn(BaseModel):
 
 
 class ControlIn(BaseModel):
-    """Controller settings (DOMAIN section 5); every field has the product default."""
+    """Controller settings (docs/model.md, Control problem); every field has the product default."""
 
     model_config = ConfigDict(extra="forbid")
     controller: Literal["miqp", "greedy"] = "miqp"
@@ -99,7 +99,7 @@ class ControlIn(BaseModel):
     forecast: Literal["perfect", "persistence", "day-persistence", "clearsky-persistence",
                       "ml", "uploaded"] = Field(
         default=_CONTROL.forecast,  # type: ignore[arg-type]
-        description="what the controller knows of the future (DOMAIN section 9); 'perfect' "
+        description="what the controller knows of the future (docs/forecasts.md); 'perfect' "
         "is the paper's oracle assumption, not achievable; 'uploaded' uses the forecast "
         "stored with the profile")
     robust_margin: bool = Field(default=_CONTROL.robust_margin,

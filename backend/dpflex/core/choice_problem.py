@@ -1,4 +1,4 @@
-"""One receding-horizon step as a choice of one sequence per building (DOMAIN section 5).
+"""One receding-horizon step as a choice of one sequence per building (docs/model.md).
 
 The data both the MIQP controller (:mod:`.mpc`) and the Lagrangian dual
 (:mod:`.lagrangian`) work on, in a module of its own so that neither imports the other for it.

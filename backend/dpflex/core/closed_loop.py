@@ -1,5 +1,5 @@
 """Receding-horizon closed loop over a whole profile, with the information discipline of
-DOMAIN section 9.
+docs/forecasts.md.
 
 At the start of step k the controller is given only: the measured indoor temperatures at
 t_k, the profile's actuals of the steps before k (and of the history before the run), the
@@ -171,7 +171,7 @@ def simulate_closed_loop(
     Parameters
     ----------
     reference_kw : (K,) actual reference pv_kw - noise_kw, judged on [kW]
-    forecaster : what the controller knows of the future (DOMAIN section 9)
+    forecaster : what the controller knows of the future (docs/forecasts.md)
     noise_kw : (K,) the noise draws, known up front; default pv_kw - reference_kw
     history : measured steps before the run (same step length), known to the forecaster
     robust_margin : tighten the planning band by the learned lead-0 error (see module)

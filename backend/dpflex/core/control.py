@@ -43,7 +43,7 @@ class StepContext:
         band tightened against forecast error); None: the run's model
 
     With forecasts, ``drive_c`` and ``reference_kw`` are what the controller believes at
-    the start of the step (DOMAIN section 9), not the actuals.
+    the start of the step (docs/forecasts.md), not the actuals.
     """
 
     step: int
@@ -57,7 +57,7 @@ class StepContext:
 
 @dataclass(frozen=True)
 class StepStats:
-    """Solver record of one step (DOMAIN section 5).
+    """Solver record of one step (docs/model.md, Control problem).
 
     Attributes
     ----------

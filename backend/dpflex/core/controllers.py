@@ -23,7 +23,7 @@ _MIQP = MiqpSettings()  # the product's defaults live in MiqpSettings and Comfor
 
 @dataclass(frozen=True)
 class ControlSpec:
-    """What the operator chooses (DOMAIN section 5); defaults are the product's defaults.
+    """What the operator chooses (docs/model.md, Control problem); defaults are the product's.
 
     Attributes
     ----------
@@ -40,7 +40,7 @@ class ControlSpec:
     step_work_limit : work budget of the heuristics per step [sequence evaluations, see
         :mod:`dpflex.core.budget`], in [MIN_STEP_WORK_LIMIT, MAX_STEP_WORK_LIMIT]
     scip_work_limit : SCIP's work per step [nodes x candidate sequences] (MiqpSettings)
-    forecast : what the controller knows of the future (DOMAIN section 9): one of
+    forecast : what the controller knows of the future (docs/forecasts.md): one of
         dpflex.core.forecast.FORECASTERS; ``perfect`` is the paper's oracle assumption
     robust_margin : tighten the planning band by the learned forecast error
     value_of_information : also run the same noise with ``perfect`` (one more closed loop)

@@ -1,4 +1,4 @@
-"""Flexibility envelope of the fleet at one step (DOMAIN section 3)."""
+"""Flexibility envelope of the fleet at one step (docs/model.md, Flexibility envelope)."""
 
 from __future__ import annotations
 

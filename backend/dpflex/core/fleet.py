@@ -1,4 +1,4 @@
-"""A fleet of buildings with on/off cooling units (DOMAIN section 2)."""
+"""A fleet of buildings with on/off cooling units (docs/model.md, Thermal model)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 
-#: Fleet CSV columns besides ``building_id``, in DOMAIN order, with their units.
+#: Fleet CSV columns besides ``building_id``, in the order of docs/model.md, with their units.
 FLEET_NUMERIC_COLUMNS: tuple[str, ...] = (
     "thermal_resistance_c_per_kw",
     "thermal_capacitance_kwh_per_c",

@@ -1,4 +1,4 @@
-"""Seeded heterogeneous fleets around typical residential values (DOMAIN section 2).
+"""Seeded heterogeneous fleets around typical residential values (docs/model.md, Thermal model).
 
 Typical values: Mathieu, Koch and Callaway (2013), R ≈ 2 °C/kW, C ≈ 10 kWh/°C,
 cop ≈ 2.5, thermal power cop · P ≈ 14 kW; comfort band 22.5–23.5 °C and set-point

@@ -1,4 +1,4 @@
-"""The privacy budget ledger of a profile's data (DOMAIN section 10).
+"""The privacy budget ledger of a profile's data (docs/privacy.md).
 
 Every release of a run's reference spends privacy on the steps it covers. Releases of
 the same data compose: on a step covered by several releases their epsilons add up

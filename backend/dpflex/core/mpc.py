@@ -1,4 +1,4 @@
-"""MIQP receding-horizon controller of DOMAIN section 5.
+"""MIQP receding-horizon controller (docs/model.md, Control problem).
 
 Per step the problem is
 
@@ -6,8 +6,8 @@ Per step the problem is
     s.t. thermal model, u_j(t) ∈ {0, 1}
 
 The soft-band penalty charges a step above the band, and a step below it only while the
-unit is ON (cooling caused it); OFF below the band is free-floating drift (DOMAIN
-section 2), which only R_w sees (:func:`.sequences.penalised_band_exit_c`).
+unit is ON (cooling caused it); OFF below the band is free-floating drift (docs/model.md,
+Cooling-only drift), which only R_w sees (:func:`.sequences.penalised_band_exit_c`).
 
 With binary u the temperatures are determined by each building's own sequence, so the
 problem is solved exactly as the choice of one sequence per building (x_js ∈ {0, 1},
@@ -275,7 +275,7 @@ def surviving_sequences(
 
 
 class MiqpController:
-    """Receding-horizon MIQP of DOMAIN section 5 (SCIP), warm-started by a local search."""
+    """Receding-horizon MIQP (docs/model.md, Control problem), warm-started by a local search."""
 
     name = "miqp"
 

@@ -53,7 +53,7 @@ FLEET_RANGES: dict[str, PhysicalRange] = {
     "temp_initial_c": PhysicalRange(-60.0, 80.0, "°C"),
 }
 """Per fleet column. R ≈ 2 °C/kW, C ≈ 10 kWh/°C, P ≈ 5.6 kW, cop ≈ 2.5 are typical of a
-house (DOMAIN section 2); the upper bounds leave room for large commercial buildings.
+house (docs/model.md, Thermal model); the upper bounds leave room for large commercial buildings.
 A building may start outside its comfort band, not outside what a building can be."""
 
 PV_KW = PhysicalRange(-1e7, 1e7, "kW")

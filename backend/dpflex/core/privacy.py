@@ -1,10 +1,10 @@
-"""Differential-privacy noise on the aggregate PV and its accounting (DOMAIN section 4).
+"""Differential-privacy noise on the aggregate PV and its accounting (docs/privacy.md).
 
 The coordinator releases the reference ``P_NetPV = P_PV - P_DPPV``. The release is made
 *inside* a vetted mechanism: the PV vector goes into OpenDP's ``make_laplace`` (default)
 or ``make_gaussian`` and the mechanism's output *is* the reference. Both noise laws are
 symmetric about 0, so ``P_PV + Z`` has the law of ``P_PV - Z``; the noise is recovered
-afterwards as ``noise_kw = pv_kw - reference_kw`` (DOMAIN section 6). Nothing computed
+afterwards as ``noise_kw = pv_kw - reference_kw`` (docs/formats.md). Nothing computed
 from the data in floating point happens before the release (Mironov 2012).
 
 Neighbouring inputs are PV vectors that differ by at most ``sensitivity_kw`` in one step
@@ -15,7 +15,7 @@ A seeded mode (``PrivacySpec(seed=...)``) draws the noise with numpy's
 **not** private (floating-point sampling, predictable seed); it is labelled as such in
 every release (``seeded=True`` and ``library``).
 
-Accounting (:func:`privacy_accounting`) reports every figure DOMAIN asks for: per step,
+Accounting (:func:`privacy_accounting`) reports every figure docs/privacy.md asks for: per step,
 per hour, per day, the whole run under basic composition, and a tighter whole-run
 (epsilon, delta) from OpenDP's zCDP accountant.
 """
@@ -221,7 +221,7 @@ class PrivacySpec:
         that makes ONE release (epsilon, delta)-DP, found by OpenDP: the smallest sigma
         whose zCDP budget rho = Delta^2 / (2 sigma^2), passed through OpenDP's zCDP ->
         (epsilon, delta) conversion (Canonne, Kamath & Steinke 2020), yields at most
-        ``epsilon`` at ``delta``. (This is the zCDP route DOMAIN asks for, not the
+        ``epsilon`` at ``delta``. (This is the zCDP route docs/privacy.md asks for, not the
         analytic Gaussian mechanism of Balle & Wang 2018, which would give a slightly
         smaller sigma.)
         """
@@ -407,7 +407,7 @@ def sample_noise_kw(spec: PrivacySpec, n: int) -> FloatArray:
 
 @dataclass(frozen=True)
 class PrivacyAccounting:
-    """Every privacy figure of one run (DOMAIN section 4: show all, not the flattering one).
+    """Every privacy figure of one run (docs/privacy.md: all of them, not the flattering one).
 
     Attributes
     ----------

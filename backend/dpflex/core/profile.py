@@ -1,4 +1,4 @@
-"""PV and weather profile, one entry per control step (DOMAIN section 6)."""
+"""PV and weather profile, one entry per control step (docs/formats.md)."""
 
 from __future__ import annotations
 

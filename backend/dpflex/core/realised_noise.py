@@ -1,7 +1,7 @@
 """Realised-noise audit: how far what the grid sees departs from the released noise.
 
 The guarantee covers the released reference ``reference_kw = pv_kw - noise_kw`` and what
-is computed from it alone (DOMAIN sections 4 and 10). The grid does not see the
+is computed from it alone (docs/privacy.md). The grid does not see the
 reference: it sees the net signal ``pv_kw - fleet_power_kw``. With perfect tracking
 (``fleet_power_kw = reference_kw``) that signal would be exactly the sampled noise; in
 fact it is the *realised* noise ``pv_kw - fleet_power_kw``, which departs from the

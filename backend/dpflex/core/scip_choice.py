@@ -77,7 +77,7 @@ class ScipChoiceModel:
         m = Model("dpflex-choice")
         m.hideOutput()
         m.setParam("display/verblevel", 0)
-        m.setParam("heuristics/mpec/freq", -1)  # SCIP 10 MPEC heuristic crash (DOMAIN §8)
+        m.setParam("heuristics/mpec/freq", -1)  # SCIP 10 MPEC heuristic crash (docs/solver.md)
         # work limits, not the clock, end a solve (reproducible decisions): the incumbent
         # comes from the local search, so SCIP's own heuristics and cut rounds (most of its
         # root time here, and never a better plan on the paper's case) are off

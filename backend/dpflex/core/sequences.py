@@ -2,7 +2,7 @@
 
 With binary inputs the temperature over the horizon is an affine function of the
 building's own on/off sequence, so the MPC step reduces to choosing one sequence per
-building (DOMAIN section 8). This module enumerates the sequences and predicts, for every
+building (docs/solver.md). This module enumerates the sequences and predicts, for every
 building and sequence, the temperatures and the comfort cost.
 """
 
@@ -66,7 +66,7 @@ candidate_sequences = lru_cache(maxsize=64)(_enumerate_sequences)
 
 @dataclass(frozen=True)
 class ComfortWeights:
-    """Weights of the comfort part of the MPC objective (DOMAIN section 5).
+    """Weights of the comfort part of the MPC objective (docs/model.md, Control problem).
 
     Attributes
     ----------
@@ -118,7 +118,7 @@ def penalised_band_exit_c(
     above temp_max_c, and its distance below temp_min_c only where the sequence is ON.
 
     A unit OFF below its band is free-floating drift (cool air outside; a cooling-only unit
-    cannot raise a temperature), not a control failure (DOMAIN section 2; it is
+    cannot raise a temperature), not a control failure (docs/model.md, Cooling-only drift; it is
     ``below_band_drift_off_degh`` in the run metrics, outside the control-caused total).
     Charging it at 1e5 per °C, as if it were one, made the controller refuse cooling the
     reference asks for now so that a building would drift below its band a step later

@@ -1,4 +1,4 @@
-"""One-state building thermal model, discretised exactly (DOMAIN section 2).
+"""One-state building thermal model, discretised exactly (docs/model.md, Thermal model).
 
     C dT/dt = (T_out - T)/R + q_solar + q_int - u · cop · P
 
@@ -79,7 +79,7 @@ def step_temperature_c(
     ghi_w_m2: float,
     t_step_h: float,
 ) -> FloatArray:
-    """Indoor temperature after one step of ``t_step_h`` hours [°C] (DOMAIN section 2)."""
+    """Indoor temperature after one step of ``t_step_h`` hours [°C] (docs/model.md)."""
     model = DiscreteThermalModel.for_fleet(fleet, t_step_h)
     return model.step_c(temp_c, hvac_on, model.drive_c(temp_outdoor_c, ghi_w_m2))
 

@@ -1,5 +1,5 @@
 """What the controller was told: forecast against actual PV, error by lead, value of
-information (DOMAIN section 9)."""
+information (docs/forecasts.md)."""
 
 from __future__ import annotations
 

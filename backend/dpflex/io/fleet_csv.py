@@ -1,4 +1,4 @@
-"""Fleet CSV: one row per building, columns ``FLEET_COLUMNS`` (DOMAIN sections 2 and 6).
+"""Fleet CSV: one row per building, columns ``FLEET_COLUMNS`` (docs/formats.md, Fleet CSV).
 
 The reader checks the file row by row and raises the first problem it finds as an
 ``InvalidFleetError`` naming the file, the 1-based data row (row N is line N + 1) and the

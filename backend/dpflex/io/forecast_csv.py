@@ -1,4 +1,4 @@
-"""Uploaded forecast CSV (DOMAIN section 9): what a vendor forecast said, and when.
+"""Uploaded forecast CSV (docs/forecasts.md): what a vendor forecast said, and when.
 
 Columns: ``issued_at`` (ISO 8601 with a UTC offset: when the forecast was issued),
 ``timestamp`` (the start of the step it forecasts, a timestamp of the profile, at or after

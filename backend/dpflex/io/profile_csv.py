@@ -1,4 +1,4 @@
-"""Profile CSV: PV and weather, one row per control step (DOMAIN section 6).
+"""Profile CSV: PV and weather, one row per control step (docs/formats.md).
 
 Columns: ``timestamp``, ``pv_kw``, ``temp_outdoor_c``, ``ghi_w_m2`` (required),
 ``base_load_kw`` (optional); any other column is an error. Columns may come in any order.

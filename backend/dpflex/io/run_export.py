@@ -1,4 +1,4 @@
-"""Run exports in the DOMAIN section 6 formats, written all-or-nothing."""
+"""Run exports in the docs/formats.md formats, written all-or-nothing."""
 
 from __future__ import annotations
 
@@ -112,7 +112,7 @@ def forecasts_csv_from_arrays(
     ghi_w_m2: npt.ArrayLike,
 ) -> str:
     """forecasts.csv: one row per target step and lead, issued at the start of step
-    ``step - lead_steps`` (DOMAIN section 9). ``pv_kw`` etc. are (K, H): the forecast issued
+    ``step - lead_steps`` (docs/forecasts.md). ``pv_kw`` etc. are (K, H): the forecast issued
     at step k for step k + h (nan where k + h is past the end)."""
     pv = np.asarray(pv_kw, dtype=np.float64)
     temp = np.asarray(temp_outdoor_c, dtype=np.float64)

@@ -36,7 +36,7 @@ DEMO_EPSILON = 0.1
 DEMO_FLEET_SEED = 2018
 #: Relative half-width of the fleet's uniform draws around typical values [-].
 DEMO_FLEET_SPREAD = 0.10
-#: None: the noise comes from the vetted, unseeded sampler (DOMAIN section 4).
+#: None: the noise comes from the vetted, unseeded sampler (docs/privacy.md).
 DEMO_NOISE_SEED: int | None = None
 #: Peak output of one building's PV array [kW].
 DEMO_PV_PEAK_PER_BUILDING_KW = 3.0

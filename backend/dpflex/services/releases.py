@@ -1,4 +1,4 @@
-"""Releases of a run's reference and the organisation's privacy budget (DOMAIN section 10).
+"""Releases of a run's reference and the organisation's privacy budget (docs/privacy.md).
 
 A release publishes a succeeded, unseeded run's ``reference_kw`` (and its timestamps)
 behind a link whose token is the capability. It spends epsilon on every step it covers,

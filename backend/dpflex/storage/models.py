@@ -231,7 +231,7 @@ class FleetRow(Base):
 
 
 class BuildingRow(Base):
-    """One building of a fleet (DOMAIN section 2 columns), in file order (``position``)."""
+    """One building of a fleet (docs/formats.md, Fleet CSV), in file order (``position``)."""
 
     __tablename__ = "buildings"
     __table_args__ = (UniqueConstraint("fleet_id", "building_id"),)

@@ -1,5 +1,5 @@
 """Buildings: a fleet's buildings table (paged), and per run which buildings left their
-comfort band (when, by how much) and one building's trace. Private data (DOMAIN 10):
+comfort band (when, by how much) and one building's trace. Private data (docs/privacy.md):
 signed-in callers of the run's organisation only, like every run route."""
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from ..schemas import ERROR_RESPONSES
 
 router = APIRouter(prefix="/api", tags=["buildings"])
 
-#: units of the buildings table's columns (DOMAIN section 2)
+#: units of the buildings table's columns (docs/model.md, Thermal model)
 BUILDING_UNITS = {
     "thermal_resistance_c_per_kw": "°C/kW",
     "thermal_capacitance_kwh_per_c": "kWh/°C",

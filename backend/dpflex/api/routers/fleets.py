@@ -45,7 +45,7 @@ _BUILDING_SCHEMA: dict[str, Any] = {
 UPLOAD_OPENAPI: dict[str, Any] = {
     "requestBody": {
         "required": True,
-        "description": "A fleet CSV (DOMAIN section 6) as multipart `file` with an optional "
+        "description": "A fleet CSV (docs/formats.md) as multipart `file` with an optional "
                        "`name` (default: the file name), or JSON with one object per "
                        "building. Both go through the same validation.",
         "content": {

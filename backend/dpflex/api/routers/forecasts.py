@@ -1,6 +1,6 @@
 """/api/profiles/{id}/forecast: the operator's uploaded forecast, stored with the profile.
 
-The file (DOMAIN section 9: ``issued_at, timestamp, pv_kw[, temp_outdoor_c, ghi_w_m2]``)
+The file (docs/forecasts.md: ``issued_at, timestamp, pv_kw[, temp_outdoor_c, ghi_w_m2]``)
 goes through the same reader as ``dpflex simulate --forecast-file``; a bad file is 422
 naming file, row and column, and nothing is stored. A new upload replaces the old one.
 Runs with ``control.forecast = "uploaded"`` use it.
@@ -47,7 +47,7 @@ FORECAST_COLUMNS = (*FORECAST_REQUIRED_COLUMNS, *FORECAST_OPTIONAL_COLUMNS)
 UPLOAD_OPENAPI: dict[str, Any] = {
     "requestBody": {
         "required": True,
-        "description": "A forecast CSV (DOMAIN section 9) as multipart `file`, or JSON "
+        "description": "A forecast CSV (docs/forecasts.md) as multipart `file`, or JSON "
                        "`{\"rows\": [{\"issued_at\", \"timestamp\", \"pv_kw\", ...}]}`.",
         "content": {
             "multipart/form-data": {"schema": {

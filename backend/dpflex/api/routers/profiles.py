@@ -41,7 +41,7 @@ _POINT_SCHEMA: dict[str, Any] = {
 UPLOAD_OPENAPI: dict[str, Any] = {
     "requestBody": {
         "required": True,
-        "description": "A profile CSV (DOMAIN section 6) as multipart `file` with an "
+        "description": "A profile CSV (docs/formats.md) as multipart `file` with an "
                        "optional `name`, or JSON with one object per step.",
         "content": {
             "multipart/form-data": {"schema": {

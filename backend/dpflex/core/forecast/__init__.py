@@ -1,4 +1,4 @@
-"""Forecasters of PV and weather from the past only (DOMAIN section 9).
+"""Forecasters of PV and weather from the past only (docs/forecasts.md).
 
 Plain functions over arrays (:mod:`.baselines`, :mod:`.clearsky`, :mod:`.ml`,
 :mod:`.uploaded`) and small classes that apply them step by step in the closed loop.

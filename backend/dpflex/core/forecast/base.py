@@ -1,4 +1,4 @@
-"""What a forecaster sees and returns (DOMAIN section 9: who knows what, when).
+"""What a forecaster sees and returns (docs/forecasts.md: who knows what, when).
 
 Global step indices run over the history (steps before the run, if any) followed by the
 run: index ``n_history + k`` is run step k. At the start of run step k a forecaster is

@@ -1,4 +1,4 @@
-"""Clear-sky-index persistence, the solar-forecasting baseline (DOMAIN section 9).
+"""Clear-sky-index persistence, the solar-forecasting baseline (docs/forecasts.md).
 
 The clear-sky index over the last hour, k = Σ P / Σ P_clearsky, is held and multiplied by
 the clear-sky curve ahead. The curve is pvlib's clear-sky GHI (Haurwitz model, at the step

@@ -1,4 +1,4 @@
-"""Forecast error per lead step (DOMAIN section 9)."""
+"""Forecast error per lead step (docs/forecasts.md)."""
 
 from __future__ import annotations
 

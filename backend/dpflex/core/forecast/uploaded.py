@@ -1,4 +1,4 @@
-"""Forecasts the operator uploads (DOMAIN section 9).
+"""Forecasts the operator uploads (docs/forecasts.md).
 
 At the start of step k the controller uses, for each target step, the row with the latest
 ``issued_at`` at or before t_k; a target (or a variable) with no such row falls back to

@@ -1,4 +1,4 @@
-"""Profiles built only from measured data shipped inside PyPI packages (DOMAIN section 7).
+"""Profiles built only from measured data shipped inside PyPI packages (docs/data.md).
 
 Nothing is downloaded and nothing is invented: every number of a :class:`MeasuredProfile`
 comes from a file inside the installed ``pvlib`` or ``pvanalytics`` package, and its

@@ -1,4 +1,4 @@
-"""What the manifest records (DOMAIN section 7): the source files with their SHA-256, the
+"""What the manifest records (docs/data.md): the source files with their SHA-256, the
 notes on time alignment, the software versions and the summary of the profile."""
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ def measured_manifest(
     sources: list[dict[str, object]],
     transformations: list[dict[str, object]],
 ) -> dict[str, object]:
-    """The manifest of a measured profile (DOMAIN section 7): design, parameters, time grid,
+    """The manifest of a measured profile (docs/data.md): design, parameters, time grid,
     days used, sources, assumptions and the numbered transformations."""
     pv_source = parameters["pv_source"]
     peak_kw = parameters["pv_peak_per_building_kw"]
