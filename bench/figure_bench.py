@@ -1,7 +1,7 @@
-"""Figure benchmark (issue 9): the profile figure of a very long profile, before and after
+"""Figure benchmark: the profile figure of a very long profile, before and after
 the min/max envelope and the per-object cache, side by side in one run.
 
-Stores three profiles of ``--steps`` one-minute steps (572,080 by default: the issue's
+Stores three profiles of ``--steps`` one-minute steps (572,080 by default: a
 profile at the size limit) in one temporary SQLite database, then for each code tree
 (``--before-src``, a copy of the code to compare with, e.g. ``git archive main backend
 frontend | tar -x -C /tmp/dpflex-main``, and this tree) starts ``dpflex serve`` on that

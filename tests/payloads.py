@@ -10,8 +10,8 @@ UNSAFE_BUILDING_IDS = {
     "html-link": "<a href=//evil>x</a>",
     "html-img": "<img src=x onerror=alert(1)>",
 }
-"""Building ids a spreadsheet would run as a formula, or a page would render as markup
-(issue 8): every upload path must refuse them."""
+"""Building ids a spreadsheet would run as a formula, or a page would render as markup:
+every upload path must refuse them."""
 
 HTML_NAMES = {
     "img": "<img src=x onerror=window.__pwned=1>",

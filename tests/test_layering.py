@@ -1,4 +1,4 @@
-"""The layers of issue 12, section 4, kept apart: the services know nothing of HTTP (the
+"""The layers (docs/architecture.md, Layers) kept apart: the services know nothing of HTTP (the
 release service included), the CLI's commands but serve go through the services (not the
 API), and only storage encodes and decodes its blobs (the worker, the API and the
 figures hand it and get typed arrays)."""

@@ -224,7 +224,7 @@ def build_manifest(
     started: datetime,
     wall_s: float,
 ) -> dict[str, Any]:
-    """The run's manifest.json content (issue 2, item 9)."""
+    """The run's manifest.json content (docs/formats.md, manifest.json)."""
     noise = np.asarray(release.noise_kw)
     return {
         "format": "dpflex-run/1",

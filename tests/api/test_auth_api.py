@@ -235,7 +235,7 @@ def test_a_keys_last_use_is_recorded_and_written_at_most_once_a_minute(settings,
     assert last_used() > first  # older than a minute: written again
 
 
-# -- session 5 of issue 12: sign-in, sessions, throttle and origin rules, each stated
+# -- sign-in, sessions, throttle and origin rules, each stated
 #    with the clock the code reads (dpflex.storage.clock.utcnow, as imported by the
 #    accounts and dependencies modules) set by the test: no wall-clock thresholds
 

@@ -1,4 +1,4 @@
-"""A real `dpflex serve` whose PostgreSQL stalls, refuses, or never answers (issue 9).
+"""A real `dpflex serve` whose PostgreSQL stalls, refuses, or never answers.
 
 The database is reached through a TCP proxy the test controls (tests/tcp_proxy.py):
 frozen, every byte waits (the database accepts and never answers); refused, the port is

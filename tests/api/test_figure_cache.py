@@ -1,4 +1,4 @@
-"""Figures are cached per object (issue 9): a repeat does not draw again, a changed or
+"""Figures are cached per object: a repeat does not draw again, a changed or
 deleted object does not get a stale figure; the CSV exports stay at full resolution."""
 
 from __future__ import annotations

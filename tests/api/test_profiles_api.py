@@ -70,7 +70,7 @@ def test_a_json_profile_equals_the_csv_profile_and_negative_pv_is_counted(client
         pytest.param(_drop_row(GOOD, 6), 6, "timestamp", "gap", id="timestamp-gap"),
         pytest.param(_edit(GOOD, 3, "timestamp", "2016-07-11T01:00:00-05:00"), 3, "timestamp",
                      "not after", id="duplicate-timestamp"),
-        # physical ranges (issue 9)
+        # physical ranges (docs/formats.md, Physical ranges)
         pytest.param(_edit(GOOD, 4, "temp_outdoor_c", "1e308"), 4, "temp_outdoor_c",
                      "out of range", id="temp-outdoor-1e308"),
         pytest.param(_edit(GOOD, 5, "pv_kw", "1e308"), 5, "pv_kw", "out of range",

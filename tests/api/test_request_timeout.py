@@ -1,5 +1,5 @@
 """DPFLEX_REQUEST_TIMEOUT_S bounds the wait on the database and the processing, not the
-time a client takes to send its body (issue 9: a ~33 MB upload on a loaded machine got
+time a client takes to send its body (a ~33 MB upload on a loaded machine must not get
 503). The clock is told apart by the order of events, not by thresholds: a body sent over
 several timeouts still succeeds, a handler slower than the timeout still gets 503."""
 

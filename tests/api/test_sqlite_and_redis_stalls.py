@@ -1,5 +1,5 @@
 """A real `dpflex serve` whose SQLite write lock is held by another process, or whose Redis
-accepts connections and never answers (issue 9; PostgreSQL: test_database_outage.py).
+accepts connections and never answers (PostgreSQL: test_database_outage.py).
 
 What is proved is the outcome and the order of events: health says 503 and names what
 is down, the JSON error body, nothing stored from a request answered 503, reads that do

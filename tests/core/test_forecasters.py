@@ -311,7 +311,7 @@ def test_uploaded_forecasts_take_the_latest_issue_at_or_before_now():
     issued = np.array([0.0, 0.0, 10.0, 20.0])
     target = np.array([1, 2, 2, 2])
     values = np.array([5.0, 6.0, 7.0, 8.0])
-    # at t = 10: target 1 from issue 0, target 2 from issue 10; target 3 has none
+    # at t = 10: target 1 issued at 0, target 2 issued at 10; target 3 has none
     assert_allclose(latest_issued(issued, target, values, 10.0, 1, 3), [5.0, 7.0, np.nan])
     assert_allclose(latest_issued(issued, target, values, 25.0, 2, 1), [8.0])
 

@@ -1,4 +1,4 @@
-"""The per-step work budget and the stop check inside a step (issue 9)."""
+"""The per-step work budget and the stop check inside a step (docs/solver.md, Limits)."""
 
 import time
 

@@ -39,7 +39,7 @@ def browser() -> Iterator[Any]:
     from playwright.sync_api import expect, sync_playwright
 
     # a hang guard, not a speed claim: Playwright's 5 s default for expect() failed a chart
-    # drawing on a 2-core machine at load 20 (CI, session 5); actions already wait 20 s
+    # drawing on a 2-core machine at load 20 (CI); actions already wait 20 s
     expect.set_options(timeout=30_000)
 
     with sync_playwright() as p:

@@ -1,4 +1,4 @@
-"""What operators of peer tools expect (issue 12, section 3), in real Chromium against a
+"""What operators of peer tools expect, in real Chromium against a
 real ``dpflex serve``, at 1280x800 and 390x844 without sideways scrolling: run again
 with a prefilled form; the runs list filtered, sorted, paged and picked for compare; the
 fleet's buildings table and a run's band excursions with one building's trace; the

@@ -1,5 +1,5 @@
-"""The new-run form's privacy preview renders what the server's accountant says (issue 12,
-section 4: the accounting computed in one place) and drops an answer that arrives after
+"""The new-run form's privacy preview renders what the server's accountant says (the
+accounting computed in one place) and drops an answer that arrives after
 the settings it was for have changed. Real Chromium against a real ``dpflex serve``."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Screens that agree with the settings (issue 12, section 2), in real Chromium against a
+"""Screens that agree with the settings, in real Chromium against a
 real ``dpflex serve``: every page at 1280x800 and 390x844 without sideways scrolling,
 the nav and the new-run fields on screen; one labelled time rule (UTC); the dashboard's
 own not-found page; no figures asked of an unfinished run; the solver panel naming both

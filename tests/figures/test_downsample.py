@@ -1,4 +1,4 @@
-"""Figures whose size does not grow with the data (issue 9): min/max envelope per bucket."""
+"""Figures whose size does not grow with the data: min/max envelope per bucket."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
-"""Physical ranges of fleets and profiles (issue 9): every bound, just inside accepted and
-just outside refused, naming the row and the column; the issue's cases; the demo and
+"""Physical ranges of fleets and profiles (docs/formats.md): every bound, just inside accepted and
+just outside refused, naming the row and the column; values of 1e307 and 1e308; the demo and
 every measured scenario pass."""
 
 from __future__ import annotations

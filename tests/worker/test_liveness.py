@@ -1,4 +1,4 @@
-"""Liveness of real `dpflex worker` processes (issue 9): a step longer than the lease keeps
+"""Liveness of real `dpflex worker` processes: a step longer than the lease keeps
 its lease; a run cancelled while its worker is frozen, then killed, ends cancelled.
 
 The long step is the real solver given a long limit: SCIP asked to prove optimality

@@ -1,4 +1,4 @@
-"""Run metrics (issue 2, item 7): tracking, comfort, switching, energy, solver."""
+"""Run metrics (docs/metrics.md): tracking, comfort, switching, energy, solver."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Physical ranges of fleet and profile values: what a real building, a real weather
-record and a real PV fleet can be (issue 9). A value outside its range is a typo or a
-unit error (W for kW, K for °C), never data, and would otherwise run to a "succeeded"
-result with temperatures of 1e307 °C or noise absorbed by a 1e308 kW PV profile.
+record and a real PV fleet can be (docs/formats.md, Physical ranges). A value outside its
+range is a typo or a unit error (W for kW, K for °C), never data, and would otherwise run
+to a "succeeded" result with temperatures of 1e307 °C or noise absorbed by a 1e308 kW PV profile.
 
 The bounds are deliberately generous: they refuse what cannot be physical, not what is
 unusual. Every reader (:mod:`dpflex.io.fleet_csv`, :mod:`dpflex.io.profile_csv`) checks
