@@ -1,7 +1,7 @@
 """Physical ranges of fleet and profile values: what a real building, a real weather
-record and a real PV fleet can be (issue 9). A value outside its range is a typo or a
-unit error (W for kW, K for °C), never data, and would otherwise run to a "succeeded"
-result with temperatures of 1e307 °C or noise absorbed by a 1e308 kW PV profile.
+record and a real PV fleet can be (docs/formats.md, Physical ranges). A value outside its
+range is a typo or a unit error (W for kW, K for °C), never data, and would otherwise run
+to a "succeeded" result with temperatures of 1e307 °C or noise absorbed by a 1e308 kW PV profile.
 
 The bounds are deliberately generous: they refuse what cannot be physical, not what is
 unusual. Every reader (:mod:`dpflex.io.fleet_csv`, :mod:`dpflex.io.profile_csv`) checks
@@ -53,7 +53,7 @@ FLEET_RANGES: dict[str, PhysicalRange] = {
     "temp_initial_c": PhysicalRange(-60.0, 80.0, "°C"),
 }
 """Per fleet column. R ≈ 2 °C/kW, C ≈ 10 kWh/°C, P ≈ 5.6 kW, cop ≈ 2.5 are typical of a
-house (DOMAIN section 2); the upper bounds leave room for large commercial buildings.
+house (docs/model.md, Thermal model); the upper bounds leave room for large commercial buildings.
 A building may start outside its comfort band, not outside what a building can be."""
 
 PV_KW = PhysicalRange(-1e7, 1e7, "kW")
