@@ -12,12 +12,13 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from .account_cli import ACCOUNT_COMMANDS, add_account_commands, run_account_command
-from .core.controllers import CONTROLLERS, ControlSpec
 from .core.errors import DpflexError
-from .core.forecast import FORECASTERS
-from .core.privacy import PrivacySpec
 from .service_cli import SERVICE_COMMANDS, add_service_commands, run_service_command
 from .storage.errors import DatabaseUnreachableError
+
+# Each command imports what it needs when it runs: ``dpflex --help`` and the account
+# commands start without numpy, OpenDP (which pulls in scikit-learn) or SCIP; only
+# ``simulate`` (and ``simulate --help``, whose choices come from the core) imports them.
 
 EXIT_BAD_INPUT = 2
 
@@ -54,7 +55,9 @@ def _file_record(path: Path) -> dict[str, Any]:
     return {"file": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(*, simulate: bool = True) -> argparse.ArgumentParser:
+    """The whole parser; with ``simulate=False`` the ``simulate`` command is listed but
+    its options (whose choices and defaults come from the core) are left out."""
     parser = argparse.ArgumentParser(prog="dpflex", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser(
@@ -64,6 +67,19 @@ def _parser() -> argparse.ArgumentParser:
         "CSV files, and write fleet.csv, profile.csv, timeseries.csv, buildings.csv and "
         "forecasts.csv and manifest.json into --out.",
     )
+    if simulate:
+        _add_simulate_options(sim)
+    sub.add_parser("bench", add_help=False,
+                   help="benchmark the controllers side by side (dpflex bench --help)")
+    add_service_commands(sub)
+    add_account_commands(sub)
+    return parser
+
+
+def _add_simulate_options(sim: argparse.ArgumentParser) -> None:
+    from .core.controllers import CONTROLLERS, ControlSpec
+    from .core.forecast import FORECASTERS
+
     src = sim.add_argument_group("inputs")
     src.add_argument("--demo", action="store_true",
                      help="the paper's case: 100 buildings, 432 ten-minute steps of July")
@@ -101,14 +117,11 @@ def _parser() -> argparse.ArgumentParser:
                     help="plan on the plain comfort band (no margin against forecast error)")
     sim.add_argument("--out", type=Path, required=True, help="output folder")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
-    sub.add_parser("bench", add_help=False,
-                   help="benchmark the controllers side by side (dpflex bench --help)")
-    add_service_commands(sub)
-    add_account_commands(sub)
-    return parser
 
 
 def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from .core.controllers import ControlSpec
+    from .core.privacy import PrivacySpec
     from .io.fleet_csv import read_fleet_csv
     from .io.profile_csv import read_profile_csv
     from .io.run_export import write_run_dir
@@ -209,8 +222,8 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = _parser()
     argv = list(sys.argv[1:] if argv is None else argv)
+    parser = _parser(simulate=argv[:1] == ["simulate"])
     if argv[:1] == ["bench"]:
         from bench.run_bench import main as bench_main
 

@@ -1,0 +1,69 @@
+"""The commands that do not compute start without the numerical stack: ``dpflex --help``
+and the account commands import neither OpenDP (which pulls in scikit-learn), SCIP,
+cvxpy nor numpy; ``simulate --help`` does (its choices come from the core), which shows
+the check sees those imports. Each command runs in a fresh interpreter, and the modules
+it loaded are read from ``sys.modules`` when it returns."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from dpflex.storage import migrate
+from service_support import settings_env, sqlite_settings
+
+HEAVY = ("opendp", "sklearn", "pyscipopt", "cvxpy", "numpy", "scipy", "pandas")
+
+_PROBE = """
+import contextlib, io, json, sys
+from dpflex.cli import main
+out = io.StringIO()
+with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+    try:
+        code = main(sys.argv[1:])
+    except SystemExit as stop:
+        code = stop.code
+loaded = sorted({m.split('.')[0] for m in sys.modules} & set(json.loads(%r)))
+print(json.dumps({"code": code, "loaded": loaded, "output": out.getvalue()}))
+"""
+
+
+def _loaded(*argv: str, env: dict[str, str] | None = None, stdin: str = "") -> dict[str, object]:
+    probe = _PROBE % json.dumps(HEAVY)
+    done = subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True,
+                          timeout=300, env=env, input=stdin)
+    assert done.returncode == 0, done.stderr
+    result: dict[str, object] = json.loads(done.stdout.strip().splitlines()[-1])
+    return result
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["users", "--help"], ["keys", "create", "--help"]])
+def test_help_imports_no_numerical_library(argv):
+    result = _loaded(*argv)
+    assert result["code"] == 0 and "usage: dpflex" in str(result["output"])
+    assert result["loaded"] == [], result["loaded"]
+
+
+def test_simulate_help_does_import_the_core():
+    """The probe sees a heavy import when there is one: the simulate options' choices
+    come from the core (controllers, forecasters), which imports numpy and SCIP."""
+    result = _loaded("simulate", "--help")
+    assert result["code"] == 0 and "--controller" in str(result["output"])
+    assert {"numpy", "pyscipopt"} <= set(result["loaded"]), result["loaded"]
+
+
+def test_users_and_keys_create_import_no_numerical_library(tmp_path):
+    settings = sqlite_settings(tmp_path)
+    migrate.upgrade(settings)
+    env = settings_env(settings)
+    made = _loaded("users", "create", "--org", "Acme", "--email", "ops@acme.example",
+                   "--role", "operator", "--password-stdin", env=env,
+                   stdin="a long enough password\n")
+    assert made["code"] == 0 and "created" in str(made["output"]), made
+    assert made["loaded"] == [], made["loaded"]
+    key = _loaded("keys", "create", "--email", "ops@acme.example", "--scope", "read", env=env)
+    assert key["code"] == 0 and "dpf_" in str(key["output"]), key
+    assert key["loaded"] == [], key["loaded"]
