@@ -67,3 +67,14 @@ def test_users_and_keys_create_import_no_numerical_library(tmp_path):
     key = _loaded("keys", "create", "--email", "ops@acme.example", "--scope", "read", env=env)
     assert key["code"] == 0 and "dpf_" in str(key["output"]), key
     assert key["loaded"] == [], key["loaded"]
+
+
+def test_the_privacy_core_loads_opendp_without_its_scikit_learn_extras():
+    """The core takes OpenDP's measurements and combinators from their own modules
+    (dpflex.core.opendp_api), not from opendp.prelude, which imports scikit-learn."""
+    code = ("import sys, json, dpflex.core.privacy, dpflex.core.ledger; "
+            "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules})))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300, check=True)
+    loaded = set(json.loads(done.stdout))
+    assert "opendp" in loaded and "sklearn" not in loaded, sorted(loaded)

@@ -31,8 +31,8 @@ from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
-import opendp.prelude as dp
 
+from dpflex.core import opendp_api as dp
 from dpflex.core.errors import PrivacyParameterError
 
 FloatArray = npt.NDArray[np.float64]
