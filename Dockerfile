@@ -7,9 +7,10 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
 
 WORKDIR /app
-# the package, migrations/, alembic.ini and frontend/ when present (see .dockerignore)
+# the package, migrations/, alembic.ini, constraints.txt and frontend/ when present (see
+# .dockerignore); the versions are the ones constraints.txt pins (`make lock`)
 COPY . .
-RUN pip install -e . \
+RUN pip install -c constraints.txt -e . \
     && useradd --create-home --uid 1000 dpflex \
     && mkdir -p /app/data \
     && chown dpflex:dpflex /app/data

@@ -4,16 +4,24 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test lint types unit bench clean browser mutation
+.PHONY: install lock run test lint types unit bench clean browser mutation
 
-$(STAMP): pyproject.toml
+# The product, its dev tools and the benchmark's extra, at the versions constraints.txt pins.
+$(STAMP): pyproject.toml constraints.txt
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "needs $(PYTHON) on PATH"; exit 2; }
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/pip install --quiet -c constraints.txt -e '.[dev,bench]'
 	touch $(STAMP)
 
 install: $(STAMP)
+
+# Pin constraints.txt to the versions installed in .venv (the whole dependency tree of
+# dpflex[dev,bench]). After changing a requirement in pyproject.toml, or to move to newer
+# versions (`$(BIN)/pip install --upgrade --upgrade-strategy eager -e '.[dev,bench]'`),
+# run `make lock`, then `make test`, and commit both files.
+lock: install
+	$(BIN)/python tools/lock.py dev bench > constraints.txt
 
 # The product: migrate the SQLite database under ./data, load the demo fleet and profile,
 # serve the API (and the dashboard) with an embedded worker on http://127.0.0.1:8000.
@@ -24,7 +32,7 @@ run: install
 	$(BIN)/dpflex serve
 
 lint: install
-	$(BIN)/ruff check backend tests $(wildcard bench)
+	$(BIN)/ruff check backend tests tools $(wildcard bench)
 
 types: install
 	$(BIN)/mypy
@@ -56,7 +64,7 @@ bench: install
 # `make mutation MODULES="privacy mpc"` runs some; results in bench/results/mutation.json.
 MODULES ?=
 mutation: install
-	@$(BIN)/python -c "import mutmut" 2>/dev/null || $(BIN)/pip install --quiet -e '.[dev,mutation]'
+	@$(BIN)/python -c "import mutmut" 2>/dev/null || $(BIN)/pip install --quiet -c constraints.txt -e '.[dev,bench,mutation]'
 	nice -n 10 $(BIN)/python -m bench.mutation $(MODULES)
 
 clean:

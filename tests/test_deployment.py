@@ -117,10 +117,10 @@ def test_the_dockerfile_copies_the_project_and_installs_it():
         if line.startswith("COPY "):
             for source in line.split()[1:-1]:
                 assert (ROOT / source).exists(), source
-    assert "pip install -e ." in dockerfile and "HEALTHCHECK" in dockerfile
+    assert "pip install -c constraints.txt -e ." in dockerfile and "HEALTHCHECK" in dockerfile
     ignored = (ROOT / ".dockerignore").read_text().split()
     assert {".venv", ".git", "data"} <= set(ignored)
-    for needed in ("backend", "migrations", "alembic.ini", "pyproject.toml"):
+    for needed in ("backend", "migrations", "alembic.ini", "pyproject.toml", "constraints.txt"):
         assert needed not in ignored
 
 

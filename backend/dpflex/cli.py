@@ -221,13 +221,38 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     return 0
 
 
+REPOSITORY = Path(__file__).resolve().parents[2]
+"""The source checkout this package runs from (``backend/dpflex/cli.py``): its ``bench/``
+directory holds the benchmark, which is not installed with the product."""
+
+
+def _bench(argv: list[str]) -> int:
+    """``dpflex bench``: run ``bench/run_bench.py`` of the source checkout (``make bench``)."""
+    import importlib
+
+    if not (REPOSITORY / "bench" / "run_bench.py").is_file():
+        print("dpflex: error: the benchmark is part of the source repository (bench/), not "
+              "of the installed package: run `make bench` in a checkout", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if str(REPOSITORY) not in sys.path:
+        sys.path.insert(0, str(REPOSITORY))
+    try:
+        run_bench = importlib.import_module("bench.run_bench")
+    except ModuleNotFoundError as err:
+        if err.name != "cvxpy":
+            raise
+        print("dpflex: error: the benchmark needs the 'bench' extra (cvxpy): "
+              "pip install -c constraints.txt -e '.[bench]'", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    code: int = run_bench.main(argv)
+    return code
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = _parser(simulate=argv[:1] == ["simulate"])
     if argv[:1] == ["bench"]:
-        from bench.run_bench import main as bench_main
-
-        return bench_main(argv[1:])
+        return _bench(argv[1:])
     args = parser.parse_args(argv)
     try:
         if args.command == "simulate":

@@ -17,6 +17,8 @@ def test_each_target_mutates_one_existing_module_against_existing_tests(name, tm
     config = tomllib.loads((folder / "pyproject.toml").read_text())
     assert config["tool"]["mutmut"]["only_mutate"] == [f"src/{target.source}"]
     assert config["tool"]["mutmut"]["pytest_add_cli_args_test_selection"] == list(target.tests)
-    assert config["tool"]["pytest"]["ini_options"]["pythonpath"] == ["tests"]
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())
+    assert config["tool"]["pytest"]["ini_options"]["pythonpath"] == project["tool"]["pytest"][
+        "ini_options"]["pythonpath"]
     assert (folder / "src" / target.source).resolve() == REPO / "backend" / target.source
     assert (folder / "tests" / "factories.py").is_file()
