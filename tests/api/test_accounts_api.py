@@ -15,11 +15,10 @@ from sqlalchemy import update
 from dpflex.api.app import create_app
 from dpflex.api.auth import accounts, secrets
 from dpflex.api.auth.errors import AuthenticationError
-from dpflex.core.errors import InvalidParameterError
+from dpflex.core.errors import ConflictError, InvalidParameterError
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.errors import ConflictError
 from dpflex.storage.models import ApiKeyRow, SessionRow
 from service_support import bearer, create_key, fleet_csv, profile_csv, run_body, upload_fleet
 

@@ -8,13 +8,13 @@ from datetime import timedelta
 import numpy as np
 import pytest
 
+from dpflex.core.errors import ConflictError
 from dpflex.core.fleet import FLEET_NUMERIC_COLUMNS
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.accounts import local_organisation_id as local_org
 from dpflex.storage.clock import utcnow
-from dpflex.storage.errors import ConflictError
 from dpflex.storage.models import RunRow
 from service_support import small_fleet, small_profile
 

@@ -16,7 +16,8 @@ Body: ``{"error": "<ClassName>", "detail": "...", "file": ..., "row": ..., "colu
 - anything else -> 500 with the same body (``InternalServerError``), never plain text
 - ``AuthenticationError`` -> 401 (with ``WWW-Authenticate``), ``PermissionDeniedError``
   (``CsrfError``) -> 403, ``TooManyAttemptsError`` -> 429 (with ``Retry-After``),
-  ``QuotaExceededError`` -> 429 or 413 with ``field`` naming the quota
+  ``QuotaExceededError`` -> 429 (active runs: retry when one ends) or 413 (stored
+  bytes, buildings per fleet) with ``field`` naming the quota
 """
 
 from __future__ import annotations
@@ -33,22 +34,26 @@ from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from dpflex.core.errors import (
+    ConflictError,
     DpflexError,
     InputFileError,
     InvalidParameterError,
+    NotFoundError,
     PrivacyBudgetExceededError,
     PrivacyBudgetNotSetError,
 )
-from dpflex.services.errors import QuotaExceededError
-from dpflex.storage.errors import ConflictError, NotFoundError
-
-from .auth.errors import (
+from dpflex.services.errors import (
     AuthenticationError,
     PermissionDeniedError,
+    QuotaExceededError,
     TooManyAttemptsError,
 )
 
 log = logging.getLogger(__name__)
+
+#: The status of each quota: too many active runs passes (429, as a rate limit); the
+#: stored bytes and the buildings per fleet refuse the upload's size (413).
+QUOTA_STATUS = {"quota_active_runs": 429}
 
 
 class UploadTooLargeError(DpflexError):
@@ -117,8 +122,18 @@ def status_and_body(err: DpflexError) -> tuple[int, dict[str, Any]]:
     if isinstance(err, TooManyAttemptsError):
         return 429, error_body(name, err.detail)
     if isinstance(err, QuotaExceededError):
-        return err.status, error_body(name, err.detail, field=err.quota)
+        return QUOTA_STATUS.get(err.quota, 413), error_body(name, err.detail, field=err.quota)
     return 400, error_body(name, str(err))
+
+
+def headers_of(err: DpflexError) -> dict[str, str] | None:
+    """The response headers an error needs: how to authenticate after a 401, when to
+    retry after a throttled sign-in."""
+    if isinstance(err, AuthenticationError):
+        return {"www-authenticate": 'Bearer realm="dpflex"'}
+    if isinstance(err, TooManyAttemptsError):
+        return {"retry-after": str(err.retry_after_s)}
+    return None
 
 
 def _field(loc: tuple[Any, ...]) -> str | None:
@@ -131,7 +146,7 @@ def _field(loc: tuple[Any, ...]) -> str | None:
 async def _dpflex_handler(_request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, DpflexError)
     status, body = status_and_body(exc)
-    return JSONResponse(body, status_code=status, headers=getattr(exc, "headers", None))
+    return JSONResponse(body, status_code=status, headers=headers_of(exc))
 
 
 async def _validation_handler(_request: Request, exc: Exception) -> JSONResponse:

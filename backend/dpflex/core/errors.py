@@ -1,4 +1,6 @@
-"""Errors the core raises. The core knows nothing of HTTP; the API and CLI map these."""
+"""The domain's errors: what the core, storage and the services raise on purpose. They
+know nothing of HTTP; the API (``dpflex.api.errors``) maps them to statuses and the CLI
+to exit code 2."""
 
 from __future__ import annotations
 
@@ -65,6 +67,34 @@ class InvalidParameterError(DpflexError):
 
 class PrivacyParameterError(InvalidParameterError):
     """epsilon, delta or sensitivity is outside its domain."""
+
+
+class NotFoundError(DpflexError):
+    """No such fleet, profile, run, user, key or release.
+
+    Parameters
+    ----------
+    resource : what was asked for, e.g. "fleet", "profile" or "run"
+    resource_id : the id asked for
+    field : the request field that held the id (e.g. ``fleet_id``), if any
+    """
+
+    def __init__(self, resource: str, resource_id: object, *, field: str | None = None) -> None:
+        self.resource = resource
+        self.resource_id = resource_id
+        self.field = field
+        self.detail = f"{resource} {resource_id} does not exist"
+        super().__init__(self.detail)
+
+
+class ConflictError(DpflexError):
+    """The request conflicts with the current state (e.g. deleting a fleet that a queued
+    or running run uses, or cancelling a finished run)."""
+
+    def __init__(self, detail: str, *, field: str | None = None) -> None:
+        self.detail = detail
+        self.field = field
+        super().__init__(detail)
 
 
 class RunCancelledError(DpflexError):

@@ -40,8 +40,7 @@ def check_upload(
             "quota_buildings_per_fleet",
             f"a fleet of {buildings} buildings is above the quota of "
             f"{settings.quota_buildings_per_fleet} buildings per fleet "
-            "(DPFLEX_QUOTA_BUILDINGS_PER_FLEET)",
-            status=413,
+            "(DPFLEX_QUOTA_BUILDINGS_PER_FLEET)"
         )
     _lock_organisation(session, organisation_id)
     used = run_repo.stored_bytes(session=session, organisation_id=organisation_id)
@@ -52,8 +51,7 @@ def check_upload(
             f"storing {new_bytes / MB:.2f} MB more would bring the organisation to "
             f"{(used + new_bytes) / MB:.2f} MB, above its quota of "
             f"{settings.quota_stored_mb:g} MB (DPFLEX_QUOTA_STORED_MB); delete fleets, "
-            "profiles or runs first",
-            status=413,
+            "profiles or runs first"
         )
 
 
@@ -65,8 +63,7 @@ def check_new_run(session: Session, settings: Settings, organisation_id: int) ->
             "quota_active_runs",
             f"the organisation has {active} queued or running runs, its quota "
             f"(DPFLEX_QUOTA_ACTIVE_RUNS = {settings.quota_active_runs}); wait for one to "
-            "finish or cancel one",
-            status=429,
+            "finish or cancel one"
         )
     used = run_repo.stored_bytes(session=session, organisation_id=organisation_id)
     if used >= settings.quota_stored_mb * MB:
@@ -74,6 +71,5 @@ def check_new_run(session: Session, settings: Settings, organisation_id: int) ->
             "quota_stored_mb",
             f"the organisation stores {used / MB:.2f} MB, its quota of "
             f"{settings.quota_stored_mb:g} MB (DPFLEX_QUOTA_STORED_MB): a run's results "
-            "would not fit; delete fleets, profiles or runs first",
-            status=413,
+            "would not fit; delete fleets, profiles or runs first"
         )

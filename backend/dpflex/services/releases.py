@@ -23,7 +23,9 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from dpflex.core.errors import (
+    ConflictError,
     InvalidParameterError,
+    NotFoundError,
     PrivacyBudgetNotSetError,
     PrivacyParameterError,
 )
@@ -45,7 +47,6 @@ from dpflex.storage import releases as release_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import OrganisationRow, ReleaseRow, RunRow, RunStatus
 
 from .audit import Actor, record

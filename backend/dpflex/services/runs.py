@@ -13,7 +13,7 @@ from typing import Any, Protocol
 
 from dpflex.config import Settings
 from dpflex.core.controllers import ControlSpec
-from dpflex.core.errors import InvalidParameterError
+from dpflex.core.errors import InvalidParameterError, NotFoundError
 from dpflex.core.privacy import PrivacySpec, privacy_accounting
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import forecasts as forecast_repo
@@ -21,7 +21,6 @@ from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.errors import NotFoundError
 from dpflex.storage.models import RunRow
 
 from .audit import Actor, record

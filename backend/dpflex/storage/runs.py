@@ -28,8 +28,8 @@ import numpy.typing as npt
 from sqlalchemy import CursorResult, case, delete, func, null, or_, select, update
 from sqlalchemy.orm import Session, load_only
 
+from dpflex.core.errors import ConflictError
 from dpflex.storage.codec import decode_array, decode_strings, encode_array, encode_strings
-from dpflex.storage.errors import ConflictError
 from dpflex.storage.models import (
     ACTIVE_STATUSES,
     FleetRow,

@@ -8,12 +8,11 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 
 from dpflex.config import Settings
-from dpflex.core.errors import InvalidParameterError
+from dpflex.core.errors import ConflictError, InvalidParameterError
 from dpflex.storage import accounts as account_repo
 from dpflex.storage import credentials as cred_repo
 from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.errors import ConflictError
 from dpflex.storage.models import LOCAL_ORGANISATION, ApiKeyRow, Role, Scope, UserRow
 
 from .errors import AuthenticationError, PermissionDeniedError, TooManyAttemptsError

@@ -12,12 +12,12 @@ from fastapi import APIRouter, Path, Query
 from fastapi.responses import JSONResponse
 
 from dpflex.core.band_violations import band_violations
+from dpflex.core.errors import ConflictError, NotFoundError
 from dpflex.core.fleet import FLEET_NUMERIC_COLUMNS
 from dpflex.figures.building import building_trace_figure
 from dpflex.io.fleet_csv import BUILDING_ID_MAX_CHARS, BUILDING_ID_PATTERN
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import runs as run_repo
-from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import RunStatus
 
 from ..auth.dependencies import Reader

@@ -13,6 +13,7 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Path, Query, Request, Response
 from fastapi.responses import JSONResponse
 
+from dpflex.core.errors import ConflictError, NotFoundError
 from dpflex.figures import (
     RUN_FIGURES,
     CompareRow,
@@ -26,7 +27,6 @@ from dpflex.figures.stored import run_figure_input, stored_scale_kw
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.database import Database
-from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import RunStatus
 
 from ..auth.dependencies import Reader

@@ -10,7 +10,7 @@ from fastapi.responses import PlainTextResponse
 from starlette.concurrency import run_in_threadpool
 
 from dpflex.config import Settings
-from dpflex.core.errors import InvalidFleetError
+from dpflex.core.errors import ConflictError, InvalidFleetError, NotFoundError
 from dpflex.core.fleet import FLEET_COLUMNS, FLEET_NUMERIC_COLUMNS
 from dpflex.io.fleet_csv import (
     BUILDING_ID_MAX_CHARS,
@@ -23,7 +23,6 @@ from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.errors import ConflictError, NotFoundError
 
 from ..audit import audit
 from ..auth.dependencies import Operator, Reader

@@ -18,7 +18,7 @@ from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
 from dpflex.config import Settings
-from dpflex.core.errors import InvalidForecastError
+from dpflex.core.errors import InvalidForecastError, NotFoundError
 from dpflex.io.forecast_csv import (
     FORECAST_OPTIONAL_COLUMNS,
     FORECAST_REQUIRED_COLUMNS,
@@ -30,7 +30,6 @@ from dpflex.storage import forecasts as forecast_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.errors import NotFoundError
 from dpflex.storage.models import ProfileForecastRow
 
 from ..audit import audit

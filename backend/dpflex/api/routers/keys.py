@@ -11,9 +11,9 @@ from typing import Annotated
 
 from fastapi import APIRouter, Path, Request, Response
 
+from dpflex.core.errors import NotFoundError
 from dpflex.storage import credentials as cred_repo
 from dpflex.storage.clock import as_utc, utcnow
-from dpflex.storage.errors import NotFoundError
 from dpflex.storage.models import ApiKeyRow
 
 from ..account_schemas import KeyCreatedOut, KeyIn, KeyOut

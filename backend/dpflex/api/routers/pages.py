@@ -13,7 +13,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, Response
 from starlette.concurrency import run_in_threadpool
 
-from dpflex.storage.errors import NotFoundError
+from dpflex.core.errors import NotFoundError
 
 from ..deps import SettingsDep
 

@@ -11,7 +11,7 @@ from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
 from dpflex.config import Settings
-from dpflex.core.errors import InvalidProfileError
+from dpflex.core.errors import ConflictError, InvalidProfileError, NotFoundError
 from dpflex.core.profile import PROFILE_OPTIONAL_COLUMNS, PROFILE_REQUIRED_COLUMNS
 from dpflex.io.profile_csv import profile_to_csv, read_profile_csv
 from dpflex.services.quotas import check_upload
@@ -19,7 +19,6 @@ from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.errors import ConflictError, NotFoundError
 
 from ..audit import audit
 from ..auth.dependencies import Operator, Reader

@@ -10,7 +10,7 @@ from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import PlainTextResponse, StreamingResponse
 
 from dpflex.core.controllers import ControlSpec
-from dpflex.core.errors import InvalidParameterError
+from dpflex.core.errors import ConflictError, InvalidParameterError, NotFoundError
 from dpflex.core.privacy import PrivacySpec
 from dpflex.io.run_export import (
     forecasts_csv_from_arrays,
@@ -21,7 +21,6 @@ from dpflex.services import runs as run_service
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import RunRow, RunStatus
 
 from ..audit import actor_of, audit

@@ -8,9 +8,9 @@ from typing import Annotated
 
 from fastapi import APIRouter, Path, Request, Response
 
+from dpflex.core.errors import ConflictError, NotFoundError
 from dpflex.storage import accounts as account_repo
 from dpflex.storage import credentials as cred_repo
-from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import UserRow
 
 from ..account_schemas import UserIn, UserOut, UserPatch
