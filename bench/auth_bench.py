@@ -28,13 +28,13 @@ import httpx
 import uvicorn
 
 from dpflex.api.app import create_app
-from dpflex.api.auth import accounts
 from dpflex.api.auth.dependencies import authenticate
 from dpflex.api.auth.principal import Principal
 from dpflex.config import Settings
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.fleet_gen import generate_fleet
 from dpflex.scenarios.measured import measured_profile
+from dpflex.services import accounts
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import migrate
 from dpflex.storage import profiles as profile_repo

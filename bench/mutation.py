@@ -98,8 +98,8 @@ TARGETS: dict[str, Target] = {
     "ml": Target("dpflex/core/forecast/ml.py", FORECAST_TESTS),
     # access: scope capped by role, key expiry and revocation, token hashing and comparison
     "principal": Target("dpflex/api/auth/principal.py", ACCESS_TESTS, MIGRATIONS),
-    "secrets": Target("dpflex/api/auth/secrets.py", ACCESS_TESTS, MIGRATIONS),
-    "accounts": Target("dpflex/api/auth/accounts.py", ACCESS_TESTS, MIGRATIONS),
+    "secrets": Target("dpflex/services/credentials.py", ACCESS_TESTS, MIGRATIONS),
+    "accounts": Target("dpflex/services/accounts.py", ACCESS_TESTS, MIGRATIONS),
     "dependencies": Target("dpflex/api/auth/dependencies.py", ACCESS_TESTS, MIGRATIONS),
 }
 """The modules whose claims are stated (privacy scale, guarantee and accounting; the

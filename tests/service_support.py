@@ -224,8 +224,8 @@ def create_key(settings: Settings, *, email: str = "admin@example.org", role: st
                expires_days: int | None = None) -> str:
     """An API key of a user of ``org`` (the user, and the organisation, are created when
     new) straight in the database of ``settings``; ``scope`` defaults to the role's."""
-    from dpflex.api.auth import accounts
     from dpflex.api.auth.principal import ROLE_SCOPE
+    from dpflex.services import accounts
     from dpflex.storage import accounts as account_repo
     from dpflex.storage.database import Database
 

@@ -98,7 +98,7 @@ def run_account_command(args: argparse.Namespace) -> int:
         check_current(db.engine, settings)
         if args.command == "orgs":
             return _set_budget(db, args)  # through the services, not the API
-        from .api.auth import accounts
+        from .services import accounts
 
         if args.command == "users":
             password = _read_password() if args.password_stdin else None

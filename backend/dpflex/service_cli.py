@@ -89,8 +89,8 @@ def serve_refusal(settings: Any) -> str | None:
 
 def first_run_link(settings: Any) -> str | None:
     """On a database without users: the one-time sign-in link of the admin of Local
-    (see :func:`dpflex.api.auth.accounts.first_run_link_token`), else None."""
-    from .api.auth.accounts import first_run_link_token
+    (see :func:`dpflex.services.accounts.first_run_link_token`), else None."""
+    from .services.accounts import first_run_link_token
     from .storage.database import Database
     from .storage.migrate import check_current_within
 
@@ -112,7 +112,7 @@ def _print_first_run_link(settings: Any) -> None:
     link = first_run_link(settings)
     if link is None:
         return
-    from .api.auth.accounts import FIRST_ADMIN_EMAIL
+    from .services.accounts import FIRST_ADMIN_EMAIL
 
     print(f"dpflex: no users yet. Sign in as {FIRST_ADMIN_EMAIL} (admin of Local) with this "
           f"one-time link, valid {settings.signin_link_ttl_h:g} h, then set a password:\n"

@@ -13,9 +13,10 @@ from fastapi.testclient import TestClient
 from sqlalchemy import update
 
 from dpflex.api.app import create_app
-from dpflex.api.auth import accounts, secrets
 from dpflex.api.auth.errors import AuthenticationError
 from dpflex.core.errors import ConflictError, InvalidParameterError
+from dpflex.services import accounts
+from dpflex.services import credentials as secrets
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database

@@ -11,12 +11,13 @@ from fastapi.testclient import TestClient
 from sqlalchemy import select, update
 
 from dpflex.api.app import create_app
-from dpflex.api.auth import accounts, dependencies
+from dpflex.api.auth import dependencies
 from dpflex.api.auth.errors import (
     AuthenticationError,
     PermissionDeniedError,
     TooManyAttemptsError,
 )
+from dpflex.services import accounts
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import ApiKeyRow, SessionRow, SignInFailureRow

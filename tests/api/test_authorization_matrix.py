@@ -27,10 +27,10 @@ from fastapi.testclient import TestClient
 from sqlalchemy import update
 
 from dpflex.api.app import create_app
-from dpflex.api.auth import accounts
-from dpflex.api.auth.secrets import new_token, token_hash
 from dpflex.config import Settings
 from dpflex.core.controllers import ControlSpec
+from dpflex.services import accounts
+from dpflex.services.credentials import new_token, token_hash
 from dpflex.storage import accounts as account_repo
 from dpflex.storage import credentials as cred_repo
 from dpflex.storage import releases as release_repo

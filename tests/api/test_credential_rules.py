@@ -13,7 +13,7 @@ import pytest
 from dpflex.api.auth.dependencies import check_scope
 from dpflex.api.auth.errors import PermissionDeniedError
 from dpflex.api.auth.principal import Principal, effective_scope, scope_allows
-from dpflex.api.auth.secrets import (
+from dpflex.services.credentials import (
     hash_password,
     hashes_match,
     new_api_key,

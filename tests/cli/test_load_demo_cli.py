@@ -1,7 +1,7 @@
 """`dpflex migrate`, `dpflex load-demo` and `dpflex orgs set-budget` on a fresh database:
 they store the demo of Local once and set its budget, and run without importing
 dpflex.api (only `dpflex serve` builds the app; `users` and `keys` still use
-dpflex.api.auth.accounts)."""
+dpflex.services.accounts)."""
 
 from __future__ import annotations
 

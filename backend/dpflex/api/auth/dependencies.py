@@ -23,13 +23,13 @@ from urllib.parse import urlsplit
 from fastapi import Depends, Request
 from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
 
+from dpflex.services.credentials import hashes_match, split_api_key, token_hash
 from dpflex.storage import credentials as cred_repo
 from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
 
 from .errors import AuthenticationError, CsrfError, PermissionDeniedError
 from .principal import Principal, effective_scope
-from .secrets import hashes_match, split_api_key, token_hash
 
 SESSION_COOKIE = "dpflex_session"
 CSRF_HEADER = "x-csrf-token"

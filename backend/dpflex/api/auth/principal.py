@@ -6,26 +6,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from dpflex.storage.models import Role, Scope
-
-#: Scopes in increasing order of what they allow.
-SCOPE_LEVEL = {Scope.READ.value: 1, Scope.OPERATE.value: 2, Scope.ADMIN.value: 3}
-#: The scope a role grants (a key's scope is at most its user's).
-ROLE_SCOPE = {Role.VIEWER.value: Scope.READ.value, Role.OPERATOR.value: Scope.OPERATE.value,
-              Role.ADMIN.value: Scope.ADMIN.value}
-
-
-def scope_allows(granted: str, needed: str) -> bool:
-    return SCOPE_LEVEL[granted] >= SCOPE_LEVEL[needed]
-
-
-def effective_scope(role: str, key_scope: str | None = None) -> str:
-    """What a user of ``role`` may do with a key of ``key_scope`` (None: a session):
-    the lower of the two, so lowering a user's role lowers their keys at once."""
-    granted = ROLE_SCOPE[role]
-    if key_scope is None or SCOPE_LEVEL[key_scope] >= SCOPE_LEVEL[granted]:
-        return granted
-    return key_scope
+# the rules of roles and scopes are the credentials service's
+from dpflex.services.credentials import ROLE_SCOPE as ROLE_SCOPE
+from dpflex.services.credentials import SCOPE_LEVEL as SCOPE_LEVEL
+from dpflex.services.credentials import effective_scope as effective_scope
+from dpflex.services.credentials import scope_allows
 
 
 @dataclass(frozen=True)

@@ -12,13 +12,13 @@ from typing import Annotated
 from fastapi import APIRouter, Path, Request, Response
 
 from dpflex.core.errors import NotFoundError
+from dpflex.services import accounts
 from dpflex.storage import credentials as cred_repo
 from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.models import ApiKeyRow
 
 from ..account_schemas import KeyCreatedOut, KeyIn, KeyOut
 from ..audit import audit
-from ..auth import accounts
 from ..auth.dependencies import AccountHolder, Reader
 from ..auth.principal import Principal
 from ..deps import DbDep

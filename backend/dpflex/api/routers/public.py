@@ -24,11 +24,11 @@ from fastapi.responses import JSONResponse, Response
 
 from dpflex.figures.public import public_reference_figure
 from dpflex.io.release_export import release_csv, release_document, scope_text
+from dpflex.services.tokens import token_hash
 from dpflex.storage import releases as release_repo
 from dpflex.storage.clock import as_utc
 from dpflex.storage.models import ReleaseRow
 
-from ..auth.secrets import token_hash
 from ..deps import DbDep
 from ..errors import error_body
 from .frontend import wants_page

@@ -10,6 +10,7 @@ from fastapi import APIRouter, Request, Response
 from fastapi.responses import RedirectResponse
 from starlette.concurrency import run_in_threadpool
 
+from dpflex.services import accounts
 from dpflex.storage import accounts as account_repo
 from dpflex.storage import audit as audit_repo
 from dpflex.storage.clock import utcnow
@@ -17,7 +18,6 @@ from dpflex.storage.models import UserRow
 
 from ..account_schemas import OrganisationOut, PasswordIn, SessionIn, SessionOut, UserOut
 from ..audit import audit, client_addr
-from ..auth import accounts
 from ..auth.dependencies import SESSION_COOKIE, Reader, SessionHolder, check_same_origin
 from ..auth.errors import AuthenticationError
 from ..auth.principal import effective_scope

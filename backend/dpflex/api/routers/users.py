@@ -9,13 +9,13 @@ from typing import Annotated
 from fastapi import APIRouter, Path, Request, Response
 
 from dpflex.core.errors import ConflictError, NotFoundError
+from dpflex.services import accounts
 from dpflex.storage import accounts as account_repo
 from dpflex.storage import credentials as cred_repo
 from dpflex.storage.models import UserRow
 
 from ..account_schemas import UserIn, UserOut, UserPatch
 from ..audit import audit
-from ..auth import accounts
 from ..auth.dependencies import Admin
 from ..auth.principal import Principal
 from ..deps import DbDep

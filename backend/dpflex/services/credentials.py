@@ -1,4 +1,5 @@
-"""Tokens, API keys and password hashes (no HTTP, no SQL).
+"""Credentials: tokens, API keys, password hashes and what a role or a key's scope allows
+(no HTTP, no SQL).
 
 - Session tokens, CSRF tokens and one-time link tokens: 256 random bits, URL-safe; only
   their SHA-256 is stored (made by :mod:`dpflex.services.tokens`, as release links are).
@@ -22,12 +23,32 @@ from pwdlib.hashers.argon2 import Argon2Hasher
 # the tokens are the services' too (release links): made in one place
 from dpflex.services.tokens import new_token as new_token
 from dpflex.services.tokens import token_hash as token_hash
+from dpflex.storage.models import Role, Scope
 
 KEY_PREFIX = "dpf_"
 KEY_ID_BYTES = 6
 KEY_SECRET_BYTES = 24
 MIN_PASSWORD_CHARS = 10
 MAX_PASSWORD_CHARS = 1024
+
+#: Scopes in increasing order of what they allow.
+SCOPE_LEVEL = {Scope.READ.value: 1, Scope.OPERATE.value: 2, Scope.ADMIN.value: 3}
+#: The scope a role grants (a key's scope is at most its user's).
+ROLE_SCOPE = {Role.VIEWER.value: Scope.READ.value, Role.OPERATOR.value: Scope.OPERATE.value,
+              Role.ADMIN.value: Scope.ADMIN.value}
+
+
+def scope_allows(granted: str, needed: str) -> bool:
+    return SCOPE_LEVEL[granted] >= SCOPE_LEVEL[needed]
+
+
+def effective_scope(role: str, key_scope: str | None = None) -> str:
+    """What a user of ``role`` may do with a key of ``key_scope`` (None: a session):
+    the lower of the two, so lowering a user's role lowers their keys at once."""
+    granted = ROLE_SCOPE[role]
+    if key_scope is None or SCOPE_LEVEL[key_scope] >= SCOPE_LEVEL[granted]:
+        return granted
+    return key_scope
 
 
 def hashes_match(secret: str, stored_hash: str) -> bool:

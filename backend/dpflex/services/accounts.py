@@ -1,4 +1,4 @@
-"""Account operations shared by the API and the command line: users, API keys,
+"""The accounts service, shared by the API and the command line: users, API keys,
 sign-in (with throttling), sessions, the first-run one-time link, password change."""
 
 from __future__ import annotations
@@ -15,16 +15,17 @@ from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import LOCAL_ORGANISATION, ApiKeyRow, Role, Scope, UserRow
 
-from .errors import AuthenticationError, PermissionDeniedError, TooManyAttemptsError
-from .principal import ROLE_SCOPE, scope_allows
-from .secrets import (
+from .credentials import (
+    ROLE_SCOPE,
     hash_password,
     new_api_key,
     new_token,
     password_problem,
+    scope_allows,
     token_hash,
     verify_password,
 )
+from .errors import AuthenticationError, PermissionDeniedError, TooManyAttemptsError
 
 ROLES = tuple(r.value for r in Role)
 SCOPES = tuple(s.value for s in Scope)
