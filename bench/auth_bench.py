@@ -35,6 +35,7 @@ from dpflex.core.controllers import ControlSpec
 from dpflex.core.fleet_gen import generate_fleet
 from dpflex.scenarios.measured import measured_profile
 from dpflex.services import accounts
+from dpflex.services.audit import Actor
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import migrate
 from dpflex.storage import profiles as profile_repo
@@ -75,8 +76,10 @@ def _world(settings: Settings) -> tuple[int, str, str, Principal]:
     db = Database.from_settings(settings)
     try:
         user, _ = accounts.create_user(db, organisation="Local", email="bench@localhost",
-                                       role="admin", password=None)
-        _, key = accounts.create_key(db, user_id=user.id, scope="read")
+                                       role="admin", password=None,
+                                       actor_name="dpflex auth bench")
+        _, key = accounts.create_key(db, user_id=user.id, scope="read", actor=Actor(
+            organisation_id=user.organisation_id, user_id=user.id, name="dpflex auth bench"))
         session = accounts.start_session(db, settings, user)
         now = utcnow()
         with db.write() as s:

@@ -226,6 +226,7 @@ def create_key(settings: Settings, *, email: str = "admin@example.org", role: st
     new) straight in the database of ``settings``; ``scope`` defaults to the role's."""
     from dpflex.api.auth.principal import ROLE_SCOPE
     from dpflex.services import accounts
+    from dpflex.services.audit import Actor
     from dpflex.storage import accounts as account_repo
     from dpflex.storage.database import Database
 
@@ -235,9 +236,11 @@ def create_key(settings: Settings, *, email: str = "admin@example.org", role: st
             user = account_repo.get_user_by_email(session=session, email=email)
         if user is None:
             user, _ = accounts.create_user(db, organisation=org, email=email, role=role,
-                                           password=password)
+                                           password=password, actor_name="tests")
         _, key = accounts.create_key(db, user_id=user.id, scope=scope or ROLE_SCOPE[role],
-                                     expires_days=expires_days)
+                                     expires_days=expires_days, actor=Actor(
+                                         organisation_id=user.organisation_id,
+                                         user_id=user.id, name="tests"))
     finally:
         db.dispose()
     return key

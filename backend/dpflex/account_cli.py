@@ -99,25 +99,30 @@ def run_account_command(args: argparse.Namespace) -> int:
         if args.command == "orgs":
             return _set_budget(db, args)  # through the services, not the API
         from .services import accounts
+        from .services.audit import Actor
 
         if args.command == "users":
             password = _read_password() if args.password_stdin else None
-            user, created = accounts.create_user(db, organisation=args.org, email=args.email,
-                                                 role=args.role, password=password)
+            user, created = accounts.create_user(
+                db, organisation=args.org, email=args.email, role=args.role,
+                password=password, actor_name="dpflex users create (command line)")
             org_note = " (new organisation)" if created else ""
             print(f"dpflex: user {user.email} ({user.role}) of {args.org}{org_note} created"
                   f"{'' if password is not None else ', without a password'}")
             return 0
         if args.keys_command == "create":
             user = accounts.user_by_email(db, args.email)
+            actor = Actor(organisation_id=user.organisation_id, user_id=None,
+                          name="dpflex keys create (command line)")
             row, key = accounts.create_key(db, user_id=user.id, scope=args.scope,
-                                           expires_days=args.expires_days, label=args.label)
+                                           expires_days=args.expires_days, label=args.label,
+                                           actor=actor)
             expiry = row.expires_at.isoformat() if row.expires_at else "never"
             print(f"dpflex: key {row.id} (scope {row.scope}) for {user.email}, expires "
                   f"{expiry}; it is shown once:", file=sys.stderr)
             print(key)
             return 0
-        accounts.revoke_key(db, args.key_id)
+        accounts.revoke_key(db, args.key_id, actor_name="dpflex keys revoke (command line)")
         print(f"dpflex: key {args.key_id} revoked")
         return 0
     finally:

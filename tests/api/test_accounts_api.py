@@ -17,6 +17,7 @@ from dpflex.api.auth.errors import AuthenticationError
 from dpflex.core.errors import ConflictError, InvalidParameterError
 from dpflex.services import accounts
 from dpflex.services import credentials as secrets
+from dpflex.services.audit import Actor
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
@@ -43,7 +44,7 @@ def _user(settings, email="op@example.org", role="operator", org="Local"):
     db = Database.from_settings(settings)
     try:
         return accounts.create_user(db, organisation=org, email=email, role=role,
-                                    password=PASSWORD)[0]
+                                    password=PASSWORD, actor_name="tests")[0]
     finally:
         db.dispose()
 
@@ -350,6 +351,7 @@ def test_a_key_expires_after_1_to_3650_days_from_the_command_line_and_the_api(
 def test_a_keys_scope_and_expiry_are_checked_and_a_refusal_names_its_field(settings):
     user = _user(settings)
     db = Database.from_settings(settings)
+    actor = Actor(organisation_id=user.organisation_id, user_id=user.id, name="tests")
     try:
         for kwargs, field, says in (
                 ({"scope": "root"}, "scope", "must be one of read, operate, admin, got 'root'"),
@@ -358,13 +360,14 @@ def test_a_keys_scope_and_expiry_are_checked_and_a_refusal_names_its_field(setti
                 ({"scope": "read", "expires_days": 3651}, "expires_days",
                  "must be in [1, 3650], got 3651")):
             with pytest.raises(InvalidParameterError) as refused:
-                accounts.create_key(db, user_id=user.id, **kwargs)
+                accounts.create_key(db, user_id=user.id, actor=actor, **kwargs)
             assert refused.value.parameter == field and refused.value.detail == says
-        row, _ = accounts.create_key(db, user_id=user.id, scope="read", label="nightly export")
+        row, _ = accounts.create_key(db, user_id=user.id, scope="read", label="nightly export",
+                                     actor=actor)
         assert row.label == "nightly export" and row.expires_at is None
         with pytest.raises(AuthenticationError, match="^the user of this request no longer "
                            "exists$"):
-            accounts.create_key(db, user_id=user.id + 1000, scope="read")
+            accounts.create_key(db, user_id=user.id + 1000, scope="read", actor=actor)
     finally:
         db.dispose()
 
@@ -373,7 +376,7 @@ def test_a_new_users_role_email_organisation_and_password_are_checked_by_field(s
     db = Database.from_settings(settings)
     try:
         good = {"organisation": "Local", "email": "a@example.org", "role": "viewer",
-                "password": PASSWORD}
+                "password": PASSWORD, "actor_name": "tests"}
         for change, field in (({"role": "root"}, "role"), ({"email": "no-at-sign"}, "email"),
                               ({"email": "a@b@c"}, "email"), ({"organisation": "  "}, "org"),
                               ({"organisation": "x" * 201}, "org"),
@@ -400,22 +403,26 @@ def test_a_new_users_role_email_organisation_and_password_are_checked_by_field(s
         assert not created and keyless.password_hash is None
         assert keyless.organisation_id == user.organisation_id
         # an admin's API call: into the admin's organisation, the same checks and words
+        actor = Actor(organisation_id=user.organisation_id, user_id=user.id, name="tests")
         for change, field, says in (
                 ({"role": "root"}, "role", "must be one of viewer, operator, admin, got 'root'"),
                 ({"email": "nope"}, "email", "'nope' is not an e-mail address"),
                 ({"password": "too short"}, "password", "must have at least 10 characters")):
-            args = {"email": "c@example.org", "role": "operator", "password": PASSWORD}
+            args = {"email": "c@example.org", "role": "operator", "password": PASSWORD,
+                    "actor": actor}
             with pytest.raises(InvalidParameterError) as refused:
                 accounts.create_user_in(db, organisation_id=user.organisation_id,
                                         **(args | change))
             assert (refused.value.parameter, refused.value.detail) == (field, says), change
         with pytest.raises(ConflictError) as taken:
             accounts.create_user_in(db, organisation_id=user.organisation_id,
-                                    email="B@example.org", role="viewer", password=PASSWORD)
+                                    email="B@example.org", role="viewer", password=PASSWORD,
+                                    actor=actor)
         assert taken.value.field == "email"
         assert taken.value.detail == "a user with e-mail b@example.org already exists"
         made = accounts.create_user_in(db, organisation_id=user.organisation_id,
-                                       email="C@example.org", role="operator", password=PASSWORD)
+                                       email="C@example.org", role="operator", password=PASSWORD,
+                                       actor=actor)
         assert (made.email, made.role, made.organisation_id) == (
             "c@example.org", "operator", user.organisation_id)
         assert secrets.verify_password(PASSWORD, made.password_hash)

@@ -18,6 +18,7 @@ from dpflex.api.auth.errors import (
     TooManyAttemptsError,
 )
 from dpflex.services import accounts
+from dpflex.services.audit import Actor
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import ApiKeyRow, SessionRow, SignInFailureRow
@@ -41,7 +42,7 @@ def _user(settings, email="op@example.org", role="operator", org="Local", passwo
     db = Database.from_settings(settings)
     try:
         return accounts.create_user(db, organisation=org, email=email, role=role,
-                                    password=password)[0]
+                                    password=password, actor_name="tests")[0]
     finally:
         db.dispose()
 
@@ -299,11 +300,12 @@ def test_a_session_ends_session_ttl_h_after_sign_in_and_expired_ones_are_deleted
 
 
 def test_an_ended_session_is_refused_in_those_words(settings, anonymous):
-    _user(settings)
+    user = _user(settings)
     _sign_in(anonymous)
     token = anonymous.cookies["dpflex_session"]
     db = Database.from_settings(settings)
-    accounts.end_session(db, token)
+    accounts.end_session(db, token, Actor(organisation_id=user.organisation_id,
+                                          user_id=user.id, name="tests"))
     db.dispose()
     r = anonymous.get("/api/session")
     assert r.status_code == 401 and r.json()["detail"] == "your session has ended: sign in again"
@@ -378,17 +380,21 @@ def test_a_successful_sign_in_clears_the_accounts_failures_not_the_addresss(sett
 def test_a_new_password_needs_the_current_one_and_a_user_who_still_exists(settings):
     user = _user(settings)
     db = Database.from_settings(settings)
+    actor = Actor(organisation_id=user.organisation_id, user_id=user.id, name="tests")
     try:
         with pytest.raises(PermissionDeniedError) as wrong:
             accounts.change_password(db, user_id=user.id, current_password="not it at all",
-                                     new_password="new password 1", revoke_api_keys=True)
+                                     new_password="new password 1", revoke_api_keys=True,
+                                     actor=actor)
         assert str(wrong.value) == "the current password is wrong"
         with pytest.raises(PermissionDeniedError):
             accounts.change_password(db, user_id=user.id, current_password=None,
-                                     new_password="new password 1", revoke_api_keys=True)
+                                     new_password="new password 1", revoke_api_keys=True,
+                                     actor=actor)
         with pytest.raises(AuthenticationError) as gone:
             accounts.change_password(db, user_id=user.id + 1000, current_password=PASSWORD,
-                                     new_password="new password 1", revoke_api_keys=True)
+                                     new_password="new password 1", revoke_api_keys=True,
+                                     actor=actor)
         assert str(gone.value) == "the user of this request no longer exists"
     finally:
         db.dispose()

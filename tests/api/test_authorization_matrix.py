@@ -30,6 +30,7 @@ from dpflex.api.app import create_app
 from dpflex.config import Settings
 from dpflex.core.controllers import ControlSpec
 from dpflex.services import accounts
+from dpflex.services.audit import Actor
 from dpflex.services.credentials import new_token, token_hash
 from dpflex.storage import accounts as account_repo
 from dpflex.storage import credentials as cred_repo
@@ -163,7 +164,7 @@ class World:
     def user(self, role: str, org: str = "Local") -> Any:
         n = next(self.counter)
         return accounts.create_user(self.db, organisation=org, email=f"{role}{n}@{org}.example",
-                                    role=role, password=PASSWORD)[0]
+                                    role=role, password=PASSWORD, actor_name="tests")[0]
 
     def session_headers(self, user: Any) -> dict[str, str]:
         new = accounts.start_session(self.db, self.settings, user)
@@ -209,7 +210,8 @@ class World:
         return int(r.json()["id"])
 
     def key_of(self, user: Any, scope: str) -> tuple[str, str]:
-        row, key = accounts.create_key(self.db, user_id=user.id, scope=scope)
+        row, key = accounts.create_key(self.db, user_id=user.id, scope=scope, actor=Actor(
+            organisation_id=user.organisation_id, user_id=user.id, name="tests"))
         return row.id, key
 
 

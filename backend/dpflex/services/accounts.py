@@ -1,5 +1,10 @@
 """The accounts service, shared by the API and the command line: users, API keys,
-sign-in (with throttling), sessions, the first-run one-time link, password change."""
+sign-in (with throttling), sessions, the first-run one-time link, password change.
+
+Each change that the audit log records (a user or a key created, a key revoked, a
+password changed, a sign-out) writes its entry in its own transaction: both are stored
+or neither. The caller says who acts (an :class:`~dpflex.services.audit.Actor`, or the
+name of a command when the organisation is only known here)."""
 
 from __future__ import annotations
 
@@ -15,6 +20,7 @@ from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import LOCAL_ORGANISATION, ApiKeyRow, Role, Scope, UserRow
 
+from .audit import Actor, record
 from .credentials import (
     ROLE_SCOPE,
     hash_password,
@@ -48,9 +54,10 @@ def check_password(password: str, *, field: str = "password") -> None:
 
 
 def create_user(db: Database, *, organisation: str, email: str, role: str,
-                password: str | None) -> tuple[UserRow, bool]:
+                password: str | None, actor_name: str) -> tuple[UserRow, bool]:
     """A new user of ``organisation`` (created when new; returns the user and whether
-    the organisation was created). ConflictError when the e-mail is taken."""
+    the organisation was created), recorded as done by ``actor_name`` in that
+    organisation's log. ConflictError when the e-mail is taken."""
     if role not in ROLES:
         raise InvalidParameterError("role", f"must be one of {', '.join(ROLES)}, got {role!r}")
     address = check_email(email)
@@ -69,11 +76,13 @@ def create_user(db: Database, *, organisation: str, email: str, role: str,
         user = account_repo.create_user(session=session, organisation_id=org.id,
                                         email=address, role=role, password_hash=hashed,
                                         now=now)
+        record(session, Actor(organisation_id=org.id, user_id=None, name=actor_name),
+               "user_created", f"user {user.id}", {"email": user.email, "role": user.role})
     return user, created
 
 
 def create_user_in(db: Database, *, organisation_id: int, email: str, role: str,
-                   password: str) -> UserRow:
+                   password: str, actor: Actor) -> UserRow:
     """A new user of the organisation ``organisation_id`` (an admin's API call)."""
     if role not in ROLES:
         raise InvalidParameterError("role", f"must be one of {', '.join(ROLES)}, got {role!r}")
@@ -83,13 +92,17 @@ def create_user_in(db: Database, *, organisation_id: int, email: str, role: str,
     with db.write() as session:
         if account_repo.get_user_by_email(session=session, email=address) is not None:
             raise ConflictError(f"a user with e-mail {address} already exists", field="email")
-        return account_repo.create_user(session=session, organisation_id=organisation_id,
+        user = account_repo.create_user(session=session, organisation_id=organisation_id,
                                         email=address, role=role, password_hash=hashed,
                                         now=utcnow())
+        record(session, actor, "user_created", f"user {user.id}",
+               {"email": user.email, "role": user.role})
+        return user
 
 
-def create_key(db: Database, *, user_id: int, scope: str, expires_days: int | None = None,
-               label: str | None = None) -> tuple[ApiKeyRow, str]:
+def create_key(db: Database, *, user_id: int, scope: str, actor: Actor,
+               expires_days: int | None = None, label: str | None = None
+               ) -> tuple[ApiKeyRow, str]:
     """A new API key of the user (scope at most the user's role): (row, the key, shown
     once)."""
     if scope not in SCOPES:
@@ -114,6 +127,9 @@ def create_key(db: Database, *, user_id: int, scope: str, expires_days: int | No
             organisation_id=user.organisation_id, scope=scope, secret_hash=token_hash(secret),
             now=now, label=label,
             expires_at=None if expires_days is None else now + timedelta(days=expires_days))
+        record(session, actor, "key_created", f"key {row.id}",
+               {"scope": row.scope, "expires_at": None if row.expires_at is None
+                else row.expires_at.isoformat()})
     return row, key
 
 
@@ -184,13 +200,15 @@ def sign_in(db: Database, settings: Settings, *, email: str, password: str,
     return start_session(db, settings, user)
 
 
-def end_session(db: Database, token: str) -> None:
+def end_session(db: Database, token: str, actor: Actor) -> None:
     with db.write() as session:
         cred_repo.delete_session(session=session, token_hash=token_hash(token))
+        record(session, actor, "sign_out")
 
 
 def change_password(db: Database, *, user_id: int, current_password: str | None,
-                    new_password: str, revoke_api_keys: bool) -> tuple[int, int]:
+                    new_password: str, revoke_api_keys: bool, actor: Actor
+                    ) -> tuple[int, int]:
     """Set a new password (the current one must match, unless none was ever set), end
     every session of the user and, with ``revoke_api_keys``, revoke every key of theirs.
     Returns the numbers of sessions ended and of keys revoked."""
@@ -209,7 +227,10 @@ def change_password(db: Database, *, user_id: int, current_password: str | None,
                                        now=now)
         keys = (cred_repo.revoke_user_keys(session=session, user_id=user_id, now=now)
                 if revoke_api_keys else 0)
-        return cred_repo.delete_user_sessions(session=session, user_id=user_id), keys
+        ended = cred_repo.delete_user_sessions(session=session, user_id=user_id)
+        record(session, actor, "password_changed", None,
+               {"sessions_ended": ended, "api_keys_revoked": keys})
+        return ended, keys
 
 
 def first_run_link_token(db: Database, settings: Settings) -> str | None:
@@ -257,9 +278,13 @@ def user_by_email(db: Database, email: str) -> UserRow:
     return user
 
 
-def revoke_key(db: Database, key_id: str) -> None:
-    """Revoke a key by id (the command line: any organisation)."""
+def revoke_key(db: Database, key_id: str, actor_name: str) -> None:
+    """Revoke a key by id (the command line: any organisation), recorded as done by
+    ``actor_name`` in the key's organisation's log."""
     with db.write() as session:
-        if cred_repo.get_key(session=session, key_id=key_id) is None:
+        row = cred_repo.get_key(session=session, key_id=key_id)
+        if row is None:
             raise InvalidParameterError("KEY_ID", f"no API key with id {key_id}")
-        cred_repo.revoke_key(session=session, key_id=key_id, now=utcnow())
+        if cred_repo.revoke_key(session=session, key_id=key_id, now=utcnow()):
+            record(session, Actor(organisation_id=row.organisation_id, user_id=None,
+                                  name=actor_name), "key_revoked", f"key {key_id}")

@@ -18,7 +18,7 @@ from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.models import ApiKeyRow
 
 from ..account_schemas import KeyCreatedOut, KeyIn, KeyOut
-from ..audit import audit
+from ..audit import actor_of, audit
 from ..auth.dependencies import AccountHolder, Reader
 from ..auth.principal import Principal
 from ..deps import DbDep
@@ -47,11 +47,8 @@ def _sees_all(principal: Principal) -> bool:
 def create_key(body: KeyIn, principal: AccountHolder, request: Request, db: DbDep
                ) -> KeyCreatedOut:
     row, key = accounts.create_key(db, user_id=principal.user_id, scope=body.scope,
-                                   expires_days=body.expires_days, label=body.label)
-    with db.write() as session:
-        audit(session, principal, request, "key_created", f"key {row.id}",
-              {"scope": row.scope, "expires_at": None if row.expires_at is None
-               else row.expires_at.isoformat()})
+                                   expires_days=body.expires_days, label=body.label,
+                                   actor=actor_of(principal, request))
     return KeyCreatedOut(**key_out(row, principal.email).model_dump(), key=key)
 
 

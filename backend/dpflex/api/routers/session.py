@@ -17,7 +17,7 @@ from dpflex.storage.clock import utcnow
 from dpflex.storage.models import UserRow
 
 from ..account_schemas import OrganisationOut, PasswordIn, SessionIn, SessionOut, UserOut
-from ..audit import audit, client_addr
+from ..audit import actor_of, client_addr
 from ..auth.dependencies import SESSION_COOKIE, Reader, SessionHolder, check_same_origin
 from ..auth.errors import AuthenticationError
 from ..auth.principal import effective_scope
@@ -112,9 +112,7 @@ def get_session(principal: Reader, db: DbDep) -> SessionOut:
                summary="Sign out (ends this browser session)")
 def delete_session(principal: SessionHolder, request: Request, db: DbDep) -> Response:
     token = request.cookies.get(SESSION_COOKIE, "")
-    accounts.end_session(db, token)
-    with db.write() as session:
-        audit(session, principal, request, "sign_out")
+    accounts.end_session(db, token, actor_of(principal, request))
     response = Response(status_code=204)
     _clear_cookie(request, response)
     return response
@@ -140,13 +138,10 @@ def get_session_link(token: str, request: Request, db: DbDep, settings: Settings
                      "and, unless revoke_api_keys is false, every API key of yours is revoked")
 async def post_password(body: PasswordIn, principal: SessionHolder, request: Request,
                         db: DbDep) -> Response:
-    ended, revoked = await run_in_threadpool(
+    await run_in_threadpool(  # the numbers of sessions ended and keys revoked are audited
         accounts.change_password, db, user_id=principal.user_id,
         current_password=body.current_password, new_password=body.new_password,
-        revoke_api_keys=body.revoke_api_keys)
-    with db.write() as session:
-        audit(session, principal, request, "password_changed", None,
-              {"sessions_ended": ended, "api_keys_revoked": revoked})
+        revoke_api_keys=body.revoke_api_keys, actor=actor_of(principal, request))
     response = Response(status_code=204)
     _clear_cookie(request, response)
     return response

@@ -15,7 +15,7 @@ from dpflex.storage import credentials as cred_repo
 from dpflex.storage.models import UserRow
 
 from ..account_schemas import UserIn, UserOut, UserPatch
-from ..audit import audit
+from ..audit import actor_of, audit
 from ..auth.dependencies import Admin
 from ..auth.principal import Principal
 from ..deps import DbDep
@@ -46,10 +46,8 @@ def list_users(principal: Admin, db: DbDep) -> list[UserOut]:
              summary="Create a user of your organisation")
 def create_user(body: UserIn, principal: Admin, request: Request, db: DbDep) -> UserOut:
     user = accounts.create_user_in(db, organisation_id=principal.organisation_id,
-                                   email=body.email, role=body.role, password=body.password)
-    with db.write() as session:
-        audit(session, principal, request, "user_created", f"user {user.id}",
-              {"email": user.email, "role": user.role})
+                                   email=body.email, role=body.role, password=body.password,
+                                   actor=actor_of(principal, request))
     return user_out(user)
 
 
