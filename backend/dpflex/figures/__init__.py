@@ -1,7 +1,8 @@
 """Dashboard figures built server-side with plotly: plain dicts for ``Plotly.react``.
 
 Builders take plain arrays (what a run stored) so that their content is tested in Python;
-:mod:`dpflex.figures.stored` loads those arrays through the storage repositories.
+:mod:`dpflex.services.figures` loads those arrays through the storage repositories (the
+figures never read the database).
 """
 
 from .compare import CompareRow, compare_figure

@@ -23,7 +23,7 @@ from dpflex.figures import (
     run_figure,
 )
 from dpflex.figures.live import live_tracking_figure, rmse_so_far_kw
-from dpflex.figures.stored import run_figure_input, stored_scale_kw
+from dpflex.services.figures import run_figure_input, stored_scale_kw
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.database import Database

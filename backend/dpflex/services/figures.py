@@ -1,4 +1,5 @@
-"""Load what the figures need from storage (through the repositories only)."""
+"""Figure loading: what the figures need, read from storage (through the repositories
+only); the figures themselves (``dpflex.figures``) never read the database."""
 
 from __future__ import annotations
 
@@ -8,11 +9,10 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from dpflex.core.privacy import PrivacySpec
+from dpflex.figures.run import RunFigureInput
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.models import RunRow
-
-from .run import RunFigureInput
 
 #: The result's JSON columns the figures read (the arrays come as a BuildingRecord).
 RESULT_COLUMNS = ("timeseries", "solver", "manifest_json")
