@@ -37,9 +37,9 @@ from dpflex.core.mpc import MiqpController, MiqpSettings
 from dpflex.core.privacy import PrivacySpec, release_reference_kw
 from dpflex.core.profile import Profile
 from dpflex.core.thermal import DiscreteThermalModel
-from dpflex.run import software_versions
 from dpflex.scenarios.demo import demo_scenario
 from dpflex.scenarios.measured import measured_profile
+from dpflex.services.run_execution import software_versions
 
 from .bound import perfect_foresight_rmse_kw
 from .naive import NaiveCvxpyController

@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from dpflex.run import software_versions
+from dpflex.services.run_execution import software_versions
 
 from .forecast_bench import BENCH_FORECASTERS, SCENARIOS, forecast_section
 

@@ -15,8 +15,8 @@ from dpflex.core.controllers import ControlSpec
 from dpflex.core.fleet_gen import generate_fleet
 from dpflex.core.privacy import PrivacySpec
 from dpflex.io.run_export import write_run_dir
-from dpflex.run import execute_run
 from dpflex.scenarios.measured import measured_profile
+from dpflex.services.run_execution import execute_run
 
 FAST_MIQP = ControlSpec(solve_time_limit_s=0.05)
 

@@ -125,7 +125,7 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from .io.fleet_csv import read_fleet_csv
     from .io.profile_csv import read_profile_csv
     from .io.run_export import write_run_dir
-    from .run import execute_run
+    from .services.run_execution import execute_run
 
     control = ControlSpec(
         controller=args.controller,

@@ -9,7 +9,7 @@ from dpflex.core.controllers import ControlSpec
 from dpflex.core.privacy import PrivacySpec
 from dpflex.io.forecast_csv import read_forecast_csv
 from dpflex.io.run_export import forecasts_csv
-from dpflex.run import execute_run
+from dpflex.services.run_execution import execute_run
 from service_support import (
     fleet_csv,
     profile_csv,

@@ -11,7 +11,7 @@ from dpflex.api.app import create_app
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.privacy import PrivacySpec, privacy_accounting
 from dpflex.io.run_export import buildings_csv, timeseries_csv
-from dpflex.run import execute_run
+from dpflex.services.run_execution import execute_run
 from service_support import (
     bearer,
     fleet_csv,

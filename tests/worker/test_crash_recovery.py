@@ -19,7 +19,7 @@ from dpflex.api.app import create_app
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.privacy import PrivacySpec
 from dpflex.io.run_export import buildings_csv, timeseries_csv
-from dpflex.run import execute_run
+from dpflex.services.run_execution import execute_run
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo

@@ -14,7 +14,8 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
-from ..run import RunOutput
+from dpflex.core.run_output import RunOutput
+
 from .fleet_csv import fleet_to_csv
 from .profile_csv import profile_to_csv
 

@@ -34,8 +34,9 @@ from dpflex.core.closed_loop import StepRecord
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.errors import DpflexError, RunCancelledError
 from dpflex.core.privacy import PrivacySpec
+from dpflex.core.run_output import RunOutput
 from dpflex.io.run_export import forecast_columns, manifest_json, timeseries_columns
-from dpflex.run import RunOutput, execute_run
+from dpflex.services.run_execution import execute_run
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import forecasts as forecast_repo
 from dpflex.storage import profiles as profile_repo

@@ -1,4 +1,5 @@
-"""One run, end to end: release the reference, close the loop, measure, describe.
+"""Run execution, the use case of one run end to end: release the reference, close the
+loop, measure, describe (a :class:`~dpflex.core.run_output.RunOutput`).
 
 The CLI, the worker and the tests all call :func:`execute_run`. No HTTP, no SQL.
 """
@@ -7,38 +8,38 @@ from __future__ import annotations
 
 import platform
 import time
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import metadata
 from typing import Any
 
 import numpy as np
 
-from . import __version__
-from .core.closed_loop import (
+from dpflex import __version__
+from dpflex.core.closed_loop import (
     CancelCheck,
     ClosedLoopResult,
     ProgressCallback,
     StepObserver,
     simulate_closed_loop,
 )
-from .core.controllers import ControlSpec
-from .core.fleet import Fleet
-from .core.forecast import (
+from dpflex.core.controllers import ControlSpec
+from dpflex.core.fleet import Fleet
+from dpflex.core.forecast import (
     SiteLocation,
     UploadedForecast,
     build_forecaster,
     forecast_error_by_lead,
 )
-from .core.metrics import RunMetrics, run_metrics
-from .core.privacy import (
+from dpflex.core.metrics import RunMetrics, run_metrics
+from dpflex.core.privacy import (
     NoiseRelease,
     PrivacyAccounting,
     PrivacySpec,
     privacy_accounting,
     release_reference_kw,
 )
-from .core.profile import Profile
+from dpflex.core.profile import Profile
+from dpflex.core.run_output import RunOutput
 
 PRIVACY_SCOPE = (
     "The guarantee covers the released reference (reference_kw) and whatever is computed "
@@ -61,21 +62,6 @@ FORMULATION = (
     "from the past only (DOMAIN section 9; see forecast), unless forecast is 'perfect' (the "
     "paper's oracle)."
 )
-
-
-@dataclass(frozen=True, eq=False)
-class RunOutput:
-    """Everything a run produced; exports are written from this alone."""
-
-    fleet: Fleet
-    profile: Profile
-    privacy: PrivacySpec
-    control: ControlSpec
-    release: NoiseRelease
-    accounting: PrivacyAccounting
-    result: ClosedLoopResult
-    metrics: RunMetrics
-    manifest: dict[str, Any]
 
 
 def software_versions() -> dict[str, str]:
@@ -107,7 +93,7 @@ def _forecaster(control: ControlSpec, profile: Profile, history: Profile | None,
     )
 
 
-def execute_run(
+def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the worker's hooks (progress, cancel, observer), all but the specs optional
     fleet: Fleet,
     profile: Profile,
     privacy: PrivacySpec,
@@ -211,7 +197,7 @@ def forecast_summary(
     return out
 
 
-def build_manifest(
+def build_manifest(  # noqa: PLR0913  one argument per section of the manifest
     fleet: Fleet,
     profile: Profile,
     privacy: PrivacySpec,
