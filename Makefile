@@ -31,8 +31,10 @@ run: install
 	@echo "dpflex: serving on http://127.0.0.1:8000 (API docs at /docs); Ctrl-C stops it"
 	$(BIN)/dpflex serve
 
+# ruff, and the layers' import contracts of pyproject.toml ([tool.importlinter])
 lint: install
 	$(BIN)/ruff check backend tests tools $(wildcard bench)
+	$(BIN)/lint-imports
 
 types: install
 	$(BIN)/mypy

@@ -1,14 +1,26 @@
-"""The layers of issue 12, section 4, kept apart: the services know nothing of HTTP (the
-release service included), the CLI's commands but serve go through the services (not the
-API), and only storage encodes and decodes its blobs (the worker, the API and the
-figures hand it and get typed arrays)."""
+"""The layers kept apart. The import-linter contracts of pyproject.toml
+(``[tool.importlinter]``, also run by ``make lint``) hold: the core imports nothing above
+it, storage only the core and the settings, the services storage, the API and the
+commands the services; the figures and io read no database; the account commands never
+import the API. Beyond what contracts can say: the release routers stay thin, only
+``dpflex serve`` among the service commands imports the API, only storage encodes and
+decodes its blobs (the worker, the API and the figures hand it and get typed arrays)."""
 
 from __future__ import annotations
 
 import ast
+import contextlib
+import io
+import os
+import shutil
+import sys
 from pathlib import Path
 
-PACKAGE = Path(__file__).resolve().parents[1] / "backend" / "dpflex"
+import pytest
+from importlinter.cli import lint_imports
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "backend" / "dpflex"
 
 
 def _imports(path: Path | ast.AST) -> set[str]:
@@ -30,14 +42,39 @@ def _modules(*folders: str) -> list[Path]:
     return paths
 
 
-def test_the_services_import_nothing_of_http_nor_of_the_api():
-    for path in _modules("services"):
-        bad = {
-            n
-            for n in _imports(path)
-            if n.split(".")[0] in ("fastapi", "starlette") or n.startswith(("dpflex.api", ".."))
-        }
-        assert not bad, f"{path.name} imports {sorted(bad)}"
+def _lint_imports(config: Path) -> tuple[int, str]:
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = lint_imports(config_filename=str(config), no_cache=True, no_logo=True)
+    return code, out.getvalue()
+
+
+def test_the_import_contracts_hold():
+    code, report = _lint_imports(ROOT / "pyproject.toml")
+    assert code == 0, report
+    assert "Contracts: 6 kept, 0 broken." in report, report
+
+
+@pytest.fixture
+def broken_figures(tmp_path, monkeypatch):
+    """A copy of the package whose figures read storage inside a function."""
+    copy = tmp_path / "backend" / "dpflex"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    with (copy / "figures" / "style.py").open("a", encoding="utf-8") as f:
+        f.write("\n\ndef _load():\n    from dpflex.storage import runs  # noqa: F401\n")
+    shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
+    monkeypatch.syspath_prepend(str(tmp_path / "backend"))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(tmp_path / "backend"),
+                                                      os.environ.get("PYTHONPATH", "")]))
+    for name in [m for m in list(sys.modules) if m.split(".")[0] == "dpflex"]:
+        monkeypatch.delitem(sys.modules, name)
+    return tmp_path
+
+
+def test_the_contracts_see_an_import_inside_a_function(broken_figures):
+    code, report = _lint_imports(broken_figures / "pyproject.toml")
+    assert code == 1
+    assert "dpflex.figures.style -> dpflex.storage.runs" in report, report
 
 
 def test_the_release_service_lives_in_services_and_its_routers_stay_thin():
@@ -57,8 +94,6 @@ def test_the_release_service_lives_in_services_and_its_routers_stay_thin():
         if name != "organisation":  # it reads the current budget before a patch
             assert "db.read(" not in path.read_text(encoding="utf-8"), name
         assert "db.write(" not in path.read_text(encoding="utf-8"), name
-    account_cli = _api(_imports(PACKAGE / "account_cli.py"))
-    assert account_cli <= {".api.auth", ".api.auth.accounts"}, sorted(account_cli)
 
 
 def test_the_cli_loads_the_demo_through_the_service_not_a_router():

@@ -1,0 +1,2 @@
+"""Storage: the database (SQLAlchemy models, repositories taking a session, Alembic
+migrations). It knows the core's types and the settings, nothing above them."""
