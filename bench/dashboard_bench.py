@@ -97,7 +97,7 @@ def _load(page: Any, url: str, *, reload: bool = False) -> dict[str, float]:
     return timing
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> int:  # noqa: C901  a script: one branch per option and per measured page
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--buildings", type=int, default=1000)
     parser.add_argument("--days", type=int, default=3)

@@ -94,6 +94,14 @@ def error_body(
             "field": field}
 
 
+#: The errors whose body is their message alone, and their statuses.
+PLAIN_STATUS: tuple[tuple[type[DpflexError], int], ...] = (
+    (UploadTooLargeError, 413), (UnsupportedMediaTypeError, 415),
+    (DatabaseUnavailableError, 503), (AuthenticationError, 401),
+    (PermissionDeniedError, 403), (TooManyAttemptsError, 429),
+)
+
+
 def status_and_body(err: DpflexError) -> tuple[int, dict[str, Any]]:
     """The HTTP status and body for a dpflex error."""
     name = type(err).__name__
@@ -109,20 +117,11 @@ def status_and_body(err: DpflexError) -> tuple[int, dict[str, Any]]:
         return 409, {**error_body(name, err.detail), "budget": err.as_dict()}
     if isinstance(err, PrivacyBudgetNotSetError):
         return 409, error_body(name, err.detail, field="privacy_budget_epsilon_per_day")
-    if isinstance(err, UploadTooLargeError):
-        return 413, error_body(name, err.detail)
-    if isinstance(err, UnsupportedMediaTypeError):
-        return 415, error_body(name, err.detail)
-    if isinstance(err, DatabaseUnavailableError):
-        return 503, error_body(name, err.detail)
-    if isinstance(err, AuthenticationError):
-        return 401, error_body(name, err.detail)
-    if isinstance(err, PermissionDeniedError):
-        return 403, error_body(name, err.detail)
-    if isinstance(err, TooManyAttemptsError):
-        return 429, error_body(name, err.detail)
     if isinstance(err, QuotaExceededError):
         return QUOTA_STATUS.get(err.quota, 413), error_body(name, err.detail, field=err.quota)
+    for kind, status in PLAIN_STATUS:
+        if isinstance(err, kind):
+            return status, error_body(name, str(err))
     return 400, error_body(name, str(err))
 
 

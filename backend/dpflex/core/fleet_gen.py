@@ -71,7 +71,7 @@ def _integer(name: str, value: int, minimum: int) -> int:
     return n
 
 
-def generate_fleet(
+def generate_fleet(  # noqa: PLR0913  one keyword per documented distribution of a generated fleet, each with its default
     n_buildings: int,
     *,
     seed: int,

@@ -112,7 +112,7 @@ class ScipChoiceModel:
         self.power = np.asarray(power_per_unit_kw, dtype=np.float64)
         self.seqs = seqs
 
-    def solve(
+    def solve(  # noqa: C901, PLR0913  one SCIP solve: set the step's data, warm start, limits, read the status; split, the order of the model updates would be spread
         self,
         cost: FloatArray,
         reference_kw: FloatArray,

@@ -142,7 +142,7 @@ def to_json(fig: go.Figure) -> dict[str, Any]:
     return downsample_figure(out)
 
 
-def band_traces(
+def band_traces(  # noqa: PLR0913  the band's data and its plotly styling keywords, each with a default
     x: list[str],
     lower: npt.ArrayLike,
     upper: npt.ArrayLike,

@@ -90,7 +90,7 @@ def _planned_steps(
     return run_steps, t_step_h
 
 
-def create_run(
+def create_run(  # noqa: PLR0913  keyword-only: the request's specs and ids, the actor and the queue
     *,
     db: Database,
     settings: Settings,

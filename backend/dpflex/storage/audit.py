@@ -11,9 +11,10 @@ from sqlalchemy.orm import Session
 from dpflex.storage.models import AuditRow
 
 
-def record(*, session: Session, organisation_id: int | None, user_id: int | None, actor: str,
-           action: str, now: datetime, target: str | None = None,
-           detail: dict[str, Any] | None = None, client_addr: str | None = None) -> AuditRow:
+def record(  # noqa: PLR0913  one keyword per column of audit_log
+        *, session: Session, organisation_id: int | None, user_id: int | None, actor: str,
+        action: str, now: datetime, target: str | None = None,
+        detail: dict[str, Any] | None = None, client_addr: str | None = None) -> AuditRow:
     """Append one entry (in the caller's transaction, so it is kept exactly when what it
     records is)."""
     row = AuditRow(organisation_id=organisation_id, user_id=user_id, actor=actor[:400],

@@ -58,9 +58,10 @@ def delete_expired_sessions(*, session: Session, now: datetime) -> None:
 
 # -- API keys ---------------------------------------------------------------------------
 
-def create_key(*, session: Session, key_id: str, user_id: int, organisation_id: int,
-               scope: str, secret_hash: str, now: datetime, expires_at: datetime | None,
-               label: str | None = None) -> ApiKeyRow:
+def create_key(  # noqa: PLR0913  one keyword per column of api_keys
+        *, session: Session, key_id: str, user_id: int, organisation_id: int, scope: str,
+        secret_hash: str, now: datetime, expires_at: datetime | None,
+        label: str | None = None) -> ApiKeyRow:
     row = ApiKeyRow(id=key_id, user_id=user_id, organisation_id=organisation_id, scope=scope,
                     secret_hash=secret_hash, label=label, created_at=now,
                     expires_at=expires_at)

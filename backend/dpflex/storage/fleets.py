@@ -13,7 +13,7 @@ from dpflex.core.fleet import FLEET_NUMERIC_COLUMNS, Fleet
 from dpflex.storage.models import BuildingRow, FleetRow
 
 
-def create_fleet(
+def create_fleet(  # noqa: PLR0913  keyword-only, one per column of fleets
     *,
     session: Session,
     organisation_id: int,

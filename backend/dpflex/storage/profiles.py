@@ -13,7 +13,7 @@ from dpflex.core.profile import Profile
 from dpflex.storage.models import ProfileForecastRow, ProfilePointRow, ProfileRow
 
 
-def create_profile(
+def create_profile(  # noqa: PLR0913  keyword-only, one per column of profiles
     *,
     session: Session,
     organisation_id: int,

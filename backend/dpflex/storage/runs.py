@@ -336,7 +336,7 @@ class ResultData:
     metrics: dict[str, Any]
 
     @classmethod
-    def from_arrays(
+    def from_arrays(  # noqa: PLR0913  keyword-only, one per stored part of a result
         cls, *, steps: int, n_buildings: int, timeseries: dict[str, Any],
         solver: dict[str, Any], building_ids: Sequence[str], hvac_on: npt.ArrayLike,
         temp_indoor_c: npt.ArrayLike, manifest_json: str, metrics: dict[str, Any],

@@ -73,7 +73,7 @@ TOTAL_HEADER = "X-Total-Count"
                          "runs match the filters (all pages)",
           "headers": {TOTAL_HEADER: {"schema": {"type": "integer"},
                                      "description": "runs matching the filters"}}}})
-def list_runs(
+def list_runs(  # noqa: PLR0913  one parameter per query parameter of GET /api/runs
     principal: Reader,
     db: DbDep,
     response: Response,

@@ -65,7 +65,7 @@ def software_versions() -> dict[str, object]:
     }
 
 
-def measured_manifest(
+def measured_manifest(  # noqa: PLR0913  one keyword per field of the provenance record
     profile: Profile,
     *,
     parameters: dict[str, object],

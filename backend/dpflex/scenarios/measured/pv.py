@@ -20,7 +20,7 @@ from .weather import Weather
 FloatArray = npt.NDArray[np.float64]
 
 
-def pv_chain(
+def pv_chain(  # noqa: PLR0913  the measured series and the parameters of its pvlib chain
     name: str,
     clock: pd.DatetimeIndex,
     watts_or_pu: FloatArray,
