@@ -151,7 +151,7 @@ def _tightened(model: DiscreteThermalModel, margin_c: FloatArray) -> DiscreteThe
     return DiscreteThermalModel(tight, model.t_step_h, model.decay, model.cooling_drop_c)
 
 
-def simulate_closed_loop(  # noqa: C901, PLR0913  the loop of DOMAIN section 5 in one place: its inputs, optional observers and per-step order are read top to bottom
+def simulate_closed_loop(  # noqa: C901, PLR0913  the closed loop (docs/model.md) in one place: its inputs, optional observers and per-step order are read top to bottom
     fleet: Fleet,
     profile: Profile,
     reference_kw: npt.ArrayLike,
