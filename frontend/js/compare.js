@@ -4,7 +4,7 @@
 import { api, query } from "./api.js";
 import { navigate } from "./router.js";
 import { purgeCharts, renderCompare } from "./charts.js";
-import { el, fmt, fmtUnit, setChildren } from "./util.js";
+import { el, fmt, fmtDate, fmtUnit, setChildren } from "./util.js";
 
 const ROWS = [
   ["mechanism", (r) => r.privacy.mechanism],
@@ -21,8 +21,9 @@ const ROWS = [
   ["controller", (r) => `${r.control.controller}, horizon ${r.control.horizon_steps}`],
   ["forecast", (r) => (r.control.forecast === "perfect" ? "perfect (oracle, not achievable)" : (r.control.forecast ?? "perfect (before forecasts)"))],
   ["forecast-caused violation [°C·h]", (r) => fmt(r.metrics?.forecast_caused_violation_degh, 3)],
-  ["RMSE all [kW]", (r) => fmt(r.metrics?.rmse_all_kw, 3)],
-  ["RMSE inside envelope [kW]", (r) => fmt(r.metrics?.rmse_inside_envelope_kw, 3)],
+  ["RMSE, shared steps [kW]", (r, s) => fmt(s?.rmse_all_kw, 3)],
+  ["RMSE inside envelope, shared steps [kW]", (r, s) => fmt(s?.rmse_inside_envelope_kw, 3)],
+  ["RMSE all, the run's own steps [kW]", (r) => fmt(r.metrics?.rmse_all_kw, 3)],
   ["steps inside envelope", (r) => `${fmt(100 * (r.metrics?.fraction_inside_envelope ?? NaN), 1)} %`],
   ["control-caused violation [°C·h]", (r) => fmt(r.metrics?.control_caused_violation_degh, 3)],
   ["switches per unit per day", (r) => fmt(r.metrics?.switches_per_unit_per_day_mean, 2)],
@@ -69,7 +70,12 @@ export async function render(main, { search }) {
     status.textContent = "Loading the comparison…";
     try {
       const body = await api(`/api/compare${query({ run_ids: [...picked] })}`);
-      status.textContent = "";
+      const shared = body.shared_steps;
+      const own = new Map(shared.per_run.map((p) => [p.run_id, p]));
+      status.textContent = `Tracking is judged on the ${shared.steps} steps all these runs share ` +
+        `(${fmtDate(shared.first_step)} to ${fmtDate(shared.last_step)})` +
+        (shared.all_steps_shared ? "." : `; the runs' other steps are left out (${
+          shared.per_run.map((p) => `#${p.run_id}: ${p.steps} steps`).join(", ")}).`);
       chart.hidden = false;
       chart.dataset.export = `compare_runs_${[...picked].sort((a, b) => a - b).join("_")}`;
       await renderCompare(chart, body.figure);
@@ -79,7 +85,7 @@ export async function render(main, { search }) {
         el("thead", {}, el("tr", {}, el("th", { scope: "col" }, ""),
           ordered.map((r) => el("th", { scope: "col" }, el("a", { href: `/runs/${r.id}` }, `run #${r.id}`))))),
         el("tbody", {}, ROWS.map(([label, get]) => el("tr", {},
-          el("th", { scope: "row" }, label), ordered.map((r) => el("td", { class: "num" }, get(r)))))))));
+          el("th", { scope: "row" }, label), ordered.map((r) => el("td", { class: "num" }, get(r, own.get(r.id))))))))));
     } catch (err) {
       status.textContent = err.message;
     }

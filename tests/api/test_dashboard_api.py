@@ -110,6 +110,47 @@ def test_compare_puts_runs_on_an_epsilon_axis(client: TestClient) -> None:
     assert client.get("/api/compare").status_code == 422
 
 
+def test_compare_judges_runs_of_other_lengths_on_the_steps_they_share(
+        client: TestClient) -> None:
+    fleet = upload_fleet(client, fleet_csv(6)).json()
+    profile = upload_profile(client, profile_csv(6)).json()
+    ids = []
+    for steps in (24, 12):
+        body = run_body(fleet["id"], profile["id"], steps=steps)
+        run = client.post("/api/runs", json=body).json()
+        assert wait_for_status(client, run["id"])["status"] == "succeeded"
+        ids.append(run["id"])
+    r = client.get("/api/compare", params=[("run_ids", i) for i in ids])
+    assert r.status_code == 200, r.text
+    body = r.json()
+    shared = body["shared_steps"]
+    assert shared["steps"] == 12 and shared["all_steps_shared"] is False
+    assert [p["steps"] for p in shared["per_run"]] == [24, 12]
+    lines = client.get(f"/api/runs/{ids[0]}/timeseries.csv").text.splitlines()
+    header = lines[0].split(",")
+    err = [float(dict(zip(header, line.split(","), strict=True))["tracking_error_kw"])
+           for line in lines[1:13]]
+    want = (sum(e * e for e in err) / len(err)) ** 0.5
+    assert shared["per_run"][0]["rmse_all_kw"] == pytest.approx(want, rel=1e-9)
+    rmse = body["figure"]["data"][0]
+    assert sorted(rmse["y"]) == pytest.approx(sorted(p["rmse_all_kw"]
+                                                     for p in shared["per_run"]), abs=1e-4)
+    assert "12 steps all of them share" in body["figure"]["layout"]["title"]["text"]
+
+
+def test_compare_refuses_runs_that_share_no_step(client: TestClient) -> None:
+    a = _succeeded_run(client)
+    fleet = upload_fleet(client, fleet_csv(6)).json()
+    later = profile_csv(6).replace("2016-07-", "2016-08-")
+    profile = upload_profile(client, later, name="august").json()
+    run = client.post("/api/runs", json=run_body(fleet["id"], profile["id"])).json()
+    assert wait_for_status(client, run["id"])["status"] == "succeeded"
+    r = client.get("/api/compare", params=[("run_ids", a["id"]), ("run_ids", run["id"])])
+    assert r.status_code == 409, r.text
+    assert r.json()["field"] == "run_ids"
+    assert "share no step" in r.json()["detail"]
+
+
 def test_accounting_endpoint_matches_the_core_accountant(client: TestClient) -> None:
     body = {"privacy": {"mechanism": "laplace", "epsilon": 0.1, "sensitivity_kw": 3.0},
             "steps": 432, "t_step_h": 1 / 6}

@@ -211,6 +211,9 @@ def test_a_run_from_the_form_reaches_100_percent_and_draws_its_charts(
     rmse = page.evaluate("() => document.getElementById('chart-compare').data[0].x")
     assert rmse == [0.5, 1.0]
     expect(page.locator("#compare-table")).to_contain_text(f"run #{ids[1]}")
+    expect(page.locator(".compare-status")).to_contain_text(
+        f"judged on the {STEPS} steps all these runs share")
+    expect(page.locator("#compare-table")).to_contain_text("RMSE, shared steps [kW]")
     screenshot(page, "compare")
 
 

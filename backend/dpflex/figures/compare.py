@@ -14,7 +14,7 @@ from plotly.subplots import make_subplots
 
 from dpflex.text import plural
 
-from .style import COLORS, optional_values, plain_text, style, to_json
+from .style import COLORS, hang_title, optional_values, plain_text, style, to_json
 
 GROUP_COLORS = (COLORS["reference"], COLORS["pv"], COLORS["fleet"], COLORS["realised"],
                 "#cc79a7", COLORS["noise"])
@@ -69,15 +69,25 @@ def epsilon_ticks(epsilons: Sequence[float]) -> dict[str, Any]:
     return {"tickmode": "array", "tickvals": values, "ticktext": [f"{v:g}" for v in values]}
 
 
-def compare_figure(rows: Sequence[CompareRow]) -> dict[str, Any]:
+def compare_figure(rows: Sequence[CompareRow], *, shared_steps: int | None = None,
+                   all_steps_shared: bool = True) -> dict[str, Any]:
     """Left: tracking RMSE (all steps, inside the envelope) [kW] against epsilon. Right:
     noise scale [kW] against epsilon. Both epsilon axes are logarithmic; points are the
-    runs, sorted by epsilon, with their id in the hover."""
+    runs, sorted by epsilon, with their id in the hover.
+
+    ``shared_steps``: the RMSEs are over the steps all runs share (the title says how
+    many, and that the rest was left out when ``all_steps_shared`` is False)."""
     ordered = sorted(rows, key=lambda r: (r.epsilon, r.run_id))
     groups = sorted({r.group for r in ordered})
-    fig = make_subplots(rows=1, cols=2, horizontal_spacing=0.12,
+    fig = make_subplots(rows=1, cols=2, horizontal_spacing=0.14,
                         subplot_titles=("tracking RMSE vs epsilon", "noise scale vs epsilon"))
-    style(fig, f"Comparison of {plural(len(ordered), 'run')}", height=420)
+    title = f"Comparison of {plural(len(ordered), 'run')}"
+    if shared_steps is not None:
+        title += (f"<br>RMSE over the {plural(shared_steps, 'step')} all of them share"
+                  + ("" if all_steps_shared else " (their other steps left out)"))
+    style(fig, title, height=440)
+    if shared_steps is not None:
+        hang_title(fig, 2)
     for i, group in enumerate(groups):
         mine = [r for r in ordered if r.group == group]
         eps = [r.epsilon for r in mine]

@@ -23,6 +23,7 @@ from dpflex.figures import (
 )
 from dpflex.figures.live import live_tracking_figure, rmse_so_far_kw
 from dpflex.figures.stored import run_figure_input, stored_scale_kw
+from dpflex.services.compare import compare_runs
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.database import Database
@@ -188,28 +189,32 @@ def get_compare(
                        Query(min_length=1, max_length=MAX_COMPARE,
                              description="runs to compare (repeat: ?run_ids=1&run_ids=2)")],
 ) -> JSONResponse:
-    unique = list(dict.fromkeys(run_ids))
-    runs = []
-    with db.read() as session:
-        for run_id in unique:
-            row = run_repo.get_run(session=session, run_id=run_id,
-                                   organisation_id=principal.organisation_id)
-            if row is None:
-                raise NotFoundError("run", run_id, field="run_ids")
-            if row.status != RunStatus.SUCCEEDED.value:
-                raise ConflictError(f"run {run_id} is {row.status}: only succeeded runs can "
-                                    "be compared", field="run_ids")
-            runs.append(run_out(row))
+    compared = compare_runs(db, principal.organisation_id, run_ids)
+    shared = compared.shared
+    runs = [run_out(row) for row in compared.runs]
     rows = [CompareRow(
         run_id=r.id, epsilon=float(r.privacy["epsilon"]), scale_kw=stored_scale_kw(r.privacy),
-        rmse_all_kw=(r.metrics or {}).get("rmse_all_kw"),
-        rmse_inside_envelope_kw=(r.metrics or {}).get("rmse_inside_envelope_kw"),
+        rmse_all_kw=shared.rmse_all_kw[i],
+        rmse_inside_envelope_kw=shared.rmse_inside_envelope_kw[i],
         mechanism=str(r.privacy.get("mechanism", "laplace")),
         controller=str(r.control.get("controller", "")),
         forecaster=None if r.control.get("forecast") is None else str(r.control["forecast"]),
-    ) for r in runs]
-    return JSONResponse({"runs": [r.model_dump(mode="json") for r in runs],
-                         "figure": compare_figure(rows)})
+    ) for i, r in enumerate(runs)]
+    return JSONResponse({
+        "runs": [r.model_dump(mode="json") for r in runs],
+        "shared_steps": {
+            "steps": shared.steps,
+            "first_step": shared.first_step.isoformat(),
+            "last_step": shared.last_step.isoformat(),
+            "all_steps_shared": shared.all_steps_shared,
+            "per_run": [{"run_id": r.id, "steps": shared.steps_of_run[i],
+                         "rmse_all_kw": shared.rmse_all_kw[i],
+                         "rmse_inside_envelope_kw": shared.rmse_inside_envelope_kw[i],
+                         "steps_inside_envelope": shared.steps_inside_envelope[i]}
+                        for i, r in enumerate(runs)],
+        },
+        "figure": compare_figure(rows, shared_steps=shared.steps,
+                                 all_steps_shared=shared.all_steps_shared)})
 
 
 @router.get("/runs/{run_id}/live", responses=ERROR_RESPONSES,
