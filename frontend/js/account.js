@@ -116,10 +116,10 @@ export async function render(main) {
         await api(`/api/keys/${k.id}`, { method: "DELETE" });
         refresh();
       }, { "data-revoke": k.id }) : "")));
-    setChildren(list, el("table", { class: "data", id: "keys-table" },
+    setChildren(list, el("div", { class: "table-scroll" }, el("table", { class: "data", id: "keys-table" },
       el("thead", {}, el("tr", {}, ...["Key", "Scope", "Label", "User", "Created", "Expires",
         "Last used", "State", ""].map((h) => el("th", { scope: "col" }, h)))),
-      el("tbody", {}, ...rows)));
+      el("tbody", {}, ...rows))));
   }
 
   refresh();

@@ -41,6 +41,24 @@ export function loadPlotly() {
   return plotlyPromise;
 }
 
+// Plotly's mode bar (PNG export, zoom) floats over the top right of a chart: a title
+// long enough to reach it (on a phone, most titles) was drawn under it. Every title hangs
+// below a band of this height [px] kept free for the bar.
+const MODEBAR_BAND_PX = 28;
+
+function clearOfModeBar(layout) {
+  const title = layout.title;
+  if (!title?.text) return layout;
+  const margin = layout.margin ?? {};
+  const pad = title.pad ?? {};
+  return {
+    ...layout,
+    margin: { ...margin, t: (margin.t ?? 80) + MODEBAR_BAND_PX },
+    title: { ...title, yref: "container", y: 1, yanchor: "top",
+      pad: { ...pad, t: (pad.t ?? 0) + MODEBAR_BAND_PX } },
+  };
+}
+
 /**
  * Draw `figure` ({data, layout}) into `el`. `label` describes the chart for screen readers.
  * Resolves once drawn; el.dataset.traces then holds the number of traces drawn.
@@ -53,7 +71,7 @@ export async function renderFigure(el, figure, label) {
   if (label) el.setAttribute("aria-label", label);
   el.classList.add("chart");
   if (!el.classList.contains("js-plotly-plot")) el.replaceChildren();  // drop "Drawing…"
-  const layout = { ...figure.layout, autosize: true };
+  const layout = clearOfModeBar({ ...figure.layout, autosize: true });
   const Plotly = await loadPlotly();
   await Plotly.react(el, figure.data, layout, config);
   el.dataset.traces = String(el.data?.length ?? 0);

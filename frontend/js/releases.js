@@ -117,11 +117,11 @@ export function publishSection(run) {
       if (!releases.length) {
         setChildren(list, el("p", { class: "hint" }, "Not published yet."));
       } else {
-        setChildren(list, el("table", { class: "data", id: "release-table" },
+        setChildren(list, el("div", { class: "table-scroll" }, el("table", { class: "data", id: "release-table" },
           el("caption", {}, "Releases of this run"),
           el("thead", {}, el("tr", {}, ["id", "released", "by", "ε per step", "ε per day", "link", ""]
             .map((h) => el("th", { scope: "col" }, h)))),
-          el("tbody", {}, releases.map((r) => releaseRow(r, refresh, auditBox)))));
+          el("tbody", {}, releases.map((r) => releaseRow(r, refresh, auditBox))))));
       }
     } catch (err) {
       setChildren(list, el("p", { class: "error-detail" }, err.message));

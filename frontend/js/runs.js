@@ -229,23 +229,23 @@ export async function render(main, { search }) {
     return el("tr", { dataset: { run: run.id, status: run.status } },
       el("th", { scope: "row" }, el("span", { class: "check" }, pick,
         el("a", { href: `/runs/${run.id}` }, `#${run.id}`))),
-      el("td", {}, `${run.fleet_name} · ${run.profile_name}`,
+      el("td", { "data-label": "fleet · profile" }, `${run.fleet_name} · ${run.profile_name}`,
         el("div", { class: "hint" }, plural(run.n_buildings, "building"))),
-      el("td", {}, `${p.mechanism} ε = ${fmt(p.epsilon, 4)}`,
+      el("td", { "data-label": "privacy" }, `${p.mechanism} ε = ${fmt(p.epsilon, 4)}`,
         el("div", { class: "hint" }, `b = ${fmt(p.scale_kw, 3)} kW`),
         p.seeded ? badge("NOT private", "danger")
           : run.accounting?.protection === "none" ? badge("no meaningful protection", "danger")
             : run.accounting?.protection === "weak" ? badge("weak protection", "warn") : null),
-      el("td", {}, run.control.controller,
+      el("td", { "data-label": "controller · forecaster" }, run.control.controller,
         el("div", { class: "hint" }, run.control.forecast ?? "perfect")),
-      el("td", {}, badge(run.cancel_requested && run.status === "running" ? "cancelling" : run.status),
+      el("td", { "data-label": "status" }, badge(run.cancel_requested && run.status === "running" ? "cancelling" : run.status),
         run.error ? el("div", { class: "hint error-detail" }, run.error.detail) : null),
-      el("td", { class: "progress-cell" }, progressBar(run)),
-      el("td", {}, fmtDate(run.created_at)),
-      el("td", { class: "num duration" }, run.duration_s === null || run.duration_s === undefined
+      el("td", { class: "progress-cell", "data-label": "progress" }, progressBar(run)),
+      el("td", { "data-label": "created" }, fmtDate(run.created_at)),
+      el("td", { class: "num duration", "data-label": "duration" }, run.duration_s === null || run.duration_s === undefined
         ? "–" : fmtDuration(run.duration_s)),
-      el("td", { class: "num rmse" }, rmse === null || rmse === undefined ? "–" : fmt(rmse, 3)),
-      el("td", {}, el("div", { class: "actions" }, actions)));
+      el("td", { class: "num rmse", "data-label": "RMSE [kW]" }, rmse === null || rmse === undefined ? "–" : fmt(rmse, 3)),
+      el("td", { class: "row-actions" }, el("div", { class: "actions" }, actions)));
   }
 
   remember();

@@ -52,6 +52,10 @@ def runs(server: Server) -> dict[str, Any]:
             "control": {"controller": controller}})
         assert r.status_code == 202, r.text
         made[name] = r.json()["id"]
+    for n in range(3):  # the account page's keys table, with long labels
+        key = c.post("/api/keys", json={"scope": "read",
+                                         "label": f"nightly export script number {n}"})
+        assert key.status_code == 201, key.text
     out: dict[str, Any] = {"fleet": fleet, "profile": profile}
     for name, run_id in made.items():
         run = _wait_finished(c, run_id)
@@ -68,7 +72,8 @@ def _pages(runs: dict[str, Any]) -> list[tuple[str, str]]:
     miqp, greedy = runs["miqp"]["id"], runs["greedy"]["id"]
     return [("runs", "/runs"), ("run-page", f"/runs/{miqp}"), ("new-run", "/new-run"),
             ("fleets", "/fleets"), ("profiles", "/profiles"),
-            ("compare", f"/compare?runs={miqp},{greedy}"), ("not-found", "/no-such-page")]
+            ("compare", f"/compare?runs={miqp},{greedy}"), ("account", "/account"),
+            ("not-found", "/no-such-page")]
 
 
 @pytest.mark.parametrize("sized_page", VIEWPORTS, indirect=True)
@@ -83,6 +88,8 @@ def test_no_page_scrolls_sideways_and_the_nav_stays_on_screen(
             expect(page.locator("main")).to_have_attribute("data-charts", "drawn")
         if name == "compare":
             expect(page.locator("#chart-compare")).to_have_attribute("data-traces", "6")
+        if name == "account":
+            expect(page.locator("#keys-table tbody tr")).to_have_count(4)
         scroll_width = page.evaluate("() => document.scrollingElement.scrollWidth")
         assert scroll_width <= width, f"{url} scrolls sideways: {scroll_width} px > {width} px"
         for link in page.locator("header nav a").all():
@@ -103,6 +110,40 @@ def test_the_new_run_fields_are_on_screen(sized_page: Any, runs: dict[str, Any])
         box = page.locator(selector).bounding_box()
         assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= width, (
             f"{selector} is off screen at {width} px: {box}")
+
+
+def test_the_new_run_boxes_stay_clear_of_the_sticky_privacy_panel(
+        page: Any, runs: dict[str, Any]) -> None:
+    # at 1280 px a fieldset grew to its long select's width and ran under the panel
+    page.goto("/new-run")
+    expect(page.locator("main")).to_have_attribute("data-state", "ready")
+    panel = page.locator(".live").bounding_box()
+    assert panel is not None
+    for box in page.locator("#new-run-form fieldset").all():
+        edge = box.bounding_box()
+        assert edge is not None and edge["x"] + edge["width"] <= panel["x"], (
+            f"a new-run box ends at {edge['x'] + edge['width']:.0f} px, under the privacy "
+            f"panel that starts at {panel['x']:.0f} px")
+
+
+@pytest.mark.parametrize("sized_page", VIEWPORTS, indirect=True)
+def test_the_runs_list_keeps_status_rmse_and_whole_action_labels_on_screen(
+        sized_page: Any, runs: dict[str, Any]) -> None:
+    page = sized_page
+    width = page.viewport["width"]
+    page.goto("/runs")
+    expect(page.locator("table.runs tbody tr")).to_have_count(2)
+    for selector in ("td[data-label=status]", "td.rmse", "td.row-actions a",
+                     "td.row-actions button"):
+        for cell in page.locator(f"table.runs tbody {selector}").all():
+            box = cell.bounding_box()
+            assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= width, (
+                f"{selector} is off screen at {width} px: {box}")
+    labels = "table.runs td.row-actions a, table.runs td.row-actions button"
+    for label in page.locator(labels).all():
+        whole = label.evaluate("(e) => e.scrollWidth <= e.clientWidth")
+        assert whole, f"the action label {label.inner_text()!r} is cut at {width} px"
+    screenshot(page, f"screens-runs-list-{_size(page.viewport)}")
 
 
 @pytest.mark.parametrize("sized_page", [VIEWPORTS[0]], indirect=True)

@@ -79,13 +79,15 @@ def compare_figure(rows: Sequence[CompareRow], *, shared_steps: int | None = Non
     many, and that the rest was left out when ``all_steps_shared`` is False)."""
     ordered = sorted(rows, key=lambda r: (r.epsilon, r.run_id))
     groups = sorted({r.group for r in ordered})
-    fig = make_subplots(rows=1, cols=2, horizontal_spacing=0.14,
+    # one panel above the other: side by side, their axis titles ran into each other on
+    # a phone
+    fig = make_subplots(rows=2, cols=1, vertical_spacing=0.27,
                         subplot_titles=("tracking RMSE vs epsilon", "noise scale vs epsilon"))
     title = f"Comparison of {plural(len(ordered), 'run')}"
     if shared_steps is not None:
         title += (f"<br>RMSE over the {plural(shared_steps, 'step')} all of them share"
                   + ("" if all_steps_shared else " (their other steps left out)"))
-    style(fig, title, height=440)
+    style(fig, title, height=720)
     if shared_steps is not None:
         hang_title(fig, 2)
     for i, group in enumerate(groups):
@@ -111,12 +113,12 @@ def compare_figure(rows: Sequence[CompareRow], *, shared_steps: int | None = Non
             name=f"noise scale (b or σ) · {label}", mode="lines+markers", legendgroup=label,
             line={"color": color, "dash": "dot"},
             hovertemplate="ε %{x:g}: %{y:.2f} kW (%{customdata})<extra>noise scale</extra>"),
-            row=1, col=2)
+            row=2, col=1)
     ticks = epsilon_ticks([r.epsilon for r in ordered])
-    for col in (1, 2):
+    for row in (1, 2):
         fig.update_xaxes(title_text="epsilon per step [-] (log scale)", type="log",
-                         row=1, col=col, **ticks)
+                         row=row, col=1, **ticks)
     fig.update_yaxes(title_text="tracking RMSE [kW]", rangemode="tozero", row=1, col=1)
-    fig.update_yaxes(title_text="noise scale [kW]", rangemode="tozero", row=1, col=2)
+    fig.update_yaxes(title_text="noise scale [kW]", rangemode="tozero", row=2, col=1)
     fig.update_layout(hovermode="closest")
     return to_json(fig)
