@@ -22,6 +22,7 @@ from .core.closed_loop import (
     StepObserver,
     simulate_closed_loop,
 )
+from .core.compressor import CompressorLimits, minimum_steps
 from .core.controllers import ControlSpec
 from .core.fleet import Fleet
 from .core.forecast import (
@@ -133,10 +134,12 @@ def execute_run(
     accounting = privacy_accounting(privacy, profile.steps, profile.t_step_h)
     release = release_reference_kw(privacy, profile.pv_kw)
     forecaster = _forecaster(control, profile, history, uploaded, uploaded_source, location)
+    limits = CompressorLimits.resolve(fleet, control.min_on_minutes_default,
+                                      control.min_off_minutes_default)
     result = simulate_closed_loop(
         fleet, profile, release.reference_kw, control.build(), forecaster=forecaster,
         noise_kw=release.noise_kw, history=history, robust_margin=control.robust_margin,
-        progress=progress, should_cancel=should_cancel, on_step=on_step,
+        progress=progress, should_cancel=should_cancel, on_step=on_step, compressor=limits,
     )
     metrics = run_metrics(fleet, profile, result)
     perfect: RunMetrics | None = None
@@ -145,7 +148,7 @@ def execute_run(
             fleet, profile, release.reference_kw, control.build(),
             forecaster=_forecaster(control, profile, history, None, None, None, "perfect"),
             noise_kw=release.noise_kw, history=history, robust_margin=control.robust_margin,
-            should_cancel=should_cancel,
+            should_cancel=should_cancel, compressor=limits,
         )
         perfect = run_metrics(fleet, profile, oracle)
     manifest = build_manifest(
@@ -153,8 +156,29 @@ def execute_run(
         data=data or {}, started=started, wall_s=time.perf_counter() - t0,
     )
     manifest["forecast"] = json_safe(forecast_summary(profile, result, metrics, perfect, history))
+    manifest["compressor"] = json_safe(compressor_summary(fleet, limits, profile.t_step_h))
     return RunOutput(fleet, profile, privacy, control, release, accounting, result, metrics,
                      manifest)
+
+
+def compressor_summary(fleet: Fleet, limits: CompressorLimits, t_step_h: float
+                       ) -> dict[str, Any]:
+    """The manifest's compressor section: the minimum on/off times the run kept."""
+    steps_on = minimum_steps(limits.min_on_minutes, t_step_h)
+    steps_off = minimum_steps(limits.min_off_minutes, t_step_h)
+    return {
+        "min_on_minutes_max": float(limits.min_on_minutes.max(initial=0.0)),
+        "min_off_minutes_max": float(limits.min_off_minutes.max(initial=0.0)),
+        "min_on_steps_max": int(steps_on.max(initial=0)),
+        "min_off_steps_max": int(steps_off.max(initial=0)),
+        "buildings_with_limits": int(((limits.min_on_minutes > 0)
+                                      | (limits.min_off_minutes > 0)).sum()),
+        "buildings_from_fleet": int((~np.isnan(fleet.min_on_minutes)
+                                     | ~np.isnan(fleet.min_off_minutes)).sum()),
+        "rule": "hard limits: a unit whose spell is shorter than its minimum keeps its state "
+        "(comfort stays soft; a violation while locked is lock_caused_violation_degh); a "
+        "minimum that is not a multiple of the step rounds up to ceil(minimum / step) steps",
+    }
 
 
 def json_safe(value: Any) -> Any:

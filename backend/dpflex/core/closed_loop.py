@@ -27,6 +27,7 @@ from datetime import datetime
 import numpy as np
 import numpy.typing as npt
 
+from .compressor import CompressorLimits, CompressorState, SpellState
 from .control import Controller, StepContext, StepStats
 from .envelope import unit_freedom
 from .errors import InvalidParameterError, RunCancelledError
@@ -111,6 +112,9 @@ class ClosedLoopResult:
     step_stats : one StepStats per step
     wall_s : wall time of the whole loop [s]
     forecasts : what the controller was told
+    hvac_locked : (K, N) 1 where compressor protection held the unit in its state at step k
+    limits : the minimum on/off times the run kept (None: none)
+    initial_spell : the state and spell every unit carried into the run
     """
 
     hvac_on: npt.NDArray[np.int8]
@@ -124,6 +128,9 @@ class ClosedLoopResult:
     controller: str
     horizon_steps: int
     forecasts: ForecastRecord
+    hvac_locked: npt.NDArray[np.int8] | None = None
+    limits: CompressorLimits | None = None
+    initial_spell: SpellState | None = None
 
     @property
     def tracking_error_kw(self) -> FloatArray:
@@ -165,6 +172,7 @@ def simulate_closed_loop(
     progress: ProgressCallback | None = None,
     should_cancel: CancelCheck | None = None,
     on_step: StepObserver | None = None,
+    compressor: CompressorLimits | None = None,
 ) -> ClosedLoopResult:
     """Run ``controller`` over every step of ``profile``; apply only each first decision.
 
@@ -180,6 +188,10 @@ def simulate_closed_loop(
     should_cancel : checked before each step, and handed to the controller, which checks
         it inside the step; True ends the loop with RunCancelledError
     on_step : ``on_step(record)`` after each step, before ``progress``
+    compressor : minimum on/off times (hard limits); None: the fleet's own, with 0 where
+        it gives none. The spell each unit is in starts from the fleet's
+        ``hvac_on_initial`` / ``spell_initial_minutes`` and is advanced by each applied
+        decision; the controller sees it at the start of every step (the past only).
     """
     ref = np.asarray(reference_kw, dtype=np.float64)
     n_steps = profile.steps
@@ -219,6 +231,9 @@ def simulate_closed_loop(
     lead0_error = np.zeros((n_steps, fleet.size))  # |actual - forecast| effect on T [°C]
     stats: list[StepStats] = []
     power = fleet.hvac_power_kw
+    limits = compressor if compressor is not None else CompressorLimits.resolve(fleet)
+    initial_spell = spell = SpellState.initial(fleet)
+    locked = np.zeros((n_steps, fleet.size), dtype=np.int8)
     for k in range(n_steps):
         if should_cancel is not None and should_cancel():
             raise RunCancelledError(f"cancelled before step {k} of {n_steps}")
@@ -242,14 +257,20 @@ def simulate_closed_loop(
             margins[k] = np.minimum(lead0_error[max(0, k - window):k].max(axis=0), max_margin)
             if margins[k].any():
                 plan_model = _tightened(model, margins[k])
-        actual_freedom = unit_freedom(model, temps[k], drive[k])
+        state = CompressorState(limits, spell, profile.t_step_h)
+        lock_on, lock_off = (state.locked_on, state.locked_off) if limits.active else (None, None)
+        actual_freedom = unit_freedom(model, temps[k], drive[k], lock_on, lock_off)
         env_min[k] = power[actual_freedom.must_on].sum()
         env_max[k] = power[~actual_freedom.must_off].sum()
-        freedom = unit_freedom(plan_model or model, temps[k], drive_seen[0])
-        ctx = StepContext(k, temps[k], drive_seen, ref_seen, freedom, should_cancel, plan_model)
+        freedom = unit_freedom(plan_model or model, temps[k], drive_seen[0], lock_on, lock_off)
+        ctx = StepContext(k, temps[k], drive_seen, ref_seen, freedom, should_cancel, plan_model,
+                          state)
         decision = controller.decide(ctx)
         hvac_on[k] = decision.hvac_on
         stats.append(decision.stats)
+        if limits.active:
+            locked[k] = state.locked
+        spell = spell.advance(hvac_on[k], profile.t_step_h)
         temps[k + 1] = model.step_c(temps[k], hvac_on[k], drive[k])
         predicted[k] = model.step_c(temps[k], hvac_on[k], drive_seen[0])
         lead0_error[k] = np.abs(drive[k] - drive_seen[0])
@@ -275,4 +296,7 @@ def simulate_closed_loop(
         controller=controller.name,
         horizon_steps=controller.horizon_steps,
         forecasts=record,
+        hvac_locked=locked,
+        limits=limits,
+        initial_spell=initial_spell,
     )

@@ -10,6 +10,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
+from .compressor import CompressorState
 from .envelope import UnitFreedom
 from .thermal import DiscreteThermalModel
 
@@ -41,6 +42,8 @@ class StepContext:
         between its phases and raises RunCancelledError when it returns True (None: never)
     planning_model : the model to plan with when it differs from the run's (a comfort
         band tightened against forecast error); None: the run's model
+    compressor : the minimum on/off times and the spell every unit is in at the start of
+        the step (hard limits; ``freedom`` already holds the locked units); None: no limits
 
     With forecasts, ``drive_c`` and ``reference_kw`` are what the controller believes at
     the start of the step (DOMAIN section 9), not the actuals.
@@ -53,6 +56,7 @@ class StepContext:
     freedom: UnitFreedom
     should_stop: Callable[[], bool] | None = None
     planning_model: DiscreteThermalModel | None = None
+    compressor: CompressorState | None = None
 
 
 @dataclass(frozen=True)

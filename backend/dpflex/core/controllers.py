@@ -6,6 +6,7 @@ import math
 from dataclasses import asdict, dataclass
 
 from .budget import MAX_STEP_WORK_LIMIT
+from .compressor import MAX_MIN_SPELL_MINUTES
 from .control import Controller
 from .errors import InvalidParameterError
 from .forecast import DEFAULT_FORECAST, check_forecast_name
@@ -44,6 +45,9 @@ class ControlSpec:
         dpflex.core.forecast.FORECASTERS; ``perfect`` is the paper's oracle assumption
     robust_margin : tighten the planning band by the learned forecast error
     value_of_information : also run the same noise with ``perfect`` (one more closed loop)
+    min_on_minutes_default, min_off_minutes_default : the organisation's minimum on and
+        off time [min] in [0, MAX_MIN_SPELL_MINUTES], for buildings whose fleet row gives
+        none (0: no limit); hard limits every controller keeps (:mod:`.compressor`)
     """
 
     controller: str = "miqp"
@@ -60,6 +64,8 @@ class ControlSpec:
     forecast: str = DEFAULT_FORECAST
     robust_margin: bool = True
     value_of_information: bool = False
+    min_on_minutes_default: float = 0.0
+    min_off_minutes_default: float = 0.0
 
     def __post_init__(self) -> None:
         check_forecast_name(self.forecast)
@@ -92,6 +98,13 @@ class ControlSpec:
                 "solve_time_limit_s", f"must be at most {MAX_SOLVE_TIME_LIMIT_S:g} s, "
                 f"got {self.solve_time_limit_s!r}"
             )
+        for name in ("min_on_minutes_default", "min_off_minutes_default"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and not isinstance(value, bool)
+                    and math.isfinite(value) and 0 <= value <= MAX_MIN_SPELL_MINUTES):
+                raise InvalidParameterError(
+                    name, f"must be a number of minutes in [0, {MAX_MIN_SPELL_MINUTES:g}], "
+                    f"got {value!r}")
         work = self.step_work_limit
         if not (isinstance(work, int) and not isinstance(work, bool)
                 and MIN_STEP_WORK_LIMIT <= work <= MAX_STEP_WORK_LIMIT):

@@ -16,8 +16,12 @@ BoolArray = npt.NDArray[np.bool_]
 class UnitFreedom:
     """Which units are forced at one step.
 
-    must_on: OFF would end the step above temp_max_c. must_off: ON would end it below
-    temp_min_c (and OFF would not overheat it). The rest are free.
+    must_on: OFF would end the step above temp_max_c, or the unit is locked ON (its ON
+    spell is shorter than its minimum on time). must_off: ON would end it below
+    temp_min_c (and OFF would not overheat it), or the unit is locked OFF. A lock wins
+    over comfort (the limits are hard, the band soft): a unit locked OFF is must-OFF even
+    when OFF overheats it, one locked ON is must-ON even when ON overcools it. The rest
+    are free.
     """
 
     must_on: BoolArray
@@ -29,22 +33,29 @@ class UnitFreedom:
 
 
 def unit_freedom(
-    model: DiscreteThermalModel, temp_c: npt.ArrayLike, drive_c: npt.ArrayLike
+    model: DiscreteThermalModel, temp_c: npt.ArrayLike, drive_c: npt.ArrayLike,
+    locked_on: BoolArray | None = None, locked_off: BoolArray | None = None,
 ) -> UnitFreedom:
-    """Classify each unit as must-ON, must-OFF or free for the step starting at ``temp_c``."""
+    """Classify each unit as must-ON, must-OFF or free for the step starting at ``temp_c``;
+    ``locked_on`` / ``locked_off`` (N,) are the units compressor protection holds ON / OFF
+    this step (:class:`.compressor.CompressorState`), None: none."""
     fleet = model.fleet
     temp_off = model.step_c(temp_c, 0.0, drive_c)
     temp_on = temp_off - model.cooling_drop_c
     must_on = temp_off > fleet.temp_max_c
     must_off = (temp_on < fleet.temp_min_c) & ~must_on
+    if locked_on is not None and locked_off is not None:
+        must_on = (must_on & ~locked_off) | locked_on
+        must_off = (must_off & ~locked_on) | locked_off
     return UnitFreedom(must_on, must_off)
 
 
 def flexibility_envelope_kw(
-    model: DiscreteThermalModel, temp_c: npt.ArrayLike, drive_c: npt.ArrayLike
+    model: DiscreteThermalModel, temp_c: npt.ArrayLike, drive_c: npt.ArrayLike,
+    locked_on: BoolArray | None = None, locked_off: BoolArray | None = None,
 ) -> tuple[float, float]:
     """[Σ must-ON P, Σ (must-ON + free) P] for one step [kW]."""
-    freedom = unit_freedom(model, temp_c, drive_c)
+    freedom = unit_freedom(model, temp_c, drive_c, locked_on, locked_off)
     power = model.fleet.hvac_power_kw
     return float(power[freedom.must_on].sum()), float(power[~freedom.must_off].sum())
 

@@ -23,6 +23,15 @@ FLEET_NUMERIC_COLUMNS: tuple[str, ...] = (
     "temp_initial_c",
 )
 FLEET_COLUMNS: tuple[str, ...] = ("building_id", *FLEET_NUMERIC_COLUMNS)
+#: Optional fleet CSV columns (compressor protection and the state a run starts in); an
+#: empty cell or a missing column is nan: the organisation's default (see
+#: :mod:`.compressor`).
+FLEET_OPTIONAL_COLUMNS: tuple[str, ...] = (
+    "min_on_minutes",
+    "min_off_minutes",
+    "hvac_on_initial",
+    "spell_initial_minutes",
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,6 +50,11 @@ class Fleet:
     temp_min_c, temp_max_c : comfort band [°C]
     temp_setpoint_c : comfort set-point X_r [°C]
     temp_initial_c : indoor temperature at the first step [°C]
+    min_on_minutes, min_off_minutes : minimum on and off time of the unit [min]; nan: the
+        organisation's default
+    hvac_on_initial : state the unit is in when the run starts [0/1]; nan: OFF
+    spell_initial_minutes : how long it has been in that state [min]; nan: long enough
+        that nothing is locked
     """
 
     building_id: tuple[str, ...]
@@ -54,11 +68,18 @@ class Fleet:
     temp_max_c: FloatArray
     temp_setpoint_c: FloatArray
     temp_initial_c: FloatArray
+    min_on_minutes: FloatArray = None  # type: ignore[assignment]  # None: all nan
+    min_off_minutes: FloatArray = None  # type: ignore[assignment]
+    hvac_on_initial: FloatArray = None  # type: ignore[assignment]
+    spell_initial_minutes: FloatArray = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         n = len(self.building_id)
-        for name in FLEET_NUMERIC_COLUMNS:
-            arr = np.asarray(getattr(self, name), dtype=np.float64)
+        for name in FLEET_NUMERIC_COLUMNS + FLEET_OPTIONAL_COLUMNS:
+            value = getattr(self, name)
+            if value is None:
+                value = np.full(n, np.nan)
+            arr = np.asarray(value, dtype=np.float64)
             if arr.shape != (n,):
                 raise ValueError(f"{name} has shape {arr.shape}, expected ({n},)")
             arr.setflags(write=False)
@@ -78,4 +99,5 @@ class Fleet:
         """The buildings at ``index`` (an int array or boolean mask), in that order."""
         idx = np.asarray(index)
         ids = tuple(np.asarray(self.building_id, dtype=object)[idx])
-        return Fleet(ids, *(getattr(self, c)[idx] for c in FLEET_NUMERIC_COLUMNS))
+        return Fleet(ids, *(getattr(self, c)[idx]
+                            for c in FLEET_NUMERIC_COLUMNS + FLEET_OPTIONAL_COLUMNS))

@@ -8,6 +8,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .closed_loop import ClosedLoopResult
+from .compressor import spell_summary
 from .envelope import one_step_violation_c
 from .fleet import Fleet
 from .profile import Profile
@@ -36,14 +37,23 @@ class RunMetrics:
     ``below_band_drift_off_degh`` (OFF and drifting below: free-floating, not control).
     ``control_caused_violation_degh`` is exactly the sum of its two causes,
     ``above_band_after_off_degh + below_band_after_on_degh``, and also exactly
-    ``avoidable_violation_degh + control_caused_not_avoidable_degh``: the part at steps
-    where the other choice would have kept the unit inside its band (what control could
-    have prevented at that step), and the part where both choices left the band (set up
-    by earlier decisions). ``above_band_after_on_degh`` and ``below_band_drift_off_degh``
+    ``avoidable_violation_degh + control_caused_not_avoidable_degh +
+    lock_caused_violation_degh``: the part at steps where the other choice would have kept
+    the unit inside its band (what control could have prevented at that step), the part
+    where both choices left the band (set up by earlier decisions), and the part at steps
+    where compressor protection held the unit in its state (a unit locked OFF while too
+    hot: the minimum on/off times are hard, comfort soft; 0 without minimums).
+    ``above_band_after_on_degh`` and ``below_band_drift_off_degh``
     are not caused by control and not in the total.
     ``forecast_caused_violation_degh`` is the part of the control-caused violation the
     controller did not expect: at each step, how much further outside the band the unit
     ended than the temperature it predicted with the forecast weather (0 with ``perfect``).
+    Compressor protection (:mod:`.compressor`): ``starts_per_unit_per_day_*`` count OFF→ON
+    switches inside the run; ``spell_*_minutes`` are over complete spells only (the first
+    spell of each unit, begun before the run, and the last, cut by its end, are left out;
+    nan: none); ``spells_shorter_than_minimum`` counts complete spells shorter than their
+    unit's minimum (0 for every controller: the limits are hard);
+    ``steps_locked_unit_share`` is the share of (step, unit) pairs held by a lock.
     The noise the grid sees, pv - fleet power, differs from the sampled noise by minus the
     tracking error, so its rms difference is ``rmse_all_kw``.
     """
@@ -70,6 +80,15 @@ class RunMetrics:
     switches_per_unit_mean: float
     switches_per_unit_max: int
     switches_per_unit_per_day_mean: float
+    lock_caused_violation_degh: float
+    starts_per_unit_per_day_mean: float
+    starts_per_unit_per_day_max: float
+    spell_shortest_on_minutes: float
+    spell_longest_on_minutes: float
+    spell_shortest_off_minutes: float
+    spell_longest_off_minutes: float
+    spells_shorter_than_minimum: int
+    steps_locked_unit_share: float
     energy_kwh: float
     pv_energy_kwh: float
     pv_absorbed_kwh: float
@@ -122,8 +141,12 @@ def run_metrics(fleet: Fleet, profile: Profile, result: ClosedLoopResult) -> Run
     hot_off_degh = float(above[~on].sum() * t_step_h)
     cold_on_degh = float(below[on].sum() * t_step_h)
     caused_degh = hot_off_degh + cold_on_degh
-    avoidable_degh = float(caused[other_keeps_inside].sum() * t_step_h)
-    not_avoidable_degh = float(caused[~other_keeps_inside].sum() * t_step_h)
+    locked = (np.zeros(on.shape, dtype=bool) if result.hvac_locked is None
+              else result.hvac_locked > 0)
+    avoidable_degh = float(caused[other_keeps_inside & ~locked].sum() * t_step_h)
+    not_avoidable_degh = float(caused[~other_keeps_inside & ~locked].sum() * t_step_h)
+    lock_degh = float(caused[locked].sum() * t_step_h)
+    spells = spell_summary(result.hvac_on, t_step_h, result.limits)
     pred = result.forecasts.temp_predicted_c
     pred_above = np.maximum(pred - fleet.temp_max_c, 0.0)
     pred_below = np.maximum(fleet.temp_min_c - pred, 0.0)
@@ -164,6 +187,15 @@ def run_metrics(fleet: Fleet, profile: Profile, result: ClosedLoopResult) -> Run
         switches_per_unit_mean=float(switches.mean()),
         switches_per_unit_max=int(switches.max()),
         switches_per_unit_per_day_mean=float(switches.mean() / days) if days > 0 else 0.0,
+        lock_caused_violation_degh=lock_degh,
+        starts_per_unit_per_day_mean=spells.starts_per_unit_per_day_mean,
+        starts_per_unit_per_day_max=spells.starts_per_unit_per_day_max,
+        spell_shortest_on_minutes=spells.spell_shortest_on_minutes,
+        spell_longest_on_minutes=spells.spell_longest_on_minutes,
+        spell_shortest_off_minutes=spells.spell_shortest_off_minutes,
+        spell_longest_off_minutes=spells.spell_longest_off_minutes,
+        spells_shorter_than_minimum=spells.spells_shorter_than_minimum,
+        steps_locked_unit_share=float(locked.mean()) if locked.size else 0.0,
         energy_kwh=energy_kwh,
         pv_energy_kwh=pv_energy_kwh,
         pv_absorbed_kwh=absorbed_kwh,

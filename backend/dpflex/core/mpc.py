@@ -101,11 +101,15 @@ class MiqpSettings:
 
 def sequence_costs(
     fleet: Fleet, t_step_h: float, temp_c: FloatArray, drive_c: FloatArray, seqs: np.ndarray,
-    comfort: ComfortWeights,
+    comfort: ComfortWeights, allowed: npt.NDArray[np.bool_] | None = None,
+    locked: npt.NDArray[np.bool_] | None = None,
 ) -> FloatArray:
     """The per-building subproblem: comfort cost of every sequence for every building of
-    ``fleet`` (N, S), inf where the first step would cause an avoidable violation.
+    ``fleet`` (N, S), inf where the first step would cause an avoidable violation and
+    where ``allowed`` (N, S) is False (a sequence that breaks a minimum on/off time).
 
+    ``locked`` (N,): units compressor protection holds in their state this step; the
+    avoidable-violation rule does not apply to them (the lock wins, comfort is soft).
     A plain function of plain data, so an executor (threads, processes, a cluster) can run
     it on chunks of the fleet.
     """
@@ -114,11 +118,15 @@ def sequence_costs(
     cost = comfort_cost(model, temps, comfort, seqs)
     # the applied step never leaves the band when the other choice would keep it there
     on_avoidable, off_avoidable = avoidable_choices(model, temp_c, drive_c[0])
+    if locked is not None:
+        on_avoidable, off_avoidable = on_avoidable & ~locked, off_avoidable & ~locked
     first_on = seqs[:, 0] > 0.5
     forbidden = (on_avoidable[:, None] & first_on[None, :]) | (
         off_avoidable[:, None] & ~first_on[None, :]
     )
     cost[forbidden] = np.inf
+    if allowed is not None:
+        cost[~allowed] = np.inf
     return cost
 
 
@@ -134,9 +142,13 @@ def build_choice_problem(
     horizon = ctx.reference_kw.shape[0]
     seqs = candidate_sequences(horizon, settings.max_blocks)
     fleet, n = model.fleet, model.fleet.size
+    allowed, locked = None, None
+    if ctx.compressor is not None and ctx.compressor.limits.active:
+        # compressor protection: only sequences that keep every minimum on/off time
+        allowed, locked = ctx.compressor.allowed_sequences(seqs), ctx.compressor.locked
     if executor is None or n <= chunk_buildings:
         cost = sequence_costs(fleet, model.t_step_h, ctx.temp_c, ctx.drive_c, seqs,
-                              settings.comfort)
+                              settings.comfort, allowed, locked)
     else:
         chunks = [np.arange(a, min(a + chunk_buildings, n)) for a in range(0, n, chunk_buildings)]
         parts = executor.map(
@@ -147,6 +159,8 @@ def build_choice_problem(
             [ctx.drive_c[:, c] for c in chunks],
             [seqs] * len(chunks),
             [settings.comfort] * len(chunks),
+            [None if allowed is None else allowed[c] for c in chunks],
+            [None if locked is None else locked[c] for c in chunks],
         )
         cost = np.concatenate(list(parts), axis=0)
     base = cost.min(axis=1)
@@ -245,9 +259,14 @@ def pair_search(
     return local_search(problem, choice, budget=budget)
 
 
-def nearest_sequence(seqs: np.ndarray, wanted: np.ndarray) -> IntArray:
-    """Index of the sequence closest (Hamming) to each row of ``wanted`` (N, H)."""
+def nearest_sequence(
+    seqs: np.ndarray, wanted: np.ndarray, allowed: npt.NDArray[np.bool_] | None = None
+) -> IntArray:
+    """Index of the sequence closest (Hamming) to each row of ``wanted`` (N, H), among the
+    ``allowed`` (N, S) ones if given (a row with none allowed takes its closest)."""
     dist = np.abs(wanted[:, None, :] - seqs[None, :, :]).sum(axis=2)
+    if allowed is not None:
+        dist = np.where(allowed | ~allowed.any(axis=1, keepdims=True), dist, np.inf)
     return np.asarray(np.argmin(dist, axis=1), dtype=np.int64)
 
 
@@ -336,7 +355,11 @@ class MiqpController:
             else:
                 pad = np.repeat(shifted[:, -1:], horizon - shifted.shape[1], axis=1)
                 shifted = np.concatenate([shifted, pad], axis=1)
-            starts.append(nearest_sequence(seqs, shifted))
+            # under compressor protection the shifted plan may break a minimum: start from
+            # the nearest plan that keeps them (and the applied-step rule)
+            limited = ctx.compressor is not None and ctx.compressor.limits.active
+            mask = np.isfinite(problem.cost) if limited else None
+            starts.append(nearest_sequence(seqs, shifted, mask))
         return starts
 
     def decide(self, ctx: StepContext) -> StepDecision:

@@ -1,0 +1,218 @@
+"""Compressor protection: minimum on and off times, and the spell each unit is in.
+
+A spell is an unbroken run of steps in one state (ON or OFF). A unit whose current spell
+is shorter than the minimum for its state is *locked*: it keeps its state this step. The
+limits are hard (every controller obeys them); comfort stays soft, so a unit locked OFF
+while too hot stays OFF and the violation is reported as caused by the lock
+(docs/model.md, "Compressor protection").
+
+Decisions are held for whole steps, so a minimum that is not a multiple of the step length
+rounds up: a spell started inside the run may end after ceil(minimum / step) steps (15 min
+at 10-min steps: 2 steps, 20 min). The spell a unit carries into the run
+(``spell_initial_minutes``) counts in minutes, so a unit 5 minutes into an OFF spell with
+a 15-minute minimum is locked for one 10-minute step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from .fleet import Fleet
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+#: Largest minimum on or off time a fleet or an organisation may set [min].
+MAX_MIN_SPELL_MINUTES = 240.0
+
+_EPS_MIN = 1e-6  # minutes: step lengths in hours do not add up exactly in floating point
+
+
+def step_minutes(t_step_h: float) -> float:
+    """Step length [min]."""
+    return float(t_step_h) * 60.0
+
+
+def minimum_steps(minimum_minutes: npt.ArrayLike, t_step_h: float) -> npt.NDArray[np.int64]:
+    """Steps a spell started inside the run must last: ceil(minimum / step) [steps]."""
+    ratio = np.asarray(minimum_minutes, dtype=np.float64) / step_minutes(t_step_h)
+    return np.ceil(ratio - _EPS_MIN).astype(np.int64)
+
+
+@dataclass(frozen=True, eq=False)
+class CompressorLimits:
+    """Minimum on and off time of every unit [min], (N,) each; 0: no limit."""
+
+    min_on_minutes: FloatArray
+    min_off_minutes: FloatArray
+
+    @classmethod
+    def resolve(cls, fleet: Fleet, min_on_default_minutes: float = 0.0,
+                min_off_default_minutes: float = 0.0) -> CompressorLimits:
+        """The fleet's per-building limits, the organisation's defaults where the fleet
+        gives none (nan)."""
+        on = np.where(np.isnan(fleet.min_on_minutes), float(min_on_default_minutes),
+                      fleet.min_on_minutes)
+        off = np.where(np.isnan(fleet.min_off_minutes), float(min_off_default_minutes),
+                       fleet.min_off_minutes)
+        return cls(on.astype(np.float64), off.astype(np.float64))
+
+    @property
+    def active(self) -> bool:
+        """True when some unit has a non-zero minimum."""
+        return bool(np.any(self.min_on_minutes > 0) or np.any(self.min_off_minutes > 0))
+
+    def minimum_for(self, hvac_on: npt.ArrayLike) -> FloatArray:
+        """Each unit's minimum for the state ``hvac_on`` (N,) [min]."""
+        on = np.asarray(hvac_on, dtype=bool)
+        return np.where(on, self.min_on_minutes, self.min_off_minutes)
+
+
+@dataclass(frozen=True, eq=False)
+class SpellState:
+    """The state every unit is in at the start of a step and for how long.
+
+    hvac_on : (N,) state held during the previous step (or the run's initial state)
+    minutes : (N,) time the unit has been in that state [min]; inf: long enough that
+        nothing is locked
+    """
+
+    hvac_on: BoolArray
+    minutes: FloatArray
+
+    @classmethod
+    def initial(cls, fleet: Fleet) -> SpellState:
+        """The fleet's ``hvac_on_initial`` (OFF where not given) and
+        ``spell_initial_minutes`` (inf where not given: nothing locked)."""
+        on = np.nan_to_num(fleet.hvac_on_initial, nan=0.0) > 0.5
+        minutes = np.where(np.isnan(fleet.spell_initial_minutes), np.inf,
+                           fleet.spell_initial_minutes)
+        return cls(on, minutes.astype(np.float64))
+
+    def advance(self, hvac_on: npt.ArrayLike, t_step_h: float) -> SpellState:
+        """The state after a step held at ``hvac_on``: a unit that kept its state adds the
+        step to its spell, one that switched starts a spell one step long."""
+        on = np.asarray(hvac_on, dtype=bool)
+        kept = on == self.hvac_on
+        return SpellState(on.copy(), np.where(kept, self.minutes, 0.0) + step_minutes(t_step_h))
+
+
+@dataclass(frozen=True, eq=False)
+class CompressorState:
+    """What a controller knows of the compressors at the start of a step."""
+
+    limits: CompressorLimits
+    spell: SpellState
+    t_step_h: float
+
+    @property
+    def locked(self) -> BoolArray:
+        """Units that must keep their state this step (N,)."""
+        need = self.limits.minimum_for(self.spell.hvac_on)
+        return np.asarray(self.spell.minutes < need - _EPS_MIN, dtype=bool)
+
+    @property
+    def locked_on(self) -> BoolArray:
+        """Units locked ON (N,)."""
+        return self.locked & self.spell.hvac_on
+
+    @property
+    def locked_off(self) -> BoolArray:
+        """Units locked OFF (N,)."""
+        return self.locked & ~self.spell.hvac_on
+
+    def allowed_sequences(self, seqs: np.ndarray) -> BoolArray:
+        """(N, S): which of the (S, H) on/off sequences keep every unit's minimums.
+
+        A sequence is allowed when every spell that ends within the horizon, the carried-in
+        one included, lasted at least its minimum; the spell still running at the end of
+        the horizon is not judged (it may continue beyond).
+        """
+        on_seq = np.asarray(seqs, dtype=np.float64) > 0.5  # (S, H)
+        d = step_minutes(self.t_step_h)
+        n, n_seq = self.spell.hvac_on.shape[0], on_seq.shape[0]
+        state = np.broadcast_to(self.spell.hvac_on[:, None], (n, n_seq)).copy()
+        length = np.broadcast_to(self.spell.minutes[:, None], (n, n_seq)).copy()
+        min_on = self.limits.min_on_minutes[:, None]
+        min_off = self.limits.min_off_minutes[:, None]
+        ok = np.ones((n, n_seq), dtype=bool)
+        for t in range(on_seq.shape[1]):
+            switch = on_seq[None, :, t] != state
+            need = np.where(state, min_on, min_off)
+            ok &= ~switch | (length >= need - _EPS_MIN)
+            state = np.where(switch, on_seq[None, :, t], state)
+            length = np.where(switch, 0.0, length) + d
+        return ok
+
+
+def spell_lengths_steps(hvac_on: npt.ArrayLike) -> list[tuple[int, int, bool, bool, bool]]:
+    """Every spell of every unit of a (K, N) on/off record.
+
+    Returns (unit, length [steps], ON?, first of the run?, last of the run?) per spell.
+    """
+    u = np.asarray(hvac_on) > 0
+    out: list[tuple[int, int, bool, bool, bool]] = []
+    k = u.shape[0]
+    for j in range(u.shape[1]):
+        col = u[:, j]
+        edges = np.flatnonzero(col[1:] != col[:-1]) + 1
+        starts = np.concatenate([[0], edges])
+        ends = np.concatenate([edges, [k]])
+        for i, (a, b) in enumerate(zip(starts, ends, strict=True)):
+            out.append((j, int(b - a), bool(col[a]), i == 0, i == len(starts) - 1))
+    return out
+
+
+@dataclass(frozen=True)
+class SpellSummary:
+    """Starts and spells of a run (all spells judged are complete: the first spell of the
+    run, which started before it, and the last, which the run's end cut, are left out).
+
+    starts_per_unit_per_day_mean, _max : OFF→ON switches inside the run per unit per day
+    spell_shortest_on_minutes, ... : over every unit's complete spells [min] (nan: none)
+    spells_shorter_than_minimum : complete spells shorter than their unit's minimum
+    """
+
+    starts_per_unit_per_day_mean: float
+    starts_per_unit_per_day_max: float
+    spell_shortest_on_minutes: float
+    spell_longest_on_minutes: float
+    spell_shortest_off_minutes: float
+    spell_longest_off_minutes: float
+    spells_shorter_than_minimum: int
+
+
+def spell_summary(hvac_on: npt.ArrayLike, t_step_h: float,
+                  limits: CompressorLimits | None) -> SpellSummary:
+    """:class:`SpellSummary` of a (K, N) on/off record at steps of ``t_step_h`` [h]."""
+    u = np.asarray(hvac_on).astype(np.int16)
+    k = u.shape[0]
+    days = k * t_step_h / 24.0
+    starts = (np.diff(u, axis=0) > 0).sum(axis=0) if k > 1 else np.zeros(u.shape[1])
+    per_day = starts / days if days > 0 else np.zeros(u.shape[1])
+    d = step_minutes(t_step_h)
+    lengths: dict[bool, list[float]] = {True: [], False: []}
+    short = 0
+    for j, steps, on, first, last in spell_lengths_steps(u):
+        if first or last:
+            continue
+        lengths[on].append(steps * d)
+        if limits is not None:
+            need = limits.min_on_minutes[j] if on else limits.min_off_minutes[j]
+            short += int(steps * d < need - _EPS_MIN)
+
+    def ext(values: list[float], fn: str) -> float:
+        return float(getattr(np, fn)(values)) if values else float("nan")
+
+    return SpellSummary(
+        starts_per_unit_per_day_mean=float(np.mean(per_day)) if per_day.size else 0.0,
+        starts_per_unit_per_day_max=float(np.max(per_day)) if per_day.size else 0.0,
+        spell_shortest_on_minutes=ext(lengths[True], "min"),
+        spell_longest_on_minutes=ext(lengths[True], "max"),
+        spell_shortest_off_minutes=ext(lengths[False], "min"),
+        spell_longest_off_minutes=ext(lengths[False], "max"),
+        spells_shorter_than_minimum=short,
+    )
