@@ -21,6 +21,11 @@ const COLUMNS = [
   ["temp_initial_c", "initial", 2],
   ["solar_aperture_m2", "solar aperture", 2],
   ["internal_gain_kw", "internal gain", 3],
+  // compressor protection (optional columns; "–": not given, the organisation's default)
+  ["min_on_minutes", "min on", 1],
+  ["min_off_minutes", "min off", 1],
+  ["hvac_on_initial", "initially on", 0],
+  ["spell_initial_minutes", "for", 1],
 ];
 
 /** Previous / next buttons and "a–b of n" for a paged table; `go(offset)` shows a page. */
@@ -53,7 +58,8 @@ export async function render(main, { params, search }) {
     el("h1", {}, `Fleet ${fleet.name}`),
     el("p", { class: "lede" }, `${plural(fleet.buildings, "building")}, total HVAC power `,
       `${fmt(fleet.hvac_power_total_kw, 1)} kW. Thermal model: R and C of each building, `,
-      "its comfort band and HVAC power (DOMAIN section 2)."),
+      "its comfort band and HVAC power (DOMAIN section 2); minimum on/off times of its ",
+      "compressor and the state it starts a run in (– : the organisation's default)."),
     holder);
   async function show(offset) {
     const page = await api(`/api/fleets/${id}/buildings${query({ limit: PAGE, offset })}`);

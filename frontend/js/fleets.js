@@ -19,7 +19,8 @@ export async function render(main) {
         kind: "fleet", endpoint: "/api/fleets", templateHref: "/api/templates/fleet.csv",
         help: "Columns: building_id, thermal_resistance_c_per_kw, thermal_capacitance_kwh_per_c, " +
           "hvac_power_kw, cop, solar_aperture_m2, internal_gain_kw, temp_min_c, temp_max_c, " +
-          "temp_setpoint_c, temp_initial_c.",
+          "temp_setpoint_c, temp_initial_c; optional: min_on_minutes, min_off_minutes " +
+          "(0-240 min, compressor protection), hvac_on_initial (0/1), spell_initial_minutes.",
         onUploaded: () => refresh(),
       })),
     el("section", { "aria-labelledby": "fleet-list-h" },

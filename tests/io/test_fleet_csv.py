@@ -416,3 +416,62 @@ def test_the_writer_rejects_ids_that_would_not_read_back(bad_id: str) -> None:
     bad = Fleet((bad_id,), *(getattr(fleet, c) for c in FLEET_NUMERIC_COLUMNS))
     with pytest.raises(ValueError, match="building_id"):
         fleet_to_csv(bad)
+
+
+# --- optional columns: compressor protection and the state a run starts in ---------------
+
+OPT_HEADER = HEADER + ",min_on_minutes,min_off_minutes,hvac_on_initial,spell_initial_minutes"
+
+
+def test_it_reads_the_optional_compressor_columns_empty_cells_not_given(
+    write_csv: WriteCsv,
+) -> None:
+    text = fleet_text(ROW_1 + ",20,10.5,1,3", ROW_2 + ",,,,", header=OPT_HEADER)
+    fleet = read_fleet_csv(write_csv(text, NAME))
+    np.testing.assert_array_equal(fleet.min_on_minutes, [20.0, np.nan])
+    np.testing.assert_array_equal(fleet.min_off_minutes, [10.5, np.nan])
+    np.testing.assert_array_equal(fleet.hvac_on_initial, [1.0, np.nan])
+    np.testing.assert_array_equal(fleet.spell_initial_minutes, [3.0, np.nan])
+    # written back with the columns some building gives, read back bit-identically
+    out = fleet_to_csv(fleet)
+    assert out.splitlines()[0] == OPT_HEADER
+    assert out.splitlines()[2].endswith(",,,,")
+    assert fleet_to_csv(read_fleet_csv(out.encode(), file_name="x.csv")) == out
+
+
+def test_a_fleet_without_the_optional_columns_gives_none_and_writes_none(
+    write_csv: WriteCsv,
+) -> None:
+    fleet = read_fleet_csv(write_csv(fleet_text(ROW_1), NAME))
+    assert np.isnan(fleet.min_on_minutes).all() and np.isnan(fleet.spell_initial_minutes).all()
+    assert fleet_to_csv(fleet).splitlines()[0] == HEADER
+
+
+@pytest.mark.parametrize(("column", "cell"), [
+    ("min_on_minutes", "-1"), ("min_on_minutes", "240.5"), ("min_off_minutes", "300"),
+    ("spell_initial_minutes", "-5"), ("min_off_minutes", "ten"),
+])
+def test_it_rejects_optional_values_out_of_range_naming_row_and_column(
+    write_csv: WriteCsv, column: str, cell: str,
+) -> None:
+    header = HEADER + f",{column},hvac_on_initial"
+    err = rejected(write_csv, fleet_text(ROW_1 + ",5,0", ROW_2 + f",{cell},0", header=header))
+    assert_where(err, 2, column)
+
+
+def test_it_accepts_the_range_ends_of_the_minimums(write_csv: WriteCsv) -> None:
+    text = fleet_text(ROW_1 + ",0,240", header=HEADER + ",min_on_minutes,min_off_minutes")
+    fleet = read_fleet_csv(write_csv(text, NAME))
+    assert fleet.min_on_minutes.tolist() == [0.0] and fleet.min_off_minutes.tolist() == [240.0]
+
+
+def test_it_rejects_an_initial_state_other_than_0_or_1(write_csv: WriteCsv) -> None:
+    err = rejected(write_csv, fleet_text(ROW_1 + ",0.5", header=HEADER + ",hvac_on_initial"))
+    assert_where(err, 1, "hvac_on_initial")
+    assert "0 (OFF) or 1 (ON)" in str(err)
+
+
+def test_it_rejects_an_initial_spell_without_its_state(write_csv: WriteCsv) -> None:
+    header = HEADER + ",hvac_on_initial,spell_initial_minutes"
+    err = rejected(write_csv, fleet_text(ROW_1 + ",1,5", ROW_2 + ",,5", header=header))
+    assert_where(err, 2, "spell_initial_minutes")

@@ -213,3 +213,25 @@ def test_releasing_a_run_whose_cancel_was_requested_cancels_it(db):
     with db.read() as s:
         run = run_repo.get_run(session=s, run_id=run_id)
     assert (run.status, run.attempts) == ("cancelled", 0)
+
+
+def test_the_optional_compressor_columns_round_trip_with_null_for_not_given(db):
+    from dataclasses import replace
+
+    base = small_fleet(3)
+    fleet = replace(base, min_on_minutes=np.array([20.0, np.nan, 0.0]),
+                    min_off_minutes=np.array([np.nan, 7.5, 0.0]),
+                    hvac_on_initial=np.array([1.0, 0.0, np.nan]),
+                    spell_initial_minutes=np.array([3.0, np.nan, np.nan]))
+    with db.write() as session:
+        row = fleet_repo.create_fleet(session=session, organisation_id=local_org(session=session),
+                                      name="c", fleet=fleet, sha256="1" * 64, now=utcnow())
+        fleet_id = row.id
+    with db.read() as session:
+        back = fleet_repo.load_fleet(session=session, fleet_id=fleet_id)
+        stored = fleet_repo.list_buildings(session=session, fleet_id=fleet_id, limit=5,
+                                           offset=0)
+    for col in ("min_on_minutes", "min_off_minutes", "hvac_on_initial",
+                "spell_initial_minutes"):
+        np.testing.assert_array_equal(getattr(back, col), getattr(fleet, col), err_msg=col)
+    assert stored[1].min_on_minutes is None and stored[0].min_on_minutes == 20.0

@@ -56,6 +56,16 @@ FLEET_RANGES: dict[str, PhysicalRange] = {
 house (DOMAIN section 2); the upper bounds leave room for large commercial buildings.
 A building may start outside its comfort band, not outside what a building can be."""
 
+FLEET_OPTIONAL_RANGES: dict[str, PhysicalRange] = {
+    "min_on_minutes": PhysicalRange(0.0, 240.0, "min"),
+    "min_off_minutes": PhysicalRange(0.0, 240.0, "min"),
+    "hvac_on_initial": PhysicalRange(0.0, 1.0, ""),
+    "spell_initial_minutes": PhysicalRange(0.0, 1_000_000.0, "min"),
+}
+"""Per optional fleet column (compressor protection; ``hvac_on_initial`` is 0 or 1).
+Thermostat lockouts and manufacturers' minimum run times are a few minutes to half an
+hour; 240 min leaves room for large chillers."""
+
 PV_KW = PhysicalRange(-1e7, 1e7, "kW")
 """Aggregate PV of a fleet, before negative (night draw) values are clipped to 0: at most
 10 GW, far above any fleet the upload limit admits."""

@@ -15,6 +15,12 @@ physical range, :data:`dpflex.core.physical_ranges.FLEET_RANGES`:
 - ``temp_min_c``, ``temp_max_c``, ``temp_setpoint_c`` in [0, 50] °C; ``temp_min_c`` <
   ``temp_max_c``; ``temp_min_c`` <= ``temp_setpoint_c`` <= ``temp_max_c``
 - ``temp_initial_c`` in [-60, 80] °C (a building may start outside its comfort band)
+- optional columns (:data:`dpflex.core.fleet.FLEET_OPTIONAL_COLUMNS`; a missing column or
+  an empty cell means "not given"): ``min_on_minutes`` and ``min_off_minutes`` in
+  [0, 240] min (not given: the organisation's default); ``hvac_on_initial`` 0 or 1 (the
+  state the unit starts the run in; not given: OFF); ``spell_initial_minutes`` in
+  [0, 1000000] min (how long the unit has been in that state; not given: long enough that
+  nothing is locked), only with ``hvac_on_initial``
 - ``building_id``: unique (compared exactly, after stripping whitespace), 1 to
   ``BUILDING_ID_MAX_CHARS`` characters matching ``BUILDING_ID_PATTERN``: letters, digits
   (any script) and ``_``, then also ``.`` and ``-``. So an id can never start a
@@ -29,8 +35,8 @@ import re
 import numpy as np
 
 from dpflex.core.errors import InvalidFleetError
-from dpflex.core.fleet import FLEET_COLUMNS, FLEET_NUMERIC_COLUMNS, Fleet
-from dpflex.core.physical_ranges import FLEET_RANGES
+from dpflex.core.fleet import FLEET_COLUMNS, FLEET_NUMERIC_COLUMNS, FLEET_OPTIONAL_COLUMNS, Fleet
+from dpflex.core.physical_ranges import FLEET_OPTIONAL_RANGES, FLEET_RANGES
 from dpflex.io._csv import (
     CsvSource,
     CsvTable,
@@ -77,21 +83,26 @@ def read_fleet_csv(source: CsvSource | CsvTable, *, file_name: str | None = None
         source, file_name=file_name, default_name=_DEFAULT_NAME, error=InvalidFleetError
     )
     name = table.file
-    position = check_header(table, required=FLEET_COLUMNS, error=InvalidFleetError)
+    position = check_header(table, required=FLEET_COLUMNS, optional=FLEET_OPTIONAL_COLUMNS,
+                            error=InvalidFleetError)
     if not table.rows:
         raise InvalidFleetError(name, "the file has a header but no data rows (no buildings)")
 
     ids: list[str] = []
     first_row_of: dict[str, int] = {}
-    values: dict[str, list[float]] = {col: [] for col in FLEET_NUMERIC_COLUMNS}
+    values: dict[str, list[float]] = {
+        col: [] for col in FLEET_NUMERIC_COLUMNS + FLEET_OPTIONAL_COLUMNS
+    }
     for row, record in iter_records(table, position, InvalidFleetError):
-        parsed: dict[str, float] = {}
+        parsed: dict[str, float] = dict.fromkeys(FLEET_OPTIONAL_COLUMNS, float("nan"))
         for col, cell in record.items():
             if col == "building_id":
                 _check_id(cell, name, row, first_row_of)
                 continue
+            if col in FLEET_OPTIONAL_RANGES and cell == "":
+                continue  # not given
             value = parse_float(cell, file=name, row=row, column=col, error=InvalidFleetError)
-            allowed = FLEET_RANGES[col]
+            allowed = FLEET_RANGES.get(col) or FLEET_OPTIONAL_RANGES[col]
             if not allowed.contains(value):
                 raise InvalidFleetError(
                     name,
@@ -102,14 +113,31 @@ def read_fleet_csv(source: CsvSource | CsvTable, *, file_name: str | None = None
                 )
             parsed[col] = value
         _check_band(parsed, name, row)
+        _check_initial_spell(parsed, name, row)
         ids.append(record["building_id"])
         first_row_of[record["building_id"]] = row
-        for col in FLEET_NUMERIC_COLUMNS:
+        for col in FLEET_NUMERIC_COLUMNS + FLEET_OPTIONAL_COLUMNS:
             values[col].append(parsed[col])
 
     return Fleet(
-        tuple(ids), *(np.array(values[col], dtype=np.float64) for col in FLEET_NUMERIC_COLUMNS)
+        tuple(ids),
+        *(np.array(values[col], dtype=np.float64)
+          for col in FLEET_NUMERIC_COLUMNS + FLEET_OPTIONAL_COLUMNS),
     )
+
+
+def _check_initial_spell(parsed: dict[str, float], name: str, row: int) -> None:
+    """``hvac_on_initial`` is 0 or 1; ``spell_initial_minutes`` needs it (the spell is in
+    that state)."""
+    state = parsed["hvac_on_initial"]
+    if not np.isnan(state) and state not in (0.0, 1.0):
+        raise InvalidFleetError(name, f"hvac_on_initial = {state:g} must be 0 (OFF) or 1 (ON)",
+                                row=row, column="hvac_on_initial")
+    if np.isnan(state) and not np.isnan(parsed["spell_initial_minutes"]):
+        raise InvalidFleetError(
+            name, "spell_initial_minutes is given but hvac_on_initial is not: say which "
+            "state (0 OFF, 1 ON) the unit has been in for that long",
+            row=row, column="spell_initial_minutes")
 
 
 def _check_id(cell: str, name: str, row: int, first_row_of: dict[str, int]) -> None:
@@ -162,7 +190,8 @@ def fleet_to_csv(fleet: Fleet) -> str:
 
     Returns
     -------
-    str : CSV text, header ``FLEET_COLUMNS``, one row per building, ``'\\n'`` line ends;
+    str : CSV text, header ``FLEET_COLUMNS`` then the optional columns some building
+        gives (empty cells where others do not), one row per building, ``'\\n'`` line ends;
         numbers in Python's shortest round-trip form (``repr``), so reading the text back
         gives bit-identical values
 
@@ -175,8 +204,11 @@ def fleet_to_csv(fleet: Fleet) -> str:
     for bid in fleet.building_id:
         if bid == "" or bid != bid.strip() or "\n" in bid or "\r" in bid:
             raise ValueError(f"building_id {bid!r} cannot be written to CSV unchanged")
-    columns = [getattr(fleet, col) for col in FLEET_NUMERIC_COLUMNS]
+    # an optional column is written only when some building gives it; nan: an empty cell
+    optional = tuple(c for c in FLEET_OPTIONAL_COLUMNS if not np.isnan(getattr(fleet, c)).all())
+    columns = [getattr(fleet, col) for col in FLEET_NUMERIC_COLUMNS + optional]
     rows = [
-        [bid, *(format_float(col[j]) for col in columns)] for j, bid in enumerate(fleet.building_id)
+        [bid, *("" if np.isnan(col[j]) else format_float(col[j]) for col in columns)]
+        for j, bid in enumerate(fleet.building_id)
     ]
-    return write_csv(FLEET_COLUMNS, rows)
+    return write_csv((*FLEET_COLUMNS, *optional), rows)

@@ -9,7 +9,7 @@ import numpy as np
 from sqlalchemy import delete, insert, select
 from sqlalchemy.orm import Session
 
-from dpflex.core.fleet import FLEET_NUMERIC_COLUMNS, Fleet
+from dpflex.core.fleet import FLEET_NUMERIC_COLUMNS, FLEET_OPTIONAL_COLUMNS, Fleet
 from dpflex.storage.models import BuildingRow, FleetRow
 
 
@@ -37,9 +37,13 @@ def create_fleet(
     session.add(row)
     session.flush()
     columns = {c: getattr(fleet, c).tolist() for c in FLEET_NUMERIC_COLUMNS}
+    # optional columns: nan (not given) is stored as NULL
+    optional = {c: [None if np.isnan(v) else v for v in getattr(fleet, c).tolist()]
+                for c in FLEET_OPTIONAL_COLUMNS}
     records = [
         {"fleet_id": row.id, "position": j, "building_id": bid,
-         **{c: columns[c][j] for c in FLEET_NUMERIC_COLUMNS}}
+         **{c: columns[c][j] for c in FLEET_NUMERIC_COLUMNS},
+         **{c: optional[c][j] for c in FLEET_OPTIONAL_COLUMNS}}
         for j, bid in enumerate(fleet.building_id)
     ]
     session.execute(insert(BuildingRow), records)
@@ -71,14 +75,16 @@ def list_fleets(*, session: Session, organisation_id: int, limit: int, offset: i
 
 def load_fleet(*, session: Session, fleet_id: int) -> Fleet:
     """The stored buildings as a :class:`Fleet`, in upload order (bit-identical values)."""
-    cols = [BuildingRow.building_id, *(getattr(BuildingRow, c) for c in FLEET_NUMERIC_COLUMNS)]
+    names = FLEET_NUMERIC_COLUMNS + FLEET_OPTIONAL_COLUMNS
+    cols = [BuildingRow.building_id, *(getattr(BuildingRow, c) for c in names)]
     rows = session.execute(
         select(*cols).where(BuildingRow.fleet_id == fleet_id).order_by(BuildingRow.position)
     ).all()
     ids = tuple(r[0] for r in rows)
-    arrays = np.array([r[1:] for r in rows], dtype=np.float64).reshape(len(rows),
-                                                                       len(FLEET_NUMERIC_COLUMNS))
-    return Fleet(ids, *(arrays[:, i].copy() for i in range(len(FLEET_NUMERIC_COLUMNS))))
+    # NULL (an optional column not given) becomes nan
+    arrays = np.array([[np.nan if v is None else v for v in r[1:]] for r in rows],
+                      dtype=np.float64).reshape(len(rows), len(names))
+    return Fleet(ids, *(arrays[:, i].copy() for i in range(len(names))))
 
 
 def list_buildings(*, session: Session, fleet_id: int, limit: int, offset: int

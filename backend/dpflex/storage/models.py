@@ -251,6 +251,11 @@ class BuildingRow(Base):
     temp_max_c: Mapped[float] = mapped_column(Double)
     temp_setpoint_c: Mapped[float] = mapped_column(Double)
     temp_initial_c: Mapped[float] = mapped_column(Double)
+    # compressor protection (NULL: not given; see dpflex.core.compressor)
+    min_on_minutes: Mapped[float | None] = mapped_column(Double, nullable=True)
+    min_off_minutes: Mapped[float | None] = mapped_column(Double, nullable=True)
+    hvac_on_initial: Mapped[float | None] = mapped_column(Double, nullable=True)
+    spell_initial_minutes: Mapped[float | None] = mapped_column(Double, nullable=True)
 
     fleet: Mapped[FleetRow] = relationship(back_populates="buildings")
 

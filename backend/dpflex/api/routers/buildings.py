@@ -12,7 +12,7 @@ from fastapi import APIRouter, Path, Query
 from fastapi.responses import JSONResponse
 
 from dpflex.core.band_violations import band_violations
-from dpflex.core.fleet import FLEET_NUMERIC_COLUMNS
+from dpflex.core.fleet import FLEET_NUMERIC_COLUMNS, FLEET_OPTIONAL_COLUMNS
 from dpflex.figures.building import building_trace_figure
 from dpflex.io.fleet_csv import BUILDING_ID_MAX_CHARS, BUILDING_ID_PATTERN
 from dpflex.storage import fleets as fleet_repo
@@ -38,6 +38,10 @@ BUILDING_UNITS = {
     "temp_max_c": "°C",
     "temp_setpoint_c": "°C",
     "temp_initial_c": "°C",
+    "min_on_minutes": "min",
+    "min_off_minutes": "min",
+    "hvac_on_initial": "0/1",
+    "spell_initial_minutes": "min",
 }
 MAX_PAGE = 1000
 Limit = Annotated[int, Query(ge=1, le=MAX_PAGE, description="rows per page")]
@@ -76,6 +80,8 @@ def get_fleet_buildings(
                 "position": r.position,
                 "building_id": r.building_id,
                 **{c: getattr(r, c) for c in FLEET_NUMERIC_COLUMNS},
+                # optional: null where the fleet gives none (the organisation's default)
+                **{c: getattr(r, c) for c in FLEET_OPTIONAL_COLUMNS},
             }
             for r in rows
         ]

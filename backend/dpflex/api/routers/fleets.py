@@ -11,7 +11,7 @@ from starlette.concurrency import run_in_threadpool
 
 from dpflex.config import Settings
 from dpflex.core.errors import InvalidFleetError
-from dpflex.core.fleet import FLEET_COLUMNS, FLEET_NUMERIC_COLUMNS
+from dpflex.core.fleet import FLEET_COLUMNS, FLEET_NUMERIC_COLUMNS, FLEET_OPTIONAL_COLUMNS
 from dpflex.io.fleet_csv import (
     BUILDING_ID_MAX_CHARS,
     BUILDING_ID_PATTERN,
@@ -39,7 +39,9 @@ _BUILDING_SCHEMA: dict[str, Any] = {
     "type": "object",
     "properties": {"building_id": {"type": "string", "pattern": f"^{BUILDING_ID_PATTERN}$",
                                    "maxLength": BUILDING_ID_MAX_CHARS},
-                   **{c: {"type": "number"} for c in FLEET_NUMERIC_COLUMNS}},
+                   **{c: {"type": "number"} for c in FLEET_NUMERIC_COLUMNS},
+                   # optional (compressor protection); null or absent: not given
+                   **{c: {"type": ["number", "null"]} for c in FLEET_OPTIONAL_COLUMNS}},
     "required": list(FLEET_COLUMNS),
 }
 UPLOAD_OPENAPI: dict[str, Any] = {
@@ -85,7 +87,8 @@ def _store(db: Database, settings: Settings, upload: Upload, principal: Principa
              openapi_extra=UPLOAD_OPENAPI, summary="Upload a fleet")
 async def create_fleet(request: Request, principal: Operator, db: DbDep,
                        settings: SettingsDep) -> FleetOut:
-    upload = await read_upload(request, rows_key="buildings", columns=FLEET_COLUMNS,
+    upload = await read_upload(request, rows_key="buildings",
+                               columns=FLEET_COLUMNS + FLEET_OPTIONAL_COLUMNS,
                                error=InvalidFleetError, default_name="fleet")
     return await run_in_threadpool(_store, db, settings, upload, principal, request)
 
