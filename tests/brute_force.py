@@ -55,11 +55,17 @@ def _outside_band_c(fleet: Fleet, temps_c: np.ndarray) -> np.ndarray:
 
 def enumerate_step(fleet: Fleet, temp0_c: np.ndarray, t_out_c: np.ndarray, ghi_w_m2: np.ndarray,
                    reference_kw: np.ndarray, settings: MiqpSettings, t_step_h: float, *,
-                   applied_step_rule: bool = True) -> Enumerated:
+                   applied_step_rule: bool = True,
+                   spell: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
+                   ) -> Enumerated:
     """Every plan of one step over ``len(reference_kw)`` steps (2^(N H) of them).
 
     ``applied_step_rule``: the applied step never takes a choice that leaves the band when
     the other keeps the unit inside (the MIQP controller's rule); False: every plan counts.
+    ``spell``: (state before the step (N,) bool, minutes in it (N,), minimum on (N,),
+    minimum off (N,) [min]): only plans in which every spell that ends within the horizon
+    (the carried-in one included) lasted its minimum count; a unit locked in its state
+    (its spell shorter than its minimum) is exempt from the applied-step rule.
     """
     n, horizon = fleet.size, len(reference_kw)
     seqs = np.array(list(itertools.product((0, 1), repeat=horizon)), dtype=float)  # (S, H)
@@ -83,8 +89,24 @@ def enumerate_step(fleet: Fleet, temp0_c: np.ndarray, t_out_c: np.ndarray, ghi_w
     on_banned, off_banned = (viol_on > 0) & (viol_off == 0), (viol_off > 0) & (viol_on == 0)
     if not applied_step_rule:
         on_banned[:] = off_banned[:] = False
+    keeps_minimums = np.ones((n, len(seqs)), dtype=bool)
+    if spell is not None:
+        state0, minutes0, min_on, min_off = spell
+        locked = minutes0 < np.where(state0, min_on, min_off) - 1e-9
+        on_banned &= ~locked
+        off_banned &= ~locked
+        for j in range(n):
+            for s, seq in enumerate(seqs):
+                state, minutes = bool(state0[j]), float(minutes0[j])
+                for u in seq:
+                    if bool(u) != state:
+                        if minutes < (min_on[j] if state else min_off[j]) - 1e-9:
+                            keeps_minimums[j, s] = False
+                        state, minutes = bool(u), 0.0
+                    minutes += t_step_h * 60.0
     first_on = seqs[:, 0] == 1
     allowed = ~((on_banned[:, None] & first_on) | (off_banned[:, None] & ~first_on))
+    allowed &= keeps_minimums
     plans = np.array(list(itertools.product(range(len(seqs)), repeat=n)))  # (S^N, N)
     rows = np.arange(n)
     fleet_kw = np.einsum("pnh,n->ph", seqs[plans], fleet.hvac_power_kw)  # (P, H)
