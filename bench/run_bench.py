@@ -6,8 +6,9 @@ the paper's case (100 buildings, 432 ten-minute steps of measured July data), th
 perfect-foresight physical limit, the first-step-weight trade-off, longer horizons, and
 the MIQP / decomposition path at 100, 1,000 and 10,000 buildings (these sections plan on
 the paper's perfect forecasts), then the forecast section (:mod:`bench.forecast_bench`):
-every forecaster on the paper's case and two unseen scenarios. Prints one JSON
-document and keeps it in bench/results/latest.json.
+every forecaster on the paper's case and two unseen scenarios, and the compressor section
+(:mod:`bench.compressor_bench`): minimum on/off times of 0-30 min on the paper's case.
+Prints one JSON document and keeps it in bench/results/latest.json.
 """
 
 from __future__ import annotations
@@ -230,6 +231,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=RESULTS)
     p.add_argument("--no-forecast", action="store_true",
                    help="skip the forecast section (realistic forecasters against perfect)")
+    p.add_argument("--no-compressor", action="store_true",
+                   help="skip the compressor section (minimum on/off times 0-30 min)")
+    p.add_argument("--compressor-steps", type=int, default=144,
+                   help="steps of the paper case the compressor section runs")
     p.add_argument("--baseline-src",
                    help="forecast section: also time an older checkout's closed loop")
     args = p.parse_args(argv)
@@ -245,6 +250,10 @@ def main(argv: list[str] | None = None) -> int:
         "paper_case": paper_case(args, log),
         "scale": scale(args, log),
     }
+    if not args.no_compressor:
+        from .compressor_bench import compressor_section
+
+        doc["compressor"] = compressor_section(log, args.compressor_steps)
     if not args.no_forecast:
         from .forecast_bench import forecast_section
 

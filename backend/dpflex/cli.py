@@ -87,6 +87,12 @@ def _parser() -> argparse.ArgumentParser:
                      help="R_w on (T - setpoint)^2 [1/°C²]")
     ctl.add_argument("--time-limit-s", type=float, default=defaults.solve_time_limit_s,
                      help="SCIP wall-clock safety cap per step [s] (work limits end a solve)")
+    ctl.add_argument("--min-on-minutes", type=float, default=defaults.min_on_minutes_default,
+                     help="minimum on time of every compressor whose fleet row gives none "
+                     "[min, 0-240] (0: no limit)")
+    ctl.add_argument("--min-off-minutes", type=float, default=defaults.min_off_minutes_default,
+                     help="minimum off time of every compressor whose fleet row gives none "
+                     "[min, 0-240] (0: no limit)")
     ctl.add_argument("--steps", type=int, help="run only the first N steps of the profile")
     fc = sim.add_argument_group("forecasts (DOMAIN section 9)")
     fc.add_argument("--forecast", choices=FORECASTERS, default=defaults.forecast,
@@ -123,6 +129,8 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         forecast=args.forecast,
         robust_margin=not args.no_robust_margin,
         value_of_information=args.value_of_information,
+        min_on_minutes_default=args.min_on_minutes,
+        min_off_minutes_default=args.min_off_minutes,
     )
     if (args.forecast == "uploaded") != (args.forecast_file is not None):
         parser.error("--forecast-file goes with --forecast uploaded, and only with it")

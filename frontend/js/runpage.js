@@ -40,12 +40,24 @@ export function kpiCards(run) {
         el("span", { class: "part", dataset: { part: "avoidable" } }, fmtUnit(m.avoidable_violation_degh, "°C·h", 3)),
         " + set up by earlier steps (both choices left the band) ",
         el("span", { class: "part", dataset: { part: "avoidable" } }, fmtUnit(m.control_caused_not_avoidable_degh, "°C·h", 3)),
+        " + held by a minimum on/off time (the lock wins, comfort is soft) ",
+        el("span", { class: "part", dataset: { part: "lock" } }, fmtUnit(m.lock_caused_violation_degh ?? 0, "°C·h", 3)),
         el("br"), "Not caused by control, not counted: too hot while ON (capacity) ",
         fmtUnit(m.above_band_after_on_degh, "°C·h", 3), ", drifting too cold while OFF ",
         fmtUnit(m.below_band_drift_off_degh, "°C·h", 3), ".")),
     kpi("kpi-switches", "Switches", fmt(m.switches_total, 0),
-      `${fmt(m.switches_per_unit_per_day_mean, 2)} per unit per day on average; the most-switched unit ` +
-      `switched ${fmt(m.switches_per_unit_max, 0)} times over the whole run`),
+      el("span", {},
+        `${fmt(m.switches_per_unit_per_day_mean, 2)} per unit per day on average; the most-switched unit ` +
+        `switched ${fmt(m.switches_per_unit_max, 0)} times over the whole run`,
+        el("br"), el("span", { class: "part", dataset: { part: "starts" } },
+          `Starts per unit per day: mean ${fmt(m.starts_per_unit_per_day_mean, 1)}, ` +
+          `max ${fmt(m.starts_per_unit_per_day_max, 1)}`),
+        el("br"), el("span", { class: "part", dataset: { part: "spells" } },
+          `Spells (complete ones: not the first, begun before the run, nor the last): ` +
+          `ON ${spellRange(m.spell_shortest_on_minutes, m.spell_longest_on_minutes)}, ` +
+          `OFF ${spellRange(m.spell_shortest_off_minutes, m.spell_longest_off_minutes)}; ` +
+          `${fmt(m.spells_shorter_than_minimum, 0)} shorter than the unit's minimum on/off time` +
+          compressorWords(m))),
     kpi("kpi-pv", "PV absorbed by the fleet", fmtUnit(m.pv_absorbed_kwh, "kWh", 1),
       `${pct(m.pv_absorbed_fraction)} of ${fmtUnit(m.pv_energy_kwh, "kWh", 1)} PV; fleet used ` +
       `${fmtUnit(m.energy_kwh, "kWh", 1)}`),
@@ -61,6 +73,19 @@ export function kpiCards(run) {
         ? "The greedy controller proves no bound."
         : `p95 ${fmt(100 * m.gap_p95, 3)} %; absolute: median ${fmt(m.gap_abs_median, 4)}, ` +
           `p95 ${fmt(m.gap_abs_p95, 4)} objective units. ${scipWords(m, run.control || {})}`));
+}
+
+/** "10–60 min" for a spell range, "none" when the run has no complete spell. */
+function spellRange(shortest, longest) {
+  if (shortest === null || shortest === undefined) return "none complete";
+  return `${fmt(shortest, 0)}–${fmt(longest, 0)} min`;
+}
+
+/** The minimum on/off times the run kept (from its metrics; absent: none). */
+function compressorWords(m) {
+  if (!m.buildings_with_minimums) return " (no minimum on/off times set).";
+  return ` (minimums up to ${fmt(m.min_on_minutes_max, 0)} min ON and ` +
+    `${fmt(m.min_off_minutes_max, 0)} min OFF, on ${plural(m.buildings_with_minimums, "building")}).`;
 }
 
 /** The run's privacy badge: seeded noise, or what its per-step ε protects (server's words). */

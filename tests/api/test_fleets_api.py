@@ -248,3 +248,29 @@ def _profile() -> str:
     from service_support import profile_csv
 
     return profile_csv()
+
+
+def test_json_buildings_may_give_the_compressor_columns_and_the_table_shows_them(client):
+    buildings = _json_buildings(3)
+    buildings[0] |= {"min_on_minutes": 20, "min_off_minutes": 10, "hvac_on_initial": 1,
+                     "spell_initial_minutes": 5}
+    buildings[1] |= {"min_on_minutes": None}  # null: not given
+    r = client.post("/api/fleets", json={"name": "compressors", "buildings": buildings})
+    assert r.status_code == 201, r.text
+    page = client.get(f"/api/fleets/{r.json()['id']}/buildings").json()
+    first, second = page["buildings"][:2]
+    assert (first["min_on_minutes"], first["min_off_minutes"], first["hvac_on_initial"],
+            first["spell_initial_minutes"]) == (20.0, 10.0, 1.0, 5.0)
+    assert second["min_on_minutes"] is None and second["hvac_on_initial"] is None
+    assert page["units"]["min_on_minutes"] == "min"
+    back = read_fleet_csv(client.get(f"/api/fleets/{r.json()['id']}/buildings.csv").content,
+                          file_name="x.csv")
+    assert back.min_on_minutes[0] == 20.0 and math.isnan(back.min_on_minutes[1])
+
+
+def test_an_out_of_range_minimum_is_422_naming_row_and_column_and_nothing_is_stored(client):
+    buildings = _with(_json_buildings(3), 2, "min_off_minutes", 500)
+    r = client.post("/api/fleets", json={"name": "bad", "buildings": buildings})
+    assert r.status_code == 422, r.text
+    assert (r.json()["row"], r.json()["column"]) == (3, "min_off_minutes")
+    _assert_nothing_stored(client)

@@ -225,6 +225,11 @@ def test_the_solver_panel_names_both_limits_the_absolute_gap_and_what_scip_did(
     switches = page.locator("#kpi-switches")
     expect(switches).to_contain_text(
         f"the most-switched unit switched {m['switches_per_unit_max']:,} times over the whole run")
+    expect(switches.locator('[data-part="starts"]')).to_contain_text(
+        "Starts per unit per day: mean ")
+    expect(switches.locator('[data-part="spells"]')).to_contain_text(
+        f"{m['spells_shorter_than_minimum']} shorter than the unit's minimum on/off time "
+        "(no minimum on/off times set).")
     layout = page.evaluate("() => document.getElementById('chart-solver').layout")
     names = page.evaluate("() => document.getElementById('chart-solver').data.map(t => t.name)")
     assert names == ["whole step time",

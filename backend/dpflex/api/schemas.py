@@ -108,6 +108,14 @@ class ControlIn(BaseModel):
     value_of_information: bool = Field(default=_CONTROL.value_of_information,
                                        description="also run the same noise with 'perfect' "
                                        "(one more closed loop)")
+    min_on_minutes_default: float = Field(
+        default=_CONTROL.min_on_minutes_default,
+        description="minimum on time of every compressor whose fleet row gives none [min], "
+        "0-240; 0: no limit (a hard limit; docs/model.md)")
+    min_off_minutes_default: float = Field(
+        default=_CONTROL.min_off_minutes_default,
+        description="minimum off time of every compressor whose fleet row gives none [min], "
+        "0-240; 0: no limit")
 
 
 class RunIn(BaseModel):

@@ -53,7 +53,9 @@ class RunMetrics:
     spell of each unit, begun before the run, and the last, cut by its end, are left out;
     nan: none); ``spells_shorter_than_minimum`` counts complete spells shorter than their
     unit's minimum (0 for every controller: the limits are hard);
-    ``steps_locked_unit_share`` is the share of (step, unit) pairs held by a lock.
+    ``steps_locked_unit_share`` is the share of (step, unit) pairs held by a lock;
+    ``min_on_minutes_max``, ``min_off_minutes_max`` and ``buildings_with_minimums`` say
+    which limits the run kept.
     The noise the grid sees, pv - fleet power, differs from the sampled noise by minus the
     tracking error, so its rms difference is ``rmse_all_kw``.
     """
@@ -89,6 +91,9 @@ class RunMetrics:
     spell_longest_off_minutes: float
     spells_shorter_than_minimum: int
     steps_locked_unit_share: float
+    min_on_minutes_max: float
+    min_off_minutes_max: float
+    buildings_with_minimums: int
     energy_kwh: float
     pv_energy_kwh: float
     pv_absorbed_kwh: float
@@ -146,7 +151,8 @@ def run_metrics(fleet: Fleet, profile: Profile, result: ClosedLoopResult) -> Run
     avoidable_degh = float(caused[other_keeps_inside & ~locked].sum() * t_step_h)
     not_avoidable_degh = float(caused[~other_keeps_inside & ~locked].sum() * t_step_h)
     lock_degh = float(caused[locked].sum() * t_step_h)
-    spells = spell_summary(result.hvac_on, t_step_h, result.limits)
+    lim = result.limits
+    spells = spell_summary(result.hvac_on, t_step_h, lim)
     pred = result.forecasts.temp_predicted_c
     pred_above = np.maximum(pred - fleet.temp_max_c, 0.0)
     pred_below = np.maximum(fleet.temp_min_c - pred, 0.0)
@@ -196,6 +202,10 @@ def run_metrics(fleet: Fleet, profile: Profile, result: ClosedLoopResult) -> Run
         spell_longest_off_minutes=spells.spell_longest_off_minutes,
         spells_shorter_than_minimum=spells.spells_shorter_than_minimum,
         steps_locked_unit_share=float(locked.mean()) if locked.size else 0.0,
+        min_on_minutes_max=0.0 if lim is None else float(lim.min_on_minutes.max(initial=0.0)),
+        min_off_minutes_max=0.0 if lim is None else float(lim.min_off_minutes.max(initial=0.0)),
+        buildings_with_minimums=0 if lim is None else int(
+            ((lim.min_on_minutes > 0) | (lim.min_off_minutes > 0)).sum()),
         energy_kwh=energy_kwh,
         pv_energy_kwh=pv_energy_kwh,
         pv_absorbed_kwh=absorbed_kwh,
