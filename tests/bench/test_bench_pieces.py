@@ -76,3 +76,15 @@ def test_the_forecast_targets_pick_the_best_realistic_forecaster_and_judge_it():
     t = targets(rows)
     assert t["best_realistic"] == "ml" and not t["no_worse_than_greedy"]
     assert not t["within_10pct_of_perfect"]
+
+
+def test_the_compressor_section_reports_every_minimum_with_no_short_spell():
+    from bench.compressor_bench import MINIMUMS_MIN, compressor_section
+
+    doc = compressor_section(lambda what: None, steps=6)
+    assert doc["inputs"]["steps"] == 6 and doc["inputs"]["buildings"] == 100
+    runs = doc["runs"]
+    assert {(r["controller"], r["min_on_off_minutes"]) for r in runs.values()} == {
+        (c, m) for c in ("miqp", "greedy") for m in MINIMUMS_MIN}
+    assert all(r["spells_shorter_than_minimum"] == 0 for r in runs.values())
+    assert runs["miqp_0min"]["rmse_all_vs_no_minimum"] == 1.0
