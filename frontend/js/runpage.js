@@ -57,7 +57,7 @@ export function kpiCards(run) {
           `ON ${spellRange(m.spell_shortest_on_minutes, m.spell_longest_on_minutes)}, ` +
           `OFF ${spellRange(m.spell_shortest_off_minutes, m.spell_longest_off_minutes)}; ` +
           `${fmt(m.spells_shorter_than_minimum, 0)} shorter than the unit's minimum on/off time` +
-          compressorWords(m))),
+          compressorWords(m)))),
     kpi("kpi-pv", "PV absorbed by the fleet", fmtUnit(m.pv_absorbed_kwh, "kWh", 1),
       `${pct(m.pv_absorbed_fraction)} of ${fmtUnit(m.pv_energy_kwh, "kWh", 1)} PV; fleet used ` +
       `${fmtUnit(m.energy_kwh, "kWh", 1)}`),

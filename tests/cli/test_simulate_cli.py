@@ -80,6 +80,8 @@ def _expect_exit_2(argv, capsys, *needles):
         (["--horizon-steps", "0"], ["horizon_steps"]),
         (["--horizon-steps", "two"], ["--horizon-steps"]),
         (["--time-limit-s", "-1"], ["solve_time_limit_s"]),
+        (["--min-on-minutes", "241"], ["min_on_minutes_default"]),
+        (["--min-off-minutes", "-5"], ["min_off_minutes_default"]),
         (["--steps", "1"], ["--steps"]),
         (["--seed", "-3"], ["seed"]),
     ],
