@@ -259,6 +259,10 @@ def test_the_fleet_page_pages_its_buildings_and_a_run_shows_who_left_the_band(
     expect(page.locator("table.buildings thead")).to_contain_text("R [°C/kW]")
     expect(page.locator("table.buildings thead")).to_contain_text("HVAC power [kW]")
     expect(page.locator("table.buildings thead")).to_contain_text("band min [°C]")
+    # compressor protection columns: not given in this fleet, the organisation's default
+    expect(page.locator("table.buildings thead")).to_contain_text("min on [min]")
+    expect(page.locator("table.buildings thead")).to_contain_text("initially on [0/1]")
+    expect(page.locator("table.buildings tbody tr").first.locator("td").last).to_have_text("–")
     _no_sideways_scroll(page)
     _shot(page, tmp_path, "fleet-buildings")
     page.locator("#buildings-pager .pager-next").click()
