@@ -358,3 +358,27 @@ def test_the_organisation_defaults_are_range_checked():
             ControlSpec(min_on_minutes_default=bad)
         assert info.value.parameter == "min_on_minutes_default"
     assert ControlSpec(min_off_minutes_default=240).min_off_minutes_default == 240
+
+
+def test_chunked_subproblems_see_the_same_allowed_sequences():
+    from concurrent.futures import ThreadPoolExecutor
+
+    from dpflex.core.mpc import build_choice_problem
+
+    fleet = make_fleet(7, seed=3)
+    model = DiscreteThermalModel.for_fleet(fleet, 1 / 6)
+    rng = np.random.default_rng(3)
+    temp0 = rng.uniform(22.6, 23.4, 7)
+    drive = model.drive_c(np.full(6, 31.0), np.full(6, 700.0))
+    state = CompressorState(CompressorLimits(np.full(7, 30.0), np.full(7, 20.0)),
+                            SpellState(rng.uniform(size=7) < 0.5, rng.choice([0.0, 10, 40], 7)),
+                            1 / 6)
+    ctx = StepContext(0, temp0, drive, np.full(6, 15.0),
+                      unit_freedom(model, temp0, drive[0], state.locked_on, state.locked_off),
+                      compressor=state)
+    whole = build_choice_problem(model, ctx, MiqpSettings())
+    with ThreadPoolExecutor(2) as pool:
+        chunked = build_choice_problem(model, ctx, MiqpSettings(), pool, chunk_buildings=3)
+    np.testing.assert_array_equal(whole.cost, chunked.cost)
+    assert np.isinf(whole.cost).sum() > np.isinf(build_choice_problem(
+        model, replace(ctx, compressor=None), MiqpSettings()).cost).sum()
