@@ -22,6 +22,7 @@ from dpflex.core.closed_loop import (
     StepObserver,
     simulate_closed_loop,
 )
+from dpflex.core.compressor import CompressorLimits, minimum_steps
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.fleet import Fleet
 from dpflex.core.forecast import (
@@ -54,7 +55,9 @@ FORMULATION = (
     "+ sum_j [R_w sum_t (T_j(t) - setpoint_j)^2 + soft-band penalty], u binary; solved exactly "
     "as a choice of one on/off sequence per building (temperatures eliminated in closed form; "
     "move blocking above 8 free decisions); on the applied step a choice that leaves the "
-    "band while the other keeps the unit inside is excluded. Incumbent: local search from "
+    "band while the other keeps the unit inside is excluded, and so is any sequence that "
+    "ends a spell (the carried-in one included) before the unit's minimum on/off time "
+    "(hard limits; a locked unit is exempt from the band rule). Incumbent: local search from "
     "the shifted previous plan, the priority stack and the Lagrangian best response, plus "
     "pair moves; bound: Lagrangian dual (= convex relaxation); SCIP (one model per fleet "
     "and horizon, updated each step) while the gap exceeds mip_gap, up to "
@@ -119,10 +122,12 @@ def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the wor
     accounting = privacy_accounting(privacy, profile.steps, profile.t_step_h)
     release = release_reference_kw(privacy, profile.pv_kw)
     forecaster = _forecaster(control, profile, history, uploaded, uploaded_source, location)
+    limits = CompressorLimits.resolve(fleet, control.min_on_minutes_default,
+                                      control.min_off_minutes_default)
     result = simulate_closed_loop(
         fleet, profile, release.reference_kw, control.build(), forecaster=forecaster,
         noise_kw=release.noise_kw, history=history, robust_margin=control.robust_margin,
-        progress=progress, should_cancel=should_cancel, on_step=on_step,
+        progress=progress, should_cancel=should_cancel, on_step=on_step, compressor=limits,
     )
     metrics = run_metrics(fleet, profile, result)
     perfect: RunMetrics | None = None
@@ -131,7 +136,7 @@ def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the wor
             fleet, profile, release.reference_kw, control.build(),
             forecaster=_forecaster(control, profile, history, None, None, None, "perfect"),
             noise_kw=release.noise_kw, history=history, robust_margin=control.robust_margin,
-            should_cancel=should_cancel,
+            should_cancel=should_cancel, compressor=limits,
         )
         perfect = run_metrics(fleet, profile, oracle)
     manifest = build_manifest(
@@ -139,8 +144,29 @@ def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the wor
         data=data or {}, started=started, wall_s=time.perf_counter() - t0,
     )
     manifest["forecast"] = json_safe(forecast_summary(profile, result, metrics, perfect, history))
+    manifest["compressor"] = json_safe(compressor_summary(fleet, limits, profile.t_step_h))
     return RunOutput(fleet, profile, privacy, control, release, accounting, result, metrics,
                      manifest)
+
+
+def compressor_summary(fleet: Fleet, limits: CompressorLimits, t_step_h: float
+                       ) -> dict[str, Any]:
+    """The manifest's compressor section: the minimum on/off times the run kept."""
+    steps_on = minimum_steps(limits.min_on_minutes, t_step_h)
+    steps_off = minimum_steps(limits.min_off_minutes, t_step_h)
+    return {
+        "min_on_minutes_max": float(limits.min_on_minutes.max(initial=0.0)),
+        "min_off_minutes_max": float(limits.min_off_minutes.max(initial=0.0)),
+        "min_on_steps_max": int(steps_on.max(initial=0)),
+        "min_off_steps_max": int(steps_off.max(initial=0)),
+        "buildings_with_limits": int(((limits.min_on_minutes > 0)
+                                      | (limits.min_off_minutes > 0)).sum()),
+        "buildings_from_fleet": int((~np.isnan(fleet.min_on_minutes)
+                                     | ~np.isnan(fleet.min_off_minutes)).sum()),
+        "rule": "hard limits: a unit whose spell is shorter than its minimum keeps its state "
+        "(comfort stays soft; a violation while locked is lock_caused_violation_degh); a "
+        "minimum that is not a multiple of the step rounds up to ceil(minimum / step) steps",
+    }
 
 
 def json_safe(value: Any) -> Any:
