@@ -101,6 +101,27 @@ def _parser() -> argparse.ArgumentParser:
                     help="plan on the plain comfort band (no margin against forecast error)")
     sim.add_argument("--out", type=Path, required=True, help="output folder")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    fit = sub.add_parser(
+        "fit-fleet",
+        help="fit each building's thermal model from thermostat telemetry",
+        description="Fit the 1R1C model (docs/model.md) of every building in a thermostat "
+        "telemetry CSV (docs/formats.md) with the weather of a profile CSV, and write a "
+        "fleet CSV that 'dpflex simulate --fleet' accepts plus the fit report (JSON).",
+    )
+    fit.add_argument("--telemetry", type=Path, required=True, help="thermostat telemetry CSV")
+    fit.add_argument("--profile", type=Path, required=True,
+                     help="profile CSV whose temp_outdoor_c and ghi_w_m2 cover the telemetry")
+    fit.add_argument("--hvac-power-kw", type=float,
+                     help="rated electric power when ON of every unit [kW] (else the "
+                     "telemetry's hvac_power_kw column)")
+    fit.add_argument("--cop", type=float,
+                     help="nameplate cop of every unit (else the telemetry's cop column; "
+                     "without either, R assumes cop 2.5 and the report says so)")
+    fit.add_argument("--out", type=Path, required=True, help="fleet CSV to write")
+    fit.add_argument("--report", type=Path, help="fit report JSON to write")
+    fit.add_argument("--include-all", action="store_true",
+                     help="keep poorly identified buildings in the fleet too")
+    fit.add_argument("--quiet", action="store_true", help="no progress")
     sub.add_parser("bench", add_help=False,
                    help="benchmark the controllers side by side (dpflex bench --help)")
     add_service_commands(sub)
@@ -208,6 +229,54 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     return 0
 
 
+def _fit_fleet(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from .core.errors import InvalidParameterError
+    from .core.fit.thermal_fit import FitOptions, fit_fleet
+    from .core.physical_ranges import FLEET_RANGES
+    from .io.fleet_csv import fleet_to_csv
+    from .io.profile_csv import read_profile_csv
+    from .io.telemetry_csv import read_telemetry_csv
+
+    for option, path in (("--telemetry", args.telemetry), ("--profile", args.profile)):
+        if not path.is_file():
+            parser.error(f"{option}: no such file: {path}")
+    for option, value, column in (("hvac_power_kw", args.hvac_power_kw, "hvac_power_kw"),
+                                  ("cop", args.cop, "cop")):
+        if value is not None and not FLEET_RANGES[column].contains(value):
+            raise InvalidParameterError(option, f"must be {FLEET_RANGES[column].words()},"
+                                        f" got {value:g}")
+    buildings = read_telemetry_csv(args.telemetry)
+    profile = read_profile_csv(args.profile)
+    options = FitOptions(hvac_power_kw=args.hvac_power_kw, cop=args.cop,
+                         include_all=args.include_all)
+
+    def progress(done: int, total: int) -> None:
+        if not args.quiet and (done == total or done % max(1, total // 10) == 0):
+            print(f"fit-fleet: {done}/{total} buildings fitted", file=sys.stderr)
+
+    result = fit_fleet(buildings, profile, options, progress)
+    report = result.report()
+    report["telemetry"] = _file_record(args.telemetry)
+    report["profile"] = _file_record(args.profile)
+    if args.report is not None:
+        args.report.write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
+    counts = report["counts"]
+    if result.fleet is None:
+        print(f"dpflex: error: no building is usable ({counts}); nothing written to "
+              f"{args.out}{'' if args.report is None else '; see the report ' + str(args.report)}",
+              file=sys.stderr)
+        return EXIT_BAD_INPUT
+    args.out.write_text(fleet_to_csv(result.fleet), encoding="utf-8")
+    for b in result.buildings:
+        if b.verdict != "usable":
+            print(f"fit-fleet: {b.building_id}: {b.verdict}: {'; '.join(b.reasons)}",
+                  file=sys.stderr)
+    print(json.dumps({"out": str(args.out), "report": None if args.report is None
+                      else str(args.report), "counts": counts,
+                      "kept": len(result.kept)}, indent=2))
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = _parser()
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -219,6 +288,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "simulate":
             return _simulate(args, parser)
+        if args.command == "fit-fleet":
+            return _fit_fleet(args, parser)
         if args.command in SERVICE_COMMANDS:
             return run_service_command(args)
         if args.command in ACCOUNT_COMMANDS:

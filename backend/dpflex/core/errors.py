@@ -48,6 +48,10 @@ class InvalidForecastError(InputFileError):
     """The uploaded forecast CSV is invalid."""
 
 
+class InvalidTelemetryError(InputFileError):
+    """The thermostat telemetry CSV is invalid."""
+
+
 class InvalidParameterError(DpflexError):
     """A run parameter (option, JSON field) is invalid.
 

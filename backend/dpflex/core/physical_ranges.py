@@ -56,6 +56,17 @@ FLEET_RANGES: dict[str, PhysicalRange] = {
 house (DOMAIN section 2); the upper bounds leave room for large commercial buildings.
 A building may start outside its comfort band, not outside what a building can be."""
 
+TELEMETRY_RANGES: dict[str, PhysicalRange] = {
+    "temp_indoor_c": FLEET_RANGES["temp_initial_c"],
+    "temp_setpoint_c": INDOOR_TEMP_C,
+    "hvac_on": PhysicalRange(0.0, 1.0, ""),
+    "hvac_runtime_fraction": PhysicalRange(0.0, 1.0, ""),
+    "hvac_power_kw": FLEET_RANGES["hvac_power_kw"],
+    "cop": FLEET_RANGES["cop"],
+}
+"""Per thermostat telemetry column: a measured indoor temperature is what a building can
+be (as ``temp_initial_c``), a set-point what it is cooled to; ``hvac_on`` is 0 or 1."""
+
 PV_KW = PhysicalRange(-1e7, 1e7, "kW")
 """Aggregate PV of a fleet, before negative (night draw) values are clipped to 0: at most
 10 GW, far above any fleet the upload limit admits."""
