@@ -201,3 +201,24 @@ def test_hvac_on_zero_one_telemetry_is_fitted_too():
     tau = fleet.thermal_resistance_c_per_kw * fleet.thermal_capacitance_kwh_per_c
     assert np.all(np.abs(_value(fit, "tau_h") / tau - 1) < 0.15)
     assert all(b.open_loop_24h_rmse_c < 0.3 for b in fit.buildings)
+
+
+def test_exact_telemetry_gives_the_exact_parameters():
+    """Noise-free hourly telemetry (no quantisation, jitter or gaps; the thermostat
+    decides on the hour): the fit is the model's exact inverse, to 1e-6 relative. An
+    Euler step instead of the zero-order hold would be off by about dt / 2τ = 2.5 %."""
+    profile = measured_profile(weather_site="greensboro", start="07-01", days=12,
+                               t_step_min=60, n_buildings=1).profile
+    fleet = _fleet(3, seed=13)
+    spec = ThermostatSpec(fine_step_min=60, sample_step_min=60, quantum_f=0.0, jitter_s=0.0,
+                          missing_share=0.0)
+    fit = fit_fleet(simulate_telemetry(fleet, profile, seed=1, spec=spec), profile)
+    for key, truth in (
+        ("tau_h", fleet.thermal_resistance_c_per_kw * fleet.thermal_capacitance_kwh_per_c),
+        ("thermal_resistance_c_per_kw", fleet.thermal_resistance_c_per_kw),
+        ("thermal_capacitance_kwh_per_c", fleet.thermal_capacitance_kwh_per_c),
+        ("solar_aperture_m2", fleet.solar_aperture_m2),
+        ("internal_gain_kw", fleet.internal_gain_kw),
+    ):
+        np.testing.assert_allclose(_value(fit, key), truth, rtol=1e-6, err_msg=key)
+    assert max(b.open_loop_24h_rmse_c for b in fit.buildings) < 1e-6
