@@ -9,10 +9,12 @@ from dpflex.storage.runs import LIVE_KEY
 from .schemas import FleetOut, ProfileOut, ProgressOut, RunOut
 
 
-def fleet_out(row: FleetRow) -> FleetOut:
+def fleet_out(row: FleetRow, *, with_fit_report: bool = False) -> FleetOut:
     created = as_utc(row.created_at)
     assert created is not None
+    report = (row.provenance or {}).get("fit_report") if with_fit_report else None
     return FleetOut(
+        fit_report=report,
         id=row.id, name=row.name, buildings=row.n_buildings,
         hvac_power_total_kw=row.hvac_power_total_kw, file_name=row.file_name,
         sha256=row.sha256, key=row.key, created_at=created,

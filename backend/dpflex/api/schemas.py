@@ -45,6 +45,10 @@ class FleetOut(BaseModel):
     key: str | None = Field(description="fixed key of a built-in fleet (the demo's: 'demo')")
     created_at: datetime
     links: dict[str, str]
+    fit_report: dict[str, Any] | None = Field(
+        default=None, description="the fit report of a fleet fitted from thermostat "
+        "telemetry (POST /api/fleets/fit), without the per-building series; shown by "
+        "GET /api/fleets/{id} only")
 
 
 class ProfileOut(BaseModel):

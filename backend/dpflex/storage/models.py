@@ -463,3 +463,33 @@ class ReleaseRow(Base):
     timestamps: Mapped[list[str]] = mapped_column(JSON)
     reference_kw: Mapped[list[float]] = mapped_column(JSON)
     privacy: Mapped[dict[str, Any]] = mapped_column(JSON)
+
+
+class FleetFitRow(Base):
+    """A job fitting a fleet from thermostat telemetry (``POST /api/fleets/fit``): the
+    telemetry CSV as uploaded (validated before the row is stored; cleared when the job
+    ends), the stored profile whose weather it uses, the options, ``status``
+    (:class:`RunStatus` values: queued, running, succeeded, failed), the progress
+    (buildings fitted of ``progress_total``), the full fit report and the fleet stored
+    from it."""
+
+    __tablename__ = "fleet_fits"
+    __table_args__ = {"sqlite_autoincrement": True}
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    organisation_id: Mapped[int] = mapped_column(ForeignKey("organisations.id"), index=True)
+    name: Mapped[str] = mapped_column(String(200))
+    file_name: Mapped[str | None] = mapped_column(String(300))
+    sha256: Mapped[str] = mapped_column(String(64))
+    telemetry: Mapped[bytes | None] = mapped_column(LargeBinary)
+    profile_id: Mapped[int | None] = mapped_column(
+        ForeignKey("profiles.id", ondelete="SET NULL"))
+    options: Mapped[dict[str, Any]] = mapped_column(JSON)
+    status: Mapped[str] = mapped_column(String(16))
+    progress_done: Mapped[int] = mapped_column(Integer, default=0)
+    progress_total: Mapped[int] = mapped_column(Integer)
+    report: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    error: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    fleet_id: Mapped[int | None] = mapped_column(ForeignKey("fleets.id", ondelete="SET NULL"))
+    created_at: Mapped[datetime] = mapped_column(_TZ)
+    finished_at: Mapped[datetime | None] = mapped_column(_TZ)

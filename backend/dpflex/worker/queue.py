@@ -11,6 +11,7 @@ from redis import ConnectionPool
 from dpflex.config import Settings
 
 TASK_NAME = "dpflex.run"
+FIT_TASK_NAME = "dpflex.fleet_fit"
 log = logging.getLogger(__name__)
 
 
@@ -38,6 +39,7 @@ class RunQueue:
     def __init__(self, huey: Huey) -> None:
         self.huey = huey
         self.handler: Callable[[int], object] | None = None
+        self.fit_handler: Callable[[int], object] | None = None
 
         @huey.task(name=TASK_NAME)  # type: ignore[untyped-decorator]
         def run_task(run_id: int) -> None:
@@ -46,6 +48,14 @@ class RunQueue:
             self.handler(int(run_id))
 
         self._task = run_task
+
+        @huey.task(name=FIT_TASK_NAME)  # type: ignore[untyped-decorator]
+        def fit_task(fit_id: int) -> None:
+            if self.fit_handler is None:
+                raise RuntimeError("this process has no worker: start `dpflex worker`")
+            self.fit_handler(int(fit_id))
+
+        self._fit_task = fit_task
 
     @classmethod
     def from_settings(cls, settings: Settings) -> RunQueue:
@@ -57,6 +67,10 @@ class RunQueue:
 
     def enqueue(self, run_id: int) -> None:
         self._task(int(run_id))
+
+    def enqueue_fit(self, fit_id: int) -> None:
+        """Queue a fleet fit job (``dpflex.services.fleet_fits``)."""
+        self._fit_task(int(fit_id))
 
     def pending_count(self) -> int:
         return int(self.huey.pending_count())

@@ -56,6 +56,7 @@ class WorkerService:
         self.worker = RunWorker(db=db, queue=queue, settings=settings,
                                 stop_event=self.stop_event)
         queue.handler = self.worker.process
+        queue.fit_handler = self._fit
         self.consumer = DpflexConsumer(
             queue.huey, stop_event=self.stop_event, signal_handlers=signal_handlers,
             workers=settings.worker_threads, worker_type="thread", periodic=False,
@@ -64,6 +65,11 @@ class WorkerService:
             shutdown_timeout=settings.shutdown_timeout_s, graceful_signal="TERM",
         )
         self.reaper = Reaper(db=db, queue=queue, settings=settings, stop_event=self.stop_event)
+
+    def _fit(self, fit_id: int) -> None:
+        from dpflex.services.fleet_fits import process_fit
+
+        process_fit(db=self.db, fit_id=fit_id)
 
     def start(self) -> None:
         """Start consumer threads and the reaper; return at once (embedded worker)."""

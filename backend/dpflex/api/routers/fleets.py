@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import hashlib
+import math
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Query, Request, Response
+from fastapi import APIRouter, Path, Query, Request, Response
 from fastapi.responses import PlainTextResponse
 from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import UploadFile
 
 from dpflex.config import Settings
-from dpflex.core.errors import InvalidFleetError
+from dpflex.core.errors import InvalidFleetError, InvalidParameterError
 from dpflex.core.fleet import FLEET_COLUMNS, FLEET_NUMERIC_COLUMNS
 from dpflex.io.fleet_csv import (
     BUILDING_ID_MAX_CHARS,
@@ -18,17 +20,20 @@ from dpflex.io.fleet_csv import (
     fleet_to_csv,
     read_fleet_csv,
 )
+from dpflex.services.fleet_fits import FitRequest, create_fit, fit_out
 from dpflex.services.quotas import check_upload
+from dpflex.storage import fleet_fits as fit_repo
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.errors import ConflictError, NotFoundError
 
-from ..audit import audit
+from ..audit import actor_of, audit
 from ..auth.dependencies import Operator, Reader
 from ..auth.principal import Principal
-from ..deps import DbDep, FleetId, SettingsDep
+from ..deps import DbDep, FleetId, QueueDep, SettingsDep
+from ..errors import UnsupportedMediaTypeError
 from ..presenters import fleet_out
 from ..schemas import ERROR_RESPONSES, MAX_ID, FleetOut
 from ..uploads import MAX_NAME_CHARS, Upload, read_upload
@@ -90,6 +95,90 @@ async def create_fleet(request: Request, principal: Operator, db: DbDep,
     return await run_in_threadpool(_store, db, settings, upload, principal, request)
 
 
+FIT_OPENAPI: dict[str, Any] = {
+    "requestBody": {
+        "required": True,
+        "description": "Thermostat telemetry CSV (docs/formats.md) as multipart `file`, the "
+                       "`profile_id` of a stored profile whose weather covers it, and "
+                       "options. Validated before anything is stored.",
+        "content": {"multipart/form-data": {"schema": {
+            "type": "object", "required": ["file", "profile_id"],
+            "properties": {
+                "file": {"type": "string", "format": "binary"},
+                "profile_id": {"type": "integer", "minimum": 1},
+                "name": {"type": "string", "maxLength": MAX_NAME_CHARS},
+                "hvac_power_kw": {"type": "number", "description": "rated electric power "
+                                  "when ON of every unit [kW] (else the file's column)"},
+                "cop": {"type": "number", "description": "nameplate cop of every unit"},
+                "include_all": {"type": "boolean",
+                                "description": "keep poorly identified buildings too"},
+            }}}},
+    }
+}
+
+
+def _form_number(form: Any, field: str, *, integer: bool = False) -> float | None:
+    value = form.get(field)
+    if value is None or (isinstance(value, str) and value.strip() == ""):
+        return None
+    if not isinstance(value, str):
+        raise InvalidParameterError(field, "must be a form field, not a file")
+    try:
+        number = int(value) if integer else float(value)
+    except ValueError:
+        raise InvalidParameterError(
+            field, f"must be {'an integer' if integer else 'a number'}, got {value[:40]!r}"
+        ) from None
+    if not math.isfinite(number) or (integer and not 1 <= number <= MAX_ID):
+        raise InvalidParameterError(field, f"is out of range, got {value[:40]!r}")
+    return number
+
+
+@router.post("/fit", status_code=202, responses=ERROR_RESPONSES, openapi_extra=FIT_OPENAPI,
+             summary="Fit a fleet from thermostat telemetry (a job)")
+async def create_fleet_fit(request: Request, principal: Operator, db: DbDep,
+                           settings: SettingsDep, queue: QueueDep) -> dict[str, Any]:
+    content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if content_type != "multipart/form-data":
+        raise UnsupportedMediaTypeError(content_type, "multipart/form-data")
+    form = await request.form(max_files=1, max_fields=8)
+    file = form.get("file")
+    if not isinstance(file, UploadFile):
+        raise InvalidParameterError("file", "the multipart form needs a 'file' part holding"
+                                    " the telemetry CSV")
+    data = await file.read()
+    profile_id = _form_number(form, "profile_id", integer=True)
+    if profile_id is None:
+        raise InvalidParameterError("profile_id", "the id of a stored profile is required")
+    include = str(form.get("include_all") or "false").strip().lower()
+    if include not in ("true", "false", "1", "0", "on", "off"):
+        raise InvalidParameterError("include_all", f"must be true or false, got {include[:20]!r}")
+    raw_name = form.get("name")
+    name = (raw_name.strip() if isinstance(raw_name, str) and raw_name.strip()
+            else file.filename or "fitted fleet")[:MAX_NAME_CHARS]
+    req = FitRequest(data=data, file_name=file.filename or None, name=name,
+                     profile_id=int(profile_id),
+                     hvac_power_kw=_form_number(form, "hvac_power_kw"),
+                     cop=_form_number(form, "cop"),
+                     include_all=include in ("true", "1", "on"))
+    row = await run_in_threadpool(
+        lambda: create_fit(db=db, settings=settings, queue=queue,
+                           actor=actor_of(principal, request), req=req))
+    return fit_out(row)
+
+
+@router.get("/fit/{fit_id}", responses=ERROR_RESPONSES,
+            summary="A fleet fit job: status, progress, report, the fleet id when done")
+def get_fleet_fit(fit_id: Annotated[int, Path(ge=1, le=MAX_ID)], principal: Reader,
+                  db: DbDep) -> dict[str, Any]:
+    with db.read() as session:
+        row = fit_repo.get_fit(session=session, fit_id=fit_id,
+                               organisation_id=principal.organisation_id)
+        if row is None:
+            raise NotFoundError("fleet fit", fit_id)
+        return fit_out(row)
+
+
 @router.get("", response_model=list[FleetOut], summary="List fleets, newest first")
 def list_fleets(
     principal: Reader,
@@ -110,7 +199,7 @@ def get_fleet(fleet_id: FleetId, principal: Reader, db: DbDep) -> FleetOut:
                                    organisation_id=principal.organisation_id)
         if row is None:
             raise NotFoundError("fleet", fleet_id)
-        return fleet_out(row)
+        return fleet_out(row, with_fit_report=True)
 
 
 @router.get("/{fleet_id}/buildings.csv", response_class=PlainTextResponse,

@@ -1,0 +1,167 @@
+"""Fitting a fleet from thermostat telemetry as a job: validate and store it, then (in a
+worker) fit every building, store the fleet with its fit report and record the progress.
+
+``POST /api/fleets/fit`` calls :func:`create_fit`; the worker calls :func:`process_fit`
+with the job id it is given. Bad input (telemetry, options, a profile that does not exist
+or does not cover the telemetry) raises before anything is stored."""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import time
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from dpflex.config import Settings
+from dpflex.core.errors import InvalidParameterError
+from dpflex.core.fit.telemetry import check_profile_covers
+from dpflex.core.fit.thermal_fit import FitOptions, fit_fleet
+from dpflex.core.physical_ranges import FLEET_RANGES
+from dpflex.io.telemetry_csv import read_telemetry_csv
+from dpflex.storage import fleet_fits as fit_repo
+from dpflex.storage import fleets as fleet_repo
+from dpflex.storage import profiles as profile_repo
+from dpflex.storage.clock import utcnow
+from dpflex.storage.database import Database
+from dpflex.storage.errors import NotFoundError
+from dpflex.storage.models import FleetFitRow, RunStatus
+
+from .audit import Actor, record
+from .quotas import check_upload
+
+log = logging.getLogger(__name__)
+
+#: The progress is written at most this often [s] (and after the last building).
+PROGRESS_EVERY_S = 1.0
+
+
+class FitEnqueuer(Protocol):
+    """What takes a stored fit job's id for a worker (``RunQueue.enqueue_fit``)."""
+
+    def enqueue_fit(self, fit_id: int) -> None: ...
+
+
+@dataclass(frozen=True)
+class FitRequest:
+    """What ``POST /api/fleets/fit`` was given."""
+
+    data: bytes
+    file_name: str | None
+    name: str
+    profile_id: int
+    hvac_power_kw: float | None = None
+    cop: float | None = None
+    include_all: bool = False
+
+
+def _options(req: FitRequest) -> FitOptions:
+    for field, value in (("hvac_power_kw", req.hvac_power_kw), ("cop", req.cop)):
+        if value is not None and not FLEET_RANGES[field].contains(value):
+            raise InvalidParameterError(field, f"must be {FLEET_RANGES[field].words()},"
+                                        f" got {value!r}")
+    return FitOptions(hvac_power_kw=req.hvac_power_kw, cop=req.cop,
+                      include_all=req.include_all)
+
+
+def create_fit(*, db: Database, settings: Settings, queue: FitEnqueuer, actor: Actor,
+               req: FitRequest) -> FleetFitRow:
+    """Validate the telemetry and options against the stored profile, store a queued
+    job and enqueue it (a queue that fails is logged: the row is the truth)."""
+    options = _options(req)
+    buildings = read_telemetry_csv(req.data, file_name=req.file_name or "telemetry CSV")
+    if options.hvac_power_kw is None:
+        lacking = [b.building_id for b in buildings if b.hvac_power_kw is None]
+        if lacking:
+            raise InvalidParameterError(
+                "hvac_power_kw", f"building '{lacking[0]}' has no hvac_power_kw column and"
+                " no hvac_power_kw option was given: the electric power is not in the"
+                " temperatures")
+    org = actor.organisation_id
+    with db.read() as session:
+        if profile_repo.get_profile(session=session, profile_id=req.profile_id,
+                                    organisation_id=org) is None:
+            raise NotFoundError("profile", req.profile_id, field="profile_id")
+        profile = profile_repo.load_profile(session=session, profile_id=req.profile_id)
+    for b in buildings:
+        check_profile_covers(profile, b)
+    with db.write() as session:
+        check_upload(session, settings, org, new_bytes=len(req.data), buildings=len(buildings))
+        row = fit_repo.create_fit(
+            session=session, organisation_id=org, name=req.name, file_name=req.file_name,
+            sha256=hashlib.sha256(req.data).hexdigest(), telemetry=req.data,
+            profile_id=req.profile_id, buildings=len(buildings), now=utcnow(),
+            options={"hvac_power_kw": options.hvac_power_kw, "cop": options.cop,
+                     "include_all": options.include_all})
+        record(session, actor, "upload", f"fleet fit {row.id}",
+               {"name": req.name, "buildings": len(buildings), "bytes": len(req.data),
+                "profile_id": req.profile_id})
+    try:
+        queue.enqueue_fit(row.id)
+    except Exception:
+        log.exception("fleet fit %s stored but not enqueued", row.id)
+    return row
+
+
+def process_fit(*, db: Database, fit_id: int) -> None:
+    """Run a queued fit job: claim it, fit, store the fleet (usable buildings, or all
+    with ``include_all``) with the report in its provenance, and record the end."""
+    with db.write() as session:
+        if not fit_repo.claim_fit(session=session, fit_id=fit_id):
+            return
+        row = fit_repo.get_fit(session=session, fit_id=fit_id)
+        assert row is not None
+        data, profile_id, options = row.telemetry, row.profile_id, dict(row.options)
+        org, name, sha256, file_name = row.organisation_id, row.name, row.sha256, row.file_name
+    try:
+        if data is None or profile_id is None:
+            raise InvalidParameterError("profile_id", "the profile was deleted before the fit")
+        with db.read() as session:
+            profile = profile_repo.load_profile(session=session, profile_id=profile_id)
+        buildings = read_telemetry_csv(data, file_name=file_name or "telemetry CSV")
+        last = [0.0]
+
+        def progress(done: int, total: int) -> None:
+            now = time.monotonic()
+            if done == total or now - last[0] >= PROGRESS_EVERY_S:
+                last[0] = now
+                with db.write() as s:
+                    fit_repo.set_progress(session=s, fit_id=fit_id, done=done)
+
+        result = fit_fleet(buildings, profile, FitOptions(**options), progress)
+        report = result.report()
+        report["profile_id"] = profile_id
+        fleet_id = None
+        with db.write() as session:
+            if result.fleet is not None:
+                fleet = fleet_repo.create_fleet(
+                    session=session, organisation_id=org, name=name, fleet=result.fleet,
+                    sha256=sha256, now=utcnow(), file_name=file_name,
+                    provenance={"fleet_fit_id": fit_id,
+                                "fit_report": result.report(with_series=False)
+                                | {"profile_id": profile_id}})
+                fleet_id = fleet.id
+            fit_repo.finish_fit(session=session, fit_id=fit_id,
+                                status=RunStatus.SUCCEEDED.value, now=utcnow(),
+                                report=report, fleet_id=fleet_id)
+    except Exception as err:
+        log.exception("fleet fit %s failed", fit_id)
+        with db.write() as session:
+            fit_repo.finish_fit(session=session, fit_id=fit_id, status=RunStatus.FAILED.value,
+                                now=utcnow(), error={"error": type(err).__name__,
+                                                     "detail": str(err) or repr(err)})
+
+
+def fit_out(row: FleetFitRow) -> dict[str, Any]:
+    """The job as ``GET /api/fleets/fit/{id}`` shows it."""
+    done = row.status in (RunStatus.SUCCEEDED.value, RunStatus.FAILED.value)
+    return {
+        "id": row.id, "name": row.name, "status": row.status,
+        "progress": {"buildings_fitted": row.progress_total if row.status ==
+                     RunStatus.SUCCEEDED.value else row.progress_done,
+                     "buildings": row.progress_total},
+        "profile_id": row.profile_id, "options": row.options, "fleet_id": row.fleet_id,
+        "report": row.report if done else None, "error": row.error,
+        "links": {"self": f"/api/fleets/fit/{row.id}",
+                  **({"fleet": f"/api/fleets/{row.fleet_id}"} if row.fleet_id else {})},
+    }
