@@ -2,6 +2,7 @@
 // download, delete.
 
 import { api } from "./api.js";
+import { fitPanel } from "./fleetfit.js";
 import { showError } from "./notice.js";
 import { uploadPanel } from "./upload.js";
 import { confirmButton, el, fmt, fmtDate, setChildren } from "./util.js";
@@ -22,6 +23,9 @@ export async function render(main) {
           "temp_setpoint_c, temp_initial_c.",
         onUploaded: () => refresh(),
       })),
+    el("section", { "aria-labelledby": "fleet-fit-h" },
+      el("h2", { id: "fleet-fit-h" }, "Fit a fleet from thermostat telemetry"),
+      fitPanel({ onFitted: () => refresh() })),
     el("section", { "aria-labelledby": "fleet-list-h" },
       el("h2", { id: "fleet-list-h" }, "Stored fleets"), list));
 
