@@ -75,6 +75,8 @@ NEEDS: dict[tuple[str, str], tuple[str, bool]] = {
     ("DELETE", "/api/fleets/{fleet_id}"): ("operate", True),
     ("GET", "/api/fleets/{fleet_id}/buildings.csv"): ("read", True),
     ("GET", "/api/fleets/{fleet_id}/buildings"): ("read", True),
+    ("POST", "/api/fleets/fit"): ("operate", True),  # its profile_id is one of Local's
+    ("GET", "/api/fleets/fit/{fit_id}"): ("read", True),
     ("POST", "/api/profiles"): ("operate", False),
     ("GET", "/api/profiles"): ("read", False),
     ("GET", "/api/profiles/{profile_id}.csv"): ("read", True),
@@ -315,6 +317,32 @@ def _upload(kind: str) -> Call:
     return call
 
 
+def _telemetry_csv() -> str:
+    """25 hourly samples of one building over the matrix's profile (``profile_csv(3)``)."""
+    from datetime import timedelta
+
+    start = small_profile(3).timestamp[0]
+    lines = ["timestamp,building_id,temp_indoor_c,hvac_on,hvac_power_kw"]
+    lines += [f"{(start + timedelta(hours=k)).isoformat()},b1,23.0,{k % 2},5.6"
+              for k in range(25)]
+    return "\n".join(lines) + "\n"
+
+
+def _fit_request(w: World, headers: dict[str, str]) -> dict[str, Any]:
+    return {"headers": headers, "data": {"profile_id": str(w.profile_id)},
+            "files": {"file": ("telemetry.csv", _telemetry_csv(), "text/csv")}}
+
+
+def _fit(w: World, principal: str) -> tuple[str, dict[str, Any], int]:
+    return "/api/fleets/fit", _fit_request(w, w.headers(principal)), 202
+
+
+def _fit_job(w: World) -> str:
+    r = w.client.post("/api/fleets/fit", **_fit_request(w, bearer(w.users["admin_key"])))
+    assert r.status_code == 202, r.text
+    return f"/api/fleets/fit/{r.json()['id']}"
+
+
 def _viewer_key(w: World) -> str:
     return f"/api/keys/{w.key_of(w.users['viewer'], 'read')[0]}"
 
@@ -375,6 +403,8 @@ CALLS: dict[tuple[str, str], Call] = {
     ("GET", "/api/fleets/{fleet_id}/buildings.csv"): _simple(
         "/api/fleets/{fleet_id}/buildings.csv"),
     ("GET", "/api/fleets/{fleet_id}/buildings"): _simple("/api/fleets/{fleet_id}/buildings"),
+    ("POST", "/api/fleets/fit"): _fit,
+    ("GET", "/api/fleets/fit/{fit_id}"): _fresh(_fit_job, 200),
     ("POST", "/api/profiles"): _upload("profiles"),
     ("GET", "/api/profiles"): _simple("/api/profiles"),
     ("GET", "/api/profiles/{profile_id}.csv"): _simple("/api/profiles/{profile_id}.csv"),
