@@ -84,6 +84,13 @@ def test_bad_telemetry_is_422_naming_row_and_column_and_stores_nothing(client):
     assert client.get("/api/fleets/fit/1").status_code == 404
 
 
+def test_the_fleet_is_named_after_the_file_by_default(client):
+    telemetry, profile, _ = _inputs()
+    profile_id = upload_profile(client, profile).json()["id"]
+    job = _post(client, telemetry, profile_id).json()
+    assert job["name"] == "telemetry"
+
+
 def test_an_unknown_profile_or_missing_power_is_422(client):
     telemetry, profile, _ = _inputs()
     assert _post(client, telemetry, 999).status_code in (404, 422)

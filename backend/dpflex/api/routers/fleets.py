@@ -155,7 +155,7 @@ async def create_fleet_fit(request: Request, principal: Operator, db: DbDep,
         raise InvalidParameterError("include_all", f"must be true or false, got {include[:20]!r}")
     raw_name = form.get("name")
     name = (raw_name.strip() if isinstance(raw_name, str) and raw_name.strip()
-            else file.filename or "fitted fleet")[:MAX_NAME_CHARS]
+            else (file.filename or "").removesuffix(".csv") or "fitted fleet")[:MAX_NAME_CHARS]
     req = FitRequest(data=data, file_name=file.filename or None, name=name,
                      profile_id=int(profile_id),
                      hvac_power_kw=_form_number(form, "hvac_power_kw"),
