@@ -66,7 +66,6 @@ def _value(fit: object, key: str) -> np.ndarray:
     return np.array([b.params[key].value for b in fit.buildings])  # type: ignore[attr-defined]
 
 
-@pytest.mark.slow
 def test_a_fleet_of_100_is_recovered_within_the_targets():
     """Measured (seed 7 fleet, seed 11 telemetry, 16 training + 4 held-out days): median
     relative error of R·C 0.7 % (worst 3.0 %; target 10 %), of R 0.2 % (worst 1.6 %;
@@ -91,7 +90,6 @@ def test_a_fleet_of_100_is_recovered_within_the_targets():
     assert fit.fleet is not None and fit.fleet.size == verdicts.count(USABLE)
 
 
-@pytest.mark.slow
 def test_standard_errors_cover_the_truth_roughly():
     """The Jacobian standard errors (AR(1)-inflated) are of the size of the actual
     errors: at least half of the buildings have their true R·C within 3 se (measured: 84
