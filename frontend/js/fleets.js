@@ -2,6 +2,7 @@
 // download, delete.
 
 import { api } from "./api.js";
+import { fitPanel } from "./fleetfit.js";
 import { showError } from "./notice.js";
 import { uploadPanel } from "./upload.js";
 import { confirmButton, el, fmt, fmtDate, setChildren } from "./util.js";
@@ -23,6 +24,9 @@ export async function render(main) {
           "(0-240 min, compressor protection), hvac_on_initial (0/1), spell_initial_minutes.",
         onUploaded: () => refresh(),
       })),
+    el("section", { "aria-labelledby": "fleet-fit-h" },
+      el("h2", { id: "fleet-fit-h" }, "Fit a fleet from thermostat telemetry"),
+      fitPanel({ onFitted: () => refresh() })),
     el("section", { "aria-labelledby": "fleet-list-h" },
       el("h2", { id: "fleet-list-h" }, "Stored fleets"), list));
 
