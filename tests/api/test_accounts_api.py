@@ -267,7 +267,12 @@ def test_the_audit_log_records_who_did_what_for_the_organisations_admins(setting
     assert anonymous.get("/api/audit", headers=_csrf(signed)).status_code == 403  # operator
     other = TestClient(client.app, headers=bearer(create_key(
         settings, email="boss@other.example", org="Other")))
-    assert other.get("/api/audit").json() == []
+    # the other organisation's log holds its own admin and key (made by the tests), and
+    # nothing of the first organisation's
+    theirs = other.get("/api/audit").json()
+    assert sorted((e["action"], e["actor"]) for e in theirs) == [
+        ("key_created", "tests"), ("user_created", "tests")]
+    assert not {e["id"] for e in theirs} & {e["id"] for e in entries}
 
 
 def test_an_uploaded_forecast_counts_in_the_stored_bytes_quota(settings, admin_key, clients):
