@@ -1,17 +1,22 @@
 """Shared helpers of the service tests (tests/api, tests/storage, tests/worker).
 
-Every database is created by running the Alembic migrations: a temporary SQLite file
-per test, or (when DPFLEX_TEST_POSTGRES_URL and DPFLEX_TEST_REDIS_URL are set) a fresh
-PostgreSQL schema per test with its own Redis queue name, dropped afterwards.
+Every database is made by the Alembic migrations: a temporary SQLite file per test,
+copied from one template that each test process migrates on first use, or (when
+DPFLEX_TEST_POSTGRES_URL and DPFLEX_TEST_REDIS_URL are set) a fresh PostgreSQL schema per
+test, migrated, with its own Redis queue name, dropped afterwards.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import functools
 import os
+import shutil
 import socket
+import sqlite3
 import subprocess
+import tempfile
 import time
 import uuid
 from collections.abc import Iterator
@@ -88,12 +93,33 @@ def postgres_settings(tmp_path: Path, **overrides: Any) -> Iterator[Settings]:
         admin.dispose()
 
 
+@functools.lru_cache(maxsize=1)
+def _migrated_sqlite_template() -> Path:
+    """A SQLite file migrated to head, once per test process (each xdist worker has its
+    own), removed when the process ends."""
+    folder = Path(tempfile.mkdtemp(prefix="dpflex-migrated-"))
+    atexit.register(shutil.rmtree, folder, True)
+    migrate.upgrade(sqlite_settings(folder))
+    return folder / "dpflex.sqlite3"
+
+
+def _copy_sqlite(source: Path, target: Path) -> None:
+    """``source`` into a new file ``target`` through SQLite's backup (the pages, whatever
+    the journal holds)."""
+    with contextlib.closing(sqlite3.connect(source)) as src, \
+            contextlib.closing(sqlite3.connect(target)) as dst:
+        src.backup(dst)
+
+
 @contextlib.contextmanager
 def migrated_settings(backend: str, tmp_path: Path, **overrides: Any) -> Iterator[Settings]:
-    """Settings of a freshly migrated database of ``backend`` ("sqlite" or "postgres")."""
+    """Settings of a freshly migrated database of ``backend`` ("sqlite" or "postgres"):
+    for SQLite a copy of the migrated template, so a test starts from the schema at head
+    without running the migrations again."""
     if backend == "sqlite":
         settings = sqlite_settings(tmp_path, **overrides)
-        migrate.upgrade(settings)
+        _copy_sqlite(_migrated_sqlite_template(), tmp_path / "dpflex.sqlite3")
+        assert settings.database_url == f"sqlite:///{tmp_path / 'dpflex.sqlite3'}"
         yield settings
         return
     with postgres_settings(tmp_path, **overrides) as settings:
