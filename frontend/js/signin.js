@@ -10,11 +10,21 @@ const REASONS = {
 };
 
 function safeNext(next) {
-  // only a path of this site: never an absolute URL (no open redirect)
-  if (!next || !next.startsWith("/") || next.startsWith("//") || next.startsWith("/sign-in")) {
+  // only a page of this dashboard (no open redirect): the URL parser resolves `next` the way
+  // the browser will (a backslash, tab or newline after the first "/" makes another host), and the
+  // result is kept only when its origin is this dashboard's
+  if (!next) return "/runs";
+  let target;
+  try {
+    target = new URL(next, location.origin);
+  } catch {
     return "/runs";
   }
-  return next;
+  if (target.origin !== location.origin || !next.startsWith("/")
+      || target.pathname.startsWith("/sign-in")) {
+    return "/runs";
+  }
+  return target.pathname + target.search + target.hash;
 }
 
 export async function render(main, { search }) {

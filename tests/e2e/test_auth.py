@@ -194,3 +194,27 @@ def test_a_cross_origin_form_post_and_no_cors_fetch_are_refused(page: Any,
     # the refused cancel changed nothing (the run may have finished meanwhile on its own)
     assert state["cancel_requested"] is False and state["status"] != "cancelled"
     c.post(f"/api/runs/{run['id']}/cancel")  # the owner may still stop it (clean-up)
+
+
+@pytest.mark.parametrize("next_param", ["/%5C127.0.0.2:8199/x", "/%09/127.0.0.2:8199/x",
+                                        "/%0A/127.0.0.2:8199/x", "//127.0.0.2:8199/x",
+                                        "https://127.0.0.2:8199/x", "/%5C%5C127.0.0.2/x"])
+def test_sign_in_never_leaves_the_dashboard_whatever_next_says(anonymous_page: Any,
+                                                               server: Server,
+                                                               next_param: str) -> None:
+    """``next`` is resolved by the URL parser and kept only on the dashboard's own origin."""
+    page = anonymous_page
+    email = _new_user(server)
+    page.goto(f"/sign-in?next={next_param}")
+    _sign_in_through_the_page(page, email)
+    page.wait_for_url(f"{server.url}/runs")
+    page.wait_for_selector(f"#account-email:has-text('{email}')")
+
+
+def test_sign_in_keeps_a_next_page_of_the_dashboard_with_its_query(anonymous_page: Any,
+                                                                    server: Server) -> None:
+    page = anonymous_page
+    email = _new_user(server)
+    page.goto("/sign-in?next=%2Fruns%3Fstatus%3Ddone")
+    _sign_in_through_the_page(page, email)
+    page.wait_for_url(f"{server.url}/runs?status=done")
