@@ -12,7 +12,7 @@ factory and the worker entry point, and tests pass their own :class:`Settings`.
 from __future__ import annotations
 
 from functools import lru_cache
-from ipaddress import ip_address
+from ipaddress import ip_address, ip_network
 from pathlib import Path
 from typing import Annotated
 
@@ -73,6 +73,10 @@ class Settings(BaseSettings):
         on any address but loopback; None: not set
     cors_origins : origins allowed to call the API from a browser (CORS), comma-separated
         in ``DPFLEX_CORS_ORIGINS``; empty (default): no CORS headers at all
+    trusted_proxies : addresses (or networks, ``10.0.0.0/8``) of the reverse proxies whose
+        ``X-Forwarded-For`` and ``X-Forwarded-Proto`` ``dpflex serve`` believes,
+        comma-separated in ``DPFLEX_TRUSTED_PROXIES``; empty (default): none, the client
+        address is the connection's peer
     session_ttl_h : a browser session ends this long after sign-in [h]
     signin_link_ttl_h : the first-run one-time sign-in link is valid this long [h]
     signin_max_failures : failed sign-ins per account, and per client address, within
@@ -118,6 +122,7 @@ class Settings(BaseSettings):
     worker_alive_file: Path | None = None
     secret_key: SecretStr | None = None
     cors_origins: Annotated[tuple[str, ...], NoDecode] = ()
+    trusted_proxies: Annotated[tuple[str, ...], NoDecode] = ()
     session_ttl_h: float = Field(default=12.0, gt=0)
     signin_link_ttl_h: float = Field(default=24.0, gt=0)
     signin_max_failures: int = Field(default=5, ge=1)
@@ -144,6 +149,20 @@ class Settings(BaseSettings):
     def _comma_separated(cls, value: object) -> object:
         if isinstance(value, str):
             return tuple(o.strip().rstrip("/") for o in value.split(",") if o.strip())
+        return value
+
+    @field_validator("trusted_proxies", mode="before")
+    @classmethod
+    def _comma_separated_addresses(cls, value: object) -> object:
+        if isinstance(value, str):
+            value = tuple(a.strip() for a in value.split(",") if a.strip())
+        if isinstance(value, (tuple, list)):
+            for address in value:
+                try:
+                    ip_network(str(address), strict=False)
+                except ValueError:
+                    raise ValueError(f"DPFLEX_TRUSTED_PROXIES: {address!r} is not an IP "
+                                     "address or network") from None
         return value
 
     @property

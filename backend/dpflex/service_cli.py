@@ -147,11 +147,12 @@ def run_service_command(args: argparse.Namespace) -> int:
         import uvicorn
 
         from .api.app import create_app
+        from .api.serving import uvicorn_options
 
         _logging(args.log_level)
         _print_first_run_link(settings)
         uvicorn.run(create_app(settings), host=settings.host, port=settings.port,
-                    log_level=args.log_level)
+                    log_level=args.log_level, **uvicorn_options(settings))
         return 0
     if args.command == "worker":
         from .storage.database import Database

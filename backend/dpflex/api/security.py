@@ -44,9 +44,16 @@ SECURITY_HEADERS: tuple[tuple[bytes, bytes], ...] = (
 )
 """Added to every HTTP response (a header the response already has is left as it is)."""
 
+HSTS_HEADER: tuple[bytes, bytes] = (b"strict-transport-security", b"max-age=31536000")
+"""Added to every response of a request made over https: served over TLS directly, or
+through a proxy of ``DPFLEX_TRUSTED_PROXIES`` that says ``X-Forwarded-Proto: https``
+(uvicorn then sets the request's scheme, see :mod:`dpflex.api.serving`). Never over plain
+http: a browser ignores it there, and a forged header must not pin a site to https."""
+
 
 class SecurityHeadersMiddleware:
-    """Adds :data:`SECURITY_HEADERS` to every HTTP response start."""
+    """Adds :data:`SECURITY_HEADERS` to every HTTP response start, and :data:`HSTS_HEADER`
+    to those of https requests."""
 
     def __init__(self, app: ASGIApp,
                  headers: Sequence[tuple[bytes, bytes]] = SECURITY_HEADERS) -> None:
@@ -58,11 +65,13 @@ class SecurityHeadersMiddleware:
             await self.app(scope, receive, send)
             return
 
+        extra = (*self.headers, HSTS_HEADER) if scope.get("scheme") == "https" else self.headers
+
         async def send_with_headers(message: Message) -> None:
             if message["type"] == "http.response.start":
                 headers = list(message.get("headers", []))
                 present = {name.lower() for name, _ in headers}
-                headers.extend(h for h in self.headers if h[0] not in present)
+                headers.extend(h for h in extra if h[0] not in present)
                 message = {**message, "headers": headers}
             await send(message)
 
