@@ -198,6 +198,15 @@ def read_table(
     return split_table(text, name, error)
 
 
+MAX_HEADER_COLUMNS = 256
+"""A header with more columns is refused before any name is looked at (every format has
+fewer than 20 columns; matching 200,000 unknown names took seconds)."""
+MAX_HEADER_CHARS = 64 * 1024
+"""A header line longer than this [characters] is refused the same way."""
+MAX_SUGGESTIONS = 10
+"""Unknown columns named (each with its "did you mean") in one message; the rest counted."""
+
+
 def _quoted(names: Sequence[str]) -> str:
     return ", ".join(f"'{n}'" for n in names)
 
@@ -218,7 +227,10 @@ def check_header(
 ) -> dict[str, int]:
     """Check the header names and return the position of each column.
 
-    Header errors are reported on row 0 (the header line).
+    Header errors are reported on row 0 (the header line). A header of more than
+    :data:`MAX_HEADER_COLUMNS` columns or :data:`MAX_HEADER_CHARS` characters is refused
+    before its names are matched; at most :data:`MAX_SUGGESTIONS` unknown names get a
+    "did you mean".
 
     Parameters
     ----------
@@ -241,6 +253,21 @@ def check_header(
             " but a CSV file must use ','",
             row=0,
         )
+    if len(header) > MAX_HEADER_COLUMNS:
+        raise error(
+            table.file,
+            f"the header has {len(header)} columns, more than the {MAX_HEADER_COLUMNS} read;"
+            f" allowed columns are {_quoted(known)}",
+            row=0,
+        )
+    header_chars = sum(len(col) for col in header) + len(header) - 1
+    if header_chars > MAX_HEADER_CHARS:
+        raise error(
+            table.file,
+            f"the header line has {header_chars} characters, more than the"
+            f" {MAX_HEADER_CHARS} read; allowed columns are {_quoted(known)}",
+            row=0,
+        )
     position: dict[str, int] = {}
     for i, col in enumerate(header):
         if col == "":
@@ -261,9 +288,9 @@ def check_header(
     unknown = [c for c in header if c not in known]
     unknown_text = ""
     if unknown:
-        parts = []
-        for col in unknown:
-            parts.append(f"'{col}'" + _suggestion(col, known))
+        parts = [f"'{col}'" + _suggestion(col, known) for col in unknown[:MAX_SUGGESTIONS]]
+        if len(unknown) > MAX_SUGGESTIONS:
+            parts.append(f"and {len(unknown) - MAX_SUGGESTIONS} more")
         unknown_text = f"unknown column{'s' if len(unknown) > 1 else ''}: " + ", ".join(parts)
     if missing:
         detail = f"missing column{'s' if len(missing) > 1 else ''}: {_quoted(missing)}"
