@@ -191,6 +191,22 @@ def test_admins_manage_the_users_of_their_organisation_only(settings, client):
     assert client.delete(f"/api/users/{me['id']}").status_code == 409
 
 
+def test_creating_a_user_reveals_no_account_of_another_organisation(settings, client):
+    """A taken e-mail gets one answer whichever organisation holds it: the same status and
+    the same body (the organisation is never named, nor whether it is the caller's)."""
+    create_key(settings, email="theirs@other.example", org="Other Co")
+    body = {"role": "viewer", "password": PASSWORD}
+    assert client.post("/api/users", json={**body, "email": "mine@example.org"}).status_code == 201
+    own = client.post("/api/users", json={**body, "email": "MINE@example.org"})
+    other = client.post("/api/users", json={**body, "email": "THEIRS@other.example"})
+    assert own.status_code == other.status_code == 409
+    assert own.json() == {**other.json(), "detail": other.json()["detail"].replace(
+        "theirs@other.example", "mine@example.org")}
+    assert "Other Co" not in other.text and "exists" not in other.text
+    assert other.json()["field"] == "email"
+    assert "theirs@other.example" not in client.get("/api/users").text
+
+
 def test_the_active_runs_quota_answers_429_and_stores_nothing(settings, admin_key, clients):
     client = clients(quota_active_runs=1, headers=bearer(admin_key))
     app = client.app
@@ -413,7 +429,9 @@ def test_a_new_users_role_email_organisation_and_password_are_checked_by_field(s
             accounts.create_user_in(db, organisation_id=user.organisation_id,
                                     email="B@example.org", role="viewer", password=PASSWORD)
         assert taken.value.field == "email"
-        assert taken.value.detail == "a user with e-mail b@example.org already exists"
+        assert taken.value.detail == ("e-mail b@example.org cannot be given to a new user: an "
+                                      "e-mail address signs in to one account of this "
+                                      "installation and this one is taken")
         made = accounts.create_user_in(db, organisation_id=user.organisation_id,
                                        email="C@example.org", role="operator", password=PASSWORD)
         assert (made.email, made.role, made.organisation_id) == (

@@ -74,7 +74,10 @@ def create_user(db: Database, *, organisation: str, email: str, role: str,
 
 def create_user_in(db: Database, *, organisation_id: int, email: str, role: str,
                    password: str) -> UserRow:
-    """A new user of the organisation ``organisation_id`` (an admin's API call)."""
+    """A new user of the organisation ``organisation_id`` (an admin's API call).
+
+    E-mail addresses are unique in the installation (they sign in); a taken address gets
+    one ConflictError whether the admin's organisation or another holds it."""
     if role not in ROLES:
         raise InvalidParameterError("role", f"must be one of {', '.join(ROLES)}, got {role!r}")
     address = check_email(email)
@@ -82,7 +85,11 @@ def create_user_in(db: Database, *, organisation_id: int, email: str, role: str,
     hashed = hash_password(password)
     with db.write() as session:
         if account_repo.get_user_by_email(session=session, email=address) is not None:
-            raise ConflictError(f"a user with e-mail {address} already exists", field="email")
+            # the same answer whichever organisation holds the address: it tells an admin
+            # nothing about another organisation's accounts beyond "in use"
+            raise ConflictError(f"e-mail {address} cannot be given to a new user: an e-mail "
+                                "address signs in to one account of this installation and "
+                                "this one is taken", field="email")
         return account_repo.create_user(session=session, organisation_id=organisation_id,
                                         email=address, role=role, password_hash=hashed,
                                         now=utcnow())
