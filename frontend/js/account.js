@@ -10,8 +10,10 @@ import { confirmButton, el, fmtDate, setChildren } from "./util.js";
 const SCOPE_OF_ROLE = { viewer: ["read"], operator: ["read", "operate"],
                         admin: ["read", "operate", "admin"] };
 
-export async function render(main) {
+export async function render(main, { search } = {}) {
   const session = await currentSession();
+  // a first password (signed in with the one-time link) replaces none, so it revokes no key
+  const firstPassword = !session.user.has_password;
   const scopes = SCOPE_OF_ROLE[session.user.role] || ["read"];
   const list = el("div", { id: "key-list" }, el("p", { class: "hint" }, "Loading keys…"));
   const shown = el("div", { id: "new-key", "aria-live": "polite" });
@@ -29,23 +31,29 @@ export async function render(main) {
                                 autocomplete: "current-password" });
   const next = el("input", { type: "password", id: "password-new", autocomplete: "new-password",
                              minlength: "10", required: "" });
-  const revokeKeys = el("input", { type: "checkbox", id: "password-revoke-keys",
-                                   checked: "" });
+  const revokeKeys = el("input", { type: "checkbox", id: "password-revoke-keys" });
   const passwordError = el("p", { class: "error-detail", id: "password-error", role: "alert" });
   const passwordForm = el("form", { id: "password-form", class: "signin-form" },
     session.user.has_password ? [el("label", { for: "password-current" }, "Current password"),
       current] : el("p", { class: "hint" }, "You have no password yet (you signed in with a ",
       "one-time link): set one to sign in with your e-mail next time."),
     el("label", { for: "password-new" }, "New password (at least 10 characters)"), next,
-    el("label", { class: "check" }, revokeKeys,
-      " Also revoke all my API keys (keep this ticked if someone else may have known the ",
-      "old password: a key they made would outlive it; untick to keep your scripts running)"),
-    el("button", { type: "submit" }, "Change password"), passwordError);
+    firstPassword ? "" : el("label", { class: "check" }, revokeKeys,
+      " Also revoke all my API keys (tick this if someone else may have known the old ",
+      "password: a key they made would outlive it; unticked, your scripts keep running)"),
+    el("button", { type: "submit" }, firstPassword ? "Set password" : "Change password"),
+    passwordError);
+  const prompt = firstPassword ? el("p", { class: "notice-inline", id: "set-password-prompt" },
+    "Welcome. Set a password first (",
+    el("a", { href: "#password-h" }, "below"),
+    "): the one-time link does not work twice, and without a password you cannot sign in ",
+    "again once this session ends.") : "";
 
   setChildren(main,
     el("h1", {}, "Account"),
     el("p", { class: "lede" }, `${session.user.email}, ${session.user.role} of `,
       `${session.organisation.name}.`),
+    prompt,
     el("section", { "aria-labelledby": "keys-h" },
       el("h2", { id: "keys-h" }, "API keys"),
       el("p", { class: "hint" }, "Scripts send a key as ",
@@ -58,6 +66,7 @@ export async function render(main) {
     el("section", { "aria-labelledby": "password-h" },
       el("h2", { id: "password-h" }, "Password"),
       el("p", { class: "hint" }, "Changing it signs you out everywhere."), passwordForm));
+  if (firstPassword && search && search.get("welcome")) next.focus();
 
   create.addEventListener("submit", async (event) => {
     event.preventDefault();
@@ -79,11 +88,12 @@ export async function render(main) {
     event.preventDefault();
     passwordError.textContent = "";
     try {
-      await api("/api/users/me/password", { method: "POST", json: {
+      const changed = await api("/api/users/me/password", { method: "POST", json: {
         current_password: current.value || null, new_password: next.value,
-        revoke_api_keys: revokeKeys.checked } });
+        revoke_api_keys: firstPassword ? false : revokeKeys.checked } });
       rememberSession(null);
-      location.assign("/sign-in?reason=password-changed");
+      const reason = firstPassword ? "password-set" : "password-changed";
+      location.assign(`/sign-in?reason=${reason}&keys_revoked=${changed.api_keys_revoked}`);
     } catch (err) {
       passwordError.textContent = err.message;
     }

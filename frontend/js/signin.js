@@ -7,7 +7,17 @@ import { el, setChildren } from "./util.js";
 const REASONS = {
   "signed-out": "You are signed out.",
   "password-changed": "Your password was changed: sign in again with the new one.",
+  "password-set": "Your password is set: sign in with your e-mail and it.",
 };
+
+function keysRevoked(search) {
+  // what the password change answered: how many of your API keys it revoked
+  const raw = search.get("keys_revoked");
+  if (raw === null || !/^\d+$/.test(raw)) return "";
+  const n = Number(raw);
+  return n === 0 ? " No API key was revoked."
+    : ` ${n} API key${n === 1 ? " was" : "s were"} revoked.`;
+}
 
 function safeNext(next) {
   // only a page of this dashboard (no open redirect): the URL parser resolves `next` the way
@@ -42,7 +52,7 @@ export async function render(main, { search }) {
   const reason = REASONS[search.get("reason")];
   setChildren(main,
     el("h1", {}, "Sign in"),
-    reason ? el("p", { class: "hint", id: "signin-reason" }, reason) : "",
+    reason ? el("p", { class: "hint", id: "signin-reason" }, reason + keysRevoked(search)) : "",
     form,
     el("p", { class: "hint" }, "No account yet? On a new installation `dpflex serve` prints a ",
       "one-time sign-in link; an administrator can also create users with ",

@@ -136,7 +136,7 @@ def test_a_password_change_ends_every_session_and_the_old_password(settings, cli
     assert short.status_code == 422 and short.json()["field"] == "new_password"
     ok = a.post("/api/users/me/password", headers=_csrf(ra),
                 json={"current_password": PASSWORD, "new_password": "new password 1"})
-    assert ok.status_code == 204
+    assert ok.status_code == 200 and ok.json() == {"sessions_ended": 2, "api_keys_revoked": 0}
     assert a.get("/api/session").status_code == 401
     assert b.get("/api/session").status_code == 401
     fresh = TestClient(a.app)
@@ -155,13 +155,42 @@ def test_a_password_change_revokes_the_users_api_keys_unless_told_not_to(
     body = {"current_password": PASSWORD, "new_password": "new password 1"}
     if revoke is not None:
         body["revoke_api_keys"] = revoke
-    assert a.post("/api/users/me/password", headers=_csrf(signed), json=body).status_code == 204
+    changed = a.post("/api/users/me/password", headers=_csrf(signed), json=body)
+    assert changed.status_code == 200
+    assert changed.json()["api_keys_revoked"] == (0 if revoke is False else 1)
     with_mine, with_theirs = (TestClient(a.app, headers=bearer(k)) for k in (mine, theirs))
     assert with_mine.get("/api/runs").status_code == (200 if revoke is False else 401)
     assert with_theirs.get("/api/runs").status_code == 200  # only the user's own keys
     admin = TestClient(a.app, headers=bearer(create_key(settings)))
     entry = next(e for e in admin.get("/api/audit").json() if e["action"] == "password_changed")
     assert entry["detail"]["api_keys_revoked"] == (0 if revoke is False else 1)
+
+
+@pytest.mark.parametrize("revoke", [None, True, False])
+def test_a_first_password_revokes_no_key_unless_asked(settings, clients, revoke):
+    """The first-run admin signs in with the one-time link, makes a key, then sets a first
+    password: by default the key survives (nobody else knew an old password), and the
+    answer says how many keys went."""
+    db = Database.from_settings(settings)
+    try:
+        token = accounts.first_run_link_token(db, settings)
+    finally:
+        db.dispose()
+    browser = clients()
+    landed = browser.get(f"/api/session/link/{token}", follow_redirects=False)
+    assert landed.status_code == 303 and landed.headers["location"] == "/account?welcome=1"
+    csrf = _csrf(browser.get("/api/session"))
+    made = browser.post("/api/keys", headers=csrf, json={"scope": "admin"})
+    assert made.status_code == 201, made.text
+    script = TestClient(browser.app, headers=bearer(made.json()["key"]))
+    assert script.get("/api/runs").status_code == 200
+    body: dict[str, object] = {"new_password": "the first password"}
+    if revoke is not None:
+        body["revoke_api_keys"] = revoke
+    r = browser.post("/api/users/me/password", headers=csrf, json=body)
+    assert r.status_code == 200, r.text
+    assert r.json() == {"sessions_ended": 1, "api_keys_revoked": 1 if revoke is True else 0}
+    assert script.get("/api/runs").status_code == (401 if revoke is True else 200)
 
 
 def test_admins_manage_the_users_of_their_organisation_only(settings, client):

@@ -166,13 +166,18 @@ def test_the_first_run_link_signs_in_once(settings, anonymous):
     db.dispose()
     assert token is not None
     r = anonymous.get(f"/api/session/link/{token}", follow_redirects=False)
-    assert r.status_code == 303 and r.headers["location"] == "/"
+    assert r.status_code == 303 and r.headers["location"] == "/account?welcome=1"
     assert "HttpOnly" in r.headers["set-cookie"]
     me = anonymous.get("/api/session").json()
     assert me["user"]["email"] == accounts.FIRST_ADMIN_EMAIL
     assert me["organisation"]["name"] == "Local" and me["user"]["role"] == "admin"
     fresh = TestClient(anonymous.app)
     assert fresh.get(f"/api/session/link/{token}", follow_redirects=False).status_code == 401
+    # a browser opening the used link again gets a page that says so, with a way on
+    page = fresh.get(f"/api/session/link/{token}", headers={"accept": "text/html"})
+    assert page.status_code == 401 and page.headers["content-type"].startswith("text/html")
+    assert "This sign-in link is unknown, used or expired" in page.text
+    assert 'href="/sign-in"' in page.text and '"detail"' not in page.text
 
 
 def test_the_first_run_admin_without_a_password_cannot_sign_in_by_password(settings,
@@ -413,7 +418,7 @@ def test_each_first_run_link_replaces_the_unused_one_and_none_comes_once_a_passw
         # the first-run admin has no password yet: the first one needs no current one
         first = anonymous.post("/api/users/me/password", headers=_csrf_headers(
             anonymous.get("/api/session")), json={"new_password": "the first password"})
-        assert first.status_code == 204, first.text
+        assert first.status_code == 200, first.text
         assert me["user"]["email"] == accounts.FIRST_ADMIN_EMAIL
         assert accounts.first_run_link_token(db, settings) is None
         assert _sign_in(anonymous, accounts.FIRST_ADMIN_EMAIL,

@@ -357,7 +357,7 @@ CALLS: dict[tuple[str, str], Call] = {
     ("GET", "/api/session"): _simple("/api/session"),
     ("DELETE", "/api/session"): _session_ending("/api/session", 204),
     ("POST", "/api/users/me/password"): _session_ending(
-        "/api/users/me/password", 204,
+        "/api/users/me/password", 200,
         {"current_password": PASSWORD, "new_password": "another long password"}),
     ("GET", "/api/keys"): _simple("/api/keys"),
     ("POST", "/api/keys"): _simple("/api/keys", 201, json={"scope": "read"}),

@@ -218,3 +218,115 @@ def test_sign_in_keeps_a_next_page_of_the_dashboard_with_its_query(anonymous_pag
     page.goto("/sign-in?next=%2Fruns%3Fstatus%3Ddone")
     _sign_in_through_the_page(page, email)
     page.wait_for_url(f"{server.url}/runs?status=done")
+
+
+PHONE = {"width": 390, "height": 844}
+SIZES = [pytest.param(VIEWPORT, id="1280x800"), pytest.param(PHONE, id="390x844")]
+
+
+def _passwordless_link(server: Server) -> str:
+    """A new admin of Local without a password and a one-time sign-in link of theirs, as
+    ``dpflex serve`` prints for the first-run admin: the link's URL."""
+    from datetime import timedelta
+
+    from dpflex.api.auth import accounts
+    from dpflex.api.auth.secrets import new_token, token_hash
+    from dpflex.storage import credentials as cred_repo
+    from dpflex.storage.clock import utcnow
+    from dpflex.storage.database import Database
+
+    db = Database.from_settings(server.settings)
+    try:
+        user, _ = accounts.create_user(db, organisation="Local", role="admin", password=None,
+                                       email=f"first{next(_users)}@example.org")
+        token = new_token()
+        with db.write() as session:
+            now = utcnow()
+            cred_repo.create_link(session=session, user_id=user.id, token_hash=token_hash(token),
+                                  now=now, expires_at=now + timedelta(hours=1))
+    finally:
+        db.dispose()
+    return f"{server.url}/api/session/link/{token}"
+
+
+@pytest.fixture
+def anonymous_sized(request: pytest.FixtureRequest, browser: Any, server: Server) -> Iterator[Any]:
+    context = browser.new_context(viewport=request.param, base_url=server.url)
+    pg = context.new_page()
+    pg.set_default_timeout(20_000)
+    pg.viewport = request.param
+    try:
+        yield pg
+    finally:
+        context.close()
+
+
+def _make_key(page: Any) -> str:
+    page.click("#key-form button[type=submit]")
+    key = str(page.inner_text("#new-key-value")).strip()
+    assert key.startswith("dpf_")
+    return key
+
+
+def _works(server: Server, key: str) -> bool:
+    r = httpx.get(f"{server.url}/api/runs", headers={"Authorization": f"Bearer {key}"},
+                  timeout=30)
+    return r.status_code == 200
+
+
+@pytest.mark.parametrize("anonymous_sized", SIZES, indirect=True)
+def test_the_one_time_link_lands_on_the_account_page_and_a_first_password_keeps_keys(
+        anonymous_sized: Any, server: Server) -> None:
+    page = anonymous_sized
+    size = f"{page.viewport['width']}x{page.viewport['height']}"
+    link = _passwordless_link(server)
+    page.goto(link, wait_until="domcontentloaded")
+    page.wait_for_selector("#set-password-prompt:has-text('Set a password first')")
+    assert page.url == f"{server.url}/account?welcome=1"
+    assert page.evaluate("document.activeElement.id") == "password-new"
+    assert page.locator("#password-revoke-keys").count() == 0  # a first password revokes none
+    key = _make_key(page)
+    screenshot(page, f"first-password-{size}")
+    page.fill("#password-new", "my first password 1")
+    page.click("#password-form button[type=submit]")
+    page.wait_for_url("**/sign-in?reason=password-set&keys_revoked=0")
+    page.wait_for_selector("#signin-reason:has-text('No API key was revoked.')")
+    assert _works(server, key)
+    # the used link, opened again: a page that says so and leads to the sign-in page
+    page.goto(link, wait_until="domcontentloaded")
+    page.wait_for_selector("#link-refused:has-text('unknown, used or expired')")
+    screenshot(page, f"used-link-{size}")
+    page.click("#link-sign-in")
+    page.wait_for_url(f"{server.url}/sign-in")
+
+
+@pytest.mark.parametrize("anonymous_sized", SIZES, indirect=True)
+def test_a_password_change_keeps_keys_unless_ticked_and_says_how_many_went(
+        anonymous_sized: Any, server: Server) -> None:
+    page = anonymous_sized
+    size = f"{page.viewport['width']}x{page.viewport['height']}"
+    email = _new_user(server)
+    page.goto("/sign-in?next=%2Faccount", wait_until="domcontentloaded")
+    _sign_in_through_the_page(page, email)
+    page.wait_for_url("**/account")
+    box = page.locator("#password-revoke-keys")
+    assert box.is_visible() and not box.is_checked()
+    assert page.locator("#set-password-prompt").count() == 0
+    kept = _make_key(page)
+    page.fill("#password-current", PASSWORD)
+    page.fill("#password-new", "second password 12")
+    page.click("#password-form button[type=submit]")
+    page.wait_for_selector("#signin-reason:has-text('No API key was revoked.')")
+    assert _works(server, kept)
+    _sign_in_through_the_page(page, email, "second password 12")
+    page.wait_for_url("**/runs")
+    page.goto("/account", wait_until="domcontentloaded")
+    gone = _make_key(page)
+    page.fill("#password-current", "second password 12")
+    page.fill("#password-new", "third password 123")
+    page.check("#password-revoke-keys")
+    screenshot(page, f"password-change-{size}")
+    page.click("#password-form button[type=submit]")
+    # the two made here and the one _new_user made
+    page.wait_for_selector("#signin-reason:has-text('3 API keys were revoked.')")
+    assert not _works(server, gone) and not _works(server, kept)

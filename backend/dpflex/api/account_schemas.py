@@ -72,9 +72,15 @@ class PasswordIn(BaseModel):
     current_password: str | None = Field(default=None, max_length=1024,
                                          description="needed once a password is set")
     new_password: str = Field(max_length=1024)
-    revoke_api_keys: bool = Field(
-        default=True, description="also revoke every API key of yours (the default: a "
-                                  "key made by whoever knew the old password dies with it)")
+    revoke_api_keys: bool | None = Field(
+        default=None, description="also revoke every API key of yours; unset: yes when a "
+        "password is replaced (a key made by whoever knew the old password dies with it), "
+        "no for a first password (nobody else knew one)")
+
+
+class PasswordChangeOut(BaseModel):
+    sessions_ended: int = Field(description="your sessions that ended (sign in again)")
+    api_keys_revoked: int = Field(description="your API keys that were revoked")
 
 
 class UserIn(BaseModel):

@@ -197,10 +197,11 @@ def end_session(db: Database, token: str) -> None:
 
 
 def change_password(db: Database, *, user_id: int, current_password: str | None,
-                    new_password: str, revoke_api_keys: bool) -> tuple[int, int]:
+                    new_password: str, revoke_api_keys: bool | None) -> tuple[int, int]:
     """Set a new password (the current one must match, unless none was ever set), end
-    every session of the user and, with ``revoke_api_keys``, revoke every key of theirs.
-    Returns the numbers of sessions ended and of keys revoked."""
+    every session of the user and, with ``revoke_api_keys``, revoke every key of theirs;
+    ``None`` revokes them when a password is replaced and not for a first password (no
+    one else knew an old one). Returns the numbers of sessions ended and of keys revoked."""
     check_password(new_password, field="new_password")
     with db.read() as session:
         user = account_repo.get_user(session=session, user_id=user_id)
@@ -209,6 +210,8 @@ def change_password(db: Database, *, user_id: int, current_password: str | None,
     if user.password_hash is not None and not verify_password(current_password or "",
                                                               user.password_hash):
         raise PermissionDeniedError("the current password is wrong")
+    if revoke_api_keys is None:
+        revoke_api_keys = user.password_hash is not None
     hashed = hash_password(new_password)
     now = utcnow()
     with db.write() as session:

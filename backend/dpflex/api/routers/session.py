@@ -3,11 +3,12 @@ I, sign out; /api/users/me/password: change the password (ends every session).""
 
 from __future__ import annotations
 
+import html
 from datetime import datetime
 from typing import Any
 
 from fastapi import APIRouter, Request, Response
-from fastapi.responses import RedirectResponse
+from fastapi.responses import JSONResponse, RedirectResponse
 from starlette.concurrency import run_in_threadpool
 
 from dpflex.storage import accounts as account_repo
@@ -15,7 +16,14 @@ from dpflex.storage import audit as audit_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.models import UserRow
 
-from ..account_schemas import OrganisationOut, PasswordIn, SessionIn, SessionOut, UserOut
+from ..account_schemas import (
+    OrganisationOut,
+    PasswordChangeOut,
+    PasswordIn,
+    SessionIn,
+    SessionOut,
+    UserOut,
+)
 from ..audit import audit, client_addr
 from ..auth import accounts
 from ..auth.dependencies import SESSION_COOKIE, Reader, SessionHolder, check_same_origin
@@ -120,24 +128,59 @@ def delete_session(principal: SessionHolder, request: Request, db: DbDep) -> Res
     return response
 
 
+FIRST_SIGN_IN_PAGE = "/account?welcome=1"
+"""Where the one-time link lands: the account page, prompting for a first password."""
+
+
+def _accepts_html(request: Request) -> bool:
+    return "text/html" in request.headers.get("accept", "")
+
+
+def _link_refused_page(detail: str) -> str:
+    """The page a browser sees for an unknown, used or expired sign-in link."""
+    return f"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<meta name="referrer" content="no-referrer">
+<title>Sign-in link not valid</title>
+<style>body {{ font-family: system-ui, sans-serif; margin: 0 auto; max-width: 40rem;
+padding: 1rem; color: #1f2933; }}</style>
+</head><body><main>
+<h1>This sign-in link cannot be used</h1>
+<p id="link-refused">{html.escape(detail[:1].upper() + detail[1:])}.</p>
+<p><a id="link-sign-in" href="/sign-in">Sign in with your e-mail and password</a></p>
+</main></body></html>
+"""
+
+
 @router.get("/session/link/{token}", status_code=303, responses={
     303: {"description": "signed in: the session cookie is set, on to the dashboard"},
     401: ERROR_RESPONSES[401]},
     summary="Sign in with the one-time link `dpflex serve` prints on first run")
 def get_session_link(token: str, request: Request, db: DbDep, settings: SettingsDep
                      ) -> Response:
-    new = accounts.sign_in_with_link(db, settings, token)
+    try:
+        new = accounts.sign_in_with_link(db, settings, token)
+    except AuthenticationError as err:
+        if not _accepts_html(request):
+            raise
+        return Response(_link_refused_page(err.detail), status_code=401,
+                        media_type="text/html; charset=utf-8",
+                        headers={"referrer-policy": "no-referrer", "cache-control": "no-store"})
     _audit_user(db, new.user, request, "sign_in_link", None)
-    response = RedirectResponse("/", status_code=303,
+    # the link's user has no password yet: the account page asks for one first
+    response = RedirectResponse(FIRST_SIGN_IN_PAGE, status_code=303,
                                 headers={"referrer-policy": "no-referrer",
                                          "cache-control": "no-store"})
     _set_cookie(request, response, new, settings.session_ttl_h * 3600)
     return response
 
 
-@router.post("/users/me/password", status_code=204, responses=ERROR_RESPONSES,
-             summary="Change your password; every session of yours ends (sign in again) "
-                     "and, unless revoke_api_keys is false, every API key of yours is revoked")
+@router.post("/users/me/password", response_model=PasswordChangeOut,
+             responses=ERROR_RESPONSES,
+             summary="Set or change your password; every session of yours ends (sign in "
+                     "again); the answer says how many API keys were revoked (by default "
+                     "all of yours when a password is replaced, none for a first password)")
 async def post_password(body: PasswordIn, principal: SessionHolder, request: Request,
                         db: DbDep) -> Response:
     ended, revoked = await run_in_threadpool(
@@ -147,7 +190,8 @@ async def post_password(body: PasswordIn, principal: SessionHolder, request: Req
     with db.write() as session:
         audit(session, principal, request, "password_changed", None,
               {"sessions_ended": ended, "api_keys_revoked": revoked})
-    response = Response(status_code=204)
+    response = JSONResponse(PasswordChangeOut(sessions_ended=ended,
+                                              api_keys_revoked=revoked).model_dump())
     _clear_cookie(request, response)
     return response
 
