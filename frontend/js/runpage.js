@@ -9,7 +9,7 @@ import { liveChart, updateLiveChart } from "./livechart.js";
 import { showError } from "./notice.js";
 import { ACTIVE, progressBar, timing } from "./progress.js";
 import { publishSection } from "./releases.js";
-import { badge, el, fmt, fmtDate, fmtDuration, fmtUnit, plural, setChildren } from "./util.js";
+import { badge, confirmButton, el, fmt, fmtDate, fmtDuration, fmtUnit, plural, setChildren } from "./util.js";
 
 const POLL_MS = 700;
 
@@ -187,11 +187,9 @@ function header(run) {
     el("div", { class: "title-row" },
       el("h1", {}, `Run #${run.id} `, badge(run.cancel_requested && run.status === "running" ? "cancelling" : run.status)),
       el("div", { class: "actions" },
-        ACTIVE.has(run.status) && !run.cancel_requested ? el("button", { type: "button", id: "cancel-run",
-          class: "danger", onclick: async (event) => {
-            event.target.disabled = true;
-            try { await api(`/api/runs/${run.id}/cancel`, { method: "POST" }); } catch (err) { showError(err); }
-          } }, "Cancel run") : null,
+        ACTIVE.has(run.status) && !run.cancel_requested ? confirmButton("Cancel run", "Confirm cancel", async () => {
+          try { await api(`/api/runs/${run.id}/cancel`, { method: "POST" }); } catch (err) { showError(err); }
+        }, { id: "cancel-run" }) : null,
         run.status === "succeeded" ? el("a", { href: `/compare?runs=${run.id}`, class: "button" }, "Compare…") : null,
         runAgainLink(run))),
     el("p", { class: "run-meta" },

@@ -189,22 +189,37 @@ export async function render(main, { search }) {
     }
   }
 
+  // One Cancel button per active run, moved into each rebuilt row (an active row is rebuilt
+  // every second), so its first click ("Confirm cancel") survives the refresh: cancelling
+  // asks twice, like Delete and Revoke.
+  const cancelButtons = new Map();
+
+  function cancelButton(runId) {
+    let button = cancelButtons.get(runId);
+    if (!button) {
+      button = confirmButton("Cancel", "Confirm cancel", async () => {
+        try {
+          await api(`/api/runs/${runId}/cancel`, { method: "POST" });
+        } catch (err) {
+          showError(err);
+        }
+        refreshNow();
+      }, { dataset: { focusKey: `cancel-${runId}` }, "aria-label": `Cancel run ${runId}` });
+      cancelButtons.set(runId, button);
+    }
+    return button;
+  }
+
   function row(run) {
     const p = run.privacy;
     const actions = [el("a", { href: `/runs/${run.id}`, class: "button",
       dataset: { focusKey: `open-${run.id}` } }, "Open")];
     if (ACTIVE.has(run.status) && !run.cancel_requested) {
-      actions.push(el("button", { type: "button", class: "danger", dataset: { focusKey: `cancel-${run.id}` },
-        "aria-label": `Cancel run ${run.id}`, onclick: async (event) => {
-          event.target.disabled = true;
-          try {
-            await api(`/api/runs/${run.id}/cancel`, { method: "POST" });
-          } catch (err) {
-            showError(err);
-          }
-          refreshNow();
-        } }, "Cancel"));
-    } else if (!ACTIVE.has(run.status)) {
+      actions.push(cancelButton(run.id));
+    } else {
+      cancelButtons.delete(run.id);
+    }
+    if (!ACTIVE.has(run.status)) {
       actions.push(confirmButton("Delete", "Confirm delete", async () => {
         try {
           await api(`/api/runs/${run.id}`, { method: "DELETE" });

@@ -87,16 +87,20 @@ export function confirmButton(label, confirmLabel, action, attrs = {}) {
   let armed = false;
   let timer = null;
   const button = el("button", { type: "button", class: "danger", ...attrs }, label);
+  const ariaLabel = attrs["aria-label"];
+  const disarm = () => {
+    armed = false;
+    button.textContent = label;
+    button.classList.remove("armed");
+    if (ariaLabel) button.setAttribute("aria-label", ariaLabel);
+  };
   button.addEventListener("click", async () => {
     if (!armed) {
       armed = true;
       button.textContent = confirmLabel;
       button.classList.add("armed");
-      timer = setTimeout(() => {
-        armed = false;
-        button.textContent = label;
-        button.classList.remove("armed");
-      }, 5000);
+      if (ariaLabel) button.setAttribute("aria-label", `${confirmLabel} (${ariaLabel})`);
+      timer = setTimeout(disarm, 5000);
       return;
     }
     clearTimeout(timer);
@@ -105,9 +109,7 @@ export function confirmButton(label, confirmLabel, action, attrs = {}) {
       await action();
     } finally {
       button.disabled = false;
-      armed = false;
-      button.textContent = label;
-      button.classList.remove("armed");
+      disarm();
     }
   });
   return button;

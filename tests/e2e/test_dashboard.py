@@ -15,7 +15,7 @@ from playwright.sync_api import expect
 from dashboard_support import Server, screenshot
 from dpflex.core.forecast import FORECASTERS
 from dpflex.io.run_export import TIMESERIES_COLUMNS
-from service_support import fleet_csv, profile_csv
+from service_support import fleet_csv, profile_csv, run_body
 
 N_BUILDINGS = 6
 STEPS = 24  # measured_profile(days=1, t_step_min=60)
@@ -231,11 +231,41 @@ def test_a_second_run_is_cancelled_from_the_runs_list_while_it_runs(
     expect(row).to_contain_text("left")  # estimated remaining time
     screenshot(page, "runs-live-progress")
     row.get_by_role("button", name=f"Cancel run {run_id}").click()
+    # one click only arms it (like Delete and Revoke); it stays armed across the refreshes
+    confirm = row.get_by_role("button", name=f"Confirm cancel (Cancel run {run_id})")
+    expect(confirm).to_have_text("Confirm cancel")
+    page.wait_for_timeout(1500)  # more than one refresh of the list (it polls every second)
+    expect(confirm).to_be_visible()
+    assert server.client.get(f"/api/runs/{run_id}").json()["cancel_requested"] is False
+    confirm.click()
     expect(row).to_have_attribute("data-status", "cancelled", timeout=30_000)
     step = int(re.search(r"step (\d+) of 432", row.locator(".steps").inner_text()).group(1))
     assert 0 < step < 432
     screenshot(page, "runs-cancelled")
     assert server.client.get(f"/api/runs/{run_id}").json()["status"] == "cancelled"
+
+
+@pytest.mark.parametrize("sized_page", [pytest.param({"width": 1280, "height": 800},
+                                                     id="1280x800"),
+                                        pytest.param({"width": 390, "height": 844},
+                                                     id="390x844")], indirect=True)
+def test_cancel_on_the_run_page_asks_once_more(sized_page: Any, server: Server,
+                                               long_inputs: dict[str, Any]) -> None:
+    page = sized_page
+    run = server.client.post("/api/runs", json=run_body(
+        long_inputs["fleet"]["id"], long_inputs["profile"]["id"],
+        control={"controller": "miqp"})).json()
+    page.goto(f"/runs/{run['id']}")
+    button = page.locator("#cancel-run")
+    button.click()
+    expect(button).to_have_text("Confirm cancel")
+    size = f"{page.viewport['width']}x{page.viewport['height']}"
+    screenshot(page, f"run-cancel-confirm-{size}")
+    assert server.client.get(f"/api/runs/{run['id']}").json()["cancel_requested"] is False
+    button.click()
+    expect(page.locator(".run-header h1 .badge")).to_have_text(re.compile("cancel"),
+                                                             timeout=30_000)
+    assert server.client.get(f"/api/runs/{run['id']}").json()["cancel_requested"] is True
 
 
 def _tab_to(page: Any, selector: str, limit: int = 40) -> None:
