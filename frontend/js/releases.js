@@ -24,8 +24,14 @@ export function spendWords(preview) {
   }
   return `${spend} In its fullest 24-hour window (from ${fmtDate(w.window_start)}) ` +
     `ε ${fmt(w.epsilon_spent, 4)} of the budget ${fmt(b.epsilon_per_day_cap, 4)} is spent; ` +
-    (w.fits ? `after this release ${fmt(w.epsilon_remaining_after, 4)} would remain.`
-      : `only ${fmt(w.epsilon_remaining, 4)} remains, so this release does not fit.`);
+    (w.fits ? `after this release ${remains(w.epsilon_remaining_after, "would remain")}.`
+      : `${w.epsilon_remaining === 0 ? "nothing remains" : `only ${remains(w.epsilon_remaining)}`}, so this release does not fit.`);
+}
+
+/** What remains of the budget, in words: the API sends 0 (never dust, never negative) when
+ * nothing remains. */
+function remains(epsilon, verb = "remains") {
+  return epsilon === 0 ? `nothing ${verb}` : `${fmt(epsilon, 4)} ${verb}`;
 }
 
 function releaseRow(r, refresh, auditBox) {
@@ -140,7 +146,7 @@ export function publishSection(run) {
       el("p", {}, link),
       el("p", { class: "hint" }, `This release spent ε ${fmt(made.epsilon_per_day_spent, 4)} ` +
         "in its 24 hours; " + (made.budget.epsilon_remaining_after === null ? ""
-        : `${fmt(made.budget.epsilon_remaining_after, 4)} remains in the fullest window.`)));
+        : `${remains(made.budget.epsilon_remaining_after)} in the fullest window.`)));
     } catch (err) {
       showError(err);
     }
@@ -159,7 +165,7 @@ export async function showLedger(id, node, words) {
     words.textContent = b.set
       ? `${plural(ledger.releases.length, "release")} of this data; the fullest 24-hour window ` +
         `holds ε ${fmt(ledger.epsilon_max_window, 4)} of the budget ${fmt(b.epsilon_per_day, 4)} ` +
-        `(${fmt(ledger.epsilon_remaining_min, 4)} remains there).`
+        `(${remains(ledger.epsilon_remaining_min)} there).`
       : `${plural(ledger.releases.length, "release")} of this data. No budget is set: nothing ` +
         "can be released until an admin sets one.";
     node.dataset.export = `profile_${id}_ledger`;

@@ -73,7 +73,7 @@ def test_publish_from_the_run_page_open_it_without_a_session_and_revoke(
     url = link.get_attribute("href")
     assert url and "/public/releases/" in url
     page.wait_for_selector("#release-table [data-release]")
-    page.wait_for_selector("#release-spend:has-text('0 would remain')")
+    page.wait_for_selector("#release-spend:has-text('nothing would remain')")
     screenshot(page, "release_run_page")
     page.click("[data-audit]")
     page.wait_for_selector("#release-audit-chart[data-traces='3']")
@@ -127,6 +127,6 @@ def test_publish_from_the_run_page_open_it_without_a_session_and_revoke(
         assert gone is not None and gone.status == 404
         assert public.inner_text("h1") == "No such release"  # a page, not raw JSON
         # the epsilon stays spent: the same budget now leaves 12, not 24
-        page.wait_for_selector("#release-spend:has-text('0 would remain')")
+        page.wait_for_selector("#release-spend:has-text('nothing would remain')")
     finally:
         context.close()

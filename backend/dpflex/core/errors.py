@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dpflex.core.budget_figures import epsilon_left
+
 
 class DpflexError(Exception):
     """Base class of every error dpflex raises on purpose."""
@@ -97,7 +99,7 @@ class PrivacyBudgetExceededError(DpflexError):
         self.epsilon_spent = epsilon_spent
         self.epsilon_release = epsilon_release
         self.epsilon_cap = epsilon_cap
-        self.epsilon_remaining = max(0.0, epsilon_cap - epsilon_spent)
+        self.epsilon_remaining = epsilon_left(epsilon_cap, epsilon_spent)
         self.detail = (
             f"this release would spend epsilon {epsilon_release:.6g} in the 24-hour window "
             f"{window_start} to {window_end}, where {epsilon_spent:.6g} of the budget "

@@ -31,6 +31,7 @@ from datetime import UTC, datetime, timedelta
 import numpy as np
 import numpy.typing as npt
 
+from dpflex.core.budget_figures import epsilon_left
 from dpflex.core.errors import PrivacyBudgetExceededError, PrivacyParameterError
 from dpflex.core.privacy import PrivacySpec, opendp_measurement, zcdp_to_epsilon
 
@@ -172,14 +173,16 @@ class WindowSpend:
 
     @property
     def epsilon_remaining(self) -> float | None:
-        """What remains of the cap before the release [-], never negative."""
-        return None if self.epsilon_cap is None else max(0.0, self.epsilon_cap -
-                                                          self.epsilon_spent)
+        """What remains of the cap before the release [-] (see :func:`epsilon_left`)."""
+        return None if self.epsilon_cap is None else epsilon_left(self.epsilon_cap,
+                                                                  self.epsilon_spent)
 
     @property
     def epsilon_remaining_after(self) -> float | None:
-        """What would remain after the release [-]; negative when it does not fit."""
-        return None if self.epsilon_cap is None else self.epsilon_cap - self.epsilon_after
+        """What would remain after the release [-]; 0 when it uses the rest or does not
+        fit (``fits`` says which), never negative (see :func:`epsilon_left`)."""
+        return None if self.epsilon_cap is None else epsilon_left(self.epsilon_cap,
+                                                                  self.epsilon_after)
 
     @property
     def fits(self) -> bool:

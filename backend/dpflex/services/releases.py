@@ -22,6 +22,7 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
+from dpflex.core.budget_figures import epsilon_left
 from dpflex.core.errors import (
     InvalidParameterError,
     PrivacyBudgetNotSetError,
@@ -611,7 +612,7 @@ class ProfileLedger:
     def epsilon_remaining_min(self) -> float | None:
         """The least budget left in any window (None: no budget set)."""
         cap = self.org.privacy_budget_epsilon_per_day
-        return None if cap is None else max(0.0, cap - self.windows.epsilon_max)
+        return None if cap is None else epsilon_left(cap, self.windows.epsilon_max)
 
 
 def profile_ledger(db: Database, profile_id: int, organisation_id: int) -> ProfileLedger:
