@@ -134,10 +134,29 @@ async def _dpflex_handler(_request: Request, exc: Exception) -> JSONResponse:
     return JSONResponse(body, status_code=status, headers=getattr(exc, "headers", None))
 
 
-async def _validation_handler(_request: Request, exc: Exception) -> JSONResponse:
+def json_position(text: str, offset: int) -> tuple[int, int]:
+    """Line and column (both from 1) of the character ``offset`` of ``text``."""
+    offset = max(0, min(offset, len(text)))
+    line = text.count("\n", 0, offset) + 1
+    column = offset - (text.rfind("\n", 0, offset) + 1) + 1
+    return line, column
+
+
+async def _validation_handler(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, RequestValidationError)
     errors = list(exc.errors())
     first = errors[0] if errors else {}
+    loc = tuple(first.get("loc", ()))
+    if first.get("type") == "json_invalid" and len(loc) == 2 and isinstance(loc[1], int):
+        # the body is not JSON: say where, as a line and column (not a character offset
+        # presented as a field)
+        text = (await request.body()).decode("utf-8", errors="replace")
+        line, column = json_position(text, loc[1])
+        reason = str((first.get("ctx") or {}).get("error", "")).strip()
+        detail = f"invalid JSON at line {line}, column {column}" + (
+            f": {reason[:1].lower() + reason[1:]}" if reason else "")
+        return JSONResponse(error_body("RequestValidationError", detail, field="body"),
+                            status_code=422)
     detail = "; ".join(
         f"{_field(tuple(e.get('loc', ()))) or 'body'}: {e.get('msg', 'invalid')}" for e in errors
     ) or "invalid request"
