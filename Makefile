@@ -16,12 +16,15 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 # The product: migrate the SQLite database under ./data, load the demo fleet and profile,
-# serve the API (and the dashboard) with an embedded worker on http://127.0.0.1:8000.
+# serve the API (and the dashboard) with an embedded worker on http://$(HOST):$(PORT)
+# (`make run PORT=8001` for another port; DPFLEX_HOST / DPFLEX_PORT are the defaults).
+HOST ?= $(or $(DPFLEX_HOST),127.0.0.1)
+PORT ?= $(or $(DPFLEX_PORT),8000)
 run: install
 	$(BIN)/dpflex migrate
 	$(BIN)/dpflex load-demo
-	@echo "dpflex: serving on http://127.0.0.1:8000 (API docs at /docs); Ctrl-C stops it"
-	$(BIN)/dpflex serve
+	@echo "dpflex: serving on http://$(HOST):$(PORT) (API docs at /docs); Ctrl-C stops it"
+	$(BIN)/dpflex serve --host $(HOST) --port $(PORT)
 
 lint: install
 	$(BIN)/ruff check backend tests $(wildcard bench)

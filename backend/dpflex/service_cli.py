@@ -10,6 +10,8 @@ import argparse
 import json
 import logging
 import sys
+import threading
+import time
 from typing import Any
 
 SERVICE_COMMANDS = ("serve", "worker", "migrate", "load-demo")
@@ -108,15 +110,37 @@ def first_run_link(settings: Any) -> str | None:
     return f"http://{host}:{settings.port}/api/session/link/{token}"
 
 
-def _print_first_run_link(settings: Any) -> None:
+BANNER_RULE = "=" * 72
+
+
+def first_run_banner(link: str, email: str, valid_h: float) -> str:
+    """The first-run sign-in link as ``dpflex serve`` prints it: after uvicorn's start-up
+    lines, set apart by blank lines and rules so that it is the last thing on screen."""
+    return (f"\n\n{BANNER_RULE}\n"
+            f"dpflex: no users yet. Sign in as {email} (admin of Local) with this one-time "
+            f"link, valid {valid_h:g} h;\nthe dashboard then asks you to set a password:\n\n"
+            f"    {link}\n\n{BANNER_RULE}\n")
+
+
+def _print_first_run_link(settings: Any, server: Any) -> None:
+    """On a database without users, print :func:`first_run_banner` once ``server`` (a
+    ``uvicorn.Server``) has started, from a daemon thread."""
     link = first_run_link(settings)
     if link is None:
         return
     from .api.auth.accounts import FIRST_ADMIN_EMAIL
 
-    print(f"dpflex: no users yet. Sign in as {FIRST_ADMIN_EMAIL} (admin of Local) with this "
-          f"one-time link, valid {settings.signin_link_ttl_h:g} h, then set a password:\n"
-          f"    {link}", flush=True)
+    banner = first_run_banner(link, FIRST_ADMIN_EMAIL, settings.signin_link_ttl_h)
+
+    def print_when_started() -> None:
+        while not server.started:
+            if server.should_exit:
+                return
+            time.sleep(0.05)
+        print(banner, flush=True)
+
+    threading.Thread(target=print_when_started, name="dpflex-first-run-link",
+                     daemon=True).start()
 
 
 def run_service_command(args: argparse.Namespace) -> int:
@@ -150,9 +174,11 @@ def run_service_command(args: argparse.Namespace) -> int:
         from .api.serving import uvicorn_options
 
         _logging(args.log_level)
-        _print_first_run_link(settings)
-        uvicorn.run(create_app(settings), host=settings.host, port=settings.port,
-                    log_level=args.log_level, **uvicorn_options(settings))
+        server = uvicorn.Server(uvicorn.Config(
+            create_app(settings), host=settings.host, port=settings.port,
+            log_level=args.log_level, **uvicorn_options(settings)))
+        _print_first_run_link(settings, server)
+        server.run()
         return 0
     if args.command == "worker":
         from .storage.database import Database
