@@ -83,7 +83,10 @@ def create_user(db: Database, *, organisation: str, email: str, role: str,
 
 def create_user_in(db: Database, *, organisation_id: int, email: str, role: str,
                    password: str, actor: Actor) -> UserRow:
-    """A new user of the organisation ``organisation_id`` (an admin's API call)."""
+    """A new user of the organisation ``organisation_id`` (an admin's API call).
+
+    E-mail addresses are unique in the installation (they sign in); a taken address gets
+    one ConflictError whether the admin's organisation or another holds it."""
     if role not in ROLES:
         raise InvalidParameterError("role", f"must be one of {', '.join(ROLES)}, got {role!r}")
     address = check_email(email)
@@ -91,7 +94,11 @@ def create_user_in(db: Database, *, organisation_id: int, email: str, role: str,
     hashed = hash_password(password)
     with db.write() as session:
         if account_repo.get_user_by_email(session=session, email=address) is not None:
-            raise ConflictError(f"a user with e-mail {address} already exists", field="email")
+            # the same answer whichever organisation holds the address: it tells an admin
+            # nothing about another organisation's accounts beyond "in use"
+            raise ConflictError(f"e-mail {address} cannot be given to a new user: an e-mail "
+                                "address signs in to one account of this installation and "
+                                "this one is taken", field="email")
         user = account_repo.create_user(session=session, organisation_id=organisation_id,
                                         email=address, role=role, password_hash=hashed,
                                         now=utcnow())
@@ -207,11 +214,12 @@ def end_session(db: Database, token: str, actor: Actor) -> None:
 
 
 def change_password(db: Database, *, user_id: int, current_password: str | None,
-                    new_password: str, revoke_api_keys: bool, actor: Actor
+                    new_password: str, revoke_api_keys: bool | None, actor: Actor
                     ) -> tuple[int, int]:
     """Set a new password (the current one must match, unless none was ever set), end
-    every session of the user and, with ``revoke_api_keys``, revoke every key of theirs.
-    Returns the numbers of sessions ended and of keys revoked."""
+    every session of the user and, with ``revoke_api_keys``, revoke every key of theirs;
+    ``None`` revokes them when a password is replaced and not for a first password (no
+    one else knew an old one). Returns the numbers of sessions ended and of keys revoked."""
     check_password(new_password, field="new_password")
     with db.read() as session:
         user = account_repo.get_user(session=session, user_id=user_id)
@@ -220,6 +228,8 @@ def change_password(db: Database, *, user_id: int, current_password: str | None,
     if user.password_hash is not None and not verify_password(current_password or "",
                                                               user.password_hash):
         raise PermissionDeniedError("the current password is wrong")
+    if revoke_api_keys is None:
+        revoke_api_keys = user.password_hash is not None
     hashed = hash_password(new_password)
     now = utcnow()
     with db.write() as session:
