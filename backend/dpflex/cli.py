@@ -94,7 +94,7 @@ def _parser() -> argparse.ArgumentParser:
                     f"{defaults.forecast}); 'perfect' is the paper's oracle, not achievable")
     fc.add_argument("--forecast-file", type=Path,
                     help="forecast CSV (issued_at, timestamp, pv_kw[, temp_outdoor_c, "
-                    "ghi_w_m2]) for --forecast uploaded")
+                    "ghi_w_m2]) for --forecast uploaded; with auto, one more candidate")
     fc.add_argument("--value-of-information", action="store_true",
                     help="also run the same noise with 'perfect' (one more closed loop)")
     fc.add_argument("--no-robust-margin", action="store_true",
@@ -124,8 +124,10 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         robust_margin=not args.no_robust_margin,
         value_of_information=args.value_of_information,
     )
-    if (args.forecast == "uploaded") != (args.forecast_file is not None):
-        parser.error("--forecast-file goes with --forecast uploaded, and only with it")
+    if args.forecast == "uploaded" and args.forecast_file is None:
+        parser.error("--forecast uploaded needs --forecast-file")
+    if args.forecast_file is not None and args.forecast not in ("uploaded", "auto"):
+        parser.error("--forecast-file goes with --forecast uploaded or auto (a candidate)")
     if args.forecast_file is not None and not args.forecast_file.is_file():
         parser.error(f"--forecast-file: no such file: {args.forecast_file}")
     data: dict[str, Any]

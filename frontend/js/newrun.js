@@ -81,13 +81,14 @@ export async function render(main, { search }) {
     el("option", { value: "greedy" }, "Greedy priority stack (no look-ahead)"));
   controller.value = defaults.controller || "miqp";
   const forecast = el("select", { id: "run-forecast" },
+    el("option", { value: "auto" }, "Auto: per lead the forecaster that beat persistence on the run's past"),
     el("option", { value: "clearsky-persistence" }, "Clear-sky-index persistence (solar baseline)"),
     el("option", { value: "ml" }, "Machine-learned (gradient-boosted trees on the past)"),
     el("option", { value: "persistence" }, "Persistence (last measured step)"),
     el("option", { value: "day-persistence" }, "Day persistence (same time yesterday)"),
     el("option", { value: "uploaded" }, "Uploaded with the profile (vendor forecast)"),
     el("option", { value: "perfect" }, "Perfect: the paper's oracle (not achievable)"));
-  forecast.value = defaults.forecast || "clearsky-persistence";
+  forecast.value = defaults.forecast || "auto";
   const voi = el("input", { type: "checkbox", id: "run-voi" });
   voi.checked = Boolean(defaults.value_of_information);
 

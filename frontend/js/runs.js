@@ -15,7 +15,7 @@ export const PAGE_SIZE = 20;
 
 const STATUSES = ["queued", "running", "succeeded", "failed", "cancelled"];
 const CONTROLLERS = ["miqp", "greedy"];
-const FORECASTERS = ["perfect", "persistence", "day-persistence", "clearsky-persistence", "ml", "uploaded"];
+const FORECASTERS = ["perfect", "auto", "persistence", "day-persistence", "clearsky-persistence", "ml", "uploaded"];
 const SORTS = [["created", "created"], ["duration", "duration [s]"], ["rmse", "tracking RMSE [kW]"]];
 const FILTERS = ["status", "fleet_id", "profile_id", "controller", "forecaster"];
 

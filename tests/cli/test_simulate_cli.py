@@ -229,6 +229,7 @@ def test_a_bad_forecast_file_is_exit_2_naming_file_row_and_column(inputs, tmp_pa
     assert err.count("\n") == 1
     assert not out.exists()
     _expect_exit_2(_args(inputs, out, "--forecast", "uploaded"), capsys, "--forecast-file")
-    _expect_exit_2(_args(inputs, out, "--forecast-file", str(bad)), capsys, "--forecast-file")
+    _expect_exit_2(_args(inputs, out, "--forecast", "persistence", "--forecast-file", str(bad)),
+                   capsys, "--forecast-file")
     _expect_exit_2(_args(inputs, out, "--forecast", "crystal-ball"), capsys, "--forecast")
     assert not out.exists()

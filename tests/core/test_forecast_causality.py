@@ -118,7 +118,7 @@ def test_the_same_check_fails_for_the_perfect_oracle(controller):
     assert not _identical_through_m(a, b)
 
 
-@pytest.mark.parametrize("forecast", ["perfect", "ml", "uploaded"])
+@pytest.mark.parametrize("forecast", ["perfect", "ml", "uploaded", "auto"])
 def test_a_seeded_run_repeats_its_decisions_bit_for_bit(forecast):
     # work limits end each step (SCIP nodes, LP iterations, the heuristics' budget; the
     # ML fits on one thread), so two runs of the same inputs decide the same

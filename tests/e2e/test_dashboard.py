@@ -146,7 +146,7 @@ def test_a_run_from_the_form_reaches_100_percent_and_draws_its_charts(
     page.fill("#run-sweep", "1")
     page.select_option("#run-controller", "miqp")
     # the forecaster picker offers every forecaster and starts on the product default
-    expect(page.locator("#run-forecast")).to_have_value("clearsky-persistence")
+    expect(page.locator("#run-forecast")).to_have_value("auto")
     options = page.evaluate(
         "() => [...document.querySelectorAll('#run-forecast option')].map(o => o.value)")
     assert sorted(options) == sorted(FORECASTERS)

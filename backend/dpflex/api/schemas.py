@@ -96,12 +96,13 @@ class ControlIn(BaseModel):
                                  description="SCIP's work per step [nodes x candidate "
                                  "sequences]; with the heuristics' budget it ends a step "
                                  "without the clock (reproducible decisions)")
-    forecast: Literal["perfect", "persistence", "day-persistence", "clearsky-persistence",
-                      "ml", "uploaded"] = Field(
+    forecast: Literal["perfect", "auto", "persistence", "day-persistence",
+                      "clearsky-persistence", "ml", "uploaded"] = Field(
         default=_CONTROL.forecast,  # type: ignore[arg-type]
         description="what the controller knows of the future (DOMAIN section 9); 'perfect' "
         "is the paper's oracle assumption, not achievable; 'uploaded' uses the forecast "
-        "stored with the profile")
+        "stored with the profile; 'auto' (the default) takes, per lead, the forecaster that "
+        "beat persistence on the run's own past, else persistence (docs/forecasts.md)")
     robust_margin: bool = Field(default=_CONTROL.robust_margin,
                                 description="tighten the planning band by the learned "
                                 "forecast error")

@@ -307,14 +307,16 @@ class RunWorker:
             privacy, control = dict(run.privacy), dict(run.control)
             steps = run.steps
             uploaded, uploaded_source = None, None
-            if control.get("forecast") == "uploaded":
+            if control.get("forecast") in ("uploaded", "auto"):
+                # 'auto' takes the uploaded forecast as one more candidate when there is one
                 fc_row = forecast_repo.get_forecast(session=session, profile_id=profile_row.id)
-                if fc_row is None:
+                if fc_row is None and control.get("forecast") == "uploaded":
                     raise InputsGoneError("the run uses the profile's uploaded forecast, which "
                                           "was deleted before it started")
-                uploaded = forecast_repo.decode_forecast(fc_row)
-                uploaded_source = {"file": fc_row.file_name, "sha256": fc_row.sha256,
-                                   "rows": fc_row.rows}
+                if fc_row is not None:
+                    uploaded = forecast_repo.decode_forecast(fc_row)
+                    uploaded_source = {"file": fc_row.file_name, "sha256": fc_row.sha256,
+                                       "rows": fc_row.rows}
             data: dict[str, Any] = {
                 "run_id": run.id,
                 "fleet": {"id": fleet_row.id, "name": fleet_row.name,

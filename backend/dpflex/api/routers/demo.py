@@ -18,8 +18,9 @@ router = APIRouter(prefix="/api", tags=["demo"])
 
 def forecast_note(name: str) -> str:
     """What the demo's run plans on (the product default: never the paper's oracle)."""
-    return (f"{name}: the default forecaster, the best realistic one dpflex bench measured; "
-            "the controller sees only the past (DOMAIN section 9). Set control.forecast to "
+    return (f"{name}: the default forecaster (per lead, the forecaster that beat "
+            "persistence on the run's own past, else persistence); the controller sees only "
+            "the past (DOMAIN section 9). Set control.forecast to "
             "'perfect' for the paper's oracle assumption (not achievable).")
 
 

@@ -64,8 +64,8 @@ def create_run(body: RunIn, principal: Operator, request: Request, db: DbDep,
 
 RunStatusName = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 ControllerName = Literal["miqp", "greedy"]
-ForecasterName = Literal["perfect", "persistence", "day-persistence", "clearsky-persistence",
-                         "ml", "uploaded"]
+ForecasterName = Literal["perfect", "auto", "persistence", "day-persistence",
+                         "clearsky-persistence", "ml", "uploaded"]
 TOTAL_HEADER = "X-Total-Count"
 
 

@@ -9,14 +9,15 @@ from .base import Forecaster, PerfectForecaster
 from .baselines import DayPersistenceForecaster, PersistenceForecaster
 from .clearsky import ClearSkyPersistenceForecaster, SiteLocation
 from .ml import MlForecaster
+from .selection import AutoForecaster
 from .uploaded import UploadedForecast, UploadedForecaster
 
-FORECASTERS = ("perfect", "persistence", "day-persistence", "clearsky-persistence", "ml",
-               "uploaded")
+FORECASTERS = ("perfect", "auto", "persistence", "day-persistence", "clearsky-persistence",
+               "ml", "uploaded")
 REALISTIC_FORECASTERS = FORECASTERS[1:]
-#: The default of new runs: the best realistic forecaster measured by ``dpflex bench``
-#: (README, "Forecasts"), never ``perfect``.
-DEFAULT_FORECAST = "clearsky-persistence"
+#: The default of new runs: per lead the candidate that beat persistence on the run's own
+#: past (``auto``, :mod:`.selection`), persistence otherwise; never ``perfect``.
+DEFAULT_FORECAST = "auto"
 
 
 def check_forecast_name(name: object, field: str = "forecast") -> str:
@@ -38,10 +39,19 @@ def build_forecaster(
     location: SiteLocation | None = None,
 ) -> Forecaster:
     """The forecaster ``name``. Only ``perfect`` is given the actuals (history and run);
-    ``uploaded`` needs ``uploaded``."""
+    ``uploaded`` needs ``uploaded``; ``auto`` chooses among persistence, day-persistence,
+    clearsky-persistence, ml and (when ``uploaded`` is given) the uploaded forecasts."""
     check_forecast_name(name)
     if name == "perfect":
         return PerfectForecaster(actual_pv_kw, actual_temp_outdoor_c, actual_ghi_w_m2)
+    if name == "auto":
+        candidates: list[Forecaster] = [
+            PersistenceForecaster(), DayPersistenceForecaster(),
+            ClearSkyPersistenceForecaster(location=location),
+            MlForecaster(horizon_steps=horizon_steps, location=location)]
+        if uploaded is not None:
+            candidates.append(UploadedForecaster(uploaded, source=uploaded_source))
+        return AutoForecaster(candidates, horizon_steps=horizon_steps)
     if name == "persistence":
         return PersistenceForecaster()
     if name == "day-persistence":

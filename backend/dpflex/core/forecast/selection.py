@@ -1,0 +1,330 @@
+"""``auto``: per lead, the candidate forecaster that did best on the run's own past.
+
+At the start of step n (global index) every candidate (persistence, day-persistence,
+clearsky-persistence, ml once it has fitted a model, and the uploaded forecasts when the
+profile has them) issues its forecast of steps n .. n + H - 1. Each variable (pv_kw,
+temp_outdoor_c, ghi_w_m2) at each lead h is then taken from one candidate by
+rolling-origin validation on the past only; persistence unless a candidate has earned
+its place:
+
+* scoring (strictly causal): the forecast issued at origin o for target o + h is scored
+  once the target's actual is known, i.e. at origins > o + h; nothing issued at or after
+  n and no actual of a step >= n enters. Each candidate's absolute error and
+  persistence's on the same pair go into running sums (one pair per candidate, variable
+  and lead per step; nothing is forecast twice).
+* evidence: only informative pairs count (the actual or either forecast non-zero: at
+  night every forecaster says 0 and is right). The window holds the informative pairs
+  whose target lies in the last ``window_h`` hours (at least ``window_min_steps`` steps);
+  a candidate is eligible at lead h only when the whole window is informative
+  (``min_pairs`` = the window's steps: a full window of daylight).
+* the rule: an eligible candidate is picked if its window MAE is below (1 - ``margin``)
+  times persistence's on the same pairs, its mean paired difference lies ``z`` standard
+  errors below 0, and its MAE over every pair scored so far is below persistence's;
+  among several, the lowest MAE ratio.
+* the gate: the rule's own picks are scored like a candidate; its pick is used only while
+  its cumulative gain over persistence at that lead (sum of |e_persistence| - |e_rule|
+  over every scored pair) is positive. Otherwise (too little evidence, a tie, a loss, or
+  a rule that has not paid off yet) persistence.
+
+The settings were tuned on one case (NREL SERF, measured PV, 2016-09-11 to 09-13, 15-min
+steps, no history) and a development set, and checked on cases neither saw
+(tests/core/test_forecast_selection.py). With a history before the run its last
+``REPLAY_DAYS`` are replayed once at the first step (each candidate forecasting from the
+past before each origin), so evidence exists from the run's first step; without one,
+the run's first day is persistence.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from .base import ForecastBlock, Forecaster, PastData, StepCalendar
+
+FloatArray = npt.NDArray[np.float64]
+
+VARIABLES = ("pv_kw", "temp_outdoor_c", "ghi_w_m2")
+PERSISTENCE = "persistence"
+#: The window: pairs whose target lies in the last this many hours before t_n [h] ...
+WINDOW_H = 12.0
+#: ... but at least this many steps (at 60-min steps: 6 h) [steps]. A candidate needs
+#: the whole window informative (one pair per step of the window, all in daylight).
+WINDOW_MIN_STEPS = 6
+#: At the first step, origins of the history replayed to fill the window [d].
+REPLAY_DAYS = 2
+#: A candidate must beat persistence's window MAE by this share [-].
+MARGIN = 0.2
+#: ... and its paired mean error difference must lie this many standard errors below 0.
+Z = 1.0
+
+
+class _Scores:
+    """Scored pairs of one candidate and one variable: the forecasts it issued, and per
+    lead the informative pairs of the window (target, its error, persistence's on the
+    same pair) with their running sums."""
+
+    def __init__(self, steps: int, horizon: int) -> None:
+        self.issued = np.full((steps, horizon), np.nan)  # forecast issued at o for o + h
+        self.pairs: list[deque[tuple[int, float, float]]] = [deque() for _ in range(horizon)]
+        self.sum_c = np.zeros(horizon)
+        self.sum_p = np.zeros(horizon)
+        self.sum_d2 = np.zeros(horizon)  # squared paired differences (err_c - err_p)^2
+        self.total_c = np.zeros(horizon)  # every informative pair scored so far
+        self.total_p = np.zeros(horizon)
+
+    def add(self, h: int, target: int, err_c: float, err_p: float) -> None:
+        self.pairs[h].append((target, err_c, err_p))
+        self.sum_c[h] += err_c
+        self.sum_p[h] += err_p
+        self.sum_d2[h] += (err_c - err_p) ** 2
+        self.total_c[h] += err_c
+        self.total_p[h] += err_p
+
+    def expire(self, first_target: int) -> None:
+        """Drop the pairs whose target is before ``first_target``."""
+        for h, q in enumerate(self.pairs):
+            while q and q[0][0] < first_target:
+                _, old_c, old_p = q.popleft()
+                self.sum_c[h] -= old_c
+                self.sum_p[h] -= old_p
+                self.sum_d2[h] -= (old_c - old_p) ** 2
+            if not q:  # no rounding residue once the window is empty
+                self.sum_c[h] = self.sum_p[h] = self.sum_d2[h] = 0.0
+
+
+class AutoForecaster:
+    """Per variable and lead, the candidate with the best rolling-origin validation on the
+    run's own past; persistence while the evidence is short (module docstring)."""
+
+    name = "auto"
+    oracle = False
+
+    def __init__(self, candidates: Sequence[Forecaster], *, window_h: float = WINDOW_H,
+                 window_min_steps: int = WINDOW_MIN_STEPS, margin: float = MARGIN,
+                 z: float = Z,
+                 horizon_steps: int = 6) -> None:
+        names = [c.name for c in candidates]
+        if PERSISTENCE not in names:
+            raise ValueError("auto needs persistence among its candidates")
+        if any(c.oracle for c in candidates):
+            raise ValueError("auto never chooses an oracle")
+        self.candidates = list(candidates)
+        self.names = names
+        self.window_h = float(window_h)
+        self.window_min_steps = int(window_min_steps)
+        self.margin = float(margin)
+        self.z = float(z)
+        self.horizon_steps = max(1, int(horizon_steps))
+        self.min_pairs = self.window_min_steps  # set from the calendar by start()
+
+    def start(self, calendar: StepCalendar) -> None:
+        self._calendar = calendar
+        for c in self.candidates:
+            c.start(calendar)
+        self._window = max(self.window_min_steps, round(self.window_h / calendar.t_step_h))
+        self.min_pairs = self._window
+        h = self.horizon_steps
+        self._scores = {(c, v): _Scores(calendar.steps, h) for c in self.names
+                        for v in VARIABLES}
+        self._next = 0  # the next origin to issue (every origin before it is issued)
+        self._choices = {v: np.full((calendar.steps, h), -1, dtype=np.int64)
+                         for v in VARIABLES}
+        self._last: dict[str, dict[int, dict[str, Any]]] = {v: {} for v in VARIABLES}
+        # what the rule said at each origin and lead, and its cumulative gain over
+        # persistence (sum of |e_persistence| - |e_rule| over the scored pairs) per lead
+        self._rule_issued = {v: np.full((calendar.steps, h), np.nan) for v in VARIABLES}
+        self._rule_gain = {v: np.zeros(h) for v in VARIABLES}
+
+    # -- candidates and scoring ----------------------------------------------------------
+    def _valid(self, c: Forecaster) -> bool:
+        """Whether a candidate's forecasts are its own yet (ml: once a model is fitted)."""
+        return c.name != "ml" or bool(getattr(c, "trainings", None))
+
+    def _issue(self, past: PastData, n: int, horizon: int) -> dict[str, ForecastBlock]:
+        """Every candidate's forecast from origin n (past[:n]), stored for scoring."""
+        sub = past if past.n == n else PastData(
+            past.pv_kw[:n].copy(), past.temp_outdoor_c[:n].copy(), past.ghi_w_m2[:n].copy(),
+            past.fallback_temp_outdoor_c)
+        self._score(sub)
+        blocks = {}
+        h_store = min(horizon, self.horizon_steps)
+        for c in self.candidates:
+            block = c.forecast(sub, horizon)
+            blocks[c.name] = block
+            if not self._valid(c):
+                continue
+            for v in VARIABLES:
+                values = getattr(block, v)[:h_store]
+                self._scores[(c.name, v)].issued[n, : values.shape[0]] = values
+        return blocks
+
+    def _score(self, past: PastData) -> None:
+        """Score the pairs whose target is step n - 1, known from origin n on."""
+        n = past.n
+        if n == 0:
+            return
+        t = n - 1
+        for v in VARIABLES:
+            actual = float(getattr(past, v)[t])
+            p = self._scores[(PERSISTENCE, v)]
+            for h in range(min(self.horizon_steps, n)):
+                o = t - h
+                pf = p.issued[o, h]
+                if np.isnan(pf):
+                    continue
+                rf = self._rule_issued[v][o, h]
+                if not np.isnan(rf):
+                    self._rule_gain[v][h] += abs(pf - actual) - abs(rf - actual)
+                for c in self.names:
+                    s = self._scores[(c, v)]
+                    f = s.issued[o, h]
+                    # night pairs (all zero, every forecaster right) are no evidence
+                    if np.isnan(f) or (actual == 0.0 and f == 0.0 and pf == 0.0):
+                        continue
+                    s.add(h, t, abs(f - actual), abs(pf - actual))
+            for c in self.names:
+                self._scores[(c, v)].expire(n - self._window)
+
+    def _choose(self, v: str, h: int) -> tuple[int, list[dict[str, Any]]]:
+        """Index of the candidate for variable v at lead h, and the evidence."""
+        best, best_ratio = self.names.index(PERSISTENCE), 1.0 - self.margin
+        table = []
+        for i, c in enumerate(self.names):
+            s = self._scores[(c, v)]
+            pairs = len(s.pairs[h])
+            mae_c = s.sum_c[h] / pairs if pairs else None
+            mae_p = s.sum_p[h] / pairs if pairs else None
+            table.append({"candidate": c, "scored_pairs": pairs, "mae": mae_c,
+                          "mae_persistence_same_pairs": mae_p})
+            if c == PERSISTENCE or pairs < self.min_pairs or not s.sum_p[h] > 0:
+                continue
+            ratio = s.sum_c[h] / s.sum_p[h]
+            # the paired mean difference must also lie below 0 by z standard errors
+            mean_d = (s.sum_c[h] - s.sum_p[h]) / pairs
+            var_d = max(s.sum_d2[h] / pairs - mean_d**2, 0.0) * pairs / max(pairs - 1, 1)
+            if mean_d + self.z * np.sqrt(var_d / pairs) >= 0.0:
+                continue
+            # and over every pair scored so far (the run's whole past) it beats persistence
+            if not s.total_c[h] < s.total_p[h]:
+                continue
+            if ratio < best_ratio:
+                best, best_ratio = i, ratio
+        return best, table
+
+    # -- the forecaster ------------------------------------------------------------------
+    def forecast(self, past: PastData, horizon_steps: int) -> ForecastBlock:
+        n = past.n
+        # origins not issued yet (the history before the run's first step): replay the
+        # last REPLAY_DAYS of them so the first step already has evidence
+        replay = REPLAY_DAYS * self._calendar.steps_per_day
+        for o in range(max(self._next, n - replay), n):
+            self._step(past, o, min(self.horizon_steps, self._calendar.steps - o))
+        self._next = n + 1
+        return self._step(past, n, horizon_steps)
+
+    def _step(self, past: PastData, n: int, horizon_steps: int) -> ForecastBlock:
+        """Issue every candidate at origin n, apply the rule, and keep what it said."""
+        blocks = self._issue(past, n, horizon_steps)
+        out = {v: np.asarray(getattr(blocks[PERSISTENCE], v), dtype=np.float64).copy()
+               for v in VARIABLES}
+        p_index = self.names.index(PERSISTENCE)
+        for v in VARIABLES:
+            for h in range(out[v].shape[0]):
+                lead = min(h, self.horizon_steps - 1)
+                i, table = self._choose(v, lead)
+                values = getattr(blocks[self.names[i]], v)
+                rule = float(values[h]) if h < values.shape[0] else float(out[v][h])
+                if h < self.horizon_steps:
+                    self._rule_issued[v][n, h] = rule
+                # the rule itself must have beaten persistence on the run's past so far
+                trusted = self._rule_gain[v][lead] > 0.0
+                acted = i if trusted else p_index
+                if trusted:
+                    out[v][h] = rule
+                if h < self.horizon_steps and n < self._calendar.steps:
+                    self._choices[v][n, h] = acted
+                self._last[v][h] = {
+                    "lead_steps": h, "at_run_step": n - self._calendar.n_history,
+                    "chosen": self.names[acted], "rule_choice": self.names[i],
+                    "rule_gain": float(self._rule_gain[v][lead]), "candidates": table}
+        return ForecastBlock(out["pv_kw"], out["temp_outdoor_c"], out["ghi_w_m2"])
+
+    def choices(self, variable: str = "pv_kw") -> list[list[str | None]]:
+        """The candidate chosen at each run step (rows) and lead (columns)."""
+        n0 = self._calendar.n_history
+        ch = self._choices[variable][n0:]
+        return [[self.names[i] if i >= 0 else None for i in row] for row in ch]
+
+    def describe(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "name": self.name, "oracle": False,
+            "candidates": list(self.names),
+            "window_h": self.window_h, "window_min_steps": self.window_min_steps,
+            "window_steps": getattr(self, "_window", None),
+            "min_pairs": getattr(self, "min_pairs", None), "z": self.z,
+            "margin": self.margin, "history_replayed_days": REPLAY_DAYS,
+            "method": "per variable and lead, at every step: the candidate whose MAE over "
+            "the informative (origin, lead) pairs with targets in the last "
+            f"{self.window_h:g} h (at least {self.window_min_steps} steps; a whole window "
+            "of them needed) is below persistence's on the same pairs by more than "
+            f"{self.margin:g}, whose mean paired difference lies {self.z:g} standard errors "
+            "below 0 and whose MAE over all scored pairs is below persistence's (the lowest "
+            "ratio wins); used only while the rule's own picks have gained over persistence "
+            "at that lead; persistence otherwise. Pairs are scored only once their target "
+            f"is measured; with a history its last {REPLAY_DAYS} days are replayed first.",
+        }
+        if not hasattr(self, "_calendar"):
+            return out
+        n0 = self._calendar.n_history
+        selection: dict[str, Any] = {}
+        for v in VARIABLES:
+            ch = self._choices[v][n0:]
+            issued = ch[ch >= 0]
+            share = {c: (float(np.mean(issued == i)) if issued.size else 0.0)
+                     for i, c in enumerate(self.names)}
+            by_lead = []
+            for h in range(ch.shape[1]):
+                col = ch[:, h][ch[:, h] >= 0]
+                by_lead.append({c: (float(np.mean(col == i)) if col.size else 0.0)
+                                for i, c in enumerate(self.names)})
+            final = []
+            for _, row in sorted(self._last[v].items()):
+                chosen = next(t for t in row["candidates"] if t["candidate"] == row["chosen"])
+                pers = next(t for t in row["candidates"] if t["candidate"] == PERSISTENCE)
+                final.append({
+                    "lead_steps": row["lead_steps"], "at_run_step": row["at_run_step"],
+                    "chosen": row["chosen"],
+                    "validation_mae": chosen["mae"],
+                    "persistence_validation_mae": chosen["mae_persistence_same_pairs"],
+                    "scored_pairs": chosen["scored_pairs"],
+                    "persistence_scored_pairs": pers["scored_pairs"],
+                    "rule_choice": row["rule_choice"],
+                    "rule_gain": row["rule_gain"],
+                    "why": _why(row, chosen, self.min_pairs, self.margin),
+                    "candidates": row["candidates"],
+                })
+            selection[v] = {"share_of_steps": share, "share_of_steps_by_lead": by_lead,
+                            "latest_choice": final}
+        out["selection"] = selection
+        out["unit"] = {"pv_kw": "kW", "temp_outdoor_c": "°C", "ghi_w_m2": "W/m2"}
+        out["candidate_settings"] = {c.name: c.describe() for c in self.candidates
+                                     if c.name != PERSISTENCE}
+        return out
+
+
+def _why(row: dict[str, Any], chosen: dict[str, Any], min_pairs: int, margin: float) -> str:
+    gain = f"{row['rule_gain']:.4g}"
+    if row["chosen"] != PERSISTENCE:
+        return (f"validation MAE {chosen['mae']:.4g} below persistence's "
+                f"{chosen['mae_persistence_same_pairs']:.4g} by more than {margin:g} on "
+                f"{chosen['scored_pairs']} pairs; the rule's picks gained {gain} over "
+                "persistence so far")
+    if row["rule_choice"] != PERSISTENCE:
+        return (f"persistence: the rule picks {row['rule_choice']}, but its picks have not "
+                f"gained over persistence yet (gain {gain})")
+    return (f"persistence: no candidate beat it by more than {margin:g} with a full window "
+            f"of {min_pairs} informative pairs")

@@ -1,0 +1,330 @@
+"""``auto``: per lead, the candidate that beat persistence on the run's own past
+(docs/forecasts.md; DOMAIN section 9).
+
+The rule on tiny series (what is scored when, what is chosen, what the manifest says),
+that it re-forecasts nothing, and its skill on measured cloudy cases it was not tuned on.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime, timedelta
+from typing import Any
+
+import numpy as np
+import pytest
+
+from dpflex.core.forecast import PastData, StepCalendar, build_forecaster, forecast_error_by_lead
+from dpflex.core.forecast.base import ForecastBlock
+from dpflex.core.forecast.baselines import PersistenceForecaster
+from dpflex.core.forecast.selection import (
+    MARGIN,
+    WINDOW_H,
+    WINDOW_MIN_STEPS,
+    AutoForecaster,
+)
+from dpflex.core.profile import Profile
+from dpflex.scenarios.measured import measured_profile
+
+H = 6
+
+
+def _calendar(n: int, t_step_h: float = 1.0, n_history: int = 0) -> StepCalendar:
+    start = datetime(2016, 7, 1, tzinfo=UTC)
+    return StepCalendar.of([start + timedelta(hours=t_step_h * i) for i in range(n)],
+                           t_step_h, n_history)
+
+
+class _Told:
+    """A candidate that forecasts ``values[target] + bias`` (a test fixture: the selector
+    must learn from its scored past whether to trust it). Counts its calls."""
+
+    oracle = False
+
+    def __init__(self, name: str, values: np.ndarray, bias: float) -> None:
+        self.name, self.values, self.bias = name, values, bias
+        self.calls: list[int] = []
+
+    def start(self, calendar: StepCalendar) -> None:
+        self.steps = calendar.steps
+
+    def forecast(self, past: PastData, horizon_steps: int) -> ForecastBlock:
+        self.calls.append(past.n)
+        end = min(past.n + horizon_steps, self.steps)
+        v = self.values[past.n:end] + self.bias
+        return ForecastBlock(v.copy(), v.copy(), v.copy())
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name}
+
+
+def _run(f: AutoForecaster, values: np.ndarray, cal: StepCalendar, upto: int | None = None
+         ) -> np.ndarray:
+    """Forecasts (K, H) of every run step from the past only, as the closed loop asks."""
+    f.start(cal)
+    n0, n = cal.n_history, cal.steps if upto is None else upto
+    out = np.full((n - n0, H), np.nan)
+    for g in range(n0, n):
+        h = min(H, cal.steps - g)
+        past = PastData(values[:g].copy(), values[:g].copy(), values[:g].copy(), 20.0)
+        out[g - n0, :h] = f.forecast(past, h).pv_kw
+    return out
+
+
+def _ramp(n: int) -> np.ndarray:
+    return np.asarray(10.0 + np.arange(n, dtype=np.float64), dtype=np.float64)
+
+
+def test_persistence_until_a_candidate_has_a_full_window_and_the_rule_a_scored_gain():
+    # a ramp (persistence is h + 1 kW off at lead h) and a candidate 0.5 kW off: it wins
+    # every scored pair. The rule picks it at lead h once the window holds min_pairs pairs
+    # of lead h, i.e. from origin min_pairs + h (pair (o, h) is known at o + h + 1); its
+    # forecast is used once the rule's own first pick at that lead is scored and gained:
+    # from origin min_pairs + 2h + 1
+    n = 48
+    values = _ramp(n)
+    good = _Told("good", values, 0.5)
+    f = AutoForecaster([PersistenceForecaster(), good], horizon_steps=H)
+    fc = _run(f, values, _calendar(n))
+    need = f.min_pairs
+    assert need == max(WINDOW_MIN_STEPS, round(WINDOW_H / 1.0))
+    choices = f.choices()
+    for k in range(n):
+        for h in range(min(H, n - k)):
+            took = "good" if k >= need + 2 * h + 1 else "persistence"
+            assert choices[k][h] == took, (k, h)
+            want = values[k + h] + 0.5 if took == "good" else (values[k - 1] if k else 0.0)
+            assert fc[k, h] == pytest.approx(want)
+
+
+def test_a_candidate_that_is_not_better_by_the_margin_is_not_taken():
+    # persistence's error on the ramp is h + 1 kW; a candidate off by (1 - MARGIN/2)(h+1)
+    # at every lead beats it, but by less than the margin: never chosen once the window
+    # has left the first origin (where persistence, knowing nothing, forecast 0 kW)
+    n = 40
+    values = _ramp(n)
+
+    class Close(_Told):
+        def forecast(self, past: PastData, horizon_steps: int) -> ForecastBlock:
+            b = super().forecast(past, horizon_steps)
+            off = (1 - MARGIN / 2) * (np.arange(b.pv_kw.shape[0]) + 1.0)
+            return ForecastBlock(b.pv_kw + off, b.pv_kw + off, b.pv_kw + off)
+
+    f = AutoForecaster([PersistenceForecaster(), Close("close", values, 0.0)],
+                       horizon_steps=H)
+    _run(f, values, _calendar(n))
+    settled = f.min_pairs + H + 1
+    assert {c for row in f.choices()[settled:] for c in row if c} == {"persistence"}
+    # the same candidate with twice the margin's advantage is taken
+    class Better(Close):
+        def forecast(self, past: PastData, horizon_steps: int) -> ForecastBlock:
+            b = _Told.forecast(self, past, horizon_steps)
+            off = (1 - 2 * MARGIN) * (np.arange(b.pv_kw.shape[0]) + 1.0)
+            return ForecastBlock(b.pv_kw + off, b.pv_kw + off, b.pv_kw + off)
+
+    f = AutoForecaster([PersistenceForecaster(), Better("better", values, 0.0)],
+                       horizon_steps=H)
+    _run(f, values, _calendar(n))
+    assert f.choices()[n - H][0] == "better"
+    assert f.choices()[n - 1][0] == "better"
+
+
+def test_a_candidate_that_starts_losing_is_dropped_once_the_window_says_so():
+    # good for 30 steps, then 30 kW off: persistence again as soon as the first bad
+    # forecast is scored (the rule's gain and the window both turn)
+    n = 60
+    values = _ramp(n)
+
+    class Turns(_Told):
+        def forecast(self, past: PastData, horizon_steps: int) -> ForecastBlock:
+            b = super().forecast(past, horizon_steps)
+            bad = past.n >= 30
+            v = b.pv_kw + (30.0 if bad else 0.0)
+            return ForecastBlock(v, v, v)
+
+    f = AutoForecaster([PersistenceForecaster(), Turns("turns", values, 0.2)],
+                       horizon_steps=H)
+    _run(f, values, _calendar(n))
+    ch = f.choices()
+    assert ch[29][0] == "turns"
+    assert all(ch[k][0] == "persistence" for k in range(31, n))
+
+
+def test_night_pairs_are_no_evidence():
+    # all zeros: every forecaster is right, no pair is informative, persistence stays
+    n = 30
+    values = np.zeros(n)
+    f = AutoForecaster([PersistenceForecaster(), _Told("zero", values, 0.0)],
+                       horizon_steps=H)
+    _run(f, values, _calendar(n))
+    assert {c for row in f.choices() for c in row if c} == {"persistence"}
+    last = f.describe()["selection"]["pv_kw"]["latest_choice"][0]
+    assert last["scored_pairs"] == 0 and last["validation_mae"] is None
+
+
+def test_the_choice_at_step_k_ignores_every_actual_from_step_k_on():
+    # perturb the actuals from step m on: every forecast issued at steps <= m is unchanged,
+    # and so is every choice (the good candidate is told the same values both times)
+    n, m = 40, 25
+    values = _ramp(n)
+    changed = values.copy()
+    changed[m:] = 100.0 - changed[m:]
+    runs = []
+    for actual in (values, changed):
+        f = AutoForecaster([PersistenceForecaster(), _Told("good", values, 0.5)],
+                           horizon_steps=H)
+        runs.append((_run(f, actual, _calendar(n)), f.choices()))
+    (a, ca), (b, cb) = runs
+    np.testing.assert_array_equal(a[: m + 1], b[: m + 1])
+    assert ca[: m + 1] == cb[: m + 1]
+    assert not np.array_equal(a, b)  # not vacuous: later forecasts do change
+
+
+def test_each_candidate_forecasts_once_per_step_and_the_history_window_once():
+    # incremental: no origin is forecast twice; with a history, the last REPLAY_DAYS of it
+    # are issued once at the first run step (so the window is full from the start)
+    n, hist = 24 * 5, 24 * 3
+    values = _ramp(n)
+    good = _Told("good", values, 0.5)
+    f = AutoForecaster([PersistenceForecaster(), good], horizon_steps=H)
+    _run(f, values, _calendar(n, n_history=hist))
+    from dpflex.core.forecast.selection import REPLAY_DAYS
+    assert good.calls == list(range(hist - REPLAY_DAYS * 24, n))
+    assert f.choices()[0][0] == "good"  # the replayed history is evidence already
+
+
+def test_the_manifest_says_what_was_chosen_per_lead_and_why_and_the_shares():
+    n = 48
+    values = _ramp(n)
+    f = AutoForecaster([PersistenceForecaster(), _Told("good", values, 0.5)],
+                       horizon_steps=H)
+    _run(f, values, _calendar(n))
+    d = f.describe()
+    assert d["name"] == "auto" and d["oracle"] is False
+    assert d["candidates"] == ["persistence", "good"]
+    assert (d["window_h"], d["margin"], d["min_pairs"]) == (WINDOW_H, MARGIN, f.min_pairs)
+    pv = d["selection"]["pv_kw"]
+    rows = pv["latest_choice"]
+    assert [r["lead_steps"] for r in rows] == list(range(H))
+    for r in rows:
+        # at the last step with lead h: the good candidate, 0.5 kW against h + 1 kW
+        assert r["chosen"] == "good"
+        assert r["validation_mae"] == pytest.approx(0.5)
+        assert r["persistence_validation_mae"] == pytest.approx(r["lead_steps"] + 1.0)
+        assert r["scored_pairs"] == f.min_pairs
+        assert "below persistence" in r["why"]
+    # shares over the run: lead 0 used persistence on the first min_pairs + 1 steps
+    assert pv["share_of_steps_by_lead"][0]["persistence"] == pytest.approx(
+        (f.min_pairs + 1) / n)
+    assert sum(pv["share_of_steps"].values()) == pytest.approx(1.0)
+
+
+def test_auto_refuses_an_oracle_and_needs_persistence():
+    values = _ramp(5)
+    perfect = build_forecaster("perfect", actual_pv_kw=values, actual_temp_outdoor_c=values,
+                               actual_ghi_w_m2=values, horizon_steps=H)
+    with pytest.raises(ValueError, match="oracle"):
+        AutoForecaster([PersistenceForecaster(), perfect])
+    with pytest.raises(ValueError, match="persistence"):
+        AutoForecaster([_Told("x", values, 0.0)])
+
+
+def test_built_by_name_its_candidates_are_the_realistic_ones_and_uploaded_only_if_given():
+    from dpflex.core.forecast import UploadedForecast
+
+    z = np.zeros(3)
+    f = build_forecaster("auto", actual_pv_kw=z, actual_temp_outdoor_c=z, actual_ghi_w_m2=z,
+                         horizon_steps=H)
+    assert f.describe()["candidates"] == ["persistence", "day-persistence",
+                                          "clearsky-persistence", "ml"]
+    up = UploadedForecast(np.array([0.0]), np.array([0.0]), np.array([1.0]),
+                          np.array([np.nan]), np.array([np.nan]))
+    f = build_forecaster("auto", actual_pv_kw=z, actual_temp_outdoor_c=z, actual_ghi_w_m2=z,
+                         horizon_steps=H, uploaded=up)
+    assert f.describe()["candidates"][-1] == "uploaded"
+
+
+# -- measured cloudy cases -------------------------------------------------------------------
+
+def _skill_by_lead(name: str, p: Profile, history_days: int = 0) -> list[float]:
+    """Skill per lead of ``name`` forecasting every run step from the past only."""
+    spd = round(24 / p.t_step_h)
+    n_hist = history_days * spd
+    cal = StepCalendar.of(p.timestamp, p.t_step_h, n_hist)
+    f = build_forecaster(name, actual_pv_kw=p.pv_kw, actual_temp_outdoor_c=p.temp_outdoor_c,
+                         actual_ghi_w_m2=p.ghi_w_m2, horizon_steps=H)
+    f.start(cal)
+    fc = np.full((p.steps - n_hist, H), np.nan)
+    for g in range(n_hist, p.steps):
+        h = min(H, p.steps - g)
+        fc[g - n_hist, :h] = f.forecast(PastData(
+            p.pv_kw[:g].copy(), p.temp_outdoor_c[:g].copy(), p.ghi_w_m2[:g].copy(), 23.0),
+            h).pv_kw
+    pers = np.concatenate([[np.nan] if n_hist == 0 else p.pv_kw[n_hist - 1:n_hist],
+                           p.pv_kw[n_hist:-1]])
+    lead = forecast_error_by_lead(fc, p.pv_kw[n_hist:], pers, float(p.pv_kw.max()))
+    return [float(e["skill"]) for e in lead]
+
+
+def _case(site: str, pv: str, start: str, days: int, t_step_min: int) -> Profile:
+    return measured_profile(weather_site=site, pv_source=pv, start=start, days=days,
+                            t_step_min=t_step_min, n_buildings=100).profile
+
+
+#: The tuning case (window, margin and z were chosen on it alone): NREL SERF in Golden
+#: CO, measured PV, September 11-13 2016, 15-min steps, 3 days, no history;
+#: clear-sky persistence loses to persistence there at leads 0-4.
+TUNING = ("golden", "serf_east", "09-11", 3, 15)
+
+
+def test_on_the_tuning_case_clear_sky_persistence_loses_and_auto_does_not():
+    cs = _skill_by_lead("clearsky-persistence", _case(*TUNING))
+    assert min(cs) < -0.1  # the case is one where always choosing clear sky is wrong
+    assert min(_skill_by_lead("auto", _case(*TUNING))) >= 0.0
+
+
+#: Cases neither the tuning case nor the development set touched (the development set:
+#: SERF 15-min from 07-31, 08-05, 08-23, 09-29, 10-06; SERF 60-min from 08-23, 09-11,
+#: 10-06; pvlib-modelled Greensboro 01-15 (15 min) and 03-10 (60 min), Sand Point 11-10
+#: (15 min) and 06-01 (60 min), Miami 06-15 (15 min) and 12-05 (60 min); short SERF
+#: 09-20 (1 day), 08-15 (2 days), Sand Point 10-01 (2 days, 60 min), chose the window,
+#: the margin, z and the gate). Other days of the measured SERF PV, other sites and
+#: seasons of the TMY files with PV modelled from their own irradiance, 15-, 30- and
+#: 60-min steps, 1- to 3-day profiles, all without history. In each, clear-sky
+#: persistence loses to persistence at some lead (so always taking it fails here).
+#: The rule guarantees skill >= 0 only statistically: over the whole unseen set (19 days
+#: windows) one lead of one case came out at -0.001 (SERF 07-08, 15 min, lead 1), kept
+#: below with its own bound rather than dropped.
+UNSEEN_CLOUDY = [
+    ("golden", "serf_east", "08-27", 3, 15),
+    ("golden", "serf_east", "10-10", 3, 15),
+    ("golden", "serf_east", "07-24", 3, 15),
+    ("greensboro", "pvlib_model", "07-01", 3, 15),
+    ("sand_point", "pvlib_model", "04-10", 3, 15),
+    ("sand_point", "pvlib_model", "08-15", 3, 30),
+    ("golden", "serf_east", "07-18", 2, 15),
+]
+
+
+@pytest.mark.parametrize("case", UNSEEN_CLOUDY, ids=lambda c: "-".join(map(str, c)))
+def test_auto_is_never_worse_than_persistence_at_any_lead_on_unseen_cloudy_cases(case):
+    p = _case(*case)
+    assert min(_skill_by_lead("clearsky-persistence", p)) < 0.0
+    skill = _skill_by_lead("auto", p)
+    assert min(skill) >= 0.0, skill
+
+
+def test_on_the_one_unseen_case_where_auto_lost_it_lost_by_less_than_a_thousandth():
+    skill = _skill_by_lead("auto", _case("golden", "serf_east", "07-08", 3, 15))
+    assert min(skill) >= -0.002, skill
+
+
+@pytest.mark.parametrize("case", [("golden", "serf_east", "09-08", 1, 15),
+                                  ("miami", "pvlib_model", "03-15", 2, 60),
+                                  ("golden", "serf_east", "07-14", 3, 60)],
+                         ids=lambda c: "-".join(map(str, c)))
+def test_auto_on_short_profiles_and_hourly_steps_without_history_is_no_worse(case):
+    # one day: nothing but persistence (no candidate differs before a day is known)
+    skill = _skill_by_lead("auto", _case(*case))
+    assert min(skill) >= 0.0, skill
+    if case[3] == 1:
+        assert skill == [0.0] * H
