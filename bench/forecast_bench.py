@@ -44,7 +44,7 @@ BENCH_FORECASTERS = ("perfect", *(f for f in REALISTIC_FORECASTERS if f != "uplo
 class Scenario:
     name: str
     fleet: Fleet
-    history: Profile
+    history: Profile | None
     run: Profile
     epsilon: float
     sensitivity_kw: float
@@ -91,17 +91,26 @@ def scenarios(history_days: int = 7) -> list[Scenario]:
     out.append(Scenario("miami_60min_april", generate_fleet(50, seed=50), hist, run, 0.1, 3.0,
                         "Miami TMY2 weather with PVWatts PV from its own irradiance, 60-min "
                         "steps, April 20-22, 50 buildings"))
+    # a cloudy case with no history, as an uploaded profile runs: clear-sky persistence
+    # loses to persistence here; neither the tuning case of 'auto' nor its development set
+    # (tests/core/test_forecast_selection.py) includes these days
+    c = measured_profile(weather_site="golden", start="08-27", days=3, t_step_min=15,
+                         n_buildings=30).profile
+    out.append(Scenario("golden_15min_cloudy_no_history", generate_fleet(30, seed=31), None, c,
+                        0.1, 3.0, "NREL SERF Golden CO, measured PV with its own PSM3 "
+                        "weather, 15-min steps, cloudy August 27-29, no history, 30 buildings"))
     return out
 
 
 SCENARIOS = ("paper_case", "golden_15min_august", "greensboro_30min_september",
-             "miami_60min_april")
+             "miami_60min_april", "golden_15min_cloudy_no_history")
 
 
 def _one(sc: Scenario, controller: str, forecast: str, noise: np.ndarray) -> dict[str, Any]:
     run = sc.run
     spec = ControlSpec(controller=controller, forecast=forecast)
-    actual = [np.concatenate([getattr(sc.history, c), getattr(run, c)])
+    parts = [run] if sc.history is None else [sc.history, run]
+    actual = [np.concatenate([getattr(p, c) for p in parts])
               for c in ("pv_kw", "temp_outdoor_c", "ghi_w_m2")]
     f = build_forecaster(forecast, actual_pv_kw=actual[0], actual_temp_outdoor_c=actual[1],
                          actual_ghi_w_m2=actual[2], horizon_steps=spec.horizon_steps)
@@ -113,6 +122,10 @@ def _one(sc: Scenario, controller: str, forecast: str, noise: np.ndarray) -> dic
     bdays = sc.fleet.size * run.steps * run.t_step_h / 24.0
     lead = forecast_error_by_lead(r.forecasts.pv_kw, run.pv_kw, r.forecasts.persistence_pv_kw,
                                   float(run.pv_kw.max()))
+    extra: dict[str, Any] = {}
+    if forecast == "auto":
+        extra["auto_share_of_steps"] = r.forecasts.settings["selection"]["pv_kw"][
+            "share_of_steps"]
     return {
         "controller": controller, "forecast": forecast, "wall_s": wall,
         "rmse_all_kw": m.rmse_all_kw, "rmse_inside_envelope_kw": m.rmse_inside_envelope_kw,
@@ -124,6 +137,7 @@ def _one(sc: Scenario, controller: str, forecast: str, noise: np.ndarray) -> dic
         "skill_by_lead": [e["skill"] for e in lead],
         "mae_kw_by_lead": [e["mae_kw"] for e in lead],
         "nmae_by_lead": [e["nmae"] for e in lead],
+        **extra,
     }
 
 
@@ -230,7 +244,8 @@ def forecast_section(
                 rows.append(_one(sc, controller, forecast, np.asarray(noise)))
         out["scenarios"][sc.name] = {"note": sc.note, "buildings": sc.fleet.size,
                                      "steps": sc.run.steps, "t_step_min": sc.run.t_step_min,
-                                     "history_steps": sc.history.steps,
+                                     "history_steps": 0 if sc.history is None
+                                     else sc.history.steps,
                                      "runs": rows, "targets": targets(rows)}
     if baseline_src:
         out["paper_case_timing"] = side_by_side_timing(baseline_src, log, timing_rounds)
