@@ -328,3 +328,29 @@ def test_auto_on_short_profiles_and_hourly_steps_without_history_is_no_worse(cas
     assert min(skill) >= 0.0, skill
     if case[3] == 1:
         assert skill == [0.0] * H
+
+
+def test_a_default_run_manifest_says_auto_chose_what_per_lead_and_why():
+    import json
+
+    from dpflex.core.controllers import ControlSpec
+    from dpflex.core.fleet_gen import generate_fleet
+    from dpflex.core.privacy import PrivacySpec
+    from dpflex.run import execute_run
+
+    mp = measured_profile(weather_site="golden", start="08-27", days=2, t_step_min=60,
+                          n_buildings=8)
+    out = execute_run(generate_fleet(8, seed=8), mp.profile,
+                      PrivacySpec(epsilon=0.5, sensitivity_kw=3.0, seed=1),
+                      ControlSpec(controller="greedy"))
+    fc = json.loads(json.dumps(out.manifest["forecast"]))  # JSON as written
+    assert fc["forecaster"] == "auto" and fc["oracle"] is False
+    sel = fc["settings"]["selection"]["pv_kw"]
+    assert sum(sel["share_of_steps"].values()) == pytest.approx(1.0)
+    rows = sel["latest_choice"]
+    assert [r["lead_steps"] for r in rows] == list(range(len(rows))) and rows
+    for r in rows:
+        assert r["chosen"] in fc["settings"]["candidates"]
+        assert {"validation_mae", "persistence_validation_mae", "scored_pairs",
+                "rule_choice", "rule_gain", "why"} <= set(r)
+    assert set(fc["settings"]["selection"]) == {"pv_kw", "temp_outdoor_c", "ghi_w_m2"}
