@@ -141,13 +141,24 @@ def _add_simulate_options(sim: argparse.ArgumentParser) -> None:
                     f"{defaults.forecast}); 'perfect' is the paper's oracle, not achievable")
     fc.add_argument("--forecast-file", type=Path,
                     help="forecast CSV (issued_at, timestamp, pv_kw[, temp_outdoor_c, "
-                    "ghi_w_m2]) for --forecast uploaded")
+                    "ghi_w_m2]) for --forecast uploaded; with auto, one more candidate")
     fc.add_argument("--value-of-information", action="store_true",
                     help="also run the same noise with 'perfect' (one more closed loop)")
     fc.add_argument("--no-robust-margin", action="store_true",
                     help="plan on the plain comfort band (no margin against forecast error)")
     sim.add_argument("--out", type=Path, required=True, help="output folder")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _check_forecast_file(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    """--forecast-file is needed by --forecast uploaded and allowed with auto (one of its
+    candidates); it must exist."""
+    if args.forecast == "uploaded" and args.forecast_file is None:
+        parser.error("--forecast uploaded needs --forecast-file")
+    if args.forecast_file is not None and args.forecast not in ("uploaded", "auto"):
+        parser.error("--forecast-file goes with --forecast uploaded or auto (a candidate)")
+    if args.forecast_file is not None and not args.forecast_file.is_file():
+        parser.error(f"--forecast-file: no such file: {args.forecast_file}")
 
 
 def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
@@ -170,10 +181,7 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         min_on_minutes_default=args.min_on_minutes,
         min_off_minutes_default=args.min_off_minutes,
     )
-    if (args.forecast == "uploaded") != (args.forecast_file is not None):
-        parser.error("--forecast-file goes with --forecast uploaded, and only with it")
-    if args.forecast_file is not None and not args.forecast_file.is_file():
-        parser.error(f"--forecast-file: no such file: {args.forecast_file}")
+    _check_forecast_file(args, parser)
     data: dict[str, Any]
     if args.demo:
         if args.fleet or args.profile:
