@@ -30,6 +30,14 @@ class UserOut(BaseModel):
     created_at: datetime
 
 
+class UserListOut(UserOut):
+    """A user as the organisation's admins see it."""
+
+    last_sign_in_at: datetime | None = Field(
+        description="the user's newest sign-in (password or one-time link) in the audit "
+                    "log; none when there is none")
+
+
 class SessionOut(BaseModel):
     """Who is signed in. ``csrf_token`` (sessions only) goes into the ``X-CSRF-Token``
     header of every write made with the session cookie."""

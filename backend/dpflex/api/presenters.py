@@ -2,11 +2,34 @@
 
 from __future__ import annotations
 
+from datetime import datetime
+
+from sqlalchemy.orm import Session
+
+from dpflex.storage import profiles as profile_repo
 from dpflex.storage.clock import as_utc
 from dpflex.storage.models import FleetRow, ProfileRow, RunRow, RunStatus
 from dpflex.storage.runs import LIVE_KEY
 
 from .schemas import FleetOut, ProfileOut, ProgressOut, RunOut
+
+
+def utc_offset_minutes(iso: str) -> int | None:
+    """The UTC offset an ISO 8601 timestamp carries [min]; None without one (or unparsable)."""
+    try:
+        offset = datetime.fromisoformat(iso).utcoffset()
+    except ValueError:
+        return None
+    return None if offset is None else round(offset.total_seconds() / 60)
+
+
+def site_offsets(session: Session, rows: list[RunRow]) -> dict[int, int | None]:
+    """The site's UTC offset of each run [min] (its profile's first timestamp's), by run
+    id; None where the profile was deleted."""
+    found = profile_repo.starts(session=session, profile_ids=[
+        r.profile_id for r in rows if r.profile_id is not None])
+    return {r.id: (None if r.profile_id not in found else
+                   utc_offset_minutes(found[r.profile_id])) for r in rows}
 
 
 def fleet_out(row: FleetRow) -> FleetOut:
@@ -29,11 +52,13 @@ def profile_out(row: ProfileRow) -> ProfileOut:
         t_step_h=row.t_step_h, start=row.start, end=row.end, has_base_load=row.has_base_load,
         negative_pv_clipped=row.negative_pv_clipped, pv_peak_kw=row.pv_peak_kw,
         file_name=row.file_name, sha256=row.sha256, key=row.key, created_at=created,
+        utc_offset_minutes=utc_offset_minutes(row.start),
         links={"self": f"/api/profiles/{row.id}", "csv": f"/api/profiles/{row.id}.csv"},
     )
 
 
-def run_out(row: RunRow) -> RunOut:
+def run_out(row: RunRow, site_utc_offset_minutes: int | None = None) -> RunOut:
+    """``site_utc_offset_minutes``: see :func:`site_offsets`."""
     created = as_utc(row.created_at)
     assert created is not None
     links = {"self": f"/api/runs/{row.id}", "cancel": f"/api/runs/{row.id}/cancel",
@@ -63,5 +88,6 @@ def run_out(row: RunRow) -> RunOut:
         attempts=row.attempts, worker=row.lease_owner, cancel_requested=row.cancel_requested,
         created_at=created,
         started_at=started, finished_at=finished, duration_s=duration_s,
-        heartbeat_at=as_utc(row.heartbeat_at), links=links,
+        heartbeat_at=as_utc(row.heartbeat_at), site_utc_offset_minutes=site_utc_offset_minutes,
+        links=links,
     )

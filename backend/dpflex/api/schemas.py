@@ -62,6 +62,9 @@ class ProfileOut(BaseModel):
     sha256: str
     key: str | None
     created_at: datetime
+    utc_offset_minutes: int | None = Field(
+        description="the UTC offset of the profile's first timestamp, as its file gave it "
+                    "[min] (the site's offset: -300 is UTC-05:00)")
     links: dict[str, str]
 
 
@@ -149,6 +152,9 @@ class RunOut(BaseModel):
     duration_s: float | None = Field(description="finished_at - started_at [s] (None until "
                                      "the run ended)")
     heartbeat_at: datetime | None
+    site_utc_offset_minutes: int | None = Field(
+        default=None, description="the site's UTC offset: that of the first timestamp of "
+                                  "the run's profile [min]; none once the profile is deleted")
     links: dict[str, str]
 
 

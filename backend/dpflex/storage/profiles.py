@@ -79,6 +79,16 @@ def list_profiles(*, session: Session, organisation_id: int, limit: int, offset:
     return list(session.scalars(stmt))
 
 
+def starts(*, session: Session, profile_ids: list[int]) -> dict[int, str]:
+    """The first timestamp (as stored, with its UTC offset) of each of these profiles that
+    still exists, by profile id."""
+    if not profile_ids:
+        return {}
+    rows = session.execute(select(ProfileRow.id, ProfileRow.start)
+                           .where(ProfileRow.id.in_(sorted(set(profile_ids))))).all()
+    return {int(pid): str(start) for pid, start in rows}
+
+
 def load_profile(*, session: Session, profile_id: int) -> Profile:
     """The stored profile as a :class:`Profile` (timestamps with their original offsets)."""
     head = _head(session, profile_id)

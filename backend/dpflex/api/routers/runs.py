@@ -27,7 +27,7 @@ from dpflex.storage.models import RunRow, RunStatus
 from ..audit import actor_of, audit
 from ..auth.dependencies import Operator, Reader
 from ..deps import DbDep, QueueDep, RunId, SettingsDep
-from ..presenters import run_out
+from ..presenters import run_out, site_offsets
 from ..schemas import ERROR_RESPONSES, MAX_ID, ControlIn, PrivacyIn, RunIn, RunOut
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
@@ -59,7 +59,7 @@ def create_run(body: RunIn, principal: Operator, request: Request, db: DbDep,
         fleet_id=body.fleet_id, profile_id=body.profile_id,
         privacy=privacy_from_request(body.privacy), control=control_from_request(body.control),
         steps=body.steps)
-    return run_out(row)
+    return _out(db, row)
 
 
 RunStatusName = Literal["queued", "running", "succeeded", "failed", "cancelled"]
@@ -103,7 +103,14 @@ def list_runs(
                                   sort=sort, descending=order == "desc")
         total = run_repo.count_runs(session=session, where=where)
         response.headers[TOTAL_HEADER] = str(total)
-        return [run_out(r) for r in rows]
+        offsets = site_offsets(session, rows)
+        return [run_out(r, offsets[r.id]) for r in rows]
+
+
+def _out(db: Database, row: RunRow) -> RunOut:
+    """The run as the API answers it, with its site's UTC offset."""
+    with db.read() as session:
+        return run_out(row, site_offsets(session, [row])[row.id])
 
 
 def _get(db: Database, run_id: int, organisation_id: int) -> RunRow:
@@ -117,7 +124,7 @@ def _get(db: Database, run_id: int, organisation_id: int) -> RunRow:
 @router.get("/{run_id}", response_model=RunOut, responses=ERROR_RESPONSES,
             summary="Status, progress, privacy accounting, metrics and error of a run")
 def get_run(run_id: RunId, principal: Reader, db: DbDep) -> RunOut:
-    return run_out(_get(db, run_id, principal.organisation_id))
+    return _out(db, _get(db, run_id, principal.organisation_id))
 
 
 @router.post("/{run_id}/cancel", response_model=RunOut, responses={
@@ -133,7 +140,7 @@ def cancel_run(run_id: RunId, principal: Operator, request: Request, db: DbDep,
         status = run_repo.request_cancel(session=session, run_id=run_id, now=utcnow())
         audit(session, principal, request, "cancel", f"run {run_id}", {"status": status})
     response.status_code = 202 if status == RunStatus.RUNNING.value else 200
-    return run_out(_get(db, run_id, principal.organisation_id))
+    return _out(db, _get(db, run_id, principal.organisation_id))
 
 
 @router.delete("/{run_id}", status_code=204, responses=ERROR_RESPONSES,

@@ -12,7 +12,7 @@ from starlette.concurrency import run_in_threadpool
 
 from dpflex.storage import accounts as account_repo
 from dpflex.storage import audit as audit_repo
-from dpflex.storage.clock import utcnow
+from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.models import UserRow
 
 from ..account_schemas import OrganisationOut, PasswordIn, SessionIn, SessionOut, UserOut
@@ -33,8 +33,10 @@ _SESSION_RESPONSES = {
 
 
 def user_out(user: UserRow) -> UserOut:
+    created = as_utc(user.created_at)
+    assert created is not None
     return UserOut(id=user.id, email=user.email, role=user.role,  # type: ignore[arg-type]
-                   has_password=user.password_hash is not None, created_at=user.created_at)
+                   has_password=user.password_hash is not None, created_at=created)
 
 
 def _set_cookie(request: Request, response: Response, new: accounts.NewSession,

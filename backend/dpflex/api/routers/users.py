@@ -1,19 +1,23 @@
-"""/api/users: the organisation's users, for its admins: list, create, change a role,
-delete. Another organisation's users answer 404. The last admin of an organisation can
-be neither demoted nor deleted (409)."""
+"""/api/users: the organisation's users, for its admins: list (with each user's newest
+sign-in from the audit log), create, change a role, delete. Another organisation's users
+answer 404. The last admin of an organisation can be neither demoted nor deleted (409)."""
 
 from __future__ import annotations
 
+from datetime import datetime
 from typing import Annotated
 
 from fastapi import APIRouter, Path, Request, Response
+from sqlalchemy.orm import Session
 
 from dpflex.storage import accounts as account_repo
+from dpflex.storage import audit as audit_repo
 from dpflex.storage import credentials as cred_repo
+from dpflex.storage.clock import as_utc
 from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import UserRow
 
-from ..account_schemas import UserIn, UserOut, UserPatch
+from ..account_schemas import UserIn, UserListOut, UserPatch
 from ..audit import audit
 from ..auth import accounts
 from ..auth.dependencies import Admin
@@ -35,28 +39,40 @@ def _own_user(session: object, principal: Principal, user_id: int) -> UserRow:
     return user
 
 
-@router.get("", response_model=list[UserOut], summary="The organisation's users")
-def list_users(principal: Admin, db: DbDep) -> list[UserOut]:
+def _listed(user: UserRow, last_sign_ins: dict[int, datetime]) -> UserListOut:
+    return UserListOut(**user_out(user).model_dump(),
+                       last_sign_in_at=as_utc(last_sign_ins.get(user.id)))
+
+
+def _one(session: Session, user: UserRow) -> UserListOut:
+    return _listed(user, audit_repo.last_sign_ins(session=session,
+                                                  organisation_id=user.organisation_id))
+
+
+@router.get("", response_model=list[UserListOut], summary="The organisation's users")
+def list_users(principal: Admin, db: DbDep) -> list[UserListOut]:
     with db.read() as session:
-        return [user_out(u) for u in account_repo.list_users(
+        last = audit_repo.last_sign_ins(session=session,
+                                        organisation_id=principal.organisation_id)
+        return [_listed(u, last) for u in account_repo.list_users(
             session=session, organisation_id=principal.organisation_id)]
 
 
-@router.post("", status_code=201, response_model=UserOut, responses=ERROR_RESPONSES,
+@router.post("", status_code=201, response_model=UserListOut, responses=ERROR_RESPONSES,
              summary="Create a user of your organisation")
-def create_user(body: UserIn, principal: Admin, request: Request, db: DbDep) -> UserOut:
+def create_user(body: UserIn, principal: Admin, request: Request, db: DbDep) -> UserListOut:
     user = accounts.create_user_in(db, organisation_id=principal.organisation_id,
                                    email=body.email, role=body.role, password=body.password)
     with db.write() as session:
         audit(session, principal, request, "user_created", f"user {user.id}",
               {"email": user.email, "role": user.role})
-    return user_out(user)
+    return _listed(user, {})
 
 
-@router.patch("/{user_id}", response_model=UserOut, responses=ERROR_RESPONSES,
+@router.patch("/{user_id}", response_model=UserListOut, responses=ERROR_RESPONSES,
               summary="Change a user's role (their keys are capped by it at once)")
 def patch_user(user_id: UserId, body: UserPatch, principal: Admin, request: Request,
-               db: DbDep) -> UserOut:
+               db: DbDep) -> UserListOut:
     with db.write() as session:
         user = _own_user(session, principal, user_id)
         if user.role == "admin" and body.role != "admin" and account_repo.count_admins(
@@ -69,7 +85,7 @@ def patch_user(user_id: UserId, body: UserPatch, principal: Admin, request: Requ
               {"email": user.email, "from": before, "to": body.role})
         user = _own_user(session, principal, user_id)
         session.refresh(user)
-        return user_out(user)
+        return _one(session, user)
 
 
 @router.delete("/{user_id}", status_code=204, responses=ERROR_RESPONSES,
