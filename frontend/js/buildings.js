@@ -122,8 +122,8 @@ export function violationsSection(run) {
             onclick: () => showTrace(b.building_id) }, b.building_id)),
           el("td", {}, `${fmt(b.temp_min_c, 2)}–${fmt(b.temp_max_c, 2)}`),
           el("td", { class: "num" }, `${b.steps_outside} (${b.steps_above} hot, ${b.steps_below} cold)`),
-          el("td", {}, fmtDate(b.first_outside)),
-          el("td", {}, fmtDate(b.last_outside)),
+          el("td", {}, fmtDate(b.first_outside, { site: "own" })),
+          el("td", {}, fmtDate(b.last_outside, { site: "own" })),
           el("td", { class: "num" }, fmt(b.max_above_c, 3)),
           el("td", { class: "num" }, fmt(b.max_below_c, 3)),
           el("td", { class: "num" }, fmt(b.violation_degh, 3))))))));

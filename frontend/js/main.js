@@ -1,10 +1,12 @@
-// The dashboard's entry point: routes, links, the error banner, the health line and
-// who is signed in (an anonymous visitor is sent to the sign-in page).
+// The dashboard's entry point: routes, links, the error banner, the health line, the
+// time-zone switch (UTC or site) and who is signed in (an anonymous visitor is sent to
+// the sign-in page; admins see the Users and Audit log entries).
 
 import { api, currentSession, rememberSession } from "./api.js";
 import { loadPlotly } from "./charts.js";
 import { installNotice } from "./notice.js";
 import { installLinks, route, show } from "./router.js";
+import { setTimeZonePreference, timeZonePreference } from "./util.js";
 
 route(/^\/$/, "runs", () => import("./runs.js"));
 route(/^\/runs$/, "runs", () => import("./runs.js"));
@@ -16,6 +18,8 @@ route(/^\/profiles$/, "profiles", () => import("./profiles.js"));
 route(/^\/compare$/, "compare", () => import("./compare.js"));
 route(/^\/sign-in$/, "sign-in", () => import("./signin.js"));
 route(/^\/account$/, "account", () => import("./account.js"));
+route(/^\/users$/, "users", () => import("./users.js"));
+route(/^\/audit$/, "audit", () => import("./audit.js"));
 
 async function health() {
   const node = document.getElementById("health");
@@ -47,10 +51,29 @@ async function account() {
   who.id = "account-email";
   who.textContent = `${session.user.email} · ${session.organisation.name} · ${session.user.role}`;
   node.replaceChildren(who, " ", signOut);
+  for (const item of document.querySelectorAll("[data-admin]")) item.hidden = session.scope !== "admin";
+}
+
+function timeZoneSwitch() {
+  const button = document.getElementById("time-zone");
+  const label = () => {
+    const site = timeZonePreference() === "site";
+    button.textContent = site ? "Times: site" : "Times: UTC";
+    button.setAttribute("aria-pressed", String(site));
+    button.setAttribute("aria-label", site ? "Times are shown in each site's time; switch to UTC"
+      : "Times are shown in UTC; switch to each site's time");
+  };
+  label();
+  button.addEventListener("click", () => {
+    setTimeZonePreference(timeZonePreference() === "site" ? "utc" : "site");
+    label();
+    show();  // the view again, every time in the chosen zone
+  });
 }
 
 installNotice();
 installLinks();
+timeZoneSwitch();
 account().catch(() => { /* a 401 has already sent the visitor to the sign-in page */ });
 show();
 health();

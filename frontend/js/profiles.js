@@ -6,7 +6,7 @@ import { purgeCharts, renderProfile } from "./charts.js";
 import { showError } from "./notice.js";
 import { showLedger } from "./releases.js";
 import { uploadPanel } from "./upload.js";
-import { confirmButton, el, fmt, fmtDate, setChildren } from "./util.js";
+import { confirmButton, el, fmt, fmtDate, fmtOffset, setChildren } from "./util.js";
 
 export async function render(main, { search }) {
   const list = el("div", { id: "profile-list" }, el("p", { class: "hint" }, "Loading profiles…"));
@@ -65,15 +65,17 @@ export async function render(main, { search }) {
     }
     setChildren(list, el("div", { class: "table-scroll" }, el("table", { class: "data" },
       el("thead", {}, el("tr", {},
-        ["id", "name", "steps", "step [min]", "start", "end", "PV peak [kW]", "clipped", "actions"]
+        ["id", "name", "steps", "step [min]", "start", "end", "site offset", "PV peak [kW]", "clipped", "actions"]
           .map((h) => el("th", { scope: "col" }, h)))),
       el("tbody", {}, profiles.map((p) => el("tr", { dataset: { id: p.id } },
         el("td", {}, p.id),
         el("th", { scope: "row" }, p.name),
         el("td", { class: "num" }, p.steps),
         el("td", { class: "num" }, fmt(p.step_minutes, 1)),
-        el("td", {}, fmtDate(p.start)),
-        el("td", {}, fmtDate(p.end)),
+        el("td", {}, fmtDate(p.start, { site: "own" })),
+        el("td", {}, fmtDate(p.end, { site: "own" })),
+        el("td", { class: "site-offset", title: "the UTC offset of the profile's first timestamp" },
+          p.utc_offset_minutes === null || p.utc_offset_minutes === undefined ? "–" : fmtOffset(p.utc_offset_minutes)),
         el("td", { class: "num" }, fmt(p.pv_peak_kw, 2)),
         el("td", { class: "num", title: "negative pv_kw cells clipped to 0" }, p.negative_pv_clipped),
         el("td", {}, el("div", { class: "actions" },

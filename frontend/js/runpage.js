@@ -9,7 +9,7 @@ import { liveChart, updateLiveChart } from "./livechart.js";
 import { showError } from "./notice.js";
 import { ACTIVE, progressBar, timing } from "./progress.js";
 import { publishSection } from "./releases.js";
-import { badge, el, fmt, fmtDate, fmtDuration, fmtUnit, plural, setChildren } from "./util.js";
+import { badge, el, fmt, fmtDate, fmtDuration, fmtUnit, plural, setChildren, timeZonePreference } from "./util.js";
 
 const POLL_MS = 700;
 
@@ -197,7 +197,9 @@ function header(run) {
     el("p", { class: "run-meta" },
       `${run.fleet_name} (${plural(run.n_buildings, "building")}) · ${run.profile_name} · ${p.mechanism} ε = ${fmt(p.epsilon, 4)}, `,
       `b = ${fmt(p.scale_kw, 3)} kW · ${run.control.controller}, horizon ${run.control.horizon_steps} · `,
-      `created ${fmtDate(run.created_at)}`,
+      `created ${fmtDate(run.created_at, { site: run.site_utc_offset_minutes })}`,
+      timeZonePreference() === "site" ? el("span", { class: "hint", id: "chart-zone-note" },
+        " · chart time axes in UTC") : null,
       p.seeded || ["weak", "none"].includes(run.accounting?.protection) ? [" · ", privacyBadge(p, run.accounting)] : null));
 }
 

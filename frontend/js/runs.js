@@ -241,7 +241,7 @@ export async function render(main, { search }) {
       el("td", {}, badge(run.cancel_requested && run.status === "running" ? "cancelling" : run.status),
         run.error ? el("div", { class: "hint error-detail" }, run.error.detail) : null),
       el("td", { class: "progress-cell" }, progressBar(run)),
-      el("td", {}, fmtDate(run.created_at)),
+      el("td", {}, fmtDate(run.created_at, { site: run.site_utc_offset_minutes })),
       el("td", { class: "num duration" }, run.duration_s === null || run.duration_s === undefined
         ? "–" : fmtDuration(run.duration_s)),
       el("td", { class: "num rmse" }, rmse === null || rmse === undefined ? "–" : fmt(rmse, 3)),

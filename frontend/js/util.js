@@ -63,18 +63,59 @@ export function fmtDuration(seconds) {
   return `${Math.floor(m / 60)} h ${String(m % 60).padStart(2, "0")} min`;
 }
 
+const TIME_ZONE_KEY = "dpflex.time-zone";
+
+/** Where times are shown: "utc" (the default) or "site" (each site's own UTC offset, from
+ * its profile), as remembered in this browser. */
+export function timeZonePreference() {
+  try {
+    return localStorage.getItem(TIME_ZONE_KEY) === "site" ? "site" : "utc";
+  } catch {
+    return "utc";  // storage refused (private mode): UTC
+  }
+}
+
+/** Remember `zone` ("utc" or "site") in this browser. */
+export function setTimeZonePreference(zone) {
+  try {
+    localStorage.setItem(TIME_ZONE_KEY, zone === "site" ? "site" : "utc");
+  } catch { /* not remembered; this page still switches */ }
+}
+
+/** The UTC offset an ISO 8601 string carries [min] ("Z" is 0); null when it has none. */
+export function isoOffsetMinutes(iso) {
+  const m = typeof iso === "string" && iso.match(/(Z|([+-])(\d{2}):?(\d{2}))$/i);
+  if (!m || !/T|\d \d/.test(iso)) return null;
+  if (m[1].toUpperCase() === "Z") return 0;
+  return (m[2] === "-" ? -1 : 1) * (Number(m[3]) * 60 + Number(m[4]));
+}
+
+/** An offset in minutes as "UTC-05:00", "UTC+05:30", "UTC+00:00". */
+export function fmtOffset(minutes) {
+  const sign = minutes < 0 ? "-" : "+";
+  const abs = Math.abs(Math.round(minutes));
+  return `UTC${sign}${String(Math.floor(abs / 60)).padStart(2, "0")}:${String(abs % 60).padStart(2, "0")}`;
+}
+
 /**
- * The one rule for times on the dashboard (as on the charts' axes): every time in UTC,
- * labelled. An ISO date-time (or a Date) as "2026-07-11 14:03 UTC"; `seconds` adds them.
+ * The one rule for times on the dashboard: every time says its zone. An ISO date-time (or
+ * a Date) as "2026-07-11 14:03 UTC"; `seconds` adds them. With `site` (the site's UTC
+ * offset in minutes, or "own" for a timestamp that carries its site's offset, as a
+ * profile's do) and the site preference chosen (the header's switch), the site's time:
+ * "2026-07-11 09:03 UTC-05:00 (site)". A time with no known site stays in UTC.
  */
-export function fmtDate(iso, { seconds = false } = {}) {
+export function fmtDate(iso, { seconds = false, site = null } = {}) {
   if (!iso) return "–";
   const d = iso instanceof Date ? iso : new Date(iso);
   if (Number.isNaN(d.getTime())) return String(iso);
+  const offset = site === "own" ? isoOffsetMinutes(iso) : site;
+  const local = timeZonePreference() === "site" && Number.isFinite(offset);
+  const shown = local ? new Date(d.getTime() + offset * 60000) : d;
   const pad = (n) => String(n).padStart(2, "0");
-  return `${d.getUTCFullYear()}-${pad(d.getUTCMonth() + 1)}-${pad(d.getUTCDate())} ` +
-    `${pad(d.getUTCHours())}:${pad(d.getUTCMinutes())}` +
-    (seconds ? `:${pad(d.getUTCSeconds())}` : "") + " UTC";
+  return `${shown.getUTCFullYear()}-${pad(shown.getUTCMonth() + 1)}-${pad(shown.getUTCDate())} ` +
+    `${pad(shown.getUTCHours())}:${pad(shown.getUTCMinutes())}` +
+    (seconds ? `:${pad(shown.getUTCSeconds())}` : "") +
+    (local ? ` ${fmtOffset(offset)} (site)` : " UTC");
 }
 
 /** A count with its noun: plural(1, "step") -> "1 step", plural(3, "step") -> "3 steps". */
