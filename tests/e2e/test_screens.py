@@ -85,7 +85,7 @@ def test_no_page_scrolls_sideways_and_the_nav_stays_on_screen(
             expect(page.locator("#chart-compare")).to_have_attribute("data-traces", "6")
         scroll_width = page.evaluate("() => document.scrollingElement.scrollWidth")
         assert scroll_width <= width, f"{url} scrolls sideways: {scroll_width} px > {width} px"
-        for link in page.locator("header nav a").all():
+        for link in page.locator("header nav a:visible").all():  # hidden: not for this user
             box = link.bounding_box()
             assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= width, (
                 f"nav link {link.inner_text()} off screen on {url}: {box}")
