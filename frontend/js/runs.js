@@ -256,7 +256,7 @@ export async function render(main, { search }) {
       el("td", { "data-label": "status" }, badge(run.cancel_requested && run.status === "running" ? "cancelling" : run.status),
         run.error ? el("div", { class: "hint error-detail" }, run.error.detail) : null),
       el("td", { class: "progress-cell", "data-label": "progress" }, progressBar(run)),
-      el("td", { "data-label": "created" }, fmtDate(run.created_at)),
+      el("td", { "data-label": "created" }, fmtDate(run.created_at, { site: run.site_utc_offset_minutes })),
       el("td", { class: "num duration", "data-label": "duration" }, run.duration_s === null || run.duration_s === undefined
         ? "–" : fmtDuration(run.duration_s)),
       el("td", { class: "num rmse", "data-label": "RMSE [kW]" }, rmse === null || rmse === undefined ? "–" : fmt(rmse, 3)),
