@@ -9,7 +9,7 @@ from datetime import datetime
 
 from fastapi.testclient import TestClient
 
-from dpflex.api.auth import accounts
+from dpflex.services import accounts
 from dpflex.storage.database import Database
 from service_support import (
     bearer,
@@ -29,7 +29,7 @@ def _user(settings, email, role="operator", org="Local"):
     db = Database.from_settings(settings)
     try:
         return accounts.create_user(db, organisation=org, email=email, role=role,
-                                    password=PASSWORD)[0]
+                                    password=PASSWORD, actor_name="tests")[0]
     finally:
         db.dispose()
 
@@ -49,6 +49,7 @@ def _page(client, **params):
 def test_the_audit_log_filters_by_actor_and_action_and_pages_newest_first(settings, client):
     for email in ("op@example.org", "a_b@example.org", "axb@example.org"):
         _user(settings, email)
+    _, created = _page(client)  # the users' and the test key's creation, audited as "tests"
     anonymous = TestClient(client.app)
     for _ in range(3):
         _sign_in(anonymous, "op@example.org")
@@ -57,7 +58,7 @@ def test_the_audit_log_filters_by_actor_and_action_and_pages_newest_first(settin
     assert upload_fleet(client, fleet_csv()).status_code == 201
 
     everything, total = _page(client)
-    assert total == len(everything) == 6  # five sign-ins and the upload
+    assert total == len(everything) == created + 6  # five sign-ins and the upload
     assert [e["id"] for e in everything] == sorted((e["id"] for e in everything), reverse=True)
 
     ops, total = _page(client, actor="OP@Example")  # case-insensitive "contains"
@@ -75,9 +76,9 @@ def test_the_audit_log_filters_by_actor_and_action_and_pages_newest_first(settin
 
     first, total_first = _page(client, limit=4, offset=0)
     rest, total_rest = _page(client, limit=4, offset=4)
-    assert total_first == total_rest == 6
-    assert len(first) == 4 and len(rest) == 2
-    assert [e["id"] for e in first + rest] == [e["id"] for e in everything]
+    assert total_first == total_rest == created + 6
+    assert len(first) == 4 and len(rest) == min(4, created + 2)
+    assert [e["id"] for e in first + rest] == [e["id"] for e in everything][:len(first + rest)]
 
     when = datetime.fromisoformat(everything[0]["created_at"])
     assert when.utcoffset() is not None and when.utcoffset().total_seconds() == 0
