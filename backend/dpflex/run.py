@@ -39,6 +39,7 @@ from .core.privacy import (
     release_reference_kw,
 )
 from .core.profile import Profile
+from .core.public_instants import DEFAULT_SUN_BELOW_DEG, public_instants, steps_per_day_private
 
 PRIVACY_SCOPE = (
     "The guarantee covers the released reference (reference_kw) and whatever is computed "
@@ -76,6 +77,9 @@ class RunOutput:
     result: ClosedLoopResult
     metrics: RunMetrics
     manifest: dict[str, Any]
+    public: np.ndarray | None = None
+    """One bool per step, True where the step was public (released as 0, no noise); None
+    without a location."""
 
 
 def software_versions() -> dict[str, str]:
@@ -118,6 +122,7 @@ def execute_run(
     uploaded: UploadedForecast | None = None,
     uploaded_source: dict[str, Any] | None = None,
     location: SiteLocation | None = None,
+    public_location: tuple[float, float] | None = None,
     progress: ProgressCallback | None = None,
     should_cancel: CancelCheck | None = None,
     on_step: StepObserver | None = None,
@@ -127,11 +132,23 @@ def execute_run(
 
     ``history`` (measured steps before the run), ``uploaded`` (the operator's forecasts)
     and ``location`` (of the PV, for pvlib's clear sky) inform the forecaster only.
+
+    ``public_location`` (latitude, longitude) [deg] of the PV source makes the steps with
+    the sun more than 6 degrees below the horizon public (``docs/privacy.md``): released
+    as 0 without noise, nothing spent; the private steps per day of the accounting are
+    then counted at that location.
     """
     started = datetime.now(UTC)
     t0 = time.perf_counter()
-    accounting = privacy_accounting(privacy, profile.steps, profile.t_step_h)
-    release = release_reference_kw(privacy, profile.pv_kw)
+    public = None
+    per_day_private = None
+    if public_location is not None:
+        lat, lon = public_location
+        public = public_instants(profile.timestamp, lat, lon, t_step_h=profile.t_step_h)
+        per_day_private = steps_per_day_private(profile.timestamp, profile.t_step_h, lat, lon)
+    accounting = privacy_accounting(privacy, profile.steps, profile.t_step_h, public=public,
+                                    steps_per_day_private=per_day_private)
+    release = release_reference_kw(privacy, profile.pv_kw, public=public)
     forecaster = _forecaster(control, profile, history, uploaded, uploaded_source, location)
     result = simulate_closed_loop(
         fleet, profile, release.reference_kw, control.build(), forecaster=forecaster,
@@ -152,9 +169,29 @@ def execute_run(
         fleet, profile, privacy, control, release, accounting, metrics,
         data=data or {}, started=started, wall_s=time.perf_counter() - t0,
     )
+    manifest["privacy"]["public_steps"] = public_steps_record(public, public_location)
     manifest["forecast"] = json_safe(forecast_summary(profile, result, metrics, perfect, history))
     return RunOutput(fleet, profile, privacy, control, release, accounting, result, metrics,
-                     manifest)
+                     manifest, public)
+
+
+def public_steps_record(public: np.ndarray | None,
+                        location: tuple[float, float] | None) -> dict[str, Any]:
+    """The manifest's ``privacy.public_steps``: which steps were released as 0 without
+    noise (their ``noise_kw`` is ``pv_kw``, so ``reference_kw = pv_kw - noise_kw``)."""
+    if public is None or location is None:
+        return {"count": 0, "steps": [], "location": None,
+                "rule": "no location: every step is private (noised)"}
+    return {
+        "count": int(np.count_nonzero(public)),
+        "steps": [int(i) for i in np.flatnonzero(public)],
+        "location": {"latitude": float(location[0]), "longitude": float(location[1])},
+        "sun_below_deg": DEFAULT_SUN_BELOW_DEG,
+        "rule": "a step is public when the sun (pvlib solar position, apparent elevation) "
+        f"stays more than {DEFAULT_SUN_BELOW_DEG:g} degrees below the horizon for the whole "
+        "step: released as reference_kw = 0 without noise, nothing spent; noise_kw = pv_kw "
+        "there so that reference_kw = pv_kw - noise_kw holds",
+    }
 
 
 def json_safe(value: Any) -> Any:
@@ -239,6 +276,8 @@ def build_manifest(
             "seeded": release.seeded,
             "seed": privacy.seed,
             "library": release.library,
+            "daily_target": None if privacy.daily_target is None
+            else privacy.daily_target.as_dict(),
             "accounting": accounting.as_dict(),
             "scope": PRIVACY_SCOPE,
             "noise_sample_mean_kw": float(noise.mean()),

@@ -151,6 +151,29 @@ def _search_gaussian_sigma_kw(epsilon: float, delta: float, sensitivity_kw: floa
 _gaussian_sigma_kw = lru_cache(maxsize=256)(_search_gaussian_sigma_kw)
 
 
+@dataclass(frozen=True)
+class DailyTarget:
+    """A daily privacy target and what the calibration counted (``docs/privacy.md``).
+
+    Attributes
+    ----------
+    epsilon_per_day : target epsilon per any 24-hour window [-]
+    delta : target delta [-]
+    steps_per_day_private : private steps the calibration composed per 24 hours
+    achieved_epsilon_per_day : PLD epsilon of those steps at ``delta`` [-]
+    basic_epsilon_per_day : basic-composition figure of the same day [-]
+    """
+
+    epsilon_per_day: float
+    delta: float
+    steps_per_day_private: int
+    achieved_epsilon_per_day: float
+    basic_epsilon_per_day: float
+
+    def as_dict(self) -> dict[str, float | int]:
+        return dict(asdict(self))
+
+
 @dataclass(frozen=True, kw_only=True)
 class PrivacySpec:
     """What noise protects the released reference, per control step (keyword-only).
@@ -169,11 +192,16 @@ class PrivacySpec:
     The resulting noise scale (:attr:`scale_kw`) must be at most MAX_SCALE_KW.
     seed : None (default) -> OpenDP's vetted, unseeded sampler; a non-negative int ->
         reproducible numpy ``default_rng(seed)`` sampling, labelled, **not private**
+    noise_scale_kw : None (default: the scale follows from ``epsilon``), or the noise
+        scale [kW] chosen by calibration to a daily target (:func:`calibrated_spec`);
+        Laplace: ``epsilon`` must then be ``sensitivity_kw / noise_scale_kw``
+    daily_target : the daily (epsilon, delta) target the scale was calibrated to, or None
 
     Raises
     ------
     PrivacyParameterError
-        naming ``mechanism``, ``epsilon``, ``sensitivity_kw``, ``delta`` or ``seed``.
+        naming ``mechanism``, ``epsilon``, ``sensitivity_kw``, ``delta``, ``seed`` or
+        ``noise_scale_kw``.
     """
 
     mechanism: str = "laplace"
@@ -181,6 +209,8 @@ class PrivacySpec:
     sensitivity_kw: float
     delta: float | None = None
     seed: int | None = None
+    noise_scale_kw: float | None = None
+    daily_target: DailyTarget | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.mechanism, str) or self.mechanism not in MECHANISMS:
@@ -206,6 +236,15 @@ class PrivacySpec:
                     "seed", f"must be a non-negative integer, got {self.seed!r}"
                 )
             object.__setattr__(self, "seed", int(self.seed))
+        if self.noise_scale_kw is not None:
+            scale = _as_positive_finite("noise_scale_kw", self.noise_scale_kw)
+            object.__setattr__(self, "noise_scale_kw", scale)
+            if self.mechanism == "laplace" and not math.isclose(
+                    self.epsilon * scale, self.sensitivity_kw, rel_tol=1e-12):
+                raise PrivacyParameterError(
+                    "noise_scale_kw", f"{scale:g} kW does not match epsilon "
+                    f"{self.epsilon:g} at sensitivity {self.sensitivity_kw:g} kW "
+                    "(Laplace: b = sensitivity / epsilon)")
         scale_kw = self.scale_kw  # an impossible (epsilon, delta) surfaces now, not later
         if not (math.isfinite(scale_kw) and 0.0 < scale_kw <= MAX_SCALE_KW):
             raise PrivacyParameterError(
@@ -223,8 +262,10 @@ class PrivacySpec:
         (epsilon, delta) conversion (Canonne, Kamath & Steinke 2020), yields at most
         ``epsilon`` at ``delta``. (This is the zCDP route DOMAIN asks for, not the
         analytic Gaussian mechanism of Balle & Wang 2018, which would give a slightly
-        smaller sigma.)
+        smaller sigma.) A calibrated spec returns its ``noise_scale_kw``.
         """
+        if self.noise_scale_kw is not None:
+            return self.noise_scale_kw
         return _noise_scale_kw(self.mechanism, self.epsilon, self.sensitivity_kw, self.delta)
 
     @property
@@ -327,7 +368,9 @@ def _check_pv(pv_kw: npt.ArrayLike) -> FloatArray:
     return pv
 
 
-def release_reference_kw(spec: PrivacySpec, pv_kw: npt.ArrayLike) -> NoiseRelease:
+def release_reference_kw(
+    spec: PrivacySpec, pv_kw: npt.ArrayLike, public: npt.ArrayLike | None = None
+) -> NoiseRelease:
     """Release the reference P_NetPV = P_PV - P_DPPV through the mechanism of ``spec``.
 
     The PV vector goes into the mechanism and the mechanism's output is the reference;
@@ -335,10 +378,17 @@ def release_reference_kw(spec: PrivacySpec, pv_kw: npt.ArrayLike) -> NoiseReleas
     this once per run on the whole PV vector: in seeded mode the same seed gives the same
     noise on every call.
 
+    Public steps (``public`` True: the sun more than 6 degrees below the horizon, see
+    :mod:`dpflex.core.public_instants`) have PV 0 by definition of the data domain: they
+    are released as exactly 0 without noise and spend nothing. Their ``noise_kw`` is
+    ``pv_kw`` there, so that ``reference_kw = pv_kw - noise_kw`` still holds. Only the
+    private steps go through the mechanism (in seeded mode they take the draws in order).
+
     Parameters
     ----------
     spec : privacy specification
     pv_kw : aggregate PV, one value per step [kW], 1-D, finite
+    public : None (every step private) or one bool per step, True where public
 
     Returns
     -------
@@ -348,18 +398,36 @@ def release_reference_kw(spec: PrivacySpec, pv_kw: npt.ArrayLike) -> NoiseReleas
     Raises
     ------
     PrivacyParameterError
-        ``pv_kw`` is not a finite 1-D vector.
+        ``pv_kw`` is not a finite 1-D vector, or ``public`` not one bool per step.
     """
     pv = _check_pv(pv_kw)
+    mask = _check_public(public, pv.size)
+    private_pv = pv if mask is None else pv[~mask]
     # each path returns the sampler that drew the reference: the label is the path's own
     if spec.seed is None:
-        reference, seeded, library = _release_with_opendp(spec, pv)
+        drawn, seeded, library = _release_with_opendp(spec, private_pv)
     else:
-        reference, seeded, library = _release_with_numpy(spec, spec.seed, pv)
+        drawn, seeded, library = _release_with_numpy(spec, spec.seed, private_pv)
+    if mask is None:
+        reference = drawn
+    else:
+        reference = np.zeros(pv.size, dtype=np.float64)
+        reference[~mask] = drawn
     noise = pv - reference
     reference.setflags(write=False)
     noise.setflags(write=False)
     return NoiseRelease(reference_kw=reference, noise_kw=noise, seeded=seeded, library=library)
+
+
+def _check_public(public: npt.ArrayLike | None, n: int) -> npt.NDArray[np.bool_] | None:
+    if public is None:
+        return None
+    mask = np.asarray(public)
+    if mask.shape != (n,) or mask.dtype != np.bool_:
+        raise PrivacyParameterError(
+            "public", f"must be one bool per step ({n}), got {mask.dtype} of shape "
+            f"{mask.shape}")
+    return mask
 
 
 def _release_with_opendp(spec: PrivacySpec, pv: FloatArray) -> tuple[FloatArray, bool, str]:
@@ -432,6 +500,15 @@ class PrivacyAccounting:
         ``"weak"`` (above :data:`WEAK_ABOVE_EPSILON`) or ``"none"`` (above
         :data:`NONE_ABOVE_EPSILON`)
     protection_note : the same in plain words, with the likelihood ratio e^epsilon
+    guarantee : the tight PLD figure and the basic-composition upper bound per step, per
+        24 hours, per 30 days and per 365 days at ``delta_run_approx``
+        (:func:`dpflex.core.accounting.guarantee_figures`), for the noise kept up day
+        after day at ``steps_per_day_private`` private steps per day
+    epsilon_per_day_pld : the PLD figure of a 24-hour window [-] (``guarantee``)
+    steps_per_day_private : private steps composed per 24 hours by ``guarantee``
+    public_steps : steps released as 0 without noise (public instants), 0 without a
+        location
+    daily_target : the daily (epsilon, delta) target the noise was calibrated to, or None
     """
 
     epsilon_per_step: float
@@ -449,8 +526,13 @@ class PrivacyAccounting:
     rho_run: float
     protection: str = ""
     protection_note: str = ""
+    guarantee: dict[str, Any] | None = None
+    epsilon_per_day_pld: float | None = None
+    steps_per_day_private: int | None = None
+    public_steps: int = 0
+    daily_target: dict[str, Any] | None = None
 
-    def as_dict(self) -> dict[str, float | int | str | None]:
+    def as_dict(self) -> dict[str, Any]:
         """Plain, JSON-ready dictionary (no inf or nan: missing figures are None)."""
         return dict(asdict(self))
 
@@ -578,9 +660,19 @@ def _run_zcdp(
 
 
 def privacy_accounting(
-    spec: PrivacySpec, n_steps: int, t_step_h: float, delta_run: float = DEFAULT_DELTA_RUN
+    spec: PrivacySpec, n_steps: int, t_step_h: float, delta_run: float | None = None,
+    *, public: npt.ArrayLike | None = None, steps_per_day_private: int | None = None,
 ) -> PrivacyAccounting:
     """Privacy figures of a run of ``n_steps`` releases under ``spec``.
+
+    With ``public`` (one bool per step, True where the step is public: released as 0, no
+    noise, nothing spent) only the private steps count: per hour and per day the most
+    private steps of any window, the whole run its private steps. ``guarantee`` adds the
+    tight PLD figure and the basic upper bound per step, 24 hours, 30 and 365 days
+    (dp-accounting, :mod:`dpflex.core.accounting`) at ``steps_per_day_private`` private
+    steps per day: given, else the calibration's count, else the steps of a full 24-hour
+    window (without public steps) or the run's most private steps in one (with them).
+    ``delta_run`` None: the daily target's delta, else :data:`DEFAULT_DELTA_RUN`.
 
     Laplace (pure epsilon-DP per step): per hour / per day / whole run by basic
     composition (w * epsilon for a window of w steps); the tighter whole-run figure
@@ -608,15 +700,37 @@ def privacy_accounting(
     Raises
     ------
     PrivacyParameterError
-        naming ``n_steps``, ``t_step_h`` or ``delta_run``.
+        naming ``n_steps``, ``t_step_h``, ``delta_run``, ``public`` or
+        ``steps_per_day_private``.
     """
     if isinstance(n_steps, bool) or not isinstance(n_steps, numbers.Integral) or n_steps < 1:
         raise PrivacyParameterError("n_steps", f"must be an integer >= 1, got {n_steps!r}")
-    n = int(n_steps)
+    n_all = int(n_steps)
     step_h = _as_positive_finite("t_step_h", t_step_h)
+    if delta_run is None:
+        delta_run = (DEFAULT_DELTA_RUN if spec.daily_target is None
+                     else spec.daily_target.delta)
     delta = _as_probability("delta_run", delta_run)
-    per_hour = _steps_in_window(1.0, step_h, n)
-    per_day = _steps_in_window(24.0, step_h, n)
+    mask = _check_public(public, n_all)
+    hour_window = _steps_in_window(1.0, step_h, n_all)
+    day_window = _steps_in_window(24.0, step_h, n_all)
+    if mask is None:
+        n, per_hour, per_day = n_all, hour_window, day_window
+    else:
+        private = (~mask).astype(np.int64)
+        n = int(private.sum())
+        per_hour = _most_in_window(private, hour_window)
+        per_day = _most_in_window(private, day_window)
+    if steps_per_day_private is None:
+        if spec.daily_target is not None:
+            steps_per_day_private = spec.daily_target.steps_per_day_private
+        elif mask is None:
+            steps_per_day_private = _steps_in_window(24.0, step_h, 10 ** 9)
+        else:
+            steps_per_day_private = per_day
+    extras = _pld_fields(spec, steps_per_day_private, delta, n_all - n)
+    if n == 0:
+        return _nothing_private(spec, n_all, delta, extras)
     windows = (
         f"windows: {per_hour} step(s) per hour and {per_day} per day (most steps of this "
         f"run inside any 1 h / 24 h window at {step_h:g} h per step)"
@@ -645,7 +759,7 @@ def privacy_accounting(
             f"{delta:g}: each step as rho = epsilon^2/2 zCDP (OpenDP make_pureDP_to_zCDP), "
             f"{how}, converted to (epsilon, delta) by OpenDP make_zCDP_to_approxDP "
             f"(Canonne-Kamath-Steinke 2020) = {eps_zcdp:.6g}; reported as the minimum of "
-            f"that and the basic-composition {eps_pure:.6g} ({chosen})."
+            f"that and the basic-composition {eps_pure:.6g} ({chosen}). {_pld_method(extras)}"
         )
         return PrivacyAccounting(
             epsilon_per_step=eps_step,
@@ -662,6 +776,7 @@ def privacy_accounting(
             rho_per_step=rho_step,
             rho_run=rho_run,
             **_protection_fields(eps_step),
+            **extras,
         )
 
     assert spec.delta is not None  # enforced by PrivacySpec
@@ -684,7 +799,7 @@ def privacy_accounting(
         "make_zCDP_to_approxDP (Canonne-Kamath-Steinke 2020). Per hour, per day and whole "
         f"run: zCDP composition (whole run: {how}), each converted at delta {delta:g} "
         f"(not at the per-step delta); {windows}. No pure-DP figure exists for "
-        "the Gaussian mechanism (epsilon_run_pure is None)."
+        f"the Gaussian mechanism (epsilon_run_pure is None). {_pld_method(extras)}"
     )
     return PrivacyAccounting(
         epsilon_per_step=eps_step,
@@ -701,4 +816,186 @@ def privacy_accounting(
         rho_per_step=rho_step,
         rho_run=rho_run,
         **_protection_fields(eps_step),
+        **extras,
     )
+
+
+def _most_in_window(private: npt.NDArray[np.int64], window_steps: int) -> int:
+    """Most private steps inside any ``window_steps`` consecutive steps."""
+    width = min(window_steps, private.size)
+    sums = np.convolve(private, np.ones(width, dtype=np.int64), mode="valid")
+    return int(sums.max(initial=0))
+
+
+def step_mechanism(spec: PrivacySpec) -> Any:
+    """The accountant's view of one step of ``spec``
+    (:class:`dpflex.core.accounting.StepMechanism`)."""
+    from dpflex.core.accounting import StepMechanism
+
+    return StepMechanism(spec.mechanism, spec.scale_kw, spec.sensitivity_kw)
+
+
+def _pld_fields(spec: PrivacySpec, steps_per_day_private: int, delta: float,
+                public_steps: int) -> dict[str, Any]:
+    from dpflex.core.accounting import guarantee_figures
+
+    figures = guarantee_figures(step_mechanism(spec), steps_per_day_private, delta)
+    return {
+        "guarantee": figures,
+        "epsilon_per_day_pld": figures["per_24h"]["epsilon_pld"],
+        "steps_per_day_private": steps_per_day_private,
+        "public_steps": public_steps,
+        "daily_target": None if spec.daily_target is None else spec.daily_target.as_dict(),
+    }
+
+
+def _pld_method(extras: dict[str, Any]) -> str:
+    g = extras["guarantee"]
+    public = extras["public_steps"]
+    return (
+        "Tight figures (guarantee): the privacy loss distribution of the step composed "
+        "over 1 step, 24 hours, 30 and 365 days of "
+        f"{g['steps_per_day_private']} private steps per day (Google dp-accounting, "
+        f"pessimistic PLD) at delta {g['delta']:g}: per 24 h {g['per_24h']['epsilon_pld']:.6g} "
+        f"(basic composition {g['per_24h']['epsilon_basic']:.6g})."
+        + (f" {public} public step(s) (sun more than 6 degrees below the horizon) are "
+           "released as 0 without noise and spend nothing." if public else "")
+    )
+
+
+def _nothing_private(spec: PrivacySpec, n_all: int, delta: float,
+                     extras: dict[str, Any]) -> PrivacyAccounting:
+    """The accounting of a run whose every step is public: nothing is spent."""
+    return PrivacyAccounting(
+        epsilon_per_step=0.0, epsilon_per_hour=0.0, epsilon_per_day=0.0,
+        epsilon_run_pure=0.0 if spec.mechanism == "laplace" else None,
+        epsilon_run_approx=0.0, delta_run_approx=delta,
+        delta_per_step=None if spec.mechanism == "laplace" else spec.delta,
+        steps=n_all, steps_per_hour=0, steps_per_day=0,
+        method=f"Every step of the run is public: nothing is spent. {_pld_method(extras)}",
+        rho_per_step=0.0, rho_run=0.0, protection="private",
+        protection_note="Every step is public: nothing about a household is released.",
+        **extras)
+
+
+@dataclass(frozen=True, kw_only=True)
+class DailyTargetRequest:
+    """A daily (epsilon, delta) target asked for instead of a per-step epsilon; the noise
+    scale is fixed by :meth:`calibrate` once the private steps per 24 hours are known.
+
+    Validated on construction (the same checks :func:`calibrated_spec` makes).
+    """
+
+    epsilon_per_day: float
+    delta: float
+    sensitivity_kw: float
+    mechanism: str = "laplace"
+    seed: int | None = None
+
+    def __post_init__(self) -> None:
+        from dpflex.core.accounting import (
+            DELTA_PER_DAY_RANGE,
+            EPSILON_PER_DAY_RANGE,
+            target_number,
+        )
+
+        target_number("epsilon_per_day", self.epsilon_per_day, EPSILON_PER_DAY_RANGE)
+        target_number("delta", self.delta, DELTA_PER_DAY_RANGE)
+        _in_range("sensitivity_kw", self.sensitivity_kw, SENSITIVITY_KW_RANGE)
+        if not isinstance(self.mechanism, str) or self.mechanism not in MECHANISMS:
+            raise PrivacyParameterError(
+                "mechanism", f"must be one of {', '.join(MECHANISMS)}, got {self.mechanism!r}")
+        PrivacySpec(epsilon=1.0, sensitivity_kw=1.0, seed=self.seed)  # checks the seed
+
+    def calibrate(self, steps_per_day_private: int) -> PrivacySpec:
+        """The calibrated spec (:func:`calibrated_spec`); at least one step is counted."""
+        return calibrated_spec(self.epsilon_per_day, self.delta, self.sensitivity_kw,
+                               max(1, int(steps_per_day_private)),
+                               mechanism=self.mechanism, seed=self.seed)
+
+
+def calibrated_spec(
+    epsilon_per_day: float, delta: float, sensitivity_kw: float, steps_per_day_private: int,
+    *, mechanism: str = "laplace", seed: int | None = None,
+) -> PrivacySpec:
+    """The spec whose noise is the smallest meeting a daily (epsilon, delta) target over
+    ``steps_per_day_private`` private steps per 24 hours
+    (:func:`dpflex.core.accounting.calibrate_daily`).
+
+    Laplace: ``epsilon = sensitivity_kw / b``. Gaussian: ``delta`` is the per-step delta
+    too, and ``epsilon`` the step's epsilon at it by the zCDP conversion the per-step
+    figures use.
+
+    Raises
+    ------
+    PrivacyParameterError
+        naming ``epsilon_per_day``, ``delta``, ``sensitivity_kw``, ``mechanism``,
+        ``steps_per_day_private`` or ``seed``.
+    """
+    from dpflex.core.accounting import calibrate_daily
+
+    if not isinstance(mechanism, str) or mechanism not in MECHANISMS:
+        raise PrivacyParameterError(
+            "mechanism", f"must be one of {', '.join(MECHANISMS)}, got {mechanism!r}")
+    sensitivity = _in_range("sensitivity_kw", sensitivity_kw, SENSITIVITY_KW_RANGE)
+    cal = calibrate_daily(epsilon_per_day, delta, sensitivity, steps_per_day_private,
+                          mechanism)
+    target = DailyTarget(
+        epsilon_per_day=cal.epsilon_per_day, delta=cal.delta,
+        steps_per_day_private=cal.steps_per_day_private,
+        achieved_epsilon_per_day=cal.achieved_epsilon_per_day,
+        basic_epsilon_per_day=cal.basic_epsilon_per_day)
+    if mechanism == "laplace":
+        epsilon = sensitivity / cal.noise_scale_kw
+    else:
+        _enable_opendp()
+        rho = sensitivity ** 2 / (2.0 * cal.noise_scale_kw ** 2)
+        epsilon = _zcdp_epsilon(rho, cal.delta, sensitivity)
+    try:
+        return PrivacySpec(mechanism=mechanism, epsilon=epsilon, sensitivity_kw=sensitivity,
+                           delta=cal.delta, seed=seed, noise_scale_kw=cal.noise_scale_kw,
+                           daily_target=target)
+    except PrivacyParameterError as err:
+        if err.parameter in ("epsilon", "noise_scale_kw"):
+            raise PrivacyParameterError(
+                "epsilon_per_day", f"{cal.epsilon_per_day:g} calibrates to a noise scale "
+                f"of {cal.noise_scale_kw:g} kW (per-step epsilon {epsilon:g}): {err.detail}"
+            ) from err
+        raise
+
+
+def location_from_record(stored: dict[str, Any]) -> tuple[float, float] | None:
+    """The PV source's (latitude, longitude) [deg] a stored privacy record carries."""
+    location = stored.get("location")
+    if not location:
+        return None
+    return float(location["latitude"]), float(location["longitude"])
+
+
+def spec_from_record(stored: dict[str, Any]) -> PrivacySpec:
+    """The spec of a stored privacy record (:func:`spec_record`), calibrated or not."""
+    target = stored.get("daily_target")
+    return PrivacySpec(
+        mechanism=str(stored.get("mechanism", "laplace")), epsilon=stored["epsilon"],
+        sensitivity_kw=stored["sensitivity_kw"], delta=stored.get("delta"),
+        seed=stored.get("seed"),
+        noise_scale_kw=stored.get("noise_scale_kw"),
+        daily_target=None if target is None else DailyTarget(**target))
+
+
+def spec_record(spec: PrivacySpec) -> dict[str, Any]:
+    """The privacy settings as stored and exported: the spec's fields and what they imply
+    (``scale_kw``, ``seeded``, ``library``); a calibrated spec carries its
+    ``noise_scale_kw`` and ``daily_target``."""
+    return {
+        "mechanism": spec.mechanism,
+        "epsilon": spec.epsilon,
+        "sensitivity_kw": spec.sensitivity_kw,
+        "delta": spec.delta,
+        "seed": spec.seed,
+        "seeded": spec.seeded,
+        "scale_kw": spec.scale_kw,
+        "library": spec.library,
+        "noise_scale_kw": spec.noise_scale_kw,
+        "daily_target": None if spec.daily_target is None else spec.daily_target.as_dict(),
+    }
