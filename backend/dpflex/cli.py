@@ -16,6 +16,12 @@ from .core.controllers import CONTROLLERS, ControlSpec
 from .core.errors import DpflexError
 from .core.forecast import FORECASTERS
 from .core.privacy import PrivacySpec
+from .privacy_cli import (
+    PRIVACY_COMMANDS,
+    add_privacy_commands,
+    parse_location,
+    run_privacy_command,
+)
 from .service_cli import SERVICE_COMMANDS, add_service_commands, run_service_command
 from .storage.errors import DatabaseUnreachableError
 
@@ -71,10 +77,19 @@ def _parser() -> argparse.ArgumentParser:
     src.add_argument("--profile", type=Path, help="PV and weather profile CSV")
     prv = sim.add_argument_group("privacy")
     prv.add_argument("--epsilon", type=float, help="per-step epsilon (demo: 0.1)")
+    prv.add_argument("--epsilon-per-day", type=float,
+                     help="instead of --epsilon: a daily target epsilon per any 24-hour "
+                     "window (with --delta); the smallest noise meeting it by the privacy "
+                     "loss distribution is used (docs/privacy.md)")
     prv.add_argument("--sensitivity-kw", type=float,
                      help="most one household can change the aggregate PV in one step [kW]")
     prv.add_argument("--mechanism", choices=("laplace", "gaussian"), default="laplace")
-    prv.add_argument("--delta", type=float, help="per-step delta (gaussian only)")
+    prv.add_argument("--delta", type=float,
+                     help="per-step delta (gaussian only); with --epsilon-per-day the "
+                     "daily target's delta, in (0, 1e-3]")
+    prv.add_argument("--location", help="LAT,LON of the PV [deg]: steps with the sun more "
+                     "than 6 degrees below the horizon are public (released as 0 without "
+                     "noise, nothing spent)")
     prv.add_argument("--seed", type=int,
                      help="reproducible numpy noise: for research and tests, NOT private")
     ctl = sim.add_argument_group("control")
@@ -105,6 +120,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="benchmark the controllers side by side (dpflex bench --help)")
     add_service_commands(sub)
     add_account_commands(sub)
+    add_privacy_commands(sub)
     return parser
 
 
@@ -128,6 +144,16 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         parser.error("--forecast-file goes with --forecast uploaded, and only with it")
     if args.forecast_file is not None and not args.forecast_file.is_file():
         parser.error(f"--forecast-file: no such file: {args.forecast_file}")
+    if args.epsilon is not None and args.epsilon_per_day is not None:
+        parser.error("--epsilon and --epsilon-per-day exclude each other: give one")
+    if args.epsilon_per_day is not None and args.delta is None:
+        parser.error("--epsilon-per-day needs --delta (the daily target's delta)")
+    location = None
+    if args.location is not None:
+        try:
+            location = parse_location(args.location)
+        except ValueError as err:
+            parser.error(f"--location: {err}")
     data: dict[str, Any]
     if args.demo:
         if args.fleet or args.profile:
@@ -140,8 +166,9 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         sensitivity = demo.sensitivity_kw if args.sensitivity_kw is None else args.sensitivity_kw
         data = dict(demo.manifest)
     else:
+        per_step = args.epsilon if args.epsilon_per_day is None else 1.0
         missing = [o for o, v in (("--fleet", args.fleet), ("--profile", args.profile),
-                                  ("--epsilon", args.epsilon),
+                                  ("--epsilon (or --epsilon-per-day)", per_step),
                                   ("--sensitivity-kw", args.sensitivity_kw)) if v is None]
         if missing:
             parser.error("without --demo these are required: " + ", ".join(missing))
@@ -149,15 +176,11 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             if not path.is_file():
                 parser.error(f"{option}: no such file: {path}")
         epsilon, sensitivity = args.epsilon, args.sensitivity_kw
-        privacy_first = PrivacySpec(mechanism=args.mechanism, epsilon=epsilon,
-                                    sensitivity_kw=sensitivity, delta=args.delta,
-                                    seed=args.seed)
-        del privacy_first  # validate options before reading files
+        _privacy_request(args, epsilon, sensitivity)  # validate options before reading files
         fleet = read_fleet_csv(args.fleet)
         profile = read_profile_csv(args.profile)
         data = {"fleet": _file_record(args.fleet), "profile": _file_record(args.profile)}
-    privacy = PrivacySpec(mechanism=args.mechanism, epsilon=epsilon, sensitivity_kw=sensitivity,
-                          delta=args.delta, seed=args.seed)
+    request = _privacy_request(args, epsilon, sensitivity)
     uploaded = None
     if args.forecast_file is not None:
         from .io.forecast_csv import read_forecast_csv
@@ -169,19 +192,22 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             parser.error(f"--steps: must be in [2, {profile.steps}], got {args.steps}")
         profile = profile.head(args.steps)
         data["truncated_to_steps"] = args.steps
+    privacy = _calibrated(request, profile, location)
     out = args.out
     if out.exists() and (not out.is_dir() or (any(out.iterdir())
                                               and not (out / "manifest.json").exists())):
         parser.error(f"--out: {out} exists and holds something other than a dpflex run")
     progress = None if args.quiet else ProgressBar(sys.stderr, "simulate")
     print(f"dpflex: {fleet.size} buildings, {profile.steps} steps of {profile.t_step_min:g} min, "
-          f"{privacy.mechanism} epsilon={privacy.epsilon:g} b={privacy.scale_kw:.3g} kW"
+          f"{privacy.mechanism} epsilon={privacy.epsilon:g} b={privacy.scale_kw:.4g} kW"
+          f"{_target_words(privacy)}"
           f"{' (seeded: NOT private)' if privacy.seeded else ''}, controller "
           f"{control.controller} horizon {control.horizon_steps}, forecast {control.forecast}"
           f"{' (the paper oracle: not achievable)' if control.forecast == 'perfect' else ''}",
           file=sys.stderr)
     output = execute_run(fleet, profile, privacy, control, data=data, progress=progress,
-                         uploaded=uploaded, uploaded_source=data.get("forecast_file"))
+                         uploaded=uploaded, uploaded_source=data.get("forecast_file"),
+                         public_location=location)
     write_run_dir(output, out)
     m = output.metrics
     acc = output.accounting
@@ -199,6 +225,10 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         "forecast_caused_violation_degh": round(m.forecast_caused_violation_degh, 4),
         "epsilon_per_step": acc.epsilon_per_step,
         "epsilon_per_day": acc.epsilon_per_day,
+        "epsilon_per_day_pld": acc.epsilon_per_day_pld,
+        "steps_per_day_private": acc.steps_per_day_private,
+        "public_steps": acc.public_steps,
+        "noise_scale_kw": privacy.scale_kw,
         "epsilon_run_pure": acc.epsilon_run_pure,
         "epsilon_run_approx": acc.epsilon_run_approx,
         "delta_run_approx": acc.delta_run_approx,
@@ -206,6 +236,43 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     print(json.dumps(summary, indent=2))
     print(f"dpflex: results written to {out.resolve()}", file=sys.stderr)
     return 0
+
+
+def _privacy_request(args: argparse.Namespace, epsilon: float | None,
+                     sensitivity: float) -> Any:
+    """The validated privacy options: a PrivacySpec, or a daily target to calibrate."""
+    if args.epsilon_per_day is not None:
+        from .core.privacy import DailyTargetRequest
+
+        return DailyTargetRequest(epsilon_per_day=args.epsilon_per_day, delta=args.delta,
+                                  sensitivity_kw=sensitivity, mechanism=args.mechanism,
+                                  seed=args.seed)
+    assert epsilon is not None  # the caller asked for --epsilon without a daily target
+    return PrivacySpec(mechanism=args.mechanism, epsilon=epsilon, sensitivity_kw=sensitivity,
+                       delta=args.delta, seed=args.seed)
+
+
+def _calibrated(request: Any, profile: Any, location: tuple[float, float] | None
+                ) -> PrivacySpec:
+    """``request`` as a spec: a daily target calibrated over the profile's private steps
+    per 24 hours (at ``location``, when given)."""
+    if isinstance(request, PrivacySpec):
+        return request
+    from .core.public_instants import steps_per_day_private
+
+    lat, lon = (None, None) if location is None else location
+    steps = steps_per_day_private(profile.timestamp, profile.t_step_h, lat, lon)
+    spec: PrivacySpec = request.calibrate(steps)
+    return spec
+
+
+def _target_words(privacy: PrivacySpec) -> str:
+    target = privacy.daily_target
+    if target is None:
+        return ""
+    return (f" (calibrated: epsilon {target.epsilon_per_day:g} per 24 h at delta "
+            f"{target.delta:g} over {target.steps_per_day_private} private steps; PLD "
+            f"{target.achieved_epsilon_per_day:.4g}, basic {target.basic_epsilon_per_day:.4g})")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -223,6 +290,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return run_service_command(args)
         if args.command in ACCOUNT_COMMANDS:
             return run_account_command(args)
+        if args.command in PRIVACY_COMMANDS:
+            return run_privacy_command(args)
     except DpflexError as err:
         print(f"dpflex: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT

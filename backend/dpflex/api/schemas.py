@@ -66,13 +66,20 @@ class ProfileOut(BaseModel):
 
 
 class PrivacyIn(BaseModel):
-    """Noise of the released reference (DOMAIN section 4)."""
+    """Noise of the released reference (docs/privacy.md): a per-step ``epsilon``, or a
+    daily target ``epsilon_per_day`` with ``delta`` (exactly one of the two)."""
 
     model_config = ConfigDict(extra="forbid")
     mechanism: Literal["laplace", "gaussian"] = "laplace"
-    epsilon: float = Field(description="per-step epsilon, > 0")
+    epsilon: float | None = Field(default=None, description="per-step epsilon, > 0 "
+                                  "(or give epsilon_per_day)")
+    epsilon_per_day: float | None = Field(
+        default=None, description="daily target: epsilon per any 24-hour window, in "
+        "(0, 1e6], with delta in (0, 1e-3]; the smallest noise whose 24-hour composition "
+        "(privacy loss distribution) meets it is used (or give epsilon)")
     sensitivity_kw: float = Field(description="ΔQ [kW], > 0")
-    delta: float | None = Field(default=None, description="per-step delta (gaussian)")
+    delta: float | None = Field(default=None, description="per-step delta (gaussian); "
+                                "with epsilon_per_day the daily target's delta")
     seed: int | None = Field(default=None, ge=0, le=2**63 - 1,
                              description="reproducible numpy noise: NOT private")
 

@@ -9,12 +9,14 @@ runs. Errors are domain errors (``NotFoundError``, ``InvalidParameterError``,
 from __future__ import annotations
 
 import logging
+from datetime import datetime, timedelta
 from typing import Any, Protocol
 
 from dpflex.config import Settings
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.errors import InvalidParameterError
-from dpflex.core.privacy import PrivacySpec, privacy_accounting
+from dpflex.core.privacy import DailyTargetRequest, PrivacySpec, privacy_accounting, spec_record
+from dpflex.core.public_instants import public_instants, steps_per_day_private
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import forecasts as forecast_repo
 from dpflex.storage import profiles as profile_repo
@@ -36,18 +38,15 @@ class Enqueuer(Protocol):
     def enqueue(self, run_id: int) -> None: ...
 
 
-def stored_privacy(spec: PrivacySpec) -> dict[str, Any]:
-    """The privacy settings as a run row stores them (with what they imply)."""
-    return {
-        "mechanism": spec.mechanism,
-        "epsilon": spec.epsilon,
-        "sensitivity_kw": spec.sensitivity_kw,
-        "delta": spec.delta,
-        "seed": spec.seed,
-        "seeded": spec.seeded,
-        "scale_kw": spec.scale_kw,
-        "library": spec.library,
-    }
+def stored_privacy(spec: PrivacySpec,
+                   location: tuple[float, float] | None = None) -> dict[str, Any]:
+    """The privacy settings as a run row stores them (with what they imply): a calibrated
+    spec's ``noise_scale_kw`` and ``daily_target``, and the PV source's ``location``
+    (public instants) when it has one."""
+    record = spec_record(spec)
+    record["location"] = None if location is None else {
+        "latitude": float(location[0]), "longitude": float(location[1])}
+    return record
 
 
 def _planned_steps(
@@ -58,9 +57,9 @@ def _planned_steps(
     profile_id: int,
     control: ControlSpec,
     steps: int | None,
-) -> tuple[int, float]:
-    """(steps, t_step_h) the run would have: the fleet and profile exist, an uploaded
-    forecast is there when asked for, and the steps fit the profile."""
+) -> tuple[int, float, str]:
+    """(steps, t_step_h, start) the run would have: the fleet and profile exist, an
+    uploaded forecast is there when asked for, and the steps fit the profile."""
     with db.read() as session:
         profile = profile_repo.get_profile(
             session=session, profile_id=profile_id, organisation_id=organisation_id
@@ -72,7 +71,7 @@ def _planned_steps(
             raise NotFoundError("fleet", fleet_id, field="fleet_id")
         if profile is None:
             raise NotFoundError("profile", profile_id, field="profile_id")
-        profile_steps, t_step_h = profile.steps, profile.t_step_h
+        profile_steps, t_step_h, start = profile.steps, profile.t_step_h, profile.start
         if (
             control.forecast == "uploaded"
             and forecast_repo.get_forecast(session=session, profile_id=profile_id) is None
@@ -88,7 +87,35 @@ def _planned_steps(
             "steps",
             f"must be in [2, {profile_steps}] (the profile's steps), got {run_steps}",
         )
-    return run_steps, t_step_h
+    return run_steps, t_step_h, start
+
+
+def step_starts(start: str, steps: int, t_step_h: float) -> list[datetime]:
+    """The instants of a profile's first ``steps`` steps (evenly spaced from ``start``)."""
+    first = datetime.fromisoformat(start)
+    return [first + timedelta(hours=k * t_step_h) for k in range(steps)]
+
+
+def resolve_privacy(
+    privacy: PrivacySpec | DailyTargetRequest, *, start: str, steps: int, t_step_h: float,
+    location: tuple[float, float] | None,
+) -> tuple[PrivacySpec, dict[str, Any]]:
+    """The run's spec (a daily target calibrated over the private steps per 24 hours at
+    the source's ``location``) and its accounting."""
+    instants = step_starts(start, steps, t_step_h)
+    public = None
+    per_day = None
+    if location is not None:
+        public = public_instants(instants, location[0], location[1], t_step_h=t_step_h)
+        per_day = steps_per_day_private(instants, t_step_h, location[0], location[1])
+    if isinstance(privacy, DailyTargetRequest):
+        spec = privacy.calibrate(per_day if per_day is not None
+                                 else steps_per_day_private(instants, t_step_h))
+    else:
+        spec = privacy
+    accounting = privacy_accounting(spec, steps, t_step_h, public=public,
+                                    steps_per_day_private=per_day).as_dict()
+    return spec, accounting
 
 
 def create_run(
@@ -99,17 +126,22 @@ def create_run(
     actor: Actor,
     fleet_id: int,
     profile_id: int,
-    privacy: PrivacySpec,
+    privacy: PrivacySpec | DailyTargetRequest,
     control: ControlSpec,
     steps: int | None = None,
+    location: tuple[float, float] | None = None,
 ) -> RunRow:
     """Store a queued run of the actor's organisation and enqueue it.
 
     Parameters
     ----------
     fleet_id, profile_id : what the run simulates (of ``actor.organisation_id``)
-    privacy, control : the validated settings
+    privacy, control : the validated settings; a daily target is calibrated here, over
+        the run's private steps per 24 hours
     steps : control steps [-], None for the whole profile
+    location : (latitude, longitude) [deg] of the profile's PV source, or None: with it,
+        steps with the sun more than 6 degrees below the horizon are public (released as
+        0 without noise, nothing spent); stored with the run's privacy
 
     Returns
     -------
@@ -117,7 +149,7 @@ def create_run(
     the truth and a worker's reaper enqueues it later.
     """
     org = actor.organisation_id
-    run_steps, t_step_h = _planned_steps(
+    run_steps, t_step_h, start = _planned_steps(
         db,
         organisation_id=org,
         fleet_id=fleet_id,
@@ -125,7 +157,8 @@ def create_run(
         control=control,
         steps=steps,
     )
-    accounting = privacy_accounting(privacy, run_steps, t_step_h).as_dict()
+    spec, accounting = resolve_privacy(privacy, start=start, steps=run_steps,
+                                       t_step_h=t_step_h, location=location)
     with db.write() as session:
         fleet_row = fleet_repo.get_fleet(
             session=session, fleet_id=fleet_id, for_update=True, organisation_id=org
@@ -142,7 +175,7 @@ def create_run(
             session=session,
             fleet=fleet_row,
             profile=profile_row,
-            privacy=stored_privacy(privacy),
+            privacy=stored_privacy(spec, location),
             control=control.as_dict(),
             accounting=accounting,
             steps=run_steps,
@@ -157,8 +190,11 @@ def create_run(
                 "fleet_id": row.fleet_id,
                 "profile_id": row.profile_id,
                 "steps": run_steps,
-                "epsilon": privacy.epsilon,
-                "mechanism": privacy.mechanism,
+                "epsilon": spec.epsilon,
+                "mechanism": spec.mechanism,
+                **({} if spec.daily_target is None
+                   else {"epsilon_per_day": spec.daily_target.epsilon_per_day,
+                         "delta": spec.daily_target.delta}),
             },
         )
     try:

@@ -33,7 +33,7 @@ from dpflex.config import Settings
 from dpflex.core.closed_loop import StepRecord
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.errors import DpflexError, RunCancelledError
-from dpflex.core.privacy import PrivacySpec
+from dpflex.core.privacy import PrivacySpec, location_from_record, spec_from_record
 from dpflex.io.run_export import forecast_columns, manifest_json, timeseries_columns
 from dpflex.run import RunOutput, execute_run
 from dpflex.storage import fleets as fleet_repo
@@ -61,9 +61,8 @@ class InputsGoneError(DpflexError):
 
 
 def privacy_spec(stored: dict[str, Any]) -> PrivacySpec:
-    return PrivacySpec(mechanism=stored.get("mechanism", "laplace"), epsilon=stored["epsilon"],
-                       sensitivity_kw=stored["sensitivity_kw"], delta=stored.get("delta"),
-                       seed=stored.get("seed"))
+    """The stored run's spec, with a calibrated scale and daily target when it has them."""
+    return spec_from_record(stored)
 
 
 def control_spec(stored: dict[str, Any]) -> ControlSpec:
@@ -336,7 +335,8 @@ class RunWorker:
                            data=data, progress=monitor.progress,
                            should_cancel=monitor.should_cancel, on_step=monitor.record_step,
                            uploaded=uploaded,
-                           uploaded_source=uploaded_source)
+                           uploaded_source=uploaded_source,
+                           public_location=location_from_record(privacy))
 
     def _finish(self, run_id: int, status: str, error: dict[str, Any] | None,
                 monitor: _Monitor) -> str:

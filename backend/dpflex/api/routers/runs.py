@@ -11,7 +11,7 @@ from fastapi.responses import PlainTextResponse, StreamingResponse
 
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.errors import InvalidParameterError
-from dpflex.core.privacy import PrivacySpec
+from dpflex.core.privacy import DailyTargetRequest, PrivacySpec
 from dpflex.io.run_export import (
     forecasts_csv_from_arrays,
     iter_buildings_csv,
@@ -35,8 +35,23 @@ router = APIRouter(prefix="/api/runs", tags=["runs"])
 _CSV = {**ERROR_RESPONSES, 200: {"content": {"text/csv": {}}}}
 
 
-def privacy_from_request(body: PrivacyIn) -> PrivacySpec:
+def privacy_from_request(body: PrivacyIn) -> PrivacySpec | DailyTargetRequest:
+    """A per-step spec, or a daily target the run service calibrates (exactly one of
+    ``epsilon`` and ``epsilon_per_day``; errors name ``privacy.<field>``)."""
+    if (body.epsilon is None) == (body.epsilon_per_day is None):
+        raise InvalidParameterError(
+            "privacy.epsilon" if body.epsilon is None else "privacy.epsilon_per_day",
+            "give exactly one of epsilon (per step) and epsilon_per_day (daily target, "
+            "with delta)")
     try:
+        if body.epsilon_per_day is not None:
+            if body.delta is None:
+                raise InvalidParameterError(
+                    "delta", "a daily target needs its delta, in (0, 1e-3]")
+            return DailyTargetRequest(epsilon_per_day=body.epsilon_per_day, delta=body.delta,
+                                      sensitivity_kw=body.sensitivity_kw,
+                                      mechanism=body.mechanism, seed=body.seed)
+        assert body.epsilon is not None  # exactly one of the two, checked above
         return PrivacySpec(mechanism=body.mechanism, epsilon=body.epsilon,
                            sensitivity_kw=body.sensitivity_kw, delta=body.delta, seed=body.seed)
     except InvalidParameterError as err:
