@@ -40,6 +40,11 @@ from dpflex.core.privacy import (
     release_reference_kw,
 )
 from dpflex.core.profile import Profile
+from dpflex.core.public_instants import (
+    DEFAULT_SUN_BELOW_DEG,
+    public_instants,
+    steps_per_day_private,
+)
 from dpflex.core.run_output import RunOutput
 
 PRIVACY_SCOPE = (
@@ -107,6 +112,7 @@ def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the wor
     uploaded: UploadedForecast | None = None,
     uploaded_source: dict[str, Any] | None = None,
     location: SiteLocation | None = None,
+    public_location: tuple[float, float] | None = None,
     progress: ProgressCallback | None = None,
     should_cancel: CancelCheck | None = None,
     on_step: StepObserver | None = None,
@@ -116,11 +122,23 @@ def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the wor
 
     ``history`` (measured steps before the run), ``uploaded`` (the operator's forecasts)
     and ``location`` (of the PV, for pvlib's clear sky) inform the forecaster only.
+
+    ``public_location`` (latitude, longitude) [deg] of the PV source makes the steps with
+    the sun more than 6 degrees below the horizon public (``docs/privacy.md``): released
+    as 0 without noise, nothing spent; the private steps per day of the accounting are
+    then counted at that location.
     """
     started = datetime.now(UTC)
     t0 = time.perf_counter()
-    accounting = privacy_accounting(privacy, profile.steps, profile.t_step_h)
-    release = release_reference_kw(privacy, profile.pv_kw)
+    public = None
+    per_day_private = None
+    if public_location is not None:
+        lat, lon = public_location
+        public = public_instants(profile.timestamp, lat, lon, t_step_h=profile.t_step_h)
+        per_day_private = steps_per_day_private(profile.timestamp, profile.t_step_h, lat, lon)
+    accounting = privacy_accounting(privacy, profile.steps, profile.t_step_h, public=public,
+                                    steps_per_day_private=per_day_private)
+    release = release_reference_kw(privacy, profile.pv_kw, public=public)
     forecaster = _forecaster(control, profile, history, uploaded, uploaded_source, location)
     limits = CompressorLimits.resolve(fleet, control.min_on_minutes_default,
                                       control.min_off_minutes_default)
@@ -143,10 +161,30 @@ def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the wor
         fleet, profile, privacy, control, release, accounting, metrics,
         data=data or {}, started=started, wall_s=time.perf_counter() - t0,
     )
+    manifest["privacy"]["public_steps"] = public_steps_record(public, public_location)
     manifest["forecast"] = json_safe(forecast_summary(profile, result, metrics, perfect, history))
     manifest["compressor"] = json_safe(compressor_summary(fleet, limits, profile.t_step_h))
     return RunOutput(fleet, profile, privacy, control, release, accounting, result, metrics,
-                     manifest)
+                     manifest, public)
+
+
+def public_steps_record(public: np.ndarray | None,
+                        location: tuple[float, float] | None) -> dict[str, Any]:
+    """The manifest's ``privacy.public_steps``: which steps were released as 0 without
+    noise (their ``noise_kw`` is ``pv_kw``, so ``reference_kw = pv_kw - noise_kw``)."""
+    if public is None or location is None:
+        return {"count": 0, "steps": [], "location": None,
+                "rule": "no location: every step is private (noised)"}
+    return {
+        "count": int(np.count_nonzero(public)),
+        "steps": [int(i) for i in np.flatnonzero(public)],
+        "location": {"latitude": float(location[0]), "longitude": float(location[1])},
+        "sun_below_deg": DEFAULT_SUN_BELOW_DEG,
+        "rule": "a step is public when the sun (pvlib solar position, apparent elevation) "
+        f"stays more than {DEFAULT_SUN_BELOW_DEG:g} degrees below the horizon for the whole "
+        "step: released as reference_kw = 0 without noise, nothing spent; noise_kw = pv_kw "
+        "there so that reference_kw = pv_kw - noise_kw holds",
+    }
 
 
 def compressor_summary(fleet: Fleet, limits: CompressorLimits, t_step_h: float
@@ -251,6 +289,8 @@ def build_manifest(  # noqa: PLR0913  one argument per section of the manifest
             "seeded": release.seeded,
             "seed": privacy.seed,
             "library": release.library,
+            "daily_target": None if privacy.daily_target is None
+            else privacy.daily_target.as_dict(),
             "accounting": accounting.as_dict(),
             "scope": PRIVACY_SCOPE,
             "noise_sample_mean_kw": float(noise.mean()),
