@@ -10,6 +10,7 @@ import pytest
 
 from dpflex.core.errors import ConflictError
 from dpflex.core.fleet import FLEET_NUMERIC_COLUMNS
+from dpflex.core.run_lifecycle import IllegalMoveError
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
@@ -213,3 +214,17 @@ def test_releasing_a_run_whose_cancel_was_requested_cancels_it(db):
     with db.read() as s:
         run = run_repo.get_run(session=s, run_id=run_id)
     assert (run.status, run.attempts) == ("cancelled", 0)
+
+
+def test_storage_refuses_a_status_update_the_lifecycle_does_not_list(db):
+    fleet, profile = _inputs(db)
+    run_id = _run(db, fleet, profile)
+    now = utcnow()
+    with db.write() as s:
+        assert run_repo.claim_run(session=s, run_id=run_id, owner="a", now=now, lease_s=30)
+    with pytest.raises(IllegalMoveError, match="from 'running' to 'running'"), \
+            db.write() as s:
+        run_repo.finish_run(session=s, run_id=run_id, owner="a", status="running", now=now)
+    with db.read() as s:
+        row = s.get(RunRow, run_id)
+        assert row.status == "running" and row.finished_at is None

@@ -33,6 +33,10 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
+# the statuses and their moves are the core's (defined once)
+from dpflex.core.run_lifecycle import ACTIVE_STATUSES as ACTIVE_STATUSES
+from dpflex.core.run_lifecycle import RunStatus as RunStatus
+
 NAMING_CONVENTION = {
     "ix": "ix_%(table_name)s_%(column_0_N_name)s",
     "uq": "uq_%(table_name)s_%(column_0_N_name)s",
@@ -46,17 +50,6 @@ class Base(DeclarativeBase):
     metadata = MetaData(naming_convention=NAMING_CONVENTION)
 
 
-class RunStatus(enum.StrEnum):
-    """Where a run is in its life. ``queued`` and ``running`` are active."""
-
-    QUEUED = "queued"
-    RUNNING = "running"
-    SUCCEEDED = "succeeded"
-    FAILED = "failed"
-    CANCELLED = "cancelled"
-
-
-ACTIVE_STATUSES = (RunStatus.QUEUED.value, RunStatus.RUNNING.value)
 
 _TZ = DateTime(timezone=True)
 

@@ -25,10 +25,21 @@ from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
-from sqlalchemy import CursorResult, case, delete, func, null, or_, select, update
+from sqlalchemy import (
+    ColumnElement,
+    CursorResult,
+    case,
+    delete,
+    func,
+    null,
+    or_,
+    select,
+    update,
+)
 from sqlalchemy.orm import Session, load_only
 
 from dpflex.core.errors import ConflictError
+from dpflex.core.run_lifecycle import check_move
 from dpflex.storage.codec import decode_array, decode_strings, encode_array, encode_strings
 from dpflex.storage.models import (
     ACTIVE_STATUSES,
@@ -41,6 +52,15 @@ from dpflex.storage.models import (
 )
 
 Q, R = RunStatus.QUEUED.value, RunStatus.RUNNING.value
+S, F, C = RunStatus.SUCCEEDED.value, RunStatus.FAILED.value, RunStatus.CANCELLED.value
+
+
+def _moving(source: str, *targets: str) -> ColumnElement[bool]:
+    """The guard of a status update from ``source`` to (each of) ``targets``, checked
+    against the run lifecycle's moves (dpflex.core.run_lifecycle)."""
+    for target in targets:
+        check_move(source, target)
+    return RunRow.status == source
 
 LIVE_KEY = "live"
 """While a run runs, its ``metrics`` column holds ``{LIVE_KEY: {...}}``: the tracking of
@@ -212,7 +232,7 @@ def claim_run(
     run is not queued (already claimed, finished, cancelled or unknown)."""
     result = session.execute(
         update(RunRow)
-        .where(RunRow.id == run_id, RunRow.status == Q, RunRow.cancel_requested.is_(False))
+        .where(RunRow.id == run_id, _moving(Q, R), RunRow.cancel_requested.is_(False))
         .values(
             status=R, lease_owner=owner, lease_expires_at=now + timedelta(seconds=lease_s),
             heartbeat_at=now, attempts=RunRow.attempts + 1,
@@ -257,8 +277,8 @@ def request_cancel(*, session: Session, run_id: int, now: datetime) -> str:
     ConflictError : the run already succeeded or failed
     """
     result = session.execute(
-        update(RunRow).where(RunRow.id == run_id, RunRow.status == Q)
-        .values(status=RunStatus.CANCELLED.value, cancel_requested=True, finished_at=now,
+        update(RunRow).where(RunRow.id == run_id, _moving(Q, C))
+        .values(status=C, cancel_requested=True, finished_at=now,
                 lease_owner=None, lease_expires_at=None)
         .execution_options(synchronize_session=False)
     )
@@ -298,7 +318,7 @@ def finish_run(
     if live is not None:
         values["metrics"] = {LIVE_KEY: live}
     result = session.execute(
-        update(RunRow).where(RunRow.id == run_id, RunRow.status == R, RunRow.lease_owner == owner)
+        update(RunRow).where(RunRow.id == run_id, _moving(R, status), RunRow.lease_owner == owner)
         .values(**values).execution_options(synchronize_session=False)
     )
     return _rowcount(result) == 1
@@ -309,8 +329,8 @@ def release_run(*, session: Session, run_id: int, owner: str, now: datetime) -> 
     used is not counted. A run whose cancel was requested ends ``cancelled`` instead."""
     cancelled = RunRow.cancel_requested.is_(True)
     result = session.execute(
-        update(RunRow).where(RunRow.id == run_id, RunRow.status == R, RunRow.lease_owner == owner)
-        .values(status=case((cancelled, RunStatus.CANCELLED.value), else_=Q),
+        update(RunRow).where(RunRow.id == run_id, _moving(R, Q, C), RunRow.lease_owner == owner)
+        .values(status=case((cancelled, C), else_=Q),
                 finished_at=case((cancelled, now), else_=None),
                 lease_owner=None, lease_expires_at=None, progress_step=0, metrics=null(),
                 attempts=RunRow.attempts - 1, enqueued_at=now)
@@ -364,8 +384,8 @@ def store_result(
     ``owner`` still holds the lease. A previous result row of the run (a retried write)
     is replaced, so there is never more than one."""
     result = session.execute(
-        update(RunRow).where(RunRow.id == run_id, RunRow.status == R, RunRow.lease_owner == owner)
-        .values(status=RunStatus.SUCCEEDED.value, finished_at=now, metrics=data.metrics,
+        update(RunRow).where(RunRow.id == run_id, _moving(R, S), RunRow.lease_owner == owner)
+        .values(status=S, finished_at=now, metrics=data.metrics,
                 progress_step=data.steps, stored_bytes=data.stored_bytes, lease_owner=None,
                 lease_expires_at=None, error=None)
         .execution_options(synchronize_session=False)
@@ -458,8 +478,8 @@ def reap_stale_runs(
     ``max_attempts`` attempts. A queued run with its cancel flag set (which no worker
     will claim) ends ``cancelled`` too."""
     result = session.execute(
-        update(RunRow).where(RunRow.status == Q, RunRow.cancel_requested.is_(True))
-        .values(status=RunStatus.CANCELLED.value, finished_at=now, lease_owner=None,
+        update(RunRow).where(_moving(Q, C), RunRow.cancel_requested.is_(True))
+        .values(status=C, finished_at=now, lease_owner=None,
                 lease_expires_at=None)
         .returning(RunRow.id).execution_options(synchronize_session=False)
     )
@@ -476,7 +496,7 @@ def reap_stale_runs(
         expired = expires is None or _aware_utc(expires) < _aware_utc(now)
         if not (expired or (owner is not None and owner_is_dead(owner))):
             continue
-        guard = [RunRow.id == run_id, RunRow.status == R]
+        guard = [RunRow.id == run_id, _moving(R, C, F, Q)]
         guard.append(RunRow.lease_owner == owner if owner is not None
                      else RunRow.lease_owner.is_(None))
         if cancel:
