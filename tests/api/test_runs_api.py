@@ -185,3 +185,13 @@ def test_unknown_run_ids_are_404(client):
         assert r.status_code == 404 and r.json()["error"] == "NotFoundError"
     assert client.post("/api/runs/424242/cancel").status_code == 404
     assert client.delete("/api/runs/424242").status_code == 404
+
+
+def test_a_queued_run_answers_with_its_location(idle_client):
+    fleet = upload_fleet(idle_client, fleet_csv()).json()["id"]
+    profile = idle_client.post("/api/profiles", files={
+        "file": ("p.csv", profile_csv(), "text/csv")}).json()["id"]
+    r = idle_client.post("/api/runs", json=run_body(fleet, profile))
+    assert r.status_code == 202
+    assert r.headers["location"] == f"/api/runs/{r.json()['id']}"
+    assert idle_client.get(r.headers["location"]).json()["id"] == r.json()["id"]

@@ -749,3 +749,11 @@ def test_zcdp_to_epsilon_names_the_bad_parameter(
     with pytest.raises(PrivacyParameterError) as err:
         zcdp_to_epsilon(rho, delta)
     assert err.value.parameter == parameter
+
+
+def test_a_vanishing_step_length_counts_every_step_in_the_window() -> None:
+    """A step of 5e-324 h (the API accepts any t_step_h > 0) puts the whole run in one
+    24-hour window instead of overflowing."""
+    spec = PrivacySpec(mechanism="laplace", epsilon=0.1, sensitivity_kw=3.0)
+    acc = privacy_accounting(spec, 432, 5e-324)
+    assert acc.as_dict()["epsilon_per_day"] == pytest.approx(432 * 0.1)

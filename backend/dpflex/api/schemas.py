@@ -110,8 +110,19 @@ class ControlIn(BaseModel):
                                        "(one more closed loop)")
 
 
+RUN_EXAMPLE: dict[str, Any] = {
+    "fleet_id": 1, "profile_id": 1,
+    "privacy": {"mechanism": "laplace", "epsilon": 0.1, "sensitivity_kw": 3.0, "seed": 7},
+    "control": {"controller": "greedy", "forecast": "persistence"},
+    "steps": 24,
+}
+"""The example body of ``POST /api/runs`` (the docs page shows it): the demo's fleet and
+profile (ids 1 after ``POST /api/demo`` on a new database), the demo's epsilon and ΔQ [kW],
+its first 24 steps; every OpenAPI example is posted to the API by the tests."""
+
+
 class RunIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [RUN_EXAMPLE]})
     fleet_id: int = Field(ge=1, le=MAX_ID)
     profile_id: int = Field(ge=1, le=MAX_ID)
     privacy: PrivacyIn

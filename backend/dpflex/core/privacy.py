@@ -490,6 +490,8 @@ def _steps_in_window(window_h: float, t_step_h: float, n_steps: int) -> int:
     ceil(window / step) otherwise, and at least 1.
     """
     ratio = window_h / t_step_h
+    if not math.isfinite(ratio) or ratio >= n_steps:  # a step of 5e-324 h overflows
+        return n_steps
     steps = max(1, math.ceil(ratio * (1.0 - _WINDOW_TOLERANCE)))
     return min(steps, n_steps)
 

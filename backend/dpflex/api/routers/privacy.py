@@ -23,7 +23,9 @@ MAX_STEPS = 1_000_000
 
 
 class AccountingIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
+        "privacy": {"mechanism": "laplace", "epsilon": 0.1, "sensitivity_kw": 3.0},
+        "steps": 432, "t_step_h": 1 / 6}]})
     privacy: PrivacyIn
     steps: int = Field(ge=1, le=MAX_STEPS, description="number of steps (releases) of the run")
     t_step_h: float = Field(gt=0, le=24 * 366, description="step length [h]")

@@ -50,15 +50,20 @@ def control_from_request(body: ControlIn) -> ControlSpec:
         raise type(err)(f"control.{err.parameter}", err.detail) from err
 
 
-@router.post("", status_code=202, response_model=RunOut, responses=ERROR_RESPONSES,
-             summary="Queue a run")
-def create_run(body: RunIn, principal: Operator, request: Request, db: DbDep,
-               queue: QueueDep, settings: SettingsDep) -> RunOut:
+@router.post("", status_code=202, response_model=RunOut, responses={
+    **ERROR_RESPONSES,
+    202: {"description": "queued; `Location` is the run (`/api/runs/{id}`)",
+          "headers": {"Location": {"schema": {"type": "string"},
+                                   "description": "the run's URL"}}}},
+    summary="Queue a run")
+def create_run(body: RunIn, principal: Operator, request: Request, response: Response,
+               db: DbDep, queue: QueueDep, settings: SettingsDep) -> RunOut:
     row = run_service.create_run(
         db=db, settings=settings, queue=queue, actor=actor_of(principal, request),
         fleet_id=body.fleet_id, profile_id=body.profile_id,
         privacy=privacy_from_request(body.privacy), control=control_from_request(body.control),
         steps=body.steps)
+    response.headers["Location"] = f"/api/runs/{row.id}"
     return run_out(row)
 
 
