@@ -34,7 +34,10 @@ export async function updateLiveChart(box, run) {
       const active = run.status === "queued" || run.status === "running";
       box.querySelector("#live-rmse").textContent =
         `${active ? "Tracking so far" : `Tracking until the run ${run.status === "cancelled" ? "was cancelled" : "stopped"}`}: ` +
-        `${live.steps_done} of ${live.steps} steps, RMSE ${fmtUnit(live.rmse_so_far_kw, "kW", 3)} ` +
+        // while it runs the step count is the progress bar's alone (the live figure may be
+        // a step ahead of it or behind): one figure for "how far", not two that disagree
+        (active ? "" : `${live.steps_done} of ${live.steps} steps, `) +
+        `RMSE ${fmtUnit(live.rmse_so_far_kw, "kW", 3)} ` +
         (active ? "(fleet power − reference; the final figures come when the run has finished)."
           : "(fleet power − reference; the run has no final figures).");
     }

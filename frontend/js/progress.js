@@ -1,10 +1,13 @@
 // Progress of a run: step k of K, elapsed and estimated remaining time, as a bar. The
-// remaining time comes from the step times measured while the page watched the run (the
-// median time per step over the recent steps, times the steps left), and says when it is
-// rough: until ROUGH_BELOW_STEPS steps have been timed. The step times are measured on
+// remaining time comes from the step times measured while the page watched the run: the
+// time the most recent RECENT_STEPS steps took (from the poll that first saw the oldest of
+// them to the newest), per step, times the steps left; the shown figure then moves towards
+// that estimate by SMOOTHING of the difference per poll while counting down with the clock,
+// so that one slow or fast step does not swing it (59 s -> 2 min 51 s -> 46 s). It says
+// "rough" until ROUGH_BELOW_STEPS steps have been timed. The step times are measured on
 // the browser's monotonic clock (performance.now): the server clock (serverNow) is only
 // known to the second from Date headers, which would put up to a second of jitter into
-// every sub-second poll interval (estimates jumping from 10 s to 0.2 s and back).
+// every sub-second poll interval.
 
 import { serverNow } from "./api.js";
 import { el, fmtDuration } from "./util.js";
@@ -13,46 +16,51 @@ export const ACTIVE = new Set(["queued", "running"]);
 
 export const RECENT_STEPS = 30;
 export const ROUGH_BELOW_STEPS = 10;
+export const SMOOTHING = 0.3;
 
 /**
- * Remaining seconds from `samples` ([{step, t}], t in ms, in the order seen): each pair
- * of samples whose step grew gives a measured time per step; the median over the most
- * recent RECENT_STEPS steps times `stepsLeft`. `measured` is how many steps were timed;
- * `rough` is true below ROUGH_BELOW_STEPS. Null seconds while nothing was timed.
+ * Remaining seconds from `samples` ([{step, t}], t in ms, in the order seen): the time
+ * from the sample that starts the most recent RECENT_STEPS steps (or the first) to the
+ * newest, divided by the steps between them, times `stepsLeft`. `measured` is how many
+ * steps were timed; `rough` is true below ROUGH_BELOW_STEPS. Null seconds while nothing
+ * was timed. One poll's jitter is spread over the whole window instead of one interval.
  */
 export function remainingFrom(samples, stepsLeft) {
-  const perStep = [];  // [seconds per step, steps it covers], newest last
-  for (let i = 1; i < samples.length; i += 1) {
-    const steps = samples[i].step - samples[i - 1].step;
-    if (steps > 0) perStep.push([(samples[i].t - samples[i - 1].t) / 1000 / steps, steps]);
-  }
-  let measured = 0;
-  const recent = [];
-  for (let i = perStep.length - 1; i >= 0 && measured < RECENT_STEPS; i -= 1) {
-    recent.push(perStep[i]);
-    measured += perStep[i][1];
-  }
-  if (!recent.length) return { seconds: null, measured: 0, rough: true };
-  recent.sort((a, b) => a[0] - b[0]);  // weighted median: each sample counts its steps
-  let seen = 0;
-  let median = recent[recent.length - 1][0];
-  for (const [secondsPerStep, steps] of recent) {
-    seen += steps;
-    if (seen >= measured / 2) { median = secondsPerStep; break; }
-  }
-  const all = perStep.reduce((n, [, steps]) => n + steps, 0);
-  return { seconds: median * stepsLeft, measured: all, rough: all < ROUGH_BELOW_STEPS };
+  const none = { seconds: null, measured: 0, rough: true };
+  if (samples.length < 2) return none;
+  const first = samples[0];
+  const last = samples[samples.length - 1];
+  const measured = last.step - first.step;
+  if (measured <= 0) return none;
+  let from = samples.length - 2;
+  while (from > 0 && last.step - samples[from].step < RECENT_STEPS) from -= 1;
+  const start = samples[from];
+  const secondsPerStep = (last.t - start.t) / 1000 / (last.step - start.step);
+  return { seconds: secondsPerStep * stepsLeft, measured, rough: measured < ROUGH_BELOW_STEPS };
 }
 
-const watched = new Map();  // run id -> [{step, t}] seen by this page
+/**
+ * The remaining time to show, from the one shown `previous` seconds ago `dtSeconds` and a
+ * new `estimate` [s]: the previous figure counted down by the clock, moved by SMOOTHING of
+ * its difference to the estimate (the estimate alone when nothing was shown yet).
+ */
+export function smoothRemaining(previous, estimate, dtSeconds) {
+  if (estimate === null) return null;
+  if (previous === null || previous === undefined) return estimate;
+  const expected = Math.max(0, previous - dtSeconds);
+  return Math.max(0, expected + SMOOTHING * (estimate - expected));
+}
+
+const watched = new Map();  // run id -> {samples: [{step, t}], shown, shownAt} seen by this page
 
 function observe(run) {
-  let samples = watched.get(run.id);
-  if (!samples) { samples = []; watched.set(run.id, samples); }
+  let seen = watched.get(run.id);
+  if (!seen) { seen = { samples: [], shown: null, shownAt: null }; watched.set(run.id, seen); }
+  const { samples } = seen;
   const last = samples[samples.length - 1];
   if (!last || run.progress.step !== last.step) samples.push({ step: run.progress.step, t: performance.now() });
   if (samples.length > 200) samples.splice(0, samples.length - 200);
-  return samples;
+  return seen;
 }
 
 /** Elapsed and estimated remaining seconds of `run` (remaining null when unknown). */
@@ -64,8 +72,21 @@ export function timing(run) {
   const elapsed = Math.max(0, (end - started) / 1000);
   const { step, steps } = run.progress;
   let estimate = { seconds: null, measured: 0, rough: true };
-  if (run.status === "running") estimate = remainingFrom(observe(run), steps - step);
-  else watched.delete(run.id);
+  if (run.status === "running") {
+    const seen = observe(run);
+    estimate = remainingFrom(seen.samples, steps - step);
+    const now = performance.now();
+    const dt = seen.shownAt === null ? null : (now - seen.shownAt) / 1000;
+    if (estimate.seconds !== null && dt !== null && dt < 0.2) {
+      estimate.seconds = seen.shown;  // the same poll drawn twice (bar and note)
+    } else if (estimate.seconds !== null) {
+      estimate.seconds = smoothRemaining(seen.shown, estimate.seconds, dt ?? 0);
+      seen.shown = estimate.seconds;
+      seen.shownAt = now;
+    }
+  } else {
+    watched.delete(run.id);
+  }
   const remaining = ACTIVE.has(run.status) ? estimate.seconds : 0;
   return { elapsed, remaining, measured: estimate.measured, rough: estimate.rough };
 }

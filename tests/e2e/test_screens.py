@@ -386,13 +386,51 @@ def test_the_remaining_time_comes_from_the_measured_step_times(page: Any) -> Non
                 recent: m.RECENT_STEPS, rough: m.ROUGH_BELOW_STEPS};
     }""")
     assert got["recent"] == 30 and got["rough"] == 10
-    # the last 30 steps: 12 at 0.1 s and 18 at 1 s -> the median is 1 s per step
-    assert got["all"] == {"seconds": pytest.approx(100.0), "measured": 32, "rough": False}
+    # the last 30 steps (2 to 32) took 18 x 1 s + 12 x 0.1 s = 19.2 s: 0.64 s per step
+    assert got["all"] == {"seconds": pytest.approx(64.0), "measured": 32, "rough": False}
     assert got["few"] == {"seconds": pytest.approx(100.0), "measured": 3, "rough": True}
     assert got["none"] == {"seconds": None, "measured": 0, "rough": True}
-    # 40 steps at 0.05 s, then 10 at 1 s: the median step (weighted by steps) is 0.05 s
-    assert got["jumps"]["seconds"] == pytest.approx(0.5)
+    # fewer than 30 steps since the sample before: the window reaches back to the first
+    # sample, 50 steps in 12 s
+    assert got["jumps"]["seconds"] == pytest.approx(2.4)
     assert got["jumps"]["measured"] == 50
+
+
+def test_the_remaining_time_does_not_swing_with_uneven_steps(page: Any) -> None:
+    """A 150-step run whose steps take 0.4 s, every seventh 3 s (a MIQP step that hits its
+    limit), polled once a second as the run page does: once 10 steps are timed, the shown
+    remaining time never jumps up by more than 20 % from one poll to the next nor halves,
+    and it ends near 0; the unsmoothed per-poll figure of the last interval alone swings."""
+    page.goto("/runs")
+    got = page.evaluate("""async () => {
+        const m = await import("/js/progress.js");
+        const K = 150, done = [];
+        let t = 0;
+        for (let k = 1; k <= K; k++) { t += (k % 7 === 0 ? 3.0 : 0.4) * 1000; done.push(t); }
+        const samples = [{step: 0, t: 0}], shown = [], lastOnly = [];
+        let prev = null, prevAt = null;
+        for (let now = 1000; now < t; now += 1000) {
+            const step = done.filter((d) => d <= now).length;
+            if (step === samples[samples.length - 1].step) continue;
+            samples.push({step, t: now});
+            const est = m.remainingFrom(samples, K - step);
+            const dt = prevAt === null ? 0 : (now - prevAt) / 1000;
+            const s = m.smoothRemaining(prev, est.seconds, dt);
+            prev = s; prevAt = now;
+            if (!est.rough) shown.push(s);
+            const a = samples[samples.length - 2], b = samples[samples.length - 1];
+            lastOnly.push((b.t - a.t) / 1000 / (b.step - a.step) * (K - step));
+        }
+        return {shown, lastOnly, total: t / 1000};
+    }""")
+    shown = got["shown"]
+    assert len(shown) > 20
+    for before, after in zip(shown, shown[1:], strict=False):
+        assert after <= before * 1.2 + 0.5, (before, after, shown)
+        assert after >= before * 0.5 - 1.0, (before, after, shown)
+    assert shown[-1] < 0.1 * got["total"]
+    last_only = got["lastOnly"][10:]
+    assert max(b / a for a, b in zip(last_only, last_only[1:], strict=False) if a > 0) > 2
 
 
 def test_durations_round_before_they_split_into_minutes_and_seconds(page: Any) -> None:
