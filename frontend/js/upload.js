@@ -139,7 +139,9 @@ export function uploadPanel({ kind, endpoint, templateHref, help, onUploaded }) 
     errorBox.hidden = true;
     try {
       const created = await api(endpoint, { method: "POST", form: body });
-      status.textContent = `Uploaded "${created.name}" (id ${created.id}).`;
+      status.textContent = `Uploaded "${created.name}" (id ${created.id}).` +
+        (created.duplicate_of ? ` Note: ${created.duplicate_of.message}.` : "");
+      status.dataset.duplicateOf = created.duplicate_of ? String(created.duplicate_of.id) : "";
       file = null;
       rows = [];
       fileInput.value = "";

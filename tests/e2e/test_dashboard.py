@@ -268,6 +268,28 @@ def test_cancel_on_the_run_page_asks_once_more(sized_page: Any, server: Server,
     assert server.client.get(f"/api/runs/{run['id']}").json()["cancel_requested"] is True
 
 
+@pytest.mark.parametrize("sized_page", [pytest.param({"width": 1280, "height": 800},
+                                                     id="1280x800"),
+                                        pytest.param({"width": 390, "height": 844},
+                                                     id="390x844")], indirect=True)
+def test_uploading_the_same_fleet_again_says_which_fleet_has_it(
+        sized_page: Any, tmp_path: Path) -> None:
+    page = sized_page
+    size = f"{page.viewport['width']}x{page.viewport['height']}"
+    same = tmp_path / f"same_{size}.csv"
+    same.write_text(fleet_csv(7, seed=int(page.viewport["width"])))
+    page.goto("/fleets")
+    status = page.locator(".upload-status")
+    for name in (f"first {size}", f"again {size}"):
+        page.set_input_files("#fleet-file", str(same))
+        page.fill("#fleet-name", name)
+        page.get_by_role("button", name="Upload fleet").click()
+        expect(status).to_contain_text(f'Uploaded "{name}"')
+    expect(status).to_contain_text(f"('first {size}') has the same content")
+    expect(status).not_to_have_attribute("data-duplicate-of", "")
+    screenshot(page, f"fleet-duplicate-{size}")
+
+
 def _tab_to(page: Any, selector: str, limit: int = 40) -> None:
     for _ in range(limit):
         page.keyboard.press("Tab")

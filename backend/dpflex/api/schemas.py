@@ -35,6 +35,14 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
 }
 
 
+class DuplicateOut(BaseModel):
+    """The upload's content is already stored: which fleet or profile has it."""
+
+    id: int
+    name: str
+    message: str
+
+
 class FleetOut(BaseModel):
     id: int
     name: str
@@ -45,6 +53,9 @@ class FleetOut(BaseModel):
     key: str | None = Field(description="fixed key of a built-in fleet (the demo's: 'demo')")
     created_at: datetime
     links: dict[str, str]
+    duplicate_of: DuplicateOut | None = Field(
+        default=None, description="on upload: the organisation's fleet with the same content "
+        "(the same CSV, or JSON rows that stand for it), stored before; None: new content")
 
 
 class ProfileOut(BaseModel):
@@ -63,6 +74,9 @@ class ProfileOut(BaseModel):
     key: str | None
     created_at: datetime
     links: dict[str, str]
+    duplicate_of: DuplicateOut | None = Field(
+        default=None, description="on upload: the organisation's profile with the same data "
+        "(the same CSV, or JSON points that stand for it), stored before; None: new data")
 
 
 class PrivacyIn(BaseModel):

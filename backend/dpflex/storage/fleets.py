@@ -62,6 +62,14 @@ def get_fleet_by_key(*, session: Session, organisation_id: int, key: str) -> Fle
         FleetRow.organisation_id == organisation_id, FleetRow.key == key)).one_or_none()
 
 
+def first_fleet_with_sha256(*, session: Session, organisation_id: int, sha256: str
+                          ) -> FleetRow | None:
+    """The organisation's oldest fleet stored from the same bytes (None: none)."""
+    return session.scalars(select(FleetRow).where(
+        FleetRow.organisation_id == organisation_id, FleetRow.sha256 == sha256)
+        .order_by(FleetRow.id).limit(1)).one_or_none()
+
+
 def list_fleets(*, session: Session, organisation_id: int, limit: int, offset: int
                 ) -> list[FleetRow]:
     stmt = (select(FleetRow).where(FleetRow.organisation_id == organisation_id)

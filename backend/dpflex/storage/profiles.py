@@ -72,6 +72,14 @@ def get_profile_by_key(*, session: Session, organisation_id: int, key: str
         ProfileRow.organisation_id == organisation_id, ProfileRow.key == key)).one_or_none()
 
 
+def first_profile_with_sha256(*, session: Session, organisation_id: int, sha256: str
+                          ) -> ProfileRow | None:
+    """The organisation's oldest profile stored from the same bytes (None: none)."""
+    return session.scalars(select(ProfileRow).where(
+        ProfileRow.organisation_id == organisation_id, ProfileRow.sha256 == sha256)
+        .order_by(ProfileRow.id).limit(1)).one_or_none()
+
+
 def list_profiles(*, session: Session, organisation_id: int, limit: int, offset: int
                   ) -> list[ProfileRow]:
     stmt = (select(ProfileRow).where(ProfileRow.organisation_id == organisation_id)

@@ -30,7 +30,7 @@ from ..auth.dependencies import Operator, Reader
 from ..auth.principal import Principal
 from ..deps import DbDep, FleetId, SettingsDep
 from ..presenters import fleet_out
-from ..schemas import ERROR_RESPONSES, MAX_ID, FleetOut
+from ..schemas import ERROR_RESPONSES, MAX_ID, DuplicateOut, FleetOut
 from ..uploads import MAX_NAME_CHARS, Upload, read_upload
 
 router = APIRouter(prefix="/api/fleets", tags=["fleets"])
@@ -70,15 +70,24 @@ def _store(db: Database, settings: Settings, upload: Upload, principal: Principa
     with db.write() as session:
         check_upload(session, settings, principal.organisation_id, new_bytes=len(upload.data),
                      buildings=fleet.size)
+        digest = hashlib.sha256(upload.data).hexdigest()
+        same = fleet_repo.first_fleet_with_sha256(
+            session=session, organisation_id=principal.organisation_id, sha256=digest)
         row = fleet_repo.create_fleet(
             session=session, organisation_id=principal.organisation_id,
             stored_bytes=len(upload.data), name=upload.name, fleet=fleet,
-            sha256=hashlib.sha256(upload.data).hexdigest(), now=utcnow(),
+            sha256=digest, now=utcnow(),
             file_name=upload.file_name,
         )
         audit(session, principal, request, "upload", f"fleet {row.id}",
               {"name": row.name, "buildings": row.n_buildings, "bytes": len(upload.data)})
-        return fleet_out(row)
+        out = fleet_out(row)
+        if same is not None:
+            out.duplicate_of = DuplicateOut(
+                id=same.id, name=same.name,
+                message=f"fleet {same.id} ('{same.name}') has the same content; this upload "
+                f"is stored again as fleet {row.id} (delete it if it was not meant)")
+        return out
 
 
 @router.post("", status_code=201, response_model=FleetOut, responses=ERROR_RESPONSES,

@@ -26,7 +26,7 @@ from ..auth.dependencies import Operator, Reader
 from ..auth.principal import Principal
 from ..deps import DbDep, ProfileId, SettingsDep
 from ..presenters import profile_out
-from ..schemas import ERROR_RESPONSES, MAX_ID, ProfileOut
+from ..schemas import ERROR_RESPONSES, MAX_ID, DuplicateOut, ProfileOut
 from ..uploads import MAX_NAME_CHARS, Upload, read_upload
 
 router = APIRouter(prefix="/api/profiles", tags=["profiles"])
@@ -64,15 +64,24 @@ def _store(db: Database, settings: Settings, upload: Upload, principal: Principa
     profile = read_profile_csv(upload.source, file_name=upload.file_name)
     with db.write() as session:
         check_upload(session, settings, principal.organisation_id, new_bytes=len(upload.data))
+        digest = hashlib.sha256(upload.data).hexdigest()
+        same = profile_repo.first_profile_with_sha256(
+            session=session, organisation_id=principal.organisation_id, sha256=digest)
         row = profile_repo.create_profile(
             session=session, organisation_id=principal.organisation_id,
             stored_bytes=len(upload.data), name=upload.name, profile=profile,
-            sha256=hashlib.sha256(upload.data).hexdigest(), now=utcnow(),
+            sha256=digest, now=utcnow(),
             file_name=upload.file_name,
         )
         audit(session, principal, request, "upload", f"profile {row.id}",
               {"name": row.name, "steps": row.steps, "bytes": len(upload.data)})
-        return profile_out(row)
+        out = profile_out(row)
+        if same is not None:
+            out.duplicate_of = DuplicateOut(
+                id=same.id, name=same.name,
+                message=f"profile {same.id} ('{same.name}') has the same content; this upload "
+                f"is stored again as profile {row.id} (delete it if it was not meant)")
+        return out
 
 
 @router.post("", status_code=201, response_model=ProfileOut, responses=ERROR_RESPONSES,
