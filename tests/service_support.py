@@ -12,6 +12,7 @@ import functools
 import os
 import socket
 import subprocess
+import threading
 import time
 import uuid
 from collections.abc import Iterator
@@ -245,3 +246,34 @@ def create_key(settings: Settings, *, email: str = "admin@example.org", role: st
 
 def bearer(key: str) -> dict[str, str]:
     return {"Authorization": f"Bearer {key}"}
+
+
+class InProcessUvicorn:
+    """``create_app(settings)`` under uvicorn with ``dpflex serve``'s options, on a free
+    loopback port, in a thread."""
+
+    def __init__(self, settings: Settings) -> None:
+        import uvicorn
+
+        from dpflex.api.app import create_app
+        from dpflex.api.serving import uvicorn_options
+
+        port = free_port()
+        self.url = f"http://127.0.0.1:{port}"
+        config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=port,
+                                log_level="info", **uvicorn_options(settings))
+        self.server = uvicorn.Server(config)
+        self.thread = threading.Thread(target=self.server.run, daemon=True)
+
+    def __enter__(self) -> InProcessUvicorn:
+        self.thread.start()
+        deadline = time.monotonic() + 60  # a hang guard, not a speed claim
+        while not self.server.started:
+            if not self.thread.is_alive() or time.monotonic() > deadline:
+                raise RuntimeError("uvicorn did not start")
+            time.sleep(0.02)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.server.should_exit = True
+        self.thread.join(timeout=30)

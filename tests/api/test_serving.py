@@ -7,49 +7,19 @@ public release and sign-in-link paths."""
 from __future__ import annotations
 
 import logging
-import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import httpx
 import pytest
-import uvicorn
 from fastapi.testclient import TestClient
 
 from dpflex.api.app import create_app
 from dpflex.api.serving import ACCESS_LOGGER, REDACTED, redact_path, uvicorn_options
 from dpflex.config import Settings
-from service_support import bearer, create_key, free_port, migrated_settings
+from service_support import InProcessUvicorn, bearer, create_key, migrated_settings
 
 PASSWORD = "a long enough password"
-
-
-class _Uvicorn:
-    """``create_app(settings)`` under uvicorn with ``dpflex serve``'s options, on a free
-    loopback port, in a thread."""
-
-    def __init__(self, settings: Settings) -> None:
-        port = free_port()
-        self.url = f"http://127.0.0.1:{port}"
-        config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=port,
-                                log_level="info", **uvicorn_options(settings))
-        self.server = uvicorn.Server(config)
-        self.thread = threading.Thread(target=self.server.run, daemon=True)
-
-    def __enter__(self) -> _Uvicorn:
-        self.thread.start()
-        deadline = time.monotonic() + 60  # a hang guard, not a speed claim
-        while not self.server.started:
-            if not self.thread.is_alive() or time.monotonic() > deadline:
-                raise RuntimeError("uvicorn did not start")
-            time.sleep(0.02)
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.server.should_exit = True
-        self.thread.join(timeout=30)
 
 
 @pytest.fixture
@@ -84,7 +54,7 @@ def test_trusted_proxies_are_read_comma_separated_and_checked(monkeypatch) -> No
 def test_a_forged_x_forwarded_for_escapes_neither_the_throttle_nor_the_audit_log(
         base: Settings) -> None:
     key = create_key(base, password=PASSWORD)
-    with _Uvicorn(base) as srv:
+    with InProcessUvicorn(base) as srv:
         # the audit log records failures on known accounts
         assert _fail_sign_in(srv.url, "admin@example.org", "198.51.100.7") == 401
         for n in range(2):
@@ -99,7 +69,7 @@ def test_a_forged_x_forwarded_for_escapes_neither_the_throttle_nor_the_audit_log
 def test_a_listed_proxy_names_the_client(base: Settings) -> None:
     settings = base.model_copy(update={"trusted_proxies": ("127.0.0.1",)})
     key = create_key(settings, password=PASSWORD)
-    with _Uvicorn(settings) as srv:
+    with InProcessUvicorn(settings) as srv:
         for n in range(5):  # each forwarded client has its own count
             assert _fail_sign_in(srv.url, f"guess{n}@example.org", f"203.0.113.{n + 1}") == 401
         assert _fail_sign_in(srv.url, "admin@example.org", "198.51.100.7") == 401
@@ -110,12 +80,13 @@ def test_a_listed_proxy_names_the_client(base: Settings) -> None:
 
 def test_hsts_only_on_https_requests(base: Settings) -> None:
     hsts = "strict-transport-security"
-    with _Uvicorn(base) as srv:  # no proxy trusted: a forged X-Forwarded-Proto changes nothing
+    # no proxy trusted: a forged X-Forwarded-Proto changes nothing
+    with InProcessUvicorn(base) as srv:
         r = httpx.get(f"{srv.url}/api/health", headers={"x-forwarded-proto": "https"},
                       timeout=30)
         assert hsts not in r.headers
     trusting = base.model_copy(update={"trusted_proxies": ("127.0.0.1",)})
-    with _Uvicorn(trusting) as srv:
+    with InProcessUvicorn(trusting) as srv:
         assert hsts not in httpx.get(f"{srv.url}/api/health", timeout=30).headers
         r = httpx.get(f"{srv.url}/api/health", headers={"x-forwarded-proto": "https"},
                       timeout=30)
@@ -139,7 +110,7 @@ def test_the_access_log_redacts_release_and_sign_in_link_tokens(base: Settings) 
     token = "Zq3xY_secret-release-token"
     link = "Lk9_secret-sign-in-link"
     lines = _Lines()
-    with _Uvicorn(base) as srv:
+    with InProcessUvicorn(base) as srv:
         logging.getLogger(ACCESS_LOGGER).addHandler(lines)
         try:
             for path in (f"/public/releases/{token}", f"/public/releases/{token}.json",

@@ -47,8 +47,11 @@ REPLAY_CHUNK_BYTES = 1 << 16
 
 
 def uses_database(path: str) -> bool:
-    """True for the API routes that read or write the database."""
-    return path.startswith("/api/") and not path.startswith(DATABASE_FREE)
+    """True for the API routes that read or write the database, through this gate: a
+    run's event stream (``/api/runs/{id}/events``) is not, as it would hold a slot for as
+    long as the run runs; each of its reads is one short query."""
+    return (path.startswith("/api/") and not path.startswith(DATABASE_FREE)
+            and not (path.startswith("/api/runs/") and path.endswith("/events")))
 
 
 class DatabaseGateMiddleware:

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import asyncio
+import json
+from collections.abc import AsyncIterator, Iterator
 from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import PlainTextResponse, StreamingResponse
+from starlette.concurrency import run_in_threadpool
 
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.errors import InvalidParameterError
@@ -19,7 +22,7 @@ from dpflex.io.run_export import (
 )
 from dpflex.services import runs as run_service
 from dpflex.storage import runs as run_repo
-from dpflex.storage.clock import utcnow
+from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import RunRow, RunStatus
@@ -123,6 +126,60 @@ def _get(db: Database, run_id: int, organisation_id: int) -> RunRow:
             summary="Status, progress, privacy accounting, metrics and error of a run")
 def get_run(run_id: RunId, principal: Reader, db: DbDep) -> RunOut:
     return run_out(_get(db, run_id, principal.organisation_id))
+
+
+RUN_ENDED = ("succeeded", "failed", "cancelled")
+EVENTS_POLL_MIN_S = 0.1
+"""The event stream reads the run at most this often [s] (and at least once a heartbeat)."""
+
+
+def _sse(event: str, data: dict[str, Any]) -> str:
+    return f"event: {event}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
+
+
+def _progress_event(row: RunRow) -> dict[str, Any]:
+    started = as_utc(row.started_at)
+    end = as_utc(row.finished_at) or utcnow()
+    elapsed = None if started is None else round(max(0.0, (end - started).total_seconds()), 1)
+    return {"run_id": row.id, "status": row.status, "step": row.progress_step,
+            "steps": row.steps, "elapsed_s": elapsed, "cancel_requested": row.cancel_requested}
+
+
+@router.get("/{run_id}/events", response_class=StreamingResponse, responses={
+    **ERROR_RESPONSES,
+    200: {"content": {"text/event-stream": {}}, "description":
+          "server-sent events: `progress` (data: run_id, status, step, steps, elapsed_s, "
+          "cancel_requested) whenever one of them changes, then one `end` (the same fields, "
+          "the final status; `status` 'deleted' when the run was deleted meanwhile), and the "
+          "stream closes"}},
+    summary="Follow a run: its progress and end as server-sent events (text/event-stream)")
+async def run_events(run_id: RunId, principal: Reader, db: DbDep,
+                     settings: SettingsDep) -> StreamingResponse:
+    org = principal.organisation_id
+    first = await run_in_threadpool(_get, db, run_id, org)
+    interval_s = max(settings.heartbeat_s, EVENTS_POLL_MIN_S)
+
+    async def events() -> AsyncIterator[str]:
+        row, last = first, None
+        while True:
+            now = _progress_event(row)
+            if row.status in RUN_ENDED:
+                if now != last:
+                    yield _sse("progress", now)
+                yield _sse("end", now)
+                return
+            if now != last:
+                yield _sse("progress", now)
+                last = now
+            await asyncio.sleep(interval_s)
+            try:
+                row = await run_in_threadpool(_get, db, run_id, org)
+            except NotFoundError:
+                yield _sse("end", {**now, "status": "deleted"})
+                return
+
+    return StreamingResponse(events(), media_type="text/event-stream",
+                             headers={"cache-control": "no-store", "x-accel-buffering": "no"})
 
 
 @router.post("/{run_id}/cancel", response_model=RunOut, responses={
