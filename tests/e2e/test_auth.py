@@ -93,11 +93,13 @@ def test_a_password_change_ends_every_session_and_key_of_the_user(browser: Any,
         key = first.inner_text("#new-key-value")
         auth = {"authorization": f"Bearer {key}"}
         assert httpx.get(f"{server.url}/api/runs", headers=auth, timeout=10).status_code == 200
-        assert first.is_checked("#password-revoke-keys")  # revoking is the default
+        assert not first.is_checked("#password-revoke-keys")  # keeping keys is the default
+        first.check("#password-revoke-keys")
         first.fill("#password-current", PASSWORD)
         first.fill("#password-new", "a brand new password")
         first.click("#password-form button[type=submit]")
-        first.wait_for_url("**/sign-in?reason=password-changed")
+        first.wait_for_selector("#signin-reason:has-text('Your password was changed')")
+        assert "reason=password-changed" in first.url
         assert httpx.get(f"{server.url}/api/runs", headers=auth, timeout=10).status_code == 401
         second.goto("/fleets")  # the other browser's session ended too
         second.wait_for_url("**/sign-in?next=%2Ffleets")
@@ -309,6 +311,7 @@ def test_a_password_change_keeps_keys_unless_ticked_and_says_how_many_went(
     page.goto("/sign-in?next=%2Faccount", wait_until="domcontentloaded")
     _sign_in_through_the_page(page, email)
     page.wait_for_url("**/account")
+    page.wait_for_selector("#password-form")
     box = page.locator("#password-revoke-keys")
     assert box.is_visible() and not box.is_checked()
     assert page.locator("#set-password-prompt").count() == 0
