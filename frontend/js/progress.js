@@ -3,7 +3,7 @@
 // time the most recent RECENT_STEPS steps took (from the poll that first saw the oldest of
 // them to the newest), per step, times the steps left; the shown figure then moves towards
 // that estimate by SMOOTHING of the difference per poll while counting down with the clock,
-// so that one slow or fast step does not swing it (59 s -> 2 min 51 s -> 46 s). It says
+// so that one slow or fast step does not swing it (from 1 min to 3 min and back). It says
 // "rough" until ROUGH_BELOW_STEPS steps have been timed. The step times are measured on
 // the browser's monotonic clock (performance.now): the server clock (serverNow) is only
 // known to the second from Date headers, which would put up to a second of jitter into

@@ -1,5 +1,5 @@
 """What remains of the privacy budget is never negative and carries no float dust: a cap
-spent exactly by float sums leaves 0 (the API said 5.7e-14 and -6.1e-13)."""
+spent exactly by float sums leaves 0, not 5.7e-14 nor -6.1e-13."""
 
 from __future__ import annotations
 

@@ -200,7 +200,7 @@ def read_table(
 
 MAX_HEADER_COLUMNS = 256
 """A header with more columns is refused before any name is looked at (every format has
-fewer than 20 columns; matching 200,000 unknown names took seconds)."""
+fewer than 20 columns; a fuzzy match per unknown name is too slow for 200,000 of them)."""
 MAX_HEADER_CHARS = 64 * 1024
 """A header line longer than this [characters] is refused the same way."""
 MAX_SUGGESTIONS = 10
