@@ -35,6 +35,14 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
 }
 
 
+class DuplicateOut(BaseModel):
+    """The upload's content is already stored: which fleet or profile has it."""
+
+    id: int
+    name: str
+    message: str
+
+
 class FleetOut(BaseModel):
     id: int
     name: str
@@ -49,6 +57,9 @@ class FleetOut(BaseModel):
         default=None, description="the fit report of a fleet fitted from thermostat "
         "telemetry (POST /api/fleets/fit), without the per-building series; shown by "
         "GET /api/fleets/{id} only")
+    duplicate_of: DuplicateOut | None = Field(
+        default=None, description="on upload: the organisation's fleet with the same content "
+        "(the same CSV, or JSON rows that stand for it), stored before; None: new content")
 
 
 class ProfileOut(BaseModel):
@@ -70,6 +81,9 @@ class ProfileOut(BaseModel):
         description="the UTC offset of the profile's first timestamp, as its file gave it "
                     "[min] (the site's offset: -300 is UTC-05:00)")
     links: dict[str, str]
+    duplicate_of: DuplicateOut | None = Field(
+        default=None, description="on upload: the organisation's profile with the same data "
+        "(the same CSV, or JSON points that stand for it), stored before; None: new data")
 
 
 class PrivacyIn(BaseModel):
@@ -133,8 +147,19 @@ class ControlIn(BaseModel):
         "0-240; 0: no limit")
 
 
+RUN_EXAMPLE: dict[str, Any] = {
+    "fleet_id": 1, "profile_id": 1,
+    "privacy": {"mechanism": "laplace", "epsilon": 0.1, "sensitivity_kw": 3.0, "seed": 7},
+    "control": {"controller": "greedy", "forecast": "persistence"},
+    "steps": 24,
+}
+"""The example body of ``POST /api/runs`` (the docs page shows it): the demo's fleet and
+profile (ids 1 after ``POST /api/demo`` on a new database), the demo's epsilon and ΔQ [kW],
+its first 24 steps; every OpenAPI example is posted to the API by the tests."""
+
+
 class RunIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [RUN_EXAMPLE]})
     fleet_id: int = Field(ge=1, le=MAX_ID)
     profile_id: int = Field(ge=1, le=MAX_ID)
     privacy: PrivacyIn
