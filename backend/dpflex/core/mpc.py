@@ -36,6 +36,7 @@ import numpy.typing as npt
 from .budget import DEFAULT_STEP_WORK_LIMIT, StepBudget, StopCheck
 from .choice_problem import ChoiceProblem
 from .control import SolveStatus, StepContext, StepDecision, StepStats
+from .easy_step import EasyStep, as_easy_step, certified_bound, certify_easy_step, edge_plan
 from .envelope import avoidable_choices
 from .fleet import Fleet
 from .greedy import priority_stack_on
@@ -78,6 +79,9 @@ class MiqpSettings:
         (Lagrangian bound and prices, local and pair search), its gap still proven
     step_work_limit : work budget of the heuristics per step [sequence evaluations, see
         :mod:`.budget`]; once spent the step keeps its best plan and its proven gap
+    easy_steps : first try the edge plan of :mod:`.easy_step` (every building at its
+        lowest, or highest, allowed sequence, the buildings comfort pays to move moved),
+        taken only when proven within ``mip_gap`` of the optimum; False: always search
     """
 
     horizon_steps: int = 6
@@ -91,6 +95,7 @@ class MiqpSettings:
     step_work_limit: int = DEFAULT_STEP_WORK_LIMIT
     scip_work_limit: int = 5000
     scip_lp_iteration_limit: int = 300
+    easy_steps: bool = True
 
     def step_weights(self, horizon: int) -> FloatArray:
         """w_t Q for t = 1..horizon [1/kW²]."""
@@ -362,6 +367,56 @@ class MiqpController:
             starts.append(nearest_sequence(seqs, shifted, mask))
         return starts
 
+    def _search_from_edge(self, problem: ChoiceProblem, high: bool, budget: StepBudget,
+                          max_passes: int = 50) -> EasyStep | None:
+        """Best-response passes from the repaired edge plan, each followed by the proven
+        bound of :func:`.easy_step.certified_bound`; the plan of the first pass within
+        ``mip_gap`` decides the step. None (the general path decides) when the passes
+        converge or the budget runs out first."""
+        plan = edge_plan(problem, high)
+        if plan is None:
+            return None
+        choice = plan.repaired
+        if problem.objective(plan.edge) <= problem.objective(choice):
+            choice = plan.edge
+        for _ in range(max_passes):
+            moved = local_search(problem, choice, max_passes=1, budget=budget)
+            budget.spend(problem.cost.size)
+            bound = certified_bound(problem, moved, plan.bound)
+            easy = as_easy_step(problem, plan, moved, bound, self.settings.mip_gap)
+            if easy is not None:
+                return easy
+            if np.array_equal(moved, choice) or budget.exhausted:
+                return None
+            choice = moved
+        return None
+
+    def _decide_easy(self, problem: ChoiceProblem, easy: EasyStep, t0: float,
+                     budget: StepBudget) -> StepDecision:
+        """The step decided by a certified edge plan (no search, no SCIP)."""
+        budget.spend(2 * problem.cost.size)
+        self._previous_plan = problem.seqs[easy.choice]
+        gap = _relative_gap(easy.objective, easy.bound, problem.offset)
+        wall_s = time.perf_counter() - t0
+        stats = StepStats(
+            SolveStatus.OPTIMAL, wall_s, easy.objective, easy.bound, gap,
+            extra={
+                "heuristic_s": wall_s,
+                "lagrangian_bound": float("nan"),
+                "scip_nodes": 0.0,
+                "scip_sequences": 0.0,
+                "best_start": -1.0,
+                "work_evaluations": budget.used,
+                "heuristic_objective": easy.objective,
+                "scip_ran": 0.0,
+                "scip_improved": 0.0,
+                "scip_certified": 0.0,
+                "easy_step": 1.0 if easy.edge == "low" else 2.0,
+                "easy_step_movers": float(easy.movers),
+            },
+        )
+        return StepDecision(problem.seqs[easy.choice, 0] > 0.5, stats)
+
     def decide(self, ctx: StepContext) -> StepDecision:
         if self._model is None:
             raise RuntimeError("reset() must be called before decide()")
@@ -372,6 +427,13 @@ class MiqpController:
         problem = build_choice_problem(model, ctx, settings, self.executor)
         budget.spend(problem.cost.size)
         budget.check_stop("building the step")
+        # 0. a reference beyond the fleet's range: the edge plan, when proven (easy_step)
+        easy = certify_easy_step(problem, settings.mip_gap) if settings.easy_steps else None
+        edge = _beyond_envelope(model, ctx) if settings.easy_steps and easy is None else None
+        if edge is not None:
+            easy = self._search_from_edge(problem, edge, budget)
+        if easy is not None:
+            return self._decide_easy(problem, easy, t0, budget)
         # 1. incumbent: local search from the shifted plan, the priority stack, comfort-best
         #    (a large fleet searches from the best of them only: a pass costs N moves)
         starts = self._starts(problem, ctx)
@@ -434,6 +496,18 @@ class MiqpController:
             },
         )
         return StepDecision(problem.seqs[choice, 0] > 0.5, stats)
+
+
+def _beyond_envelope(model: DiscreteThermalModel, ctx: StepContext) -> bool | None:
+    """False: the applied step's reference lies below the envelope's minimum (Σ must-ON
+    P); True: above its maximum; None: inside it."""
+    power, f = model.fleet.hvac_power_kw, ctx.freedom
+    ref0 = float(ctx.reference_kw[0])
+    if ref0 < float(power[f.must_on].sum()):
+        return False
+    if ref0 > float(power[~f.must_off].sum()):
+        return True
+    return None
 
 
 #: SCIP statuses of a solve ended by its work limits (nodes, LP iterations), not the clock.
