@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import threading
 
 import numpy as np
@@ -20,7 +21,7 @@ from dpflex.worker.runner import RunWorker, _Monitor
 from service_support import small_fleet, small_profile
 
 
-def _queued_run(db, n=5, steps=None, seed=7):
+def _queued_run(db, n=5, steps=None, seed=7, control=None):
     now = utcnow()
     profile = small_profile()
     with db.write() as s:
@@ -34,7 +35,7 @@ def _queued_run(db, n=5, steps=None, seed=7):
             session=s, fleet=fleet_row, profile=profile_row,
             privacy={"mechanism": "laplace", "epsilon": 0.5, "sensitivity_kw": 3.0,
                      "delta": None, "seed": seed},
-            control=ControlSpec(controller="greedy").as_dict(), accounting={},
+            control=(control or ControlSpec(controller="greedy")).as_dict(), accounting={},
             steps=steps or profile.steps, now=now)
     return run.id, fleet_row.id
 
@@ -62,6 +63,21 @@ def test_it_runs_a_queued_run_and_stores_compact_results(db, queue, settings):
     np.testing.assert_array_equal(record.temp_indoor_c, expected.result.temp_indoor_c[:24])
     assert record.building_ids == list(expected.fleet.building_id)
     assert len(result.hvac_on) < 24 * 5  # compressed below one byte per building-step
+
+
+def test_a_run_with_a_deadline_stores_which_path_decided_each_step(db, queue, settings):
+    # a 0 s deadline leaves the MIQP no time: every step is decided by the fallback chain
+    control = ControlSpec(horizon_steps=2, deadline_s=0.0)
+    run_id, _ = _queued_run(db, control=control)
+    worker = RunWorker(db=db, queue=queue, settings=settings)
+    assert worker.process(run_id) == "succeeded"
+    with db.read() as s:
+        result = run_repo.get_result(session=s, run_id=run_id)
+    assert result.solver["decided_by"] == ["greedy"] * 24
+    assert all("no time for the MIQP" in r for r in result.solver["deadline_reason"])
+    manifest = json.loads(result.manifest_json)
+    assert manifest["control"]["deadline_s"] == 0.0
+    assert manifest["metrics"]["steps_deadline_greedy"] == 24
 
 
 def test_a_message_delivered_twice_runs_once(db, queue, settings):

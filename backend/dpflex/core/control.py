@@ -60,6 +60,26 @@ class StepContext:
 
 
 @dataclass(frozen=True)
+class DeadlineRecord:
+    """How one step met its deadline.
+
+    decided_by : "miqp", "previous_plan" or "greedy"
+    reason : why (empty when the MIQP decided in time)
+    used_s : time from the start of the step to its decision, on the injected clock [s]
+    deadline_s : the step's deadline [s]
+    """
+
+    decided_by: str
+    reason: str
+    used_s: float
+    deadline_s: float
+
+    def as_dict(self) -> dict[str, object]:
+        return {"decided_by": self.decided_by, "reason": self.reason, "used_s": self.used_s,
+                "deadline_s": self.deadline_s}
+
+
+@dataclass(frozen=True)
 class StepStats:
     """Solver record of one step (docs/model.md, Control problem).
 
@@ -70,6 +90,8 @@ class StepStats:
     objective : objective of the applied plan over the horizon [kW² weighted units]
     best_bound : proven lower bound on the horizon objective (nan: none)
     gap : (objective - best_bound) / (objective - unavoidable comfort cost) [-] (nan: none)
+    deadline : which path decided the step under a deadline (:mod:`.deadline`); None:
+        the step had no deadline
     """
 
     status: SolveStatus
@@ -78,6 +100,7 @@ class StepStats:
     best_bound: float = float("nan")
     gap: float = float("nan")
     extra: dict[str, float] = field(default_factory=dict)
+    deadline: DeadlineRecord | None = None
 
 
 @dataclass(frozen=True, eq=False)

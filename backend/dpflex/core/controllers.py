@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass
 from .budget import MAX_STEP_WORK_LIMIT
 from .compressor import MAX_MIN_SPELL_MINUTES
 from .control import Controller
+from .deadline import DeadlineController
 from .errors import InvalidParameterError
 from .forecast import DEFAULT_FORECAST, check_forecast_name
 from .greedy import GreedyController
@@ -20,6 +21,16 @@ MAX_SOLVE_TIME_LIMIT_S = 600.0
 """Longest SCIP time limit a run may ask for per step [s] (no step runs unbounded)."""
 MIN_STEP_WORK_LIMIT = 1_000_000
 _MIQP = MiqpSettings()  # the product's defaults live in MiqpSettings and ComfortWeights
+
+
+def _check_deadline_s(deadline: object) -> None:
+    """``deadline_s``: None, or seconds in [0, MAX_SOLVE_TIME_LIMIT_S]."""
+    if deadline is not None and not (
+            isinstance(deadline, int | float) and not isinstance(deadline, bool)
+            and math.isfinite(deadline) and 0 <= deadline <= MAX_SOLVE_TIME_LIMIT_S):
+        raise InvalidParameterError(
+            "deadline_s", f"must be a number of seconds in [0, {MAX_SOLVE_TIME_LIMIT_S:g}] "
+            f"or null (no deadline), got {deadline!r}")
 
 
 @dataclass(frozen=True)
@@ -48,6 +59,10 @@ class ControlSpec:
     min_on_minutes_default, min_off_minutes_default : the organisation's minimum on and
         off time [min] in [0, MAX_MIN_SPELL_MINUTES], for buildings whose fleet row gives
         none (0: no limit); hard limits every controller keeps (:mod:`.compressor`)
+    deadline_s : time the MIQP may take per step [s] in [0, MAX_SOLVE_TIME_LIMIT_S]; a
+        step that misses it is decided by the previous plan shifted one step, else the
+        greedy stack (:mod:`.deadline`). None (default): no deadline, the MIQP decides
+        every step. Ignored by the greedy controller.
     """
 
     controller: str = "miqp"
@@ -66,6 +81,7 @@ class ControlSpec:
     value_of_information: bool = False
     min_on_minutes_default: float = 0.0
     min_off_minutes_default: float = 0.0
+    deadline_s: float | None = None
 
     def __post_init__(self) -> None:
         check_forecast_name(self.forecast)
@@ -105,6 +121,7 @@ class ControlSpec:
                 raise InvalidParameterError(
                     name, f"must be a number of minutes in [0, {MAX_MIN_SPELL_MINUTES:g}], "
                     f"got {value!r}")
+        _check_deadline_s(self.deadline_s)
         work = self.step_work_limit
         if not (isinstance(work, int) and not isinstance(work, bool)
                 and MIN_STEP_WORK_LIMIT <= work <= MAX_STEP_WORK_LIMIT):
@@ -126,7 +143,7 @@ class ControlSpec:
         """The controller these settings describe."""
         if self.controller == "greedy":
             return GreedyController()
-        return MiqpController(
+        miqp = MiqpController(
             MiqpSettings(
                 horizon_steps=self.horizon_steps,
                 tracking_weight_per_kw2=self.tracking_weight_per_kw2,
@@ -141,3 +158,6 @@ class ControlSpec:
                 scip_work_limit=self.scip_work_limit,
             )
         )
+        if self.deadline_s is None:
+            return miqp
+        return DeadlineController(miqp, self.deadline_s)

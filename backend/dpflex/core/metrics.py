@@ -56,6 +56,9 @@ class RunMetrics:
     ``steps_locked_unit_share`` is the share of (step, unit) pairs held by a lock;
     ``min_on_minutes_max``, ``min_off_minutes_max`` and ``buildings_with_minimums`` say
     which limits the run kept.
+    ``steps_easy`` counts the MIQP steps decided by the certified edge plan
+    (:mod:`.easy_step`); ``steps_deadline_previous_plan`` and ``steps_deadline_greedy``
+    the steps a deadline's fallback decided (:mod:`.deadline`; 0 without a deadline).
     The noise the grid sees, pv - fleet power, differs from the sampled noise by minus the
     tracking error, so its rms difference is ``rmse_all_kw``.
     """
@@ -114,6 +117,9 @@ class RunMetrics:
     steps_scip_ran: int
     steps_scip_improved: int
     steps_scip_certified: int
+    steps_easy: int
+    steps_deadline_previous_plan: int
+    steps_deadline_greedy: int
     wall_s: float
 
     def as_dict(self) -> dict[str, float | int | None]:
@@ -226,5 +232,10 @@ def run_metrics(fleet: Fleet, profile: Profile, result: ClosedLoopResult) -> Run
         steps_scip_ran=scip["scip_ran"],
         steps_scip_improved=scip["scip_improved"],
         steps_scip_certified=scip["scip_certified"],
+        steps_easy=sum(bool(s.extra.get("easy_step", 0.0)) for s in st),
+        steps_deadline_previous_plan=sum(
+            s.deadline is not None and s.deadline.decided_by == "previous_plan" for s in st),
+        steps_deadline_greedy=sum(
+            s.deadline is not None and s.deadline.decided_by == "greedy" for s in st),
         wall_s=result.wall_s,
     )

@@ -315,6 +315,17 @@ class MiqpController:
         self._previous_plan: np.ndarray | None = None
         self._scip: dict[int, ScipChoiceModel] = {}
 
+    @property
+    def plan(self) -> np.ndarray | None:
+        """The (N, H) on/off plan of the last decided step (None before the first): the
+        next step starts its search from it shifted one step."""
+        return self._previous_plan
+
+    @plan.setter
+    def plan(self, plan: np.ndarray | None) -> None:
+        """Replace it (a step decided outside the MIQP: :mod:`.deadline`)."""
+        self._previous_plan = None if plan is None else np.asarray(plan, dtype=np.float64)
+
     def reset(self, model: DiscreteThermalModel) -> None:
         self._model = model
         self._previous_plan = None

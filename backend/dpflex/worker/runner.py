@@ -110,6 +110,9 @@ def result_data(output: RunOutput) -> run_repo.ResultData:
         # what SCIP did at each step (None: the controller has no SCIP stage)
         **{key: [None if key not in s.extra else bool(s.extra[key]) for s in stats]
            for key in SCIP_RECORD},
+        # which path decided each step under a deadline (None: no deadline; core/deadline.py)
+        "decided_by": [None if s.deadline is None else s.deadline.decided_by for s in stats],
+        "deadline_reason": [None if s.deadline is None else s.deadline.reason for s in stats],
     }
     r = output.result
     steps = r.steps
