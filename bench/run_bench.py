@@ -7,7 +7,9 @@ perfect-foresight physical limit, the first-step-weight trade-off, longer horizo
 the MIQP / decomposition path at 100, 1,000 and 10,000 buildings (these sections plan on
 the paper's perfect forecasts), then the forecast section (:mod:`bench.forecast_bench`):
 every forecaster on the paper's case and two unseen scenarios, and the compressor section
-(:mod:`bench.compressor_bench`): minimum on/off times of 0-30 min on the paper's case.
+(:mod:`bench.compressor_bench`): minimum on/off times of 0-30 min on the paper's case,
+and the easy-step section (:mod:`bench.easy_bench`): references beyond the fleet's range
+at 1,000 and 10,000 buildings, the edge path off and on.
 Prints one JSON document and keeps it in bench/results/latest.json.
 """
 
@@ -233,6 +235,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="skip the forecast section (realistic forecasters against perfect)")
     p.add_argument("--no-compressor", action="store_true",
                    help="skip the compressor section (minimum on/off times 0-30 min)")
+    p.add_argument("--no-easy", action="store_true",
+                   help="skip the easy-step section (references beyond the fleet's range)")
+    p.add_argument("--easy-steps", type=int, default=6,
+                   help="steps the easy-step section times per run")
     p.add_argument("--compressor-steps", type=int, default=144,
                    help="steps of the paper case the compressor section runs")
     p.add_argument("--baseline-src",
@@ -250,6 +256,10 @@ def main(argv: list[str] | None = None) -> int:
         "paper_case": paper_case(args, log),
         "scale": scale(args, log),
     }
+    if not args.no_easy:
+        from .easy_bench import easy_section
+
+        doc["easy_steps"] = easy_section(log, (1000, 10000), args.easy_steps)
     if not args.no_compressor:
         from .compressor_bench import compressor_section
 

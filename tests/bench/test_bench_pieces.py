@@ -88,3 +88,18 @@ def test_the_compressor_section_reports_every_minimum_with_no_short_spell():
         (c, m) for c in ("miqp", "greedy") for m in MINIMUMS_MIN}
     assert all(r["spells_shorter_than_minimum"] == 0 for r in runs.values())
     assert runs["miqp_0min"]["rmse_all_vs_no_minimum"] == 1.0
+
+
+def test_the_easy_step_section_decides_far_references_at_the_edge_within_the_gap():
+    from bench.easy_bench import easy_section
+
+    doc = easy_section(lambda what: None, sizes=(100,), steps=2)["100"]
+    gap = MiqpSettings().mip_gap
+    for name in ("below", "above", "reachable"):
+        runs = doc[name]
+        assert runs["before"]["steps_edge_path"] == 0  # the path switched off
+        assert runs["after"]["gap_max"] <= gap and runs["before"]["gap_max"] <= gap
+        # after - optimum <= gap (after - offset) and before >= optimum: at most 1 / (1 - gap)
+        assert runs["objective_after_over_before"]["max"] <= 1 / (1 - gap) + 1e-9
+    assert doc["below"]["after"]["steps_edge_path"] >= 1
+    assert doc["reachable"]["after"]["steps_edge_path"] == 0
