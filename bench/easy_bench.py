@@ -8,8 +8,9 @@ seeded noisy release of the replicated PV, as the scale section). Each is run wi
 easy-step path off (``before``: the general search on every step) and on (``after``,
 the product's default), side by side in one process: per-step solve time (median, max)
 over the first ``steps`` steps (the run goes on ``horizon`` steps more so that every
-timed step plans over the full horizon), the steps the edge path decided, and the
-ratio of the objectives (after / before) with both steps' proven gaps.
+timed step plans over the full horizon), the steps the edge path decided, the largest
+proven gap, and the ratio of the first step's objectives (after / before; both runs start
+from the same state, at most 1 / (1 - mip_gap) when both are within the gap).
 Run alone with ``python -m bench.easy_bench [--sizes 1000 10000] [--steps K]``.
 """
 
@@ -86,10 +87,9 @@ def easy_section(log: Any, sizes: tuple[int, ...] = (1000, 10000),
                     "envelope_min_kw": float(r.envelope_min_kw[0]),
                     "envelope_max_kw": float(r.envelope_max_kw[0]),
                 }
-            ratio = np.array(runs["after"].pop("objective")) / np.array(
-                runs["before"].pop("objective"))
-            runs["objective_after_over_before"] = {"median": float(np.median(ratio)),
-                                                   "max": float(ratio.max())}
+            # the first step only: from there on the two runs are in different states
+            runs["first_step_objective_after_over_before"] = (
+                runs["after"].pop("objective")[0] / runs["before"].pop("objective")[0])
             runs["speedup_median"] = (runs["before"]["solve_time_s"]["median"]
                                       / runs["after"]["solve_time_s"]["median"])
             per_size[name] = runs

@@ -100,6 +100,6 @@ def test_the_easy_step_section_decides_far_references_at_the_edge_within_the_gap
         assert runs["before"]["steps_edge_path"] == 0  # the path switched off
         assert runs["after"]["gap_max"] <= gap and runs["before"]["gap_max"] <= gap
         # after - optimum <= gap (after - offset) and before >= optimum: at most 1 / (1 - gap)
-        assert runs["objective_after_over_before"]["max"] <= 1 / (1 - gap) + 1e-9
+        assert runs["first_step_objective_after_over_before"] <= 1 / (1 - gap) + 1e-9
     assert doc["below"]["after"]["steps_edge_path"] >= 1
     assert doc["reachable"]["after"]["steps_edge_path"] == 0
