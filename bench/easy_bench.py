@@ -68,7 +68,7 @@ def easy_section(log: Any, sizes: tuple[int, ...] = (1000, 10000),
         }
         per_size: dict[str, Any] = {}
         for name, ref in refs.items():
-            runs = {}
+            runs: dict[str, Any] = {}
             for label, easy in (("before", False), ("after", True)):
                 log(f"easy steps {n} {name} {label}")
                 ctrl = MiqpController(dataclasses.replace(settings, easy_steps=easy))
