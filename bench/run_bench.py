@@ -6,7 +6,9 @@ the paper's case (100 buildings, 432 ten-minute steps of measured July data), th
 perfect-foresight physical limit, the first-step-weight trade-off, longer horizons, and
 the MIQP / decomposition path at 100, 1,000 and 10,000 buildings (these sections plan on
 the paper's perfect forecasts), then the forecast section (:mod:`bench.forecast_bench`):
-every forecaster on the paper's case and two unseen scenarios. Prints one JSON
+every forecaster on the paper's case and two unseen scenarios, then the privacy section
+(:mod:`bench.privacy_bench`: basic- vs PLD-calibrated noise at one daily target, and
+public nights). Prints one JSON
 document and keeps it in bench/results/latest.json.
 """
 
@@ -232,12 +234,32 @@ def main(argv: list[str] | None = None) -> int:
                    help="skip the forecast section (realistic forecasters against perfect)")
     p.add_argument("--baseline-src",
                    help="forecast section: also time an older checkout's closed loop")
+    p.add_argument("--no-privacy", action="store_true",
+                   help="skip the privacy section (basic vs PLD calibration, public nights)")
+    p.add_argument("--privacy-only", action="store_true",
+                   help="run only the privacy section (writes bench/results/privacy.json "
+                   "unless --out is given)")
+    p.add_argument("--privacy-steps", type=int,
+                   help="privacy section: the first N steps of the paper case (default all)")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
 
     def log(what: str) -> None:
         print(f"[{time.perf_counter() - t0:7.1f} s] {what}", flush=True, file=sys.stderr)
 
+    if args.privacy_only:
+        from .privacy_bench import privacy_section
+
+        only = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count()},
+                "privacy": privacy_section(log, steps=args.privacy_steps),
+                "total_wall_s": 0.0}
+        only["total_wall_s"] = time.perf_counter() - t0
+        out = args.out if args.out != RESULTS else RESULTS.with_name("privacy.json")
+        text = json.dumps(only, indent=2, default=float)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text + "\n")
+        print(text)
+        return 0
     doc = {
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count()},
         "versions": software_versions(),
@@ -249,6 +271,10 @@ def main(argv: list[str] | None = None) -> int:
         from .forecast_bench import forecast_section
 
         doc["forecast"] = forecast_section(log, baseline_src=args.baseline_src)
+    if not args.no_privacy:
+        from .privacy_bench import privacy_section
+
+        doc["privacy"] = privacy_section(log, steps=args.privacy_steps)
     doc["total_wall_s"] = time.perf_counter() - t0
     text = json.dumps(doc, indent=2, default=float)
     args.out.parent.mkdir(parents=True, exist_ok=True)

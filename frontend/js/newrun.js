@@ -4,6 +4,7 @@
 import { api, ApiError } from "./api.js";
 import { fillFromRun } from "./clone.js";
 import { navigate } from "./router.js";
+import { guaranteeTable, publicWords, targetWords } from "./guarantee.js";
 import { spendWords } from "./releases.js";
 import { debounce, el, fmt, plural, setChildren } from "./util.js";
 
@@ -24,6 +25,7 @@ const CONTROL_FIELDS = [
 const FIELD_INPUT = {
   fleet_id: "run-fleet", profile_id: "run-profile", steps: "run-steps",
   "privacy.mechanism": "run-mechanism", "privacy.epsilon": "run-epsilon",
+  "privacy.epsilon_per_day": "run-epsilon-day",
   "privacy.sensitivity_kw": "run-sensitivity", "privacy.delta": "run-delta",
   "privacy.seed": "run-seed", "control.controller": "run-controller",
   "control.forecast": "run-forecast", "control.value_of_information": "run-voi",
@@ -74,6 +76,9 @@ export async function render(main, { search }) {
   const mechanism = el("select", { id: "run-mechanism" },
     el("option", { value: "laplace" }, "Laplace (pure ε-DP per step, the paper's)"),
     el("option", { value: "gaussian" }, "Gaussian ((ε, δ)-DP per step, via zCDP)"));
+  const privacyMode = el("select", { id: "run-privacy-mode" },
+    el("option", { value: "step" }, "per step ε"),
+    el("option", { value: "daily" }, "daily target (ε, δ) per 24 h"));
   const seeded = el("input", { type: "checkbox", id: "run-seeded" });
   const seedInput = numberInput("run-seed", 1, { step: "1", min: 0, disabled: true });
   const controller = el("select", { id: "run-controller" },
@@ -109,12 +114,19 @@ export async function render(main, { search }) {
         hint: "Leave empty to run the whole profile." })),
     el("fieldset", {}, el("legend", {}, "Privacy"),
       field("run-mechanism", "Mechanism", mechanism),
+      field("run-privacy-mode", "Privacy stated as", privacyMode, {
+        hint: "A daily target lets the server pick the smallest noise whose 24-hour composition " +
+          "(privacy loss distribution) meets (ε, δ) per any 24 hours." }),
       field("run-epsilon", "ε per step", numberInput("run-epsilon", 0.1, { min: 0 }), { unit: "–",
         hint: "The paper uses 0.1. Smaller is more private and noisier." }),
+      field("run-epsilon-day", "ε per 24 h (daily target)", numberInput("run-epsilon-day", 5.81,
+        { min: 0, disabled: true }), { unit: "–",
+        hint: "Daily target only; with δ below. 5.81 at δ = 1e-6 is what the paper's ε = 0.1 per " +
+          "step certifies over 144 ten-minute steps." }),
       field("run-sensitivity", "Sensitivity ΔQ", numberInput("run-sensitivity", 3, { min: 0 }),
         { unit: "kW", hint: "The most one household can change the aggregate PV in one step." }),
-      field("run-delta", "δ per step", numberInput("run-delta", "1e-6", { min: 0, disabled: true }),
-        { unit: "–", hint: "Gaussian mechanism only." }),
+      field("run-delta", "δ", numberInput("run-delta", "1e-6", { min: 0, disabled: true }),
+        { unit: "–", hint: "Per step for the Gaussian mechanism; per 24 h for a daily target (at most 1e-3)." }),
       el("div", { class: "field seed-field" },
         el("label", { class: "check" }, seeded,
           " Reproducible noise from a seed: ", el("strong", { class: "warn-text" }, "NOT private")),
@@ -158,8 +170,12 @@ export async function render(main, { search }) {
       seedInput.disabled = !seeded.checked;
       form.classList.toggle("seeded", seeded.checked);
     }
-    if (event.target?.id === "run-mechanism") {
-      document.getElementById("run-delta").disabled = mechanism.value !== "gaussian";
+    if (event.target?.id === "run-mechanism" || event.target?.id === "run-privacy-mode") {
+      const daily = privacyMode.value === "daily";
+      document.getElementById("run-delta").disabled = mechanism.value !== "gaussian" && !daily;
+      document.getElementById("run-epsilon").disabled = daily;
+      document.getElementById("run-epsilon-day").disabled = !daily;
+      document.getElementById("run-sweep").disabled = daily;
     }
     refreshLive();
     refreshAccounting();
@@ -196,6 +212,8 @@ function settings(profiles) {
     steps: profile ? (steps === undefined ? profile.steps : steps) : steps,
     tStepH: profile?.t_step_h,
     mechanism: document.getElementById("run-mechanism").value,
+    daily: document.getElementById("run-privacy-mode").value === "daily",
+    epsilonDay: readNumber("run-epsilon-day"),
     epsilon: readNumber("run-epsilon"),
     sensitivity: readNumber("run-sensitivity"),
     delta: readNumber("run-delta"),
@@ -216,7 +234,7 @@ function updateLive(live, profiles) {
   live.dataset.pending = "";
   const s = settings(profiles);
   const stepsProblem = stepsError(s);
-  const valid = s.epsilon > 0 && s.sensitivity > 0 && s.profile && !stepsProblem;
+  const valid = privacyGiven(s) && s.sensitivity > 0 && s.profile && !stepsProblem;
   const laplace = s.mechanism === "laplace";
   // Every figure of the table comes from the server's accountant (updateAccounting):
   // "…" until its answer for these settings is in, "–" where there is none to ask for.
@@ -229,18 +247,22 @@ function updateLive(live, profiles) {
         valid ? "checking ε…" : "not checked: see below"), " noise from OpenDP's vetted sampler"),
     el("p", { id: "protection-live", class: "hint" }),
     el("p", { class: "scale" }, "Noise scale ",
-      laplace ? el("span", {}, "b = ΔQ / ε = ", fmt(s.sensitivity, 4), " kW / ", fmt(s.epsilon, 4),
+      s.daily ? el("span", {}, laplace ? "b" : "σ", " calibrated to the daily target = ",
+        el("strong", { id: "scale-b" }, pending))
+      : laplace ? el("span", {}, "b = ΔQ / ε = ", fmt(s.sensitivity, 4), " kW / ", fmt(s.epsilon, 4),
         " = ", el("strong", { id: "scale-b" }, pending))
         : el("span", {}, "σ = ", el("strong", { id: "scale-b" }, pending), " (from the server's accountant)")),
     !valid ? el("p", { class: "field-error", id: "privacy-live-error" }, stepsProblem ||
-      "Enter ε > 0, a sensitivity > 0 and choose a profile to see the guarantee.") : null,
+      (s.daily ? "Enter a daily ε > 0 and δ > 0" : "Enter ε > 0") +
+      ", a sensitivity > 0 and choose a profile to see the guarantee.") : null,
+    el("div", { id: "target-live" }),
     el("table", { class: "ledger" },
       el("caption", {}, valid ? `Privacy guarantee over ${plural(Math.round(s.steps), "step")} of ` +
         `${fmt(s.tStepH * 60, 1)} min` : "Privacy guarantee"),
       el("thead", {}, el("tr", {}, el("th", { scope: "col" }, "scope"),
         el("th", { scope: "col" }, "ε"), el("th", { scope: "col" }, "how"))),
       el("tbody", {},
-        ledgerRow("per step (event level)", "ledger-step", valid ? fmt(s.epsilon, 4) : "–",
+        ledgerRow("per step (event level)", "ledger-step", valid && !s.daily ? fmt(s.epsilon, 4) : pending,
           laplace ? "pure ε-DP" : `at δ = ${fmt(s.delta, 8)}`),
         ledgerRow("per hour", "ledger-hour", "…", laplace ? "basic composition" : "zCDP, from the server"),
         ledgerRow("per day", "ledger-day", "…", laplace ? "basic composition" : "zCDP, from the server"),
@@ -248,6 +270,7 @@ function updateLive(live, profiles) {
           laplace ? "" : "the Gaussian mechanism has no pure-DP guarantee"),
         ledgerRow("whole run, (ε, δ = 1e-6)", "ledger-run-approx", valid ? "…" : "–",
           "OpenDP zCDP accountant (computed by the server)"))),
+    el("div", { id: "guarantee-live" }),
     el("p", { class: "hint" }, "The guarantee covers the released reference and what is ",
       "computed from it alone. What the grid sees differs from the sampled noise by the ",
       "tracking error; the run page reports that difference."),
@@ -258,13 +281,15 @@ function updateLive(live, profiles) {
 async function updateAccounting(live, profiles) {
   if (!live.isConnected) return;  // the view was left before the debounce fired
   const s = settings(profiles);
-  if (!(s.epsilon > 0 && s.sensitivity > 0 && s.profile && !stepsError(s))) {
+  if (!(privacyGiven(s) && s.sensitivity > 0 && s.profile && !stepsError(s))) {
     live.dataset.pending = "";  // an answer still on its way is for settings no longer shown
     clearPreviewMarks();  // the preview says what is wrong now
     return;
   }
-  const privacy = { mechanism: s.mechanism, epsilon: s.epsilon, sensitivity_kw: s.sensitivity };
-  if (s.mechanism === "gaussian") privacy.delta = s.delta;
+  const privacy = s.daily
+    ? { mechanism: s.mechanism, epsilon_per_day: s.epsilonDay, delta: s.delta, sensitivity_kw: s.sensitivity }
+    : { mechanism: s.mechanism, epsilon: s.epsilon, sensitivity_kw: s.sensitivity };
+  if (s.mechanism === "gaussian" && !s.daily) privacy.delta = s.delta;
   if (s.seeded && Number.isInteger(s.seed)) privacy.seed = s.seed;
   const token = JSON.stringify([privacy, s.steps, s.tStepH, s.profile.id]);
   live.dataset.pending = token;
@@ -310,7 +335,12 @@ async function updateAccounting(live, profiles) {
 
 /** The inputs whose values the preview's accounting request sends (and so checks). */
 const PREVIEW_INPUTS = ["run-profile", "run-steps", "run-mechanism", "run-epsilon",
-  "run-sensitivity", "run-delta"];
+  "run-epsilon-day", "run-sensitivity", "run-delta"];
+
+/** The settings state a privacy level: a per-step ε, or a daily ε with its δ. */
+function privacyGiven(s) {
+  return s.daily ? s.epsilonDay > 0 && s.delta > 0 : s.epsilon > 0;
+}
 
 /** Take back the field marks the preview made; once the server has `accepted` the
  * preview's settings, also a launch's marks on the fields the preview sent. */
@@ -344,7 +374,9 @@ function showAccounting(live, out, laplace) {
   put("ledger-hour", fmt(a.epsilon_per_hour, 4));
   put("ledger-day", fmt(a.epsilon_per_day, 4));
   put("ledger-run-approx", fmt(a.epsilon_run_approx, 4));
-  put("scale-b", `${fmt(out.scale_kw, 3)} kW`);
+  put("scale-b", `${fmt(out.scale_kw, 4)} kW`);
+  setChildren(live.querySelector("#target-live"), targetWords(a, out.scale_kw), publicWords(a));
+  setChildren(live.querySelector("#guarantee-live"), guaranteeTable(a, { id: "guarantee-live-table" }));
   if (laplace) {
     put("ledger-run-pure", a.epsilon_run_pure === null ? "–" : fmt(a.epsilon_run_pure, 4));
     how("ledger-hour", `${plural(a.steps_per_hour, "step")} × ε, basic composition`);
@@ -415,7 +447,6 @@ function runBody() {
     profile_id: Number(document.getElementById("run-profile").value),
     privacy: {
       mechanism: document.getElementById("run-mechanism").value,
-      epsilon: readNumber("run-epsilon"),
       sensitivity_kw: readNumber("run-sensitivity"),
     },
     control: {
@@ -428,7 +459,14 @@ function runBody() {
   };
   const steps = readNumber("run-steps");
   if (steps !== undefined) body.steps = steps;
-  if (body.privacy.mechanism === "gaussian") body.privacy.delta = readNumber("run-delta");
+  const daily = document.getElementById("run-privacy-mode").value === "daily";
+  if (daily) {
+    body.privacy.epsilon_per_day = readNumber("run-epsilon-day");
+    body.privacy.delta = readNumber("run-delta");
+  } else {
+    body.privacy.epsilon = readNumber("run-epsilon");
+    if (body.privacy.mechanism === "gaussian") body.privacy.delta = readNumber("run-delta");
+  }
   if (document.getElementById("run-seeded").checked) body.privacy.seed = readNumber("run-seed");
   for (const [id, name] of CONTROL_FIELDS) {
     const value = readNumber(id);
@@ -455,7 +493,7 @@ async function submit(form, launch, status) {
   }
   let sweep;
   try {
-    sweep = sweepValues(body.privacy.epsilon);
+    sweep = body.privacy.epsilon === undefined ? [] : sweepValues(body.privacy.epsilon);
   } catch (err) {
     markField("run-sweep", err.message);
     return;

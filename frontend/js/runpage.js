@@ -1,6 +1,7 @@
 // One run (/runs/{id}): status and live progress while it runs; once it has succeeded,
 // KPI cards, tracking, temperatures, noise, privacy ledger, solver telemetry, downloads.
 
+import { guaranteeTable, publicWords, targetWords } from "./guarantee.js";
 import { api } from "./api.js";
 import { purgeCharts, renderForecast, renderNoise, renderSolver, renderTemperatures, renderTracking } from "./charts.js";
 import { runAgainLink } from "./clone.js";
@@ -152,6 +153,9 @@ export function privacyLedger(run) {
         ledgerRow(`whole run, (ε, δ = ${fmt(a.delta_run_approx, 10)})`, fmt(a.epsilon_run_approx, 4),
           "OpenDP zCDP accountant"),
         ledgerRow("zCDP ρ per step / whole run", `${fmt(a.rho_per_step, 6)} / ${fmt(a.rho_run, 4)}`, ""))),
+    targetWords(a, p.scale_kw),
+    publicWords(a),
+    guaranteeTable(a),
     el("p", { class: "scope" }, "Scope: the guarantee covers the released reference P_NetPV and what ",
       "is computed from it alone. The grid sees P_PV − fleet power, which differs from the sampled ",
       "noise by the tracking error",

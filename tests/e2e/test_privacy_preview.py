@@ -78,3 +78,29 @@ def test_a_refused_accounting_leaves_no_figure_standing(
         "#scale-b",
     ):
         expect(page.locator(cell)).to_have_text("–")
+
+
+def test_a_daily_target_shows_the_calibrated_noise_and_the_pld_guarantee(
+    page: Any, long_inputs: dict[str, Any]
+) -> None:
+    page.goto(f"/new-run?fleet={long_inputs['fleet']['id']}&profile={long_inputs['profile']['id']}")
+    page.fill("#run-sensitivity", "3")
+    expect(page.locator("#privacy-live")).to_have_attribute("data-accounting", "ready")
+    # the per-step preview already shows the PLD and basic figures per 24 h .. 365 days
+    expect(page.locator("#guarantee-live-table-per_365d-pld")).not_to_be_empty()
+    page.select_option("#run-privacy-mode", "daily")
+    expect(page.locator("#run-epsilon")).to_be_disabled()
+    with page.expect_response(
+        lambda r: "privacy/accounting" in r.url and '"epsilon_per_day":2' in (
+            r.request.post_data or "")
+    ) as answer:
+        page.fill("#run-epsilon-day", "2")
+    out = answer.value.json()
+    assert out["daily_target"]["epsilon_per_day"] == 2
+    assert out["daily_target"]["achieved_epsilon_per_day"] <= 2
+    expect(page.locator("#daily-target")).to_contain_text("Calibrated to ε = 2 per 24 h")
+    shown_b = float(page.locator("#scale-b").inner_text().split()[0].replace(",", ""))
+    assert abs(shown_b - out["noise_scale_kw"]) <= 1e-3 * out["noise_scale_kw"]
+    pld_day = page.locator("#guarantee-live-table-per_24h-pld").inner_text()
+    assert abs(float(pld_day) - out["accounting"]["guarantee"]["per_24h"]["epsilon_pld"]) < 1e-3
+    assert float(pld_day) <= 2.0
