@@ -241,6 +241,20 @@ def test_guarantee_figures_per_step_day_month_year() -> None:
     assert figures["per_365d"]["epsilon_pld"] < figures["per_365d"]["epsilon_basic"] / 30
 
 
+def test_compositions_beyond_the_step_cap_are_refused_not_computed() -> None:
+    from dpflex.core.accounting import MAX_PLD_STEPS
+
+    step = laplace(30.0, 3.0)
+    with pytest.raises(PrivacyParameterError, match="^count"):
+        composed_epsilon([(step, MAX_PLD_STEPS // 2), (laplace(20.0), MAX_PLD_STEPS // 2 + 1)],
+                         DELTA)
+    figures = guarantee_figures(step, MAX_PLD_STEPS // 100, DELTA)  # 365 days are too many
+    assert figures["per_365d"]["epsilon_pld"] is None
+    assert figures["per_365d"]["epsilon_basic"] == pytest.approx(365 * (MAX_PLD_STEPS // 100)
+                                                                 * 0.1)
+    assert figures["per_24h"]["epsilon_pld"] is not None
+
+
 # ---------------------------------------------------------------- calibration
 
 

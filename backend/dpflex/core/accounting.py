@@ -59,6 +59,11 @@ MAX_PLD_STEP_EPSILON = 50.0
 its pure epsilon alone: dp-accounting's PLD of such a step overflows (no finite figure)
 and the tight figure could not be meaningfully smaller."""
 
+MAX_PLD_STEPS = 1_000_000
+"""Most steps one PLD composition takes (365 days of 1-minute steps are 525,600); beyond
+it :func:`guarantee_figures` gives no PLD figure (None) and :func:`composed_epsilon`
+refuses, so that no request can tie up the accountant."""
+
 FINE_GRID_MAX_STEPS = 20_000
 """Up to this many composed steps the grid keeps :data:`GRID_POINTS_PER_LOSS_SCALE`."""
 
@@ -214,6 +219,11 @@ def composed_epsilon(groups: Sequence[tuple[StepMechanism, int]], delta: float) 
     merged = _merged(groups)
     if not merged:
         return 0.0
+    total = sum(merged.values())
+    if total > MAX_PLD_STEPS:
+        raise PrivacyParameterError(
+            "count", f"{total} steps are more than the {MAX_PLD_STEPS} one PLD composition "
+            "takes")
     key = tuple(sorted((m, s, c) for (m, s), c in merged.items()))
     return _composed_cached(key, at)
 
@@ -252,14 +262,19 @@ def basic_epsilon(groups: Sequence[tuple[StepMechanism, int]], delta: float) -> 
     merged = _merged(groups)
     if not merged:
         return 0.0
+    return max(_basic_sum(merged, at), composed_epsilon(groups, at))
+
+
+def _basic_sum(merged: dict[tuple[str, float], int], delta: float) -> float:
+    """The sum of per-step epsilons (Gaussian steps share ``delta`` equally)."""
     gaussian_steps = sum(c for (m, _), c in merged.items() if m == "gaussian")
     total = 0.0
     for (mechanism, scale), count in merged.items():
         if mechanism == "laplace":
             total += count / scale
         else:
-            total += count * _gaussian_step_epsilon(scale, at / gaussian_steps)
-    return max(total, composed_epsilon(groups, at))
+            total += count * _gaussian_step_epsilon(scale, delta / gaussian_steps)
+    return total
 
 
 
@@ -305,6 +320,11 @@ def guarantee_figures(
     out: dict[str, Any] = {"delta": at, "steps_per_day_private": n}
     for name, count in (("per_step", 1),) + tuple((h, d * n) for h, d in HORIZONS):
         groups = [(mechanism, count)]
+        if count > MAX_PLD_STEPS:
+            out[name] = {"steps": count, "epsilon_pld": None,
+                         "epsilon_basic": _basic_sum(_merged(groups), at),
+                         "note": f"more than {MAX_PLD_STEPS} steps: no PLD figure"}
+            continue
         out[name] = {"steps": count, "epsilon_pld": composed_epsilon(groups, at),
                      "epsilon_basic": basic_epsilon(groups, at)}
     return out
@@ -404,9 +424,9 @@ def calibrate_daily(
     target = target_number("epsilon_per_day", epsilon_per_day, EPSILON_PER_DAY_RANGE)
     at = target_number("delta", delta, DELTA_PER_DAY_RANGE)
     n = steps_per_day_private
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_PLD_STEPS:
         raise PrivacyParameterError(
-            "steps_per_day_private", f"must be an integer >= 1, got {n!r}")
+            "steps_per_day_private", f"must be an integer in [1, {MAX_PLD_STEPS}], got {n!r}")
     probe = StepMechanism(mechanism, 1.0, sensitivity_kw)  # validates both
     sensitivity = probe.sensitivity_kw
 

@@ -849,6 +849,10 @@ def _pld_fields(spec: PrivacySpec, steps_per_day_private: int, delta: float,
     }
 
 
+def _figure(value: float | None) -> str:
+    return "none (too many steps)" if value is None else f"{value:.6g}"
+
+
 def _pld_method(extras: dict[str, Any]) -> str:
     g = extras["guarantee"]
     public = extras["public_steps"]
@@ -856,8 +860,9 @@ def _pld_method(extras: dict[str, Any]) -> str:
         "Tight figures (guarantee): the privacy loss distribution of the step composed "
         "over 1 step, 24 hours, 30 and 365 days of "
         f"{g['steps_per_day_private']} private steps per day (Google dp-accounting, "
-        f"pessimistic PLD) at delta {g['delta']:g}: per 24 h {g['per_24h']['epsilon_pld']:.6g} "
-        f"(basic composition {g['per_24h']['epsilon_basic']:.6g})."
+        f"pessimistic PLD) at delta {g['delta']:g}: per 24 h "
+        f"{_figure(g['per_24h']['epsilon_pld'])} (basic composition "
+        f"{_figure(g['per_24h']['epsilon_basic'])})."
         + (f" {public} public step(s) (sun more than 6 degrees below the horizon) are "
            "released as 0 without noise and spend nothing." if public else "")
     )
