@@ -198,7 +198,9 @@ def test_accepted_fields_are_stored_as_plain_python_numbers() -> None:
                               ("delta", float, 1e-5), ("seed", int, 3)):
         assert type(getattr(spec, name)) is kind, name
         assert getattr(spec, name) == value, name
-    assert vars(spec).keys() == {"mechanism", "epsilon", "sensitivity_kw", "delta", "seed"}
+    assert vars(spec).keys() == {"mechanism", "epsilon", "sensitivity_kw", "delta", "seed",
+                                 "noise_scale_kw", "daily_target"}
+    assert spec.noise_scale_kw is None and spec.daily_target is None
 
 
 def test_seed_zero_is_a_non_negative_seed_and_is_accepted() -> None:
