@@ -88,3 +88,28 @@ def test_bad_targets_are_422_naming_the_field_and_nothing_is_stored(client, inpu
     preview = client.post("/api/privacy/accounting",
                           json={"privacy": privacy, "steps": 24, "t_step_h": 1.0})
     assert preview.status_code == 422 and preview.json()["field"] == field
+
+
+def test_the_service_calibrates_over_the_private_steps_at_the_sources_location():
+    from dpflex.core.privacy import DailyTargetRequest, location_from_record
+    from dpflex.scenarios.measured import SERF_LATITUDE, SERF_LONGITUDE
+    from dpflex.services.runs import resolve_privacy, stored_privacy
+    from dpflex.worker.runner import privacy_spec
+
+    request = DailyTargetRequest(epsilon_per_day=1.0, delta=1e-6, sensitivity_kw=1.0)
+    location = (SERF_LATITUDE, SERF_LONGITUDE)
+    start = "2016-07-15T00:00:00+00:00"
+    spec, accounting = resolve_privacy(request, start=start, steps=144, t_step_h=1 / 6,
+                                       location=location)
+    everywhere, _ = resolve_privacy(request, start=start, steps=144, t_step_h=1 / 6,
+                                    location=None)
+    assert everywhere.scale_kw == 50.0
+    assert spec.daily_target is not None
+    assert 90 <= spec.daily_target.steps_per_day_private < 144
+    assert spec.scale_kw == calibrate_daily(
+        1.0, 1e-6, 1.0, spec.daily_target.steps_per_day_private).noise_scale_kw < 50.0
+    assert accounting["public_steps"] > 0
+    assert accounting["guarantee"]["per_24h"]["epsilon_pld"] <= 1.0
+    record = stored_privacy(spec, location)
+    assert location_from_record(record) == location
+    assert privacy_spec(record) == spec  # the worker draws with the calibrated spec
