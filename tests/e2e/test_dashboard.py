@@ -192,6 +192,9 @@ def test_a_run_from_the_form_reaches_100_percent_and_draws_its_charts(
     assert solver[0]["finite"] == STEPS
     expect(page.locator("#kpi-rmse-all .kpi-value")).to_contain_text("kW")
     expect(page.locator("#privacy-ledger")).to_contain_text("whole run, pure")
+    # the tight figures beside the basic bound, per step, 24 h, 30 and 365 days
+    expect(page.locator("#guarantee-table")).to_contain_text("per 365 days")
+    expect(page.locator("#guarantee-table-per_24h-pld")).not_to_be_empty()
     expect(page.locator("#privacy")).to_contain_text("NOT private")
     for title in ("power [kW]", "indoor temperature [°C]", "density [1/kW]", "step time [s]"):
         expect(page.locator("svg text", has_text=title).first).to_be_visible()
