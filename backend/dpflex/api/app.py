@@ -43,6 +43,7 @@ from .routers import (
     privacy,
     profiles,
     public,
+    pv_sources,
     releases,
     runs,
     session,
@@ -107,7 +108,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                        request_timeout_s=settings.request_timeout_s)
     app.add_middleware(BodySizeLimitMiddleware, limit_bytes=settings.upload_limit_bytes)
     install_security(app, cors_origins=settings.cors_origins)
-    for module in (health, session, keys, users, audit, organisation, fleets, profiles,
+    for module in (health, session, keys, users, audit, organisation, pv_sources, fleets,
+                   profiles,
                    forecasts, runs, releases, demo, figures, buildings, privacy, templates,
                    pages, public):
         app.include_router(module.router)

@@ -25,7 +25,8 @@ def profile_out(row: ProfileRow) -> ProfileOut:
     created = as_utc(row.created_at)
     assert created is not None
     return ProfileOut(
-        id=row.id, name=row.name, steps=row.steps, step_minutes=row.t_step_h * 60.0,
+        id=row.id, name=row.name, pv_source_id=row.pv_source_id, steps=row.steps,
+        step_minutes=row.t_step_h * 60.0,
         t_step_h=row.t_step_h, start=row.start, end=row.end, has_base_load=row.has_base_load,
         negative_pv_clipped=row.negative_pv_clipped, pv_peak_kw=row.pv_peak_kw,
         file_name=row.file_name, sha256=row.sha256, key=row.key, created_at=created,

@@ -16,10 +16,8 @@ class ReleaseOut(BaseModel):
     id: int
     run_id: int | None = Field(description="None once the run was deleted")
     profile_id: int | None = Field(description="None once the profile was deleted")
-    data_fingerprint: str = Field(
-        description="SHA-256 of the profile's timestamps and "
-        "pv_kw: the ledger this release spends on"
-    )
+    pv_source_id: int = Field(description="the PV source whose ledger it spent on")
+    pv_source: str = Field(description="that source's name")
     created_at: datetime
     created_by: str
     revoked_at: datetime | None
@@ -30,12 +28,17 @@ class ReleaseOut(BaseModel):
     start: str
     end: str
     epsilon_per_step: float = Field(
-        description="what each step spends on the ledger [-] "
-        "(Gaussian: rho converted at delta_per_step)"
+        description="epsilon of one step against the source's sensitivity [-] (Laplace: "
+        "sensitivity / noise scale; Gaussian: PLD at delta_per_step)"
     )
     rho_per_step: float = Field(description="zCDP budget of one step [-]")
     delta_per_step: float | None = Field(description="delta of epsilon_per_step (Gaussian)")
-    epsilon_per_day_spent: float = Field(description="the most it spends in one 24-hour window [-]")
+    epsilon_per_day_spent: float = Field(
+        description="PLD epsilon of this release alone over its fullest 24-hour window [-]")
+    new_instants: int = Field(description="instants it spent on; 0: the run's draw was "
+                              "released before, so it spent nothing")
+    spend: dict[str, Any] = Field(description="its per-instant spend and the fullest 24-hour "
+                                  "window of the source's ledger it touched (PLD and basic)")
     privacy: dict[str, Any] = Field(description="the privacy figures its page states")
 
 
@@ -45,7 +48,8 @@ class ReleaseCreatedOut(ReleaseOut):
     )
     url: str = Field(description="the public page: anyone with it sees the reference")
     budget: dict[str, Any] = Field(
-        description="the ledger's fullest 24-hour window after this release, against the budget"
+        description="the source ledger's fullest 24-hour window after this release, against "
+        "the budget (worst_window null: it spent nothing)"
     )
 
 
@@ -53,13 +57,13 @@ class OrganisationPatch(BaseModel):
     model_config = ConfigDict(extra="forbid")
     privacy_budget_epsilon_per_day: float | None = Field(
         default=None,
-        description="epsilon per any 24-hour window that the releases of one "
-        "profile's data may spend together; null: no releases",
+        description="epsilon (at privacy_delta) per any 24-hour window that the releases "
+        "of one PV source may spend together, in (0, 1e6]; null: no releases",
     )
     privacy_delta: float | None = Field(
         default=None,
-        description="delta at which Gaussian releases are converted to "
-        "epsilon on the ledger, in (0, 1)",
+        description="delta of the budget, in (0, 1e-3]: a window's spends are composed "
+        "(PLD) at this delta",
     )
 
 
@@ -74,5 +78,5 @@ class PrivacyBudgetOut(BaseModel):
     window_h: float
     explanation: str
     ledgers: list[dict[str, Any]] = Field(
-        description="one per profile data released: its fullest 24-hour window"
+        description="one per PV source with releases: its fullest 24-hour window"
     )

@@ -50,6 +50,8 @@ class FleetOut(BaseModel):
 class ProfileOut(BaseModel):
     id: int
     name: str
+    pv_source_id: int = Field(description="the PV source whose privacy ledger its releases "
+                              "spend on")
     steps: int
     step_minutes: float
     t_step_h: float
@@ -71,7 +73,9 @@ class PrivacyIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     mechanism: Literal["laplace", "gaussian"] = "laplace"
     epsilon: float = Field(description="per-step epsilon, > 0")
-    sensitivity_kw: float = Field(description="ΔQ [kW], > 0")
+    sensitivity_kw: float | None = Field(
+        default=None, description="ΔQ [kW], > 0; defaults to the sensitivity of the "
+        "profile's PV source and may only be larger than it")
     delta: float | None = Field(default=None, description="per-step delta (gaussian)")
     seed: int | None = Field(default=None, ge=0, le=2**63 - 1,
                              description="reproducible numpy noise: NOT private")

@@ -32,12 +32,14 @@ class Upload:
     """What the request carried: a display name, the CSV bytes (as uploaded, or the CSV
     file JSON rows stand for: what quotas count and ``sha256`` hashes), the file name
     that error messages use (None: the reader's default) and, for JSON, the rows as a
-    table that the readers take as they are."""
+    table that the readers take as they are; ``pv_source_id``: the PV source a profile
+    names (None: not given)."""
 
     name: str
     data: bytes
     file_name: str | None
     table: CsvTable | None = None
+    pv_source_id: int | None = None
 
     @property
     def source(self) -> bytes | CsvTable:
@@ -102,6 +104,24 @@ def json_rows_to_table(
     return table_from_records(records, JSON_FILE_NAME, error), data
 
 
+def _source_id(value: object) -> int | None:
+    """The ``pv_source_id`` of an upload: None, or an id (a JSON integer or form text)."""
+    if value is None or value == "":
+        return None
+    text = value if isinstance(value, str) else None
+    if isinstance(value, int) and not isinstance(value, bool):
+        number = value
+    elif text is not None and text.strip().isdigit():
+        number = int(text.strip())
+    else:
+        raise InvalidParameterError("pv_source_id", f"must be a PV source id (an integer >= "
+                                    f"1), got {value!r}")
+    if not 1 <= number <= 2**31 - 1:
+        raise InvalidParameterError("pv_source_id", f"must be an integer in [1, {2**31 - 1}], "
+                                    f"got {number}")
+    return number
+
+
 async def read_upload(
     request: Request,
     *,
@@ -125,7 +145,7 @@ async def read_upload(
         else:
             data, file_name = str(file).encode("utf-8"), None
         name = _clean_name(form.get("name"), file_name or default_name)
-        return Upload(name, data, file_name)
+        return Upload(name, data, file_name, pv_source_id=_source_id(form.get("pv_source_id")))
     if content_type == "application/json" or content_type.endswith("+json"):
         raw = await request.body()
         try:
@@ -140,6 +160,7 @@ async def read_upload(
             raise error(JSON_FILE_NAME, f"the body has no '{rows_key}' list")
         table, data = json_rows_to_table(body[rows_key], key=rows_key, columns=columns,
                                          error=error)
-        return Upload(name, data, JSON_FILE_NAME, table)
+        return Upload(name, data, JSON_FILE_NAME, table,
+                      pv_source_id=_source_id(body.get("pv_source_id")))
     raise UnsupportedMediaTypeError(content_type,
                                     "multipart/form-data (name, file) or application/json")

@@ -1,29 +1,32 @@
-"""The privacy budget ledger of a profile's data (DOMAIN section 10).
+"""The privacy ledger of a PV source: spends per instant, composed per 24-hour window
+(docs/privacy.md, "Ledger").
 
-Every release of a run's reference spends privacy on the steps it covers. Releases of
-the same data compose: on a step covered by several releases their epsilons add up
-(basic composition). The budget is stated as epsilon per any 24-hour window: for every
-window ``[s, s + 24 h)`` the epsilon of all releases' steps *starting* inside it, summed,
-must stay at or below the cap (the half-open step-start convention of
-:func:`dpflex.core.privacy.privacy_accounting`, so one Laplace release of 10-minute steps
-at epsilon 0.1 spends 144 x 0.1 = 14.4 per day here as there).
+A release spends on each instant (step start, UTC) it covers, on its PV source's ledger:
+one spend per (instant, draw of noise), whichever profile, upload or run it came from.
+A spend is a mechanism and its noise scale b [kW]; what it costs is computed from b
+against the source's sensitivity Delta Q (Laplace: epsilon = Delta Q / b per step), never
+from what the run claimed.
 
-- Laplace: each step spends its pure epsilon.
-- Gaussian: each step is rho-zCDP; the ledger converts rho to epsilon at the
-  organisation's delta with :func:`dpflex.core.privacy.zcdp_to_epsilon` (the conversion
-  the run accounting uses) and adds that epsilon; the deltas add up too and are shown.
+The budget is (epsilon, delta) per any 24-hour window: for every window ``[s, s + 24 h)``
+the spends *starting* inside it are composed with the privacy loss distribution
+(:func:`dpflex.core.accounting.composed_epsilon`) at the organisation's delta, and the
+result must stay at or below the budget; basic composition
+(:func:`dpflex.core.accounting.basic_epsilon`, the sum of pure epsilons) is shown beside
+it as an upper bound. Among all windows the spends change only when ``s`` passes an
+instant, and the window starting *at* an instant holds every spend of any window between
+it and the previous instant, so the windows starting at the ledger's instants include the
+worst one.
 
-The ledger follows the data, not the upload: :func:`data_fingerprint` hashes the
-profile's step instants and ``pv_kw``, so a re-upload of the same data shares its
-budget. Instants are compared as integer microseconds since the epoch (UTC), so steps of
-any length (10 min, 1 h, 1/7 h) and timestamps with any UTC offset line up exactly.
+A window's spends are a multiset of (mechanism, b) groups with counts, and composing is
+monotone in the counts. The check first composes the largest count of each group over all
+windows the release touches (an upper bound of every one of them: when it fits, all fit);
+otherwise it composes the windows whose counts no other window dominates, each distinct
+multiset once.
 """
 
 from __future__ import annotations
 
-import hashlib
 import math
-import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
@@ -31,159 +34,141 @@ from datetime import UTC, datetime, timedelta
 import numpy as np
 import numpy.typing as npt
 
+from dpflex.core.accounting import StepMechanism, basic_epsilon, composed_epsilon
 from dpflex.core.errors import PrivacyBudgetExceededError, PrivacyParameterError
-from dpflex.core.privacy import PrivacySpec, opendp_measurement, zcdp_to_epsilon
 
 WINDOW_H = 24.0
 """Length of the budget window [h]."""
 
 BUDGET_TOLERANCE = 1e-9
-"""Relative slack of the cap check, so that float sums that fit exactly (3 x 14.4 against
-a cap of 43.2) are accepted; it lets a window exceed the cap by at most 1e-9 of it."""
-
-FINGERPRINT_VERSION = b"dpflex-profile-data-v1"
+"""Relative slack of the budget check, so that a composition that fits exactly (three
+draws against a budget made of three) is accepted despite float rounding; it lets a
+window exceed the budget by at most 1e-9 of it."""
 
 _EPOCH = datetime(1970, 1, 1, tzinfo=UTC)
 _US_PER_H = 3_600_000_000
 
+Groups = tuple[tuple[StepMechanism, int], ...]
 
-def _instant_us(t: datetime) -> int:
-    """Microseconds since the epoch of an aware datetime (exact integer)."""
+
+def instant_us(t: datetime) -> int:
+    """Microseconds since the epoch of an aware datetime (exact integer), so instants
+    written with any UTC offset and steps of any length line up exactly."""
     if t.tzinfo is None or t.utcoffset() is None:
         raise PrivacyParameterError("timestamp", f"must carry a UTC offset, got {t.isoformat()}")
     delta = t - _EPOCH
     return (delta.days * 86_400 + delta.seconds) * 1_000_000 + delta.microseconds
 
 
-def data_fingerprint(timestamps: Sequence[datetime], pv_kw: npt.ArrayLike) -> str:
-    """SHA-256 (hex) of a profile's data: each step's instant and PV, in order.
-
-    Two uploads of the same measurements share a fingerprint whatever the file looked
-    like (column order, number format, other columns, the UTC offset the timestamps were
-    written in); a change of one PV value or one instant changes it.
-
-    Parameters
-    ----------
-    timestamps : start of each step, timezone-aware
-    pv_kw : PV of each step [kW] (as stored, i.e. after clipping)
-
-    Returns
-    -------
-    str
-        64 hex characters
-    """
-    pv = np.asarray(pv_kw, dtype=np.float64).ravel()
-    if pv.shape != (len(timestamps),):
-        raise PrivacyParameterError(
-            "pv_kw", f"has {pv.size} values for {len(timestamps)} timestamps")
-    digest = hashlib.sha256(FINGERPRINT_VERSION)
-    digest.update(struct.pack("<q", len(timestamps)))
-    for t, value in zip(timestamps, pv.tolist(), strict=True):
-        # + 0.0 turns -0.0 into 0.0: the same measurement either way
-        digest.update(struct.pack("<qd", _instant_us(t), value + 0.0))
-    return digest.hexdigest()
+def instant_of_us(us: int) -> datetime:
+    return _EPOCH + timedelta(microseconds=int(us))
 
 
 @dataclass(frozen=True)
-class StepSpend:
-    """What one step of a release spends.
+class Spend:
+    """One draw's spend at one instant of the ledger.
 
     Attributes
     ----------
+    instant : the step's start, timezone-aware
     mechanism : ``"laplace"`` or ``"gaussian"``
-    epsilon_per_step : epsilon the ledger adds per step [-] (Gaussian: converted at
-        ``delta_per_step``)
-    rho_per_step : zCDP budget of one step [-] (Laplace: epsilon^2 / 2)
-    delta_per_step : the delta of ``epsilon_per_step`` [-]; None for Laplace (pure DP)
+    noise_scale_kw : Laplace b or Gaussian sigma [kW], > 0
     """
 
+    instant: datetime
     mechanism: str
-    epsilon_per_step: float
-    rho_per_step: float
-    delta_per_step: float | None
+    noise_scale_kw: float
 
 
-def step_spend(spec: PrivacySpec, delta: float) -> StepSpend:
-    """The per-step spend of a release made under ``spec``.
-
-    Laplace: the pure epsilon of the mechanism's privacy map. Gaussian: its rho, and the
-    epsilon of that rho at ``delta`` (the organisation's delta), by
-    :func:`dpflex.core.privacy.zcdp_to_epsilon`.
-
-    Raises
-    ------
-    PrivacyParameterError
-        ``delta`` outside (0, 1), or a rho too large to convert.
-    """
-    if not (isinstance(delta, float | int) and 0.0 < float(delta) < 1.0):
-        raise PrivacyParameterError("delta", f"must lie strictly between 0 and 1, got {delta!r}")
-    privacy_map = float(opendp_measurement(spec).map(spec.sensitivity_kw))
-    if spec.mechanism == "laplace":
-        return StepSpend("laplace", privacy_map, privacy_map ** 2 / 2.0, None)
-    epsilon = zcdp_to_epsilon(privacy_map, float(delta))
-    if not math.isfinite(epsilon):
-        raise PrivacyParameterError(
-            "epsilon", f"rho {privacy_map:.6g} per step cannot be converted to epsilon at "
-            f"delta {delta:g}")
-    return StepSpend("gaussian", epsilon, privacy_map, float(delta))
+def step_mechanism(mechanism: str, noise_scale_kw: float, sensitivity_kw: float
+                   ) -> StepMechanism:
+    """What one spend is for the accountant: its noise against the source's Delta Q."""
+    if not (math.isfinite(noise_scale_kw) and noise_scale_kw > 0):
+        raise PrivacyParameterError("noise_scale_kw", f"must be a finite number > 0 kW, got "
+                                    f"{noise_scale_kw!r}")
+    if not (math.isfinite(sensitivity_kw) and sensitivity_kw > 0):
+        raise PrivacyParameterError("sensitivity_kw", f"must be a finite number > 0 kW, got "
+                                    f"{sensitivity_kw!r}")
+    return StepMechanism(mechanism=mechanism, noise_scale_kw=float(noise_scale_kw),
+                         sensitivity_kw=float(sensitivity_kw))
 
 
-@dataclass(frozen=True)
-class ReleaseSteps:
-    """The steps one release covers and what each spends.
+class Composer:
+    """PLD and basic epsilon of multisets of (mechanism, b) groups at one delta and one
+    Delta Q, each distinct multiset composed once."""
 
-    Attributes
-    ----------
-    step_starts : start of each covered step, timezone-aware
-    epsilon_per_step : [-], > 0
-    delta_per_step : [-], 0 for pure DP
-    """
+    def __init__(self, sensitivity_kw: float, delta: float) -> None:
+        if not (math.isfinite(delta) and 0.0 < delta < 1.0):
+            raise PrivacyParameterError("delta", f"must lie strictly between 0 and 1, got "
+                                        f"{delta!r}")
+        self.sensitivity_kw = float(sensitivity_kw)
+        self.delta = float(delta)
+        self._pld: dict[Groups, float] = {}
+        self.compositions = 0
+        """how many PLD compositions were computed (the rest came from the cache)"""
 
-    step_starts: Sequence[datetime]
-    epsilon_per_step: float
-    delta_per_step: float = 0.0
+    def groups(self, keys: Sequence[tuple[str, float]], counts: Sequence[int]) -> Groups:
+        return tuple((step_mechanism(m, b, self.sensitivity_kw), int(n))
+                     for (m, b), n in zip(keys, counts, strict=True) if n > 0)
+
+    def pld(self, groups: Groups) -> float:
+        if not groups:
+            return 0.0
+        if groups not in self._pld:
+            self.compositions += 1
+            self._pld[groups] = float(composed_epsilon(list(groups), self.delta))
+        return self._pld[groups]
+
+    def basic(self, groups: Groups) -> float:
+        return 0.0 if not groups else float(basic_epsilon(list(groups), self.delta))
 
 
 @dataclass(frozen=True)
 class WindowSpend:
-    """One 24-hour window of a ledger, before and after a release.
+    """One 24-hour window of a source's ledger, before and after a release.
 
     Attributes
     ----------
     start, end : the window [start, end), UTC
-    epsilon_spent : epsilon already spent in it [-]
-    epsilon_release : what the release adds to it [-]
+    epsilon_spent, epsilon_after : PLD epsilon of its spends before / after the release [-]
+    epsilon_basic_spent, epsilon_basic_after : the same by basic composition [-]
+    spends_before, spends_release : how many spends it held / the release adds
     epsilon_cap : the budget per 24-hour window [-] (None: not set)
-    delta_spent : deltas of the steps already in it, added up [-]
-    delta_release : what the release adds [-]
+    delta : the delta of the budget [-]
     """
 
     start: datetime
     end: datetime
     epsilon_spent: float
-    epsilon_release: float
+    epsilon_after: float
+    epsilon_basic_spent: float
+    epsilon_basic_after: float
+    spends_before: int
+    spends_release: int
     epsilon_cap: float | None
-    delta_spent: float = 0.0
-    delta_release: float = 0.0
+    delta: float
 
     @property
-    def epsilon_after(self) -> float:
-        return self.epsilon_spent + self.epsilon_release
+    def epsilon_release(self) -> float:
+        """What the release adds to the window's PLD epsilon [-]."""
+        return max(0.0, self.epsilon_after - self.epsilon_spent)
 
     @property
     def epsilon_remaining(self) -> float | None:
-        """What remains of the cap before the release [-], never negative."""
+        """What remains of the budget before the release [-], never negative."""
         return None if self.epsilon_cap is None else max(0.0, self.epsilon_cap -
                                                           self.epsilon_spent)
 
     @property
     def epsilon_remaining_after(self) -> float | None:
-        """What would remain after the release [-]; negative when it does not fit."""
-        return None if self.epsilon_cap is None else self.epsilon_cap - self.epsilon_after
+        """What remains after the release [-], never negative (0: none remains)."""
+        return None if self.epsilon_cap is None else max(0.0, self.epsilon_cap -
+                                                          self.epsilon_after)
 
     @property
     def fits(self) -> bool:
-        """The release keeps this window within the cap (with :data:`BUDGET_TOLERANCE`)."""
+        """The release keeps this window within the budget (with
+        :data:`BUDGET_TOLERANCE`)."""
         if self.epsilon_cap is None:
             return False
         return self.epsilon_after <= self.epsilon_cap * (1.0 + BUDGET_TOLERANCE)
@@ -191,49 +176,14 @@ class WindowSpend:
     def as_dict(self) -> dict[str, object]:
         return {"window_start": self.start.isoformat(), "window_end": self.end.isoformat(),
                 "epsilon_spent": self.epsilon_spent, "epsilon_release": self.epsilon_release,
-                "epsilon_after": self.epsilon_after, "epsilon_cap": self.epsilon_cap,
+                "epsilon_after": self.epsilon_after,
+                "epsilon_basic_spent": self.epsilon_basic_spent,
+                "epsilon_basic_after": self.epsilon_basic_after,
+                "spends_before": self.spends_before, "spends_release": self.spends_release,
+                "epsilon_cap": self.epsilon_cap, "delta": self.delta,
                 "epsilon_remaining": self.epsilon_remaining,
                 "epsilon_remaining_after": self.epsilon_remaining_after,
-                "delta_spent": self.delta_spent, "delta_release": self.delta_release,
                 "fits": self.fits}
-
-
-def _masses(releases: Sequence[ReleaseSteps]) -> tuple[npt.NDArray[np.int64],
-                                                         npt.NDArray[np.float64],
-                                                         npt.NDArray[np.float64]]:
-    """Distinct step instants (sorted, us) and the epsilon and delta spent at each."""
-    eps: dict[int, list[float]] = {}
-    dlt: dict[int, list[float]] = {}
-    for release in releases:
-        if not (math.isfinite(release.epsilon_per_step) and release.epsilon_per_step > 0):
-            raise PrivacyParameterError(
-                "epsilon_per_step", f"must be a finite number > 0, got "
-                f"{release.epsilon_per_step!r}")
-        seen: set[int] = set()
-        for t in release.step_starts:
-            us = _instant_us(t)
-            if us in seen:
-                raise PrivacyParameterError("timestamp", f"step {t.isoformat()} appears twice "
-                                            "in one release")
-            seen.add(us)
-            eps.setdefault(us, []).append(release.epsilon_per_step)
-            dlt.setdefault(us, []).append(release.delta_per_step)
-    instants = np.array(sorted(eps), dtype=np.int64)
-    return (instants, np.array([math.fsum(eps[int(u)]) for u in instants], dtype=np.float64),
-            np.array([math.fsum(dlt[int(u)]) for u in instants], dtype=np.float64))
-
-
-def _window_sums(instants: npt.NDArray[np.int64], mass: npt.NDArray[np.float64],
-                 starts: npt.NDArray[np.int64], window_us: int) -> npt.NDArray[np.float64]:
-    """For each window start s: the mass at instants in [s, s + window)."""
-    if instants.size == 0:
-        return np.zeros(starts.size, dtype=np.float64)
-    lo = np.searchsorted(instants, starts, side="left")
-    hi = np.searchsorted(instants, starts + window_us, side="left")
-    cumulative = np.concatenate(([0.0], np.cumsum(mass)))
-    sums: npt.NDArray[np.float64] = cumulative[hi] - cumulative[lo]
-    # differences of a running sum can leave -1e-17 where nothing was spent
-    return np.where(hi > lo, np.maximum(sums, 0.0), 0.0)
 
 
 def _window_us(window_h: float) -> int:
@@ -242,101 +192,128 @@ def _window_us(window_h: float) -> int:
     return round(window_h * _US_PER_H)
 
 
+def _by_group(spends: Sequence[Spend]) -> dict[tuple[str, float], npt.NDArray[np.int64]]:
+    """Sorted instants (us, with repeats) of each (mechanism, b) group."""
+    out: dict[tuple[str, float], list[int]] = {}
+    for s in spends:
+        out.setdefault((s.mechanism, float(s.noise_scale_kw)), []).append(instant_us(s.instant))
+    return {k: np.sort(np.array(v, dtype=np.int64)) for k, v in out.items()}
+
+
+def _counts(instants: npt.NDArray[np.int64] | None, starts: npt.NDArray[np.int64],
+            span: int) -> npt.NDArray[np.int64]:
+    """For each window start s: how many instants lie in [s, s + span)."""
+    if instants is None or instants.size == 0:
+        return np.zeros(starts.size, dtype=np.int64)
+    lo = np.searchsorted(instants, starts, side="left")
+    hi = np.searchsorted(instants, starts + span, side="left")
+    return (hi - lo).astype(np.int64)
+
+
+def _undominated(vectors: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    """Indices of the rows no other row dominates (>= everywhere, > somewhere); of equal
+    rows the first."""
+    keep: list[int] = []
+    order = np.argsort(-vectors.sum(axis=1), kind="stable")
+    for i in order:
+        v = vectors[i]
+        if not any(bool(np.all(vectors[j] >= v)) for j in keep):
+            keep.append(int(i))
+    return np.array(keep, dtype=np.int64)
+
+
 @dataclass(frozen=True)
-class LedgerWindows:
-    """Epsilon spent in the 24-hour window starting at each step of a ledger.
-
-    Attributes
-    ----------
-    starts : window starts (every distinct step instant), UTC
-    epsilon : epsilon spent in [start, start + 24 h) [-]
-    delta : deltas spent there, added up [-]
-    """
-
-    starts: tuple[datetime, ...]
-    epsilon: npt.NDArray[np.float64]
-    delta: npt.NDArray[np.float64]
-
-    @property
-    def epsilon_max(self) -> float:
-        """The most any 24-hour window holds [-] (0 for an empty ledger)."""
-        return float(self.epsilon.max()) if self.epsilon.size else 0.0
+class _Windows:
+    keys: list[tuple[str, float]]
+    starts: npt.NDArray[np.int64]
+    before: npt.NDArray[np.int64]
+    after: npt.NDArray[np.int64]
 
 
-def ledger_windows(releases: Sequence[ReleaseSteps], window_h: float = WINDOW_H
-                   ) -> LedgerWindows:
-    """Epsilon per 24-hour window of a ledger, one window per distinct step start.
+def _touched_windows(existing: Sequence[Spend], release: Sequence[Spend], span: int
+                     ) -> _Windows:
+    old = _by_group(existing)
+    new = _by_group(release)
+    keys = sorted(set(old) | set(new))
+    new_t = np.unique(np.concatenate([new[k] for k in new]))
+    all_t = np.unique(np.concatenate([new_t, *[old[k] for k in old]]))
+    # windows starting at an instant of the ledger that hold an instant of the release
+    lo = np.searchsorted(new_t, all_t, side="left")
+    hi = np.searchsorted(new_t, all_t + span, side="left")
+    starts = all_t[hi > lo]
+    before = np.stack([_counts(old.get(k), starts, span) for k in keys], axis=1)
+    added = np.stack([_counts(new.get(k), starts, span) for k in keys], axis=1)
+    return _Windows(keys=keys, starts=starts, before=before, after=before + added)
 
-    Among all windows [s, s + 24 h) the sums change only when s passes a step start, and
-    the window starting *at* a step holds every step that any window between it and the
-    previous step start holds, so these windows include the worst one.
-    """
-    span = _window_us(window_h)
-    instants, eps, dlt = _masses(releases)
-    eps_sums = _window_sums(instants, eps, instants, span)
-    dlt_sums = _window_sums(instants, dlt, instants, span)
-    starts = tuple(_EPOCH + timedelta(microseconds=int(u)) for u in instants)
-    return LedgerWindows(starts=starts, epsilon=eps_sums, delta=dlt_sums)
+
+def _window(w: _Windows, i: int, composer: Composer, span: int, cap: float | None
+            ) -> WindowSpend:
+    g_before = composer.groups(w.keys, list(w.before[i]))
+    g_after = composer.groups(w.keys, list(w.after[i]))
+    start = int(w.starts[i])
+    return WindowSpend(
+        start=instant_of_us(start), end=instant_of_us(start + span),
+        epsilon_spent=composer.pld(g_before), epsilon_after=composer.pld(g_after),
+        epsilon_basic_spent=composer.basic(g_before),
+        epsilon_basic_after=composer.basic(g_after),
+        spends_before=int(w.before[i].sum()),
+        spends_release=int((w.after[i] - w.before[i]).sum()),
+        epsilon_cap=cap, delta=composer.delta)
 
 
-def worst_window(existing: Sequence[ReleaseSteps], release: ReleaseSteps,
-                 epsilon_cap: float | None, window_h: float = WINDOW_H) -> WindowSpend:
-    """The 24-hour window that ``release`` would fill most, among those it touches.
+def worst_window(existing: Sequence[Spend], release: Sequence[Spend], *, sensitivity_kw: float,
+                 delta: float, epsilon_cap: float | None, window_h: float = WINDOW_H,
+                 composer: Composer | None = None) -> WindowSpend:
+    """The 24-hour window that ``release`` fills most (PLD), among those it touches.
 
-    Windows that the release does not touch are left out: a cap lowered after earlier
-    releases does not block a release on other days.
+    Windows the release does not touch are left out: a budget lowered after earlier
+    releases does not block a release on other days. With a budget, the search stops at
+    the first window found over it (the one with the largest basic epsilon among the
+    undominated ones), so that a refusal costs few compositions.
 
     Parameters
     ----------
-    existing : releases already in the ledger (revoked ones too: what was published
-        stays spent)
-    release : the release to check
+    existing : spends already on the source's ledger
+    release : the spends the release adds (at least one)
+    sensitivity_kw : the source's Delta Q [kW]
+    delta : the delta of the budget [-]
     epsilon_cap : budget per 24-hour window [-], None when not set
     window_h : window length [h]
+    composer : a :class:`Composer` to reuse (its cache), else a new one
 
     Returns
     -------
     WindowSpend
-        the window with the largest epsilon after the release (the earliest on a tie)
+        the fullest window after the release, or the first one found over the budget
     """
-    if not release.step_starts:
-        raise PrivacyParameterError("steps", "a release covers at least one step")
+    if not release:
+        raise PrivacyParameterError("steps", "a release spends on at least one instant")
     span = _window_us(window_h)
-    old_t, old_eps, old_dlt = _masses(existing)
-    new_t, new_eps, new_dlt = _masses([release])
-    # worst windows start at a step start of either side (see ledger_windows)
-    starts = np.union1d(old_t, new_t)
-    added = _window_sums(new_t, new_eps, starts, span)
-    touched = added > 0
-    starts, added = starts[touched], added[touched]
-    before = _window_sums(old_t, old_eps, starts, span)
-    after = before + added
-    best = int(np.argmax(after))
-    start_us = int(starts[best])
-    return WindowSpend(
-        start=_EPOCH + timedelta(microseconds=start_us),
-        end=_EPOCH + timedelta(microseconds=start_us + span),
-        epsilon_spent=float(before[best]),
-        epsilon_release=float(added[best]),
-        epsilon_cap=epsilon_cap,
-        delta_spent=float(_window_sums(old_t, old_dlt, starts[best:best + 1], span)[0]),
-        delta_release=float(_window_sums(new_t, new_dlt, starts[best:best + 1], span)[0]),
-    )
+    comp = composer or Composer(sensitivity_kw, delta)
+    w = _touched_windows(existing, release, span)
+    bound = w.after.max(axis=0)
+    hit = np.flatnonzero(np.all(w.after == bound, axis=1))
+    if hit.size:  # one window holds every group's largest count: it is the worst
+        return _window(w, int(hit[0]), comp, span, epsilon_cap)
+    bound_fits = (epsilon_cap is not None and comp.pld(comp.groups(w.keys, list(bound)))
+                  <= epsilon_cap * (1.0 + BUDGET_TOLERANCE))
+    front = _undominated(w.after)
+    basic = [comp.basic(comp.groups(w.keys, list(w.after[i]))) for i in front]
+    worst: WindowSpend | None = None
+    for i in front[np.argsort(basic, kind="stable")[::-1]]:
+        window = _window(w, int(i), comp, span, epsilon_cap)
+        if epsilon_cap is not None and not bound_fits and not window.fits:
+            return window
+        if worst is None or window.epsilon_after > worst.epsilon_after:
+            worst = window
+    assert worst is not None
+    return worst
 
 
-def check_release(existing: Sequence[ReleaseSteps], release: ReleaseSteps,
-                  epsilon_cap: float, window_h: float = WINDOW_H) -> WindowSpend:
-    """The worst window of ``release``; raises when it would exceed ``epsilon_cap``.
-
-    Parameters
-    ----------
-    existing, release, window_h : as :func:`worst_window`
-    epsilon_cap : budget per 24-hour window [-], finite, > 0
-
-    Returns
-    -------
-    WindowSpend
-        the window the release fills most (it fits)
+def check_release(existing: Sequence[Spend], release: Sequence[Spend], *, sensitivity_kw: float,
+                  delta: float, epsilon_cap: float, window_h: float = WINDOW_H) -> WindowSpend:
+    """The fullest window of ``release`` (as :func:`worst_window`); raises when a window
+    would exceed ``epsilon_cap``.
 
     Raises
     ------
@@ -346,7 +323,8 @@ def check_release(existing: Sequence[ReleaseSteps], release: ReleaseSteps,
     if not (math.isfinite(epsilon_cap) and epsilon_cap > 0):
         raise PrivacyParameterError("epsilon_cap",
                                     f"must be a finite number > 0, got {epsilon_cap!r}")
-    window = worst_window(existing, release, epsilon_cap, window_h)
+    window = worst_window(existing, release, sensitivity_kw=sensitivity_kw, delta=delta,
+                          epsilon_cap=epsilon_cap, window_h=window_h)
     if not window.fits:
         raise PrivacyBudgetExceededError(
             window_start=window.start.isoformat(), window_end=window.end.isoformat(),
@@ -355,8 +333,86 @@ def check_release(existing: Sequence[ReleaseSteps], release: ReleaseSteps,
     return window
 
 
+@dataclass(frozen=True)
+class LedgerWindows:
+    """The composed spends of the 24-hour window starting at each instant of a ledger.
+
+    Attributes
+    ----------
+    starts : window starts (every distinct instant), UTC
+    epsilon : PLD epsilon of the spends in [start, start + 24 h) [-]
+    epsilon_basic : the same by basic composition [-]
+    spends : how many spends each window holds
+    """
+
+    starts: tuple[datetime, ...]
+    epsilon: npt.NDArray[np.float64]
+    epsilon_basic: npt.NDArray[np.float64]
+    spends: npt.NDArray[np.int64]
+
+    @property
+    def epsilon_max(self) -> float:
+        """The most any 24-hour window holds, PLD [-] (0 for an empty ledger)."""
+        return float(self.epsilon.max()) if self.epsilon.size else 0.0
+
+    @property
+    def epsilon_basic_max(self) -> float:
+        return float(self.epsilon_basic.max()) if self.epsilon_basic.size else 0.0
+
+
+def ledger_windows(spends: Sequence[Spend], *, sensitivity_kw: float | None, delta: float,
+                   window_h: float = WINDOW_H) -> LedgerWindows:
+    """PLD and basic epsilon of the 24-hour window starting at each instant of a ledger
+    (``sensitivity_kw`` None: the source has no Delta Q, every figure is nan)."""
+    span = _window_us(window_h)
+    groups = _by_group(spends)
+    keys = sorted(groups)
+    starts = (np.unique(np.concatenate([groups[k] for k in keys])) if keys
+              else np.zeros(0, dtype=np.int64))
+    counts = (np.stack([_counts(groups[k], starts, span) for k in keys], axis=1) if keys
+              else np.zeros((0, 0), dtype=np.int64))
+    n = starts.size
+    pld = np.full(n, math.nan)
+    basic = np.full(n, math.nan)
+    if sensitivity_kw is not None:
+        comp = Composer(sensitivity_kw, delta)
+        rows: dict[tuple[int, ...], tuple[float, float]] = {}
+        for i in range(n):
+            key = tuple(int(c) for c in counts[i])
+            if key not in rows:
+                g = comp.groups(keys, list(key))
+                rows[key] = (comp.pld(g), comp.basic(g))
+            pld[i], basic[i] = rows[key]
+    return LedgerWindows(starts=tuple(instant_of_us(int(u)) for u in starts), epsilon=pld,
+                         epsilon_basic=basic,
+                         spends=counts.sum(axis=1) if n else np.zeros(0, dtype=np.int64))
+
+
+def release_alone(mechanism: str, noise_scale_kw: float, instants: Sequence[datetime], *,
+                  sensitivity_kw: float, delta: float, window_h: float = WINDOW_H
+                  ) -> tuple[float, float, int]:
+    """(PLD epsilon, basic epsilon, spends) of one release's fullest 24-hour window, as if
+    nothing else were on the ledger."""
+    spends = [Spend(t, mechanism, noise_scale_kw) for t in instants]
+    w = ledger_windows(spends, sensitivity_kw=sensitivity_kw, delta=delta, window_h=window_h)
+    if not w.spends.size:
+        return 0.0, 0.0, 0
+    i = int(np.argmax(w.spends))
+    return float(w.epsilon[i]), float(w.epsilon_basic[i]), int(w.spends[i])
+
+
+def per_step_epsilon(mechanism: str, noise_scale_kw: float, sensitivity_kw: float,
+                     delta: float) -> float:
+    """Epsilon of one step [-]: Laplace Delta Q / b (pure); Gaussian the PLD epsilon of
+    one step at ``delta``."""
+    if mechanism == "laplace":
+        return float(sensitivity_kw) / float(noise_scale_kw)
+    return Composer(sensitivity_kw, delta).pld(
+        ((step_mechanism(mechanism, noise_scale_kw, sensitivity_kw), 1),))
+
+
 __all__ = [
-    "BUDGET_TOLERANCE", "WINDOW_H", "LedgerWindows", "ReleaseSteps", "StepSpend",
-    "WindowSpend", "check_release", "data_fingerprint", "ledger_windows", "step_spend",
-    "worst_window",
+    "BUDGET_TOLERANCE", "WINDOW_H", "Composer", "LedgerWindows", "Spend", "WindowSpend",
+    "check_release", "instant_of_us", "instant_us", "ledger_windows", "per_step_epsilon",
+    "release_alone", "step_mechanism", "worst_window",
 ]

@@ -31,6 +31,8 @@ ACTIONS = (
     "release",
     "release_revoked",
     "budget_changed",
+    "pv_source_created",
+    "pv_source_changed",
 )
 
 

@@ -11,18 +11,21 @@ from __future__ import annotations
 import logging
 from typing import Any, Protocol
 
+from sqlalchemy.orm import Session
+
 from dpflex.config import Settings
 from dpflex.core.controllers import ControlSpec
-from dpflex.core.errors import InvalidParameterError
+from dpflex.core.errors import InvalidParameterError, PrivacyParameterError
 from dpflex.core.privacy import PrivacySpec, privacy_accounting
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import forecasts as forecast_repo
 from dpflex.storage import profiles as profile_repo
+from dpflex.storage import pv_sources as source_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.errors import NotFoundError
-from dpflex.storage.models import RunRow
+from dpflex.storage.models import ProfileRow, RunRow
 
 from .audit import Actor, record
 from .quotas import check_new_run
@@ -48,6 +51,34 @@ def stored_privacy(spec: PrivacySpec) -> dict[str, Any]:
         "scale_kw": spec.scale_kw,
         "library": spec.library,
     }
+
+
+def source_sensitivity_kw(db: Database, *, organisation_id: int, profile_id: int
+                          ) -> float | None:
+    """The sensitivity Delta Q [kW] of the profile's PV source: a run's
+    ``privacy.sensitivity_kw`` defaults to it (None: no such profile, or its source has
+    none yet)."""
+    with db.read() as session:
+        profile = profile_repo.get_profile(session=session, profile_id=profile_id,
+                                           organisation_id=organisation_id)
+        if profile is None:
+            return None
+        source = source_repo.get_source(session=session, source_id=profile.pv_source_id)
+        return None if source is None else source.sensitivity_kw
+
+
+def check_source_sensitivity(session: Session, profile: ProfileRow, privacy: PrivacySpec
+                             ) -> None:
+    """A run may add more noise than its PV source's Delta Q calls for, never less:
+    once the source has a Delta Q, ``privacy.sensitivity_kw`` must be at least it (422)."""
+    source = source_repo.get_source(session=session, source_id=profile.pv_source_id)
+    if source is None or source.sensitivity_kw is None:
+        return
+    if privacy.sensitivity_kw < source.sensitivity_kw:
+        raise PrivacyParameterError(
+            "privacy.sensitivity_kw",
+            f"must be at least the sensitivity of PV source {source.name!r}, "
+            f"{source.sensitivity_kw:g} kW (set by an admin), got {privacy.sensitivity_kw:g} kW")
 
 
 def _planned_steps(
@@ -137,6 +168,7 @@ def create_run(
             raise NotFoundError("fleet", fleet_id, field="fleet_id")
         if profile_row is None:
             raise NotFoundError("profile", profile_id, field="profile_id")
+        check_source_sensitivity(session, profile_row, privacy)
         check_new_run(session, settings, org)
         row = run_repo.create_run(
             session=session,

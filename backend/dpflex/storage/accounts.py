@@ -8,6 +8,7 @@ from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session
 
 from dpflex.storage.models import OrganisationRow, UserRow
+from dpflex.storage.pv_sources import default_source
 
 
 def normalise_email(email: str) -> str:
@@ -25,14 +26,15 @@ def get_organisation(*, session: Session, organisation_id: int) -> OrganisationR
 
 def get_or_create_organisation(*, session: Session, name: str, now: datetime
                                ) -> tuple[OrganisationRow, bool]:
-    """The organisation called ``name``, created when new (returns it and whether it was
-    created)."""
+    """The organisation called ``name``, created when new with its default PV source
+    (returns it and whether it was created)."""
     row = get_organisation_by_name(session=session, name=name)
     if row is not None:
         return row, False
     row = OrganisationRow(name=name, created_at=now)
     session.add(row)
     session.flush()
+    default_source(session=session, organisation_id=row.id, now=now)
     return row, True
 
 

@@ -95,11 +95,11 @@ class OrganisationRow(Base):
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     name: Mapped[str] = mapped_column(String(200), unique=True)
     created_at: Mapped[datetime] = mapped_column(_TZ)
-    #: the most epsilon the releases of one profile's data may spend in any 24-hour
-    #: window [-]; None: not set, nothing can be released
+    #: the most epsilon (at ``privacy_delta``) that all releases of one PV source may
+    #: spend together in any 24-hour window of its instants [-]; None: not set, nothing
+    #: can be released
     privacy_budget_epsilon_per_day: Mapped[float | None] = mapped_column(Double)
-    #: the delta at which a Gaussian release's rho is converted to epsilon on the
-    #: ledger [-]
+    #: the delta of the budget: a window's spends are composed (PLD) at this delta [-]
     privacy_delta: Mapped[float] = mapped_column(Double, default=DEFAULT_PRIVACY_DELTA,
                                                  server_default=str(DEFAULT_PRIVACY_DELTA))
 
@@ -255,8 +255,36 @@ class BuildingRow(Base):
     fleet: Mapped[FleetRow] = relationship(back_populates="buildings")
 
 
+class PvSourceRow(Base):
+    """A PV source (a site, a meter, a feeder's households) declared by an admin: its
+    profiles share one privacy ledger (``privacy_spends``).
+
+    Attributes
+    ----------
+    sensitivity_kw : Delta Q, the most one household can change the source's PV in one
+        step [kW]; None until an admin sets it (nothing of the source can be released)
+    latitude, longitude : where the source is [degrees], both or neither
+    is_default : the organisation's default source (profiles join it unless they name
+        another); one per organisation
+    """
+
+    __tablename__ = "pv_sources"
+    __table_args__ = (UniqueConstraint("organisation_id", "name"),
+                      {"sqlite_autoincrement": True})
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    organisation_id: Mapped[int] = mapped_column(ForeignKey("organisations.id"), index=True)
+    name: Mapped[str] = mapped_column(String(200))
+    sensitivity_kw: Mapped[float | None] = mapped_column(Double)
+    latitude: Mapped[float | None] = mapped_column(Double)
+    longitude: Mapped[float | None] = mapped_column(Double)
+    is_default: Mapped[bool] = mapped_column(Boolean, default=False)
+    created_at: Mapped[datetime] = mapped_column(_TZ)
+
+
 class ProfileRow(Base):
-    """An uploaded PV and weather profile (``key`` and ``stored_bytes`` as for fleets)."""
+    """An uploaded PV and weather profile (``key`` and ``stored_bytes`` as for fleets) of
+    one PV source."""
 
     __tablename__ = "profiles"
     __table_args__ = (UniqueConstraint("organisation_id", "key"),
@@ -264,6 +292,7 @@ class ProfileRow(Base):
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     organisation_id: Mapped[int] = mapped_column(ForeignKey("organisations.id"), index=True)
+    pv_source_id: Mapped[int] = mapped_column(ForeignKey("pv_sources.id"), index=True)
     name: Mapped[str] = mapped_column(String(200))
     key: Mapped[str | None] = mapped_column(String(64))
     stored_bytes: Mapped[int] = mapped_column(BigInteger, default=0)
@@ -401,38 +430,28 @@ class RunResultRow(Base):
     created_at: Mapped[datetime] = mapped_column(_TZ)
 
 
-class PrivacyLedgerRow(Base):
-    """The privacy budget ledger of one organisation's profile data: keyed by the data's
-    fingerprint (:func:`dpflex.core.ledger.data_fingerprint` of the timestamps and
-    ``pv_kw``), so a re-upload of the same data shares it. Its spends are the
-    ``releases`` that point at it (revoked ones too: what was published stays spent)."""
-
-    __tablename__ = "privacy_ledgers"
-    __table_args__ = (UniqueConstraint("organisation_id", "data_fingerprint"),
-                      {"sqlite_autoincrement": True})
-
-    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
-    organisation_id: Mapped[int] = mapped_column(ForeignKey("organisations.id"), index=True)
-    data_fingerprint: Mapped[str] = mapped_column(String(64))
-    created_at: Mapped[datetime] = mapped_column(_TZ)
-
-
 class ReleaseRow(Base):
     """A release of a run's reference: the public snapshot (timestamps and
-    ``reference_kw`` only, plus the public privacy figures) and what it spends on its
-    ledger. The public link's token is kept as its SHA-256 only. A release outlives its
-    run and profile (``SET NULL``); revoking it ends the link, not the spend.
+    ``reference_kw`` only, plus the public privacy figures) and what it spent on its PV
+    source's ledger. The public link's token is kept as its SHA-256 only. A release
+    outlives its run and profile (``SET NULL``); revoking it ends the link, not the spend.
 
     Attributes
     ----------
+    pv_source_id : the source whose ledger it spends on
     step_starts : UTC ISO 8601 start of each step it covers (the ledger's instants)
     timestamps : the steps' timestamps as the profile gave them (public)
     reference_kw : the released reference [kW]
-    epsilon_per_step : what each step spends on the ledger [-] (Gaussian: rho converted
-        at ``delta_per_step``)
+    epsilon_per_step : pure epsilon of one step against the source's Delta Q at release
+        time [-] (Laplace: Delta Q / b; Gaussian: the PLD epsilon of one step at the
+        organisation's delta)
     rho_per_step : zCDP budget of one step [-]
-    delta_per_step : the delta of ``epsilon_per_step`` [-]; None for Laplace
-    epsilon_per_day : the most this release spends in one 24-hour window [-]
+    delta_per_step : the organisation's delta for a Gaussian release [-]; None for Laplace
+    epsilon_per_day : the PLD epsilon of this release alone over its fullest 24-hour
+        window [-]
+    new_instants : instants this release spent on (0: the run's draw was released before)
+    spend : the per-instant spend and the fullest 24-hour window of the source's ledger
+        after it (PLD and basic composition), as the release answer states them
     privacy : the public privacy figures (:data:`dpflex.io.release_export.PRIVACY_FIELDS`)
     """
 
@@ -441,12 +460,11 @@ class ReleaseRow(Base):
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     organisation_id: Mapped[int] = mapped_column(ForeignKey("organisations.id"), index=True)
-    ledger_id: Mapped[int] = mapped_column(ForeignKey("privacy_ledgers.id"), index=True)
+    pv_source_id: Mapped[int] = mapped_column(ForeignKey("pv_sources.id"), index=True)
     run_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id", ondelete="SET NULL"),
                                                index=True)
     profile_id: Mapped[int | None] = mapped_column(
         ForeignKey("profiles.id", ondelete="SET NULL"), index=True)
-    data_fingerprint: Mapped[str] = mapped_column(String(64))
     token_hash: Mapped[str] = mapped_column(String(64), unique=True)
     created_by: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
     created_by_actor: Mapped[str] = mapped_column(String(400))
@@ -462,4 +480,40 @@ class ReleaseRow(Base):
     step_starts: Mapped[list[str]] = mapped_column(JSON)
     timestamps: Mapped[list[str]] = mapped_column(JSON)
     reference_kw: Mapped[list[float]] = mapped_column(JSON)
+    new_instants: Mapped[int] = mapped_column(Integer, default=0)
+    spend: Mapped[dict[str, Any]] = mapped_column(JSON)
     privacy: Mapped[dict[str, Any]] = mapped_column(JSON)
+
+
+class PrivacySpendRow(Base):
+    """What one draw of noise spent at one instant of a PV source: the ledger.
+
+    One row per (source, instant, run): a run is one draw of noise, so releasing it again
+    adds nothing. Revoked releases keep their spends (what was published stays spent).
+
+    Attributes
+    ----------
+    instant_utc : the step's start, UTC
+    run_id : the run whose noise was released there (no foreign key: the draw stays
+        spent when the run is deleted; run ids are never reused); None only for a
+        release whose run was deleted before the ledger was kept per instant (each such
+        release counts as its own draw)
+    release_id : the release that first spent it
+    mechanism : ``"laplace"`` or ``"gaussian"``
+    noise_scale_kw : the draw's noise scale b (Laplace) or sigma (Gaussian) [kW]; the
+        epsilon is computed from it against the source's Delta Q at each check
+    """
+
+    __tablename__ = "privacy_spends"
+    __table_args__ = (UniqueConstraint("source_id", "instant_utc", "run_id"),
+                      {"sqlite_autoincrement": True})
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    organisation_id: Mapped[int] = mapped_column(ForeignKey("organisations.id"), index=True)
+    source_id: Mapped[int] = mapped_column(ForeignKey("pv_sources.id"))
+    instant_utc: Mapped[datetime] = mapped_column(_TZ)
+    run_id: Mapped[int | None] = mapped_column(Integer)
+    release_id: Mapped[int] = mapped_column(ForeignKey("releases.id"), index=True)
+    mechanism: Mapped[str] = mapped_column(String(16))
+    noise_scale_kw: Mapped[float] = mapped_column(Double)
+    created_at: Mapped[datetime] = mapped_column(_TZ)

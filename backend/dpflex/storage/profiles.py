@@ -11,6 +11,7 @@ from sqlalchemy.orm import Session
 
 from dpflex.core.profile import Profile
 from dpflex.storage.models import ProfileForecastRow, ProfilePointRow, ProfileRow
+from dpflex.storage.pv_sources import default_source
 
 
 def create_profile(
@@ -25,11 +26,18 @@ def create_profile(
     key: str | None = None,
     provenance: dict[str, Any] | None = None,
     stored_bytes: int = 0,
+    pv_source_id: int | None = None,
 ) -> ProfileRow:
     """Insert a profile of the organisation and its points (one bulk insert); returns
-    the profile row. ``stored_bytes``: the size of the file it came from [bytes]."""
+    the profile row. ``stored_bytes``: the size of the file it came from [bytes];
+    ``pv_source_id``: its PV source (of the organisation: the caller checks), None for the
+    organisation's default source."""
+    if pv_source_id is None:
+        pv_source_id = default_source(session=session, organisation_id=organisation_id,
+                                      now=now).id
     row = ProfileRow(
-        organisation_id=organisation_id, stored_bytes=stored_bytes, name=name, key=key,
+        organisation_id=organisation_id, pv_source_id=pv_source_id, stored_bytes=stored_bytes,
+        name=name, key=key,
         steps=profile.steps, t_step_h=profile.t_step_h,
         start=profile.timestamp[0].isoformat(), end=profile.timestamp[-1].isoformat(),
         has_base_load=profile.base_load_kw is not None,

@@ -1,11 +1,12 @@
 """Release and privacy-ledger repository: every query on ``releases`` and
-``privacy_ledgers``, and on the organisation's budget columns.
+``privacy_spends`` (one row per PV source, instant and run), and on the organisation's
+budget columns.
 
 The budget check and the spend of a release must see every earlier spend of the same
-ledger: :func:`lock_organisation` takes the organisation's row ``FOR UPDATE``
+source: :func:`lock_organisation` takes the organisation's row ``FOR UPDATE``
 (PostgreSQL; on SQLite every write transaction already holds the database's write lock
-from ``BEGIN IMMEDIATE``), so two releases of one organisation's data are checked and
-written one after the other.
+from ``BEGIN IMMEDIATE``), so two releases of one organisation's sources are checked
+and written one after the other.
 """
 
 from __future__ import annotations
@@ -13,10 +14,10 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import select, update
+from sqlalchemy import insert, select, update
 from sqlalchemy.orm import Session
 
-from dpflex.storage.models import OrganisationRow, PrivacyLedgerRow, ReleaseRow
+from dpflex.storage.models import OrganisationRow, PrivacySpendRow, ReleaseRow
 
 
 def lock_organisation(*, session: Session, organisation_id: int) -> OrganisationRow | None:
@@ -36,51 +37,32 @@ def set_budget(
     )
 
 
-def find_ledger(
-    *, session: Session, organisation_id: int, data_fingerprint: str, for_update: bool = False
-) -> PrivacyLedgerRow | None:
-    stmt = select(PrivacyLedgerRow).where(
-        PrivacyLedgerRow.organisation_id == organisation_id,
-        PrivacyLedgerRow.data_fingerprint == data_fingerprint,
-    )
-    if for_update:
-        stmt = stmt.with_for_update()
-    return session.scalars(stmt).one_or_none()
-
-
-def get_or_create_ledger(
-    *, session: Session, organisation_id: int, data_fingerprint: str, now: datetime
-) -> PrivacyLedgerRow:
-    """The ledger of this data, created when new (call with the organisation locked, so
-    two first releases cannot both create it)."""
-    row = find_ledger(
-        session=session,
-        organisation_id=organisation_id,
-        data_fingerprint=data_fingerprint,
-        for_update=True,
-    )
-    if row is not None:
-        return row
-    row = PrivacyLedgerRow(
-        organisation_id=organisation_id, data_fingerprint=data_fingerprint, created_at=now
-    )
-    session.add(row)
-    session.flush()
-    return row
-
-
-def ledger_releases(*, session: Session, ledger_id: int) -> list[ReleaseRow]:
-    """Every release on the ledger, revoked ones too (their epsilon stays spent)."""
-    stmt = select(ReleaseRow).where(ReleaseRow.ledger_id == ledger_id).order_by(ReleaseRow.id)
+def source_spends(*, session: Session, source_id: int, start: datetime, end: datetime
+                  ) -> list[PrivacySpendRow]:
+    """The source's spends at instants in [start, end), in instant order (revoked
+    releases' too: what was published stays spent)."""
+    stmt = (select(PrivacySpendRow)
+            .where(PrivacySpendRow.source_id == source_id,
+                   PrivacySpendRow.instant_utc >= start, PrivacySpendRow.instant_utc < end)
+            .order_by(PrivacySpendRow.instant_utc, PrivacySpendRow.id))
     return list(session.scalars(stmt))
 
 
-def list_ledgers(*, session: Session, organisation_id: int) -> list[PrivacyLedgerRow]:
-    stmt = (
-        select(PrivacyLedgerRow)
-        .where(PrivacyLedgerRow.organisation_id == organisation_id)
-        .order_by(PrivacyLedgerRow.id)
-    )
+def all_source_spends(*, session: Session, source_id: int) -> list[PrivacySpendRow]:
+    stmt = (select(PrivacySpendRow).where(PrivacySpendRow.source_id == source_id)
+            .order_by(PrivacySpendRow.instant_utc, PrivacySpendRow.id))
+    return list(session.scalars(stmt))
+
+
+def add_spends(*, session: Session, rows: list[dict[str, Any]]) -> None:
+    if rows:
+        session.execute(insert(PrivacySpendRow), rows)
+
+
+def source_releases(*, session: Session, source_id: int) -> list[ReleaseRow]:
+    """Every release on the source's ledger, revoked ones too."""
+    stmt = (select(ReleaseRow).where(ReleaseRow.pv_source_id == source_id)
+            .order_by(ReleaseRow.id))
     return list(session.scalars(stmt))
 
 

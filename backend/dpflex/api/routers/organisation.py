@@ -46,7 +46,7 @@ def get_privacy_budget(principal: Reader, db: DbDep) -> PrivacyBudgetOut:
     response_model=PrivacyBudgetOut,
     responses=ERROR_RESPONSES,
     summary="Set the organisation's privacy budget (epsilon per any 24-hour window "
-    "of one profile's data) and delta",
+    "of one PV source, at delta) and delta",
 )
 def patch_organisation(
     body: OrganisationPatch, principal: Admin, request: Request, db: DbDep

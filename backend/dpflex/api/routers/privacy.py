@@ -11,6 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from dpflex.core.privacy import DEFAULT_DELTA_RUN, privacy_accounting
 from dpflex.services.releases import preview_profile
+from dpflex.services.runs import source_sensitivity_kw
 
 from ..auth.dependencies import Reader
 from ..deps import DbDep
@@ -48,7 +49,9 @@ class AccountingOut(BaseModel):
 @router.post("/accounting", response_model=AccountingOut, responses=ERROR_RESPONSES,
              summary="Privacy accounting of run settings (per step, hour, day, whole run)")
 def post_accounting(body: AccountingIn, principal: Reader, db: DbDep) -> AccountingOut:
-    spec = privacy_from_request(body.privacy)
+    default_kw = None if body.profile_id is None else source_sensitivity_kw(
+        db, organisation_id=principal.organisation_id, profile_id=body.profile_id)
+    spec = privacy_from_request(body.privacy, default_kw)
     accounting = privacy_accounting(spec, body.steps, body.t_step_h, body.delta_run)
     release = None if body.profile_id is None else preview_profile(
         db, principal.organisation_id, body.profile_id, spec, body.steps)

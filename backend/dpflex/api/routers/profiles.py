@@ -16,6 +16,7 @@ from dpflex.core.profile import PROFILE_OPTIONAL_COLUMNS, PROFILE_REQUIRED_COLUM
 from dpflex.io.profile_csv import profile_to_csv, read_profile_csv
 from dpflex.services.quotas import check_upload
 from dpflex.storage import profiles as profile_repo
+from dpflex.storage import pv_sources as source_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
@@ -41,17 +42,22 @@ _POINT_SCHEMA: dict[str, Any] = {
 UPLOAD_OPENAPI: dict[str, Any] = {
     "requestBody": {
         "required": True,
-        "description": "A profile CSV (DOMAIN section 6) as multipart `file` with an "
-                       "optional `name`, or JSON with one object per step.",
+        "description": "A profile CSV (docs/formats.md) as multipart `file` with an "
+                       "optional `name` and `pv_source_id`, or JSON with one object per "
+                       "step. The profile joins the PV source `pv_source_id` (default: the "
+                       "organisation's default source), whose privacy ledger its releases "
+                       "spend on.",
         "content": {
             "multipart/form-data": {"schema": {
                 "type": "object", "required": ["file"],
                 "properties": {"name": {"type": "string", "maxLength": MAX_NAME_CHARS},
+                               "pv_source_id": {"type": "integer", "minimum": 1},
                                "file": {"type": "string", "format": "binary"}},
             }},
             "application/json": {"schema": {
                 "type": "object", "required": ["points"],
                 "properties": {"name": {"type": "string", "maxLength": MAX_NAME_CHARS},
+                               "pv_source_id": {"type": "integer", "minimum": 1},
                                "points": {"type": "array", "items": _POINT_SCHEMA}},
             }},
         },
@@ -63,15 +69,20 @@ def _store(db: Database, settings: Settings, upload: Upload, principal: Principa
            request: Request) -> ProfileOut:
     profile = read_profile_csv(upload.source, file_name=upload.file_name)
     with db.write() as session:
+        if upload.pv_source_id is not None and source_repo.get_source(
+                session=session, source_id=upload.pv_source_id,
+                organisation_id=principal.organisation_id) is None:
+            raise NotFoundError("pv_source", upload.pv_source_id, field="pv_source_id")
         check_upload(session, settings, principal.organisation_id, new_bytes=len(upload.data))
         row = profile_repo.create_profile(
             session=session, organisation_id=principal.organisation_id,
             stored_bytes=len(upload.data), name=upload.name, profile=profile,
             sha256=hashlib.sha256(upload.data).hexdigest(), now=utcnow(),
-            file_name=upload.file_name,
+            file_name=upload.file_name, pv_source_id=upload.pv_source_id,
         )
         audit(session, principal, request, "upload", f"profile {row.id}",
-              {"name": row.name, "steps": row.steps, "bytes": len(upload.data)})
+              {"name": row.name, "steps": row.steps, "bytes": len(upload.data),
+               "pv_source_id": row.pv_source_id})
         return profile_out(row)
 
 

@@ -2,8 +2,9 @@
 
 The token is the capability (256 random bits; the database keeps its SHA-256 only and is
 asked by that hash). A page, ``.json`` and ``.csv`` show the released reference
-(``timestamp, step, reference_kw``), the mechanism and its epsilon per step, hour, day and
-run, and the plain-language scope; nothing else (no pv_kw, noise, fleet power, envelope,
+(``timestamp, step, reference_kw``), the PV source's name, the mechanism and its epsilon
+per step, hour, day (PLD and basic composition) and run, the fullest 24-hour window of the
+source's ledger, and the plain-language scope; nothing else (no pv_kw, noise, fleet power, envelope,
 buildings, fleet parameters, run or profile ids or names). A revoked token and one that
 never existed get the same 404. Answers are not indexed (``X-Robots-Tag``), never send
 the link on as a referrer, and are revalidated on every use (``no-cache`` with an ETag),
@@ -183,19 +184,30 @@ def page_html(row: ReleaseRow, token: str) -> str:
         else f"(ε, δ)-differential privacy per step, δ = {_number(p.get('delta_per_step'))}"
     )
     run_pure = p.get("epsilon_run_pure")
+    delta = p.get("delta")
+    window = (
+        f"{_number(p.get('window_epsilon_pld'))} (PLD at δ = {_number(delta)}), "
+        f"{_number(p.get('window_epsilon_basic'))} (basic composition), "
+        f"{_instant_utc(str(p['window_start']))} to {_instant_utc(str(p['window_end']))}"
+        if p.get("window_start") else "this release added nothing to the ledger"
+    )
     facts = [
+        ("PV source", str(p.get("pv_source") or "—")),
         (
             "Mechanism",
             f"{label} noise ({guarantee}), noise scale "
             f"{_number(p.get('noise_scale_kw'))} kW, sensitivity "
             f"{_number(p.get('sensitivity_kw'))} kW",
         ),
-        ("ε per step", _number(p.get("epsilon_per_step"))),
+        ("ε per step (each instant)", _number(p.get("epsilon_per_step"))),
         ("ε per hour", f"{_number(p.get('epsilon_per_hour'))} ({_steps(p.get('steps_per_hour'))})"),
         (
             "ε per day (any 24 hours)",
-            f"{_number(p.get('epsilon_per_day'))} ({_steps(p.get('steps_per_day'))})",
+            f"{_number(p.get('epsilon_per_day'))} (PLD at δ = {_number(delta)}), "
+            f"{_number(p.get('epsilon_per_day_basic'))} (basic composition) "
+            f"({_steps(p.get('steps_per_day'))})",
         ),
+        ("Fullest 24 hours of the source's ledger", window),
         (
             "ε whole series",
             (f"{_number(run_pure)} (basic composition), " if run_pure is not None else "")
@@ -203,7 +215,9 @@ def page_html(row: ReleaseRow, token: str) -> str:
             f"{_number(p.get('delta_run_approx'))}",
         ),
         ("Steps", f"{doc['steps']} of {row.t_step_h * 60:g} min, "
-                  f"{_instant_utc(doc['start'])} to {_instant_utc(doc['end'])}"),
+                  f"{_instant_utc(doc['start'])} to {_instant_utc(doc['end'])}"
+                  + (f", {p['public_steps']} public (released as 0 without noise)"
+                     if p.get("public_steps") else "")),
         ("Released", _minute_utc(row)),
     ]
     rows = "\n".join(
@@ -221,7 +235,8 @@ def page_html(row: ReleaseRow, token: str) -> str:
     return f"""{PAGE_HEAD}<title>Released PV reference (differentially private)</title>
 <style>
 {BODY_CSS}table {{ border-collapse: collapse; margin: 1rem 0; }}
-th, td {{ text-align: left; padding: 0.3rem 0.8rem 0.3rem 0; vertical-align: top; }}
+th, td {{ text-align: left; padding: 0.3rem 0.8rem 0.3rem 0; vertical-align: top;
+         overflow-wrap: anywhere; }}
 #release-chart {{ min-height: 420px; }}
 .scope {{ background: #f3f6f9; padding: 0.8rem; border-left: 4px solid #0072b2; }}
 </style>

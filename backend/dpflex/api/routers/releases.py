@@ -1,11 +1,14 @@
 """/api/runs/{id}/releases, /api/releases, /api/profiles/{id}/ledger: publish a run's
 reference behind a public link within the organisation's privacy budget, list and
-revoke releases, the realised-noise audit of a release, a profile's ledger."""
+revoke releases, the realised-noise audit of a release, the ledger of a profile's PV
+source."""
 
 from __future__ import annotations
 
-from typing import Annotated
+import math
+from typing import Annotated, Any
 
+import numpy as np
 from fastapi import APIRouter, Path, Query, Request, Response
 from fastapi.responses import JSONResponse
 
@@ -27,14 +30,15 @@ router = APIRouter(prefix="/api", tags=["releases"])
 ReleaseId = Annotated[int, Path(ge=1, le=MAX_ID, description="release id")]
 
 
-def release_out(row: ReleaseRow) -> ReleaseOut:
+def release_out(row: ReleaseRow, source_name: str) -> ReleaseOut:
     created = as_utc(row.created_at)
     assert created is not None
     return ReleaseOut(
         id=row.id,
         run_id=row.run_id,
         profile_id=row.profile_id,
-        data_fingerprint=row.data_fingerprint,
+        pv_source_id=row.pv_source_id,
+        pv_source=source_name,
         created_at=created,
         created_by=row.created_by_actor,
         revoked_at=as_utc(row.revoked_at),
@@ -48,6 +52,8 @@ def release_out(row: ReleaseRow) -> ReleaseOut:
         rho_per_step=row.rho_per_step,
         delta_per_step=row.delta_per_step,
         epsilon_per_day_spent=row.epsilon_per_day,
+        new_instants=row.new_instants,
+        spend=dict(row.spend),
         privacy=dict(row.privacy),
     )
 
@@ -66,7 +72,8 @@ def create_release(
     new = service.create_release(db, run_id, actor_of(principal, request),
                                  str(request.base_url))
     return ReleaseCreatedOut(
-        **release_out(new.row).model_dump(), token=new.token, url=new.url, budget=new.budget
+        **release_out(new.row, str(new.row.spend.get("pv_source", ""))).model_dump(),
+        token=new.token, url=new.url, budget=new.budget,
     )
 
 
@@ -93,7 +100,7 @@ def list_releases(
 ) -> list[ReleaseOut]:
     rows = service.list_releases(db, principal.organisation_id, limit=limit, offset=offset,
                                  run_id=run_id)
-    return [release_out(r) for r in rows]
+    return [release_out(r, name) for r, name in rows]
 
 
 @router.get(
@@ -103,7 +110,7 @@ def list_releases(
     summary="One release",
 )
 def get_release(release_id: ReleaseId, principal: Reader, db: DbDep) -> ReleaseOut:
-    return release_out(service.get_release(db, release_id, principal.organisation_id))
+    return release_out(*service.get_release(db, release_id, principal.organisation_id))
 
 
 @router.delete(
@@ -138,15 +145,10 @@ def get_release_audit(release_id: ReleaseId, principal: Operator, db: DbDep) -> 
     )
 
 
-@router.get(
-    "/profiles/{profile_id}/ledger",
-    responses=ERROR_RESPONSES,
-    summary="The privacy ledger of a profile's data: epsilon per 24-hour window "
-    "against the budget, one mark per release",
-)
-def get_profile_ledger(profile_id: ProfileId, principal: Reader, db: DbDep) -> JSONResponse:
-    ledger = service.profile_ledger(db, profile_id, principal.organisation_id)
-    windows, rows = ledger.windows, ledger.releases
+def ledger_body(ledger: service.SourceLedger) -> dict[str, Any]:
+    """A source's ledger as the API shows it: the budget, the releases, the composed
+    epsilon of each 24-hour window (PLD and basic) and the chart."""
+    windows, rows, source = ledger.windows, ledger.releases, ledger.source
     starts = [t.isoformat() for t in windows.starts]
     marks = [
         LedgerMark(
@@ -161,15 +163,33 @@ def get_profile_ledger(profile_id: ProfileId, principal: Reader, db: DbDep) -> J
         for r in rows
     ]
     cap = ledger.org.privacy_budget_epsilon_per_day
-    return JSONResponse(
-        {
-            "profile_id": profile_id,
-            "data_fingerprint": ledger.fingerprint,
-            "budget": service.budget_out(ledger.org),
-            "releases": [release_out(r).model_dump(mode="json") for r in rows],
-            "windows": {"window_start": starts, "epsilon": [float(v) for v in windows.epsilon]},
-            "epsilon_max_window": windows.epsilon_max,
-            "epsilon_remaining_min": ledger.epsilon_remaining_min,
-            "figure": ledger_figure(starts, windows.epsilon, cap, marks),
-        }
-    )
+
+    def finite(values: Any) -> list[float | None]:
+        return [float(v) if math.isfinite(v) else None for v in values]
+
+    most = windows.epsilon_max
+    return {
+        "pv_source": {"id": source.id, "name": source.name,
+                      "sensitivity_kw": source.sensitivity_kw},
+        "budget": service.budget_out(ledger.org),
+        "releases": [release_out(r, source.name).model_dump(mode="json") for r in rows],
+        "windows": {"window_start": starts, "epsilon": finite(windows.epsilon),
+                    "epsilon_basic": finite(windows.epsilon_basic),
+                    "spends": [int(n) for n in windows.spends]},
+        "epsilon_max_window": most if math.isfinite(most) else None,
+        "epsilon_basic_max_window": (windows.epsilon_basic_max
+                                     if math.isfinite(windows.epsilon_basic_max) else None),
+        "epsilon_remaining_min": ledger.epsilon_remaining_min,
+        "figure": ledger_figure(starts, np.nan_to_num(windows.epsilon), cap, marks),
+    }
+
+
+@router.get(
+    "/profiles/{profile_id}/ledger",
+    responses=ERROR_RESPONSES,
+    summary="The privacy ledger of a profile's PV source: composed epsilon per 24-hour "
+    "window against the budget, one mark per release",
+)
+def get_profile_ledger(profile_id: ProfileId, principal: Reader, db: DbDep) -> JSONResponse:
+    ledger = service.profile_ledger(db, profile_id, principal.organisation_id)
+    return JSONResponse({"profile_id": profile_id, **ledger_body(ledger)})

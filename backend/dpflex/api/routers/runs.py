@@ -10,7 +10,7 @@ from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import PlainTextResponse, StreamingResponse
 
 from dpflex.core.controllers import ControlSpec
-from dpflex.core.errors import InvalidParameterError
+from dpflex.core.errors import InvalidParameterError, PrivacyParameterError
 from dpflex.core.privacy import PrivacySpec
 from dpflex.io.run_export import (
     forecasts_csv_from_arrays,
@@ -35,10 +35,19 @@ router = APIRouter(prefix="/api/runs", tags=["runs"])
 _CSV = {**ERROR_RESPONSES, 200: {"content": {"text/csv": {}}}}
 
 
-def privacy_from_request(body: PrivacyIn) -> PrivacySpec:
+def privacy_from_request(body: PrivacyIn, default_sensitivity_kw: float | None = None
+                         ) -> PrivacySpec:
+    """The privacy settings of a request; ``sensitivity_kw`` defaults to
+    ``default_sensitivity_kw`` (the profile's PV source's Delta Q)."""
+    sensitivity = body.sensitivity_kw if body.sensitivity_kw is not None \
+        else default_sensitivity_kw
+    if sensitivity is None:
+        raise PrivacyParameterError(
+            "privacy.sensitivity_kw", "is required while the profile's PV source has no "
+            "sensitivity set (an admin sets it: PATCH /api/pv-sources/{id})")
     try:
         return PrivacySpec(mechanism=body.mechanism, epsilon=body.epsilon,
-                           sensitivity_kw=body.sensitivity_kw, delta=body.delta, seed=body.seed)
+                           sensitivity_kw=sensitivity, delta=body.delta, seed=body.seed)
     except InvalidParameterError as err:
         raise type(err)(f"privacy.{err.parameter}", err.detail) from err
 
@@ -54,11 +63,13 @@ def control_from_request(body: ControlIn) -> ControlSpec:
              summary="Queue a run")
 def create_run(body: RunIn, principal: Operator, request: Request, db: DbDep,
                queue: QueueDep, settings: SettingsDep) -> RunOut:
+    default_kw = run_service.source_sensitivity_kw(
+        db, organisation_id=principal.organisation_id, profile_id=body.profile_id)
     row = run_service.create_run(
         db=db, settings=settings, queue=queue, actor=actor_of(principal, request),
         fleet_id=body.fleet_id, profile_id=body.profile_id,
-        privacy=privacy_from_request(body.privacy), control=control_from_request(body.control),
-        steps=body.steps)
+        privacy=privacy_from_request(body.privacy, default_kw),
+        control=control_from_request(body.control), steps=body.steps)
     return run_out(row)
 
 
