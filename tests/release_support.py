@@ -42,8 +42,29 @@ PRIVATE_NAMES = (
 #: a 24-step profile (one day of hourly steps)
 PROFILE_STEPS = 24
 EPSILON = 0.5
-#: what one release of a whole-profile run at EPSILON spends in its 24 hours
-EPSILON_PER_DAY = PROFILE_STEPS * EPSILON
+#: the sensitivity of the organisation's default PV source [kW] (runs claim the same)
+SENSITIVITY_KW = 3.0
+#: the organisation's delta (the default) [-]
+DELTA = 1e-6
+#: the noise scale of a run at EPSILON [kW]
+SCALE_KW = SENSITIVITY_KW / EPSILON
+#: what one release of a whole-profile run at EPSILON spends in its 24 hours, by basic
+#: composition (the sum of its epsilons)
+EPSILON_PER_DAY_BASIC = PROFILE_STEPS * EPSILON
+
+
+def composed(draws: int, steps: int = PROFILE_STEPS, scale_kw: float = SCALE_KW) -> float:
+    """PLD epsilon (at DELTA) of ``draws`` releases of ``steps`` steps each at ``scale_kw``
+    on the same instants of a source of SENSITIVITY_KW: what the ledger composes."""
+    from dpflex.core.accounting import StepMechanism, composed_epsilon
+
+    mech = StepMechanism(mechanism="laplace", noise_scale_kw=scale_kw,
+                         sensitivity_kw=SENSITIVITY_KW)
+    return composed_epsilon([(mech, draws * steps)], DELTA)
+
+
+#: what one release of a whole-profile run at EPSILON spends in its 24 hours (PLD)
+EPSILON_PER_DAY = composed(1)
 
 
 def secret_fleet_csv() -> str:
@@ -51,8 +72,27 @@ def secret_fleet_csv() -> str:
     return fleet_to_csv(dataclasses.replace(fleet, building_id=SECRET_BUILDINGS))
 
 
-def upload_inputs(client: Any, profile_text: str | None = None) -> tuple[int, int]:
-    """(fleet id, profile id) of a fresh upload."""
+def default_source_id(client: Any) -> int:
+    r = client.get("/api/pv-sources")
+    assert r.status_code == 200, r.text
+    return int(next(s["id"] for s in r.json() if s["is_default"]))
+
+
+def set_source_sensitivity(client: Any, kw: float | None, source_id: int | None = None
+                           ) -> Any:
+    """Set a source's Delta Q (default: the organisation's default source) as its admin."""
+    sid = default_source_id(client) if source_id is None else source_id
+    r = client.patch(f"/api/pv-sources/{sid}", json={"sensitivity_kw": kw})
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+def upload_inputs(client: Any, profile_text: str | None = None, *,
+                  sensitivity_kw: float | None = SENSITIVITY_KW) -> tuple[int, int]:
+    """(fleet id, profile id) of a fresh upload; the default source's Delta Q is set to
+    ``sensitivity_kw`` first unless that is None."""
+    if sensitivity_kw is not None:
+        set_source_sensitivity(client, sensitivity_kw)
     fleet = upload_fleet(client, secret_fleet_csv(), name=FLEET_NAME)
     assert fleet.status_code == 201, fleet.text
     profile = upload_profile(client, profile_text or profile_csv(4), name=PROFILE_NAME)
@@ -67,17 +107,19 @@ def succeeded_run(
     *,
     seed: int | None = None,
     epsilon: float = EPSILON,
+    sensitivity_kw: float | None = SENSITIVITY_KW,
     **extra: Any,
 ) -> int:
     """A run of the greedy controller that has succeeded (the client's embedded worker
-    runs it)."""
+    runs it); ``sensitivity_kw`` None: the source's default."""
     body = run_body(fleet_id, profile_id, **extra)
     body["privacy"] = {
         "mechanism": "laplace",
         "epsilon": epsilon,
-        "sensitivity_kw": 3.0,
         "seed": seed,
     }
+    if sensitivity_kw is not None:
+        body["privacy"]["sensitivity_kw"] = sensitivity_kw
     r = client.post("/api/runs", json=body)
     assert r.status_code == 202, r.text
     run_id = int(r.json()["id"])

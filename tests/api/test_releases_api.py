@@ -1,7 +1,9 @@
 """Releases: the public routes show the released columns only, a revoked link is 404
-like an unknown one, a seeded run cannot be released, the budget refuses the release that
-would exceed it and accepts the one that fits exactly, a re-upload shares its ledger; the
-preview, the accounting preview, the ledger and the audit say the same numbers."""
+like an unknown one, a seeded run cannot be released, nothing of a source without its
+sensitivity can be, the budget refuses the release that would exceed it and accepts the
+one that fits exactly, a second release of the same run spends nothing, a re-upload
+shares its source's ledger; the preview, the accounting preview, the ledger and the audit
+say the same numbers."""
 
 from __future__ import annotations
 
@@ -11,15 +13,20 @@ import json
 
 import pytest
 
+from dpflex.io.release_export import PRIVACY_FIELDS
 from dpflex.storage import audit as audit_repo
 from dpflex.storage.database import Database
 from release_support import (
+    DELTA,
     EPSILON,
     EPSILON_PER_DAY,
+    EPSILON_PER_DAY_BASIC,
     PRIVATE_NAMES,
     PROFILE_STEPS,
     SECRET_BUILDINGS,
+    composed,
     set_budget,
+    set_source_sensitivity,
     succeeded_run,
     upload_inputs,
 )
@@ -57,13 +64,19 @@ def test_the_public_routes_show_the_released_columns_only(client, world):
         "url",
         "run_id",
         "profile_id",
+        "pv_source",
         "epsilon_per_step",
         "epsilon_per_day_spent",
+        "new_instants",
+        "spend",
         "budget",
     }
     assert made["run_id"] == world["run_id"] and made["profile_id"] == world["profile_id"]
     assert made["epsilon_per_step"] == pytest.approx(EPSILON)
     assert made["epsilon_per_day_spent"] == pytest.approx(EPSILON_PER_DAY)
+    assert EPSILON_PER_DAY < EPSILON_PER_DAY_BASIC
+    assert made["pv_source"] == "Default" and made["new_instants"] == PROFILE_STEPS
+    assert made["spend"]["epsilon_per_day_basic"] == pytest.approx(EPSILON_PER_DAY_BASIC)
     assert len(made["token"]) >= 43 and made["url"].endswith("/public/releases/" + made["token"])
     series = client.get(f"/api/runs/{world['run_id']}/timeseries.csv").text
     rows = list(csv.DictReader(io.StringIO(series)))
@@ -89,23 +102,10 @@ def test_the_public_routes_show_the_released_columns_only(client, world):
     assert body["data"]["reference_kw"] == pytest.approx(
         [float(row["reference_kw"]) for row in rows], rel=1e-11
     )
-    assert set(body["privacy"]) == {
-        "mechanism",
-        "epsilon_per_step",
-        "epsilon_per_hour",
-        "epsilon_per_day",
-        "epsilon_run_pure",
-        "epsilon_run_approx",
-        "delta_run_approx",
-        "delta_per_step",
-        "rho_per_step",
-        "rho_run",
-        "steps_per_hour",
-        "steps_per_day",
-        "sensitivity_kw",
-        "noise_scale_kw",
-        "method",
-    }
+    assert set(body["privacy"]) == set(PRIVACY_FIELDS)
+    assert body["privacy"]["pv_source"] == "Default"
+    assert body["privacy"]["window_epsilon_pld"] == pytest.approx(EPSILON_PER_DAY)
+    assert body["privacy"]["window_epsilon_basic"] == pytest.approx(EPSILON_PER_DAY_BASIC)
     assert body["privacy"]["epsilon_per_day"] == pytest.approx(EPSILON_PER_DAY)
 
     table = _public(client, made["url"], ".csv")
@@ -120,8 +120,10 @@ def test_the_public_routes_show_the_released_columns_only(client, world):
     page = _public(client, made["url"])
     assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
     assert "<script>" not in page.text  # no inline script (CSP: script-src 'self')
-    for fact in ("ε per step", "ε per hour", "ε per day", "ε whole series", "Laplace"):
-        assert fact in page.text
+    for fact in ("ε per step", "ε per hour", "ε per day", "ε whole series", "Laplace",
+                 "PV source", "Default", "PLD at δ", "basic composition",
+                 "Fullest 24 hours of the source"):
+        assert fact in page.text, fact
     figure = json.loads(page.text.split('id="release-figure">', 1)[1].split("</script>")[0])
     assert [t["name"] for t in figure["data"]] == ["released reference P_NetPV"]
 
@@ -210,32 +212,43 @@ def test_nothing_is_released_until_the_budget_is_set(client, world):
 
 
 def test_the_budget_accepts_the_release_that_fits_exactly_and_refuses_the_next(client, world):
-    set_budget(client, 2 * EPSILON_PER_DAY)
+    set_budget(client, composed(2))
     first = _release(client, world["run_id"])
     assert first.status_code == 201, first.text
-    assert first.json()["budget"]["epsilon_remaining_after"] == pytest.approx(EPSILON_PER_DAY)
-    preview = client.get(f"/api/runs/{world['run_id']}/releases/preview").json()
+    assert first.json()["budget"]["epsilon_remaining_after"] == pytest.approx(
+        composed(2) - composed(1))
+    second_run = succeeded_run(client, world["fleet_id"], world["profile_id"])
+    preview = client.get(f"/api/runs/{second_run}/releases/preview").json()
     assert preview["releasable"] is True
-    assert preview["budget"]["worst_window"]["epsilon_after"] == pytest.approx(2 * EPSILON_PER_DAY)
-    second = _release(client, world["run_id"])  # fills the cap exactly
+    assert preview["budget"]["worst_window"]["epsilon_after"] == pytest.approx(composed(2))
+    second = _release(client, second_run)  # fills the budget exactly
     assert second.status_code == 201, second.text
     assert second.json()["budget"]["epsilon_remaining_after"] == pytest.approx(0.0, abs=1e-9)
-    third = _release(client, world["run_id"])
+    assert second.json()["budget"]["none_remains"] is True
+    third_run = succeeded_run(client, world["fleet_id"], world["profile_id"])
+    third = _release(client, third_run)
     assert third.status_code == 409
     body = third.json()
     assert body["error"] == "PrivacyBudgetExceededError"
-    assert body["budget"]["epsilon_spent"] == pytest.approx(2 * EPSILON_PER_DAY)
-    assert body["budget"]["epsilon_remaining"] == pytest.approx(0.0, abs=1e-9)
+    assert body["budget"]["epsilon_spent"] == pytest.approx(composed(2))
+    assert body["budget"]["epsilon_remaining"] == 0.0
     assert body["budget"]["window_start"].startswith("20")
-    assert body["budget"]["window_start"] in body["detail"] and "remains" in body["detail"]
+    assert body["budget"]["window_start"] in body["detail"]
+    assert "none remains" in body["detail"]
     assert len(client.get("/api/releases").json()) == 2  # nothing released by the refusal
-    preview = client.get(f"/api/runs/{world['run_id']}/releases/preview").json()
-    assert preview["releasable"] is False and "remains" in preview["reason"]
-    # a smaller run fits where the whole one does not once the budget is raised a bit
-    set_budget(client, 2 * EPSILON_PER_DAY + 4 * EPSILON)
+    preview = client.get(f"/api/runs/{third_run}/releases/preview").json()
+    assert preview["releasable"] is False and "none remains" in preview["reason"]
+    # the same draw again spends nothing, so the full budget does not refuse it
+    again = _release(client, world["run_id"])
+    assert again.status_code == 201, again.text
+    assert again.json()["new_instants"] == 0 and again.json()["spend"]["new_instants"] == 0
+    assert "spends nothing" in again.json()["spend"]["message"]
+    # a shorter run fits where the whole one does not once the budget is raised a bit
+    set_budget(client, composed(1, steps=2 * PROFILE_STEPS + 4))
     short = succeeded_run(client, world["fleet_id"], world["profile_id"], steps=4)
     assert _release(client, short).status_code == 201
-    assert _release(client, short).status_code == 409
+    other_short = succeeded_run(client, world["fleet_id"], world["profile_id"], steps=4)
+    assert _release(client, other_short).status_code == 409
 
 
 def test_a_reupload_of_the_same_data_shares_its_spent_budget(client, world):
@@ -249,29 +262,41 @@ def test_a_reupload_of_the_same_data_shares_its_spent_budget(client, world):
     assert refused.status_code == 409, refused.text
     assert refused.json()["budget"]["epsilon_spent"] == pytest.approx(EPSILON_PER_DAY)
     ledger = client.get(f"/api/profiles/{copy_id}/ledger").json()
-    assert len(ledger["releases"]) == 1 and ledger["epsilon_remaining_min"] == pytest.approx(0)
-    # other data (a different day) has its own ledger
-    other = upload_profile(client, profile_csv(5), name="other data")
+    assert len(ledger["releases"]) == 1 and ledger["epsilon_remaining_min"] == 0.0
+    assert ledger["pv_source"]["name"] == "Default"
+    # another file of the same instants is the same source's data: refused too
+    other = upload_profile(client, profile_csv(5), name="other file, same instants")
     other_run = succeeded_run(client, world["fleet_id"], other.json()["id"])
-    assert _release(client, other_run).status_code == 201
+    assert _release(client, other_run).status_code == 409
+    # another source has its own ledger
+    site = client.post("/api/pv-sources", json={"name": "Other site", "sensitivity_kw": 3.0})
+    assert site.status_code == 201, site.text
+    elsewhere = client.post("/api/profiles", data={"name": "elsewhere",
+                                                   "pv_source_id": str(site.json()["id"])},
+                            files={"file": ("p.csv", profile_csv(4), "text/csv")})
+    assert elsewhere.status_code == 201 and elsewhere.json()["pv_source_id"] == site.json()["id"]
+    elsewhere_run = succeeded_run(client, world["fleet_id"], elsewhere.json()["id"])
+    assert _release(client, elsewhere_run).status_code == 201
 
 
 def test_the_previews_the_ledger_and_the_audit_agree(client, world):
-    set_budget(client, 3 * EPSILON_PER_DAY)
+    set_budget(client, composed(3))
     body = {
-        "privacy": {"epsilon": EPSILON, "sensitivity_kw": 3.0},
+        "privacy": {"epsilon": EPSILON},
         "steps": PROFILE_STEPS,
         "t_step_h": 1.0,
         "profile_id": world["profile_id"],
     }
     before = client.post("/api/privacy/accounting", json=body).json()["release"]
     assert before["releasable"] is True
-    assert before["spend"]["epsilon_per_day"] == pytest.approx(EPSILON_PER_DAY)
-    assert before["budget"]["epsilon_remaining_after"] == pytest.approx(2 * EPSILON_PER_DAY)
+    assert before["spend"]["epsilon_per_day_pld"] == pytest.approx(EPSILON_PER_DAY)
+    assert before["budget"]["epsilon_remaining_after"] == pytest.approx(
+        composed(3) - composed(1))
     made = _release(client, world["run_id"]).json()
     after = client.post("/api/privacy/accounting", json=body).json()["release"]
-    assert after["budget"]["epsilon_remaining_after"] == pytest.approx(EPSILON_PER_DAY)
-    assert after["releases_on_ledger"] == 1
+    assert after["budget"]["epsilon_remaining_after"] == pytest.approx(
+        composed(3) - composed(2))
+    assert after["pv_source"]["sensitivity_kw"] == 3.0
     seeded = client.post(
         "/api/privacy/accounting", json={**body, "privacy": {**body["privacy"], "seed": 3}}
     ).json()["release"]
@@ -282,13 +307,11 @@ def test_the_previews_the_ledger_and_the_audit_agree(client, world):
         ).status_code
         == 422
     )
-    assert (
-        client.post(
-            "/api/privacy/accounting",
-            json={key: v for key, v in body.items() if key != "profile_id"},
-        ).json()["release"]
-        is None
-    )
+    no_profile = {key: v for key, v in body.items() if key != "profile_id"}
+    missing = client.post("/api/privacy/accounting", json=no_profile)
+    assert missing.status_code == 422 and missing.json()["field"] == "privacy.sensitivity_kw"
+    no_profile["privacy"] = {**body["privacy"], "sensitivity_kw": 3.0}
+    assert client.post("/api/privacy/accounting", json=no_profile).json()["release"] is None
 
     ledger = client.get(f"/api/profiles/{world['profile_id']}/ledger").json()
     assert ledger["epsilon_max_window"] == pytest.approx(EPSILON_PER_DAY)
@@ -306,7 +329,7 @@ def test_the_previews_the_ledger_and_the_audit_agree(client, world):
     assert "Only the released reference carries" in audit["scope"]
     assert len(audit["figure"]["data"]) == 3
     budget = client.get("/api/organisation/privacy-budget").json()
-    assert budget["epsilon_per_day"] == pytest.approx(3 * EPSILON_PER_DAY)
+    assert budget["epsilon_per_day"] == pytest.approx(composed(3))
     assert budget["ledgers"][0]["releases"] == 1
     assert "24-hour window" in budget["explanation"]
 
@@ -317,11 +340,16 @@ def test_the_budget_patch_checks_its_values_and_is_audited(client, settings):
         {"privacy_budget_epsilon_per_day": 0},
         {"privacy_budget_epsilon_per_day": 1e7},
         {"privacy_delta": 1.0},
+        {"privacy_delta": 2e-3},
         {"privacy_delta": 0},
         {"name": "x"},
     ):
         r = client.patch("/api/organisation", json=bad)
         assert r.status_code == 422, (bad, r.text)
+    for bad, field in (({"privacy_budget_epsilon_per_day": 0}, "privacy_budget_epsilon_per_day"),
+                       ({"privacy_delta": 2e-3}, "privacy_delta")):
+        assert client.patch("/api/organisation", json=bad).json()["field"] == field
+    assert set_budget(client, 5.0, privacy_delta=1e-3)["delta"] == 1e-3  # the largest
     out = set_budget(client, 5.0, privacy_delta=1e-7)
     assert out["epsilon_per_day"] == 5.0 and out["delta"] == 1e-7
     out = client.patch("/api/organisation", json={"privacy_delta": 1e-6}).json()
@@ -337,7 +365,7 @@ def test_the_budget_patch_checks_its_values_and_is_audited(client, settings):
             ]
     finally:
         db.dispose()
-    assert len(entries) == 3 and entries[-1].detail["epsilon_per_day"] == 5.0
+    assert len(entries) == 4 and entries[-1].detail["epsilon_per_day"] == 5.0
 
 
 def test_releases_of_another_organisation_are_not_found(client, world, settings):
@@ -361,8 +389,11 @@ def test_releases_of_another_organisation_are_not_found(client, world, settings)
     )  # the fixture's ids are real
 
 
-def test_a_gaussian_release_spends_its_rho_converted_at_the_organisations_delta(client, world):
-    from dpflex.core.privacy import PrivacySpec, opendp_measurement, zcdp_to_epsilon
+def test_a_gaussian_release_spends_what_its_sigma_reveals_composed_at_the_organisations_delta(
+        client, world):
+    from dpflex.core.accounting import StepMechanism, composed_epsilon
+    from dpflex.core.privacy import PrivacySpec
+    from service_support import wait_for_status
 
     set_budget(client, 1000.0, privacy_delta=1e-5)
     body = {"mechanism": "gaussian", "epsilon": 0.5, "sensitivity_kw": 3.0, "delta": 1e-6}
@@ -376,17 +407,37 @@ def test_a_gaussian_release_spends_its_rho_converted_at_the_organisations_delta(
         },
     )
     assert r.status_code == 202, r.text
-    from service_support import wait_for_status
-
     assert wait_for_status(client, r.json()["id"])["status"] == "succeeded"
     made = client.post(f"/api/runs/{r.json()['id']}/releases").json()
-    spec = PrivacySpec(**body)
-    rho = float(opendp_measurement(spec).map(spec.sensitivity_kw))
-    assert made["rho_per_step"] == pytest.approx(rho)
+    sigma = PrivacySpec(**body).scale_kw
+    mech = StepMechanism(mechanism="gaussian", noise_scale_kw=sigma, sensitivity_kw=3.0)
+    assert made["spend"]["noise_scale_kw"] == pytest.approx(sigma)
     assert made["delta_per_step"] == 1e-5
-    assert made["epsilon_per_step"] == pytest.approx(zcdp_to_epsilon(rho, 1e-5))
-    assert made["epsilon_per_day_spent"] == pytest.approx(PROFILE_STEPS * made["epsilon_per_step"])
+    assert made["epsilon_per_step"] == pytest.approx(composed_epsilon([(mech, 1)], 1e-5))
+    assert made["epsilon_per_day_spent"] == pytest.approx(
+        composed_epsilon([(mech, PROFILE_STEPS)], 1e-5))
     page = client.get(
         "/" + made["url"].split("://", 1)[1].split("/", 1)[1], headers={"Authorization": ""}
     )
     assert "Gaussian" in page.text and "(ε, δ)-differential privacy" in page.text
+
+
+
+
+def test_nothing_of_a_source_without_its_sensitivity_is_released(client):
+    fleet_id, profile_id = upload_inputs(client, sensitivity_kw=None)
+    set_budget(client, 100.0)
+    run_id = succeeded_run(client, fleet_id, profile_id)  # runs work without it
+    r = _release(client, run_id)
+    assert r.status_code == 409, r.text
+    assert "Default" in r.json()["detail"] and "an admin sets its sensitivity" in r.json()[
+        "detail"]
+    preview = client.get(f"/api/runs/{run_id}/releases/preview").json()
+    assert preview["releasable"] is False and "sensitivity" in preview["reason"]
+    assert client.get("/api/releases").json() == []
+    # once an admin sets it, the run's noise is accounted against it
+    set_source_sensitivity(client, 3.0)
+    made = _release(client, run_id)
+    assert made.status_code == 201, made.text
+    assert made.json()["epsilon_per_step"] == pytest.approx(EPSILON)
+    assert DELTA == client.get("/api/organisation/privacy-budget").json()["delta"]

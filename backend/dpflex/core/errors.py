@@ -80,7 +80,7 @@ class PrivacyBudgetNotSetError(DpflexError):
 
 
 class PrivacyBudgetExceededError(DpflexError):
-    """A release would push a 24-hour window of its profile's ledger above the budget.
+    """A release would push a 24-hour window of its PV source's ledger above the budget.
 
     Parameters
     ----------
@@ -98,11 +98,12 @@ class PrivacyBudgetExceededError(DpflexError):
         self.epsilon_release = epsilon_release
         self.epsilon_cap = epsilon_cap
         self.epsilon_remaining = max(0.0, epsilon_cap - epsilon_spent)
+        left = ("none remains" if self.epsilon_remaining <= 0.0
+                else f"{self.epsilon_remaining:.6g} remains")
         self.detail = (
             f"this release would spend epsilon {epsilon_release:.6g} in the 24-hour window "
             f"{window_start} to {window_end}, where {epsilon_spent:.6g} of the budget "
-            f"{epsilon_cap:.6g} per day is already spent and {self.epsilon_remaining:.6g} "
-            "remains; nothing was released"
+            f"{epsilon_cap:.6g} per day is already spent and {left}; nothing was released"
         )
         super().__init__(self.detail)
 
