@@ -45,6 +45,12 @@ BUDGET_TOLERANCE = 1e-9
 draws against a budget made of three) is accepted despite float rounding; it lets a
 window exceed the budget by at most 1e-9 of it."""
 
+PLD_MAX_EPSILON_PER_STEP = 20.0
+"""A Laplace step whose own epsilon exceeds this (noise scale below Delta Q / 20) is
+composed by basic composition instead of PLD: such a step reveals its value to within a
+few percent of Delta Q, the PLD figure is nearly as large (one step alone already spends
+its epsilon minus 2 delta), and its loss grid would be very costly to compute."""
+
 _EPOCH = datetime(1970, 1, 1, tzinfo=UTC)
 _US_PER_H = 3_600_000_000
 
@@ -112,11 +118,18 @@ class Composer:
                      for (m, b), n in zip(keys, counts, strict=True) if n > 0)
 
     def pld(self, groups: Groups) -> float:
+        """PLD epsilon of the groups at :attr:`delta` (basic composition, an upper bound,
+        once one step of a Laplace group alone exceeds :data:`PLD_MAX_EPSILON_PER_STEP`)."""
         if not groups:
             return 0.0
         if groups not in self._pld:
-            self.compositions += 1
-            self._pld[groups] = float(composed_epsilon(list(groups), self.delta))
+            if any(m.mechanism == "laplace"
+                   and m.sensitivity_kw / m.noise_scale_kw > PLD_MAX_EPSILON_PER_STEP
+                   for m, _ in groups):
+                self._pld[groups] = self.basic(groups)
+            else:
+                self.compositions += 1
+                self._pld[groups] = float(composed_epsilon(list(groups), self.delta))
         return self._pld[groups]
 
     def basic(self, groups: Groups) -> float:
