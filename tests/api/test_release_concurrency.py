@@ -1,8 +1,9 @@
-"""Twenty releases at once against a budget that fits three: exactly three are made and
-seventeen refused with PrivacyBudgetExceededError, on SQLite and on PostgreSQL. The
-requests go to two real ``dpflex serve`` processes on the same database, so the check
-and the spend must be one transaction with the organisation locked across processes,
-not only across threads."""
+"""Twenty releases at once on one PV source (twenty runs, twenty draws of noise over the
+same instants) against a budget that fits three: exactly three are made and seventeen
+refused with PrivacyBudgetExceededError, on SQLite and on PostgreSQL. The requests go to
+two real ``dpflex serve`` processes on the same database, so the check and the spend
+must be one transaction with the organisation locked across processes, not only across
+threads."""
 
 from __future__ import annotations
 
@@ -16,19 +17,22 @@ import pytest
 from fastapi.testclient import TestClient
 
 from dpflex.api.app import create_app
-from release_support import EPSILON_PER_DAY, set_budget, succeeded_run, upload_inputs
+from release_support import composed, set_budget, upload_inputs
 from service_support import BACKENDS as _BACKENDS
 from service_support import (
     bearer,
     create_key,
     free_port,
     migrated_settings,
+    run_body,
     settings_env,
+    wait_for_status,
     wait_healthy,
 )
 
 RELEASES = 20
 FITS = 3
+STEPS = 4
 
 
 @pytest.mark.parametrize("backend", _BACKENDS)
@@ -37,8 +41,16 @@ def test_twenty_concurrent_releases_against_a_budget_of_three_make_exactly_three
         key = create_key(settings)
         with TestClient(create_app(settings), headers=bearer(key)) as client:
             fleet_id, profile_id = upload_inputs(client)
-            run_id = succeeded_run(client, fleet_id, profile_id)
-            set_budget(client, FITS * EPSILON_PER_DAY)
+            body = run_body(fleet_id, profile_id, steps=STEPS)
+            body["privacy"] = {"mechanism": "laplace", "epsilon": 0.5}
+            run_ids = []
+            for _ in range(RELEASES):
+                r = client.post("/api/runs", json=body)
+                assert r.status_code == 202, r.text
+                run_ids.append(int(r.json()["id"]))
+            for run_id in run_ids:
+                assert wait_for_status(client, run_id, timeout_s=300)["status"] == "succeeded"
+            set_budget(client, composed(FITS, steps=STEPS))
         servers, bases = [], []
         log = (tmp_path / "serve.log").open("ab")
         try:
@@ -71,7 +83,7 @@ def test_twenty_concurrent_releases_against_a_budget_of_three_make_exactly_three
             def release(i: int) -> httpx.Response:
                 with httpx.Client(base_url=bases[i % 2], timeout=120, headers=bearer(key)) as c:
                     start.wait()
-                    return c.post(f"/api/runs/{run_id}/releases")
+                    return c.post(f"/api/runs/{run_ids[i]}/releases")
 
             with ThreadPoolExecutor(max_workers=RELEASES) as pool:
                 answers = list(pool.map(release, range(RELEASES)))
@@ -84,7 +96,8 @@ def test_twenty_concurrent_releases_against_a_budget_of_three_make_exactly_three
             with httpx.Client(base_url=bases[0], timeout=60, headers=bearer(key)) as c:
                 ledger = c.get(f"/api/profiles/{profile_id}/ledger").json()
                 assert len(ledger["releases"]) == FITS
-                assert ledger["epsilon_max_window"] == pytest.approx(FITS * EPSILON_PER_DAY)
+                assert ledger["epsilon_max_window"] == pytest.approx(composed(FITS, steps=STEPS))
+                assert max(ledger["windows"]["spends"]) == FITS * STEPS
                 assert len(c.get("/api/releases").json()) == FITS
                 tokens = {a.json()["token"] for a in made}
                 assert len(tokens) == FITS
