@@ -374,9 +374,10 @@ class LedgerWindows:
 
 
 def ledger_windows(spends: Sequence[Spend], *, sensitivity_kw: float | None, delta: float,
-                   window_h: float = WINDOW_H) -> LedgerWindows:
+                   window_h: float = WINDOW_H, pld: bool = True) -> LedgerWindows:
     """PLD and basic epsilon of the 24-hour window starting at each instant of a ledger
-    (``sensitivity_kw`` None: the source has no Delta Q, every figure is nan)."""
+    (``sensitivity_kw`` None: the source has no Delta Q, every figure is nan; ``pld``
+    False: the PLD figures are left nan)."""
     span = _window_us(window_h)
     groups = _by_group(spends)
     keys = sorted(groups)
@@ -385,7 +386,7 @@ def ledger_windows(spends: Sequence[Spend], *, sensitivity_kw: float | None, del
     counts = (np.stack([_counts(groups[k], starts, span) for k in keys], axis=1) if keys
               else np.zeros((0, 0), dtype=np.int64))
     n = starts.size
-    pld = np.full(n, math.nan)
+    pld_eps = np.full(n, math.nan)
     basic = np.full(n, math.nan)
     if sensitivity_kw is not None:
         comp = Composer(sensitivity_kw, delta)
@@ -394,9 +395,9 @@ def ledger_windows(spends: Sequence[Spend], *, sensitivity_kw: float | None, del
             key = tuple(int(c) for c in counts[i])
             if key not in rows:
                 g = comp.groups(keys, list(key))
-                rows[key] = (comp.pld(g), comp.basic(g))
-            pld[i], basic[i] = rows[key]
-    return LedgerWindows(starts=tuple(instant_of_us(int(u)) for u in starts), epsilon=pld,
+                rows[key] = (comp.pld(g) if pld else math.nan, comp.basic(g))
+            pld_eps[i], basic[i] = rows[key]
+    return LedgerWindows(starts=tuple(instant_of_us(int(u)) for u in starts), epsilon=pld_eps,
                          epsilon_basic=basic,
                          spends=counts.sum(axis=1) if n else np.zeros(0, dtype=np.int64))
 
