@@ -1,5 +1,5 @@
 """The account commands of ``dpflex``: ``users create``, ``keys create``, ``keys revoke``,
-``orgs set-budget``.
+``orgs set-budget``, ``sources create``, ``sources list``, ``sources set``.
 
 They work on the database of ``DPFLEX_DATABASE_URL`` directly (no server needed), so an
 operator can create the first users of an organisation, or a key for a script.
@@ -11,7 +11,11 @@ import argparse
 import sys
 from typing import Any
 
-ACCOUNT_COMMANDS = ("users", "keys", "orgs")
+ACCOUNT_COMMANDS = ("users", "keys", "orgs", "sources")
+
+#: the option of each PV source field (errors name the option)
+SOURCE_OPTIONS = {"name": "--name", "sensitivity_kw": "--sensitivity-kw",
+                  "latitude": "--location", "longitude": "--location"}
 
 
 def add_account_commands(sub: Any) -> None:
@@ -53,8 +57,33 @@ def add_account_commands(sub: Any) -> None:
     sb.add_argument("--org", required=True, help="organisation name")
     sb.add_argument("--epsilon-per-day", required=True, metavar="X",
                     help="epsilon per 24-hour window, > 0, or 'none'")
-    sb.add_argument("--delta", type=float, help="delta at which Gaussian releases are "
-                    "converted to epsilon (default: keep the current one, 1e-6 at first)")
+    sb.add_argument("--delta", type=float, help="delta of the budget, in (0, 1e-3]: a "
+                    "window's spends are composed (PLD) at it (default: keep the current one, "
+                    "1e-6 at first)")
+    sources = sub.add_parser(
+        "sources", help="an organisation's PV sources and their sensitivity",
+        description="Manage PV sources on DPFLEX_DATABASE_URL. A profile belongs to a PV "
+        "source (a site, a meter, a feeder's households); its releases spend on the "
+        "source's privacy ledger, against the sensitivity declared here (docs/privacy.md).")
+    sources_sub = sources.add_subparsers(dest="sources_command", required=True)
+    sc = sources_sub.add_parser("create", help="declare a PV source")
+    sc.add_argument("--org", required=True, help="organisation name")
+    sc.add_argument("--name", required=True, help="the source's name (unique in ORG)")
+    sc.add_argument("--sensitivity-kw", required=True, metavar="X",
+                    help="ΔQ: the most one household can change the source's PV in one step "
+                    "[kW]")
+    sc.add_argument("--location", metavar="LAT,LON",
+                    help="latitude and longitude [degrees], e.g. 39.74,-105.18")
+    sl = sources_sub.add_parser("list", help="the organisation's PV sources, one JSON "
+                                "object per line")
+    sl.add_argument("--org", required=True, help="organisation name")
+    ss = sources_sub.add_parser(
+        "set", help="change a source's sensitivity (raising it is allowed; lowering it is "
+        "refused while releases exist on it)")
+    ss.add_argument("--org", required=True, help="organisation name")
+    ss.add_argument("--name", required=True, help="the source's name")
+    ss.add_argument("--sensitivity-kw", metavar="X", help="ΔQ [kW]")
+    ss.add_argument("--location", metavar="LAT,LON", help="latitude and longitude [degrees]")
 
 
 def _read_password() -> str:
@@ -87,6 +116,84 @@ def _set_budget(db: Any, args: argparse.Namespace) -> int:
     return 0
 
 
+def _number(option: str, text: str) -> float:
+    from .core.errors import InvalidParameterError
+
+    try:
+        return float(text)
+    except ValueError as err:
+        raise InvalidParameterError(option, f"must be a number, got {text!r}") from err
+
+
+def _location(text: str | None) -> tuple[float | None, float | None]:
+    from .core.errors import InvalidParameterError
+
+    if text is None:
+        return None, None
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise InvalidParameterError("--location", f"must be LAT,LON (two numbers), got "
+                                    f"{text!r}")
+    return _number("--location", parts[0].strip()), _number("--location", parts[1].strip())
+
+
+def _sources(db: Any, args: argparse.Namespace) -> int:
+    import json
+
+    from .core.errors import InvalidParameterError
+    from .services import pv_sources as service
+    from .services.audit import Actor
+    from .storage import accounts as account_repo
+    from .storage.errors import ConflictError, NotFoundError
+
+    with db.read() as session:
+        org = account_repo.get_organisation_by_name(session=session, name=args.org)
+    if org is None:
+        raise InvalidParameterError("--org", f"no organisation called {args.org!r}")
+    actor = Actor(organisation_id=org.id, user_id=None,
+                  name=f"dpflex sources {args.sources_command} (command line)")
+    try:
+        if args.sources_command == "list":
+            for source in service.list_sources(db, org.id):
+                print(json.dumps(source))
+            return 0
+        lat, lon = _location(args.location)
+        dq = (None if args.sensitivity_kw is None
+              else _number("--sensitivity-kw", args.sensitivity_kw))
+        if args.sources_command == "create":
+            out = service.create_source(db, actor, name=args.name, sensitivity_kw=dq,
+                                        latitude=lat, longitude=lon)
+            verb = "created"
+        else:
+            changes: dict[str, Any] = {}
+            if dq is not None:
+                changes["sensitivity_kw"] = dq
+            if args.location is not None:
+                changes.update(latitude=lat, longitude=lon)
+            if not changes:
+                raise InvalidParameterError("--sensitivity-kw",
+                                            "give --sensitivity-kw and/or --location")
+            try:
+                source = service.source_by_name(db, org.id, args.name)
+            except NotFoundError as err:
+                raise InvalidParameterError("--name", f"{args.org} has no PV source called "
+                                            f"{args.name!r}") from err
+            out = service.update_source(db, actor, int(source["id"]), changes)
+            verb = "changed"
+    except InvalidParameterError as err:
+        option = SOURCE_OPTIONS.get(err.parameter, err.parameter)
+        raise InvalidParameterError(option, err.detail) from err
+    except ConflictError as err:
+        option = SOURCE_OPTIONS.get(err.field or "", err.field)
+        raise ConflictError(f"{option}: {err.detail}" if option else err.detail,
+                            field=err.field) from err
+    where = ("" if out["latitude"] is None
+             else f", at {out['latitude']:g},{out['longitude']:g}")
+    print(f"dpflex: PV source {out['name']!r} of {args.org} {verb}: sensitivity "
+          f"{out['sensitivity_kw']:g} kW{where}")
+    return 0
+
+
 def run_account_command(args: argparse.Namespace) -> int:
     from .config import get_settings
     from .storage.database import Database
@@ -98,6 +205,8 @@ def run_account_command(args: argparse.Namespace) -> int:
         check_current(db.engine, settings)
         if args.command == "orgs":
             return _set_budget(db, args)  # through the services, not the API
+        if args.command == "sources":
+            return _sources(db, args)
         from .api.auth import accounts
 
         if args.command == "users":

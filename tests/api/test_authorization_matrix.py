@@ -33,6 +33,7 @@ from dpflex.config import Settings
 from dpflex.core.controllers import ControlSpec
 from dpflex.storage import accounts as account_repo
 from dpflex.storage import credentials as cred_repo
+from dpflex.storage import pv_sources as source_repo
 from dpflex.storage import releases as release_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
@@ -113,6 +114,11 @@ NEEDS: dict[tuple[str, str], tuple[str, bool]] = {
     ("GET", "/api/profiles/{profile_id}/ledger"): ("read", True),
     ("GET", "/api/organisation/privacy-budget"): ("read", False),
     ("PATCH", "/api/organisation"): ("admin", False),
+    ("GET", "/api/pv-sources"): ("read", False),
+    ("POST", "/api/pv-sources"): ("admin", False),
+    ("GET", "/api/pv-sources/{source_id}"): ("read", True),
+    ("PATCH", "/api/pv-sources/{source_id}"): ("admin", True),
+    ("GET", "/api/pv-sources/{source_id}/ledger"): ("read", True),
 }
 
 
@@ -158,6 +164,8 @@ class World:
     #: a succeeded, unseeded run (releasable) and one release of it
     release_run_id: int = 0
     release_id: int = 0
+    #: Local's default PV source (the profile's)
+    source_id: int = 0
     counter: itertools.count = field(default_factory=itertools.count)
 
     def user(self, role: str, org: str = "Local") -> Any:
@@ -254,6 +262,9 @@ def _world(settings: Settings) -> World:
         assert local is not None
         release_repo.set_budget(session=s, organisation_id=local.id, epsilon_per_day=1e6,
                                 delta=1e-6)
+        w.source_id = profile.pv_source_id
+        source_repo.update_source(session=s, source_id=w.source_id,
+                                  values={"sensitivity_kw": 1.0})
     queue = RunQueue.from_settings(settings)
     for run_id in (w.run_id, w.release_run_id):
         assert RunWorker(db=db, queue=queue, settings=settings).process(run_id) == "succeeded"
@@ -430,6 +441,16 @@ CALLS: dict[tuple[str, str], Call] = {
     ("GET", "/api/organisation/privacy-budget"): _simple("/api/organisation/privacy-budget"),
     ("PATCH", "/api/organisation"): _simple("/api/organisation", json={
         "privacy_budget_epsilon_per_day": 1e6}),
+    ("GET", "/api/pv-sources"): _simple("/api/pv-sources"),
+    ("POST", "/api/pv-sources"): lambda w, p: ("/api/pv-sources", {
+        "headers": w.headers(p), "json": {"name": f"site {next(w.counter)}"}}, 201),
+    ("GET", "/api/pv-sources/{source_id}"): lambda w, p: (
+        f"/api/pv-sources/{w.source_id}", {"headers": w.headers(p)}, 200),
+    ("PATCH", "/api/pv-sources/{source_id}"): lambda w, p: (
+        f"/api/pv-sources/{w.source_id}", {"headers": w.headers(p),
+                                           "json": {"latitude": 40.0, "longitude": -105.0}}, 200),
+    ("GET", "/api/pv-sources/{source_id}/ledger"): lambda w, p: (
+        f"/api/pv-sources/{w.source_id}/ledger", {"headers": w.headers(p)}, 200),
 }
 
 
