@@ -184,8 +184,8 @@ def _sources(db: Any, args: argparse.Namespace) -> int:
         option = SOURCE_OPTIONS.get(err.parameter, err.parameter)
         raise InvalidParameterError(option, err.detail) from err
     except ConflictError as err:
-        option = SOURCE_OPTIONS.get(err.field or "", err.field)
-        raise ConflictError(f"{option}: {err.detail}" if option else err.detail,
+        named = SOURCE_OPTIONS.get(err.field or "", err.field)
+        raise ConflictError(f"{named}: {err.detail}" if named else err.detail,
                             field=err.field) from err
     where = ("" if out["latitude"] is None
              else f", at {out['latitude']:g},{out['longitude']:g}")
