@@ -1,10 +1,10 @@
 // Account: your API keys (list, create: the key is shown once, revoke), your password
-// (changing it ends every session of yours, this one too) and the organisation's privacy
-// budget (admins set it).
+// (changing it ends every session of yours, this one too), the organisation's privacy
+// budget and its PV sources (admins set them).
 
 import { api, currentSession, rememberSession } from "./api.js";
 import { showError } from "./notice.js";
-import { budgetPanel } from "./releases.js";
+import { budgetPanel, sourcesPanel } from "./releases.js";
 import { confirmButton, el, fmtDate, setChildren } from "./util.js";
 
 const SCOPE_OF_ROLE = { viewer: ["read"], operator: ["read", "operate"],
@@ -55,6 +55,9 @@ export async function render(main) {
     el("section", { id: "budget", "aria-labelledby": "budget-h" },
       el("h2", { id: "budget-h" }, `Privacy budget of ${session.organisation.name}`),
       budgetPanel(session)),
+    el("section", { id: "sources", "aria-labelledby": "sources-h" },
+      el("h2", { id: "sources-h" }, "PV sources"),
+      sourcesPanel(session)),
     el("section", { "aria-labelledby": "password-h" },
       el("h2", { id: "password-h" }, "Password"),
       el("p", { class: "hint" }, "Changing it signs you out everywhere."), passwordForm));

@@ -4,7 +4,7 @@
 import { api } from "./api.js";
 import { purgeCharts, renderProfile } from "./charts.js";
 import { showError } from "./notice.js";
-import { showLedger } from "./releases.js";
+import { showLedger, sourcePicker } from "./releases.js";
 import { uploadPanel } from "./upload.js";
 import { confirmButton, el, fmt, fmtDate, setChildren } from "./util.js";
 
@@ -16,7 +16,9 @@ export async function render(main, { search }) {
   const ledger = el("div", { id: "profile-ledger", class: "chart-box" });
   const chartSection = el("section", { class: "panel", "aria-labelledby": "profile-chart-h", hidden: true },
     chartTitle, chart,
-    el("h3", { id: "profile-ledger-h" }, "Privacy budget ledger of this data"), ledgerWords, ledger);
+    el("h3", { id: "profile-ledger-h" }, "Privacy budget ledger of this profile's PV source"),
+    ledgerWords, ledger);
+  const picker = sourcePicker("profile-source");
   setChildren(main,
     el("h1", {}, "Profiles"),
     el("p", { class: "lede" }, "A profile is the aggregate PV and the weather, one row per ",
@@ -26,7 +28,9 @@ export async function render(main, { search }) {
       el("h2", { id: "profile-upload-h" }, "Upload a profile"),
       uploadPanel({
         kind: "profile", endpoint: "/api/profiles", templateHref: "/api/templates/profile.csv",
-        help: "Negative PV (night-time) is clipped to 0 and counted.",
+        help: "Negative PV (night-time) is clipped to 0 and counted. The profile joins the PV " +
+          "source you pick: every release of its runs spends on that source's privacy ledger.",
+        extra: picker,
         onUploaded: async (created) => { await refresh(); await showChart(created.id); },
       })),
     chartSection,

@@ -1,7 +1,8 @@
 // Releases: publish a run's reference behind a public link within the organisation's
 // privacy budget (the spend preview first, the link shown once), this run's releases
-// with revoke, the realised-noise audit of a release, a profile's ledger chart and the
-// organisation's budget (admins set it).
+// with revoke, the realised-noise audit of a release, the ledger chart of a profile's PV
+// source, the organisation's budget and its PV sources (admins set them), and the source
+// picker of the profile upload.
 
 import { api, currentSession } from "./api.js";
 import { renderFigure } from "./charts.js";
@@ -13,19 +14,24 @@ export function spendWords(preview) {
   const s = preview.spend;
   const b = preview.budget || {};
   if (!s) return preview.reason || "";
-  const w = b.worst_window || {};
-  const per = s.mechanism === "gaussian"
-    ? `ε ${fmt(s.epsilon_per_step, 4)} per step (ρ ${fmt(s.rho_per_step, 6)} zCDP converted at δ ${fmt(s.delta_per_step, 10)})`
-    : `ε ${fmt(s.epsilon_per_step, 4)} per step`;
-  const spend = `A release spends ${per} on ${plural(s.steps, "step")}: at most ` +
-    `ε ${fmt(s.epsilon_per_day, 4)} in any 24 hours.`;
+  const w = b.worst_window;
+  const per = `ε ${fmt(s.epsilon_per_step, 4)} per step (noise scale ${fmt(s.noise_scale_kw, 4)} kW ` +
+    `against the sensitivity ${fmt(s.sensitivity_kw, 4)} kW of PV source “${s.pv_source}”)`;
+  const day = `at most ε ${fmt(s.epsilon_per_day_pld, 4)} in any 24 hours (PLD at δ ${fmt(s.delta, 3)}; ` +
+    `${fmt(s.epsilon_per_day_basic, 4)} by basic composition)`;
+  if (!s.new_instants) return `${s.message || "This release spends nothing."}`;
+  const spend = `A release spends ${per} on ${plural(s.new_instants, "instant")}: ${day}.`;
   if (b.epsilon_per_day_cap === null || b.epsilon_per_day_cap === undefined) {
     return `${spend} No budget is set, so nothing can be released.`;
   }
-  return `${spend} In its fullest 24-hour window (from ${fmtDate(w.window_start)}) ` +
-    `ε ${fmt(w.epsilon_spent, 4)} of the budget ${fmt(b.epsilon_per_day_cap, 4)} is spent; ` +
-    (w.fits ? `after this release ${fmt(w.epsilon_remaining_after, 4)} would remain.`
-      : `only ${fmt(w.epsilon_remaining, 4)} remains, so this release does not fit.`);
+  if (!w) return spend;
+  return `${spend} With the source's earlier releases its fullest 24-hour window (from ` +
+    `${fmtDate(w.window_start)}) holds ε ${fmt(w.epsilon_spent, 4)} of the budget ` +
+    `${fmt(b.epsilon_per_day_cap, 4)}; ` +
+    (w.fits ? `after this release ε ${fmt(w.epsilon_after, 4)} (basic ${fmt(w.epsilon_basic_after, 4)}), ` +
+      (w.epsilon_remaining_after > 0 ? `${fmt(w.epsilon_remaining_after, 4)} would remain.` : "none would remain.")
+      : (w.epsilon_remaining > 0 ? `only ${fmt(w.epsilon_remaining, 4)} remains` : "none remains") +
+        ", so this release does not fit.");
 }
 
 function releaseRow(r, refresh, auditBox) {
@@ -33,8 +39,9 @@ function releaseRow(r, refresh, auditBox) {
     el("td", {}, r.id),
     el("td", {}, fmtDate(r.created_at)),
     el("td", {}, r.created_by),
+    el("td", {}, r.pv_source),
     el("td", { class: "num" }, fmt(r.epsilon_per_step, 4)),
-    el("td", { class: "num" }, fmt(r.epsilon_per_day_spent, 4)),
+    el("td", { class: "num" }, r.new_instants ? fmt(r.epsilon_per_day_spent, 4) : "0 (same draw)"),
     el("td", {}, r.active ? badge("public", "ok") : badge(`revoked ${fmtDate(r.revoked_at)}`, "cancelled")),
     el("td", {}, el("div", { class: "actions" },
       el("button", { type: "button", "data-audit": r.id,
@@ -86,8 +93,9 @@ export function publishSection(run) {
   const wrap = el("div", { class: "publish-wrap" },
     el("p", { class: "hint" }, "Publishing puts this run's released reference (timestamps and ",
       "reference_kw only: no PV, noise, fleet power or buildings) on a public page that ",
-      "anyone with its link can open, without signing in. It spends privacy budget on the ",
-      "profile's data, and revoking the link later does not give it back."),
+      "anyone with its link can open, without signing in. It spends privacy budget on each ",
+      "instant it covers, on the ledger of the profile's PV source (publishing this run ",
+      "again spends nothing more), and revoking the link later does not give it back."),
     preview, el("div", { class: "actions" }, button), shown, list, auditBox);
 
   async function loadPreview() {
@@ -119,7 +127,7 @@ export function publishSection(run) {
       } else {
         setChildren(list, el("table", { class: "data", id: "release-table" },
           el("caption", {}, "Releases of this run"),
-          el("thead", {}, el("tr", {}, ["id", "released", "by", "ε per step", "ε per day", "link", ""]
+          el("thead", {}, el("tr", {}, ["id", "released", "by", "PV source", "ε per step", "ε per day", "link", ""]
             .map((h) => el("th", { scope: "col" }, h)))),
           el("tbody", {}, releases.map((r) => releaseRow(r, refresh, auditBox)))));
       }
@@ -138,9 +146,11 @@ export function publishSection(run) {
       setChildren(shown, el("p", { class: "notice-inline" },
         "Published. The public link (copy it now: it is shown once, only its hash is kept): "),
       el("p", {}, link),
-      el("p", { class: "hint" }, `This release spent ε ${fmt(made.epsilon_per_day_spent, 4)} ` +
-        "in its 24 hours; " + (made.budget.epsilon_remaining_after === null ? ""
-        : `${fmt(made.budget.epsilon_remaining_after, 4)} remains in the fullest window.`)));
+      el("p", { class: "hint", id: "release-spent" }, made.new_instants
+        ? `This release spent ε ${fmt(made.epsilon_per_day_spent, 4)} in its 24 hours; ` +
+          (made.budget.none_remains ? "none remains in the fullest window."
+            : `${fmt(made.budget.epsilon_remaining_after, 4)} remains in the fullest window.`)
+        : made.spend.message));
     } catch (err) {
       showError(err);
     }
@@ -151,17 +161,23 @@ export function publishSection(run) {
   return wrap;
 }
 
-/** The ledger chart of profile `id` into `node` (ε per 24-hour window against the cap). */
+/** The ledger chart of profile `id`'s PV source into `node` (ε per 24-hour window
+ * against the cap). */
 export async function showLedger(id, node, words) {
   try {
     const ledger = await api(`/api/profiles/${id}/ledger`);
     const b = ledger.budget;
-    words.textContent = b.set
-      ? `${plural(ledger.releases.length, "release")} of this data; the fullest 24-hour window ` +
-        `holds ε ${fmt(ledger.epsilon_max_window, 4)} of the budget ${fmt(b.epsilon_per_day, 4)} ` +
-        `(${fmt(ledger.epsilon_remaining_min, 4)} remains there).`
-      : `${plural(ledger.releases.length, "release")} of this data. No budget is set: nothing ` +
-        "can be released until an admin sets one.";
+    const src = ledger.pv_source;
+    const of = `${plural(ledger.releases.length, "release")} on PV source “${src.name}”`;
+    const most = ledger.epsilon_max_window;
+    words.textContent = src.sensitivity_kw === null
+      ? `${of}. Its sensitivity is not set: nothing of it can be released until an admin sets it.`
+      : b.set
+        ? `${of}; the fullest 24-hour window holds ε ${fmt(most ?? 0, 4)} (PLD; ` +
+          `${fmt(ledger.epsilon_basic_max_window ?? 0, 4)} by basic composition) of the budget ` +
+          `${fmt(b.epsilon_per_day, 4)} (` + (ledger.epsilon_remaining_min > 0
+            ? `${fmt(ledger.epsilon_remaining_min, 4)} remains there).` : "none remains there).")
+        : `${of}. No budget is set: nothing can be released until an admin sets one.`;
     node.dataset.export = `profile_${id}_ledger`;
     await renderFigure(node, ledger.figure,
       "Privacy ledger: epsilon spent per 24-hour window against the budget, one mark per release");
@@ -197,15 +213,119 @@ export function budgetPanel(session) {
       });
       setChildren(box,
         el("p", { id: "budget-now" }, b.set
-          ? `Budget: ε ${fmt(b.epsilon_per_day, 4)} per any 24-hour window of one profile's data ` +
-            `(Gaussian releases converted at δ ${fmt(b.delta, 10)}).`
+          ? `Budget: ε ${fmt(b.epsilon_per_day, 4)} at δ ${fmt(b.delta, 3)} per any 24-hour ` +
+            "window of one PV source."
           : "No budget is set: nothing can be released."),
         el("p", { class: "hint", id: "budget-explanation" }, b.explanation),
         b.ledgers.length ? el("ul", { id: "budget-ledgers" }, b.ledgers.map((l) => el("li", {},
-          `Data ${l.data_fingerprint.slice(0, 12)}… (profile ${l.profile_ids.join(", ") || "deleted"}): ` +
-          `${plural(l.releases, "release")}, fullest 24-hour window ε ${fmt(l.epsilon_max_window, 4)}`)))
+          `PV source “${l.pv_source}” (profiles ${l.profile_ids.join(", ") || "deleted"}): ` +
+          `${plural(l.releases, "release")}, fullest 24-hour window ε ` +
+          `${fmt(l.epsilon_max_window ?? 0, 4)} (basic ${fmt(l.epsilon_basic_max_window ?? 0, 4)})`)))
           : null,
         admin ? form : el("p", { class: "hint" }, "Only an admin can change it."));
+      box.dataset.state = "ready";
+    } catch (err) {
+      setChildren(box, el("p", { class: "error-detail" }, err.message));
+    }
+  }
+
+  load();
+  return box;
+}
+
+function sourceLabel(s) {
+  const dq = s.sensitivity_kw === null ? "sensitivity not set" : `ΔQ ${fmt(s.sensitivity_kw, 4)} kW`;
+  return `${s.name} (${dq}${s.is_default ? ", default" : ""})`;
+}
+
+/** The PV source picker of the profile upload: `{ node, fields }` for uploadPanel. */
+export function sourcePicker(id) {
+  const select = el("select", { id, name: "pv_source_id" });
+  const node = el("span", { class: "row-item" }, el("label", { for: id }, "PV source"), select);
+  api("/api/pv-sources").then((sources) => {
+    setChildren(select, ...sources.map((s) => el("option", { value: String(s.id),
+      selected: s.is_default ? "" : null }, sourceLabel(s))));
+    select.dataset.state = "ready";
+  }).catch((err) => setChildren(select, el("option", { value: "" }, err.message)));
+  return { node, fields: () => (select.value ? [["pv_source_id", select.value]] : []) };
+}
+
+/** The organisation's PV sources: everyone sees them, an admin declares one and sets its
+ * sensitivity ΔQ and location. */
+export function sourcesPanel(session) {
+  const box = el("div", { id: "sources-panel" }, el("p", { class: "hint" }, "Loading PV sources…"));
+  const admin = session.user.role === "admin";
+
+  function numberOrNull(input) {
+    return input.value.trim() === "" ? null : Number(input.value);
+  }
+
+  function locationFields(prefix, s = {}) {
+    const lat = el("input", { type: "number", id: `${prefix}-lat`, step: "any", min: "-90", max: "90",
+      value: s.latitude ?? "", placeholder: "latitude °" });
+    const lon = el("input", { type: "number", id: `${prefix}-lon`, step: "any", min: "-180", max: "180",
+      value: s.longitude ?? "", placeholder: "longitude °" });
+    return { lat, lon, nodes: [el("label", { for: `${prefix}-lat` }, "Latitude [°]"), lat,
+      el("label", { for: `${prefix}-lon` }, "Longitude [°]"), lon] };
+  }
+
+  function sourceRow(s) {
+    const dq = el("input", { type: "number", id: `source-${s.id}-dq`, min: "0", step: "any",
+      value: s.sensitivity_kw ?? "", placeholder: "not set" });
+    const where = locationFields(`source-${s.id}`, s);
+    const form = el("form", { class: "row", dataset: { source: s.id } },
+      el("label", { for: `source-${s.id}-dq` }, "ΔQ [kW]"), dq, ...where.nodes,
+      el("button", { type: "submit" }, "Save"));
+    form.addEventListener("submit", async (event) => {
+      event.preventDefault();
+      try {
+        await api(`/api/pv-sources/${s.id}`, { method: "PATCH", json: {
+          sensitivity_kw: numberOrNull(dq), latitude: numberOrNull(where.lat),
+          longitude: numberOrNull(where.lon) } });
+        await load();
+      } catch (err) {
+        showError(err);
+      }
+    });
+    return el("li", { dataset: { source: s.id } },
+      el("p", {}, el("strong", {}, s.name), s.is_default ? " (default)" : "", ": ",
+        s.sensitivity_kw === null ? "sensitivity not set, nothing of it can be released"
+          : `ΔQ ${fmt(s.sensitivity_kw, 4)} kW`,
+        s.latitude === null ? "" : `, at ${fmt(s.latitude, 6)}°, ${fmt(s.longitude, 6)}°`,
+        `; ${plural(s.releases, "release")}.`),
+      admin ? form : null);
+  }
+
+  async function load() {
+    try {
+      const sources = await api("/api/pv-sources");
+      const name = el("input", { type: "text", id: "source-name", maxlength: "200", required: "" });
+      const dq = el("input", { type: "number", id: "source-dq", min: "0", step: "any",
+        placeholder: "not set" });
+      const where = locationFields("source-new");
+      const create = el("form", { id: "source-form", class: "row" },
+        el("label", { for: "source-name" }, "Name"), name,
+        el("label", { for: "source-dq" }, "ΔQ [kW]"), dq, ...where.nodes,
+        el("button", { type: "submit", class: "primary" }, "Add PV source"));
+      create.addEventListener("submit", async (event) => {
+        event.preventDefault();
+        try {
+          await api("/api/pv-sources", { method: "POST", json: { name: name.value.trim(),
+            sensitivity_kw: numberOrNull(dq), latitude: numberOrNull(where.lat),
+            longitude: numberOrNull(where.lon) } });
+          await load();
+        } catch (err) {
+          showError(err);
+        }
+      });
+      setChildren(box,
+        el("p", { class: "hint" }, "A profile belongs to a PV source (a site, a meter, a ",
+          "feeder's households). Its sensitivity ΔQ is the most one household can change the ",
+          "source's PV in one step (the largest installation's AC rating, or a cap the data is ",
+          "clipped to): every release is accounted against it, whatever its run claimed. ",
+          "It can be raised at any time, lowered only while nothing of the source is released."),
+        el("ul", { id: "source-list" }, sources.map(sourceRow)),
+        admin ? create : el("p", { class: "hint" }, "Only an admin can add or change them."));
       box.dataset.state = "ready";
     } catch (err) {
       setChildren(box, el("p", { class: "error-detail" }, err.message));

@@ -32,9 +32,10 @@ export function parseCsv(text) {
 
 /**
  * An upload panel. `kind` is "fleet" or "profile"; `endpoint` the POST URL; `onUploaded`
- * gets the created resource.
+ * gets the created resource; `extra` (optional): `{ node, fields }`, a node shown beside
+ * the name and a function returning more form fields `[[name, value], ...]`.
  */
-export function uploadPanel({ kind, endpoint, templateHref, help, onUploaded }) {
+export function uploadPanel({ kind, endpoint, templateHref, help, onUploaded, extra = null }) {
   const inputId = `${kind}-file`;
   const nameId = `${kind}-name`;
   const fileInput = el("input", { type: "file", id: inputId, accept: ".csv,text/csv",
@@ -125,7 +126,7 @@ export function uploadPanel({ kind, endpoint, templateHref, help, onUploaded }) 
   const form = el("form", { class: "upload-form", novalidate: true },
     drop,
     el("div", { class: "row" },
-      el("label", { for: nameId }, "Name"), nameInput, submit),
+      el("label", { for: nameId }, "Name"), nameInput, extra ? extra.node : null, submit),
     status, errorBox, preview);
 
   form.addEventListener("submit", async (event) => {
@@ -134,6 +135,7 @@ export function uploadPanel({ kind, endpoint, templateHref, help, onUploaded }) 
     const body = new FormData();
     body.append("file", file, file.name);
     if (nameInput.value.trim()) body.append("name", nameInput.value.trim());
+    for (const [key, value] of extra ? extra.fields() : []) body.append(key, value);
     submit.disabled = true;
     status.textContent = `Uploading ${file.name}…`;
     errorBox.hidden = true;

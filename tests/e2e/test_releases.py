@@ -1,8 +1,9 @@
 """Browser tests of publishing (Chromium): the run page shows what a release would spend,
 Publish shows the public link once, the public page opens in a fresh context with no
 session (the chart drawn, no CSP violation, no private column), revoking it makes the
-link 404; the profile page draws the ledger, the new-run form says what a release would
-spend, and an admin sets the budget on the Account page."""
+link 404; the profile page draws its PV source's ledger and its upload form offers the
+sources, the new-run form says what a release would spend, and an admin sets a source's
+sensitivity and the budget on the Account page."""
 
 from __future__ import annotations
 
@@ -14,8 +15,8 @@ import pytest
 
 from dashboard_support import CSP_LISTENER, VIEWPORT, Server, screenshot
 from release_support import (
-    EPSILON_PER_DAY,
     PRIVATE_NAMES,
+    composed,
     secret_fleet_csv,
 )
 from service_support import profile_csv
@@ -55,25 +56,45 @@ def released_run(server: Server) -> dict[str, Any]:
 def test_publish_from_the_run_page_open_it_without_a_session_and_revoke(
     page: Any, browser: Any, server: Server, released_run: dict[str, Any]
 ) -> None:
-    # the admin sets the budget on the Account page (two releases' worth)
+    # before the source has a sensitivity nothing can be published
+    page.goto(f"/runs/{released_run['run_id']}#publish")
+    page.wait_for_selector("#release-preview[data-state=ready]")
+    assert "an admin sets its sensitivity" in page.inner_text("#release-blocked")
+    # the admin sets the default source's sensitivity and the budget on the Account page
     page.goto("/account")
+    page.wait_for_selector("#sources-panel[data-state=ready]")
+    assert "sensitivity not set" in page.inner_text("#source-list")
+    row = page.locator("#source-list li").first
+    row.locator("input[id$='-dq']").fill("3")
+    row.locator("input[id$='-lat']").fill("39.74")
+    row.locator("input[id$='-lon']").fill("-105.18")
+    row.locator("button[type=submit]").click()
+    page.wait_for_selector("#source-list:has-text('ΔQ 3 kW')")
+    assert "39.74°, -105.18°" in page.inner_text("#source-list")
+    page.fill("#source-name", "Roof B")
+    page.fill("#source-dq", "5")
+    page.click("#source-form button[type=submit]")
+    page.wait_for_selector("#source-list:has-text('Roof B')")
     page.wait_for_selector("#budget-panel[data-state=ready]")
     assert "No budget is set" in page.inner_text("#budget-now")
     assert "24-hour window" in page.inner_text("#budget-explanation")
-    page.fill("#budget-epsilon", str(2 * EPSILON_PER_DAY))
+    page.fill("#budget-epsilon", str(composed(2)))
     page.click("#budget-form button[type=submit]")
-    page.wait_for_selector("#budget-now:has-text('Budget: ε 24')")
+    page.wait_for_selector("#budget-now:has-text('Budget: ε 18.2263')")
+    screenshot(page, "account_sources")
 
     page.goto(f"/runs/{released_run['run_id']}#publish")
     page.wait_for_selector("#release-preview[data-state=ready]")
     spend = page.inner_text("#release-spend")
-    assert "ε 12 in any 24 hours" in spend and "12 would remain" in spend, spend
+    assert "in any 24 hours (PLD at δ" in spend and "would remain" in spend, spend
+    assert "“Default”" in spend, spend
     page.click("#publish-run")
     link = page.wait_for_selector("#release-url")
     url = link.get_attribute("href")
     assert url and "/public/releases/" in url
     page.wait_for_selector("#release-table [data-release]")
-    page.wait_for_selector("#release-spend:has-text('0 would remain')")
+    # publishing the same run again would spend nothing
+    page.wait_for_selector("#release-spend:has-text('spends nothing')")
     screenshot(page, "release_run_page")
     page.click("[data-audit]")
     page.wait_for_selector("#release-audit-chart[data-traces='3']")
@@ -92,8 +113,9 @@ def test_publish_from_the_run_page_open_it_without_a_session_and_revoke(
         assert answer is not None and answer.status == 200
         public.wait_for_selector("#release-chart[data-drawn='1']", timeout=20_000)
         text = public.inner_text("body")
-        for fact in ("ε per step", "ε per hour", "ε per day", "Laplace"):
-            assert fact in text
+        for fact in ("ε per step", "ε per hour", "ε per day", "Laplace", "PV source",
+                     "Default", "basic composition"):
+            assert fact in text, fact
         html = public.content()
         for name in PRIVATE_NAMES:
             assert name not in html, name
@@ -107,10 +129,15 @@ def test_publish_from_the_run_page_open_it_without_a_session_and_revoke(
         assert not [m for m in console if "Content Security Policy" in m]
         assert public.evaluate("() => window.__cspViolations || []") == []
 
-        # profile page: the ledger chart, one release
+        # profile page: its source's ledger chart, one release; the upload offers sources
         page.goto(f"/profiles?chart={released_run['profile_id']}")
         page.wait_for_selector("#profile-ledger[data-releases='1']")
-        assert "1 release" in page.inner_text("#profile-ledger-words")
+        assert "1 release on PV source “Default”" in page.inner_text("#profile-ledger-words")
+        page.wait_for_selector("#profile-source[data-state=ready]")
+        options = page.locator("#profile-source option").all_inner_texts()
+        assert options == ["Default (ΔQ 3 kW, default)", "Roof B (ΔQ 5 kW)"], options
+        assert page.input_value("#profile-source") == page.locator(
+            "#profile-source option").first.get_attribute("value")
 
         # new-run form: what a release of this run would spend
         page.goto(f"/new-run?profile={released_run['profile_id']}")
@@ -126,7 +153,7 @@ def test_publish_from_the_run_page_open_it_without_a_session_and_revoke(
         gone = public.goto(url)
         assert gone is not None and gone.status == 404
         assert public.inner_text("h1") == "No such release"  # a page, not raw JSON
-        # the epsilon stays spent: the same budget now leaves 12, not 24
-        page.wait_for_selector("#release-spend:has-text('0 would remain')")
+        # the draw stays spent: publishing it again still spends nothing
+        page.wait_for_selector("#release-spend:has-text('spends nothing')")
     finally:
         context.close()
