@@ -67,7 +67,7 @@ def _size(viewport: dict[str, int]) -> str:
 def _pages(runs: dict[str, Any]) -> list[tuple[str, str]]:
     miqp, greedy = runs["miqp"]["id"], runs["greedy"]["id"]
     return [("runs", "/runs"), ("run-page", f"/runs/{miqp}"), ("new-run", "/new-run"),
-            ("fleets", "/fleets"), ("profiles", "/profiles"),
+            ("fleets", "/fleets"), ("profiles", "/profiles"), ("account", "/account"),
             ("compare", f"/compare?runs={miqp},{greedy}"), ("not-found", "/no-such-page")]
 
 
