@@ -1,17 +1,22 @@
 """Shared helpers of the service tests (tests/api, tests/storage, tests/worker).
 
-Every database is created by running the Alembic migrations: a temporary SQLite file
-per test, or (when DPFLEX_TEST_POSTGRES_URL and DPFLEX_TEST_REDIS_URL are set) a fresh
-PostgreSQL schema per test with its own Redis queue name, dropped afterwards.
+Every database is made by the Alembic migrations: a temporary SQLite file per test,
+copied from one template that each test process migrates on first use, or (when
+DPFLEX_TEST_POSTGRES_URL and DPFLEX_TEST_REDIS_URL are set) a fresh PostgreSQL schema per
+test, migrated, with its own Redis queue name, dropped afterwards.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import functools
 import os
+import shutil
 import socket
+import sqlite3
 import subprocess
+import tempfile
 import time
 import uuid
 from collections.abc import Iterator
@@ -88,12 +93,33 @@ def postgres_settings(tmp_path: Path, **overrides: Any) -> Iterator[Settings]:
         admin.dispose()
 
 
+@functools.lru_cache(maxsize=1)
+def _migrated_sqlite_template() -> Path:
+    """A SQLite file migrated to head, once per test process (each xdist worker has its
+    own), removed when the process ends."""
+    folder = Path(tempfile.mkdtemp(prefix="dpflex-migrated-"))
+    atexit.register(shutil.rmtree, folder, True)
+    migrate.upgrade(sqlite_settings(folder))
+    return folder / "dpflex.sqlite3"
+
+
+def _copy_sqlite(source: Path, target: Path) -> None:
+    """``source`` into a new file ``target`` through SQLite's backup (the pages, whatever
+    the journal holds)."""
+    with contextlib.closing(sqlite3.connect(source)) as src, \
+            contextlib.closing(sqlite3.connect(target)) as dst:
+        src.backup(dst)
+
+
 @contextlib.contextmanager
 def migrated_settings(backend: str, tmp_path: Path, **overrides: Any) -> Iterator[Settings]:
-    """Settings of a freshly migrated database of ``backend`` ("sqlite" or "postgres")."""
+    """Settings of a freshly migrated database of ``backend`` ("sqlite" or "postgres"):
+    for SQLite a copy of the migrated template, so a test starts from the schema at head
+    without running the migrations again."""
     if backend == "sqlite":
         settings = sqlite_settings(tmp_path, **overrides)
-        migrate.upgrade(settings)
+        _copy_sqlite(_migrated_sqlite_template(), tmp_path / "dpflex.sqlite3")
+        assert settings.database_url == f"sqlite:///{tmp_path / 'dpflex.sqlite3'}"
         yield settings
         return
     with postgres_settings(tmp_path, **overrides) as settings:
@@ -224,8 +250,9 @@ def create_key(settings: Settings, *, email: str = "admin@example.org", role: st
                expires_days: int | None = None) -> str:
     """An API key of a user of ``org`` (the user, and the organisation, are created when
     new) straight in the database of ``settings``; ``scope`` defaults to the role's."""
-    from dpflex.api.auth import accounts
     from dpflex.api.auth.principal import ROLE_SCOPE
+    from dpflex.services import accounts
+    from dpflex.services.audit import Actor
     from dpflex.storage import accounts as account_repo
     from dpflex.storage.database import Database
 
@@ -235,9 +262,11 @@ def create_key(settings: Settings, *, email: str = "admin@example.org", role: st
             user = account_repo.get_user_by_email(session=session, email=email)
         if user is None:
             user, _ = accounts.create_user(db, organisation=org, email=email, role=role,
-                                           password=password)
+                                           password=password, actor_name="tests")
         _, key = accounts.create_key(db, user_id=user.id, scope=scope or ROLE_SCOPE[role],
-                                     expires_days=expires_days)
+                                     expires_days=expires_days, actor=Actor(
+                                         organisation_id=user.organisation_id,
+                                         user_id=user.id, name="tests"))
     finally:
         db.dispose()
     return key

@@ -12,12 +12,13 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from .account_cli import ACCOUNT_COMMANDS, add_account_commands, run_account_command
-from .core.controllers import CONTROLLERS, ControlSpec
 from .core.errors import DpflexError
-from .core.forecast import FORECASTERS
-from .core.privacy import PrivacySpec
 from .service_cli import SERVICE_COMMANDS, add_service_commands, run_service_command
 from .storage.errors import DatabaseUnreachableError
+
+# Each command imports what it needs when it runs: ``dpflex --help`` and the account
+# commands start without numpy, OpenDP (which pulls in scikit-learn) or SCIP; only
+# ``simulate`` (and ``simulate --help``, whose choices come from the core) imports them.
 
 EXIT_BAD_INPUT = 2
 
@@ -54,7 +55,33 @@ def _file_record(path: Path) -> dict[str, Any]:
     return {"file": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
 
 
-def _parser() -> argparse.ArgumentParser:
+def _add_fit_fleet(sub: Any) -> None:
+    fit = sub.add_parser(
+        "fit-fleet",
+        help="fit each building's thermal model from thermostat telemetry",
+        description="Fit the 1R1C model (docs/model.md) of every building in a thermostat "
+        "telemetry CSV (docs/formats.md) with the weather of a profile CSV, and write a "
+        "fleet CSV that 'dpflex simulate --fleet' accepts plus the fit report (JSON).",
+    )
+    fit.add_argument("--telemetry", type=Path, required=True, help="thermostat telemetry CSV")
+    fit.add_argument("--profile", type=Path, required=True,
+                     help="profile CSV whose temp_outdoor_c and ghi_w_m2 cover the telemetry")
+    fit.add_argument("--hvac-power-kw", type=float,
+                     help="rated electric power when ON of every unit [kW] (else the "
+                     "telemetry's hvac_power_kw column)")
+    fit.add_argument("--cop", type=float,
+                     help="nameplate cop of every unit (else the telemetry's cop column; "
+                     "without either, R assumes cop 2.5 and the report says so)")
+    fit.add_argument("--out", type=Path, required=True, help="fleet CSV to write")
+    fit.add_argument("--report", type=Path, help="fit report JSON to write")
+    fit.add_argument("--include-all", action="store_true",
+                     help="keep poorly identified buildings in the fleet too")
+    fit.add_argument("--quiet", action="store_true", help="no progress")
+
+
+def _parser(*, simulate: bool = True) -> argparse.ArgumentParser:
+    """The whole parser; with ``simulate=False`` the ``simulate`` command is listed but
+    its options (whose choices and defaults come from the core) are left out."""
     parser = argparse.ArgumentParser(prog="dpflex", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser(
@@ -64,10 +91,24 @@ def _parser() -> argparse.ArgumentParser:
         "CSV files, and write fleet.csv, profile.csv, timeseries.csv, buildings.csv and "
         "forecasts.csv and manifest.json into --out.",
     )
+    if simulate:
+        _add_simulate_options(sim)
+    _add_fit_fleet(sub)
+    sub.add_parser("bench", add_help=False,
+                   help="benchmark the controllers side by side (dpflex bench --help)")
+    add_service_commands(sub)
+    add_account_commands(sub)
+    return parser
+
+
+def _add_simulate_options(sim: argparse.ArgumentParser) -> None:
+    from .core.controllers import CONTROLLERS, ControlSpec
+    from .core.forecast import FORECASTERS
+
     src = sim.add_argument_group("inputs")
     src.add_argument("--demo", action="store_true",
                      help="the paper's case: 100 buildings, 432 ten-minute steps of July")
-    src.add_argument("--fleet", type=Path, help="fleet CSV (DOMAIN section 6)")
+    src.add_argument("--fleet", type=Path, help="fleet CSV (docs/formats.md)")
     src.add_argument("--profile", type=Path, help="PV and weather profile CSV")
     prv = sim.add_argument_group("privacy")
     prv.add_argument("--epsilon", type=float, help="per-step epsilon (demo: 0.1)")
@@ -87,32 +128,46 @@ def _parser() -> argparse.ArgumentParser:
                      help="R_w on (T - setpoint)^2 [1/°C²]")
     ctl.add_argument("--time-limit-s", type=float, default=defaults.solve_time_limit_s,
                      help="SCIP wall-clock safety cap per step [s] (work limits end a solve)")
+    ctl.add_argument("--min-on-minutes", type=float, default=defaults.min_on_minutes_default,
+                     help="minimum on time of every compressor whose fleet row gives none "
+                     "[min, 0-240] (0: no limit)")
+    ctl.add_argument("--min-off-minutes", type=float, default=defaults.min_off_minutes_default,
+                     help="minimum off time of every compressor whose fleet row gives none "
+                     "[min, 0-240] (0: no limit)")
     ctl.add_argument("--steps", type=int, help="run only the first N steps of the profile")
-    fc = sim.add_argument_group("forecasts (DOMAIN section 9)")
+    fc = sim.add_argument_group("forecasts (docs/forecasts.md)")
     fc.add_argument("--forecast", choices=FORECASTERS, default=defaults.forecast,
                     help="what the controller knows of the future (default: "
                     f"{defaults.forecast}); 'perfect' is the paper's oracle, not achievable")
     fc.add_argument("--forecast-file", type=Path,
                     help="forecast CSV (issued_at, timestamp, pv_kw[, temp_outdoor_c, "
-                    "ghi_w_m2]) for --forecast uploaded")
+                    "ghi_w_m2]) for --forecast uploaded; with auto, one more candidate")
     fc.add_argument("--value-of-information", action="store_true",
                     help="also run the same noise with 'perfect' (one more closed loop)")
     fc.add_argument("--no-robust-margin", action="store_true",
                     help="plan on the plain comfort band (no margin against forecast error)")
     sim.add_argument("--out", type=Path, required=True, help="output folder")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
-    sub.add_parser("bench", add_help=False,
-                   help="benchmark the controllers side by side (dpflex bench --help)")
-    add_service_commands(sub)
-    add_account_commands(sub)
-    return parser
+
+
+def _check_forecast_file(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    """--forecast-file is needed by --forecast uploaded and allowed with auto (one of its
+    candidates); it must exist."""
+    if args.forecast == "uploaded" and args.forecast_file is None:
+        parser.error("--forecast uploaded needs --forecast-file")
+    if args.forecast_file is not None and args.forecast not in ("uploaded", "auto"):
+        parser.error("--forecast-file goes with --forecast uploaded or auto (a candidate)")
+    if args.forecast_file is not None and not args.forecast_file.is_file():
+        parser.error(f"--forecast-file: no such file: {args.forecast_file}")
 
 
 def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from .core.controllers import ControlSpec
+    from .core.privacy import PrivacySpec
     from .io.fleet_csv import read_fleet_csv
     from .io.profile_csv import read_profile_csv
     from .io.run_export import write_run_dir
-    from .run import execute_run
+    from .services.run_execution import execute_run
 
     control = ControlSpec(
         controller=args.controller,
@@ -123,11 +178,10 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         forecast=args.forecast,
         robust_margin=not args.no_robust_margin,
         value_of_information=args.value_of_information,
+        min_on_minutes_default=args.min_on_minutes,
+        min_off_minutes_default=args.min_off_minutes,
     )
-    if (args.forecast == "uploaded") != (args.forecast_file is not None):
-        parser.error("--forecast-file goes with --forecast uploaded, and only with it")
-    if args.forecast_file is not None and not args.forecast_file.is_file():
-        parser.error(f"--forecast-file: no such file: {args.forecast_file}")
+    _check_forecast_file(args, parser)
     data: dict[str, Any]
     if args.demo:
         if args.fleet or args.profile:
@@ -208,17 +262,92 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     return 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = _parser()
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["bench"]:
-        from bench.run_bench import main as bench_main
+def _fit_fleet(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from .core.errors import InvalidParameterError
+    from .core.fit.thermal_fit import FitOptions, fit_fleet
+    from .core.physical_ranges import FLEET_RANGES
+    from .io.fleet_csv import fleet_to_csv
+    from .io.profile_csv import read_profile_csv
+    from .io.telemetry_csv import read_telemetry_csv
 
-        return bench_main(argv[1:])
+    for option, path in (("--telemetry", args.telemetry), ("--profile", args.profile)):
+        if not path.is_file():
+            parser.error(f"{option}: no such file: {path}")
+    for option, value, column in (("hvac_power_kw", args.hvac_power_kw, "hvac_power_kw"),
+                                  ("cop", args.cop, "cop")):
+        if value is not None and not FLEET_RANGES[column].contains(value):
+            raise InvalidParameterError(option, f"must be {FLEET_RANGES[column].words()},"
+                                        f" got {value:g}")
+    buildings = read_telemetry_csv(args.telemetry)
+    profile = read_profile_csv(args.profile)
+    options = FitOptions(hvac_power_kw=args.hvac_power_kw, cop=args.cop,
+                         include_all=args.include_all)
+
+    def progress(done: int, total: int) -> None:
+        if not args.quiet and (done == total or done % max(1, total // 10) == 0):
+            print(f"fit-fleet: {done}/{total} buildings fitted", file=sys.stderr)
+
+    result = fit_fleet(buildings, profile, options, progress)
+    report = result.report()
+    report["telemetry"] = _file_record(args.telemetry)
+    report["profile"] = _file_record(args.profile)
+    if args.report is not None:
+        args.report.write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
+    counts = report["counts"]
+    if result.fleet is None:
+        print(f"dpflex: error: no building is usable ({counts}); nothing written to "
+              f"{args.out}{'' if args.report is None else '; see the report ' + str(args.report)}",
+              file=sys.stderr)
+        return EXIT_BAD_INPUT
+    args.out.write_text(fleet_to_csv(result.fleet), encoding="utf-8")
+    for b in result.buildings:
+        if b.verdict != "usable":
+            print(f"fit-fleet: {b.building_id}: {b.verdict}: {'; '.join(b.reasons)}",
+                  file=sys.stderr)
+    print(json.dumps({"out": str(args.out), "report": None if args.report is None
+                      else str(args.report), "counts": counts,
+                      "kept": len(result.kept)}, indent=2))
+    return 0
+
+
+REPOSITORY = Path(__file__).resolve().parents[2]
+"""The source checkout this package runs from (``backend/dpflex/cli.py``): its ``bench/``
+directory holds the benchmark, which is not installed with the product."""
+
+
+def _bench(argv: list[str]) -> int:
+    """``dpflex bench``: run ``bench/run_bench.py`` of the source checkout (``make bench``)."""
+    import importlib
+
+    if not (REPOSITORY / "bench" / "run_bench.py").is_file():
+        print("dpflex: error: the benchmark is part of the source repository (bench/), not "
+              "of the installed package: run `make bench` in a checkout", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if str(REPOSITORY) not in sys.path:
+        sys.path.insert(0, str(REPOSITORY))
+    try:
+        run_bench = importlib.import_module("bench.run_bench")
+    except ModuleNotFoundError as err:
+        if err.name != "cvxpy":
+            raise
+        print("dpflex: error: the benchmark needs the 'bench' extra (cvxpy): "
+              "pip install -c constraints.txt -e '.[bench]'", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    code: int = run_bench.main(argv)
+    return code
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = _parser(simulate=argv[:1] == ["simulate"])
+    if argv[:1] == ["bench"]:
+        return _bench(argv[1:])
     args = parser.parse_args(argv)
     try:
         if args.command == "simulate":
             return _simulate(args, parser)
+        if args.command == "fit-fleet":
+            return _fit_fleet(args, parser)
         if args.command in SERVICE_COMMANDS:
             return run_service_command(args)
         if args.command in ACCOUNT_COMMANDS:

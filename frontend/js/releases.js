@@ -29,9 +29,14 @@ export function spendWords(preview) {
     `${fmtDate(w.window_start)}) holds ε ${fmt(w.epsilon_spent, 4)} of the budget ` +
     `${fmt(b.epsilon_per_day_cap, 4)}; ` +
     (w.fits ? `after this release ε ${fmt(w.epsilon_after, 4)} (basic ${fmt(w.epsilon_basic_after, 4)}), ` +
-      (w.epsilon_remaining_after > 0 ? `${fmt(w.epsilon_remaining_after, 4)} would remain.` : "none would remain.")
-      : (w.epsilon_remaining > 0 ? `only ${fmt(w.epsilon_remaining, 4)} remains` : "none remains") +
-        ", so this release does not fit.");
+      `${remains(w.epsilon_remaining_after, "would remain")}.`
+      : `${w.epsilon_remaining === 0 ? "nothing remains" : `only ${remains(w.epsilon_remaining)}`}, so this release does not fit.`);
+}
+
+/** What remains of the budget, in words: the API sends 0 (never dust, never negative) when
+ * nothing remains. */
+function remains(epsilon, verb = "remains") {
+  return epsilon === 0 ? `nothing ${verb}` : `${fmt(epsilon, 4)} ${verb}`;
 }
 
 function releaseRow(r, refresh, auditBox) {
@@ -125,11 +130,11 @@ export function publishSection(run) {
       if (!releases.length) {
         setChildren(list, el("p", { class: "hint" }, "Not published yet."));
       } else {
-        setChildren(list, el("table", { class: "data", id: "release-table" },
+        setChildren(list, el("div", { class: "table-scroll" }, el("table", { class: "data", id: "release-table" },
           el("caption", {}, "Releases of this run"),
           el("thead", {}, el("tr", {}, ["id", "released", "by", "PV source", "ε per step", "ε per day", "link", ""]
             .map((h) => el("th", { scope: "col" }, h)))),
-          el("tbody", {}, releases.map((r) => releaseRow(r, refresh, auditBox)))));
+          el("tbody", {}, releases.map((r) => releaseRow(r, refresh, auditBox))))));
       }
     } catch (err) {
       setChildren(list, el("p", { class: "error-detail" }, err.message));
@@ -148,8 +153,7 @@ export function publishSection(run) {
       el("p", {}, link),
       el("p", { class: "hint", id: "release-spent" }, made.new_instants
         ? `This release spent ε ${fmt(made.epsilon_per_day_spent, 4)} in its 24 hours; ` +
-          (made.budget.none_remains ? "none remains in the fullest window."
-            : `${fmt(made.budget.epsilon_remaining_after, 4)} remains in the fullest window.`)
+          `${remains(made.budget.epsilon_remaining_after)} in the fullest window.`
         : made.spend.message));
     } catch (err) {
       showError(err);
@@ -175,8 +179,7 @@ export async function showLedger(id, node, words) {
       : b.set
         ? `${of}; the fullest 24-hour window holds ε ${fmt(most ?? 0, 4)} (PLD; ` +
           `${fmt(ledger.epsilon_basic_max_window ?? 0, 4)} by basic composition) of the budget ` +
-          `${fmt(b.epsilon_per_day, 4)} (` + (ledger.epsilon_remaining_min > 0
-            ? `${fmt(ledger.epsilon_remaining_min, 4)} remains there).` : "none remains there).")
+          `${fmt(b.epsilon_per_day, 4)} (${remains(ledger.epsilon_remaining_min)} there).`
         : `${of}. No budget is set: nothing can be released until an admin sets one.`;
     node.dataset.export = `profile_${id}_ledger`;
     await renderFigure(node, ledger.figure,

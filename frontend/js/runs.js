@@ -15,7 +15,7 @@ export const PAGE_SIZE = 20;
 
 const STATUSES = ["queued", "running", "succeeded", "failed", "cancelled"];
 const CONTROLLERS = ["miqp", "greedy"];
-const FORECASTERS = ["perfect", "persistence", "day-persistence", "clearsky-persistence", "ml", "uploaded"];
+const FORECASTERS = ["perfect", "auto", "persistence", "day-persistence", "clearsky-persistence", "ml", "uploaded"];
 const SORTS = [["created", "created"], ["duration", "duration [s]"], ["rmse", "tracking RMSE [kW]"]];
 const FILTERS = ["status", "fleet_id", "profile_id", "controller", "forecaster"];
 
@@ -189,22 +189,37 @@ export async function render(main, { search }) {
     }
   }
 
+  // One Cancel button per active run, moved into each rebuilt row (an active row is rebuilt
+  // every second), so its first click ("Confirm cancel") survives the refresh: cancelling
+  // asks twice, like Delete and Revoke.
+  const cancelButtons = new Map();
+
+  function cancelButton(runId) {
+    let button = cancelButtons.get(runId);
+    if (!button) {
+      button = confirmButton("Cancel", "Confirm cancel", async () => {
+        try {
+          await api(`/api/runs/${runId}/cancel`, { method: "POST" });
+        } catch (err) {
+          showError(err);
+        }
+        refreshNow();
+      }, { dataset: { focusKey: `cancel-${runId}` }, "aria-label": `Cancel run ${runId}` });
+      cancelButtons.set(runId, button);
+    }
+    return button;
+  }
+
   function row(run) {
     const p = run.privacy;
     const actions = [el("a", { href: `/runs/${run.id}`, class: "button",
       dataset: { focusKey: `open-${run.id}` } }, "Open")];
     if (ACTIVE.has(run.status) && !run.cancel_requested) {
-      actions.push(el("button", { type: "button", class: "danger", dataset: { focusKey: `cancel-${run.id}` },
-        "aria-label": `Cancel run ${run.id}`, onclick: async (event) => {
-          event.target.disabled = true;
-          try {
-            await api(`/api/runs/${run.id}/cancel`, { method: "POST" });
-          } catch (err) {
-            showError(err);
-          }
-          refreshNow();
-        } }, "Cancel"));
-    } else if (!ACTIVE.has(run.status)) {
+      actions.push(cancelButton(run.id));
+    } else {
+      cancelButtons.delete(run.id);
+    }
+    if (!ACTIVE.has(run.status)) {
       actions.push(confirmButton("Delete", "Confirm delete", async () => {
         try {
           await api(`/api/runs/${run.id}`, { method: "DELETE" });
@@ -229,23 +244,23 @@ export async function render(main, { search }) {
     return el("tr", { dataset: { run: run.id, status: run.status } },
       el("th", { scope: "row" }, el("span", { class: "check" }, pick,
         el("a", { href: `/runs/${run.id}` }, `#${run.id}`))),
-      el("td", {}, `${run.fleet_name} · ${run.profile_name}`,
+      el("td", { "data-label": "fleet · profile" }, `${run.fleet_name} · ${run.profile_name}`,
         el("div", { class: "hint" }, plural(run.n_buildings, "building"))),
-      el("td", {}, `${p.mechanism} ε = ${fmt(p.epsilon, 4)}`,
+      el("td", { "data-label": "privacy" }, `${p.mechanism} ε = ${fmt(p.epsilon, 4)}`,
         el("div", { class: "hint" }, `b = ${fmt(p.scale_kw, 3)} kW`),
         p.seeded ? badge("NOT private", "danger")
           : run.accounting?.protection === "none" ? badge("no meaningful protection", "danger")
             : run.accounting?.protection === "weak" ? badge("weak protection", "warn") : null),
-      el("td", {}, run.control.controller,
+      el("td", { "data-label": "controller · forecaster" }, run.control.controller,
         el("div", { class: "hint" }, run.control.forecast ?? "perfect")),
-      el("td", {}, badge(run.cancel_requested && run.status === "running" ? "cancelling" : run.status),
+      el("td", { "data-label": "status" }, badge(run.cancel_requested && run.status === "running" ? "cancelling" : run.status),
         run.error ? el("div", { class: "hint error-detail" }, run.error.detail) : null),
-      el("td", { class: "progress-cell" }, progressBar(run)),
-      el("td", {}, fmtDate(run.created_at)),
-      el("td", { class: "num duration" }, run.duration_s === null || run.duration_s === undefined
+      el("td", { class: "progress-cell", "data-label": "progress" }, progressBar(run)),
+      el("td", { "data-label": "created" }, fmtDate(run.created_at, { site: run.site_utc_offset_minutes })),
+      el("td", { class: "num duration", "data-label": "duration" }, run.duration_s === null || run.duration_s === undefined
         ? "–" : fmtDuration(run.duration_s)),
-      el("td", { class: "num rmse" }, rmse === null || rmse === undefined ? "–" : fmt(rmse, 3)),
-      el("td", {}, el("div", { class: "actions" }, actions)));
+      el("td", { class: "num rmse", "data-label": "RMSE [kW]" }, rmse === null || rmse === undefined ? "–" : fmt(rmse, 3)),
+      el("td", { class: "row-actions" }, el("div", { class: "actions" }, actions)));
   }
 
   remember();

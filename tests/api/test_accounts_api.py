@@ -13,13 +13,14 @@ from fastapi.testclient import TestClient
 from sqlalchemy import update
 
 from dpflex.api.app import create_app
-from dpflex.api.auth import accounts, secrets
 from dpflex.api.auth.errors import AuthenticationError
-from dpflex.core.errors import InvalidParameterError
+from dpflex.core.errors import ConflictError, InvalidParameterError
+from dpflex.services import accounts
+from dpflex.services import credentials as secrets
+from dpflex.services.audit import Actor
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.errors import ConflictError
 from dpflex.storage.models import ApiKeyRow, SessionRow
 from service_support import bearer, create_key, fleet_csv, profile_csv, run_body, upload_fleet
 
@@ -43,7 +44,7 @@ def _user(settings, email="op@example.org", role="operator", org="Local"):
     db = Database.from_settings(settings)
     try:
         return accounts.create_user(db, organisation=org, email=email, role=role,
-                                    password=PASSWORD)[0]
+                                    password=PASSWORD, actor_name="tests")[0]
     finally:
         db.dispose()
 
@@ -136,7 +137,7 @@ def test_a_password_change_ends_every_session_and_the_old_password(settings, cli
     assert short.status_code == 422 and short.json()["field"] == "new_password"
     ok = a.post("/api/users/me/password", headers=_csrf(ra),
                 json={"current_password": PASSWORD, "new_password": "new password 1"})
-    assert ok.status_code == 204
+    assert ok.status_code == 200 and ok.json() == {"sessions_ended": 2, "api_keys_revoked": 0}
     assert a.get("/api/session").status_code == 401
     assert b.get("/api/session").status_code == 401
     fresh = TestClient(a.app)
@@ -155,13 +156,42 @@ def test_a_password_change_revokes_the_users_api_keys_unless_told_not_to(
     body = {"current_password": PASSWORD, "new_password": "new password 1"}
     if revoke is not None:
         body["revoke_api_keys"] = revoke
-    assert a.post("/api/users/me/password", headers=_csrf(signed), json=body).status_code == 204
+    changed = a.post("/api/users/me/password", headers=_csrf(signed), json=body)
+    assert changed.status_code == 200
+    assert changed.json()["api_keys_revoked"] == (0 if revoke is False else 1)
     with_mine, with_theirs = (TestClient(a.app, headers=bearer(k)) for k in (mine, theirs))
     assert with_mine.get("/api/runs").status_code == (200 if revoke is False else 401)
     assert with_theirs.get("/api/runs").status_code == 200  # only the user's own keys
     admin = TestClient(a.app, headers=bearer(create_key(settings)))
     entry = next(e for e in admin.get("/api/audit").json() if e["action"] == "password_changed")
     assert entry["detail"]["api_keys_revoked"] == (0 if revoke is False else 1)
+
+
+@pytest.mark.parametrize("revoke", [None, True, False])
+def test_a_first_password_revokes_no_key_unless_asked(settings, clients, revoke):
+    """The first-run admin signs in with the one-time link, makes a key, then sets a first
+    password: by default the key survives (nobody else knew an old password), and the
+    answer says how many keys went."""
+    db = Database.from_settings(settings)
+    try:
+        token = accounts.first_run_link_token(db, settings)
+    finally:
+        db.dispose()
+    browser = clients()
+    landed = browser.get(f"/api/session/link/{token}", follow_redirects=False)
+    assert landed.status_code == 303 and landed.headers["location"] == "/account?welcome=1"
+    csrf = _csrf(browser.get("/api/session"))
+    made = browser.post("/api/keys", headers=csrf, json={"scope": "admin"})
+    assert made.status_code == 201, made.text
+    script = TestClient(browser.app, headers=bearer(made.json()["key"]))
+    assert script.get("/api/runs").status_code == 200
+    body: dict[str, object] = {"new_password": "the first password"}
+    if revoke is not None:
+        body["revoke_api_keys"] = revoke
+    r = browser.post("/api/users/me/password", headers=csrf, json=body)
+    assert r.status_code == 200, r.text
+    assert r.json() == {"sessions_ended": 1, "api_keys_revoked": 1 if revoke is True else 0}
+    assert script.get("/api/runs").status_code == (401 if revoke is True else 200)
 
 
 def test_admins_manage_the_users_of_their_organisation_only(settings, client):
@@ -189,6 +219,22 @@ def test_admins_manage_the_users_of_their_organisation_only(settings, client):
     me = client.get("/api/session").json()["user"]
     assert client.patch(f"/api/users/{me['id']}", json={"role": "viewer"}).status_code == 409
     assert client.delete(f"/api/users/{me['id']}").status_code == 409
+
+
+def test_creating_a_user_reveals_no_account_of_another_organisation(settings, client):
+    """A taken e-mail gets one answer whichever organisation holds it: the same status and
+    the same body (the organisation is never named, nor whether it is the caller's)."""
+    create_key(settings, email="theirs@other.example", org="Other Co")
+    body = {"role": "viewer", "password": PASSWORD}
+    assert client.post("/api/users", json={**body, "email": "mine@example.org"}).status_code == 201
+    own = client.post("/api/users", json={**body, "email": "MINE@example.org"})
+    other = client.post("/api/users", json={**body, "email": "THEIRS@other.example"})
+    assert own.status_code == other.status_code == 409
+    assert own.json() == {**other.json(), "detail": other.json()["detail"].replace(
+        "theirs@other.example", "mine@example.org")}
+    assert "Other Co" not in other.text and "exists" not in other.text
+    assert other.json()["field"] == "email"
+    assert "theirs@other.example" not in client.get("/api/users").text
 
 
 def test_the_active_runs_quota_answers_429_and_stores_nothing(settings, admin_key, clients):
@@ -266,7 +312,12 @@ def test_the_audit_log_records_who_did_what_for_the_organisations_admins(setting
     assert anonymous.get("/api/audit", headers=_csrf(signed)).status_code == 403  # operator
     other = TestClient(client.app, headers=bearer(create_key(
         settings, email="boss@other.example", org="Other")))
-    assert other.get("/api/audit").json() == []
+    # the other organisation's log holds its own admin and key (made by the tests), and
+    # nothing of the first organisation's
+    theirs = other.get("/api/audit").json()
+    assert sorted((e["action"], e["actor"]) for e in theirs) == [
+        ("key_created", "tests"), ("user_created", "tests")]
+    assert not {e["id"] for e in theirs} & {e["id"] for e in entries}
 
 
 def test_an_uploaded_forecast_counts_in_the_stored_bytes_quota(settings, admin_key, clients):
@@ -350,6 +401,7 @@ def test_a_key_expires_after_1_to_3650_days_from_the_command_line_and_the_api(
 def test_a_keys_scope_and_expiry_are_checked_and_a_refusal_names_its_field(settings):
     user = _user(settings)
     db = Database.from_settings(settings)
+    actor = Actor(organisation_id=user.organisation_id, user_id=user.id, name="tests")
     try:
         for kwargs, field, says in (
                 ({"scope": "root"}, "scope", "must be one of read, operate, admin, got 'root'"),
@@ -358,13 +410,14 @@ def test_a_keys_scope_and_expiry_are_checked_and_a_refusal_names_its_field(setti
                 ({"scope": "read", "expires_days": 3651}, "expires_days",
                  "must be in [1, 3650], got 3651")):
             with pytest.raises(InvalidParameterError) as refused:
-                accounts.create_key(db, user_id=user.id, **kwargs)
+                accounts.create_key(db, user_id=user.id, actor=actor, **kwargs)
             assert refused.value.parameter == field and refused.value.detail == says
-        row, _ = accounts.create_key(db, user_id=user.id, scope="read", label="nightly export")
+        row, _ = accounts.create_key(db, user_id=user.id, scope="read", label="nightly export",
+                                     actor=actor)
         assert row.label == "nightly export" and row.expires_at is None
         with pytest.raises(AuthenticationError, match="^the user of this request no longer "
                            "exists$"):
-            accounts.create_key(db, user_id=user.id + 1000, scope="read")
+            accounts.create_key(db, user_id=user.id + 1000, scope="read", actor=actor)
     finally:
         db.dispose()
 
@@ -373,7 +426,7 @@ def test_a_new_users_role_email_organisation_and_password_are_checked_by_field(s
     db = Database.from_settings(settings)
     try:
         good = {"organisation": "Local", "email": "a@example.org", "role": "viewer",
-                "password": PASSWORD}
+                "password": PASSWORD, "actor_name": "tests"}
         for change, field in (({"role": "root"}, "role"), ({"email": "no-at-sign"}, "email"),
                               ({"email": "a@b@c"}, "email"), ({"organisation": "  "}, "org"),
                               ({"organisation": "x" * 201}, "org"),
@@ -400,22 +453,28 @@ def test_a_new_users_role_email_organisation_and_password_are_checked_by_field(s
         assert not created and keyless.password_hash is None
         assert keyless.organisation_id == user.organisation_id
         # an admin's API call: into the admin's organisation, the same checks and words
+        actor = Actor(organisation_id=user.organisation_id, user_id=user.id, name="tests")
         for change, field, says in (
                 ({"role": "root"}, "role", "must be one of viewer, operator, admin, got 'root'"),
                 ({"email": "nope"}, "email", "'nope' is not an e-mail address"),
                 ({"password": "too short"}, "password", "must have at least 10 characters")):
-            args = {"email": "c@example.org", "role": "operator", "password": PASSWORD}
+            args = {"email": "c@example.org", "role": "operator", "password": PASSWORD,
+                    "actor": actor}
             with pytest.raises(InvalidParameterError) as refused:
                 accounts.create_user_in(db, organisation_id=user.organisation_id,
                                         **(args | change))
             assert (refused.value.parameter, refused.value.detail) == (field, says), change
         with pytest.raises(ConflictError) as taken:
             accounts.create_user_in(db, organisation_id=user.organisation_id,
-                                    email="B@example.org", role="viewer", password=PASSWORD)
+                                    email="B@example.org", role="viewer", password=PASSWORD,
+                                    actor=actor)
         assert taken.value.field == "email"
-        assert taken.value.detail == "a user with e-mail b@example.org already exists"
+        assert taken.value.detail == ("e-mail b@example.org cannot be given to a new user: an "
+                                      "e-mail address signs in to one account of this "
+                                      "installation and this one is taken")
         made = accounts.create_user_in(db, organisation_id=user.organisation_id,
-                                       email="C@example.org", role="operator", password=PASSWORD)
+                                       email="C@example.org", role="operator", password=PASSWORD,
+                                       actor=actor)
         assert (made.email, made.role, made.organisation_id) == (
             "c@example.org", "operator", user.organisation_id)
         assert secrets.verify_password(PASSWORD, made.password_hash)

@@ -11,12 +11,14 @@ from fastapi.testclient import TestClient
 from sqlalchemy import select, update
 
 from dpflex.api.app import create_app
-from dpflex.api.auth import accounts, dependencies
+from dpflex.api.auth import dependencies
 from dpflex.api.auth.errors import (
     AuthenticationError,
     PermissionDeniedError,
     TooManyAttemptsError,
 )
+from dpflex.services import accounts
+from dpflex.services.audit import Actor
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import ApiKeyRow, SessionRow, SignInFailureRow
@@ -40,7 +42,7 @@ def _user(settings, email="op@example.org", role="operator", org="Local", passwo
     db = Database.from_settings(settings)
     try:
         return accounts.create_user(db, organisation=org, email=email, role=role,
-                                    password=password)[0]
+                                    password=password, actor_name="tests")[0]
     finally:
         db.dispose()
 
@@ -166,13 +168,18 @@ def test_the_first_run_link_signs_in_once(settings, anonymous):
     db.dispose()
     assert token is not None
     r = anonymous.get(f"/api/session/link/{token}", follow_redirects=False)
-    assert r.status_code == 303 and r.headers["location"] == "/"
+    assert r.status_code == 303 and r.headers["location"] == "/account?welcome=1"
     assert "HttpOnly" in r.headers["set-cookie"]
     me = anonymous.get("/api/session").json()
     assert me["user"]["email"] == accounts.FIRST_ADMIN_EMAIL
     assert me["organisation"]["name"] == "Local" and me["user"]["role"] == "admin"
     fresh = TestClient(anonymous.app)
     assert fresh.get(f"/api/session/link/{token}", follow_redirects=False).status_code == 401
+    # a browser opening the used link again gets a page that says so, with a way on
+    page = fresh.get(f"/api/session/link/{token}", headers={"accept": "text/html"})
+    assert page.status_code == 401 and page.headers["content-type"].startswith("text/html")
+    assert "This sign-in link is unknown, used or expired" in page.text
+    assert 'href="/sign-in"' in page.text and '"detail"' not in page.text
 
 
 def test_the_first_run_admin_without_a_password_cannot_sign_in_by_password(settings,
@@ -235,7 +242,7 @@ def test_a_keys_last_use_is_recorded_and_written_at_most_once_a_minute(settings,
     assert last_used() > first  # older than a minute: written again
 
 
-# -- session 5 of issue 12: sign-in, sessions, throttle and origin rules, each stated
+# -- sign-in, sessions, throttle and origin rules, each stated
 #    with the clock the code reads (dpflex.storage.clock.utcnow, as imported by the
 #    accounts and dependencies modules) set by the test: no wall-clock thresholds
 
@@ -298,11 +305,12 @@ def test_a_session_ends_session_ttl_h_after_sign_in_and_expired_ones_are_deleted
 
 
 def test_an_ended_session_is_refused_in_those_words(settings, anonymous):
-    _user(settings)
+    user = _user(settings)
     _sign_in(anonymous)
     token = anonymous.cookies["dpflex_session"]
     db = Database.from_settings(settings)
-    accounts.end_session(db, token)
+    accounts.end_session(db, token, Actor(organisation_id=user.organisation_id,
+                                          user_id=user.id, name="tests"))
     db.dispose()
     r = anonymous.get("/api/session")
     assert r.status_code == 401 and r.json()["detail"] == "your session has ended: sign in again"
@@ -377,17 +385,21 @@ def test_a_successful_sign_in_clears_the_accounts_failures_not_the_addresss(sett
 def test_a_new_password_needs_the_current_one_and_a_user_who_still_exists(settings):
     user = _user(settings)
     db = Database.from_settings(settings)
+    actor = Actor(organisation_id=user.organisation_id, user_id=user.id, name="tests")
     try:
         with pytest.raises(PermissionDeniedError) as wrong:
             accounts.change_password(db, user_id=user.id, current_password="not it at all",
-                                     new_password="new password 1", revoke_api_keys=True)
+                                     new_password="new password 1", revoke_api_keys=True,
+                                     actor=actor)
         assert str(wrong.value) == "the current password is wrong"
         with pytest.raises(PermissionDeniedError):
             accounts.change_password(db, user_id=user.id, current_password=None,
-                                     new_password="new password 1", revoke_api_keys=True)
+                                     new_password="new password 1", revoke_api_keys=True,
+                                     actor=actor)
         with pytest.raises(AuthenticationError) as gone:
             accounts.change_password(db, user_id=user.id + 1000, current_password=PASSWORD,
-                                     new_password="new password 1", revoke_api_keys=True)
+                                     new_password="new password 1", revoke_api_keys=True,
+                                     actor=actor)
         assert str(gone.value) == "the user of this request no longer exists"
     finally:
         db.dispose()
@@ -413,7 +425,7 @@ def test_each_first_run_link_replaces_the_unused_one_and_none_comes_once_a_passw
         # the first-run admin has no password yet: the first one needs no current one
         first = anonymous.post("/api/users/me/password", headers=_csrf_headers(
             anonymous.get("/api/session")), json={"new_password": "the first password"})
-        assert first.status_code == 204, first.text
+        assert first.status_code == 200, first.text
         assert me["user"]["email"] == accounts.FIRST_ADMIN_EMAIL
         assert accounts.first_run_link_token(db, settings) is None
         assert _sign_in(anonymous, accounts.FIRST_ADMIN_EMAIL,

@@ -27,10 +27,11 @@ from fastapi.testclient import TestClient
 from sqlalchemy import update
 
 from dpflex.api.app import create_app
-from dpflex.api.auth import accounts
-from dpflex.api.auth.secrets import new_token, token_hash
 from dpflex.config import Settings
 from dpflex.core.controllers import ControlSpec
+from dpflex.services import accounts
+from dpflex.services.audit import Actor
+from dpflex.services.credentials import new_token, token_hash
 from dpflex.storage import accounts as account_repo
 from dpflex.storage import credentials as cred_repo
 from dpflex.storage import pv_sources as source_repo
@@ -76,6 +77,8 @@ NEEDS: dict[tuple[str, str], tuple[str, bool]] = {
     ("DELETE", "/api/fleets/{fleet_id}"): ("operate", True),
     ("GET", "/api/fleets/{fleet_id}/buildings.csv"): ("read", True),
     ("GET", "/api/fleets/{fleet_id}/buildings"): ("read", True),
+    ("POST", "/api/fleets/fit"): ("operate", True),  # its profile_id is one of Local's
+    ("GET", "/api/fleets/fit/{fit_id}"): ("read", True),
     ("POST", "/api/profiles"): ("operate", False),
     ("GET", "/api/profiles"): ("read", False),
     ("GET", "/api/profiles/{profile_id}.csv"): ("read", True),
@@ -171,7 +174,7 @@ class World:
     def user(self, role: str, org: str = "Local") -> Any:
         n = next(self.counter)
         return accounts.create_user(self.db, organisation=org, email=f"{role}{n}@{org}.example",
-                                    role=role, password=PASSWORD)[0]
+                                    role=role, password=PASSWORD, actor_name="tests")[0]
 
     def session_headers(self, user: Any) -> dict[str, str]:
         new = accounts.start_session(self.db, self.settings, user)
@@ -217,7 +220,8 @@ class World:
         return int(r.json()["id"])
 
     def key_of(self, user: Any, scope: str) -> tuple[str, str]:
-        row, key = accounts.create_key(self.db, user_id=user.id, scope=scope)
+        row, key = accounts.create_key(self.db, user_id=user.id, scope=scope, actor=Actor(
+            organisation_id=user.organisation_id, user_id=user.id, name="tests"))
         return row.id, key
 
 
@@ -326,6 +330,32 @@ def _upload(kind: str) -> Call:
     return call
 
 
+def _telemetry_csv() -> str:
+    """25 hourly samples of one building over the matrix's profile (``profile_csv(3)``)."""
+    from datetime import timedelta
+
+    start = small_profile(3).timestamp[0]
+    lines = ["timestamp,building_id,temp_indoor_c,hvac_on,hvac_power_kw"]
+    lines += [f"{(start + timedelta(hours=k)).isoformat()},b1,23.0,{k % 2},5.6"
+              for k in range(25)]
+    return "\n".join(lines) + "\n"
+
+
+def _fit_request(w: World, headers: dict[str, str]) -> dict[str, Any]:
+    return {"headers": headers, "data": {"profile_id": str(w.profile_id)},
+            "files": {"file": ("telemetry.csv", _telemetry_csv(), "text/csv")}}
+
+
+def _fit(w: World, principal: str) -> tuple[str, dict[str, Any], int]:
+    return "/api/fleets/fit", _fit_request(w, w.headers(principal)), 202
+
+
+def _fit_job(w: World) -> str:
+    r = w.client.post("/api/fleets/fit", **_fit_request(w, bearer(w.users["admin_key"])))
+    assert r.status_code == 202, r.text
+    return f"/api/fleets/fit/{r.json()['id']}"
+
+
 def _viewer_key(w: World) -> str:
     return f"/api/keys/{w.key_of(w.users['viewer'], 'read')[0]}"
 
@@ -368,7 +398,7 @@ CALLS: dict[tuple[str, str], Call] = {
     ("GET", "/api/session"): _simple("/api/session"),
     ("DELETE", "/api/session"): _session_ending("/api/session", 204),
     ("POST", "/api/users/me/password"): _session_ending(
-        "/api/users/me/password", 204,
+        "/api/users/me/password", 200,
         {"current_password": PASSWORD, "new_password": "another long password"}),
     ("GET", "/api/keys"): _simple("/api/keys"),
     ("POST", "/api/keys"): _simple("/api/keys", 201, json={"scope": "read"}),
@@ -386,6 +416,8 @@ CALLS: dict[tuple[str, str], Call] = {
     ("GET", "/api/fleets/{fleet_id}/buildings.csv"): _simple(
         "/api/fleets/{fleet_id}/buildings.csv"),
     ("GET", "/api/fleets/{fleet_id}/buildings"): _simple("/api/fleets/{fleet_id}/buildings"),
+    ("POST", "/api/fleets/fit"): _fit,
+    ("GET", "/api/fleets/fit/{fit_id}"): _fresh(_fit_job, 200),
     ("POST", "/api/profiles"): _upload("profiles"),
     ("GET", "/api/profiles"): _simple("/api/profiles"),
     ("GET", "/api/profiles/{profile_id}.csv"): _simple("/api/profiles/{profile_id}.csv"),

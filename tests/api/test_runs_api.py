@@ -11,7 +11,7 @@ from dpflex.api.app import create_app
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.privacy import PrivacySpec, privacy_accounting
 from dpflex.io.run_export import buildings_csv, timeseries_csv
-from dpflex.run import execute_run
+from dpflex.services.run_execution import execute_run
 from service_support import (
     bearer,
     fleet_csv,
@@ -114,6 +114,9 @@ def test_runs_keep_their_results_when_the_fleet_and_profile_are_deleted(client, 
         ({"privacy": {"epsilon": "lots", "sensitivity_kw": 3}}, 422, "privacy.epsilon"),
         ({"privacy": {"epsilon": 0.1}}, 422, "privacy.sensitivity_kw"),
         ({"control": {"horizon_steps": 0}}, 422, "control.horizon_steps"),
+        ({"control": {"min_on_minutes_default": 241}}, 422, "control.min_on_minutes_default"),
+        ({"control": {"min_off_minutes_default": -1}}, 422,
+         "control.min_off_minutes_default"),
         ({"control": {"controller": "pid"}}, 422, "control.controller"),
         ({"control": {"solve_time_limit_s": -1}}, 422, "control.solve_time_limit_s"),
         ({"control": {"unknown": 1}}, 422, "control.unknown"),

@@ -80,6 +80,8 @@ def _expect_exit_2(argv, capsys, *needles):
         (["--horizon-steps", "0"], ["horizon_steps"]),
         (["--horizon-steps", "two"], ["--horizon-steps"]),
         (["--time-limit-s", "-1"], ["solve_time_limit_s"]),
+        (["--min-on-minutes", "241"], ["min_on_minutes_default"]),
+        (["--min-off-minutes", "-5"], ["min_off_minutes_default"]),
         (["--steps", "1"], ["--steps"]),
         (["--seed", "-3"], ["seed"]),
     ],
@@ -229,6 +231,7 @@ def test_a_bad_forecast_file_is_exit_2_naming_file_row_and_column(inputs, tmp_pa
     assert err.count("\n") == 1
     assert not out.exists()
     _expect_exit_2(_args(inputs, out, "--forecast", "uploaded"), capsys, "--forecast-file")
-    _expect_exit_2(_args(inputs, out, "--forecast-file", str(bad)), capsys, "--forecast-file")
+    _expect_exit_2(_args(inputs, out, "--forecast", "persistence", "--forecast-file", str(bad)),
+                   capsys, "--forecast-file")
     _expect_exit_2(_args(inputs, out, "--forecast", "crystal-ball"), capsys, "--forecast")
     assert not out.exists()

@@ -1,4 +1,4 @@
-"""What operators of peer tools expect (issue 12, section 3), in real Chromium against a
+"""What operators of peer tools expect, in real Chromium against a
 real ``dpflex serve``, at 1280x800 and 390x844 without sideways scrolling: run again
 with a prefilled form; the runs list filtered, sorted, paged and picked for compare; the
 fleet's buildings table and a run's band excursions with one building's trace; the
@@ -259,6 +259,10 @@ def test_the_fleet_page_pages_its_buildings_and_a_run_shows_who_left_the_band(
     expect(page.locator("table.buildings thead")).to_contain_text("R [°C/kW]")
     expect(page.locator("table.buildings thead")).to_contain_text("HVAC power [kW]")
     expect(page.locator("table.buildings thead")).to_contain_text("band min [°C]")
+    # compressor protection columns: not given in this fleet, the organisation's default
+    expect(page.locator("table.buildings thead")).to_contain_text("min on [min]")
+    expect(page.locator("table.buildings thead")).to_contain_text("initially on [0/1]")
+    expect(page.locator("table.buildings tbody tr").first.locator("td").last).to_have_text("–")
     _no_sideways_scroll(page)
     _shot(page, tmp_path, "fleet-buildings")
     page.locator("#buildings-pager .pager-next").click()

@@ -23,6 +23,9 @@ from release_support import PROFILE_STEPS, succeeded_run, upload_inputs
 from service_support import BACKENDS as _BACKENDS
 from service_support import bearer, create_key, migrated_settings
 
+#: the revision this migration follows (the releases table as 0004 made it)
+BEFORE = "0007"
+
 _releases = sa.table(
     "releases", *(sa.column(c) for c in (
         "organisation_id", "ledger_id", "run_id", "profile_id", "data_fingerprint",
@@ -84,7 +87,7 @@ def test_releases_of_0004_move_onto_their_default_sources_ledger(backend, tmp_pa
                 client.get(f"/api/profiles/{profile_id}").json()["start"])
         starts = [(start + timedelta(hours=k)).astimezone(UTC).isoformat()
                   for k in range(PROFILE_STEPS)]
-        migrate.downgrade(settings, "0004")
+        migrate.downgrade(settings, BEFORE)
         engine = _engine(settings)
         try:
             with engine.begin() as conn:
@@ -124,7 +127,7 @@ def test_releases_of_0004_move_onto_their_default_sources_ledger(backend, tmp_pa
             refused = client.post(f"/api/runs/{run_c}/releases")  # PLD 35.4 > 30
             assert refused.status_code == 409, refused.text
             assert refused.json()["error"] == "PrivacyBudgetExceededError"
-        migrate.downgrade(settings, "0004")  # down keeps the releases on one ledger
+        migrate.downgrade(settings, BEFORE)  # down keeps the releases on one ledger
         assert _count(settings, "SELECT count(*) FROM releases") == 4
         assert _count(settings, "SELECT count(DISTINCT ledger_id) FROM releases") == 1
         migrate.upgrade(settings)

@@ -45,6 +45,10 @@ class FleetOut(BaseModel):
     key: str | None = Field(description="fixed key of a built-in fleet (the demo's: 'demo')")
     created_at: datetime
     links: dict[str, str]
+    fit_report: dict[str, Any] | None = Field(
+        default=None, description="the fit report of a fleet fitted from thermostat "
+        "telemetry (POST /api/fleets/fit), without the per-building series; shown by "
+        "GET /api/fleets/{id} only")
 
 
 class ProfileOut(BaseModel):
@@ -64,11 +68,14 @@ class ProfileOut(BaseModel):
     sha256: str
     key: str | None
     created_at: datetime
+    utc_offset_minutes: int | None = Field(
+        description="the UTC offset of the profile's first timestamp, as its file gave it "
+                    "[min] (the site's offset: -300 is UTC-05:00)")
     links: dict[str, str]
 
 
 class PrivacyIn(BaseModel):
-    """Noise of the released reference (DOMAIN section 4)."""
+    """Noise of the released reference (docs/privacy.md)."""
 
     model_config = ConfigDict(extra="forbid")
     mechanism: Literal["laplace", "gaussian"] = "laplace"
@@ -82,7 +89,7 @@ class PrivacyIn(BaseModel):
 
 
 class ControlIn(BaseModel):
-    """Controller settings (DOMAIN section 5); every field has the product default."""
+    """Controller settings (docs/model.md, Control problem); every field has the product default."""
 
     model_config = ConfigDict(extra="forbid")
     controller: Literal["miqp", "greedy"] = "miqp"
@@ -100,18 +107,27 @@ class ControlIn(BaseModel):
                                  description="SCIP's work per step [nodes x candidate "
                                  "sequences]; with the heuristics' budget it ends a step "
                                  "without the clock (reproducible decisions)")
-    forecast: Literal["perfect", "persistence", "day-persistence", "clearsky-persistence",
-                      "ml", "uploaded"] = Field(
+    forecast: Literal["perfect", "auto", "persistence", "day-persistence",
+                      "clearsky-persistence", "ml", "uploaded"] = Field(
         default=_CONTROL.forecast,  # type: ignore[arg-type]
-        description="what the controller knows of the future (DOMAIN section 9); 'perfect' "
+        description="what the controller knows of the future (docs/forecasts.md); 'perfect' "
         "is the paper's oracle assumption, not achievable; 'uploaded' uses the forecast "
-        "stored with the profile")
+        "stored with the profile; 'auto' (the default) takes, per lead, the forecaster that "
+        "beat persistence on the run's own past, else persistence (docs/forecasts.md)")
     robust_margin: bool = Field(default=_CONTROL.robust_margin,
                                 description="tighten the planning band by the learned "
                                 "forecast error")
     value_of_information: bool = Field(default=_CONTROL.value_of_information,
                                        description="also run the same noise with 'perfect' "
                                        "(one more closed loop)")
+    min_on_minutes_default: float = Field(
+        default=_CONTROL.min_on_minutes_default,
+        description="minimum on time of every compressor whose fleet row gives none [min], "
+        "0-240; 0: no limit (a hard limit; docs/model.md)")
+    min_off_minutes_default: float = Field(
+        default=_CONTROL.min_off_minutes_default,
+        description="minimum off time of every compressor whose fleet row gives none [min], "
+        "0-240; 0: no limit")
 
 
 class RunIn(BaseModel):
@@ -153,6 +169,9 @@ class RunOut(BaseModel):
     duration_s: float | None = Field(description="finished_at - started_at [s] (None until "
                                      "the run ended)")
     heartbeat_at: datetime | None
+    site_utc_offset_minutes: int | None = Field(
+        default=None, description="the site's UTC offset: that of the first timestamp of "
+                                  "the run's profile [min]; none once the profile is deleted")
     links: dict[str, str]
 
 

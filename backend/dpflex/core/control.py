@@ -10,6 +10,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
+from .compressor import CompressorState
 from .envelope import UnitFreedom
 from .thermal import DiscreteThermalModel
 
@@ -41,9 +42,11 @@ class StepContext:
         between its phases and raises RunCancelledError when it returns True (None: never)
     planning_model : the model to plan with when it differs from the run's (a comfort
         band tightened against forecast error); None: the run's model
+    compressor : the minimum on/off times and the spell every unit is in at the start of
+        the step (hard limits; ``freedom`` already holds the locked units); None: no limits
 
     With forecasts, ``drive_c`` and ``reference_kw`` are what the controller believes at
-    the start of the step (DOMAIN section 9), not the actuals.
+    the start of the step (docs/forecasts.md), not the actuals.
     """
 
     step: int
@@ -53,11 +56,12 @@ class StepContext:
     freedom: UnitFreedom
     should_stop: Callable[[], bool] | None = None
     planning_model: DiscreteThermalModel | None = None
+    compressor: CompressorState | None = None
 
 
 @dataclass(frozen=True)
 class StepStats:
-    """Solver record of one step (DOMAIN section 5).
+    """Solver record of one step (docs/model.md, Control problem).
 
     Attributes
     ----------

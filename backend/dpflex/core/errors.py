@@ -1,6 +1,10 @@
-"""Errors the core raises. The core knows nothing of HTTP; the API and CLI map these."""
+"""The domain's errors: what the core, storage and the services raise on purpose. They
+know nothing of HTTP; the API (``dpflex.api.errors``) maps them to statuses and the CLI
+to exit code 2."""
 
 from __future__ import annotations
+
+from dpflex.core.budget_figures import epsilon_left
 
 
 class DpflexError(Exception):
@@ -48,6 +52,10 @@ class InvalidForecastError(InputFileError):
     """The uploaded forecast CSV is invalid."""
 
 
+class InvalidTelemetryError(InputFileError):
+    """The thermostat telemetry CSV is invalid."""
+
+
 class InvalidParameterError(DpflexError):
     """A run parameter (option, JSON field) is invalid.
 
@@ -65,6 +73,34 @@ class InvalidParameterError(DpflexError):
 
 class PrivacyParameterError(InvalidParameterError):
     """epsilon, delta or sensitivity is outside its domain."""
+
+
+class NotFoundError(DpflexError):
+    """No such fleet, profile, run, user, key or release.
+
+    Parameters
+    ----------
+    resource : what was asked for, e.g. "fleet", "profile" or "run"
+    resource_id : the id asked for
+    field : the request field that held the id (e.g. ``fleet_id``), if any
+    """
+
+    def __init__(self, resource: str, resource_id: object, *, field: str | None = None) -> None:
+        self.resource = resource
+        self.resource_id = resource_id
+        self.field = field
+        self.detail = f"{resource} {resource_id} does not exist"
+        super().__init__(self.detail)
+
+
+class ConflictError(DpflexError):
+    """The request conflicts with the current state (e.g. deleting a fleet that a queued
+    or running run uses, or cancelling a finished run)."""
+
+    def __init__(self, detail: str, *, field: str | None = None) -> None:
+        self.detail = detail
+        self.field = field
+        super().__init__(detail)
 
 
 class RunCancelledError(DpflexError):
@@ -97,7 +133,7 @@ class PrivacyBudgetExceededError(DpflexError):
         self.epsilon_spent = epsilon_spent
         self.epsilon_release = epsilon_release
         self.epsilon_cap = epsilon_cap
-        self.epsilon_remaining = max(0.0, epsilon_cap - epsilon_spent)
+        self.epsilon_remaining = epsilon_left(epsilon_cap, epsilon_spent)
         left = ("none remains" if self.epsilon_remaining <= 0.0
                 else f"{self.epsilon_remaining:.6g} remains")
         self.detail = (

@@ -1,7 +1,7 @@
 """Physical ranges of fleet and profile values: what a real building, a real weather
-record and a real PV fleet can be (issue 9). A value outside its range is a typo or a
-unit error (W for kW, K for °C), never data, and would otherwise run to a "succeeded"
-result with temperatures of 1e307 °C or noise absorbed by a 1e308 kW PV profile.
+record and a real PV fleet can be (docs/formats.md, Physical ranges). A value outside its
+range is a typo or a unit error (W for kW, K for °C), never data, and would otherwise run
+to a "succeeded" result with temperatures of 1e307 °C or noise absorbed by a 1e308 kW PV profile.
 
 The bounds are deliberately generous: they refuse what cannot be physical, not what is
 unusual. Every reader (:mod:`dpflex.io.fleet_csv`, :mod:`dpflex.io.profile_csv`) checks
@@ -53,8 +53,29 @@ FLEET_RANGES: dict[str, PhysicalRange] = {
     "temp_initial_c": PhysicalRange(-60.0, 80.0, "°C"),
 }
 """Per fleet column. R ≈ 2 °C/kW, C ≈ 10 kWh/°C, P ≈ 5.6 kW, cop ≈ 2.5 are typical of a
-house (DOMAIN section 2); the upper bounds leave room for large commercial buildings.
+house (docs/model.md, Thermal model); the upper bounds leave room for large commercial buildings.
 A building may start outside its comfort band, not outside what a building can be."""
+
+FLEET_OPTIONAL_RANGES: dict[str, PhysicalRange] = {
+    "min_on_minutes": PhysicalRange(0.0, 240.0, "min"),
+    "min_off_minutes": PhysicalRange(0.0, 240.0, "min"),
+    "hvac_on_initial": PhysicalRange(0.0, 1.0, ""),
+    "spell_initial_minutes": PhysicalRange(0.0, 1_000_000.0, "min"),
+}
+"""Per optional fleet column (compressor protection; ``hvac_on_initial`` is 0 or 1).
+Thermostat lockouts and manufacturers' minimum run times are a few minutes to half an
+hour; 240 min leaves room for large chillers."""
+
+TELEMETRY_RANGES: dict[str, PhysicalRange] = {
+    "temp_indoor_c": FLEET_RANGES["temp_initial_c"],
+    "temp_setpoint_c": INDOOR_TEMP_C,
+    "hvac_on": PhysicalRange(0.0, 1.0, ""),
+    "hvac_runtime_fraction": PhysicalRange(0.0, 1.0, ""),
+    "hvac_power_kw": FLEET_RANGES["hvac_power_kw"],
+    "cop": FLEET_RANGES["cop"],
+}
+"""Per thermostat telemetry column: a measured indoor temperature is what a building can
+be (as ``temp_initial_c``), a set-point what it is cooled to; ``hvac_on`` is 0 or 1."""
 
 PV_KW = PhysicalRange(-1e7, 1e7, "kW")
 """Aggregate PV of a fleet, before negative (night draw) values are clipped to 0: at most

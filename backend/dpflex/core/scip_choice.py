@@ -77,7 +77,7 @@ class ScipChoiceModel:
         m = Model("dpflex-choice")
         m.hideOutput()
         m.setParam("display/verblevel", 0)
-        m.setParam("heuristics/mpec/freq", -1)  # SCIP 10 MPEC heuristic crash (DOMAIN §8)
+        m.setParam("heuristics/mpec/freq", -1)  # SCIP 10 MPEC heuristic crash (docs/solver.md)
         # work limits, not the clock, end a solve (reproducible decisions): the incumbent
         # comes from the local search, so SCIP's own heuristics and cut rounds (most of its
         # root time here, and never a better plan on the paper's case) are off
@@ -112,7 +112,7 @@ class ScipChoiceModel:
         self.power = np.asarray(power_per_unit_kw, dtype=np.float64)
         self.seqs = seqs
 
-    def solve(
+    def solve(  # noqa: C901, PLR0913  one SCIP solve: set the step's data, warm start, limits, read the status; split, the order of the model updates would be spread
         self,
         cost: FloatArray,
         reference_kw: FloatArray,

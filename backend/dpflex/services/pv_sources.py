@@ -13,13 +13,12 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from dpflex.core.errors import InvalidParameterError
+from dpflex.core.errors import ConflictError, InvalidParameterError, NotFoundError
 from dpflex.core.privacy import SENSITIVITY_KW_RANGE
 from dpflex.storage import pv_sources as source_repo
 from dpflex.storage import releases as release_repo
 from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import PvSourceRow
 
 from .audit import Actor, record

@@ -29,8 +29,11 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
+from dpflex.core.budget_figures import epsilon_left
 from dpflex.core.errors import (
+    ConflictError,
     InvalidParameterError,
+    NotFoundError,
     PrivacyBudgetNotSetError,
     PrivacyParameterError,
 )
@@ -53,7 +56,6 @@ from dpflex.storage import releases as release_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import (
     OrganisationRow,
     PrivacySpendRow,
@@ -752,7 +754,7 @@ class SourceLedger:
         most = self.windows.epsilon_max
         if cap is None or not math.isfinite(most):
             return None
-        return max(0.0, cap - most)
+        return epsilon_left(cap, most)
 
 
 def source_ledger(db: Database, source_id: int, organisation_id: int) -> SourceLedger:

@@ -15,7 +15,7 @@ from sqlalchemy.orm import Session
 
 from dpflex.config import Settings
 from dpflex.core.controllers import ControlSpec
-from dpflex.core.errors import InvalidParameterError, PrivacyParameterError
+from dpflex.core.errors import InvalidParameterError, NotFoundError, PrivacyParameterError
 from dpflex.core.privacy import PrivacySpec, privacy_accounting
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import forecasts as forecast_repo
@@ -24,7 +24,6 @@ from dpflex.storage import pv_sources as source_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.errors import NotFoundError
 from dpflex.storage.models import ProfileRow, RunRow
 
 from .audit import Actor, record
@@ -122,7 +121,7 @@ def _planned_steps(
     return run_steps, t_step_h
 
 
-def create_run(
+def create_run(  # noqa: PLR0913  keyword-only: the request's specs and ids, the actor and the queue
     *,
     db: Database,
     settings: Settings,

@@ -14,7 +14,7 @@ from dpflex.storage.models import ProfileForecastRow, ProfilePointRow, ProfileRo
 from dpflex.storage.pv_sources import default_source
 
 
-def create_profile(
+def create_profile(  # noqa: PLR0913  keyword-only, one per column of profiles
     *,
     session: Session,
     organisation_id: int,
@@ -85,6 +85,16 @@ def list_profiles(*, session: Session, organisation_id: int, limit: int, offset:
     stmt = (select(ProfileRow).where(ProfileRow.organisation_id == organisation_id)
             .order_by(ProfileRow.id.desc()).limit(limit).offset(offset))
     return list(session.scalars(stmt))
+
+
+def starts(*, session: Session, profile_ids: list[int]) -> dict[int, str]:
+    """The first timestamp (as stored, with its UTC offset) of each of these profiles that
+    still exists, by profile id."""
+    if not profile_ids:
+        return {}
+    rows = session.execute(select(ProfileRow.id, ProfileRow.start)
+                           .where(ProfileRow.id.in_(sorted(set(profile_ids))))).all()
+    return {int(pid): str(start) for pid, start in rows}
 
 
 def load_profile(*, session: Session, profile_id: int) -> Profile:

@@ -1,5 +1,5 @@
 """Buildings: a fleet's buildings table (paged), and per run which buildings left their
-comfort band (when, by how much) and one building's trace. Private data (DOMAIN 10):
+comfort band (when, by how much) and one building's trace. Private data (docs/privacy.md):
 signed-in callers of the run's organisation only, like every run route."""
 
 from __future__ import annotations
@@ -12,12 +12,12 @@ from fastapi import APIRouter, Path, Query
 from fastapi.responses import JSONResponse
 
 from dpflex.core.band_violations import band_violations
-from dpflex.core.fleet import FLEET_NUMERIC_COLUMNS
+from dpflex.core.errors import ConflictError, NotFoundError
+from dpflex.core.fleet import FLEET_NUMERIC_COLUMNS, FLEET_OPTIONAL_COLUMNS
 from dpflex.figures.building import building_trace_figure
 from dpflex.io.fleet_csv import BUILDING_ID_MAX_CHARS, BUILDING_ID_PATTERN
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import runs as run_repo
-from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import RunStatus
 
 from ..auth.dependencies import Reader
@@ -26,7 +26,7 @@ from ..schemas import ERROR_RESPONSES
 
 router = APIRouter(prefix="/api", tags=["buildings"])
 
-#: units of the buildings table's columns (DOMAIN section 2)
+#: units of the buildings table's columns (docs/model.md, Thermal model)
 BUILDING_UNITS = {
     "thermal_resistance_c_per_kw": "°C/kW",
     "thermal_capacitance_kwh_per_c": "kWh/°C",
@@ -38,6 +38,10 @@ BUILDING_UNITS = {
     "temp_max_c": "°C",
     "temp_setpoint_c": "°C",
     "temp_initial_c": "°C",
+    "min_on_minutes": "min",
+    "min_off_minutes": "min",
+    "hvac_on_initial": "0/1",
+    "spell_initial_minutes": "min",
 }
 MAX_PAGE = 1000
 Limit = Annotated[int, Query(ge=1, le=MAX_PAGE, description="rows per page")]
@@ -76,6 +80,8 @@ def get_fleet_buildings(
                 "position": r.position,
                 "building_id": r.building_id,
                 **{c: getattr(r, c) for c in FLEET_NUMERIC_COLUMNS},
+                # optional: null where the fleet gives none (the organisation's default)
+                **{c: getattr(r, c) for c in FLEET_OPTIONAL_COLUMNS},
             }
             for r in rows
         ]

@@ -1,6 +1,6 @@
 """The dashboard's own routes: Plotly from our origin (no CDN) and the page URLs of the
-single-page app (/fleets, /profiles, /new-run, /runs, /compare; /runs/{id} is in
-``frontend.py``), each answered with frontend/index.html."""
+single-page app (/fleets, /profiles, /new-run, /runs, /compare, /account, /users, /audit;
+/runs/{id} is in ``frontend.py``), each answered with frontend/index.html."""
 
 from __future__ import annotations
 
@@ -13,13 +13,14 @@ from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, Response
 from starlette.concurrency import run_in_threadpool
 
-from dpflex.storage.errors import NotFoundError
+from dpflex.core.errors import NotFoundError
 
 from ..deps import SettingsDep
 
 router = APIRouter(include_in_schema=False)
 
-PAGES = ("fleets", "profiles", "new-run", "runs", "compare", "sign-in", "account")
+PAGES = ("fleets", "profiles", "new-run", "runs", "compare", "sign-in", "account", "users",
+         "audit")
 
 
 def plotly_js_path() -> Path:

@@ -10,7 +10,12 @@ from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import PlainTextResponse, StreamingResponse
 
 from dpflex.core.controllers import ControlSpec
-from dpflex.core.errors import InvalidParameterError, PrivacyParameterError
+from dpflex.core.errors import (
+    ConflictError,
+    InvalidParameterError,
+    NotFoundError,
+    PrivacyParameterError,
+)
 from dpflex.core.privacy import PrivacySpec
 from dpflex.io.run_export import (
     forecasts_csv_from_arrays,
@@ -21,13 +26,12 @@ from dpflex.services import runs as run_service
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.errors import ConflictError, NotFoundError
 from dpflex.storage.models import RunRow, RunStatus
 
 from ..audit import actor_of, audit
 from ..auth.dependencies import Operator, Reader
 from ..deps import DbDep, QueueDep, RunId, SettingsDep
-from ..presenters import run_out
+from ..presenters import run_out, site_offsets
 from ..schemas import ERROR_RESPONSES, MAX_ID, ControlIn, PrivacyIn, RunIn, RunOut
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
@@ -70,13 +74,13 @@ def create_run(body: RunIn, principal: Operator, request: Request, db: DbDep,
         fleet_id=body.fleet_id, profile_id=body.profile_id,
         privacy=privacy_from_request(body.privacy, default_kw),
         control=control_from_request(body.control), steps=body.steps)
-    return run_out(row)
+    return _out(db, row)
 
 
 RunStatusName = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 ControllerName = Literal["miqp", "greedy"]
-ForecasterName = Literal["perfect", "persistence", "day-persistence", "clearsky-persistence",
-                         "ml", "uploaded"]
+ForecasterName = Literal["perfect", "auto", "persistence", "day-persistence",
+                         "clearsky-persistence", "ml", "uploaded"]
 TOTAL_HEADER = "X-Total-Count"
 
 
@@ -85,7 +89,7 @@ TOTAL_HEADER = "X-Total-Count"
                          "runs match the filters (all pages)",
           "headers": {TOTAL_HEADER: {"schema": {"type": "integer"},
                                      "description": "runs matching the filters"}}}})
-def list_runs(
+def list_runs(  # noqa: PLR0913  one parameter per query parameter of GET /api/runs
     principal: Reader,
     db: DbDep,
     response: Response,
@@ -114,7 +118,14 @@ def list_runs(
                                   sort=sort, descending=order == "desc")
         total = run_repo.count_runs(session=session, where=where)
         response.headers[TOTAL_HEADER] = str(total)
-        return [run_out(r) for r in rows]
+        offsets = site_offsets(session, rows)
+        return [run_out(r, offsets[r.id]) for r in rows]
+
+
+def _out(db: Database, row: RunRow) -> RunOut:
+    """The run as the API answers it, with its site's UTC offset."""
+    with db.read() as session:
+        return run_out(row, site_offsets(session, [row])[row.id])
 
 
 def _get(db: Database, run_id: int, organisation_id: int) -> RunRow:
@@ -128,7 +139,7 @@ def _get(db: Database, run_id: int, organisation_id: int) -> RunRow:
 @router.get("/{run_id}", response_model=RunOut, responses=ERROR_RESPONSES,
             summary="Status, progress, privacy accounting, metrics and error of a run")
 def get_run(run_id: RunId, principal: Reader, db: DbDep) -> RunOut:
-    return run_out(_get(db, run_id, principal.organisation_id))
+    return _out(db, _get(db, run_id, principal.organisation_id))
 
 
 @router.post("/{run_id}/cancel", response_model=RunOut, responses={
@@ -144,7 +155,7 @@ def cancel_run(run_id: RunId, principal: Operator, request: Request, db: DbDep,
         status = run_repo.request_cancel(session=session, run_id=run_id, now=utcnow())
         audit(session, principal, request, "cancel", f"run {run_id}", {"status": status})
     response.status_code = 202 if status == RunStatus.RUNNING.value else 200
-    return run_out(_get(db, run_id, principal.organisation_id))
+    return _out(db, _get(db, run_id, principal.organisation_id))
 
 
 @router.delete("/{run_id}", status_code=204, responses=ERROR_RESPONSES,

@@ -1,4 +1,5 @@
-"""One run, end to end: release the reference, close the loop, measure, describe.
+"""Run execution, the use case of one run end to end: release the reference, close the
+loop, measure, describe (a :class:`~dpflex.core.run_output.RunOutput`).
 
 The CLI, the worker and the tests all call :func:`execute_run`. No HTTP, no SQL.
 """
@@ -7,38 +8,39 @@ from __future__ import annotations
 
 import platform
 import time
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import metadata
 from typing import Any
 
 import numpy as np
 
-from . import __version__
-from .core.closed_loop import (
+from dpflex import __version__
+from dpflex.core.closed_loop import (
     CancelCheck,
     ClosedLoopResult,
     ProgressCallback,
     StepObserver,
     simulate_closed_loop,
 )
-from .core.controllers import ControlSpec
-from .core.fleet import Fleet
-from .core.forecast import (
+from dpflex.core.compressor import CompressorLimits, minimum_steps
+from dpflex.core.controllers import ControlSpec
+from dpflex.core.fleet import Fleet
+from dpflex.core.forecast import (
     SiteLocation,
     UploadedForecast,
     build_forecaster,
     forecast_error_by_lead,
 )
-from .core.metrics import RunMetrics, run_metrics
-from .core.privacy import (
+from dpflex.core.metrics import RunMetrics, run_metrics
+from dpflex.core.privacy import (
     NoiseRelease,
     PrivacyAccounting,
     PrivacySpec,
     privacy_accounting,
     release_reference_kw,
 )
-from .core.profile import Profile
+from dpflex.core.profile import Profile
+from dpflex.core.run_output import RunOutput
 
 PRIVACY_SCOPE = (
     "The guarantee covers the released reference (reference_kw) and whatever is computed "
@@ -49,33 +51,20 @@ PRIVACY_SCOPE = (
 )
 
 FORMULATION = (
-    "DOMAIN section 5 per step: min sum_t w_t Q (sum_j P_j u_j(t) - r(t))^2 + sum_j "
-    "[R_w sum_t (T_j(t) - setpoint_j)^2 + soft-band penalty], u binary; solved exactly as a "
-    "choice of one on/off sequence per building (temperatures eliminated in closed form; "
+    "Per step (docs/model.md, Control problem): min sum_t w_t Q (sum_j P_j u_j(t) - r(t))^2 "
+    "+ sum_j [R_w sum_t (T_j(t) - setpoint_j)^2 + soft-band penalty], u binary; solved exactly "
+    "as a choice of one on/off sequence per building (temperatures eliminated in closed form; "
     "move blocking above 8 free decisions); on the applied step a choice that leaves the "
-    "band while the other keeps the unit inside is excluded. Incumbent: local search from "
+    "band while the other keeps the unit inside is excluded, and so is any sequence that "
+    "ends a spell (the carried-in one included) before the unit's minimum on/off time "
+    "(hard limits; a locked unit is exempt from the band rule). Incumbent: local search from "
     "the shifted previous plan, the priority stack and the Lagrangian best response, plus "
     "pair moves; bound: Lagrangian dual (= convex relaxation); SCIP (one model per fleet "
     "and horizon, updated each step) while the gap exceeds mip_gap, up to "
     "solve_time_limit_s. The controller plans on forecasts issued at the start of each step "
-    "from the past only (DOMAIN section 9; see forecast), unless forecast is 'perfect' (the "
+    "from the past only (docs/forecasts.md; see forecast), unless forecast is 'perfect' (the "
     "paper's oracle)."
 )
-
-
-@dataclass(frozen=True, eq=False)
-class RunOutput:
-    """Everything a run produced; exports are written from this alone."""
-
-    fleet: Fleet
-    profile: Profile
-    privacy: PrivacySpec
-    control: ControlSpec
-    release: NoiseRelease
-    accounting: PrivacyAccounting
-    result: ClosedLoopResult
-    metrics: RunMetrics
-    manifest: dict[str, Any]
 
 
 def software_versions() -> dict[str, str]:
@@ -107,7 +96,7 @@ def _forecaster(control: ControlSpec, profile: Profile, history: Profile | None,
     )
 
 
-def execute_run(
+def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the worker's hooks (progress, cancel, observer), all but the specs optional
     fleet: Fleet,
     profile: Profile,
     privacy: PrivacySpec,
@@ -133,10 +122,12 @@ def execute_run(
     accounting = privacy_accounting(privacy, profile.steps, profile.t_step_h)
     release = release_reference_kw(privacy, profile.pv_kw)
     forecaster = _forecaster(control, profile, history, uploaded, uploaded_source, location)
+    limits = CompressorLimits.resolve(fleet, control.min_on_minutes_default,
+                                      control.min_off_minutes_default)
     result = simulate_closed_loop(
         fleet, profile, release.reference_kw, control.build(), forecaster=forecaster,
         noise_kw=release.noise_kw, history=history, robust_margin=control.robust_margin,
-        progress=progress, should_cancel=should_cancel, on_step=on_step,
+        progress=progress, should_cancel=should_cancel, on_step=on_step, compressor=limits,
     )
     metrics = run_metrics(fleet, profile, result)
     perfect: RunMetrics | None = None
@@ -145,7 +136,7 @@ def execute_run(
             fleet, profile, release.reference_kw, control.build(),
             forecaster=_forecaster(control, profile, history, None, None, None, "perfect"),
             noise_kw=release.noise_kw, history=history, robust_margin=control.robust_margin,
-            should_cancel=should_cancel,
+            should_cancel=should_cancel, compressor=limits,
         )
         perfect = run_metrics(fleet, profile, oracle)
     manifest = build_manifest(
@@ -153,8 +144,29 @@ def execute_run(
         data=data or {}, started=started, wall_s=time.perf_counter() - t0,
     )
     manifest["forecast"] = json_safe(forecast_summary(profile, result, metrics, perfect, history))
+    manifest["compressor"] = json_safe(compressor_summary(fleet, limits, profile.t_step_h))
     return RunOutput(fleet, profile, privacy, control, release, accounting, result, metrics,
                      manifest)
+
+
+def compressor_summary(fleet: Fleet, limits: CompressorLimits, t_step_h: float
+                       ) -> dict[str, Any]:
+    """The manifest's compressor section: the minimum on/off times the run kept."""
+    steps_on = minimum_steps(limits.min_on_minutes, t_step_h)
+    steps_off = minimum_steps(limits.min_off_minutes, t_step_h)
+    return {
+        "min_on_minutes_max": float(limits.min_on_minutes.max(initial=0.0)),
+        "min_off_minutes_max": float(limits.min_off_minutes.max(initial=0.0)),
+        "min_on_steps_max": int(steps_on.max(initial=0)),
+        "min_off_steps_max": int(steps_off.max(initial=0)),
+        "buildings_with_limits": int(((limits.min_on_minutes > 0)
+                                      | (limits.min_off_minutes > 0)).sum()),
+        "buildings_from_fleet": int((~np.isnan(fleet.min_on_minutes)
+                                     | ~np.isnan(fleet.min_off_minutes)).sum()),
+        "rule": "hard limits: a unit whose spell is shorter than its minimum keeps its state "
+        "(comfort stays soft; a violation while locked is lock_caused_violation_degh); a "
+        "minimum that is not a multiple of the step rounds up to ceil(minimum / step) steps",
+    }
 
 
 def json_safe(value: Any) -> Any:
@@ -211,7 +223,7 @@ def forecast_summary(
     return out
 
 
-def build_manifest(
+def build_manifest(  # noqa: PLR0913  one argument per section of the manifest
     fleet: Fleet,
     profile: Profile,
     privacy: PrivacySpec,
@@ -224,7 +236,7 @@ def build_manifest(
     started: datetime,
     wall_s: float,
 ) -> dict[str, Any]:
-    """The run's manifest.json content (issue 2, item 9)."""
+    """The run's manifest.json content (docs/formats.md, manifest.json)."""
     noise = np.asarray(release.noise_kw)
     return {
         "format": "dpflex-run/1",
