@@ -124,9 +124,7 @@ class Composer:
         if not groups:
             return 0.0
         if groups not in self._pld:
-            if any(m.mechanism == "laplace"
-                   and m.sensitivity_kw / m.noise_scale_kw > PLD_MAX_EPSILON_PER_STEP
-                   for m, _ in groups):
+            if _too_revealing(groups):
                 self._pld[groups] = self.basic(groups)
             else:
                 self.compositions += 1
@@ -134,7 +132,23 @@ class Composer:
         return self._pld[groups]
 
     def basic(self, groups: Groups) -> float:
-        return 0.0 if not groups else float(basic_epsilon(list(groups), self.delta))
+        """Basic composition: the sum of the per-step epsilons [-] (Laplace: Delta Q / b
+        each)."""
+        if not groups:
+            return 0.0
+        if not _too_revealing(groups):
+            return float(basic_epsilon(list(groups), self.delta))
+        laplace = [(m, n) for m, n in groups if m.mechanism == "laplace"]
+        others = [(m, n) for m, n in groups if m.mechanism != "laplace"]
+        total = math.fsum(n * m.sensitivity_kw / m.noise_scale_kw for m, n in laplace)
+        return total + (float(basic_epsilon(others, self.delta)) if others else 0.0)
+
+
+def _too_revealing(groups: Groups) -> bool:
+    """One Laplace step alone spends more than :data:`PLD_MAX_EPSILON_PER_STEP`."""
+    return any(m.mechanism == "laplace"
+               and m.sensitivity_kw / m.noise_scale_kw > PLD_MAX_EPSILON_PER_STEP
+               for m, _ in groups)
 
 
 @dataclass(frozen=True)
