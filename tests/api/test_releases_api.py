@@ -441,3 +441,30 @@ def test_nothing_of_a_source_without_its_sensitivity_is_released(client):
     assert made.status_code == 201, made.text
     assert made.json()["epsilon_per_step"] == pytest.approx(EPSILON)
     assert DELTA == client.get("/api/organisation/privacy-budget").json()["delta"]
+
+
+def test_public_steps_of_a_run_spend_nothing(client, world, settings):
+    import sqlalchemy as sa
+
+    from dpflex.storage.models import RunResultRow
+
+    set_budget(client, 100.0)
+    db = Database.from_settings(settings)
+    try:  # the run's manifest records its first five steps as public (night, PV 0)
+        with db.write() as s:
+            row = s.get(RunResultRow, world["run_id"])
+            manifest = json.loads(row.manifest_json)
+            manifest["privacy"]["public_steps"] = {"count": 5, "steps": [0, 1, 2, 3, 4]}
+            s.execute(sa.update(RunResultRow).where(RunResultRow.run_id == world["run_id"])
+                      .values(manifest_json=json.dumps(manifest)))
+    finally:
+        db.dispose()
+    made = _release(client, world["run_id"])
+    assert made.status_code == 201, made.text
+    body = made.json()
+    assert body["new_instants"] == PROFILE_STEPS - 5
+    assert body["spend"]["public_steps"] == 5
+    assert body["budget"]["worst_window"]["spends_release"] == PROFILE_STEPS - 5
+    assert body["epsilon_per_day_spent"] == pytest.approx(composed(1, steps=PROFILE_STEPS - 5))
+    page = _public(client, body["url"])
+    assert "5 public (released as 0 without noise)" in page.text

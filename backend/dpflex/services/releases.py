@@ -22,6 +22,7 @@ public link is made of); so does ``dpflex orgs set-budget``.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
@@ -188,11 +189,19 @@ def run_noise(run: RunRow) -> tuple[str, float]:
     return mechanism, float(scale)
 
 
-def public_steps(run: RunRow) -> set[int]:
+def public_steps(run: RunRow, manifest_json: str | None = None) -> set[int]:
     """Steps of the run released without noise (PV 0 by definition at night where the
-    source has a location); they spend nothing."""
-    steps = run.privacy.get("public_steps") or []
-    return {int(k) for k in steps}
+    source has a location); they spend nothing. Read from the run's privacy record, else
+    from its manifest's ``privacy.public_steps`` (a list of step indices, or an object
+    holding one as ``steps``)."""
+    record: Any = run.privacy.get("public_steps")
+    if record is None and manifest_json:
+        record = (json.loads(manifest_json).get("privacy") or {}).get("public_steps")
+    if isinstance(record, dict):
+        record = record.get("steps")
+    if not isinstance(record, list):
+        return set()
+    return {int(k) for k in record}
 
 
 def unreleasable_reason(run: RunRow) -> str | None:
@@ -248,11 +257,12 @@ def release_input_unchecked(session: Session, run: RunRow) -> ReleaseInput:
     preview shows what a seeded run would spend, and that it cannot be released)."""
     assert run.profile_id is not None
     profile_row = profile_repo.get_profile(session=session, profile_id=run.profile_id)
-    result = run_repo.get_result(session=session, run_id=run.id, columns=["timeseries"])
+    result = run_repo.get_result(session=session, run_id=run.id,
+                                 columns=["timeseries", "manifest_json"])
     if profile_row is None or result is None:  # pragma: no cover
         raise ConflictError(f"run {run.id} has no stored result or profile")
     timestamps = [str(t) for t in result.timeseries["timestamp"]]
-    public = public_steps(run)
+    public = public_steps(run, result.manifest_json)
     mechanism, scale = run_noise(run)
     return ReleaseInput(
         run=run,
