@@ -80,7 +80,8 @@ def test_publish_from_the_run_page_open_it_without_a_session_and_revoke(
     assert "24-hour window" in page.inner_text("#budget-explanation")
     page.fill("#budget-epsilon", str(composed(2)))
     page.click("#budget-form button[type=submit]")
-    page.wait_for_selector("#budget-now:has-text('Budget: ε 18.2263')")
+    shown = f"{composed(2):,.4f}".rstrip("0").rstrip(".")  # the page's fmt(x, 4)
+    page.wait_for_selector(f"#budget-now:has-text('Budget: ε {shown}')")
     screenshot(page, "account_sources")
 
     page.goto(f"/runs/{released_run['run_id']}#publish")
