@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from dpflex.core.closed_loop import ClosedLoopResult
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.fleet import Fleet
@@ -27,3 +29,6 @@ class RunOutput:
     result: ClosedLoopResult
     metrics: RunMetrics
     manifest: dict[str, Any]
+    public: np.ndarray | None = None
+    """One bool per step, True where the step was public (released as 0, no noise); None
+    without a location."""

@@ -33,7 +33,7 @@ from dpflex.config import Settings
 from dpflex.core.closed_loop import StepRecord
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.errors import DpflexError, RunCancelledError
-from dpflex.core.privacy import PrivacySpec
+from dpflex.core.privacy import PrivacySpec, location_from_record, spec_from_record
 from dpflex.core.run_output import RunOutput
 from dpflex.io.run_export import forecast_columns, manifest_json, timeseries_columns
 from dpflex.services.run_execution import execute_run
@@ -62,9 +62,8 @@ class InputsGoneError(DpflexError):
 
 
 def privacy_spec(stored: dict[str, Any]) -> PrivacySpec:
-    return PrivacySpec(mechanism=stored.get("mechanism", "laplace"), epsilon=stored["epsilon"],
-                       sensitivity_kw=stored["sensitivity_kw"], delta=stored.get("delta"),
-                       seed=stored.get("seed"))
+    """The stored run's spec, with a calibrated scale and daily target when it has them."""
+    return spec_from_record(stored)
 
 
 def control_spec(stored: dict[str, Any]) -> ControlSpec:
@@ -110,6 +109,9 @@ def result_data(output: RunOutput) -> run_repo.ResultData:
         # what SCIP did at each step (None: the controller has no SCIP stage)
         **{key: [None if key not in s.extra else bool(s.extra[key]) for s in stats]
            for key in SCIP_RECORD},
+        # which path decided each step under a deadline (None: no deadline; core/deadline.py)
+        "decided_by": [None if s.deadline is None else s.deadline.decided_by for s in stats],
+        "deadline_reason": [None if s.deadline is None else s.deadline.reason for s in stats],
     }
     r = output.result
     steps = r.steps
@@ -339,7 +341,8 @@ class RunWorker:
                            data=data, progress=monitor.progress,
                            should_cancel=monitor.should_cancel, on_step=monitor.record_step,
                            uploaded=uploaded,
-                           uploaded_source=uploaded_source)
+                           uploaded_source=uploaded_source,
+                           public_location=location_from_record(privacy))
 
     def _finish(self, run_id: int, status: str, error: dict[str, Any] | None,
                 monitor: _Monitor) -> str:

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import asyncio
+import json
+from collections.abc import AsyncIterator, Iterator
 from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import PlainTextResponse, StreamingResponse
+from starlette.concurrency import run_in_threadpool
 
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.errors import (
@@ -16,7 +19,7 @@ from dpflex.core.errors import (
     NotFoundError,
     PrivacyParameterError,
 )
-from dpflex.core.privacy import PrivacySpec
+from dpflex.core.privacy import DailyTargetRequest, PrivacySpec
 from dpflex.io.run_export import (
     forecasts_csv_from_arrays,
     iter_buildings_csv,
@@ -24,7 +27,7 @@ from dpflex.io.run_export import (
 )
 from dpflex.services import runs as run_service
 from dpflex.storage import runs as run_repo
-from dpflex.storage.clock import utcnow
+from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import RunRow, RunStatus
 
@@ -40,9 +43,16 @@ _CSV = {**ERROR_RESPONSES, 200: {"content": {"text/csv": {}}}}
 
 
 def privacy_from_request(body: PrivacyIn, default_sensitivity_kw: float | None = None
-                         ) -> PrivacySpec:
-    """The privacy settings of a request; ``sensitivity_kw`` defaults to
-    ``default_sensitivity_kw`` (the profile's PV source's Delta Q)."""
+                         ) -> PrivacySpec | DailyTargetRequest:
+    """A per-step spec, or a daily target the run service calibrates (exactly one of
+    ``epsilon`` and ``epsilon_per_day``; errors name ``privacy.<field>``);
+    ``sensitivity_kw`` defaults to ``default_sensitivity_kw`` (the profile's PV source's
+    Delta Q)."""
+    if (body.epsilon is None) == (body.epsilon_per_day is None):
+        raise InvalidParameterError(
+            "privacy.epsilon" if body.epsilon is None else "privacy.epsilon_per_day",
+            "give exactly one of epsilon (per step) and epsilon_per_day (daily target, "
+            "with delta)")
     sensitivity = body.sensitivity_kw if body.sensitivity_kw is not None \
         else default_sensitivity_kw
     if sensitivity is None:
@@ -50,6 +60,14 @@ def privacy_from_request(body: PrivacyIn, default_sensitivity_kw: float | None =
             "privacy.sensitivity_kw", "is required while the profile's PV source has no "
             "sensitivity set (an admin sets it: PATCH /api/pv-sources/{id})")
     try:
+        if body.epsilon_per_day is not None:
+            if body.delta is None:
+                raise InvalidParameterError(
+                    "delta", "a daily target needs its delta, in (0, 1e-3]")
+            return DailyTargetRequest(epsilon_per_day=body.epsilon_per_day, delta=body.delta,
+                                      sensitivity_kw=sensitivity,
+                                      mechanism=body.mechanism, seed=body.seed)
+        assert body.epsilon is not None  # exactly one of the two, checked above
         return PrivacySpec(mechanism=body.mechanism, epsilon=body.epsilon,
                            sensitivity_kw=sensitivity, delta=body.delta, seed=body.seed)
     except InvalidParameterError as err:
@@ -63,10 +81,14 @@ def control_from_request(body: ControlIn) -> ControlSpec:
         raise type(err)(f"control.{err.parameter}", err.detail) from err
 
 
-@router.post("", status_code=202, response_model=RunOut, responses=ERROR_RESPONSES,
-             summary="Queue a run")
-def create_run(body: RunIn, principal: Operator, request: Request, db: DbDep,
-               queue: QueueDep, settings: SettingsDep) -> RunOut:
+@router.post("", status_code=202, response_model=RunOut, responses={
+    **ERROR_RESPONSES,
+    202: {"description": "queued; `Location` is the run (`/api/runs/{id}`)",
+          "headers": {"Location": {"schema": {"type": "string"},
+                                   "description": "the run's URL"}}}},
+    summary="Queue a run")
+def create_run(body: RunIn, principal: Operator, request: Request, response: Response,
+               db: DbDep, queue: QueueDep, settings: SettingsDep) -> RunOut:
     default_kw = run_service.source_sensitivity_kw(
         db, organisation_id=principal.organisation_id, profile_id=body.profile_id)
     row = run_service.create_run(
@@ -74,6 +96,7 @@ def create_run(body: RunIn, principal: Operator, request: Request, db: DbDep,
         fleet_id=body.fleet_id, profile_id=body.profile_id,
         privacy=privacy_from_request(body.privacy, default_kw),
         control=control_from_request(body.control), steps=body.steps)
+    response.headers["Location"] = f"/api/runs/{row.id}"
     return _out(db, row)
 
 
@@ -140,6 +163,60 @@ def _get(db: Database, run_id: int, organisation_id: int) -> RunRow:
             summary="Status, progress, privacy accounting, metrics and error of a run")
 def get_run(run_id: RunId, principal: Reader, db: DbDep) -> RunOut:
     return _out(db, _get(db, run_id, principal.organisation_id))
+
+
+RUN_ENDED = ("succeeded", "failed", "cancelled")
+EVENTS_POLL_MIN_S = 0.1
+"""The event stream reads the run at most this often [s] (and at least once a heartbeat)."""
+
+
+def _sse(event: str, data: dict[str, Any]) -> str:
+    return f"event: {event}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
+
+
+def _progress_event(row: RunRow) -> dict[str, Any]:
+    started = as_utc(row.started_at)
+    end = as_utc(row.finished_at) or utcnow()
+    elapsed = None if started is None else round(max(0.0, (end - started).total_seconds()), 1)
+    return {"run_id": row.id, "status": row.status, "step": row.progress_step,
+            "steps": row.steps, "elapsed_s": elapsed, "cancel_requested": row.cancel_requested}
+
+
+@router.get("/{run_id}/events", response_class=StreamingResponse, responses={
+    **ERROR_RESPONSES,
+    200: {"content": {"text/event-stream": {}}, "description":
+          "server-sent events: `progress` (data: run_id, status, step, steps, elapsed_s, "
+          "cancel_requested) whenever one of them changes, then one `end` (the same fields, "
+          "the final status; `status` 'deleted' when the run was deleted meanwhile), and the "
+          "stream closes"}},
+    summary="Follow a run: its progress and end as server-sent events (text/event-stream)")
+async def run_events(run_id: RunId, principal: Reader, db: DbDep,
+                     settings: SettingsDep) -> StreamingResponse:
+    org = principal.organisation_id
+    first = await run_in_threadpool(_get, db, run_id, org)
+    interval_s = max(settings.heartbeat_s, EVENTS_POLL_MIN_S)
+
+    async def events() -> AsyncIterator[str]:
+        row, last = first, None
+        while True:
+            now = _progress_event(row)
+            if row.status in RUN_ENDED:
+                if now != last:
+                    yield _sse("progress", now)
+                yield _sse("end", now)
+                return
+            if now != last:
+                yield _sse("progress", now)
+                last = now
+            await asyncio.sleep(interval_s)
+            try:
+                row = await run_in_threadpool(_get, db, run_id, org)
+            except NotFoundError:
+                yield _sse("end", {**now, "status": "deleted"})
+                return
+
+    return StreamingResponse(events(), media_type="text/event-stream",
+                             headers={"cache-control": "no-store", "x-accel-buffering": "no"})
 
 
 @router.post("/{run_id}/cancel", response_model=RunOut, responses={
