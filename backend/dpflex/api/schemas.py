@@ -65,6 +65,8 @@ class FleetOut(BaseModel):
 class ProfileOut(BaseModel):
     id: int
     name: str
+    pv_source_id: int = Field(description="the PV source whose privacy ledger its releases "
+                              "spend on")
     steps: int
     step_minutes: float
     t_step_h: float
@@ -98,7 +100,9 @@ class PrivacyIn(BaseModel):
         default=None, description="daily target: epsilon per any 24-hour window, in "
         "(0, 1e6], with delta in (0, 1e-3]; the smallest noise whose 24-hour composition "
         "(privacy loss distribution) meets it is used (or give epsilon)")
-    sensitivity_kw: float = Field(description="ΔQ [kW], > 0")
+    sensitivity_kw: float | None = Field(
+        default=None, description="ΔQ [kW], > 0; defaults to the sensitivity of the "
+        "profile's PV source and may only be larger than it")
     delta: float | None = Field(default=None, description="per-step delta (gaussian); "
                                 "with epsilon_per_day the daily target's delta")
     seed: int | None = Field(default=None, ge=0, le=2**63 - 1,

@@ -12,18 +12,21 @@ import logging
 from datetime import datetime, timedelta
 from typing import Any, Protocol
 
+from sqlalchemy.orm import Session
+
 from dpflex.config import Settings
 from dpflex.core.controllers import ControlSpec
-from dpflex.core.errors import InvalidParameterError, NotFoundError
+from dpflex.core.errors import InvalidParameterError, NotFoundError, PrivacyParameterError
 from dpflex.core.privacy import DailyTargetRequest, PrivacySpec, privacy_accounting, spec_record
 from dpflex.core.public_instants import public_instants, steps_per_day_private
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import forecasts as forecast_repo
 from dpflex.storage import profiles as profile_repo
+from dpflex.storage import pv_sources as source_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.models import RunRow
+from dpflex.storage.models import ProfileRow, RunRow
 
 from .audit import Actor, record
 from .quotas import check_new_run
@@ -46,6 +49,48 @@ def stored_privacy(spec: PrivacySpec,
     record["location"] = None if location is None else {
         "latitude": float(location[0]), "longitude": float(location[1])}
     return record
+
+
+def source_sensitivity_kw(db: Database, *, organisation_id: int, profile_id: int
+                          ) -> float | None:
+    """The sensitivity Delta Q [kW] of the profile's PV source: a run's
+    ``privacy.sensitivity_kw`` defaults to it (None: no such profile, or its source has
+    none yet)."""
+    with db.read() as session:
+        profile = profile_repo.get_profile(session=session, profile_id=profile_id,
+                                           organisation_id=organisation_id)
+        if profile is None:
+            return None
+        source = source_repo.get_source(session=session, source_id=profile.pv_source_id)
+        return None if source is None else source.sensitivity_kw
+
+
+def source_location(db: Database, *, organisation_id: int, profile_id: int
+                    ) -> tuple[float, float] | None:
+    """(latitude, longitude) [deg] of the profile's PV source, None when it has none."""
+    with db.read() as session:
+        profile = profile_repo.get_profile(session=session, profile_id=profile_id,
+                                           organisation_id=organisation_id)
+        if profile is None:
+            return None
+        source = source_repo.get_source(session=session, source_id=profile.pv_source_id)
+        if source is None or source.latitude is None or source.longitude is None:
+            return None
+        return float(source.latitude), float(source.longitude)
+
+
+def check_source_sensitivity(session: Session, profile: ProfileRow, privacy: PrivacySpec
+                             ) -> None:
+    """A run may add more noise than its PV source's Delta Q calls for, never less:
+    once the source has a Delta Q, ``privacy.sensitivity_kw`` must be at least it (422)."""
+    source = source_repo.get_source(session=session, source_id=profile.pv_source_id)
+    if source is None or source.sensitivity_kw is None:
+        return
+    if privacy.sensitivity_kw < source.sensitivity_kw:
+        raise PrivacyParameterError(
+            "privacy.sensitivity_kw",
+            f"must be at least the sensitivity of PV source {source.name!r}, "
+            f"{source.sensitivity_kw:g} kW (set by an admin), got {privacy.sensitivity_kw:g} kW")
 
 
 def _planned_steps(
@@ -156,6 +201,8 @@ def create_run(  # noqa: PLR0913  keyword-only: the request's specs and ids, the
         control=control,
         steps=steps,
     )
+    if location is None:
+        location = source_location(db, organisation_id=org, profile_id=profile_id)
     spec, accounting = resolve_privacy(privacy, start=start, steps=run_steps,
                                        t_step_h=t_step_h, location=location)
     with db.write() as session:
@@ -169,6 +216,7 @@ def create_run(  # noqa: PLR0913  keyword-only: the request's specs and ids, the
             raise NotFoundError("fleet", fleet_id, field="fleet_id")
         if profile_row is None:
             raise NotFoundError("profile", profile_id, field="profile_id")
+        check_source_sensitivity(session, profile_row, spec)
         check_new_run(session, settings, org)
         row = run_repo.create_run(
             session=session,

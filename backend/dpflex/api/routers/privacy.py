@@ -16,6 +16,7 @@ from dpflex.core.privacy import DEFAULT_DELTA_RUN, DailyTargetRequest, privacy_a
 from dpflex.core.public_instants import steps_per_day_private
 from dpflex.services.releases import preview_profile
 from dpflex.services.run_execution import json_safe
+from dpflex.services.runs import source_sensitivity_kw
 
 from ..auth.dependencies import Reader
 from ..deps import DbDep
@@ -67,7 +68,9 @@ class AccountingOut(BaseModel):
 @router.post("/accounting", response_model=AccountingOut, responses=ERROR_RESPONSES,
              summary="Privacy accounting of run settings (per step, hour, day, whole run)")
 def post_accounting(body: AccountingIn, principal: Reader, db: DbDep) -> AccountingOut:
-    request = privacy_from_request(body.privacy)
+    default_kw = None if body.profile_id is None else source_sensitivity_kw(
+        db, organisation_id=principal.organisation_id, profile_id=body.profile_id)
+    request = privacy_from_request(body.privacy, default_kw)
     spec = request.calibrate(steps_per_day_private([], body.t_step_h)) if isinstance(
         request, DailyTargetRequest) else request
     accounting = privacy_accounting(spec, body.steps, body.t_step_h, body.delta_run)

@@ -13,7 +13,12 @@ from fastapi.responses import PlainTextResponse, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
 from dpflex.core.controllers import ControlSpec
-from dpflex.core.errors import ConflictError, InvalidParameterError, NotFoundError
+from dpflex.core.errors import (
+    ConflictError,
+    InvalidParameterError,
+    NotFoundError,
+    PrivacyParameterError,
+)
 from dpflex.core.privacy import DailyTargetRequest, PrivacySpec
 from dpflex.io.run_export import (
     forecasts_csv_from_arrays,
@@ -37,25 +42,34 @@ router = APIRouter(prefix="/api/runs", tags=["runs"])
 _CSV = {**ERROR_RESPONSES, 200: {"content": {"text/csv": {}}}}
 
 
-def privacy_from_request(body: PrivacyIn) -> PrivacySpec | DailyTargetRequest:
+def privacy_from_request(body: PrivacyIn, default_sensitivity_kw: float | None = None
+                         ) -> PrivacySpec | DailyTargetRequest:
     """A per-step spec, or a daily target the run service calibrates (exactly one of
-    ``epsilon`` and ``epsilon_per_day``; errors name ``privacy.<field>``)."""
+    ``epsilon`` and ``epsilon_per_day``; errors name ``privacy.<field>``);
+    ``sensitivity_kw`` defaults to ``default_sensitivity_kw`` (the profile's PV source's
+    Delta Q)."""
     if (body.epsilon is None) == (body.epsilon_per_day is None):
         raise InvalidParameterError(
             "privacy.epsilon" if body.epsilon is None else "privacy.epsilon_per_day",
             "give exactly one of epsilon (per step) and epsilon_per_day (daily target, "
             "with delta)")
+    sensitivity = body.sensitivity_kw if body.sensitivity_kw is not None \
+        else default_sensitivity_kw
+    if sensitivity is None:
+        raise PrivacyParameterError(
+            "privacy.sensitivity_kw", "is required while the profile's PV source has no "
+            "sensitivity set (an admin sets it: PATCH /api/pv-sources/{id})")
     try:
         if body.epsilon_per_day is not None:
             if body.delta is None:
                 raise InvalidParameterError(
                     "delta", "a daily target needs its delta, in (0, 1e-3]")
             return DailyTargetRequest(epsilon_per_day=body.epsilon_per_day, delta=body.delta,
-                                      sensitivity_kw=body.sensitivity_kw,
+                                      sensitivity_kw=sensitivity,
                                       mechanism=body.mechanism, seed=body.seed)
         assert body.epsilon is not None  # exactly one of the two, checked above
         return PrivacySpec(mechanism=body.mechanism, epsilon=body.epsilon,
-                           sensitivity_kw=body.sensitivity_kw, delta=body.delta, seed=body.seed)
+                           sensitivity_kw=sensitivity, delta=body.delta, seed=body.seed)
     except InvalidParameterError as err:
         raise type(err)(f"privacy.{err.parameter}", err.detail) from err
 
@@ -75,11 +89,13 @@ def control_from_request(body: ControlIn) -> ControlSpec:
     summary="Queue a run")
 def create_run(body: RunIn, principal: Operator, request: Request, response: Response,
                db: DbDep, queue: QueueDep, settings: SettingsDep) -> RunOut:
+    default_kw = run_service.source_sensitivity_kw(
+        db, organisation_id=principal.organisation_id, profile_id=body.profile_id)
     row = run_service.create_run(
         db=db, settings=settings, queue=queue, actor=actor_of(principal, request),
         fleet_id=body.fleet_id, profile_id=body.profile_id,
-        privacy=privacy_from_request(body.privacy), control=control_from_request(body.control),
-        steps=body.steps)
+        privacy=privacy_from_request(body.privacy, default_kw),
+        control=control_from_request(body.control), steps=body.steps)
     response.headers["Location"] = f"/api/runs/{row.id}"
     return _out(db, row)
 
