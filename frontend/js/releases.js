@@ -33,6 +33,18 @@ export function spendWords(preview) {
       : `${w.epsilon_remaining === 0 ? "nothing remains" : `only ${remains(w.epsilon_remaining)}`}, so this release does not fit.`);
 }
 
+const PUBLISH_LABEL = "Publish the reference";
+const CONFIRM_MS = 8000;
+
+/** The label of an armed Publish button: what this release spends, said once more. */
+function confirmWords(preview) {
+  const s = preview?.spend;
+  if (!s) return "Confirm: publish";
+  if (!s.new_instants) return "Confirm: publish a new link (same draw, spends nothing)";
+  return `Confirm: publish, spending up to ε ${fmt(s.epsilon_per_day_pld, 4)} per 24 hours ` +
+    `of PV source “${s.pv_source}” (not refundable)`;
+}
+
 /** What remains of the budget, in words: the API sends 0 (never dust, never negative) when
  * nothing remains. */
 function remains(epsilon, verb = "remains") {
@@ -94,18 +106,21 @@ export function publishSection(run) {
   const list = el("div", { id: "release-list" });
   const auditBox = el("div", { id: "release-audit", class: "panel", hidden: true });
   const button = el("button", { type: "button", id: "publish-run", class: "primary", disabled: true },
-    "Publish the reference");
+    PUBLISH_LABEL);
+  const already = el("p", { class: "hint", id: "release-already", hidden: true });
+  let lastPreview = null;
   const wrap = el("div", { class: "publish-wrap" },
     el("p", { class: "hint" }, "Publishing puts this run's released reference (timestamps and ",
       "reference_kw only: no PV, noise, fleet power or buildings) on a public page that ",
       "anyone with its link can open, without signing in. It spends privacy budget on each ",
       "instant it covers, on the ledger of the profile's PV source (publishing this run ",
       "again spends nothing more), and revoking the link later does not give it back."),
-    preview, el("div", { class: "actions" }, button), shown, list, auditBox);
+    preview, already, el("div", { class: "actions" }, button), shown, list, auditBox);
 
   async function loadPreview() {
     try {
       const p = await api(`/api/runs/${run.id}/releases/preview`);
+      lastPreview = p;
       setChildren(preview,
         el("p", { id: "release-spend" }, spendWords(p)),
         p.releasable ? null : el("p", { class: "warn-box", id: "release-blocked" }, p.reason),
@@ -127,6 +142,13 @@ export function publishSection(run) {
   async function refresh() {
     try {
       const releases = await api(`/api/releases?run_id=${run.id}`);
+      const live = releases.filter((r) => r.active);
+      already.hidden = !live.length;
+      already.textContent = live.length
+        ? `Already published: ${live.map((r) => `release ${r.id} (since ${fmtDate(r.created_at)})`)
+          .join(", ")}, listed below. Its link was shown once, when it was made; publishing ` +
+          "again makes another link to the same draw and spends nothing."
+        : "";
       if (!releases.length) {
         setChildren(list, el("p", { class: "hint" }, "Not published yet."));
       } else {
@@ -142,7 +164,25 @@ export function publishSection(run) {
     await loadPreview();
   }
 
+  // A release asks once, naming what it spends; the second click within CONFIRM_MS
+  // publishes. Publishing again is a new link to the same draw and spends nothing.
+  let armed = false;
+  let disarmTimer = null;
+  const disarm = () => {
+    armed = false;
+    clearTimeout(disarmTimer);
+    button.textContent = PUBLISH_LABEL;
+    button.classList.remove("armed");
+  };
   button.addEventListener("click", async () => {
+    if (!armed) {
+      armed = true;
+      button.textContent = confirmWords(lastPreview);
+      button.classList.add("armed");
+      disarmTimer = setTimeout(disarm, CONFIRM_MS);
+      return;
+    }
+    disarm();
     button.disabled = true;
     try {
       const made = await api(`/api/runs/${run.id}/releases`, { method: "POST" });

@@ -79,6 +79,21 @@ def test_a_run_of_the_first_steps_only(client, inputs):
     assert len(lines) == 1 + 5
 
 
+def test_a_run_with_a_deadline_records_which_path_decided_each_step(client, inputs):
+    body = run_body(*inputs, steps=4, control={"controller": "miqp", "deadline_s": 0})
+    run = client.post("/api/runs", json=body)
+    assert run.status_code == 202, run.text
+    assert run.json()["control"]["deadline_s"] == 0
+    assert wait_for_status(client, run.json()["id"])["status"] == "succeeded"
+    manifest = client.get(f"/api/runs/{run.json()['id']}/manifest.json").json()
+    assert manifest["control"]["deadline_s"] == 0
+    # a deadline of 0 s leaves the MIQP no time: every step falls back (no earlier plan at
+    # the first step, so the greedy stack there)
+    assert manifest["metrics"]["steps_deadline_greedy"] >= 1
+    assert (manifest["metrics"]["steps_deadline_greedy"]
+            + manifest["metrics"]["steps_deadline_previous_plan"]) == 4
+
+
 def test_runs_keep_their_results_when_the_fleet_and_profile_are_deleted(client, inputs):
     run = client.post("/api/runs", json=run_body(*inputs)).json()
     wait_for_status(client, run["id"])
@@ -118,6 +133,7 @@ def test_runs_keep_their_results_when_the_fleet_and_profile_are_deleted(client, 
         ({"control": {"min_off_minutes_default": -1}}, 422,
          "control.min_off_minutes_default"),
         ({"control": {"controller": "pid"}}, 422, "control.controller"),
+        ({"control": {"controller": "miqp", "deadline_s": -1}}, 422, "control.deadline_s"),
         ({"control": {"solve_time_limit_s": -1}}, 422, "control.solve_time_limit_s"),
         ({"control": {"unknown": 1}}, 422, "control.unknown"),
         ({"steps": 1}, 422, "steps"),

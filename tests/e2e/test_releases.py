@@ -89,6 +89,11 @@ def test_publish_from_the_run_page_open_it_without_a_session_and_revoke(
     spend = page.inner_text("#release-spend")
     assert "in any 24 hours (PLD at δ" in spend and "would remain" in spend, spend
     assert "“Default”" in spend, spend
+    page.click("#publish-run")  # the first click asks, naming the spend
+    confirm = page.inner_text("#publish-run")
+    assert confirm.startswith("Confirm: publish, spending up to ε") and "“Default”" in confirm
+    assert page.locator("#release-url").count() == 0
+    assert page.locator("#release-table [data-release]").count() == 0
     page.click("#publish-run")
     link = page.wait_for_selector("#release-url")
     url = link.get_attribute("href")
@@ -96,6 +101,9 @@ def test_publish_from_the_run_page_open_it_without_a_session_and_revoke(
     page.wait_for_selector("#release-table [data-release]")
     # publishing the same run again would spend nothing
     page.wait_for_selector("#release-spend:has-text('spends nothing')")
+    assert "Already published: release" in page.inner_text("#release-already")
+    page.click("#publish-run")
+    assert "same draw, spends nothing" in page.inner_text("#publish-run")
     screenshot(page, "release_run_page")
     page.click("[data-audit]")
     page.wait_for_selector("#release-audit-chart[data-traces='3']")

@@ -149,6 +149,11 @@ class ControlIn(BaseModel):
         default=_CONTROL.min_off_minutes_default,
         description="minimum off time of every compressor whose fleet row gives none [min], "
         "0-240; 0: no limit")
+    deadline_s: float | None = Field(
+        default=_CONTROL.deadline_s,
+        description="time the MIQP may take per step [s]; a step that misses it is decided "
+        "by the previous plan shifted one step, else the greedy stack, recorded per step "
+        "(docs/solver.md, Deadline fallback); none: no deadline")
 
 
 RUN_EXAMPLE: dict[str, Any] = {
