@@ -84,6 +84,17 @@ def test_the_public_routes_show_the_released_columns_only(client, world):
     doc = _public(client, made["url"], ".json")
     assert doc.status_code == 200
     body = doc.json()
+    # the guarantee over longer horizons, the same noise every day (PLD <= basic)
+    guarantee = body["privacy"]["guarantee"]
+    for key, days in (("per_24h", 1), ("per_30d", 30), ("per_365d", 365)):
+        g = guarantee[key]
+        assert g["steps"] == days * PROFILE_STEPS
+        assert g["epsilon_basic"] == pytest.approx(days * EPSILON_PER_DAY_BASIC)
+        assert g["epsilon_pld"] <= g["epsilon_basic"]
+    assert guarantee["per_24h"]["epsilon_pld"] == pytest.approx(EPSILON_PER_DAY, rel=1e-6)
+    page = _public(client, made["url"], "").text
+    assert "ε per 365 days (the same noise every day)" in page
+    assert f"{guarantee['per_365d']['epsilon_pld']:.4g} (PLD at δ" in page
     assert set(body) == {
         "released_at",
         "steps",

@@ -22,13 +22,15 @@ PRIVACY_FIELDS = (
     "epsilon_per_day_basic", "epsilon_run_pure", "epsilon_run_approx", "delta_run_approx",
     "delta_per_step", "rho_per_step", "rho_run", "steps_per_hour", "steps_per_day",
     "sensitivity_kw", "noise_scale_kw", "method", "pv_source", "delta", "public_steps",
-    "window_start", "window_end", "window_epsilon_pld", "window_epsilon_basic",
+    "window_start", "window_end", "window_epsilon_pld", "window_epsilon_basic", "guarantee",
 )
 """The privacy figures a release states: all derived from public settings (the
 mechanism, its noise scale, the PV source's name and sensitivity): per step; over its
 fullest 24 hours alone (``epsilon_per_day`` PLD at ``delta``, ``epsilon_per_day_basic``
 basic composition); and the fullest 24-hour window of the source's ledger it touched,
-with every release of the source before it (``window_*``, PLD and basic)."""
+with every release of the source before it (``window_*``, PLD and basic); and
+``guarantee``, the same noise kept up every day, per step, 24 hours, 30 and 365 days (PLD
+and basic)."""
 
 
 def scope_text(mechanism: str, epsilon_per_step: float, epsilon_per_day: float,

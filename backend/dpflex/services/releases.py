@@ -30,6 +30,7 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
+from dpflex.core.accounting import StepMechanism, guarantee_figures
 from dpflex.core.budget_figures import epsilon_left
 from dpflex.core.errors import (
     ConflictError,
@@ -461,6 +462,11 @@ def public_privacy(inp: ReleaseInput, spend: dict[str, Any], window: WindowSpend
         "window_end": None if window is None else window.end.isoformat(),
         "window_epsilon_pld": None if window is None else window.epsilon_after,
         "window_epsilon_basic": None if window is None else window.epsilon_basic_after,
+        # the same noise kept up day after day at this release's private steps per day:
+        # PLD and basic figures per step, 24 hours, 30 and 365 days
+        "guarantee": guarantee_figures(
+            StepMechanism(inp.mechanism, inp.noise_scale_kw, dq), int(spend["steps_per_day"]),
+            float(spend["delta"])),
     }
 
 

@@ -166,6 +166,22 @@ def _instant_utc(iso: str) -> str:
     return instant.astimezone(UTC).strftime("%Y-%m-%d %H:%M UTC")
 
 
+def _horizon_rows(guarantee: Any) -> list[tuple[str, str]]:
+    """"ε per 30 days" and "ε per 365 days" of the same noise kept up every day (PLD and
+    basic composition); none for a release stored without these figures."""
+    if not isinstance(guarantee, dict):
+        return []
+    rows = []
+    for key, words in (("per_30d", "ε per 30 days"), ("per_365d", "ε per 365 days")):
+        g = guarantee.get(key) or {}
+        pld = g.get("epsilon_pld")
+        rows.append((f"{words} (the same noise every day)",
+                     (f"{_number(pld)} (PLD at δ = {_number(guarantee.get('delta'))}), "
+                      if pld is not None else "")
+                     + f"{_number(g.get('epsilon_basic'))} (basic composition)"))
+    return rows
+
+
 def page_html(row: ReleaseRow, token: str) -> str:
     p = row.privacy
     doc = document(row)
@@ -207,6 +223,7 @@ def page_html(row: ReleaseRow, token: str) -> str:
             f"{_number(p.get('epsilon_per_day_basic'))} (basic composition) "
             f"({_steps(p.get('steps_per_day'))})",
         ),
+        *_horizon_rows(p.get("guarantee")),
         ("Fullest 24 hours of the source's ledger", window),
         (
             "ε whole series",
