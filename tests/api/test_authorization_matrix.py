@@ -101,6 +101,7 @@ NEEDS: dict[tuple[str, str], tuple[str, bool]] = {
     ("GET", "/api/runs/{run_id}/figures"): ("read", True),
     ("GET", "/api/runs/{run_id}/figures/{name}"): ("read", True),
     ("GET", "/api/runs/{run_id}/live"): ("read", True),
+    ("GET", "/api/runs/{run_id}/events"): ("read", True),
     ("GET", "/api/runs/{run_id}/violations"): ("read", True),
     ("GET", "/api/runs/{run_id}/buildings/{building_id}/trace"): ("read", True),
     ("GET", "/api/compare"): ("read", True),
@@ -448,6 +449,7 @@ CALLS: dict[tuple[str, str], Call] = {
     ("GET", "/api/runs/{run_id}/figures"): _simple("/api/runs/{run_id}/figures"),
     ("GET", "/api/runs/{run_id}/figures/{name}"): _simple("/api/runs/{run_id}/figures/{name}"),
     ("GET", "/api/runs/{run_id}/live"): _simple("/api/runs/{run_id}/live"),
+    ("GET", "/api/runs/{run_id}/events"): _simple("/api/runs/{run_id}/events"),
     ("GET", "/api/runs/{run_id}/violations"): _simple("/api/runs/{run_id}/violations"),
     ("GET", "/api/runs/{run_id}/buildings/{building_id}/trace"): _simple(
         "/api/runs/{run_id}/buildings/b0002/trace"),
