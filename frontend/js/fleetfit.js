@@ -72,9 +72,9 @@ export function fitPanel({ onFitted }) {
     placeholder: "from the file's cop (else 2.5, said in the report)" });
   const includeAll = el("input", { type: "checkbox", id: "fit-include-all" });
   const submit = el("button", { type: "submit", class: "primary" }, "Fit fleet");
-  const status = el("p", { class: "upload-status fit-status", role: "status", "aria-live": "polite" });
+  const status = el("p", { class: "fit-status", role: "status", "aria-live": "polite" });
   const progress = el("progress", { class: "fit-progress", max: 1, value: 0, hidden: true });
-  const errorBox = el("div", { class: "error-box", role: "alert", hidden: true });
+  const errorBox = el("div", { class: "fit-error-box", id: "fit-error", role: "alert", hidden: true });
   const report = el("div", { class: "fit-report-box" });
   const chart = el("div", { class: "chart fit-chart", id: "fit-chart", hidden: true,
     dataset: { export: "fleet_fit_building" } });
