@@ -123,7 +123,7 @@ def test_an_admin_lists_creates_reroles_and_deletes_users(
     page.fill("#user-email", email)  # the same e-mail again: the server's 409, said
     page.fill("#user-password", PASSWORD)
     page.click("#user-form button[type=submit]")
-    expect(page.locator("#user-error")).to_contain_text("already exists")
+    expect(page.locator("#user-error")).to_contain_text("this one is taken")
 
     row.locator("select").select_option("viewer")
     expect(row.locator("select")).to_be_enabled()
