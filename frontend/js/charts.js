@@ -51,8 +51,10 @@ function clearOfModeBar(layout) {
   if (!title?.text) return layout;
   const margin = layout.margin ?? {};
   const pad = title.pad ?? {};
+  // the band is added above the plot, not taken from it: the panels keep their height
   return {
     ...layout,
+    height: layout.height === undefined ? undefined : layout.height + MODEBAR_BAND_PX,
     margin: { ...margin, t: (margin.t ?? 80) + MODEBAR_BAND_PX },
     title: { ...title, yref: "container", y: 1, yanchor: "top",
       pad: { ...pad, t: (pad.t ?? 0) + MODEBAR_BAND_PX } },
