@@ -107,6 +107,13 @@ def test_publish_from_the_run_page_open_it_without_a_session_and_revoke(
     screenshot(page, "release_run_page")
     page.click("[data-audit]")
     page.wait_for_selector("#release-audit-chart[data-traces='3']")
+    # the scope sentence and the first panel's title never print on each other
+    audit_chart = page.locator("#release-audit-chart")
+    scope_box = audit_chart.locator(".annotation", has_text="Only the released").bounding_box()
+    panel_box = audit_chart.locator(".annotation", has_text="sampled and realised").bounding_box()
+    assert scope_box and panel_box
+    assert (scope_box["y"] + scope_box["height"] <= panel_box["y"]
+            or panel_box["y"] + panel_box["height"] <= scope_box["y"]), (scope_box, panel_box)
     assert "Only the released reference" in page.inner_text("#release-audit-scope")
 
     # anyone with the link, no session, in a fresh context

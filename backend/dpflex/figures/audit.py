@@ -24,7 +24,10 @@ def realised_noise_figure(timestamps: Sequence[str], audit: RealisedNoiseAudit
                         row_heights=[0.6, 0.4],
                         subplot_titles=("sampled and realised noise",
                                         f"departure (rms {audit.rms_departure_kw:.3g} kW)"))
-    style(fig, "Realised-noise audit (private: for the operator only)", height=500)
+    style(fig, "Realised-noise audit (private: for the operator only)", height=540)
+    # the scope sentence (two lines) sits above the first panel's title, never on it: the
+    # top margin holds the figure title, the sentence and the panel title in that order
+    fig.update_layout(margin={"t": 140})
     fig.add_trace(go.Scatter(
         x=x, y=values(audit.sampled_noise_kw), name="sampled noise P_PV − reference",
         mode="lines", line={"color": COLORS["noise"], "width": 1.5},
@@ -38,7 +41,8 @@ def realised_noise_figure(timestamps: Sequence[str], audit: RealisedNoiseAudit
         mode="lines", line={"color": COLORS["median"], "width": 1.2, "shape": "hv"},
         hovertemplate="%{y:.2f} kW<extra>departure</extra>"), row=2, col=1)
     fig.add_annotation(text=SCOPE_SENTENCE.replace(": ", ":<br>", 1), xref="paper",
-                       yref="paper", x=0, y=1.0, yshift=30, xanchor="left", showarrow=False,
+                       yref="paper", x=0, y=1.0, yshift=28, xanchor="left", yanchor="bottom",
+                       showarrow=False,
                        font={"size": 11, "color": "#5b6675"})
     fig.update_yaxes(title_text="noise [kW]", row=1, col=1)
     fig.update_yaxes(title_text="departure [kW]", row=2, col=1)
