@@ -63,8 +63,9 @@ function readNumber(id) {
 }
 
 export async function render(main, { search }) {
-  const [fleets, profiles, defaults] = await Promise.all([
-    api("/api/fleets"), api("/api/profiles"), loadDefaults()]);
+  const [fleets, profiles, defaults, sources] = await Promise.all([
+    api("/api/fleets"), api("/api/profiles"), loadDefaults(),
+    api("/api/pv-sources").catch(() => [])]);
   const fleetSelect = el("select", { id: "run-fleet", required: true },
     fleets.map((f) => el("option", { value: f.id }, `${f.name} (id ${f.id}, ${plural(f.buildings, "building")})`)));
   const profileSelect = el("select", { id: "run-profile", required: true },
@@ -186,6 +187,29 @@ export async function render(main, { search }) {
     event.preventDefault();
     submit(form, launch, launchStatus);
   });
+  // ΔQ is the profile's PV source's (set by an admin): the form starts from it, and a run
+  // may add more noise than it calls for, never less (the server refuses a smaller one)
+  let sensitivityEdited = false;
+  const sensitivityInput = document.getElementById("run-sensitivity");
+  sensitivityInput.addEventListener("input", () => { sensitivityEdited = true; });
+  const sourceHint = document.getElementById("run-sensitivity-hint");
+  const plainHint = sourceHint?.textContent;
+  function applySourceSensitivity() {
+    const profile = profiles.find((p) => String(p.id) === profileSelect.value);
+    const source = sources.find((x) => x.id === profile?.pv_source_id);
+    const dq = source?.sensitivity_kw;
+    if (dq === null || dq === undefined) {
+      if (sourceHint) sourceHint.textContent = plainHint;
+      return;
+    }
+    if (!sensitivityEdited) sensitivityInput.value = String(dq);
+    if (sourceHint) {
+      sourceHint.textContent = `PV source “${source.name}” has ΔQ ${fmt(dq, 4)} kW: a run ` +
+        "may use more, never less.";
+    }
+  }
+  profileSelect.addEventListener("change", applySourceSensitivity);
+  applySourceSensitivity();
   if (search.get("from")) await fillFromRun(search.get("from"), form, FIELD_INPUT, profiles);
   refreshLive();
   updateAccounting(live, profiles);

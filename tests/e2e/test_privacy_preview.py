@@ -104,3 +104,27 @@ def test_a_daily_target_shows_the_calibrated_noise_and_the_pld_guarantee(
     pld_day = page.locator("#guarantee-live-table-per_24h-pld").inner_text()
     assert abs(float(pld_day) - out["accounting"]["guarantee"]["per_24h"]["epsilon_pld"]) < 1e-3
     assert float(pld_day) <= 2.0
+
+
+def test_the_form_starts_from_the_profiles_pv_source_sensitivity(
+        page: Any, server: Any, long_inputs: dict[str, Any]) -> None:
+    from service_support import profile_csv
+
+    c = server.client
+    source = c.post("/api/pv-sources", json={"name": "Roof with a cap", "sensitivity_kw": 7.5})
+    assert source.status_code == 201, source.text
+    capped = c.post("/api/profiles", data={"name": "capped day",
+                                           "pv_source_id": str(source.json()["id"])},
+                    files={"file": ("capped.csv", profile_csv(40), "text/csv")})
+    assert capped.status_code == 201, capped.text
+    page.goto(f"/new-run?fleet={long_inputs['fleet']['id']}&profile={capped.json()['id']}")
+    expect(page.locator("#run-sensitivity")).to_have_value("7.5")
+    expect(page.locator("#run-sensitivity-hint")).to_contain_text(
+        "PV source “Roof with a cap” has ΔQ 7.5 kW")
+    # a profile of a source without a sensitivity keeps the form's own default and hint
+    page.select_option("#run-profile", str(long_inputs["profile"]["id"]))
+    expect(page.locator("#run-sensitivity-hint")).to_contain_text("The most one household")
+    # a value the operator typed is theirs: choosing the capped profile again keeps it
+    page.fill("#run-sensitivity", "9")
+    page.select_option("#run-profile", str(capped.json()["id"]))
+    expect(page.locator("#run-sensitivity")).to_have_value("9")
