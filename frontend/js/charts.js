@@ -44,9 +44,9 @@ export function loadPlotly() {
 // Plotly's mode bar (PNG export, zoom) floats over the top right of a chart: a title
 // long enough to reach it (on a phone, most titles) was drawn under it. Every title hangs
 // below a band of this height [px] kept free for the bar.
-const MODEBAR_BAND_PX = 28;
+const MODEBAR_BAND_PX = 34;
 
-function clearOfModeBar(layout) {
+export function clearOfModeBar(layout) {
   const title = layout.title;
   if (!title?.text) return layout;
   const margin = layout.margin ?? {};

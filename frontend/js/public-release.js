@@ -2,7 +2,7 @@
 // embedded as JSON. No inline script: the page's Content-Security-Policy allows scripts
 // from our origin only. The dashboard's Plotly config: nothing may send the figure away.
 
-import { CONFIG } from "./charts.js";
+import { CONFIG, clearOfModeBar } from "./charts.js";
 
 function draw() {
   const data = document.getElementById("release-figure");
@@ -11,7 +11,8 @@ function draw() {
   const figure = JSON.parse(data.textContent);
   const config = { ...CONFIG, toImageButtonOptions: { ...CONFIG.toImageButtonOptions,
     filename: "released_reference" } };
-  window.Plotly.react(chart, figure.data, { ...figure.layout, autosize: true }, config)
+  window.Plotly.react(chart, figure.data, clearOfModeBar({ ...figure.layout, autosize: true }),
+    config)
     .then(() => { chart.dataset.drawn = String(chart.data?.length ?? 0); });
 }
 

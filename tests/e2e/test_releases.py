@@ -128,6 +128,11 @@ def test_publish_from_the_run_page_open_it_without_a_session_and_revoke(
         answer = public.goto(url)
         assert answer is not None and answer.status == 200
         public.wait_for_selector("#release-chart[data-drawn='1']", timeout=20_000)
+        # the title hangs below the mode bar (PNG export, zoom; 28 px from the top)
+        svg_box = public.locator("#release-chart .main-svg").first.bounding_box()
+        title_box = public.locator("#release-chart .gtitle").bounding_box()
+        assert svg_box and title_box and title_box["y"] >= svg_box["y"] + 28, (svg_box,
+                                                                                 title_box)
         text = public.inner_text("body")
         for fact in ("ε per step", "ε per hour", "ε per day", "Laplace", "PV source",
                      "Default", "basic composition"):
