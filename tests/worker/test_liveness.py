@@ -166,6 +166,10 @@ def test_a_run_cancelled_while_its_worker_is_frozen_then_killed_ends_cancelled(b
             with TestClient(create_app(settings.model_copy(
                     update={"embedded_worker": False})),
                     headers=bearer(create_key(settings))) as client:
+                # what the workers log from the cancel on (before it, a reaper may have
+                # re-enqueued the still-queued run before the first claim: a legitimate
+                # orphan rescue, the claim then skips the duplicate message)
+                logged_before = len(log.read_text()) if log.exists() else 0
                 answer = client.post(f"/api/runs/{run_id}/cancel")
                 cancelled_at = time.monotonic()
                 assert answer.status_code == 202, answer.text
@@ -185,8 +189,9 @@ def test_a_run_cancelled_while_its_worker_is_frozen_then_killed_ends_cancelled(b
                 assert reaped in text, text
                 assert _aware(done.finished_at) >= _aware(lease_end)
                 # ... never back on the queue, never claimed again
-                assert f"run {run_id}: its worker stopped; back on the queue" not in text
-                assert f"run {run_id} was queued but not on the queue" not in text
+                after_cancel = text[logged_before:] if len(text) >= logged_before else text
+                assert f"run {run_id}: its worker stopped; back on the queue" not in after_cancel
+                assert f"run {run_id} was queued but not on the queue" not in after_cancel
                 assert done.attempts == 1
                 assert took_s <= HANG_GUARD_S
                 assert client.delete(f"/api/runs/{run_id}").status_code == 204
