@@ -14,11 +14,14 @@ uncertain by (1 - a_j)(ΔT_out + R_j A_j ΔGHI / 1000) per building. The band th
 plans with is tightened, per building, by the largest such lead-0 error seen over the
 last ``margin_window_steps`` steps (known only after each step ends), capped at a quarter of
 the band's width; the plant's band is unchanged.
+
+Each step is one :class:`dpflex.core.live.stepper.LoopStepper` step (decide from the past,
+the plant with the actual weather, observe), the step a live session takes
+(docs/live.md, Live stepper).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -27,14 +30,13 @@ from datetime import datetime
 import numpy as np
 import numpy.typing as npt
 
-from .compressor import CompressorLimits, CompressorState, SpellState
-from .control import Controller, StepContext, StepStats
-from .envelope import unit_freedom
+from .compressor import CompressorLimits, SpellState
+from .control import Controller, StepStats
 from .errors import InvalidParameterError, RunCancelledError
 from .fleet import Fleet
 from .forecast.base import Forecaster, PastData, StepCalendar
+from .live.stepper import LoopStepper
 from .profile import Profile
-from .thermal import DiscreteThermalModel
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -61,9 +63,6 @@ class StepRecord:
 
 
 StepObserver = Callable[[StepRecord], None]
-
-#: Largest share of a building's band width the robust margin may take from each side.
-MAX_MARGIN_SHARE = 0.25
 
 
 @dataclass(frozen=True, eq=False)
@@ -151,13 +150,6 @@ def _history_arrays(
     return history.pv_kw, history.temp_outdoor_c, history.ghi_w_m2, history.timestamp
 
 
-def _tightened(model: DiscreteThermalModel, margin_c: FloatArray) -> DiscreteThermalModel:
-    f = model.fleet
-    tight = dataclasses.replace(f, temp_min_c=f.temp_min_c + margin_c,
-                                temp_max_c=f.temp_max_c - margin_c)
-    return DiscreteThermalModel(tight, model.t_step_h, model.decay, model.cooling_drop_c)
-
-
 def simulate_closed_loop(  # noqa: C901, PLR0913  the closed loop (docs/model.md) in one place: its inputs, optional observers and per-step order are read top to bottom
     fleet: Fleet,
     profile: Profile,
@@ -210,13 +202,16 @@ def simulate_closed_loop(  # noqa: C901, PLR0913  the closed loop (docs/model.md
     all_pv = np.concatenate([h_pv, profile.pv_kw])
     all_temp = np.concatenate([h_temp, profile.temp_outdoor_c])
     all_ghi = np.concatenate([h_ghi, profile.ghi_w_m2])
-    forecaster.start(StepCalendar.of(h_stamps + profile.timestamp, profile.t_step_h, n_hist))
-    model = DiscreteThermalModel.for_fleet(fleet, profile.t_step_h)
+    limits = compressor if compressor is not None else CompressorLimits.resolve(fleet)
+    stepper = LoopStepper(
+        fleet, profile.t_step_h, controller, forecaster,
+        StepCalendar.of(h_stamps + profile.timestamp, profile.t_step_h, n_hist),
+        compressor=limits, robust_margin=robust_margin, margin_window_steps=margin_window_steps,
+        noise_kw=noise, oracle_reference_kw=ref,
+    )
+    model = stepper.model
     drive = model.drive_c(profile.temp_outdoor_c, profile.ghi_w_m2)
-    controller.reset(model)
-    horizon = max(controller.horizon_steps, 1)
-    window = margin_window_steps or max(1, round(24.0 / profile.t_step_h))
-    max_margin = MAX_MARGIN_SHARE * (fleet.temp_max_c - fleet.temp_min_c)
+    horizon = stepper.horizon_steps
     temps = np.empty((n_steps + 1, fleet.size))
     temps[0] = fleet.temp_initial_c
     hvac_on = np.zeros((n_steps, fleet.size), dtype=np.int8)
@@ -228,52 +223,32 @@ def simulate_closed_loop(  # noqa: C901, PLR0913  the closed loop (docs/model.md
     persist = np.full(n_steps, np.nan)
     margins = np.zeros((n_steps, fleet.size))
     predicted = np.empty((n_steps, fleet.size))
-    lead0_error = np.zeros((n_steps, fleet.size))  # |actual - forecast| effect on T [°C]
     stats: list[StepStats] = []
     power = fleet.hvac_power_kw
-    limits = compressor if compressor is not None else CompressorLimits.resolve(fleet)
-    initial_spell = spell = SpellState.initial(fleet)
     locked = np.zeros((n_steps, fleet.size), dtype=np.int8)
     for k in range(n_steps):
         if should_cancel is not None and should_cancel():
             raise RunCancelledError(f"cancelled before step {k} of {n_steps}")
-        end = min(k + horizon, n_steps)
         g = n_hist + k  # global index of step k
         past = PastData(all_pv[:g].copy(), all_temp[:g].copy(), all_ghi[:g].copy(),
                         float(np.mean(temps[k])))
-        block = forecaster.forecast(past, end - k)
-        fc_pv[k, : end - k] = block.pv_kw
-        fc_temp[k, : end - k] = block.temp_outdoor_c
-        fc_ghi[k, : end - k] = block.ghi_w_m2
         if g > 0:
             persist[k] = all_pv[g - 1]
-        if forecaster.oracle:
-            drive_seen, ref_seen = drive[k:end], ref[k:end]
-        else:
-            drive_seen = model.drive_c(block.temp_outdoor_c, block.ghi_w_m2)
-            ref_seen = block.pv_kw - noise[k:end]
-        plan_model = None
-        if robust_margin and k > 0:
-            margins[k] = np.minimum(lead0_error[max(0, k - window):k].max(axis=0), max_margin)
-            if margins[k].any():
-                plan_model = _tightened(model, margins[k])
-        state = CompressorState(limits, spell, profile.t_step_h)
-        lock_on, lock_off = (state.locked_on, state.locked_off) if limits.active else (None, None)
-        actual_freedom = unit_freedom(model, temps[k], drive[k], lock_on, lock_off)
-        env_min[k] = power[actual_freedom.must_on].sum()
-        env_max[k] = power[~actual_freedom.must_off].sum()
-        freedom = unit_freedom(plan_model or model, temps[k], drive_seen[0], lock_on, lock_off)
-        ctx = StepContext(k, temps[k], drive_seen, ref_seen, freedom, should_cancel, plan_model,
-                          state)
-        decision = controller.decide(ctx)
-        hvac_on[k] = decision.hvac_on
-        stats.append(decision.stats)
-        if limits.active:
-            locked[k] = state.locked
-        spell = spell.advance(hvac_on[k], profile.t_step_h)
+        env_min[k], env_max[k] = stepper.envelope_kw(temps[k], drive[k])
+        # decide (the past only), then the plant with the actual weather, then observe
+        outcome = stepper.decide(k, temps[k], past, should_stop=should_cancel)
+        lead = outcome.forecast.pv_kw.shape[0]
+        fc_pv[k, :lead] = outcome.forecast.pv_kw
+        fc_temp[k, :lead] = outcome.forecast.temp_outdoor_c
+        fc_ghi[k, :lead] = outcome.forecast.ghi_w_m2
+        margins[k] = outcome.margin_c
+        hvac_on[k] = outcome.hvac_on
+        stats.append(outcome.stats)
+        locked[k] = outcome.locked
+        predicted[k] = outcome.temp_predicted_c
         temps[k + 1] = model.step_c(temps[k], hvac_on[k], drive[k])
-        predicted[k] = model.step_c(temps[k], hvac_on[k], drive_seen[0])
-        lead0_error[k] = np.abs(drive[k] - drive_seen[0])
+        stepper.observe(k, hvac_on[k], float(profile.temp_outdoor_c[k]),
+                        float(profile.ghi_w_m2[k]))
         if on_step is not None:
             on_step(StepRecord(k, float(ref[k]), float(power @ hvac_on[k]),
                                float(profile.pv_kw[k])))
@@ -298,5 +273,5 @@ def simulate_closed_loop(  # noqa: C901, PLR0913  the closed loop (docs/model.md
         forecasts=record,
         hvac_locked=locked,
         limits=limits,
-        initial_spell=initial_spell,
+        initial_spell=stepper.initial_spell,
     )

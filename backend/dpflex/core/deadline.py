@@ -87,6 +87,20 @@ class DeadlineController:
         self._plan: npt.NDArray[np.float64] | None = None
         self._power_kw = np.zeros(0)
 
+    @property
+    def plan(self) -> npt.NDArray[np.float64] | None:
+        """The (N, H) plan the next step's MIQP starts from (the inner controller's)."""
+        return self.inner.plan
+
+    def restore_plan(self, plan: npt.NDArray[np.float64] | None,
+                     decided_by: str | None) -> None:
+        """The state after a step decided elsewhere with ``plan`` by the path
+        ``decided_by`` (None: the MIQP): as :meth:`decide` leaves it, the previous plan
+        kept for the fallback unless greedy decided."""
+        self.inner.plan = plan
+        self._plan = (None if plan is None or decided_by == "greedy"
+                      else np.array(plan, dtype=np.float64))
+
     def reset(self, model: DiscreteThermalModel) -> None:
         self.inner.reset(model)
         self._plan = None

@@ -326,6 +326,11 @@ class MiqpController:
         """Replace it (a step decided outside the MIQP: :mod:`.deadline`)."""
         self._previous_plan = None if plan is None else np.asarray(plan, dtype=np.float64)
 
+    def restore_plan(self, plan: np.ndarray | None, decided_by: str | None = None) -> None:
+        """The state after a step decided elsewhere with ``plan`` (the next step starts
+        its search from it); ``decided_by`` is for controllers with fallbacks."""
+        self.plan = plan
+
     def reset(self, model: DiscreteThermalModel) -> None:
         self._model = model
         self._previous_plan = None
