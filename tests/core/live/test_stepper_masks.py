@@ -115,3 +115,16 @@ def test_a_unit_in_two_masks_is_refused():
         stepper.decide(0, temp, _past(temp), held_on=both, excluded=both)
     with pytest.raises(InvalidParameterError, match="needs 6 values"):
         stepper.decide(0, temp, _past(temp), held_on=np.ones(3, dtype=bool))
+
+
+def test_an_unknown_temperature_is_refused_unless_the_unit_is_excluded():
+    fleet = _fleet()
+    temp = fleet.temp_initial_c.copy()
+    temp[1] = np.nan
+    with pytest.raises(InvalidParameterError, match="temp_c"):
+        _stepper(fleet, 10.0, GreedyController()).decide(0, temp, _past(temp))
+    excluded = np.zeros(fleet.size, dtype=bool)
+    excluded[1] = True
+    out = _stepper(fleet, 10.0, GreedyController()).decide(0, temp, _past(temp),
+                                                          excluded=excluded)
+    assert out.hvac_on[1] == 0 and np.isnan(out.temp_predicted_c[1])

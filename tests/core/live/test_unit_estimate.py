@@ -9,7 +9,12 @@ import numpy as np
 import pytest
 
 from dpflex.core.errors import InvalidParameterError
-from dpflex.core.live.estimate import UnitStatus, classify, estimate_temperatures_c
+from dpflex.core.live.estimate import (
+    UnitStatus,
+    classify,
+    estimate_temperatures_c,
+    steps_drive_c,
+)
 from dpflex.core.thermal import DiscreteThermalModel, simulate_temperature_c
 from factories import make_fleet
 
@@ -92,3 +97,14 @@ def test_units_with_different_readings_and_none():
     with pytest.raises(InvalidParameterError, match="steps before t_k"):
         estimate_temperatures_c(model, temps, last - STEP_S, T_K, hvac_on,
                                 model.drive_c(t_out, ghi))
+
+
+def test_a_silent_meters_steps_take_the_forecast_weather():
+    m = 3
+    fleet, model, t_out, ghi, _ = _setup(m)
+    measured_t = np.array([t_out[0], np.nan, t_out[2]])
+    measured_g = np.array([ghi[0], np.nan, ghi[2]])
+    forecast_t, forecast_g = np.full(m, 99.0), np.full(m, 10.0)
+    got = steps_drive_c(model, measured_t, measured_g, forecast_t, forecast_g)
+    assert np.array_equal(got[[0, 2]], model.drive_c(t_out[[0, 2]], ghi[[0, 2]]))
+    assert np.array_equal(got[1], model.drive_c(99.0, 10.0))

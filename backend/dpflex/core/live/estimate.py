@@ -117,3 +117,16 @@ def estimate_temperatures_c(
             forcing = drive[i, part] - model.cooling_drop_c[part] * u[i, part]
             temp[part] = a_rest * temp[part] + share * forcing
     return np.where(known, temp, np.nan)
+
+
+def steps_drive_c(model: DiscreteThermalModel, temp_outdoor_c: npt.ArrayLike,
+                  ghi_w_m2: npt.ArrayLike, forecast_temp_outdoor_c: npt.ArrayLike,
+                  forecast_ghi_w_m2: npt.ArrayLike) -> FloatArray:
+    """(M, N) the free-response input of M steps from their measured mean weather (M,)
+    [°C], [W/m²], the forecast where the meter was silent (nan) [°C], [W/m²]."""
+    t_out = np.asarray(temp_outdoor_c, dtype=np.float64)
+    ghi = np.asarray(ghi_w_m2, dtype=np.float64)
+    silent = ~(np.isfinite(t_out) & np.isfinite(ghi))
+    t_out = np.where(silent, np.asarray(forecast_temp_outdoor_c, dtype=np.float64), t_out)
+    ghi = np.where(silent, np.asarray(forecast_ghi_w_m2, dtype=np.float64), ghi)
+    return model.drive_c(t_out, ghi)

@@ -260,6 +260,10 @@ class LoopStepper:
             raise InvalidParameterError("held_on", "a unit is in more than one of held_on, "
                                                    "held_off, excluded")
         temps = np.asarray(temp_c, dtype=np.float64)
+        if temps.shape != (n,):
+            raise InvalidParameterError("temp_c", f"needs {n} values, got {temps.shape}")
+        if not np.all(np.isfinite(temps[~out_mask])):
+            raise InvalidParameterError("temp_c", "must be finite for every unit not excluded")
         end = min(k + self.horizon_steps, self.steps)
         block = self.forecaster.forecast(past, end - k)
         drive_seen = self.model.drive_c(block.temp_outdoor_c, block.ghi_w_m2)
