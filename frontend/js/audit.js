@@ -15,6 +15,7 @@ export const ACTIONS = [
   "key_created", "key_revoked", "user_created", "user_role_changed", "user_deleted",
   "upload", "run", "cancel", "delete", "demo_loaded", "release", "release_revoked",
   "budget_changed", "pv_source_created", "pv_source_changed",
+  "live_session_created", "live_session_changed", "live_session_deleted",
 ];
 
 /** An entry's detail as "key: value; key: value". */

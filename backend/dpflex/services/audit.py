@@ -33,6 +33,9 @@ ACTIONS = (
     "budget_changed",
     "pv_source_created",
     "pv_source_changed",
+    "live_session_created",
+    "live_session_changed",
+    "live_session_deleted",
 )
 
 

@@ -493,10 +493,11 @@ class PrivacySpendRow(Base):
     ----------
     instant_utc : the step's start, UTC
     run_id : the run whose noise was released there (no foreign key: the draw stays
-        spent when the run is deleted; run ids are never reused); None only for a
-        release whose run was deleted before the ledger was kept per instant (each such
-        release counts as its own draw)
-    release_id : the release that first spent it
+        spent when the run is deleted; run ids are never reused); None for a live
+        session's spend, and for a release whose run was deleted before the ledger was
+        kept per instant (each such release counts as its own draw)
+    release_id : the release that first spent it (None: a live session's step)
+    live_session_id : the live session whose step released it (docs/live.md)
     mechanism : ``"laplace"`` or ``"gaussian"``
     noise_scale_kw : the draw's noise scale b (Laplace) or sigma (Gaussian) [kW]; the
         epsilon is computed from it against the source's Delta Q at each check
@@ -504,6 +505,7 @@ class PrivacySpendRow(Base):
 
     __tablename__ = "privacy_spends"
     __table_args__ = (UniqueConstraint("source_id", "instant_utc", "run_id"),
+                      UniqueConstraint("source_id", "instant_utc", "live_session_id"),
                       {"sqlite_autoincrement": True})
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
@@ -511,7 +513,11 @@ class PrivacySpendRow(Base):
     source_id: Mapped[int] = mapped_column(ForeignKey("pv_sources.id"))
     instant_utc: Mapped[datetime] = mapped_column(_TZ)
     run_id: Mapped[int | None] = mapped_column(Integer)
-    release_id: Mapped[int] = mapped_column(ForeignKey("releases.id"), index=True)
+    release_id: Mapped[int | None] = mapped_column(ForeignKey("releases.id"), index=True)
+    #: the live session whose step released its reference there (no foreign key, as
+    #: ``run_id``: the spend stays when the session is deleted); a spend belongs to a run
+    #: (through its release) or to a live session
+    live_session_id: Mapped[int | None] = mapped_column(Integer)
     mechanism: Mapped[str] = mapped_column(String(16))
     noise_scale_kw: Mapped[float] = mapped_column(Double)
     created_at: Mapped[datetime] = mapped_column(_TZ)
@@ -545,3 +551,208 @@ class FleetFitRow(Base):
     fleet_id: Mapped[int | None] = mapped_column(ForeignKey("fleets.id", ondelete="SET NULL"))
     created_at: Mapped[datetime] = mapped_column(_TZ)
     finished_at: Mapped[datetime | None] = mapped_column(_TZ)
+
+
+class LiveSessionStatus(enum.StrEnum):
+    """A live session's state (docs/live.md, The session)."""
+
+    SCHEDULED = "scheduled"
+    RUNNING = "running"
+    STOPPED = "stopped"
+    BUDGET_EXHAUSTED = "budget_exhausted"
+    FAILED = "failed"
+
+
+class LiveStepStatus(enum.StrEnum):
+    """A live step: claimed (``deciding``, under a lease), then decided once, or missed
+    (its end passed before any worker decided it), or failed."""
+
+    DECIDING = "deciding"
+    DECIDED = "decided"
+    MISSED = "missed"
+    FAILED = "failed"
+
+
+class LiveSessionRow(Base):
+    """A live session (docs/live.md): a stored fleet operated step by step against the
+    private reference of a PV source.
+
+    Attributes
+    ----------
+    status : :class:`LiveSessionStatus` value
+    mode : ``"shadow"`` (no command sent) or ``"dispatch"``
+    start_at : t_0, UTC, aligned to the step
+    speed, wall_origin : a simulated clock runs ``speed`` times the wall clock from the
+        wall instant ``wall_origin`` (None: the wall clock)
+    building_ids : zlib-compressed JSON list of the fleet's building ids, in fleet order
+    privacy : the calibrated spec's record (``dpflex.core.privacy.spec_record``) and the
+        source's location
+    noise_kw : zlib-compressed float64 (K,) noise draws, drawn at creation (0 at public
+        steps); private
+    public_steps : zlib-compressed int8 (K,) 1 where the step is public
+    public_token_hash : SHA-256 of the public link's token (None: no link)
+    """
+
+    __tablename__ = "live_sessions"
+    __table_args__ = {"sqlite_autoincrement": True}
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    organisation_id: Mapped[int] = mapped_column(ForeignKey("organisations.id"), index=True)
+    fleet_id: Mapped[int | None] = mapped_column(ForeignKey("fleets.id", ondelete="SET NULL"))
+    fleet_name: Mapped[str] = mapped_column(String(200))
+    pv_source_id: Mapped[int] = mapped_column(ForeignKey("pv_sources.id"))
+    status: Mapped[str] = mapped_column(String(20), index=True)
+    mode: Mapped[str] = mapped_column(String(16))
+    step_minutes: Mapped[int] = mapped_column(Integer)
+    start_at: Mapped[datetime] = mapped_column(_TZ)
+    steps: Mapped[int] = mapped_column(Integer)
+    speed: Mapped[float | None] = mapped_column(Double)
+    wall_origin: Mapped[datetime | None] = mapped_column(_TZ)
+    n_buildings: Mapped[int] = mapped_column(Integer)
+    building_ids: Mapped[bytes] = mapped_column(LargeBinary)
+    control: Mapped[dict[str, Any]] = mapped_column(JSON)
+    privacy: Mapped[dict[str, Any]] = mapped_column(JSON)
+    accounting: Mapped[dict[str, Any]] = mapped_column(JSON)
+    noise_kw: Mapped[bytes] = mapped_column(LargeBinary)
+    public_steps: Mapped[bytes] = mapped_column(LargeBinary)
+    deadline_s: Mapped[float | None] = mapped_column(Double)
+    cutoff_offset_s: Mapped[float] = mapped_column(Double)
+    stale_after_steps: Mapped[int] = mapped_column(Integer)
+    offline_after_steps: Mapped[int] = mapped_column(Integer)
+    command_ttl_s: Mapped[float] = mapped_column(Double)
+    public_token_hash: Mapped[str | None] = mapped_column(String(64), unique=True)
+    error: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    created_by: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    created_at: Mapped[datetime] = mapped_column(_TZ)
+    stopped_at: Mapped[datetime | None] = mapped_column(_TZ)
+
+
+class LiveBuildingReadingRow(Base):
+    """A building's reading: the indoor temperature at ``valid_at`` and the state its unit
+    was in then; ``recorded_at`` is the session's time when it arrived."""
+
+    __tablename__ = "live_building_readings"
+    __table_args__ = (UniqueConstraint("session_id", "building_id", "valid_at"),
+                      Index("ix_live_building_readings_session_recorded", "session_id",
+                            "recorded_at"))
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("live_sessions.id", ondelete="CASCADE"))
+    building_id: Mapped[str] = mapped_column(String(200))
+    valid_at: Mapped[datetime] = mapped_column(_TZ)
+    recorded_at: Mapped[datetime] = mapped_column(_TZ)
+    temp_indoor_c: Mapped[float] = mapped_column(Double)
+    hvac_on: Mapped[int | None] = mapped_column(Integer)
+
+
+class LiveMeterReadingRow(Base):
+    """The PV meter's row of the step starting at ``valid_at``: the step's means."""
+
+    __tablename__ = "live_meter_readings"
+    __table_args__ = (UniqueConstraint("session_id", "valid_at"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("live_sessions.id", ondelete="CASCADE"))
+    valid_at: Mapped[datetime] = mapped_column(_TZ)
+    recorded_at: Mapped[datetime] = mapped_column(_TZ)
+    pv_kw: Mapped[float] = mapped_column(Double)
+    temp_outdoor_c: Mapped[float] = mapped_column(Double)
+    ghi_w_m2: Mapped[float] = mapped_column(Double)
+
+
+class LiveStepRow(Base):
+    """One step of a live session: claimed by inserting it (unique on session and k)
+    under a lease, decided once.
+
+    Attributes
+    ----------
+    status : :class:`LiveStepStatus` value
+    lease_owner, lease_expires_at : the worker deciding it and until when (wall clock)
+    attempts : how many workers claimed it
+    decided_by : the path that decided it (``miqp``, ``shifted``, ``greedy``)
+    worker_id : the worker that committed the decision
+    deadline_met : the MIQP decided within the deadline
+    cutoff_at : c_k, session time
+    plan : zlib float64 (N, plan_horizon_steps), the decided plan (None: none)
+    temp_estimated_c : zlib float64 (N,), each unit's estimated temperature at t_k
+    hvac_on : zlib int8 (N,), the decision
+    unit_status : zlib int8 (N,), 0 fresh, 1 stale, 2 offline
+    reference_planned_kw : (H,) the reference the controller planned on [kW]
+    forecast : the forecast issued at t_k (pv_kw, temp_outdoor_c, ghi_w_m2, each (H,))
+    released_reference_kw, released_pv_kw : the reference released for step k-1 and the
+        meter's PV it was released from [kW] (None: nothing released)
+    fleet_power_kw : sum of P_j u_j of the decision [kW]
+    meter_silent : the meter's row of step k-1 had not arrived by the cut-off
+    """
+
+    __tablename__ = "live_steps"
+    __table_args__ = (UniqueConstraint("session_id", "k"),
+                      Index("ix_live_steps_status_lease", "status", "lease_expires_at"))
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("live_sessions.id", ondelete="CASCADE"))
+    k: Mapped[int] = mapped_column(Integer)
+    status: Mapped[str] = mapped_column(String(16))
+    lease_owner: Mapped[str | None] = mapped_column(String(200))
+    lease_expires_at: Mapped[datetime | None] = mapped_column(_TZ)
+    attempts: Mapped[int] = mapped_column(Integer, default=1)
+    claimed_at: Mapped[datetime] = mapped_column(_TZ)
+    decided_at: Mapped[datetime | None] = mapped_column(_TZ)
+    decided_by: Mapped[str | None] = mapped_column(String(32))
+    worker_id: Mapped[str | None] = mapped_column(String(200))
+    deadline_met: Mapped[bool | None] = mapped_column(Boolean)
+    solve_wall_s: Mapped[float | None] = mapped_column(Double)
+    cutoff_at: Mapped[datetime] = mapped_column(_TZ)
+    plan: Mapped[bytes | None] = mapped_column(LargeBinary)
+    plan_horizon_steps: Mapped[int | None] = mapped_column(Integer)
+    temp_estimated_c: Mapped[bytes | None] = mapped_column(LargeBinary)
+    hvac_on: Mapped[bytes | None] = mapped_column(LargeBinary)
+    unit_status: Mapped[bytes | None] = mapped_column(LargeBinary)
+    reference_planned_kw: Mapped[list[float] | None] = mapped_column(JSON)
+    forecast: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    released_reference_kw: Mapped[float | None] = mapped_column(Double)
+    released_pv_kw: Mapped[float | None] = mapped_column(Double)
+    fleet_power_kw: Mapped[float | None] = mapped_column(Double)
+    units_fresh: Mapped[int | None] = mapped_column(Integer)
+    units_stale: Mapped[int | None] = mapped_column(Integer)
+    units_offline: Mapped[int | None] = mapped_column(Integer)
+    meter_silent: Mapped[bool | None] = mapped_column(Boolean)
+    stats: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    error: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+
+
+class LiveCommandRow(Base):
+    """One command to one unit for one step; ``seq`` grows with every command written
+    (``GET /api/live/{id}/commands?since=N``), ``command_id`` is a function of (session,
+    k, building)."""
+
+    __tablename__ = "live_commands"
+    __table_args__ = (Index("ix_live_commands_session_seq", "session_id", "seq"),
+                      {"sqlite_autoincrement": True})
+
+    seq: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    command_id: Mapped[str] = mapped_column(String(64), unique=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("live_sessions.id", ondelete="CASCADE"))
+    k: Mapped[int] = mapped_column(Integer)
+    building_id: Mapped[str] = mapped_column(String(200))
+    hvac_on: Mapped[int] = mapped_column(Integer)
+    valid_from: Mapped[datetime] = mapped_column(_TZ)
+    valid_until: Mapped[datetime] = mapped_column(_TZ)
+    created_at: Mapped[datetime] = mapped_column(_TZ)
+
+
+class LiveAlarmRow(Base):
+    """Something the operator should see: a unit offline, the meter silent, a deadline
+    missed, the budget exhausted, a step missed or failed."""
+
+    __tablename__ = "live_alarms"
+    __table_args__ = (Index("ix_live_alarms_session_id_id", "session_id", "id"),
+                      {"sqlite_autoincrement": True})
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("live_sessions.id", ondelete="CASCADE"))
+    k: Mapped[int | None] = mapped_column(Integer)
+    kind: Mapped[str] = mapped_column(String(32))
+    building_id: Mapped[str | None] = mapped_column(String(200))
+    detail: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    raised_at: Mapped[datetime] = mapped_column(_TZ)
