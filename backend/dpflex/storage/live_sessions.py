@@ -241,9 +241,10 @@ def count_readings(*, session: Session, session_id: int) -> tuple[int, int]:
 # --- steps --------------------------------------------------------------------------
 
 
-def insert_step(*, session: Session,  # noqa: PLR0913  keyword-only, the row's columns session_id: int, k: int, status: str, owner: str | None,
-                now: datetime, lease_s: float, cutoff_at: datetime,
-                values: dict[str, Any] | None = None) -> LiveStepRow:
+def insert_step(  # noqa: PLR0913  keyword-only, the row's columns
+        *, session: Session, session_id: int, k: int, status: str, owner: str | None,
+        now: datetime, lease_s: float, cutoff_at: datetime,
+        values: dict[str, Any] | None = None) -> LiveStepRow:
     """Insert step k's row (raises IntegrityError when it exists: someone claimed it)."""
     leased = status == LiveStepStatus.DECIDING.value
     row = LiveStepRow(session_id=session_id, k=k, status=status,
