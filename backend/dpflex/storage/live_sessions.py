@@ -201,6 +201,35 @@ def meter_recorded_by(*, session: Session, session_id: int, start_at: datetime,
 
 
 @dataclass(frozen=True)
+class MeterRow:
+    """One stored meter row: its step, when it was recorded, its means."""
+
+    k: int
+    recorded_at: datetime
+    pv_kw: float
+    temp_outdoor_c: float
+    ghi_w_m2: float
+
+
+def meter_rows(*, session: Session, session_id: int, start_at: datetime, step: timedelta,
+               before_k: int) -> list[MeterRow]:
+    """The meter's rows of steps 0 .. before_k - 1, whenever they were recorded."""
+    stmt = (select(LiveMeterReadingRow)
+            .where(LiveMeterReadingRow.session_id == session_id,
+                   LiveMeterReadingRow.valid_at < start_at + before_k * step)
+            .order_by(LiveMeterReadingRow.valid_at))
+    out = []
+    for r in session.scalars(stmt):
+        valid, recorded = as_utc(r.valid_at), as_utc(r.recorded_at)
+        assert valid is not None and recorded is not None
+        k = round((valid - start_at) / step)
+        if k >= 0:
+            out.append(MeterRow(k, recorded, float(r.pv_kw), float(r.temp_outdoor_c),
+                                float(r.ghi_w_m2)))
+    return out
+
+
+@dataclass(frozen=True)
 class LastReading:
     """A building's latest reading valid at or before t_k among those recorded by the
     cut-off."""

@@ -1,0 +1,90 @@
+"""Shared set-up of the live-session storage, service and worker tests: an organisation
+with a user, a stored fleet, a PV source with its Delta Q and a budget, and a session on
+a simulated clock whose wall instants the tests hand in (nothing sleeps)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
+from typing import Any
+
+from sqlalchemy import func, select
+
+from dpflex.services import accounts
+from dpflex.services import live_sessions as live
+from dpflex.storage import fleets as fleet_repo
+from dpflex.storage import pv_sources as source_repo
+from dpflex.storage import releases as release_repo
+from dpflex.storage.clock import utcnow
+from dpflex.storage.database import Database
+from service_support import small_fleet
+
+PASSWORD = "a long enough password"
+#: the wall instant the tests' sessions are created at
+WALL0 = datetime(2026, 7, 1, 10, 0, 7, tzinfo=UTC)
+#: t_0 of the tests' sessions (session time)
+START = datetime(2024, 7, 1, 12, 0, tzinfo=UTC)
+STEP_MINUTES = 10
+#: wall seconds per session step at the tests' speed (60: one 10-minute step per 10 s)
+SPEED = 60.0
+WALL_PER_STEP_S = STEP_MINUTES * 60 / SPEED
+
+
+@dataclass(frozen=True)
+class Org:
+    org_id: int
+    user_id: int
+    fleet_id: int
+    source_id: int
+    building_ids: list[str]
+
+
+def make_org(db: Database, *, n: int = 4, budget: float | None = 1000.0,
+             sensitivity_kw: float | None = 1.0, email: str = "op@live.example") -> Org:
+    user, _ = accounts.create_user(db, organisation=f"Org {email}", email=email,
+                                   role="admin", password=PASSWORD, actor_name="setup")
+    fleet = small_fleet(n)
+    with db.write() as session:
+        row = fleet_repo.create_fleet(session=session, organisation_id=user.organisation_id,
+                                      name="live fleet", fleet=fleet, sha256="0" * 64,
+                                      now=utcnow())
+        source = source_repo.create_source(session=session,
+                                           organisation_id=user.organisation_id,
+                                           name="meter", now=utcnow(),
+                                           sensitivity_kw=sensitivity_kw)
+        release_repo.set_budget(session=session, organisation_id=user.organisation_id,
+                                epsilon_per_day=budget, delta=1e-6)
+        fleet_id, source_id = row.id, source.id
+    return Org(user.organisation_id, user.id, fleet_id, source_id, list(fleet.building_id))
+
+
+def request(org: Org, **extra: Any) -> live.LiveSessionRequest:
+    values: dict[str, Any] = {
+        "fleet_id": org.fleet_id, "pv_source_id": org.source_id, "epsilon_per_day": 50.0,
+        "control": {"controller": "greedy", "forecast": "persistence", "horizon_steps": 3},
+        "step_minutes": STEP_MINUTES, "start_at": START, "steps": 12, "speed": SPEED,
+        "mode": "dispatch", "seed": 11,
+    }
+    values.update(extra)
+    return live.LiveSessionRequest(**values)
+
+
+def create(db: Database, org: Org, **extra: Any) -> live.LiveSessionView:
+    return live.create_session(db, org.org_id, org.user_id, request(org, **extra), wall=WALL0)
+
+
+def wall_at(session_instant: datetime) -> datetime:
+    """The wall instant at which the tests' clock shows ``session_instant``."""
+    return WALL0 + (session_instant - START) / SPEED
+
+
+def t(k: int) -> datetime:
+    return START + timedelta(minutes=STEP_MINUTES * k)
+
+
+def count(db: Database, row: type, **where: Any) -> int:
+    with db.read() as session:
+        stmt = select(func.count()).select_from(row)
+        for name, value in where.items():
+            stmt = stmt.where(getattr(row, name) == value)
+        return int(session.scalar(stmt) or 0)

@@ -1,0 +1,319 @@
+"""Deciding live steps (docs/live.md, Deciding step k): a step decides only from what was
+recorded by its cut-off; two workers racing on a step decide it once with one command
+batch; a worker whose lease expired cannot commit; a worker taking a session over
+rebuilds the stepper by replay and decides as the one before it would have; the budget
+running out stops releasing and commanding; shadow mode sends nothing; a silent meter
+releases and spends nothing for its step; a step whose end passed is missed; stale units
+get no command and offline units are excluded and alarmed. On SQLite and PostgreSQL; the
+session clock is simulated and every wall instant is handed in (nothing sleeps)."""
+
+from __future__ import annotations
+
+import threading
+from datetime import timedelta
+
+import numpy as np
+import pytest
+from sqlalchemy import select
+
+from dpflex.services import live_sessions as live
+from dpflex.services import live_steps as steps
+from dpflex.services.live_sessions import BuildingReading, MeterReading
+from dpflex.storage import live_sessions as repo
+from dpflex.storage.clock import as_utc
+from dpflex.storage.models import (
+    LiveAlarmRow,
+    LiveSessionRow,
+    LiveStepRow,
+    PrivacySpendRow,
+)
+from live_backend_support import (
+    Org,
+    count,
+    create,
+    make_org,
+    t,
+    wall_at,
+)
+from service_fixtures import backend, db, settings  # noqa: F401  (fixtures)
+
+ON_TIME_S = 1.0
+"""Telemetry arrives this long after t_k (before the cut-off at t_k + 30 s)."""
+DECIDE_S = 31.0
+"""The worker looks this long after t_k (just past the cut-off)."""
+
+
+def feed(database, org: Org, sid: int, k: int, *, temp_c: float = 23.0, meter: bool = True,
+         buildings: list[str] | None = None, after_s: float = ON_TIME_S) -> None:
+    """The readings valid at t_k and the meter's row of step k-1, arriving ``after_s``
+    after t_k."""
+    ids = org.building_ids if buildings is None else buildings
+    live.ingest_telemetry(
+        database, org.org_id, sid,
+        [MeterReading(t(k - 1), 40.0 + k, 30.0, 700.0)] if meter and k > 0 else [],
+        [BuildingReading(b, t(k), temp_c + 0.1 * i + 0.2 * k, 1) for i, b in enumerate(ids)],
+        wall=wall_at(t(k) + timedelta(seconds=after_s)))
+
+
+def decide_at(k: int, after_s: float = DECIDE_S):
+    return wall_at(t(k) + timedelta(seconds=after_s))
+
+
+def step_row(database, sid: int, k: int) -> LiveStepRow:
+    with database.read() as session:
+        row = repo.get_step(session=session, session_id=sid, k=k)
+    assert row is not None
+    return row
+
+
+def spends(database, sid: int) -> int:
+    return count(database, PrivacySpendRow, live_session_id=sid)
+
+
+def commands(database, sid: int, k: int | None = None) -> int:
+    with database.read() as session:
+        return repo.count_commands(session=session, session_id=sid, k=k)
+
+
+def session_status(database, sid: int) -> str:
+    with database.read() as session:
+        row = session.get(LiveSessionRow, sid)
+        assert row is not None
+        return row.status
+
+
+def test_a_session_decides_each_step_releases_the_one_before_and_commands(db):  # noqa: F811
+    org = make_org(db)
+    sid = create(db, org).id
+    worker = steps.LiveStepWorker(db, "w1")
+    n = len(org.building_ids)
+    for k in range(3):
+        feed(db, org, sid, k)
+        assert worker.decide_due(decide_at(k)) == [(sid, k)]
+        assert worker.decide_due(decide_at(k, 40.0)) == []  # decided once
+    row = step_row(db, sid, 2)
+    assert row.status == "decided" and row.units_fresh == n and row.attempts == 1
+    noise = live_noise(db, sid)
+    assert row.released_pv_kw == 42.0  # the meter's row of step 1, fed at t_2
+    assert row.released_reference_kw == pytest.approx(42.0 - noise[1])
+    assert commands(db, sid) == 3 * n and spends(db, sid) == 2  # steps 0 and 1 released
+    with db.read() as session:
+        cmds = repo.commands_since(session=session, session_id=sid, since=0, limit=100)
+    assert [c.seq for c in cmds] == sorted(c.seq for c in cmds)
+    assert {as_utc(c.valid_from) for c in cmds if c.k == 2} == {t(2)}
+
+
+def live_noise(database, sid: int) -> np.ndarray:
+    with database.read() as session:
+        row = session.get(LiveSessionRow, sid)
+        assert row is not None
+        return repo.noise_kw(row)
+
+
+def _decision(database, sid: int, k: int) -> tuple:
+    row = step_row(database, sid, k)
+    n = row.units_fresh + row.units_stale + row.units_offline
+    return (repo.step_hvac_on(row, n).tolist(),
+            repo.step_floats(row.temp_estimated_c, (n,)).tolist(),
+            row.released_reference_kw, row.units_fresh, row.reference_planned_kw)
+
+
+def test_a_step_decides_only_from_what_was_recorded_by_its_cutoff(db):  # noqa: F811
+    org = make_org(db)
+    a, b, c = (create(db, org).id for _ in range(3))  # the same seed: the same noise
+    b0 = org.building_ids[0]
+    for sid in (a, b, c):
+        feed(db, org, sid, 0)
+        feed(db, org, sid, 1, meter=False, buildings=org.building_ids[1:])
+    # b: the meter's row of step 0 and b0's reading at t_1 arrive after c_1 (late);
+    # c: the same readings, in time
+    late = live.ingest_telemetry(db, org.org_id, b, [MeterReading(t(0), 40.0, 30.0, 700.0)],
+                                 [BuildingReading(b0, t(1), 26.0, 0)],
+                                 wall=wall_at(t(1) + timedelta(seconds=35)))
+    assert late.late == 2
+    live.ingest_telemetry(db, org.org_id, c, [MeterReading(t(0), 40.0, 30.0, 700.0)],
+                          [BuildingReading(b0, t(1), 26.0, 0)],
+                          wall=wall_at(t(1) + timedelta(seconds=20)))
+    worker = steps.LiveStepWorker(db, "w1")
+    worker.decide_due(decide_at(0))
+    assert set(worker.decide_due(decide_at(1, 40.0))) == {(a, 1), (b, 1), (c, 1)}
+    assert _decision(db, b, 1) == _decision(db, a, 1)  # the late readings changed nothing
+    assert step_row(db, b, 1).released_reference_kw is None and spends(db, b) == 0
+    assert _decision(db, c, 1) != _decision(db, a, 1)  # in time, they are used
+    assert step_row(db, c, 1).released_reference_kw is not None and spends(db, c) == 1
+
+
+def test_two_workers_racing_on_one_step_decide_it_once(db):  # noqa: F811
+    org = make_org(db)
+    sid = create(db, org).id
+    n = len(org.building_ids)
+    workers = [steps.LiveStepWorker(db, f"racer-{i}") for i in range(2)]
+    for k in range(4):
+        feed(db, org, sid, k)
+        gate = threading.Barrier(2)
+        results: list[list[tuple[int, int]]] = [[], []]
+
+        def race(i: int, k: int = k, gate: threading.Barrier = gate,
+                 results: list = results) -> None:
+            gate.wait()
+            results[i] = workers[i].decide_due(decide_at(k))
+
+        threads = [threading.Thread(target=race, args=(i,)) for i in range(2)]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+        assert sorted(results[0] + results[1]) == [(sid, k)]
+        assert commands(db, sid, k) == n and step_row(db, sid, k).attempts == 1
+    assert count(db, LiveStepRow, session_id=sid) == 4 and spends(db, sid) == 3
+
+
+def test_a_worker_whose_lease_expired_cannot_commit(db):  # noqa: F811
+    org = make_org(db)
+    sid = create(db, org).id
+    n = len(org.building_ids)
+    feed(db, org, sid, 0)
+    lease_s = 5.0
+    now = decide_at(0)
+    cutoff = t(0) + timedelta(seconds=30)
+    # A claims and decides, then stalls past its lease; B takes over and commits
+    assert steps.claim_step(db, sid, 0, "A", now=now, lease_s=lease_s, cutoff_at=cutoff)
+    prep = steps.prepare_step(db, sid, 0, "A", wall_clock=lambda: now)
+    assert prep is not None and len(prep.commands) == n
+    b = steps.LiveStepWorker(db, "B", lease_s=lease_s)
+    assert b.decide_due(now + timedelta(seconds=lease_s - 1)) == []  # A's lease still runs
+    assert b.decide_due(now + timedelta(seconds=lease_s + 1)) == [(sid, 0)]
+    with pytest.raises(steps.LeaseLostError):
+        steps.commit_step(db, prep, "A", now=now + timedelta(seconds=1))
+    assert commands(db, sid, 0) == n  # B's batch only
+    row = step_row(db, sid, 0)
+    assert row.attempts == 2 and row.worker_id == "B"
+    # step 1: A claims, nobody takes over, but A commits after its lease ended: refused
+    feed(db, org, sid, 1)
+    now1 = decide_at(1)
+    assert steps.claim_step(db, sid, 1, "A", now=now1, lease_s=lease_s,
+                            cutoff_at=t(1) + timedelta(seconds=30))
+    prep1 = steps.prepare_step(db, sid, 1, "A", wall_clock=lambda: now1)
+    assert prep1 is not None
+    with pytest.raises(steps.LeaseLostError):
+        steps.commit_step(db, prep1, "A", now=now1 + timedelta(seconds=lease_s + 0.5))
+    assert commands(db, sid, 1) == 0 and spends(db, sid) == 0
+    assert step_row(db, sid, 1).status == "deciding"
+    assert b.decide_due(now1 + timedelta(seconds=lease_s + 1)) == [(sid, 1)]
+    assert commands(db, sid, 1) == n and spends(db, sid) == 1
+
+
+def test_a_rebuilt_stepper_decides_as_the_one_in_memory(db):  # noqa: F811
+    org = make_org(db, n=5)
+    sid = create(db, org, control={"controller": "miqp", "forecast": "persistence",
+                                   "horizon_steps": 4}).id
+    worker = steps.LiveStepWorker(db, "w1")
+    for k in range(3):
+        feed(db, org, sid, k, temp_c=23.5 + (k % 2))
+        assert worker.decide_due(decide_at(k)) == [(sid, k)]
+    feed(db, org, sid, 3, temp_c=24.0, buildings=org.building_ids[1:])  # one unit stale
+    held = worker.steppers[sid]
+    in_memory = steps.prepare_step(db, sid, 3, "w1", stepper=held)
+    rebuilt = steps.prepare_step(db, sid, 3, "w2", stepper=None)
+    assert in_memory is not None and rebuilt is not None
+    assert in_memory.outcome is not None and rebuilt.outcome is not None
+    assert rebuilt.outcome.hvac_on.tolist() == in_memory.outcome.hvac_on.tolist()
+    np.testing.assert_array_equal(rebuilt.outcome.plan, in_memory.outcome.plan)
+    np.testing.assert_array_equal(rebuilt.outcome.reference_seen_kw,
+                                  in_memory.outcome.reference_seen_kw)
+    np.testing.assert_array_equal(rebuilt.outcome.margin_c, in_memory.outcome.margin_c)
+
+
+def test_budget_exhaustion_stops_releasing_and_commanding(db):  # noqa: F811
+    # b = 1.661 kW on Delta Q 1 kW: one step spends 0.60; a budget of 1.0 holds one
+    org = make_org(db, budget=1.0)
+    sid = create(db, org).id
+    worker = steps.LiveStepWorker(db, "w1")
+    n = len(org.building_ids)
+    for k in range(2):
+        feed(db, org, sid, k)
+        assert worker.decide_due(decide_at(k)) == [(sid, k)]
+    assert spends(db, sid) == 1
+    feed(db, org, sid, 2)
+    assert worker.decide_due(decide_at(2)) == []  # releasing step 1 would exceed it
+    assert session_status(db, sid) == "budget_exhausted"
+    assert step_row(db, sid, 2).status == "failed"
+    assert spends(db, sid) == 1 and commands(db, sid) == 2 * n
+    assert count(db, LiveAlarmRow, session_id=sid, kind="budget_exhausted") == 1
+    feed_refused = pytest.raises(Exception)
+    with feed_refused:  # an exhausted session takes no more telemetry
+        feed(db, org, sid, 3)
+    assert worker.decide_due(decide_at(3)) == []
+    assert count(db, LiveStepRow, session_id=sid) == 3 and commands(db, sid) == 2 * n
+
+
+def test_shadow_mode_decides_and_releases_but_writes_no_commands(db):  # noqa: F811
+    org = make_org(db)
+    sid = create(db, org, mode="shadow").id
+    worker = steps.LiveStepWorker(db, "w1")
+    for k in range(3):
+        feed(db, org, sid, k)
+        assert worker.decide_due(decide_at(k)) == [(sid, k)]
+    assert commands(db, sid) == 0 and spends(db, sid) == 2
+    assert step_row(db, sid, 2).hvac_on is not None  # decided and recorded all the same
+    live.update_session(db, org.org_id, org.user_id, sid, mode="dispatch",
+                        wall=decide_at(3))
+    feed(db, org, sid, 3)
+    assert worker.decide_due(decide_at(3)) == [(sid, 3)]
+    assert commands(db, sid) == len(org.building_ids)
+
+
+def test_a_silent_meter_releases_and_spends_nothing_for_its_step(db):  # noqa: F811
+    org = make_org(db)
+    sid = create(db, org).id
+    worker = steps.LiveStepWorker(db, "w1")
+    for k in range(4):
+        feed(db, org, sid, k, meter=k != 2)  # step 1's row never comes
+        assert worker.decide_due(decide_at(k)) == [(sid, k)]
+    silent = step_row(db, sid, 2)
+    assert silent.meter_silent and silent.released_reference_kw is None
+    assert step_row(db, sid, 3).released_reference_kw is not None
+    with db.read() as session:
+        instants = sorted(r.instant_utc.replace(tzinfo=None) for r in session.scalars(
+            select(PrivacySpendRow).where(PrivacySpendRow.live_session_id == sid)))
+    assert instants == [t(0).replace(tzinfo=None), t(2).replace(tzinfo=None)]
+    assert count(db, LiveAlarmRow, session_id=sid, kind="meter_silent") == 1
+    assert commands(db, sid, 2) == len(org.building_ids)  # the fleet follows the forecast
+
+
+def test_a_step_whose_end_passed_undecided_is_missed(db):  # noqa: F811
+    org = make_org(db)
+    sid = create(db, org).id
+    worker = steps.LiveStepWorker(db, "w1")
+    feed(db, org, sid, 0)
+    assert worker.decide_due(decide_at(0)) == [(sid, 0)]
+    feed(db, org, sid, 2)
+    assert worker.decide_due(decide_at(2)) == [(sid, 2)]  # step 1 ended undecided
+    assert step_row(db, sid, 1).status == "missed" and commands(db, sid, 1) == 0
+    assert count(db, LiveAlarmRow, session_id=sid, kind="step_missed") == 1
+
+
+def test_stale_units_get_no_command_and_offline_units_are_excluded_and_alarmed(db):  # noqa: F811
+    org = make_org(db, n=4)
+    sid = create(db, org, stale_after_steps=1, offline_after_steps=2).id
+    b0, b1, *rest = org.building_ids
+    worker = steps.LiveStepWorker(db, "w1")
+    feed(db, org, sid, 0, buildings=[b0, b1, *rest])
+    worker.decide_due(decide_at(0))
+    feed(db, org, sid, 1, buildings=[b1, *rest])  # b0's last reading is one step old
+    worker.decide_due(decide_at(1))
+    row = step_row(db, sid, 1)
+    assert (row.units_fresh, row.units_stale, row.units_offline) == (3, 1, 0)
+    with db.read() as session:
+        cmd_ids = {c.building_id for c in repo.commands_since(
+            session=session, session_id=sid, since=0, limit=100) if c.k == 1}
+    assert cmd_ids == {b1, *rest}
+    feed(db, org, sid, 2, buildings=rest)  # b0 two steps old: offline; b1 stale
+    worker.decide_due(decide_at(2))
+    row = step_row(db, sid, 2)
+    assert (row.units_fresh, row.units_stale, row.units_offline) == (2, 1, 1)
+    assert repo.step_hvac_on(row, 4)[0] == 0  # excluded: no power
+    with db.read() as session:
+        alarms = list(session.scalars(select(LiveAlarmRow).where(
+            LiveAlarmRow.session_id == sid, LiveAlarmRow.kind == "unit_offline")))
+    assert [(a.k, a.building_id) for a in alarms] == [(2, b0)]
