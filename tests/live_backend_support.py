@@ -12,6 +12,7 @@ from sqlalchemy import func, select
 
 from dpflex.services import accounts
 from dpflex.services import live_sessions as live
+from dpflex.services.live_sessions import BuildingReading, MeterReading
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import pv_sources as source_repo
 from dpflex.storage import releases as release_repo
@@ -88,3 +89,25 @@ def count(db: Database, row: type, **where: Any) -> int:
         for name, value in where.items():
             stmt = stmt.where(getattr(row, name) == value)
         return int(session.scalar(stmt) or 0)
+
+
+ON_TIME_S = 1.0
+"""Telemetry arrives this long after t_k (before the cut-off at t_k + 30 s)."""
+DECIDE_S = 31.0
+"""The worker looks this long after t_k (just past the cut-off)."""
+
+
+def feed(database, org: Org, sid: int, k: int, *, temp_c: float = 23.0, meter: bool = True,
+         buildings: list[str] | None = None, after_s: float = ON_TIME_S) -> None:
+    """The readings valid at t_k and the meter's row of step k-1, arriving ``after_s``
+    after t_k."""
+    ids = org.building_ids if buildings is None else buildings
+    live.ingest_telemetry(
+        database, org.org_id, sid,
+        [MeterReading(t(k - 1), 40.0 + k, 30.0, 700.0)] if meter and k > 0 else [],
+        [BuildingReading(b, t(k), temp_c + 0.1 * i + 0.2 * k, 1) for i, b in enumerate(ids)],
+        wall=wall_at(t(k) + timedelta(seconds=after_s)))
+
+
+def decide_at(k: int, after_s: float = DECIDE_S):
+    return wall_at(t(k) + timedelta(seconds=after_s))

@@ -28,35 +28,15 @@ from dpflex.storage.models import (
     PrivacySpendRow,
 )
 from live_backend_support import (
-    Org,
     count,
     create,
+    decide_at,
+    feed,
     make_org,
     t,
     wall_at,
 )
 from service_fixtures import backend, db, settings  # noqa: F401  (fixtures)
-
-ON_TIME_S = 1.0
-"""Telemetry arrives this long after t_k (before the cut-off at t_k + 30 s)."""
-DECIDE_S = 31.0
-"""The worker looks this long after t_k (just past the cut-off)."""
-
-
-def feed(database, org: Org, sid: int, k: int, *, temp_c: float = 23.0, meter: bool = True,
-         buildings: list[str] | None = None, after_s: float = ON_TIME_S) -> None:
-    """The readings valid at t_k and the meter's row of step k-1, arriving ``after_s``
-    after t_k."""
-    ids = org.building_ids if buildings is None else buildings
-    live.ingest_telemetry(
-        database, org.org_id, sid,
-        [MeterReading(t(k - 1), 40.0 + k, 30.0, 700.0)] if meter and k > 0 else [],
-        [BuildingReading(b, t(k), temp_c + 0.1 * i + 0.2 * k, 1) for i, b in enumerate(ids)],
-        wall=wall_at(t(k) + timedelta(seconds=after_s)))
-
-
-def decide_at(k: int, after_s: float = DECIDE_S):
-    return wall_at(t(k) + timedelta(seconds=after_s))
 
 
 def step_row(database, sid: int, k: int) -> LiveStepRow:
@@ -317,3 +297,38 @@ def test_stale_units_get_no_command_and_offline_units_are_excluded_and_alarmed(d
         alarms = list(session.scalars(select(LiveAlarmRow).where(
             LiveAlarmRow.session_id == sid, LiveAlarmRow.kind == "unit_offline")))
     assert [(a.k, a.building_id) for a in alarms] == [(2, b0)]
+
+
+def test_commands_steps_status_and_the_public_link_read_what_was_decided(db):  # noqa: F811
+    org = make_org(db)
+    view = create(db, org, seed=None)
+    sid = view.id
+    assert view.public_url_path is not None
+    token = view.public_url_path.rsplit("/", 1)[1]
+    worker = steps.LiveStepWorker(db, "w1")
+    n = len(org.building_ids)
+    for k in range(3):
+        feed(db, org, sid, k)
+        worker.decide_due(decide_at(k))
+    first, next_since = live.commands_since(db, org.org_id, sid, 0, n + 1)
+    assert len(first) == n + 1 and next_since == first[-1].seq
+    rest, last = live.commands_since(db, org.org_id, sid, next_since, 1000)
+    assert len(rest) == 2 * n - 1 and live.commands_since(db, org.org_id, sid, last, 10) == (
+        [], last)
+    assert len({c.command_id for c in first + rest}) == 3 * n  # one id per (k, unit)
+    assert first[0].as_dict()["valid_from"] == t(0).isoformat()
+    views = live.session_steps(db, org.org_id, sid)
+    assert [v.k for v in views] == [0, 1, 2] and views[2].reference_kw is None
+    assert views[0].reference_kw == step_row(db, sid, 1).released_reference_kw
+    assert views[0].tracking_error_kw == pytest.approx(
+        views[0].fleet_power_kw - views[0].reference_kw)
+    status = live.session_status(db, org.org_id, sid, wall=decide_at(2, 45.0))
+    assert status.next_step == 3 and status.next_cutoff == t(3) + timedelta(seconds=30)
+    assert status.units_fresh == n and status.meter_silent is False
+    assert 0 < status.epsilon_left_24h < 1000.0  # two releases spent on the source
+    public = live.public_live_release(db, token)
+    assert public.timestamps == [t(0), t(1)]
+    assert public.reference_kw == [views[0].reference_kw, views[1].reference_kw]
+    assert "pv_kw" not in public.as_dict() and "noise_kw" not in public.as_dict()
+    with pytest.raises(live.NotFoundError):
+        live.public_live_release(db, "not-a-token")

@@ -17,6 +17,7 @@ import numpy as np
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from dpflex.core.budget_figures import epsilon_left
 from dpflex.core.controllers import MAX_SOLVE_TIME_LIMIT_S, ControlSpec
 from dpflex.core.errors import (
     ConflictError,
@@ -24,6 +25,7 @@ from dpflex.core.errors import (
     NotFoundError,
     PrivacyBudgetNotSetError,
 )
+from dpflex.core.ledger import WINDOW_H, Spend, ledger_windows
 from dpflex.core.live.clock import SessionClock
 from dpflex.core.live.noise import session_noise_kw
 from dpflex.core.physical_ranges import PROFILE_RANGES, PV_KW, TELEMETRY_RANGES, PhysicalRange
@@ -32,6 +34,7 @@ from dpflex.core.public_instants import public_instants, steps_per_day_private
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import live_sessions as repo
 from dpflex.storage import pv_sources as source_repo
+from dpflex.storage import releases as release_repo
 from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import (
@@ -628,3 +631,244 @@ def _ingest(db: Database, org_id: int, session_id: int, meter: list[MeterReading
 def spec_of(row: LiveSessionRow) -> Any:
     """The session's calibrated privacy spec."""
     return spec_from_record(row.privacy)
+
+
+# --- reading what a session did --------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CommandView:
+    """One command to one unit (docs/live.md, Deciding step k, 4)."""
+
+    seq: int
+    command_id: str
+    k: int
+    building_id: str
+    hvac_on: int
+    valid_from: datetime
+    valid_until: datetime
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = _jsonable(asdict(self))
+        return out
+
+
+def commands_since(db: Database, org_id: int, session_id: int, since: int, limit: int
+                   ) -> tuple[list[CommandView], int]:
+    """The session's commands with sequence number > ``since`` (at most ``limit``, in
+    order) and the ``next_since`` to ask with next."""
+    if isinstance(since, bool) or not isinstance(since, int) or since < 0:
+        raise InvalidParameterError("since", f"must be an integer >= 0, got {since!r}")
+    if isinstance(limit, bool) or not isinstance(limit, int) or not 1 <= limit <= 100_000:
+        raise InvalidParameterError("limit", f"must be an integer in [1, 100000], got "
+                                    f"{limit!r}")
+    with db.read() as session:
+        row = _row(session, org_id, session_id)
+        rows = repo.commands_since(session=session, session_id=row.id, since=since,
+                                   limit=limit)
+    views = [CommandView(seq=r.seq, command_id=r.command_id, k=r.k, building_id=r.building_id,
+                         hvac_on=r.hvac_on, valid_from=as_utc(r.valid_from) or r.valid_from,
+                         valid_until=as_utc(r.valid_until) or r.valid_until) for r in rows]
+    return views, (views[-1].seq if views else since)
+
+
+@dataclass(frozen=True)
+class StepView:
+    """One step as the operator sees it: who decided it and how, the units, the power the
+    fleet was commanded to and the reference it tracked (known once step k+1 released it).
+
+    Attributes
+    ----------
+    reference_kw : r_k = pv_k - n_k, released by step k+1 (None: not yet, or never)
+    reference_planned_kw : what the controller planned on for step k [kW]
+    tracking_error_kw : fleet_power_kw - reference_kw [kW] (None until released)
+    """
+
+    k: int
+    valid_from: datetime
+    status: str
+    decided_by: str | None
+    deadline_met: bool | None
+    attempts: int
+    worker_id: str | None
+    solve_wall_s: float | None
+    units_fresh: int | None
+    units_stale: int | None
+    units_offline: int | None
+    meter_silent: bool | None
+    fleet_power_kw: float | None
+    reference_planned_kw: float | None
+    reference_kw: float | None
+    tracking_error_kw: float | None
+    error: dict[str, Any] | None
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = _jsonable(asdict(self))
+        return out
+
+
+def _step_views(session: Session, row: LiveSessionRow) -> list[StepView]:
+    clock = session_clock(row)
+    rows = repo.steps_of(session=session, session_id=row.id)
+    released = {r.k - 1: r.released_reference_kw for r in rows
+                if r.released_reference_kw is not None}
+    out = []
+    for r in rows:
+        ref = released.get(r.k)
+        planned = r.reference_planned_kw[0] if r.reference_planned_kw else None
+        out.append(StepView(
+            k=r.k, valid_from=clock.t(r.k), status=r.status, decided_by=r.decided_by,
+            deadline_met=r.deadline_met, attempts=r.attempts, worker_id=r.worker_id,
+            solve_wall_s=r.solve_wall_s, units_fresh=r.units_fresh, units_stale=r.units_stale,
+            units_offline=r.units_offline, meter_silent=r.meter_silent,
+            fleet_power_kw=r.fleet_power_kw, reference_planned_kw=planned, reference_kw=ref,
+            tracking_error_kw=(None if ref is None or r.fleet_power_kw is None
+                               else r.fleet_power_kw - ref),
+            error=r.error))
+    return out
+
+
+def session_steps(db: Database, org_id: int, session_id: int) -> list[StepView]:
+    """Every step the session settled or is deciding, in order."""
+    with db.read() as session:
+        return _step_views(session, _row(session, org_id, session_id))
+
+
+@dataclass(frozen=True)
+class AlarmView:
+    id: int
+    k: int | None
+    kind: str
+    building_id: str | None
+    detail: dict[str, Any] | None
+    raised_at: datetime
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = _jsonable(asdict(self))
+        return out
+
+
+@dataclass(frozen=True)
+class LiveStatusView:
+    """Where a session stands now.
+
+    Attributes
+    ----------
+    now : the session's now (UTC)
+    next_step, next_cutoff : the next step to decide and its cut-off (None: none left)
+    units_fresh, units_stale, units_offline : as of the last decided step
+    epsilon_left_24h : what remains of the budget in the 24-hour window ending now on
+        the source's ledger (None: no budget or no Delta Q)
+    meter_silent : the last decided step found the meter's row of the step before missing
+    alarms : the latest alarms, newest first
+    """
+
+    session_id: int
+    status: str
+    mode: str
+    now: datetime
+    next_step: int | None
+    next_cutoff: datetime | None
+    steps_decided: int
+    units_fresh: int | None
+    units_stale: int | None
+    units_offline: int | None
+    epsilon_left_24h: float | None
+    meter_silent: bool | None
+    alarms: list[AlarmView]
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = _jsonable(asdict(self))
+        return out
+
+
+def _epsilon_left_24h(session: Session, row: LiveSessionRow, now: datetime) -> float | None:
+    org = session.get(OrganisationRow, row.organisation_id)
+    source = source_repo.get_source(session=session, source_id=row.pv_source_id)
+    if org is None or source is None or source.sensitivity_kw is None \
+            or org.privacy_budget_epsilon_per_day is None:
+        return None
+    spends = []
+    for r in release_repo.source_spends(session=session, source_id=source.id,
+                                        start=now - timedelta(hours=WINDOW_H), end=now):
+        instant = as_utc(r.instant_utc)
+        assert instant is not None
+        spends.append(Spend(instant, r.mechanism, float(r.noise_scale_kw)))
+    windows = ledger_windows(spends, sensitivity_kw=float(source.sensitivity_kw),
+                             delta=float(org.privacy_delta))
+    spent = float(windows.epsilon[0]) if windows.epsilon.size else 0.0
+    return epsilon_left(float(org.privacy_budget_epsilon_per_day), spent)
+
+
+def session_status(db: Database, org_id: int, session_id: int, *,
+                   wall: datetime | None = None) -> LiveStatusView:
+    wall = wall or utcnow()
+    with db.read() as session:
+        row = _row(session, org_id, session_id)
+        clock = session_clock(row)
+        now = clock.now(wall)
+        status = effective_status(row, now)
+        rows = repo.steps_of(session=session, session_id=row.id)
+        settled = [r for r in rows if r.status != LiveStepStatus.DECIDING.value]
+        decided = [r for r in settled if r.status == LiveStepStatus.DECIDED.value]
+        last = decided[-1] if decided else None
+        next_k = repo.next_open_k(session=session, session_id=row.id)
+        active = status in repo.ACTIVE and next_k < row.steps
+        alarms = [AlarmView(a.id, a.k, a.kind, a.building_id, a.detail,
+                            as_utc(a.raised_at) or a.raised_at)
+                  for a in repo.alarms_of(session=session, session_id=row.id, limit=50)]
+        return LiveStatusView(
+            session_id=row.id, status=status, mode=row.mode, now=now,
+            next_step=next_k if active else None,
+            next_cutoff=clock.cutoff(next_k, row.cutoff_offset_s) if active else None,
+            steps_decided=len(settled),
+            units_fresh=None if last is None else last.units_fresh,
+            units_stale=None if last is None else last.units_stale,
+            units_offline=None if last is None else last.units_offline,
+            epsilon_left_24h=_epsilon_left_24h(session, row, now),
+            meter_silent=None if last is None else last.meter_silent, alarms=alarms)
+
+
+@dataclass(frozen=True)
+class PublicLiveRelease:
+    """What a session's public link shows: the released reference so far (the step
+    starts and ``reference_kw``) and public settings only."""
+
+    step_minutes: int
+    start_at: datetime
+    steps: int
+    status: str
+    timestamps: list[datetime]
+    reference_kw: list[float]
+    noise_scale_kw: float
+    sensitivity_kw: float
+    epsilon_per_day: float | None
+    delta: float | None
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = _jsonable(asdict(self))
+        return out
+
+
+def public_live_release(db: Database, token: str, *, wall: datetime | None = None
+                        ) -> PublicLiveRelease:
+    """The released reference of the session whose public link holds ``token``
+    (NotFoundError otherwise)."""
+    wall = wall or utcnow()
+    with db.read() as session:
+        row = repo.session_by_token_hash(session=session, token_hash=token_hash(token))
+        if row is None:
+            raise NotFoundError("live release", "of this link")
+        clock = session_clock(row)
+        released = [(r.k - 1, r.released_reference_kw)
+                    for r in repo.steps_of(session=session, session_id=row.id)
+                    if r.released_reference_kw is not None]
+        target = row.privacy.get("daily_target") or {}
+        return PublicLiveRelease(
+            step_minutes=row.step_minutes, start_at=clock.t(0), steps=row.steps,
+            status=effective_status(row, clock.now(wall)),
+            timestamps=[clock.t(k) for k, _ in released],
+            reference_kw=[float(v) for _, v in released if v is not None],
+            noise_scale_kw=float(row.privacy["scale_kw"]),
+            sensitivity_kw=float(row.privacy["sensitivity_kw"]),
+            epsilon_per_day=target.get("epsilon_per_day"), delta=target.get("delta"))

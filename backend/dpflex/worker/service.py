@@ -1,5 +1,5 @@
 """The worker process: a Huey consumer whose tasks call :class:`RunWorker`, plus the
-reaper.
+reaper and the live ticker (the due steps of live sessions, :mod:`.live_ticker`).
 
 ``dpflex serve`` embeds it in the API process (threads, Huey's signal handlers off so
 uvicorn keeps SIGINT/SIGTERM and shuts the worker down from its lifespan);
@@ -18,6 +18,7 @@ from huey.consumer import Consumer
 from dpflex.config import Settings
 from dpflex.storage.database import Database
 
+from .live_ticker import LiveTicker
 from .queue import RunQueue
 from .reaper import Reaper
 from .runner import RunWorker
@@ -65,6 +66,8 @@ class WorkerService:
             shutdown_timeout=settings.shutdown_timeout_s, graceful_signal="TERM",
         )
         self.reaper = Reaper(db=db, queue=queue, settings=settings, stop_event=self.stop_event)
+        self.live_ticker = LiveTicker(db=db, worker_id=self.worker.owner,
+                                      stop_event=self.stop_event)
 
     def _fit(self, fit_id: int) -> None:
         from dpflex.services.fleet_fits import process_fit
@@ -72,8 +75,10 @@ class WorkerService:
         process_fit(db=self.db, fit_id=fit_id)
 
     def start(self) -> None:
-        """Start consumer threads and the reaper; return at once (embedded worker)."""
+        """Start consumer threads, the reaper and the live ticker; return at once
+        (embedded worker)."""
         self.reaper.start()
+        self.live_ticker.start()
         self.consumer.start()
         log.info("worker %s started (%s queue)", self.worker.owner, self.queue.backend)
 
@@ -81,14 +86,18 @@ class WorkerService:
         """Stop: running runs are given back to the queue; waits up to
         ``shutdown_timeout_s``."""
         self.consumer.stop(graceful=True)
+        self.stop_event.set()
         self.reaper.join(timeout=self.settings.shutdown_timeout_s)
+        self.live_ticker.join(timeout=self.settings.shutdown_timeout_s)
         log.info("worker %s stopped", self.worker.owner)
 
     def run_forever(self) -> None:
         """Run in the foreground until SIGINT/SIGTERM (``dpflex worker``)."""
         self.reaper.start()
+        self.live_ticker.start()
         log.info("worker %s starting (%s queue)", self.worker.owner, self.queue.backend)
         self.consumer.run()
         self.stop_event.set()
         self.reaper.join(timeout=self.settings.shutdown_timeout_s)
+        self.live_ticker.join(timeout=self.settings.shutdown_timeout_s)
         log.info("worker %s stopped", self.worker.owner)
