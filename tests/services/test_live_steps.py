@@ -181,6 +181,21 @@ def test_a_worker_whose_lease_expired_cannot_commit(db):  # noqa: F811
     assert step_row(db, sid, 1).status == "deciding"
     assert b.decide_due(now1 + timedelta(seconds=lease_s + 1)) == [(sid, 1)]
     assert commands(db, sid, 1) == n and spends(db, sid) == 1
+    # step 2: B takes the step over from A and is still deciding when A commits
+    feed(db, org, sid, 2)
+    now2 = decide_at(2)
+    cut2 = t(2) + timedelta(seconds=30)
+    assert steps.claim_step(db, sid, 2, "A", now=now2, lease_s=lease_s, cutoff_at=cut2)
+    prep_a = steps.prepare_step(db, sid, 2, "A", wall_clock=lambda: now2)
+    later = now2 + timedelta(seconds=lease_s + 1)
+    assert steps.claim_step(db, sid, 2, "B", now=later, lease_s=lease_s, cutoff_at=cut2)
+    prep_b = steps.prepare_step(db, sid, 2, "B", wall_clock=lambda: later)
+    assert prep_a is not None and prep_b is not None
+    with pytest.raises(steps.LeaseLostError):  # at an instant its old lease covered: B's now
+        steps.commit_step(db, prep_a, "A", now=now2 + timedelta(seconds=1))
+    assert commands(db, sid, 2) == 0
+    assert steps.commit_step(db, prep_b, "B", now=later) == "decided"
+    assert commands(db, sid, 2) == n and step_row(db, sid, 2).attempts == 2
 
 
 def test_a_rebuilt_stepper_decides_as_the_one_in_memory(db):  # noqa: F811
