@@ -41,7 +41,8 @@ class Org:
 
 
 def make_org(db: Database, *, n: int = 4, budget: float | None = 1000.0,
-             sensitivity_kw: float | None = 1.0, email: str = "op@live.example") -> Org:
+             sensitivity_kw: float | None = 1.0, email: str = "op@live.example",
+             location: tuple[float, float] | None = None) -> Org:
     user, _ = accounts.create_user(db, organisation=f"Org {email}", email=email,
                                    role="admin", password=PASSWORD, actor_name="setup")
     fleet = small_fleet(n)
@@ -52,7 +53,9 @@ def make_org(db: Database, *, n: int = 4, budget: float | None = 1000.0,
         source = source_repo.create_source(session=session,
                                            organisation_id=user.organisation_id,
                                            name="meter", now=utcnow(),
-                                           sensitivity_kw=sensitivity_kw)
+                                           sensitivity_kw=sensitivity_kw,
+                                           latitude=None if location is None else location[0],
+                                           longitude=None if location is None else location[1])
         release_repo.set_budget(session=session, organisation_id=user.organisation_id,
                                 epsilon_per_day=budget, delta=1e-6)
         fleet_id, source_id = row.id, source.id

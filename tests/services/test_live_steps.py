@@ -28,11 +28,14 @@ from dpflex.storage.models import (
     PrivacySpendRow,
 )
 from live_backend_support import (
+    SPEED,
+    WALL0,
     count,
     create,
     decide_at,
     feed,
     make_org,
+    request,
     t,
     wall_at,
 )
@@ -289,29 +292,33 @@ def test_a_step_whose_end_passed_undecided_is_missed(db):  # noqa: F811
 
 
 def test_stale_units_get_no_command_and_offline_units_are_excluded_and_alarmed(db):  # noqa: F811
+    # fresh: a reading at most 1 step old; stale: at most 2; offline beyond
     org = make_org(db, n=4)
     sid = create(db, org, stale_after_steps=1, offline_after_steps=2).id
     b0, b1, *rest = org.building_ids
     worker = steps.LiveStepWorker(db, "w1")
-    feed(db, org, sid, 0, buildings=[b0, b1, *rest])
-    worker.decide_due(decide_at(0))
-    feed(db, org, sid, 1, buildings=[b1, *rest])  # b0's last reading is one step old
-    worker.decide_due(decide_at(1))
-    row = step_row(db, sid, 1)
+    feed(db, org, sid, 0)
+    assert worker.decide_due(decide_at(0)) == [(sid, 0)]
+    feed(db, org, sid, 1, buildings=[b1, *rest])
+    assert worker.decide_due(decide_at(1)) == [(sid, 1)]
+    assert step_row(db, sid, 1).units_fresh == 4  # b0's reading one step old: fresh
+    feed(db, org, sid, 2, buildings=rest)  # b0 two steps old, b1 one
+    worker.decide_due(decide_at(2))
+    row = step_row(db, sid, 2)
     assert (row.units_fresh, row.units_stale, row.units_offline) == (3, 1, 0)
     with db.read() as session:
         cmd_ids = {c.building_id for c in repo.commands_since(
-            session=session, session_id=sid, since=0, limit=100) if c.k == 1}
-    assert cmd_ids == {b1, *rest}
-    feed(db, org, sid, 2, buildings=rest)  # b0 two steps old: offline; b1 stale
-    worker.decide_due(decide_at(2))
-    row = step_row(db, sid, 2)
+            session=session, session_id=sid, since=0, limit=100) if c.k == 2}
+    assert cmd_ids == {b1, *rest}  # the stale unit is left to its thermostat
+    feed(db, org, sid, 3, buildings=rest)  # b0 three steps old: offline; b1 stale
+    worker.decide_due(decide_at(3))
+    row = step_row(db, sid, 3)
     assert (row.units_fresh, row.units_stale, row.units_offline) == (2, 1, 1)
     assert repo.step_hvac_on(row, 4)[0] == 0  # excluded: no power
     with db.read() as session:
         alarms = list(session.scalars(select(LiveAlarmRow).where(
             LiveAlarmRow.session_id == sid, LiveAlarmRow.kind == "unit_offline")))
-    assert [(a.k, a.building_id) for a in alarms] == [(2, b0)]
+    assert [(a.k, a.building_id) for a in alarms] == [(3, b0)]
 
 
 def test_commands_steps_status_and_the_public_link_read_what_was_decided(db):  # noqa: F811
@@ -347,3 +354,26 @@ def test_commands_steps_status_and_the_public_link_read_what_was_decided(db):  #
     assert "pv_kw" not in public.as_dict() and "noise_kw" not in public.as_dict()
     with pytest.raises(live.NotFoundError):
         live.public_live_release(db, "not-a-token")
+
+
+def test_public_instants_are_released_as_zero_and_spend_nothing(db):  # noqa: F811
+    # Golden CO: 08:00 UTC is 02:00 local, the sun far below the horizon
+    org = make_org(db, location=(39.74, -105.18))
+    night = t(0).replace(hour=8)
+    view = live.create_session(db, org.org_id, org.user_id,
+                               request(org, start_at=night, steps=3), wall=WALL0)
+    assert view.steps_per_day_private < 144  # the daily target spread over fewer steps
+    noise = live_noise(db, view.id)
+    assert noise.tolist() == [0.0, 0.0, 0.0]
+    worker = steps.LiveStepWorker(db, "w1")
+    for k in range(2):
+        at = night + timedelta(minutes=10 * k)
+        live.ingest_telemetry(
+            db, org.org_id, view.id,
+            [MeterReading(at - timedelta(minutes=10), 0.0, 18.0, 0.0)] if k else [],
+            [BuildingReading(b, at, 23.0, 1) for b in org.building_ids],
+            wall=WALL0 + (at - night + timedelta(seconds=1)) / SPEED)
+        assert worker.decide_due(WALL0 + (at - night + timedelta(seconds=31)) / SPEED) == [
+            (view.id, k)]
+    assert step_row(db, view.id, 1).released_reference_kw == 0.0
+    assert spends(db, view.id) == 0

@@ -26,11 +26,11 @@ from dpflex.core.errors import (
     PrivacyBudgetNotSetError,
 )
 from dpflex.core.ledger import WINDOW_H, Spend, ledger_windows
-from dpflex.core.live.clock import SessionClock
-from dpflex.core.live.noise import session_noise_kw
+from dpflex.core.live.clock import SessionClock, next_boundary
+from dpflex.core.live.noise import session_noise_kw, session_public
 from dpflex.core.physical_ranges import PROFILE_RANGES, PV_KW, TELEMETRY_RANGES, PhysicalRange
 from dpflex.core.privacy import DailyTargetRequest, privacy_accounting, spec_from_record
-from dpflex.core.public_instants import public_instants, steps_per_day_private
+from dpflex.core.public_instants import steps_per_day_private
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import live_sessions as repo
 from dpflex.storage import pv_sources as source_repo
@@ -232,12 +232,6 @@ def control_spec(control: dict[str, Any], deadline_s: float | None) -> ControlSp
     return spec
 
 
-def _next_boundary(now: datetime, step: timedelta) -> datetime:
-    midnight = now.replace(hour=0, minute=0, second=0, microsecond=0)
-    n = math.ceil((now - midnight) / step)
-    return midnight + n * step
-
-
 def _check_request(req: LiveSessionRequest, now: datetime) -> tuple[datetime, int, float]:
     """(start_at, steps, command_ttl_s) of a valid request."""
     minutes = _check_int("step_minutes", req.step_minutes, 1, 60)
@@ -246,7 +240,7 @@ def _check_request(req: LiveSessionRequest, now: datetime) -> tuple[datetime, in
                                     f"{minutes}")
     step = timedelta(minutes=minutes)
     if req.start_at is None:
-        start = _next_boundary(now, step)
+        start = next_boundary(now, minutes)
     else:
         start = _utc(req.start_at, "start_at")
         midnight = start.replace(hour=0, minute=0, second=0, microsecond=0)
@@ -330,12 +324,10 @@ def create_session(db: Database, org_id: int, user_id: int | None, req: LiveSess
         building_ids = [b.building_id for b in fleet_row.buildings]
     target = DailyTargetRequest(epsilon_per_day=req.epsilon_per_day, delta=delta,
                                 sensitivity_kw=sensitivity_kw, seed=req.seed)
-    if location is None:
-        public = np.zeros(steps, dtype=bool)
-        per_day = steps_per_day_private(instants, t_step_h)
-    else:
-        public = public_instants(instants, location[0], location[1], t_step_h=t_step_h)
-        per_day = steps_per_day_private(instants, t_step_h, location[0], location[1])
+    mask = session_public(instants, t_step_h, location)
+    public = np.zeros(steps, dtype=bool) if mask is None else mask
+    per_day = (steps_per_day_private(instants, t_step_h) if location is None
+               else steps_per_day_private(instants, t_step_h, location[0], location[1]))
     spec = target.calibrate(per_day)
     accounting = privacy_accounting(spec, steps, t_step_h, public=public,
                                     steps_per_day_private=per_day).as_dict()

@@ -232,9 +232,11 @@ def unit_inputs(session: Session, ctx: SessionContext, hist: History, k: int) ->
     measured weather (the forecast weather where the meter is silent)."""
     row, n = ctx.row, ctx.fleet.size
     t_k, cutoff = ctx.clock.t(k), ctx.cutoff(k)
-    window = row.offline_after_steps
+    # readings older than offline_after_steps leave the unit offline; none before t_0
+    # counts (the states its unit held before the session are unknown)
+    w = min(k, row.offline_after_steps)
     last = repo.last_building_readings(session=session, session_id=row.id, valid_until=t_k,
-                                       valid_from=t_k - window * ctx.step, cutoff=cutoff)
+                                       valid_from=t_k - w * ctx.step, cutoff=cutoff)
     valid_s = np.full(n, np.nan)
     temp = np.full(n, np.nan)
     reported_on = np.full(n, -1, dtype=np.int8)
@@ -248,7 +250,6 @@ def unit_inputs(session: Session, ctx: SessionContext, hist: History, k: int) ->
     statuses = classify(valid_s, t_k.timestamp(), ctx.t_step_h, row.stale_after_steps,
                         row.offline_after_steps)
     codes = np.array([_CODE[str(s)] for s in statuses], dtype=np.int8)
-    w = min(k, window)
     weather, _ = _filled_weather(ctx, hist, k, cutoff)
     commanded = np.array([_hvac_of(ctx, hist, i) for i in range(k - w, k)],
                          dtype=np.int8).reshape(w, n)
