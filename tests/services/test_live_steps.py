@@ -377,3 +377,40 @@ def test_public_instants_are_released_as_zero_and_spend_nothing(db):  # noqa: F8
             (view.id, k)]
     assert step_row(db, view.id, 1).released_reference_kw == 0.0
     assert spends(db, view.id) == 0
+
+
+def test_a_step_that_cannot_be_decided_is_recorded_failed_and_the_next_goes_on(
+        db, monkeypatch):  # noqa: F811
+    org = make_org(db)
+    sid = create(db, org).id
+    worker = steps.LiveStepWorker(db, "w1")
+    feed(db, org, sid, 0)
+    real = steps.LoopStepper.decide
+
+    def broken(self, *args, **kwargs):
+        raise RuntimeError("the solver broke")
+
+    monkeypatch.setattr(steps.LoopStepper, "decide", broken)
+    assert worker.decide_due(decide_at(0)) == []
+    row = step_row(db, sid, 0)
+    assert row.status == "failed" and "the solver broke" in row.error["reason"]
+    assert commands(db, sid) == 0 and spends(db, sid) == 0
+    assert count(db, LiveAlarmRow, session_id=sid, kind="step_failed") == 1
+    monkeypatch.setattr(steps.LoopStepper, "decide", real)
+    feed(db, org, sid, 1)
+    assert worker.decide_due(decide_at(1)) == [(sid, 1)]  # rebuilt over the failed step
+    assert session_status(db, sid) == "running"
+
+
+def test_a_session_whose_fleet_was_deleted_fails_at_its_next_step(db):  # noqa: F811
+    from dpflex.storage import fleets as fleet_repo
+
+    org = make_org(db)
+    sid = create(db, org).id
+    feed(db, org, sid, 0)
+    with db.write() as session:
+        fleet_repo.delete_fleet(session=session, fleet_id=org.fleet_id)
+    worker = steps.LiveStepWorker(db, "w1")
+    assert worker.decide_due(decide_at(0)) == []
+    assert session_status(db, sid) == "failed" and step_row(db, sid, 0).status == "failed"
+    assert worker.decide_due(decide_at(1)) == [] and commands(db, sid) == 0

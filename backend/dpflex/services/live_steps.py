@@ -595,6 +595,30 @@ def record_missed(db: Database, session_id: int, k: int, worker_id: str, *, now:
     return True
 
 
+def fail_step(db: Database, session_id: int, k: int, worker_id: str, *, now: datetime,
+              reason: str, session_failed: bool = False) -> bool:
+    """Record step k ``failed`` (no commands, nothing released) while ``worker_id`` holds
+    its lease, with a ``step_failed`` alarm; ``session_failed``: the session fails too.
+    False when the lease is not held."""
+    with db.write() as session:
+        row = repo.get_session(session=session, session_id=session_id, for_update=True)
+        if row is None:
+            return False
+        now_s = session_clock(row).now(now)
+        if not repo.finish_step(session=session, session_id=session_id, k=k, owner=worker_id,
+                                now=now, values={"status": LiveStepStatus.FAILED.value,
+                                                 "decided_at": now_s, "worker_id": worker_id,
+                                                 "error": {"reason": reason[:2000]}}):
+            return False
+        repo.add_alarms(session=session, rows=[_alarm(session_id, k, "step_failed", now_s,
+                                                      {"reason": reason[:2000]})])
+        if session_failed:
+            repo.set_status(session=session, session_id=session_id,
+                            status=LiveSessionStatus.FAILED.value, now=now_s,
+                            error={"reason": reason})
+    return True
+
+
 # --- the worker's loop over sessions ------------------------------------------------------------
 
 
@@ -683,11 +707,18 @@ class LiveStepWorker:
             prep = prepare_step(self.db, sid, k, self.worker_id, stepper=stepper,
                                 wall_clock=lambda: self._wall(now))
             if prep is None:
-                return "gone"
+                fail_step(self.db, sid, k, self.worker_id, now=self._wall(now),
+                          reason="the session's fleet was deleted", session_failed=True)
+                return "failed"
             outcome = commit_step(self.db, prep, self.worker_id, now=self._wall(now))
         except LeaseLostError:
             log.warning("live session %s step %s: lease lost, decision dropped", sid, k)
             return "lease_lost"
+        except Exception as err:  # deciding it would fail again: record it, go on
+            log.exception("live session %s step %s failed", sid, k)
+            fail_step(self.db, sid, k, self.worker_id, now=self._wall(now),
+                      reason=f"{type(err).__name__}: {err}")
+            return "failed"
         if outcome == "decided" and prep.stepper is not None:
             self.steppers[sid] = prep.stepper
         return outcome

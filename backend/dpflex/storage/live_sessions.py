@@ -175,32 +175,6 @@ def add_meter_readings(*, session: Session, rows: list[dict[str, Any]]) -> None:
 
 
 @dataclass(frozen=True)
-class MeterSeries:
-    """The meter's rows recorded by a cut-off: step index -> (pv_kw, temp_outdoor_c,
-    ghi_w_m2)."""
-
-    rows: dict[int, tuple[float, float, float]]
-
-
-def meter_recorded_by(*, session: Session, session_id: int, start_at: datetime,
-                      step: timedelta, cutoff: datetime, before_k: int) -> MeterSeries:
-    """The meter's rows of steps 0 .. before_k - 1 recorded at or before ``cutoff``."""
-    stmt = (select(LiveMeterReadingRow.valid_at, LiveMeterReadingRow.pv_kw,
-                   LiveMeterReadingRow.temp_outdoor_c, LiveMeterReadingRow.ghi_w_m2)
-            .where(LiveMeterReadingRow.session_id == session_id,
-                   LiveMeterReadingRow.recorded_at <= cutoff,
-                   LiveMeterReadingRow.valid_at < start_at + before_k * step))
-    rows: dict[int, tuple[float, float, float]] = {}
-    for valid_at, pv, temp, ghi in session.execute(stmt):
-        valid = as_utc(valid_at)
-        assert valid is not None
-        k = round((valid - start_at) / step)
-        if k >= 0:
-            rows[k] = (float(pv), float(temp), float(ghi))
-    return MeterSeries(rows)
-
-
-@dataclass(frozen=True)
 class MeterRow:
     """One stored meter row: its step, when it was recorded, its means."""
 
@@ -256,15 +230,6 @@ def last_building_readings(*, session: Session, session_id: int, valid_until: da
         assert valid is not None
         out[str(building)] = LastReading(valid, float(temp), None if hvac is None else int(hvac))
     return out
-
-
-def count_readings(*, session: Session, session_id: int) -> tuple[int, int]:
-    """(building readings, meter readings) stored for the session."""
-    b = session.scalar(select(func.count()).select_from(LiveBuildingReadingRow)
-                       .where(LiveBuildingReadingRow.session_id == session_id))
-    m = session.scalar(select(func.count()).select_from(LiveMeterReadingRow)
-                       .where(LiveMeterReadingRow.session_id == session_id))
-    return int(b or 0), int(m or 0)
 
 
 # --- steps --------------------------------------------------------------------------
