@@ -414,3 +414,18 @@ def test_a_session_whose_fleet_was_deleted_fails_at_its_next_step(db):  # noqa: 
     assert worker.decide_due(decide_at(0)) == []
     assert session_status(db, sid) == "failed" and step_row(db, sid, 0).status == "failed"
     assert worker.decide_due(decide_at(1)) == [] and commands(db, sid) == 0
+
+
+def test_a_step_past_its_deadline_records_the_path_that_decided_it_and_alarms(db):  # noqa: F811
+    org = make_org(db)
+    sid = create(db, org, control={"controller": "miqp", "forecast": "persistence",
+                                   "horizon_steps": 3}, deadline_s=0.0).id
+    worker = steps.LiveStepWorker(db, "w1")
+    feed(db, org, sid, 0)
+    assert worker.decide_due(decide_at(0)) == [(sid, 0)]
+    row = step_row(db, sid, 0)
+    # a 0 s deadline leaves the step to the fallback chain (docs/solver.md)
+    assert row.decided_by in ("previous_plan", "greedy") and row.deadline_met is False
+    assert row.stats["deadline"]["decided_by"] == row.decided_by
+    assert count(db, LiveAlarmRow, session_id=sid, kind="deadline_missed") == 1
+    assert commands(db, sid, 0) == len(org.building_ids)  # decided all the same
