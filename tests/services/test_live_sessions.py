@@ -224,3 +224,30 @@ def test_a_stopped_session_takes_no_telemetry_and_cannot_change(db):  # noqa: F8
                    if a.action.startswith("live_session")]
     assert actions == ["live_session_created", "live_session_changed",
                        "live_session_changed", "live_session_deleted"]
+
+
+def test_the_same_readings_sent_twice_at_once_are_stored_once(db):  # noqa: F811
+    import threading
+
+    org = make_org(db)
+    view = create(db, org)
+    readings = [_b(b, 1) for b in org.building_ids]
+    meter = [MeterReading(t(0), 10.0, 30.0, 800.0)]
+    wall = wall_at(t(1) + timedelta(seconds=5))
+    gate = threading.Barrier(4)
+    results: list = []
+
+    def send() -> None:
+        gate.wait()
+        results.append(live.ingest_telemetry(db, org.org_id, view.id, meter, readings,
+                                             wall=wall))
+
+    threads = [threading.Thread(target=send) for _ in range(4)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    n = len(readings) + 1
+    assert sorted(r.accepted for r in results) == [0, 0, 0, n]
+    assert sum(r.duplicates for r in results) == 3 * n
+    assert count(db, LiveBuildingReadingRow) == n - 1 and count(db, LiveMeterReadingRow) == 1

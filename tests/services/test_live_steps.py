@@ -429,3 +429,24 @@ def test_a_step_past_its_deadline_records_the_path_that_decided_it_and_alarms(db
     assert row.stats["deadline"]["decided_by"] == row.decided_by
     assert count(db, LiveAlarmRow, session_id=sid, kind="deadline_missed") == 1
     assert commands(db, sid, 0) == len(org.building_ids)  # decided all the same
+
+
+def test_a_wall_clock_session_runs_from_its_start_and_stops_after_its_last_step(db):  # noqa: F811
+    org = make_org(db)
+    start = WALL0.replace(minute=10, second=0)  # the next boundary after WALL0
+    view = live.create_session(db, org.org_id, org.user_id,
+                               request(org, start_at=None, speed=None, steps=2), wall=WALL0)
+    assert view.start_at == start and view.status == "scheduled"
+    worker = steps.LiveStepWorker(db, "w1")
+    assert worker.decide_due(WALL0 + timedelta(seconds=30)) == []
+    assert session_status(db, view.id) == "scheduled"
+    for k in range(2):
+        at = start + timedelta(minutes=10 * k)
+        live.ingest_telemetry(db, org.org_id, view.id,
+                              [MeterReading(at - timedelta(minutes=10), 3.0, 25.0, 500.0)]
+                              if k else [],
+                              [BuildingReading(b, at, 23.0, 1) for b in org.building_ids],
+                              wall=at + timedelta(seconds=2))
+        assert worker.decide_due(at + timedelta(seconds=31)) == [(view.id, k)]
+        assert session_status(db, view.id) == ("running" if k == 0 else "stopped")
+    assert live.get_session(db, org.org_id, view.id).status == "stopped"
