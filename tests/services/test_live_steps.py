@@ -450,3 +450,26 @@ def test_a_wall_clock_session_runs_from_its_start_and_stops_after_its_last_step(
         assert worker.decide_due(at + timedelta(seconds=31)) == [(view.id, k)]
         assert session_status(db, view.id) == ("running" if k == 0 else "stopped")
     assert live.get_session(db, org.org_id, view.id).status == "stopped"
+
+
+def test_the_budget_is_checked_again_in_the_commit(db):  # noqa: F811
+    # two sessions of one source, a budget for one step's spend: both prepare step 1
+    # while it fits; the first to commit spends it, the second finds it exhausted
+    org = make_org(db, budget=1.0)
+    a, b = create(db, org).id, create(db, org).id
+    worker = steps.LiveStepWorker(db, "w1")
+    for sid in (a, b):
+        feed(db, org, sid, 0)
+    assert sorted(worker.decide_due(decide_at(0))) == [(a, 0), (b, 0)]
+    now = decide_at(1)
+    preps = {}
+    for sid in (a, b):
+        feed(db, org, sid, 1)
+        assert steps.claim_step(db, sid, 1, "w2", now=now, lease_s=30.0,
+                                cutoff_at=t(1) + timedelta(seconds=30))
+        preps[sid] = steps.prepare_step(db, sid, 1, "w2", wall_clock=lambda: now)
+        assert preps[sid] is not None and not preps[sid].budget_refused
+    assert steps.commit_step(db, preps[a], "w2", now=now) == "decided"
+    assert steps.commit_step(db, preps[b], "w2", now=now) == "budget_exhausted"
+    assert spends(db, a) == 1 and spends(db, b) == 0 and commands(db, b, 1) == 0
+    assert session_status(db, b) == "budget_exhausted" and session_status(db, a) == "running"
