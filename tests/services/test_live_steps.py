@@ -473,3 +473,24 @@ def test_the_budget_is_checked_again_in_the_commit(db):  # noqa: F811
     assert steps.commit_step(db, preps[b], "w2", now=now) == "budget_exhausted"
     assert spends(db, a) == 1 and spends(db, b) == 0 and commands(db, b, 1) == 0
     assert session_status(db, b) == "budget_exhausted" and session_status(db, a) == "running"
+
+
+def test_a_claim_lasts_the_steps_deadline_on_top_of_the_lease(db):  # noqa: F811
+    """A solve that keeps its deadline is never taken over while it runs: a worker's claim
+    covers ``lease_s`` plus the session's ``deadline_s``."""
+    org = make_org(db)
+    lease_s, deadline_s = 2.0, 4.0
+    sid = create(db, org, deadline_s=deadline_s).id
+    feed(db, org, sid, 0)
+
+    class Stalled(steps.LiveStepWorker):
+        def decide_claimed(self, sid: int, k: int, now=None) -> str:
+            return "lease_lost"  # claimed, then still solving
+
+    now = decide_at(0)
+    assert Stalled(db, "A", lease_s=lease_s).decide_due(now) == []
+    assert step_row(db, sid, 0).status == "deciding"
+    b = steps.LiveStepWorker(db, "B", lease_s=lease_s)
+    assert b.decide_due(now + timedelta(seconds=lease_s + 1)) == []  # A's deadline runs
+    assert b.decide_due(now + timedelta(seconds=lease_s + deadline_s + 0.5)) == [(sid, 0)]
+    assert step_row(db, sid, 0).attempts == 2

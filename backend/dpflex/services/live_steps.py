@@ -661,6 +661,12 @@ class LiveStepWorker:
     def _wall(self, now: datetime | None) -> datetime:
         return self.wall_clock() if now is None else now
 
+    def lease_for(self, deadline_s: float | None) -> float:
+        """The claim's length [s wall]: the step's deadline on top of ``lease_s`` (which
+        covers preparing, a replay and the commit), so a solve that keeps its deadline is
+        never taken over while it runs."""
+        return self.lease_s + max(float(deadline_s or 0.0), 0.0)
+
     def _advance(self, sid: int, now: datetime | None) -> list[tuple[int, int]]:
         decided: list[tuple[int, int]] = []
         while True:
@@ -691,8 +697,8 @@ class LiveStepWorker:
                                      lease_s=self.lease_s, cutoff_at=cutoff, now_s=now_s):
                     return decided
                 continue
-            if not claim_step(self.db, sid, k, self.worker_id, now=wall, lease_s=self.lease_s,
-                              cutoff_at=cutoff):
+            if not claim_step(self.db, sid, k, self.worker_id, now=wall,
+                              lease_s=self.lease_for(row.deadline_s), cutoff_at=cutoff):
                 return decided
             outcome = self.decide_claimed(sid, k, now)
             if outcome != "decided":
