@@ -109,19 +109,22 @@ class _Lines(logging.Handler):
 def test_the_access_log_redacts_release_and_sign_in_link_tokens(base: Settings) -> None:
     token = "Zq3xY_secret-release-token"
     link = "Lk9_secret-sign-in-link"
+    live = "Lv7_secret-live-session-link"
     lines = _Lines()
     with InProcessUvicorn(base) as srv:
         logging.getLogger(ACCESS_LOGGER).addHandler(lines)
         try:
             for path in (f"/public/releases/{token}", f"/public/releases/{token}.json",
                          f"/public/releases/{token}.csv?x=1", f"/api/session/link/{link}",
-                         "/api/health"):
+                         "/api/health", f"/public/live/{live}", f"/public/live/{live}.json",
+                         f"/public/live/{live}/events"):
                 httpx.get(f"{srv.url}{path}", timeout=30, follow_redirects=False)
         finally:
             logging.getLogger(ACCESS_LOGGER).removeHandler(lines)
     text = "\n".join(lines.lines)
-    assert len(lines.lines) == 5, text
-    assert token not in text and link not in text, text
+    assert len(lines.lines) == 8, text
+    assert token not in text and link not in text and live not in text, text
+    assert f"/public/live/{REDACTED}.json" in text and f"/public/live/{REDACTED}/events" in text
     assert f"/public/releases/{REDACTED}.json" in text
     assert f"/public/releases/{REDACTED}.csv?x=1" in text
     assert f"/api/session/link/{REDACTED}" in text and "/api/health" in text
@@ -130,3 +133,6 @@ def test_the_access_log_redacts_release_and_sign_in_link_tokens(base: Settings) 
 def test_redact_path_leaves_other_paths_alone() -> None:
     assert redact_path("GET /api/runs/7/events HTTP/1.1") == "GET /api/runs/7/events HTTP/1.1"
     assert redact_path("/public/releases/abc") == f"/public/releases/{REDACTED}"
+    assert redact_path("GET /public/live/Tk_9-x/events HTTP/1.1") == \
+        f"GET /public/live/{REDACTED}/events HTTP/1.1"
+    assert redact_path("/public/live/Tk_9-x.csv?a=1") == f"/public/live/{REDACTED}.csv?a=1"

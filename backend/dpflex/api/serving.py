@@ -8,8 +8,9 @@ the audit log records. With a proxy listed, uvicorn's proxy-header middleware ta
 client address and the scheme (hence HSTS, see :mod:`dpflex.api.security`) from it.
 
 The access log redacts the capability tokens that travel in paths: a public release's
-token (``/public/releases/<token>``, ``.json``, ``.csv``) and the one-time sign-in link's
-(``/api/session/link/<token>``); the rest of the line is unchanged.
+token (``/public/releases/<token>``, ``.json``, ``.csv``), a live session's public link
+(``/public/live/<token>``, ``.json``, ``.csv``, ``/events``) and the one-time sign-in
+link's (``/api/session/link/<token>``); the rest of the line is unchanged.
 """
 
 from __future__ import annotations
@@ -23,12 +24,13 @@ from dpflex.config import Settings
 
 ACCESS_LOGGER = "uvicorn.access"
 REDACTED = "[redacted]"
-_TOKEN_PATHS = re.compile(r"(/public/releases/|/api/session/link/)[^/?#\s.]+")
+_TOKEN_PATHS = re.compile(r"(/public/releases/|/public/live/|/api/session/link/)[^/?#\s.]+")
 
 
 def redact_path(text: str) -> str:
-    """``text`` with the token of every release or sign-in-link path replaced by
-    :data:`REDACTED` (a ``.json`` / ``.csv`` suffix and any query are kept)."""
+    """``text`` with the token of every release, public live or sign-in-link path replaced
+    by :data:`REDACTED` (a ``.json`` / ``.csv`` / ``/events`` suffix and any query are
+    kept)."""
     return _TOKEN_PATHS.sub(lambda m: m.group(1) + REDACTED, text)
 
 
