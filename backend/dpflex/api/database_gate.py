@@ -46,12 +46,17 @@ SPOOL_IN_MEMORY_BYTES = 1 << 20
 REPLAY_CHUNK_BYTES = 1 << 16
 
 
+EVENT_STREAMS = ("/api/runs/", "/api/live/")
+"""Prefixes whose ``.../events`` paths are event streams."""
+
+
 def uses_database(path: str) -> bool:
-    """True for the API routes that read or write the database, through this gate: a
-    run's event stream (``/api/runs/{id}/events``) is not, as it would hold a slot for as
-    long as the run runs; each of its reads is one short query."""
+    """True for the API routes that read or write the database, through this gate: an
+    event stream (a run's ``/api/runs/{id}/events``, a live session's
+    ``/api/live/{id}/events``) is not, as it would hold a slot for as long as the run or
+    the session runs; each of its reads is one short query."""
     return (path.startswith("/api/") and not path.startswith(DATABASE_FREE)
-            and not (path.startswith("/api/runs/") and path.endswith("/events")))
+            and not (path.startswith(EVENT_STREAMS) and path.endswith("/events")))
 
 
 class DatabaseGateMiddleware:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import json
 from collections.abc import AsyncIterator, Iterator
 from typing import Annotated, Any, Literal
 
@@ -36,6 +35,9 @@ from ..auth.dependencies import Operator, Reader
 from ..deps import DbDep, QueueDep, RunId, SettingsDep
 from ..presenters import run_out, site_offsets
 from ..schemas import ERROR_RESPONSES, MAX_ID, ControlIn, PrivacyIn, RunIn, RunOut
+from ..sse import HEADERS as SSE_HEADERS
+from ..sse import MEDIA_TYPE as SSE_MEDIA_TYPE
+from ..sse import POLL_MIN_S, sse
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 
@@ -166,12 +168,8 @@ def get_run(run_id: RunId, principal: Reader, db: DbDep) -> RunOut:
 
 
 RUN_ENDED = ("succeeded", "failed", "cancelled")
-EVENTS_POLL_MIN_S = 0.1
+EVENTS_POLL_MIN_S = POLL_MIN_S
 """The event stream reads the run at most this often [s] (and at least once a heartbeat)."""
-
-
-def _sse(event: str, data: dict[str, Any]) -> str:
-    return f"event: {event}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
 
 
 def _progress_event(row: RunRow) -> dict[str, Any]:
@@ -202,21 +200,20 @@ async def run_events(run_id: RunId, principal: Reader, db: DbDep,
             now = _progress_event(row)
             if row.status in RUN_ENDED:
                 if now != last:
-                    yield _sse("progress", now)
-                yield _sse("end", now)
+                    yield sse("progress", now)
+                yield sse("end", now)
                 return
             if now != last:
-                yield _sse("progress", now)
+                yield sse("progress", now)
                 last = now
             await asyncio.sleep(interval_s)
             try:
                 row = await run_in_threadpool(_get, db, run_id, org)
             except NotFoundError:
-                yield _sse("end", {**now, "status": "deleted"})
+                yield sse("end", {**now, "status": "deleted"})
                 return
 
-    return StreamingResponse(events(), media_type="text/event-stream",
-                             headers={"cache-control": "no-store", "x-accel-buffering": "no"})
+    return StreamingResponse(events(), media_type=SSE_MEDIA_TYPE, headers=SSE_HEADERS)
 
 
 @router.post("/{run_id}/cancel", response_model=RunOut, responses={
