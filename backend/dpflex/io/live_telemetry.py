@@ -4,7 +4,7 @@ Telemetry in), read from JSON or CSV into :class:`MeterReading` and
 
 JSON: ``{"meter": [...], "buildings": [...]}`` (either list may be left out), each item an
 object with the columns below as keys; a bad item is refused naming its field,
-``meter.3.pv_kw`` (the list, the 0-based item, the key), as a JSON body's fields are named.
+``meter[3].pv_kw`` (the list, the 0-based item, the key), as the service names them.
 
 CSV: a meter file ``valid_at,pv_kw,temp_outdoor_c,ghi_w_m2`` or a building file
 ``valid_at,building_id,temp_indoor_c[,hvac_on]``, told apart by the header (a
@@ -195,7 +195,7 @@ _TEXT_FIELDS = frozenset({"valid_at", "building_id"})
 def _json_cell(key: str, index: int, name: str, value: Any) -> str:
     """The text of one JSON value, as a CSV cell would hold it; a value of the wrong JSON
     type is refused naming its field."""
-    where = f"{key}.{index}.{name}"
+    where = f"{key}[{index}].{name}"
     if name == "hvac_on":
         if value is None:
             return ""
@@ -222,15 +222,15 @@ def _json_rows(doc: Mapping[str, Any], key: str, columns: Sequence[str],
     rows: list[tuple[int, tuple[str, ...]]] = []
     for index, item in enumerate(items):
         if not isinstance(item, dict):
-            raise InvalidParameterError(f"{key}.{index}", "must be an object")
+            raise InvalidParameterError(f"{key}[{index}]", "must be an object")
         for name in item:
             if name not in known:
                 raise InvalidParameterError(
-                    f"{key}.{index}.{name}",
+                    f"{key}[{index}].{name}",
                     f"unknown field; a {key} item has {', '.join(known)}")
         for name in columns:
             if name not in item:
-                raise InvalidParameterError(f"{key}.{index}.{name}", "is required")
+                raise InvalidParameterError(f"{key}[{index}].{name}", "is required")
         rows.append((index + 1, tuple(_json_cell(key, index, n, item.get(n)) for n in known)))
     return CsvTable(f"{_JSON_NAME} '{key}'", tuple(known), tuple(rows))
 
@@ -241,7 +241,7 @@ def read_live_telemetry_json(doc: Any) -> LiveTelemetry:
     Raises
     ------
     InvalidParameterError
-        The first problem, naming its field (``buildings.2.hvac_on``).
+        The first problem, naming its field (``buildings[2].hvac_on``).
     """
     if not isinstance(doc, dict):
         raise InvalidParameterError(
@@ -260,5 +260,5 @@ def read_live_telemetry_json(doc: Any) -> LiveTelemetry:
                                       buildings.file, r) for r, c in buildings.rows))
     except InputFileError as err:
         key = "meter" if err.file == meter.file else "buildings"
-        raise InvalidParameterError(f"{key}.{(err.row or 1) - 1}.{err.column}",
+        raise InvalidParameterError(f"{key}[{(err.row or 1) - 1}].{err.column}",
                                     err.detail) from None
