@@ -38,11 +38,13 @@ from .routers import (
     forecasts,
     health,
     keys,
+    live,
     organisation,
     pages,
     privacy,
     profiles,
     public,
+    public_live,
     pv_sources,
     releases,
     runs,
@@ -111,7 +113,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for module in (health, session, keys, users, audit, organisation, pv_sources, fleets,
                    profiles,
                    forecasts, runs, releases, demo, figures, buildings, privacy, templates,
-                   pages, public):
+                   pages, public, live, public_live):
         app.include_router(module.router)
     install_docs(app)
     check_every_route_is_guarded(app)

@@ -37,7 +37,9 @@ from .frontend import wants_page
 router = APIRouter(prefix="/public/releases", tags=["public"])
 
 _TOKEN = re.compile(r"^[A-Za-z0-9_-]{20,100}$")
-_HEADERS = {"x-robots-tag": "noindex, nofollow, noarchive", "referrer-policy": "no-referrer"}
+PUBLIC_HEADERS = {"x-robots-tag": "noindex, nofollow, noarchive",
+                  "referrer-policy": "no-referrer"}
+"""Every public answer: not indexed, never sent on as a referrer."""
 NOT_FOUND_DETAIL = "no such release (the link is wrong, or it was revoked)"
 
 
@@ -70,7 +72,7 @@ def _not_found() -> JSONResponse:
     return JSONResponse(
         error_body("NotFoundError", NOT_FOUND_DETAIL),
         status_code=404,
-        headers={**_HEADERS, "cache-control": "no-store"},
+        headers={**PUBLIC_HEADERS, "cache-control": "no-store"},
     )
 
 
@@ -82,7 +84,7 @@ def _page_not_found(request: Request) -> Response:
         NOT_FOUND_PAGE,
         status_code=404,
         media_type="text/html; charset=utf-8",
-        headers={**_HEADERS, "cache-control": "no-store"},
+        headers={**PUBLIC_HEADERS, "cache-control": "no-store"},
     )
 
 
@@ -95,11 +97,14 @@ def _find(db: DbDep, token: str) -> ReleaseRow | None:
         )
 
 
-def _answer(
+def public_answer(
     request: Request, body: bytes, media_type: str, extra: dict[str, str] | None = None
 ) -> Response:
+    """``body`` revalidated on every use (``no-cache`` with an ETag; 304 when it matches
+    ``If-None-Match``)."""
     etag = f'"{hashlib.sha256(body).hexdigest()[:32]}"'
-    headers = {**_HEADERS, "cache-control": "public, no-cache", "etag": etag, **(extra or {})}
+    headers = {**PUBLIC_HEADERS, "cache-control": "public, no-cache", "etag": etag,
+               **(extra or {})}
     if request.headers.get("if-none-match") == etag:
         return Response(status_code=304, headers=headers)
     return Response(body, media_type=media_type, headers=headers)
@@ -127,7 +132,7 @@ def public_json(token: str, request: Request, db: DbDep) -> Response:
     if row is None:
         return _not_found()
     body = json.dumps(document(row), allow_nan=False, separators=(",", ":")).encode()
-    return _answer(request, body, "application/json")
+    return public_answer(request, body, "application/json")
 
 
 @router.get("/{token}.csv", summary="A release's reference as CSV (timestamp, step, reference_kw)")
@@ -135,7 +140,7 @@ def public_csv(token: str, request: Request, db: DbDep) -> Response:
     row = _find(db, token)
     if row is None:
         return _not_found()
-    return _answer(
+    return public_answer(
         request,
         release_csv(row.timestamps, row.reference_kw).encode(),
         "text/csv",
@@ -283,4 +288,4 @@ def public_page(token: str, request: Request, db: DbDep) -> Response:
     row = _find(db, token)
     if row is None:
         return _page_not_found(request)
-    return _answer(request, page_html(row, token).encode(), "text/html; charset=utf-8")
+    return public_answer(request, page_html(row, token).encode(), "text/html; charset=utf-8")

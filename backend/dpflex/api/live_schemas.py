@@ -1,0 +1,137 @@
+"""Request and response bodies of live sessions (docs/live.md): ``/api/live`` and the
+public live link."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import AwareDatetime, BaseModel, ConfigDict, Field
+
+from .schemas import MAX_ID, ControlIn
+
+LiveMode = Literal["shadow", "dispatch"]
+
+LIVE_EXAMPLE: dict[str, Any] = {
+    "fleet_id": 1, "pv_source_id": 1,
+    "privacy": {"epsilon_per_day": 1.0, "delta": 1e-6},
+    "control": {"controller": "greedy", "forecast": "persistence"},
+    "step_minutes": 10, "steps": 144, "clock": {"speed": 60.0}, "mode": "shadow",
+}
+"""The example body of ``POST /api/live`` (the docs page shows it): the demo's fleet and
+PV source (ids 1 after ``POST /api/demo`` on a new database), a day of ten-minute steps on
+a clock running 60 times the wall clock; every OpenAPI example is posted by the tests."""
+
+TELEMETRY_EXAMPLE: dict[str, Any] = {
+    "meter": [{"valid_at": "2024-07-01T12:00:00Z", "pv_kw": 812.4, "temp_outdoor_c": 31.2,
+               "ghi_w_m2": 880}],
+    "buildings": [{"building_id": "b001", "valid_at": "2024-07-01T12:10:00Z",
+                   "temp_indoor_c": 23.1, "hvac_on": 1}],
+}
+"""docs/live.md, Telemetry in."""
+
+
+class LivePrivacyIn(BaseModel):
+    """The session's daily privacy target (docs/privacy.md), calibrated to the Laplace
+    scale b [kW] over its private steps per day."""
+
+    model_config = ConfigDict(extra="forbid")
+    epsilon_per_day: float = Field(description="epsilon per any 24-hour window, in (0, 1e6]")
+    delta: float | None = Field(default=None, description="the target's delta, in (0, 1e-3]")
+    seed: int | None = Field(default=None, ge=0, le=2**63 - 1,
+                             description="reproducible noise (tests, demos): NOT private")
+
+
+class LiveClockIn(BaseModel):
+    """A simulated clock: session time runs ``speed`` times the wall clock from the
+    instant the session started (demos, tests)."""
+
+    model_config = ConfigDict(extra="forbid")
+    speed: float = Field(description="session seconds per wall second, > 0")
+
+
+class LiveSessionIn(BaseModel):
+    """``POST /api/live`` (docs/live.md, The session); the service names the field of a
+    bad value (422)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [LIVE_EXAMPLE]})
+    fleet_id: int = Field(ge=1, le=MAX_ID, description="the stored fleet it operates")
+    pv_source_id: int = Field(ge=1, le=MAX_ID, description="the PV source whose meter it "
+                              "reads and whose ledger its releases spend on")
+    privacy: LivePrivacyIn
+    control: ControlIn = Field(default_factory=ControlIn)
+    step_minutes: int = Field(default=10, ge=-(2**31), le=2**31,
+                              description="step length Δ [min], 1-60, dividing a day")
+    start_at: AwareDatetime | None = Field(
+        default=None, description="t_0, the start of step 0 (UTC offset required), aligned "
+        "to Δ; default: the next step boundary")
+    steps: int | None = Field(default=None, ge=-(2**31), le=2**31,
+                              description="planned length K; default one day")
+    clock: LiveClockIn | None = Field(default=None,
+                                      description="absent: the wall clock")
+    mode: LiveMode = Field(default="shadow", description="shadow: compute and record "
+                           "everything, send no command; dispatch: publish commands")
+    deadline_s: float | None = Field(default=None, description="the step's decision "
+                                     "deadline [s, wall] (docs/solver.md, Deadline fallback)")
+    cutoff_offset_s: float | None = Field(
+        default=None, description="cut-off of step k = t_k + this [s, session], from -Δ/2 "
+        "to +Δ/2; default 30")
+    stale_after_steps: int | None = Field(default=None, ge=-(2**31), le=2**31,
+                                          description="a unit without a reading for this "
+                                          "many steps is stale (default 2)")
+    offline_after_steps: int | None = Field(default=None, ge=-(2**31), le=2**31,
+                                            description="... and offline after this many "
+                                            "(default 6)")
+    command_ttl_s: float | None = Field(default=None, description="how long past its "
+                                        "step's end a command stays valid [s]; default Δ")
+
+
+class LiveSessionPatch(BaseModel):
+    """Switch the mode, or stop the session (give one)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={
+        "examples": [{"mode": "dispatch"}, {"stop": True}]})
+    mode: LiveMode | None = None
+    stop: bool = Field(default=False, description="true: stop the session now (it "
+                       "decides nothing more; the units' last commands expire)")
+
+
+class TelemetryMeterIn(BaseModel):
+    valid_at: datetime = Field(description="t_k of the step whose means the row holds "
+                               "(UTC offset required; a step boundary)")
+    pv_kw: float
+    temp_outdoor_c: float
+    ghi_w_m2: float
+
+
+class TelemetryBuildingIn(BaseModel):
+    building_id: str
+    valid_at: datetime = Field(description="the instant of the reading (UTC offset "
+                               "required)")
+    temp_indoor_c: float
+    hvac_on: Literal[0, 1] | None = Field(default=None, description="the unit's state then")
+
+
+class TelemetryIn(BaseModel):
+    """The JSON form of ``POST /api/live/{id}/telemetry`` (documentation: the body is read
+    by :mod:`dpflex.io.live_telemetry`, which also reads the CSV forms)."""
+
+    model_config = ConfigDict(extra="forbid",
+                              json_schema_extra={"examples": [TELEMETRY_EXAMPLE]})
+    meter: list[TelemetryMeterIn] = Field(default_factory=list)
+    buildings: list[TelemetryBuildingIn] = Field(default_factory=list)
+
+
+class IngestOut(BaseModel):
+    accepted: int = Field(description="readings stored")
+    duplicates: int = Field(description="identical repeats of stored readings (not stored "
+                            "again)")
+    late: int = Field(description="stored, but valid for a step already decided (never "
+                      "used for that decision)")
+
+
+class CommandsOut(BaseModel):
+    commands: list[dict[str, Any]] = Field(
+        description="{seq, command_id, building_id, hvac_on, valid_from, valid_until}, by "
+        "sequence number")
+    next_since: int = Field(description="give it as ?since= to get the commands after these")
