@@ -24,6 +24,7 @@ from dpflex.io.live_telemetry import (
     read_live_telemetry_json,
 )
 from dpflex.services import live_sessions as service
+from dpflex.storage.models import LiveSessionStatus, LiveStepStatus
 
 from ..audit import actor_of
 from ..auth.dependencies import Admin, Operator, Reader
@@ -45,7 +46,12 @@ from ..sse import POLL_MIN_S, sse
 router = APIRouter(prefix="/api/live", tags=["live"])
 
 SessionId = Annotated[int, Path(ge=1, le=MAX_ID, description="live session id")]
-SESSION_ENDED = ("stopped", "budget_exhausted", "failed")
+SESSION_ENDED = (LiveSessionStatus.STOPPED.value, LiveSessionStatus.BUDGET_EXHAUSTED.value,
+                 LiveSessionStatus.FAILED.value)
+SESSION_EVENT_FIELDS = ("id", "status", "mode", "now", "next_step", "steps_decided")
+"""What the first event of a session's stream says of it."""
+STEP_DECIDING = LiveStepStatus.DECIDING.value
+"""A step claimed by a worker and not yet settled (decided, missed or failed)."""
 MAX_COMMANDS = 10_000
 """Most commands one ``GET /api/live/{id}/commands`` answers (page on with next_since)."""
 
@@ -223,10 +229,16 @@ def get_status(session_id: SessionId, principal: Reader, db: DbDep) -> dict[str,
 
 def _step_events(org: int, session_id: int, after_k: int, db: Any
                  ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """The session and its steps decided after step ``after_k`` (one short read each)."""
+    """The session and its steps settled after step ``after_k``, in order, up to the first
+    still being decided (one short read each)."""
     view = service.get_session(db, org, session_id).as_dict()
-    steps = [s.as_dict() for s in service.session_steps(db, org, session_id)]
-    return view, [s for s in steps if s["k"] > after_k]
+    settled = []
+    for step in service.session_steps(db, org, session_id):
+        if step.status == STEP_DECIDING:
+            break
+        if step.k > after_k:
+            settled.append(step.as_dict())
+    return view, settled
 
 
 def _last_event_k(header: str | None) -> int:
@@ -241,8 +253,9 @@ def _last_event_k(header: str | None) -> int:
 @router.get("/{session_id}/events", response_class=StreamingResponse, responses={
     **ERROR_RESPONSES,
     200: {"content": {"text/event-stream": {}}, "description":
-          "server-sent events: one `step` (id: k; data: the step as GET .../steps lists it) "
-          "per step decided, in order (from the first, or after `Last-Event-ID`), then one "
+          "server-sent events: first one `session` (data: id, status, mode, now, next_step, "
+          "steps_decided), then one `step` (id: k; data: the step as GET .../steps lists "
+          "it) per step settled, in order (from the first, or after `Last-Event-ID`), then one "
           "`end` (data: id, status; `deleted` when the session was deleted) when the session "
           "ends, and the stream closes"}},
     summary="Follow a session's decisions as server-sent events (text/event-stream)")
@@ -258,6 +271,7 @@ async def session_events(
     async def events() -> AsyncIterator[str]:
         view, steps = first
         seen = _last_event_k(last_event_id)
+        yield sse("session", {name: view[name] for name in SESSION_EVENT_FIELDS})
         while True:
             for step in steps:
                 yield sse("step", step, event_id=step["k"])

@@ -27,6 +27,7 @@ from dpflex.core.errors import NotFoundError
 from dpflex.figures.public import public_reference_figure
 from dpflex.io._csv import format_float, write_csv
 from dpflex.services import live_sessions as service
+from dpflex.storage.models import LiveSessionStatus
 
 from ..deps import DbDep, SettingsDep
 from ..errors import error_body
@@ -41,7 +42,8 @@ router = APIRouter(prefix="/public/live", tags=["public"])
 
 _TOKEN = re.compile(r"^[A-Za-z0-9_-]{20,100}$")
 NOT_FOUND_DETAIL = "no such live session (the link is wrong, or the session was deleted)"
-SESSION_ENDED = ("stopped", "budget_exhausted", "failed")
+SESSION_ENDED = (LiveSessionStatus.STOPPED.value, LiveSessionStatus.BUDGET_EXHAUSTED.value,
+                 LiveSessionStatus.FAILED.value)
 CSV_COLUMNS = ("timestamp", "step", "reference_kw")
 
 NOT_FOUND_PAGE = f"""{PAGE_HEAD}<title>No such live session</title>
