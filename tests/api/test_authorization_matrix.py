@@ -123,6 +123,16 @@ NEEDS: dict[tuple[str, str], tuple[str, bool]] = {
     ("GET", "/api/pv-sources/{source_id}"): ("read", True),
     ("PATCH", "/api/pv-sources/{source_id}"): ("admin", True),
     ("GET", "/api/pv-sources/{source_id}/ledger"): ("read", True),
+    ("POST", "/api/live"): ("operate", True),  # its fleet and PV source are Local's
+    ("GET", "/api/live"): ("read", False),
+    ("GET", "/api/live/{session_id}"): ("read", True),
+    ("PATCH", "/api/live/{session_id}"): ("operate", True),
+    ("DELETE", "/api/live/{session_id}"): ("admin", True),
+    ("POST", "/api/live/{session_id}/telemetry"): ("operate", True),
+    ("GET", "/api/live/{session_id}/commands"): ("read", True),
+    ("GET", "/api/live/{session_id}/steps"): ("read", True),
+    ("GET", "/api/live/{session_id}/status"): ("read", True),
+    ("GET", "/api/live/{session_id}/events"): ("read", True),
 }
 
 
@@ -170,6 +180,9 @@ class World:
     release_id: int = 0
     #: Local's default PV source (the profile's)
     source_id: int = 0
+    #: a running live session of Local's fleet, and a stopped one (its event stream ends)
+    live_id: int = 0
+    stopped_live_id: int = 0
     counter: itertools.count = field(default_factory=itertools.count)
 
     def user(self, role: str, org: str = "Local") -> Any:
@@ -219,6 +232,17 @@ class World:
                              headers=bearer(self.users["admin_key"]))
         assert r.status_code == 201, r.text
         return int(r.json()["id"])
+
+    def live_session(self, *, stopped: bool = False) -> int:
+        r = self.client.post("/api/live", json=_live_body(self),
+                             headers=bearer(self.users["admin_key"]))
+        assert r.status_code == 201, r.text
+        session_id = int(r.json()["id"])
+        if stopped:
+            r = self.client.patch(f"/api/live/{session_id}", json={"stop": True},
+                                  headers=bearer(self.users["admin_key"]))
+            assert r.status_code == 200, r.text
+        return session_id
 
     def key_of(self, user: Any, scope: str) -> tuple[str, str]:
         row, key = accounts.create_key(self.db, user_id=user.id, scope=scope, actor=Actor(
@@ -275,7 +299,24 @@ def _world(settings: Settings) -> World:
         assert RunWorker(db=db, queue=queue, settings=settings).process(run_id) == "succeeded"
     queue.close()
     w.release_id = w.release()
+    w.live_id, w.stopped_live_id = w.live_session(), w.live_session(stopped=True)
     return w
+
+
+def _live_body(w: World) -> dict[str, Any]:
+    """A live session of Local's fleet on its PV source, a day of ten-minute steps from a
+    t_0 in the past on a clock at the wall's pace (seeded: no public link)."""
+    return {"fleet_id": w.fleet_id, "pv_source_id": w.source_id,
+            "privacy": {"epsilon_per_day": 50.0, "delta": 1e-6, "seed": 3},
+            "control": {"controller": "greedy", "forecast": "persistence"},
+            "start_at": "2024-07-01T12:00:00Z", "clock": {"speed": 1.0}}
+
+
+def _live(path: str, success: int = 200, **kwargs: Any) -> Call:
+    def call(w: World, principal: str) -> tuple[str, dict[str, Any], int]:
+        return path.format(session_id=w.live_id), {"headers": w.headers(principal),
+                                                   **kwargs}, success
+    return call
 
 
 Call = Callable[[World, str], tuple[str, dict[str, Any], int]]
@@ -485,11 +526,29 @@ CALLS: dict[tuple[str, str], Call] = {
                                            "json": {"latitude": 40.0, "longitude": -105.0}}, 200),
     ("GET", "/api/pv-sources/{source_id}/ledger"): lambda w, p: (
         f"/api/pv-sources/{w.source_id}/ledger", {"headers": w.headers(p)}, 200),
+    ("POST", "/api/live"): lambda w, p: ("/api/live", {
+        "headers": w.headers(p), "json": _live_body(w)}, 201),
+    ("GET", "/api/live"): _simple("/api/live"),
+    ("GET", "/api/live/{session_id}"): _live("/api/live/{session_id}"),
+    ("PATCH", "/api/live/{session_id}"): _live("/api/live/{session_id}",
+                                               json={"mode": "dispatch"}),
+    ("DELETE", "/api/live/{session_id}"): _fresh(
+        lambda w: f"/api/live/{w.live_session()}", 204),
+    ("POST", "/api/live/{session_id}/telemetry"): _live(
+        "/api/live/{session_id}/telemetry", json={"buildings": [{
+            "building_id": "b0001", "valid_at": "2024-07-01T12:00:00Z",
+            "temp_indoor_c": 23.0, "hvac_on": 0}]}),
+    ("GET", "/api/live/{session_id}/commands"): _live("/api/live/{session_id}/commands"),
+    ("GET", "/api/live/{session_id}/steps"): _live("/api/live/{session_id}/steps"),
+    ("GET", "/api/live/{session_id}/status"): _live("/api/live/{session_id}/status"),
+    # the stopped session's stream: its session event, its end, and it closes
+    ("GET", "/api/live/{session_id}/events"): lambda w, p: (
+        f"/api/live/{w.stopped_live_id}/events", {"headers": w.headers(p)}, 200),
 }
 
 
 LISTS = {"/api/fleets": "fleet_id", "/api/profiles": "profile_id", "/api/runs": "run_id",
-         "/api/releases": "release_id"}
+         "/api/releases": "release_id", "/api/live": "live_id"}
 
 
 def _operations(client: TestClient) -> dict[tuple[str, str], dict[str, Any]]:

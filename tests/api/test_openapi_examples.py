@@ -45,10 +45,24 @@ def test_every_openapi_request_example_is_accepted(idle_client) -> None:
     # the examples name the demo's fleet and profile: ids 1 on a new database
     ids = demo.json()["fleet"]["id"], demo.json()["profile"]["id"]
     assert ids == (1, 1), demo.json()
+    # a live session releases within the organisation's budget, against its source's ΔQ:
+    # an admin sets both first
+    budget = idle_client.patch("/api/organisation", json={"privacy_budget_epsilon_per_day": 10})
+    assert budget.status_code == 200, budget.text
+    source = idle_client.patch("/api/pv-sources/1", json={"sensitivity_kw": 3.0})
+    assert source.status_code == 200, source.text
     examples = request_examples(idle_client.get("/openapi.json").json())
     operations = {(method, path) for method, path, _ in examples}
-    assert {("POST", "/api/runs"), ("POST", "/api/privacy/accounting")} <= operations
+    assert {("POST", "/api/runs"), ("POST", "/api/privacy/accounting"), ("POST", "/api/live"),
+            ("PATCH", "/api/live/{session_id}"),
+            ("POST", "/api/live/{session_id}/telemetry")} <= operations
+    (live_example,) = [body for method, path, body in examples
+                       if (method, path) == ("POST", "/api/live")]
     for method, path, body in examples:
+        if "{session_id}" in path:  # each on a session of its own, made by the example
+            made = idle_client.post("/api/live", json=live_example)
+            assert made.status_code == 201, made.text
+            path = path.replace("{session_id}", str(made.json()["id"]))
         assert "{" not in path, path  # an example on a path with parameters needs them here
         r = idle_client.request(method, path, json=body)
         assert 200 <= r.status_code < 300, (method, path, body, r.text)

@@ -16,19 +16,22 @@ LIVE_EXAMPLE: dict[str, Any] = {
     "fleet_id": 1, "pv_source_id": 1,
     "privacy": {"epsilon_per_day": 1.0, "delta": 1e-6},
     "control": {"controller": "greedy", "forecast": "persistence"},
-    "step_minutes": 10, "steps": 144, "clock": {"speed": 60.0}, "mode": "shadow",
+    "step_minutes": 10, "start_at": "2024-07-01T12:00:00Z", "steps": 144,
+    "clock": {"speed": 60.0}, "mode": "shadow",
 }
 """The example body of ``POST /api/live`` (the docs page shows it): the demo's fleet and
-PV source (ids 1 after ``POST /api/demo`` on a new database), a day of ten-minute steps on
-a clock running 60 times the wall clock; every OpenAPI example is posted by the tests."""
+PV source (ids 1 after ``POST /api/demo`` on a new database), a day of ten-minute steps
+from 2024-07-01 12:00 UTC on a clock running 60 times the wall clock from the instant the
+session is made; every OpenAPI example is posted by the tests."""
 
 TELEMETRY_EXAMPLE: dict[str, Any] = {
     "meter": [{"valid_at": "2024-07-01T12:00:00Z", "pv_kw": 812.4, "temp_outdoor_c": 31.2,
                "ghi_w_m2": 880}],
-    "buildings": [{"building_id": "b001", "valid_at": "2024-07-01T12:10:00Z",
+    "buildings": [{"building_id": "b0001", "valid_at": "2024-07-01T12:00:00Z",
                    "temp_indoor_c": 23.1, "hvac_on": 1}],
 }
-"""docs/live.md, Telemetry in."""
+"""docs/live.md, Telemetry in: readings of the example session's t_0 (the demo's first
+building)."""
 
 
 class LivePrivacyIn(BaseModel):
