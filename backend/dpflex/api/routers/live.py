@@ -227,11 +227,15 @@ def get_status(session_id: SessionId, principal: Reader, db: DbDep) -> dict[str,
     return service.session_status(db, principal.organisation_id, session_id).as_dict()
 
 
-def _step_events(org: int, session_id: int, after_k: int, db: Any
+def _step_events(org: int, session_id: int, after_k: int, db: Any,
+                 settled_before: int | None = None
                  ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """The session and its steps settled after step ``after_k``, in order, up to the first
-    still being decided (one short read each)."""
+    still being decided; the steps are not read again while the session's count of
+    settled steps is still ``settled_before``."""
     view = service.get_session(db, org, session_id).as_dict()
+    if view["steps_decided"] == settled_before:
+        return view, []
     settled = []
     for step in service.session_steps(db, org, session_id):
         if step.status == STEP_DECIDING:
@@ -281,7 +285,8 @@ async def session_events(
                 return
             await asyncio.sleep(interval_s)
             try:
-                view, steps = await run_in_threadpool(_step_events, org, session_id, seen, db)
+                view, steps = await run_in_threadpool(_step_events, org, session_id, seen, db,
+                                                      view["steps_decided"])
             except NotFoundError:
                 yield sse("end", {"id": session_id, "status": "deleted"})
                 return
