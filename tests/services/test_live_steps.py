@@ -28,11 +28,14 @@ from dpflex.storage.models import (
     PrivacySpendRow,
 )
 from live_backend_support import (
+    SPEED,
+    WALL0,
     count,
     create,
     decide_at,
     feed,
     make_org,
+    request,
     t,
     wall_at,
 )
@@ -181,6 +184,21 @@ def test_a_worker_whose_lease_expired_cannot_commit(db):  # noqa: F811
     assert step_row(db, sid, 1).status == "deciding"
     assert b.decide_due(now1 + timedelta(seconds=lease_s + 1)) == [(sid, 1)]
     assert commands(db, sid, 1) == n and spends(db, sid) == 1
+    # step 2: B takes the step over from A and is still deciding when A commits
+    feed(db, org, sid, 2)
+    now2 = decide_at(2)
+    cut2 = t(2) + timedelta(seconds=30)
+    assert steps.claim_step(db, sid, 2, "A", now=now2, lease_s=lease_s, cutoff_at=cut2)
+    prep_a = steps.prepare_step(db, sid, 2, "A", wall_clock=lambda: now2)
+    later = now2 + timedelta(seconds=lease_s + 1)
+    assert steps.claim_step(db, sid, 2, "B", now=later, lease_s=lease_s, cutoff_at=cut2)
+    prep_b = steps.prepare_step(db, sid, 2, "B", wall_clock=lambda: later)
+    assert prep_a is not None and prep_b is not None
+    with pytest.raises(steps.LeaseLostError):  # at an instant its old lease covered: B's now
+        steps.commit_step(db, prep_a, "A", now=now2 + timedelta(seconds=1))
+    assert commands(db, sid, 2) == 0
+    assert steps.commit_step(db, prep_b, "B", now=later) == "decided"
+    assert commands(db, sid, 2) == n and step_row(db, sid, 2).attempts == 2
 
 
 def test_a_rebuilt_stepper_decides_as_the_one_in_memory(db):  # noqa: F811
@@ -274,29 +292,33 @@ def test_a_step_whose_end_passed_undecided_is_missed(db):  # noqa: F811
 
 
 def test_stale_units_get_no_command_and_offline_units_are_excluded_and_alarmed(db):  # noqa: F811
+    # fresh: a reading at most 1 step old; stale: at most 2; offline beyond
     org = make_org(db, n=4)
     sid = create(db, org, stale_after_steps=1, offline_after_steps=2).id
     b0, b1, *rest = org.building_ids
     worker = steps.LiveStepWorker(db, "w1")
-    feed(db, org, sid, 0, buildings=[b0, b1, *rest])
-    worker.decide_due(decide_at(0))
-    feed(db, org, sid, 1, buildings=[b1, *rest])  # b0's last reading is one step old
-    worker.decide_due(decide_at(1))
-    row = step_row(db, sid, 1)
+    feed(db, org, sid, 0)
+    assert worker.decide_due(decide_at(0)) == [(sid, 0)]
+    feed(db, org, sid, 1, buildings=[b1, *rest])
+    assert worker.decide_due(decide_at(1)) == [(sid, 1)]
+    assert step_row(db, sid, 1).units_fresh == 4  # b0's reading one step old: fresh
+    feed(db, org, sid, 2, buildings=rest)  # b0 two steps old, b1 one
+    worker.decide_due(decide_at(2))
+    row = step_row(db, sid, 2)
     assert (row.units_fresh, row.units_stale, row.units_offline) == (3, 1, 0)
     with db.read() as session:
         cmd_ids = {c.building_id for c in repo.commands_since(
-            session=session, session_id=sid, since=0, limit=100) if c.k == 1}
-    assert cmd_ids == {b1, *rest}
-    feed(db, org, sid, 2, buildings=rest)  # b0 two steps old: offline; b1 stale
-    worker.decide_due(decide_at(2))
-    row = step_row(db, sid, 2)
+            session=session, session_id=sid, since=0, limit=100) if c.k == 2}
+    assert cmd_ids == {b1, *rest}  # the stale unit is left to its thermostat
+    feed(db, org, sid, 3, buildings=rest)  # b0 three steps old: offline; b1 stale
+    worker.decide_due(decide_at(3))
+    row = step_row(db, sid, 3)
     assert (row.units_fresh, row.units_stale, row.units_offline) == (2, 1, 1)
     assert repo.step_hvac_on(row, 4)[0] == 0  # excluded: no power
     with db.read() as session:
         alarms = list(session.scalars(select(LiveAlarmRow).where(
             LiveAlarmRow.session_id == sid, LiveAlarmRow.kind == "unit_offline")))
-    assert [(a.k, a.building_id) for a in alarms] == [(2, b0)]
+    assert [(a.k, a.building_id) for a in alarms] == [(3, b0)]
 
 
 def test_commands_steps_status_and_the_public_link_read_what_was_decided(db):  # noqa: F811
@@ -332,3 +354,99 @@ def test_commands_steps_status_and_the_public_link_read_what_was_decided(db):  #
     assert "pv_kw" not in public.as_dict() and "noise_kw" not in public.as_dict()
     with pytest.raises(live.NotFoundError):
         live.public_live_release(db, "not-a-token")
+
+
+def test_public_instants_are_released_as_zero_and_spend_nothing(db):  # noqa: F811
+    # Golden CO: 08:00 UTC is 02:00 local, the sun far below the horizon
+    org = make_org(db, location=(39.74, -105.18))
+    night = t(0).replace(hour=8)
+    view = live.create_session(db, org.org_id, org.user_id,
+                               request(org, start_at=night, steps=3), wall=WALL0)
+    assert view.steps_per_day_private < 144  # the daily target spread over fewer steps
+    noise = live_noise(db, view.id)
+    assert noise.tolist() == [0.0, 0.0, 0.0]
+    worker = steps.LiveStepWorker(db, "w1")
+    for k in range(2):
+        at = night + timedelta(minutes=10 * k)
+        live.ingest_telemetry(
+            db, org.org_id, view.id,
+            [MeterReading(at - timedelta(minutes=10), 0.0, 18.0, 0.0)] if k else [],
+            [BuildingReading(b, at, 23.0, 1) for b in org.building_ids],
+            wall=WALL0 + (at - night + timedelta(seconds=1)) / SPEED)
+        assert worker.decide_due(WALL0 + (at - night + timedelta(seconds=31)) / SPEED) == [
+            (view.id, k)]
+    assert step_row(db, view.id, 1).released_reference_kw == 0.0
+    assert spends(db, view.id) == 0
+
+
+def test_a_step_that_cannot_be_decided_is_recorded_failed_and_the_next_goes_on(
+        db, monkeypatch):  # noqa: F811
+    org = make_org(db)
+    sid = create(db, org).id
+    worker = steps.LiveStepWorker(db, "w1")
+    feed(db, org, sid, 0)
+    real = steps.LoopStepper.decide
+
+    def broken(self, *args, **kwargs):
+        raise RuntimeError("the solver broke")
+
+    monkeypatch.setattr(steps.LoopStepper, "decide", broken)
+    assert worker.decide_due(decide_at(0)) == []
+    row = step_row(db, sid, 0)
+    assert row.status == "failed" and "the solver broke" in row.error["reason"]
+    assert commands(db, sid) == 0 and spends(db, sid) == 0
+    assert count(db, LiveAlarmRow, session_id=sid, kind="step_failed") == 1
+    monkeypatch.setattr(steps.LoopStepper, "decide", real)
+    feed(db, org, sid, 1)
+    assert worker.decide_due(decide_at(1)) == [(sid, 1)]  # rebuilt over the failed step
+    assert session_status(db, sid) == "running"
+
+
+def test_a_session_whose_fleet_was_deleted_fails_at_its_next_step(db):  # noqa: F811
+    from dpflex.storage import fleets as fleet_repo
+
+    org = make_org(db)
+    sid = create(db, org).id
+    feed(db, org, sid, 0)
+    with db.write() as session:
+        fleet_repo.delete_fleet(session=session, fleet_id=org.fleet_id)
+    worker = steps.LiveStepWorker(db, "w1")
+    assert worker.decide_due(decide_at(0)) == []
+    assert session_status(db, sid) == "failed" and step_row(db, sid, 0).status == "failed"
+    assert worker.decide_due(decide_at(1)) == [] and commands(db, sid) == 0
+
+
+def test_a_step_past_its_deadline_records_the_path_that_decided_it_and_alarms(db):  # noqa: F811
+    org = make_org(db)
+    sid = create(db, org, control={"controller": "miqp", "forecast": "persistence",
+                                   "horizon_steps": 3}, deadline_s=0.0).id
+    worker = steps.LiveStepWorker(db, "w1")
+    feed(db, org, sid, 0)
+    assert worker.decide_due(decide_at(0)) == [(sid, 0)]
+    row = step_row(db, sid, 0)
+    # a 0 s deadline leaves the step to the fallback chain (docs/solver.md)
+    assert row.decided_by in ("previous_plan", "greedy") and row.deadline_met is False
+    assert row.stats["deadline"]["decided_by"] == row.decided_by
+    assert count(db, LiveAlarmRow, session_id=sid, kind="deadline_missed") == 1
+    assert commands(db, sid, 0) == len(org.building_ids)  # decided all the same
+
+
+def test_a_wall_clock_session_runs_from_its_start_and_stops_after_its_last_step(db):  # noqa: F811
+    org = make_org(db)
+    start = WALL0.replace(minute=10, second=0)  # the next boundary after WALL0
+    view = live.create_session(db, org.org_id, org.user_id,
+                               request(org, start_at=None, speed=None, steps=2), wall=WALL0)
+    assert view.start_at == start and view.status == "scheduled"
+    worker = steps.LiveStepWorker(db, "w1")
+    assert worker.decide_due(WALL0 + timedelta(seconds=30)) == []
+    assert session_status(db, view.id) == "scheduled"
+    for k in range(2):
+        at = start + timedelta(minutes=10 * k)
+        live.ingest_telemetry(db, org.org_id, view.id,
+                              [MeterReading(at - timedelta(minutes=10), 3.0, 25.0, 500.0)]
+                              if k else [],
+                              [BuildingReading(b, at, 23.0, 1) for b in org.building_ids],
+                              wall=at + timedelta(seconds=2))
+        assert worker.decide_due(at + timedelta(seconds=31)) == [(view.id, k)]
+        assert session_status(db, view.id) == ("running" if k == 0 else "stopped")
+    assert live.get_session(db, org.org_id, view.id).status == "stopped"

@@ -232,9 +232,11 @@ def unit_inputs(session: Session, ctx: SessionContext, hist: History, k: int) ->
     measured weather (the forecast weather where the meter is silent)."""
     row, n = ctx.row, ctx.fleet.size
     t_k, cutoff = ctx.clock.t(k), ctx.cutoff(k)
-    window = row.offline_after_steps
+    # readings older than offline_after_steps leave the unit offline; none before t_0
+    # counts (the states its unit held before the session are unknown)
+    w = min(k, row.offline_after_steps)
     last = repo.last_building_readings(session=session, session_id=row.id, valid_until=t_k,
-                                       valid_from=t_k - window * ctx.step, cutoff=cutoff)
+                                       valid_from=t_k - w * ctx.step, cutoff=cutoff)
     valid_s = np.full(n, np.nan)
     temp = np.full(n, np.nan)
     reported_on = np.full(n, -1, dtype=np.int8)
@@ -248,7 +250,6 @@ def unit_inputs(session: Session, ctx: SessionContext, hist: History, k: int) ->
     statuses = classify(valid_s, t_k.timestamp(), ctx.t_step_h, row.stale_after_steps,
                         row.offline_after_steps)
     codes = np.array([_CODE[str(s)] for s in statuses], dtype=np.int8)
-    w = min(k, window)
     weather, _ = _filled_weather(ctx, hist, k, cutoff)
     commanded = np.array([_hvac_of(ctx, hist, i) for i in range(k - w, k)],
                          dtype=np.int8).reshape(w, n)
@@ -594,6 +595,30 @@ def record_missed(db: Database, session_id: int, k: int, worker_id: str, *, now:
     return True
 
 
+def fail_step(db: Database, session_id: int, k: int, worker_id: str, *, now: datetime,
+              reason: str, session_failed: bool = False) -> bool:
+    """Record step k ``failed`` (no commands, nothing released) while ``worker_id`` holds
+    its lease, with a ``step_failed`` alarm; ``session_failed``: the session fails too.
+    False when the lease is not held."""
+    with db.write() as session:
+        row = repo.get_session(session=session, session_id=session_id, for_update=True)
+        if row is None:
+            return False
+        now_s = session_clock(row).now(now)
+        if not repo.finish_step(session=session, session_id=session_id, k=k, owner=worker_id,
+                                now=now, values={"status": LiveStepStatus.FAILED.value,
+                                                 "decided_at": now_s, "worker_id": worker_id,
+                                                 "error": {"reason": reason[:2000]}}):
+            return False
+        repo.add_alarms(session=session, rows=[_alarm(session_id, k, "step_failed", now_s,
+                                                      {"reason": reason[:2000]})])
+        if session_failed:
+            repo.set_status(session=session, session_id=session_id,
+                            status=LiveSessionStatus.FAILED.value, now=now_s,
+                            error={"reason": reason})
+    return True
+
+
 # --- the worker's loop over sessions ------------------------------------------------------------
 
 
@@ -682,11 +707,18 @@ class LiveStepWorker:
             prep = prepare_step(self.db, sid, k, self.worker_id, stepper=stepper,
                                 wall_clock=lambda: self._wall(now))
             if prep is None:
-                return "gone"
+                fail_step(self.db, sid, k, self.worker_id, now=self._wall(now),
+                          reason="the session's fleet was deleted", session_failed=True)
+                return "failed"
             outcome = commit_step(self.db, prep, self.worker_id, now=self._wall(now))
         except LeaseLostError:
             log.warning("live session %s step %s: lease lost, decision dropped", sid, k)
             return "lease_lost"
+        except Exception as err:  # deciding it would fail again: record it, go on
+            log.exception("live session %s step %s failed", sid, k)
+            fail_step(self.db, sid, k, self.worker_id, now=self._wall(now),
+                      reason=f"{type(err).__name__}: {err}")
+            return "failed"
         if outcome == "decided" and prep.stepper is not None:
             self.steppers[sid] = prep.stepper
         return outcome
