@@ -280,7 +280,7 @@ def test_the_public_link_shows_the_released_reference_and_follows_it(served):
     settings, srv, c = served
     world = make_world(c)
     seeded = _create(c, world)
-    assert "public_url" not in seeded  # a seeded session's noise is not private: no link
+    assert seeded["public_url"] is None  # a seeded session's noise is not private: no link
     made = _create(c, world, privacy={"epsilon_per_day": 50.0, "delta": 1e-6})
     sid, url = made["id"], made["public_url"]
     assert url.startswith(f"{srv.url}/public/live/")

@@ -125,6 +125,118 @@ class TelemetryIn(BaseModel):
     buildings: list[TelemetryBuildingIn] = Field(default_factory=list)
 
 
+LiveStatus = Literal["scheduled", "running", "stopped", "budget_exhausted", "failed"]
+_UTC = "ISO 8601, UTC (session time)"
+
+
+class LiveSessionOut(BaseModel):
+    """A session as its organisation sees it (instants are session time, UTC)."""
+
+    model_config = ConfigDict(extra="allow")
+    id: int
+    fleet_id: int | None = Field(description="None once the fleet was deleted")
+    fleet_name: str
+    pv_source_id: int
+    status: LiveStatus
+    mode: LiveMode
+    step_minutes: int
+    start_at: str = Field(description=f"t_0, {_UTC}")
+    steps: int = Field(description="planned length K")
+    speed: float | None = Field(description="simulated clock: session seconds per wall "
+                                "second; None: the wall clock")
+    n_buildings: int
+    epsilon_per_day: float | None = Field(description="the daily target")
+    delta: float | None
+    noise_scale_kw: float = Field(description="Laplace scale b [kW] it was calibrated to")
+    epsilon_per_step: float
+    steps_per_day_private: int | None
+    seeded: bool = Field(description="reproducible noise: NOT private, no public link")
+    control: dict[str, Any]
+    deadline_s: float | None
+    cutoff_offset_s: float
+    stale_after_steps: int
+    offline_after_steps: int
+    command_ttl_s: float
+    now: str = Field(description=f"the session's now, {_UTC}")
+    next_step: int | None = Field(description="the next step to decide (None: none left)")
+    steps_decided: int = Field(description="steps settled (decided, missed or failed)")
+    has_public_link: bool
+    created_at: str
+    stopped_at: str | None
+    error: dict[str, Any] | None
+
+
+class LiveSessionCreatedOut(LiveSessionOut):
+    public_url: str | None = Field(
+        default=None, description="the public link (/public/live/{token}), shown this once "
+        "(only the token's SHA-256 is kept); None for a seeded session")
+
+
+class LiveStepOut(BaseModel):
+    model_config = ConfigDict(extra="allow")
+    k: int
+    valid_from: str = Field(description=f"t_k, {_UTC}")
+    status: Literal["deciding", "decided", "missed", "failed"]
+    decided_by: str | None = Field(description="the path: miqp, shifted or greedy")
+    deadline_met: bool | None
+    attempts: int
+    worker_id: str | None
+    solve_wall_s: float | None
+    units_fresh: int | None
+    units_stale: int | None
+    units_offline: int | None
+    meter_silent: bool | None
+    fleet_power_kw: float | None = Field(description="sum of P_j u_j of the decision [kW]")
+    reference_planned_kw: float | None = Field(description="what the controller planned "
+                                               "on for step k [kW]")
+    reference_kw: float | None = Field(description="r_k, released by step k+1 (None: not "
+                                       "yet, or never) [kW]")
+    tracking_error_kw: float | None = Field(description="fleet_power_kw - reference_kw [kW]")
+    error: dict[str, Any] | None
+
+
+class LiveAlarmOut(BaseModel):
+    model_config = ConfigDict(extra="allow")
+    id: int
+    k: int | None
+    kind: str = Field(description="unit_offline, meter_silent, deadline_missed, "
+                      "budget_exhausted, step_missed or step_failed")
+    building_id: str | None
+    detail: dict[str, Any] | None
+    raised_at: str
+
+
+class LiveStatusOut(BaseModel):
+    model_config = ConfigDict(extra="allow")
+    session_id: int
+    status: LiveStatus
+    mode: LiveMode
+    now: str = Field(description=f"the session's now, {_UTC}")
+    next_step: int | None
+    next_cutoff: str | None = Field(description=f"its cut-off c_k, {_UTC}")
+    steps_decided: int
+    units_fresh: int | None = Field(description="as of the last decided step")
+    units_stale: int | None
+    units_offline: int | None
+    epsilon_left_24h: float | None = Field(description="what remains of the budget in the "
+                                           "24-hour window ending now on the source's ledger")
+    meter_silent: bool | None
+    alarms: list[LiveAlarmOut] = Field(description="the latest alarms, newest first")
+
+
+class LiveCommandOut(BaseModel):
+    model_config = ConfigDict(extra="allow")
+    seq: int = Field(description="sequence number: ask ?since= the last one seen")
+    command_id: str = Field(description="a function of (session, k, building): a step "
+                            "decided twice gives the same ids")
+    k: int
+    building_id: str
+    hvac_on: Literal[0, 1]
+    valid_from: str = Field(description=f"t_k, {_UTC}")
+    valid_until: str = Field(description=f"t_(k+1) + command_ttl_s, {_UTC}; a device that "
+                             "hears nothing later returns to its own thermostat")
+
+
 class IngestOut(BaseModel):
     accepted: int = Field(description="readings stored")
     duplicates: int = Field(description="identical repeats of stored readings (not stored "
@@ -134,7 +246,5 @@ class IngestOut(BaseModel):
 
 
 class CommandsOut(BaseModel):
-    commands: list[dict[str, Any]] = Field(
-        description="{seq, command_id, building_id, hvac_on, valid_from, valid_until}, by "
-        "sequence number")
+    commands: list[LiveCommandOut] = Field(description="by sequence number")
     next_since: int = Field(description="give it as ?since= to get the commands after these")

@@ -34,8 +34,13 @@ from ..live_schemas import (
     TELEMETRY_EXAMPLE,
     CommandsOut,
     IngestOut,
+    LiveCommandOut,
+    LiveSessionCreatedOut,
     LiveSessionIn,
+    LiveSessionOut,
     LiveSessionPatch,
+    LiveStatusOut,
+    LiveStepOut,
     TelemetryIn,
 )
 from ..schemas import ERROR_RESPONSES, MAX_ID
@@ -80,7 +85,7 @@ def _out(view: service.LiveSessionView, request: Request) -> dict[str, Any]:
     return out
 
 
-@router.post("", status_code=201, responses={
+@router.post("", status_code=201, response_model=LiveSessionCreatedOut, responses={
     **ERROR_RESPONSES,
     201: {"description": "created; `Location` is the session (`/api/live/{id}`); the "
                          "answer holds its public link (`public_url`) this once",
@@ -95,19 +100,20 @@ def create_session(body: LiveSessionIn, principal: Operator, request: Request,
     return _out(view, request)
 
 
-@router.get("", responses=ERROR_RESPONSES, summary="The organisation's live sessions")
+@router.get("", response_model=list[LiveSessionOut], responses=ERROR_RESPONSES,
+            summary="The organisation's live sessions")
 def list_sessions(principal: Reader, request: Request, db: DbDep) -> list[dict[str, Any]]:
     return [_out(v, request) for v in service.list_sessions(db, principal.organisation_id)]
 
 
-@router.get("/{session_id}", responses=ERROR_RESPONSES,
+@router.get("/{session_id}", response_model=LiveSessionOut, responses=ERROR_RESPONSES,
             summary="A live session: its settings, clock, state and mode")
 def get_session(session_id: SessionId, principal: Reader, request: Request,
                 db: DbDep) -> dict[str, Any]:
     return _out(service.get_session(db, principal.organisation_id, session_id), request)
 
 
-@router.patch("/{session_id}", responses=ERROR_RESPONSES,
+@router.patch("/{session_id}", response_model=LiveSessionOut, responses=ERROR_RESPONSES,
               summary="Switch a session between shadow and dispatch, or stop it")
 def patch_session(session_id: SessionId, body: LiveSessionPatch, principal: Operator,
                   request: Request, db: DbDep) -> dict[str, Any]:
@@ -209,10 +215,11 @@ def get_commands(session_id: SessionId, principal: Reader, db: DbDep,
                  limit: Annotated[int, Query(ge=1, le=MAX_COMMANDS)] = 1000) -> CommandsOut:
     commands, next_since = service.commands_since(db, principal.organisation_id, session_id,
                                                   since, limit)
-    return CommandsOut(commands=[c.as_dict() for c in commands], next_since=next_since)
+    return CommandsOut(commands=[LiveCommandOut(**c.as_dict()) for c in commands],
+                       next_since=next_since)
 
 
-@router.get("/{session_id}/steps", responses=ERROR_RESPONSES,
+@router.get("/{session_id}/steps", response_model=list[LiveStepOut], responses=ERROR_RESPONSES,
             summary="Every step decided so far: tracking, the path taken, the deadline, "
                     "the units' counts")
 def get_steps(session_id: SessionId, principal: Reader, db: DbDep) -> list[dict[str, Any]]:
@@ -220,7 +227,7 @@ def get_steps(session_id: SessionId, principal: Reader, db: DbDep) -> list[dict[
                                                        session_id)]
 
 
-@router.get("/{session_id}/status", responses=ERROR_RESPONSES,
+@router.get("/{session_id}/status", response_model=LiveStatusOut, responses=ERROR_RESPONSES,
             summary="Now: the next step, the units fresh / stale / offline, the budget left "
                     "in 24 h, the alarms, whether the meter is silent")
 def get_status(session_id: SessionId, principal: Reader, db: DbDep) -> dict[str, Any]:
