@@ -19,8 +19,11 @@ from service_support import fleet_csv
 START = "2024-07-01T12:00:00Z"
 STEP_MINUTES = 10
 SPEED = 1.0
-"""Session seconds per wall second: step 0's cut-off (t_0 + 30 s) is half a minute of wall
-time after the session is made, room enough for a test's readings to arrive before it."""
+"""Session seconds per wall second."""
+CUTOFF_OFFSET_S = 300.0
+"""The cut-off of step k is t_k + 5 min (the latest the API allows for 10-minute steps):
+step 0's is five minutes of wall time after the session is made, room enough for a test's
+readings to arrive before it however loaded the machine."""
 N_BUILDINGS = 4
 
 
@@ -45,7 +48,7 @@ def session_body(world: dict[str, Any], **extra: Any) -> dict[str, Any]:
         "privacy": {"epsilon_per_day": 50.0, "delta": 1e-6, "seed": 11},
         "control": {"controller": "greedy", "forecast": "persistence", "horizon_steps": 3},
         "step_minutes": STEP_MINUTES, "start_at": START, "steps": 6,
-        "clock": {"speed": SPEED}, "mode": "dispatch",
+        "clock": {"speed": SPEED}, "mode": "dispatch", "cutoff_offset_s": CUTOFF_OFFSET_S,
     }
     body.update(extra)
     return body
@@ -70,8 +73,9 @@ def wall_origin(db: Database, session_id: int) -> datetime:
 def decide_step(db: Database, session_id: int, k: int, *, worker: str = "tests"
                 ) -> list[tuple[int, int]]:
     """Decide the due steps as the worker would at the wall instant just past step k's
-    cut-off (t_k + 30 s, session time): step k, and no later one."""
-    wall = wall_origin(db, session_id) + timedelta(seconds=(STEP_MINUTES * 60 * k + 31) / SPEED)
+    cut-off (t_k + CUTOFF_OFFSET_S, session time): step k, and no later one."""
+    wall = wall_origin(db, session_id) + timedelta(
+        seconds=(STEP_MINUTES * 60 * k + CUTOFF_OFFSET_S + 1) / SPEED)
     return decide_due_steps(db, worker, now=wall)
 
 

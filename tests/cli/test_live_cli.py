@@ -17,7 +17,15 @@ import httpx
 import pytest
 
 from dpflex.cli import main
-from live_api_support import N_BUILDINGS, START, database, decide_step, make_world, t
+from live_api_support import (
+    CUTOFF_OFFSET_S,
+    N_BUILDINGS,
+    START,
+    database,
+    decide_step,
+    make_world,
+    t,
+)
 from service_support import InProcessUvicorn, bearer, create_key, free_port, migrated_settings
 
 
@@ -43,7 +51,7 @@ def _create_args(server: dict[str, Any], *extra: str) -> list[str]:
     return ["create", "--fleet-id", str(world["fleet_id"]),
             "--pv-source-id", str(world["pv_source_id"]), "--epsilon-per-day", "50",
             "--delta", "1e-6", "--seed", "11", "--start-at", START, "--steps", "6",
-            "--speed", "1", "--mode", "dispatch",
+            "--speed", "1", "--mode", "dispatch", "--cutoff-offset-s", str(CUTOFF_OFFSET_S),
             "--control", '{"controller": "greedy", "forecast": "persistence", '
                          '"horizon_steps": 3}', *extra]
 
@@ -53,6 +61,7 @@ def test_a_session_from_creation_to_deletion(server, capsys, tmp_path):
     assert code == 0 and made["status"] == "running" and made["mode"] == "dispatch"
     assert made["start_at"] == t(0) and made["steps"] == 6 and made["speed"] == 1.0
     assert made["control"]["horizon_steps"] == 3 and made["seeded"] is True
+    assert made["cutoff_offset_s"] == CUTOFF_OFFSET_S
     sid = str(made["id"])
     assert _live(server, capsys, "list")[1][0]["id"] == made["id"]
     assert _live(server, capsys, "show", sid)[1]["n_buildings"] == N_BUILDINGS
