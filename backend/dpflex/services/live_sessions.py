@@ -31,6 +31,7 @@ from dpflex.core.live.noise import session_noise_kw, session_public
 from dpflex.core.physical_ranges import PROFILE_RANGES, PV_KW, TELEMETRY_RANGES, PhysicalRange
 from dpflex.core.privacy import DailyTargetRequest, privacy_accounting, spec_from_record
 from dpflex.core.public_instants import steps_per_day_private
+from dpflex.io.live_telemetry import BuildingReading, MeterReading
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import live_sessions as repo
 from dpflex.storage import pv_sources as source_repo
@@ -433,26 +434,6 @@ def delete_session(db: Database, org_id: int, user_id: int | None, session_id: i
 
 
 # --- telemetry -----------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class MeterReading:
-    """The meter's row of the step starting at ``valid_at``: its means."""
-
-    valid_at: datetime
-    pv_kw: float
-    temp_outdoor_c: float
-    ghi_w_m2: float
-
-
-@dataclass(frozen=True)
-class BuildingReading:
-    """A building's indoor temperature at ``valid_at`` and its unit's state then."""
-
-    building_id: str
-    valid_at: datetime
-    temp_indoor_c: float
-    hvac_on: int | None = None
 
 
 @dataclass(frozen=True)

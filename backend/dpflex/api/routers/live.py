@@ -10,7 +10,6 @@ import asyncio
 import json
 import re
 from collections.abc import AsyncIterator
-from dataclasses import asdict
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, Path, Query, Request, Response
@@ -194,8 +193,7 @@ async def post_telemetry(session_id: SessionId, request: Request, principal: Ope
     try:
         result = await run_in_threadpool(
             service.ingest_telemetry, db, principal.organisation_id, session_id,
-            [service.MeterReading(**asdict(m)) for m in readings.meter],
-            [service.BuildingReading(**asdict(b)) for b in readings.buildings])
+            list(readings.meter), list(readings.buildings))
     except InvalidParameterError as err:
         where = _READING.fullmatch(err.parameter)
         if where is None or not _is_csv(content_type):
