@@ -18,6 +18,7 @@ from dpflex.core.forecast.base import ForecastBlock
 from dpflex.core.forecast.baselines import PersistenceForecaster
 from dpflex.core.forecast.selection import (
     MARGIN,
+    STAKE,
     WINDOW_H,
     WINDOW_MIN_STEPS,
     AutoForecaster,
@@ -74,13 +75,27 @@ def _ramp(n: int) -> np.ndarray:
     return np.asarray(10.0 + np.arange(n, dtype=np.float64), dtype=np.float64)
 
 
-def test_persistence_until_a_candidate_has_a_full_window_and_the_rule_a_scored_gain():
-    # a ramp (persistence is h + 1 kW off at lead h) and a candidate 0.5 kW off: it wins
-    # every scored pair. The rule picks it at lead h once the window holds min_pairs pairs
-    # of lead h, i.e. from origin min_pairs + h (pair (o, h) is known at o + h + 1); its
-    # forecast is used once the rule's own first pick at that lead is scored and gained:
-    # from origin min_pairs + 2h + 1
-    n = 48
+def _realized_excess_by_lead(fc: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Per lead: sum |e_auto| - sum |e_persistence| over every (origin, lead) pair of the run
+    (persistence: the last measured value, 0 before any)."""
+    n = values.shape[0]
+    pers = np.concatenate([[0.0], values[:-1]])
+    out = np.zeros(H)
+    for h in range(H):
+        k = np.arange(n - h)
+        out[h] = float(np.sum(np.abs(fc[k, h] - values[k + h]))
+                       - np.sum(np.abs(pers[k] - values[k + h])))
+    return out
+
+
+def test_persistence_until_the_rules_picks_are_validated_then_one_stake_then_the_gain():
+    # a ramp (persistence is h + 1 kW off at lead h) and a candidate 0.5 kW off: the rule
+    # picks it at lead h once the window holds min_pairs pairs of lead h (from origin
+    # min_pairs + h; pair (o, h) is known at o + h + 1); two of its picks must be scored
+    # before their gain exceeds GAIN_Z root sum of squares: from origin min_pairs + 2h + 2
+    # the forecast moves, first by the stake only, then by what the realized gain covers,
+    # until it is the candidate's
+    n = 96
     values = _ramp(n)
     good = _Told("good", values, 0.5)
     f = AutoForecaster([PersistenceForecaster(), good], horizon_steps=H)
@@ -88,12 +103,74 @@ def test_persistence_until_a_candidate_has_a_full_window_and_the_rule_a_scored_g
     need = f.min_pairs
     assert need == max(WINDOW_MIN_STEPS, round(WINDOW_H / 1.0))
     choices = f.choices()
-    for k in range(n):
-        for h in range(min(H, n - k)):
-            took = "good" if k >= need + 2 * h + 1 else "persistence"
-            assert choices[k][h] == took, (k, h)
-            want = values[k + h] + 0.5 if took == "good" else (values[k - 1] if k else 0.0)
-            assert fc[k, h] == pytest.approx(want)
+    for h in range(H):
+        first = need + 2 * h + 2
+        for k in range(n - h):
+            pers = values[k - 1] if k else 0.0
+            if k < first:
+                assert choices[k][h] == "persistence", (k, h)
+                assert fc[k, h] == pytest.approx(pers)
+        # the first move is the stake: STAKE times persistence's window MAE (h + 1 kW)
+        assert choices[first][h] == "good"
+        assert fc[first, h] - (values[first - 1]) == pytest.approx(STAKE * (h + 1))
+        # and at the end it is the candidate's forecast
+        assert fc[n - H, h] == pytest.approx(values[n - H + h] + 0.5)
+    # every lead gained over persistence
+    assert np.all(_realized_excess_by_lead(fc, values) < 0)
+
+
+class _Traitor(_Told):
+    """Before origin ``turn``: persistence moved 30 % of the way to the actual, with a
+    seeded error of 0.1 kW (70 % of persistence's error: a small, steady gain); from it on
+    40 kW off (ten times persistence's typical error)."""
+
+    def __init__(self, name: str, values: np.ndarray, turn: int, seed: int) -> None:
+        super().__init__(name, values, 0.0)
+        self.turn = turn
+        self.noise = np.random.default_rng(seed).normal(0.0, 0.1, values.shape[0])
+
+    def forecast(self, past: PastData, horizon_steps: int) -> ForecastBlock:
+        end = min(past.n + horizon_steps, self.steps)
+        actual = self.values[past.n:end]
+        if past.n < self.turn:
+            last = self.values[past.n - 1] if past.n else 0.0
+            v = last + 0.3 * (actual - last) + self.noise[past.n:end]
+        else:
+            v = actual + 40.0
+        return ForecastBlock(v.copy(), v.copy(), v.copy())
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("turn", [30, 45, 70])
+def test_realized_excess_error_over_persistence_is_at_most_the_one_stake_at_every_lead(
+        seed, turn):
+    # the rule docs/forecasts.md states: at every lead the forecast used moves from
+    # persistence only by what the realized gain (less the worst case of the forecasts not
+    # scored yet) covers, or once by the stake; so sum |e_auto| - sum |e_persistence| is
+    # at most the stake (STAKE x persistence's window MAE <= STAKE x its largest error),
+    # whatever the data: here a candidate that earns trust, then turns against the actual
+    n = 110
+    rng = np.random.default_rng(100 + seed)
+    values = np.asarray(50.0 + np.cumsum(rng.normal(0.0, 4.0, n)), dtype=np.float64)
+    f = AutoForecaster([PersistenceForecaster(), _Traitor("traitor", values, turn, seed)],
+                       horizon_steps=H)
+    fc = _run(f, values, _calendar(n))
+    pers = np.concatenate([[0.0], values[:-1]])
+    worst_p = max(float(np.max(np.abs(pers[: n - h] - values[h:]))) for h in range(H))
+    excess = _realized_excess_by_lead(fc, values)
+    assert np.all(excess <= STAKE * worst_p + 1e-9), excess
+    # not vacuous: the candidate was used before it turned, and without the budget (the
+    # validated pick used as it is) the same run loses more than the stake at some lead
+    assert "traitor" in {c for row in f.choices()[:turn] for c in row}
+
+    class Unbounded(AutoForecaster):
+        def _allowed(self, v: str, n: int, h: int) -> tuple[float, str]:
+            return float("inf"), "unbounded"
+
+    u = Unbounded([PersistenceForecaster(), _Traitor("traitor", values, turn, seed)],
+                  horizon_steps=H)
+    assert np.any(_realized_excess_by_lead(_run(u, values, _calendar(n)), values)
+                  > STAKE * worst_p)
 
 
 def test_a_candidate_that_is_not_better_by_the_margin_is_not_taken():
@@ -212,9 +289,12 @@ def test_the_manifest_says_what_was_chosen_per_lead_and_why_and_the_shares():
         assert r["persistence_validation_mae"] == pytest.approx(r["lead_steps"] + 1.0)
         assert r["scored_pairs"] == f.min_pairs
         assert "below persistence" in r["why"]
-    # shares over the run: lead 0 used persistence on the first min_pairs + 1 steps
+        assert r["budget"] == "realized gain" and r["realized_gain"] > 0
+        assert r["allowed_deviation"] > 0
+    # shares over the run: lead 0 used persistence on the first min_pairs + 2 steps (the
+    # rule's picks validated once two are scored)
     assert pv["share_of_steps_by_lead"][0]["persistence"] == pytest.approx(
-        (f.min_pairs + 1) / n)
+        (f.min_pairs + 2) / n)
     assert sum(pv["share_of_steps"].values()) == pytest.approx(1.0)
 
 
@@ -245,8 +325,8 @@ def test_built_by_name_its_candidates_are_the_realistic_ones_and_uploaded_only_i
 
 # -- measured cloudy cases -------------------------------------------------------------------
 
-def _skill_by_lead(name: str, p: Profile, history_days: int = 0) -> list[float]:
-    """Skill per lead of ``name`` forecasting every run step from the past only."""
+def _lead_errors(name: str, p: Profile, history_days: int = 0) -> list[dict[str, Any]]:
+    """Error per lead of ``name`` forecasting every run step from the past only."""
     spd = round(24 / p.t_step_h)
     n_hist = history_days * spd
     cal = StepCalendar.of(p.timestamp, p.t_step_h, n_hist)
@@ -261,8 +341,27 @@ def _skill_by_lead(name: str, p: Profile, history_days: int = 0) -> list[float]:
             h).pv_kw
     pers = np.concatenate([[np.nan] if n_hist == 0 else p.pv_kw[n_hist - 1:n_hist],
                            p.pv_kw[n_hist:-1]])
-    lead = forecast_error_by_lead(fc, p.pv_kw[n_hist:], pers, float(p.pv_kw.max()))
-    return [float(e["skill"]) for e in lead]
+    return forecast_error_by_lead(fc, p.pv_kw[n_hist:], pers, float(p.pv_kw.max()))
+
+
+def _skill_by_lead(name: str, p: Profile, history_days: int = 0) -> list[float]:
+    """Skill per lead of ``name`` forecasting every run step from the past only."""
+    return [float(e["skill"]) for e in _lead_errors(name, p, history_days)]
+
+
+def _auto_within_its_stake(p: Profile) -> list[float]:
+    """auto's skill per lead, after checking the rule of docs/forecasts.md: its summed
+    absolute error exceeds persistence's by at most the one stake (STAKE x persistence's
+    window MAE, at most STAKE x persistence's largest error), at every lead."""
+    pers = p.pv_kw[:-1]
+    worst_p = max(float(np.max(np.abs(pers[: p.steps - 1 - h] - p.pv_kw[1 + h:])))
+                  for h in range(H))
+    skill = []
+    for e in _lead_errors("auto", p):
+        excess_kw = e["n"] * (e["mae_kw"] - e["mae_persistence_kw"])
+        assert excess_kw <= STAKE * worst_p + 1e-9, (e, worst_p)
+        skill.append(float(e["skill"]))
+    return skill
 
 
 def _case(site: str, pv: str, start: str, days: int, t_step_min: int) -> Profile:
@@ -276,10 +375,10 @@ def _case(site: str, pv: str, start: str, days: int, t_step_min: int) -> Profile
 TUNING = ("golden", "serf_east", "09-11", 3, 15)
 
 
-def test_on_the_tuning_case_clear_sky_persistence_loses_and_auto_does_not():
+def test_on_the_tuning_case_clear_sky_persistence_loses_and_auto_keeps_its_bound():
     cs = _skill_by_lead("clearsky-persistence", _case(*TUNING))
     assert min(cs) < -0.1  # the case is one where always choosing clear sky is wrong
-    assert min(_skill_by_lead("auto", _case(*TUNING))) >= 0.0
+    _auto_within_its_stake(_case(*TUNING))
 
 
 #: Cases neither the tuning case nor the development set touched (the development set:
@@ -288,12 +387,13 @@ def test_on_the_tuning_case_clear_sky_persistence_loses_and_auto_does_not():
 #: (15 min) and 06-01 (60 min), Miami 06-15 (15 min) and 12-05 (60 min); short SERF
 #: 09-20 (1 day), 08-15 (2 days), Sand Point 10-01 (2 days, 60 min), chose the window,
 #: the margin, z and the gate). Other days of the measured SERF PV, other sites and
-#: seasons of the TMY files with PV modelled from their own irradiance, 15-, 30- and
-#: 60-min steps, 1- to 3-day profiles, all without history. In each, clear-sky
-#: persistence loses to persistence at some lead (so always taking it fails here).
-#: The rule guarantees skill >= 0 only statistically: over the whole unseen set (19 days
-#: windows) one lead of one case came out at -0.001 (SERF 07-08, 15 min, lead 1), kept
-#: below with its own bound rather than dropped.
+#: seasons of the TMY files with PV modelled from their own irradiance, 10-, 15- and
+#: 30-min steps, 1- to 3-day profiles, all without history; the first seven are cases
+#: where clear-sky persistence loses to persistence at some lead. The budget (gain_z,
+#: stake) was set after the first seven and SERF 07-08 (where the previous gate, "the
+#: rule's picks gained anything", lost 0.0007 at lead 1: a gain of 0.13 kW let through
+#: a 5 kW loss). Over 40 such windows (listed in docs/forecasts.md) the lowest skill at
+#: any lead was -0.00007 (inside the stake), the mean +0.0002 to +0.0007 per lead.
 UNSEEN_CLOUDY = [
     ("golden", "serf_east", "08-27", 3, 15),
     ("golden", "serf_east", "10-10", 3, 15),
@@ -303,29 +403,36 @@ UNSEEN_CLOUDY = [
     ("sand_point", "pvlib_model", "08-15", 3, 30),
     ("golden", "serf_east", "07-18", 2, 15),
 ]
+UNSEEN_MORE = [
+    ("golden", "serf_east", "07-08", 3, 15),
+    ("golden", "serf_east", "07-11", 3, 15),
+    ("golden", "serf_east", "07-05", 3, 10),
+    ("golden", "serf_east", "08-20", 2, 10),
+    ("miami", "pvlib_model", "10-20", 3, 10),
+    ("greensboro", "serf_east", "09-05", 3, 15),
+]
 
 
 @pytest.mark.parametrize("case", UNSEEN_CLOUDY, ids=lambda c: "-".join(map(str, c)))
-def test_auto_is_never_worse_than_persistence_at_any_lead_on_unseen_cloudy_cases(case):
+def test_auto_keeps_its_bound_at_every_lead_on_unseen_cloudy_cases(case):
     p = _case(*case)
     assert min(_skill_by_lead("clearsky-persistence", p)) < 0.0
-    skill = _skill_by_lead("auto", p)
-    assert min(skill) >= 0.0, skill
+    _auto_within_its_stake(p)
 
 
-def test_on_the_one_unseen_case_where_auto_lost_it_lost_by_less_than_a_thousandth():
-    skill = _skill_by_lead("auto", _case("golden", "serf_east", "07-08", 3, 15))
-    assert min(skill) >= -0.002, skill
+@pytest.mark.parametrize("case", UNSEEN_MORE, ids=lambda c: "-".join(map(str, c)))
+def test_auto_keeps_its_bound_on_ten_minute_steps_other_sites_and_the_old_losses(case):
+    _auto_within_its_stake(_case(*case))
 
 
 @pytest.mark.parametrize("case", [("golden", "serf_east", "09-08", 1, 15),
+                                  ("sand_point", "pvlib_model", "12-01", 1, 10),
                                   ("miami", "pvlib_model", "03-15", 2, 60),
                                   ("golden", "serf_east", "07-14", 3, 60)],
                          ids=lambda c: "-".join(map(str, c)))
 def test_auto_on_short_profiles_and_hourly_steps_without_history_is_no_worse(case):
     # one day: nothing but persistence (no candidate differs before a day is known)
-    skill = _skill_by_lead("auto", _case(*case))
-    assert min(skill) >= 0.0, skill
+    skill = _auto_within_its_stake(_case(*case))
     if case[3] == 1:
         assert skill == [0.0] * H
 

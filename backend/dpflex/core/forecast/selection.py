@@ -21,17 +21,28 @@ its place:
   times persistence's on the same pairs, its mean paired difference lies ``z`` standard
   errors below 0, and its MAE over every pair scored so far is below persistence's;
   among several, the lowest MAE ratio.
-* the gate: the rule's own picks are scored like a candidate; its pick is used only while
-  its cumulative gain over persistence at that lead (sum of |e_persistence| - |e_rule|
-  over every scored pair) is positive. Otherwise (too little evidence, a tie, a loss, or
-  a rule that has not paid off yet) persistence.
+* validation: the rule's own picks are scored like a candidate; at lead h they are
+  validated while their summed gain over persistence (sum of |e_persistence| - |e_rule|
+  over every scored pair) exceeds ``gain_z`` times the root sum of squares of the paired
+  gains. Otherwise (too little evidence, a tie, a loss) persistence.
+* the budget: a validated pick moves the forecast used at lead h away from persistence
+  by no more than the *realized* gain at that lead (sum of |e_persistence| - |e_used|
+  over the scored forecasts actually used) less the worst case of the used forecasts
+  not scored yet (|used - persistence| each, since |e_used| - |e_persistence| <=
+  |used - persistence| whatever the actual). Before anything has been used at a lead it
+  may move, once, by a stake of ``stake`` times persistence's window MAE. So, at every
+  lead and whatever the data, the run's summed absolute error exceeds persistence's by
+  at most that one stake: skill >= -stake / (persistence's summed error), and skill
+  < 0 only if the stake was lost. A forecaster can never guarantee skill >= 0 exactly
+  without being persistence: the first forecast that differs from it may be wrong.
 
 The settings were tuned on one case (NREL SERF, measured PV, 2016-09-11 to 09-13, 15-min
 steps, no history) and a development set, and checked on cases neither saw
 (tests/core/test_forecast_selection.py). With a history before the run its last
 ``REPLAY_DAYS`` are replayed once at the first step (each candidate forecasting from the
-past before each origin), so evidence exists from the run's first step; without one,
-the run's first day is persistence.
+past before each origin), so validation evidence exists from the run's first step (the
+replay neither spends the stake nor banks a realized gain: nothing replayed is used);
+without one, the run's first day is persistence.
 """
 
 from __future__ import annotations
@@ -60,6 +71,12 @@ REPLAY_DAYS = 2
 MARGIN = 0.2
 #: ... and its paired mean error difference must lie this many standard errors below 0.
 Z = 1.0
+#: The rule's picks are validated at a lead once their summed gain over persistence
+#: exceeds this many times the root sum of squares of the paired gains [-].
+GAIN_Z = 1.0
+#: The one stake per variable and lead: before any realized gain, the forecast used may
+#: move from persistence by this share of persistence's window MAE, once [-].
+STAKE = 0.01
 
 
 class _Scores:
@@ -105,7 +122,7 @@ class AutoForecaster:
 
     def __init__(self, candidates: Sequence[Forecaster], *, window_h: float = WINDOW_H,
                  window_min_steps: int = WINDOW_MIN_STEPS, margin: float = MARGIN,
-                 z: float = Z,
+                 z: float = Z, gain_z: float = GAIN_Z, stake: float = STAKE,
                  horizon_steps: int = 6) -> None:
         names = [c.name for c in candidates]
         if PERSISTENCE not in names:
@@ -118,6 +135,8 @@ class AutoForecaster:
         self.window_min_steps = int(window_min_steps)
         self.margin = float(margin)
         self.z = float(z)
+        self.gain_z = float(gain_z)
+        self.stake = float(stake)
         self.horizon_steps = max(1, int(horizon_steps))
         self.min_pairs = self.window_min_steps  # set from the calendar by start()
 
@@ -138,6 +157,10 @@ class AutoForecaster:
         # persistence (sum of |e_persistence| - |e_rule| over the scored pairs) per lead
         self._rule_issued = {v: np.full((calendar.steps, h), np.nan) for v in VARIABLES}
         self._rule_gain = {v: np.zeros(h) for v in VARIABLES}
+        self._out_issued = {v: np.full((calendar.steps, h), np.nan) for v in VARIABLES}
+        self._out_gain = {v: np.zeros(h) for v in VARIABLES}
+        self._rule_gain2 = {v: np.zeros(h) for v in VARIABLES}
+        self._staked = {v: np.zeros(h, dtype=bool) for v in VARIABLES}
 
     # -- candidates and scoring ----------------------------------------------------------
     def _valid(self, c: Forecaster) -> bool:
@@ -179,6 +202,10 @@ class AutoForecaster:
                 rf = self._rule_issued[v][o, h]
                 if not np.isnan(rf):
                     self._rule_gain[v][h] += abs(pf - actual) - abs(rf - actual)
+                    self._rule_gain2[v][h] += (abs(pf - actual) - abs(rf - actual)) ** 2
+                of = self._out_issued[v][o, h]
+                if not np.isnan(of):
+                    self._out_gain[v][h] += abs(pf - actual) - abs(of - actual)
                 for c in self.names:
                     s = self._scores[(c, v)]
                     f = s.issued[o, h]
@@ -240,18 +267,65 @@ class AutoForecaster:
                 rule = float(values[h]) if h < values.shape[0] else float(out[v][h])
                 if h < self.horizon_steps:
                     self._rule_issued[v][n, h] = rule
-                # the rule itself must have beaten persistence on the run's past so far
-                trusted = self._rule_gain[v][lead] > 0.0
-                acted = i if trusted else p_index
-                if trusted:
-                    out[v][h] = rule
+                pers = float(out[v][h])
+                acted, allowed, budget = p_index, 0.0, "not validated"
+                # beyond the scored leads nothing is validated: persistence
+                # replayed history origins (before the run) are validation only: what
+                # they would have used is never used, so it neither spends nor banks
+                in_run = n >= self._calendar.n_history
+                if (in_run and h < self.horizon_steps and i != p_index
+                        and self._validated(v, h)):
+                    allowed, budget = self._allowed(v, n, h)
+                    moved = float(np.clip(rule - pers, -allowed, allowed))
+                    if moved != 0.0:
+                        out[v][h] = pers + moved
+                        acted = i
+                        if budget == "stake":
+                            self._staked[v][h] = True
+                if in_run and h < self.horizon_steps:
+                    self._out_issued[v][n, h] = out[v][h]
                 if h < self.horizon_steps and n < self._calendar.steps:
                     self._choices[v][n, h] = acted
                 self._last[v][h] = {
                     "lead_steps": h, "at_run_step": n - self._calendar.n_history,
                     "chosen": self.names[acted], "rule_choice": self.names[i],
-                    "rule_gain": float(self._rule_gain[v][lead]), "candidates": table}
+                    "rule_gain": float(self._rule_gain[v][lead]),
+                    "realized_gain": float(self._out_gain[v][lead]),
+                    "allowed_deviation": allowed, "budget": budget,
+                    "used_value": float(out[v][h]), "rule_value": rule,
+                    "persistence_value": pers, "candidates": table}
         return ForecastBlock(out["pv_kw"], out["temp_outdoor_c"], out["ghi_w_m2"])
+
+    def _pending_exposure(self, v: str, n: int, h: int) -> float:
+        """Worst-case loss of the forecasts used at lead h not scored yet (issued at
+        n - h .. n - 1): sum of |used - persistence| [unit of v] (|e_used| - |e_p| is at
+        most |used - persistence| whatever the actual)."""
+        used = self._out_issued[v][max(0, n - h):n, h]
+        pers = self._scores[(PERSISTENCE, v)].issued[max(0, n - h):n, h]
+        ok = ~np.isnan(used) & ~np.isnan(pers)
+        return float(np.sum(np.abs(used[ok] - pers[ok])))
+
+    def _allowed(self, v: str, n: int, h: int) -> tuple[float, str]:
+        """How far the forecast used at (n, h) may move from persistence [unit of v], and
+        which budget allows it: the realized gain left after the worst case of every
+        pending forecast, or the one stake while nothing has been used yet."""
+        gain = float(self._out_gain[v][h])
+        pending = self._pending_exposure(v, n, h)
+        if gain > 0.0:
+            return max(gain - pending, 0.0), "realized gain"
+        if gain == 0.0 and pending == 0.0 and not self._staked[v][h]:
+            s = self._scores[(PERSISTENCE, v)]
+            pairs = len(s.pairs[h])
+            return self.stake * (s.sum_p[h] / pairs if pairs else 0.0), "stake"
+        if gain < 0.0:
+            return 0.0, "realized loss"
+        return 0.0, "stake pending" if pending > 0.0 else "stake spent"
+
+    def _validated(self, v: str, h: int) -> bool:
+        """The rule's picks at lead h gained over persistence on the scored past, by more
+        than ``gain_z`` times the root sum of squares of the paired gains."""
+        gain = self._rule_gain[v][h]
+        return bool(gain > 0.0 and gain > self.gain_z * np.sqrt(self._rule_gain2[v][h]))
 
     def choices(self, variable: str = "pv_kw") -> list[list[str | None]]:
         """The candidate chosen at each run step (rows) and lead (columns)."""
@@ -267,15 +341,22 @@ class AutoForecaster:
             "window_steps": getattr(self, "_window", None),
             "min_pairs": getattr(self, "min_pairs", None), "z": self.z,
             "margin": self.margin, "history_replayed_days": REPLAY_DAYS,
+            "gain_z": self.gain_z, "stake": self.stake,
             "method": "per variable and lead, at every step: the candidate whose MAE over "
             "the informative (origin, lead) pairs with targets in the last "
             f"{self.window_h:g} h (at least {self.window_min_steps} steps; a whole window "
             "of them needed) is below persistence's on the same pairs by more than "
             f"{self.margin:g}, whose mean paired difference lies {self.z:g} standard errors "
             "below 0 and whose MAE over all scored pairs is below persistence's (the lowest "
-            "ratio wins); used only while the rule's own picks have gained over persistence "
-            "at that lead; persistence otherwise. Pairs are scored only once their target "
-            f"is measured; with a history its last {REPLAY_DAYS} days are replayed first.",
+            "ratio wins). The rule's pick is used only while its picks have gained over "
+            f"persistence at that lead by more than {self.gain_z:g} root sum of squares of "
+            "the paired gains, and then moves the forecast from persistence by no more than "
+            "the realized gain of the forecasts used at that lead, less the worst case of "
+            f"those not scored yet (once, before any gain: a stake of {self.stake:g} "
+            "persistence's window MAE); persistence otherwise, so the realized excess error "
+            "over persistence at a lead is at most that one stake. Pairs are scored only "
+            "once their target is measured; with a history its last "
+            f"{REPLAY_DAYS} days are replayed first (validation only).",
         }
         if not hasattr(self, "_calendar"):
             return out
@@ -304,6 +385,9 @@ class AutoForecaster:
                     "persistence_scored_pairs": pers["scored_pairs"],
                     "rule_choice": row["rule_choice"],
                     "rule_gain": row["rule_gain"],
+                    "realized_gain": row["realized_gain"],
+                    "allowed_deviation": row["allowed_deviation"],
+                    "budget": row["budget"],
                     "why": _why(row, chosen, self.min_pairs, self.margin),
                     "candidates": row["candidates"],
                 })
@@ -318,13 +402,18 @@ class AutoForecaster:
 
 def _why(row: dict[str, Any], chosen: dict[str, Any], min_pairs: int, margin: float) -> str:
     gain = f"{row['rule_gain']:.4g}"
+    realized = f"{row['realized_gain']:.4g}"
     if row["chosen"] != PERSISTENCE:
         return (f"validation MAE {chosen['mae']:.4g} below persistence's "
                 f"{chosen['mae_persistence_same_pairs']:.4g} by more than {margin:g} on "
                 f"{chosen['scored_pairs']} pairs; the rule's picks gained {gain} over "
-                "persistence so far")
+                f"persistence; moved from persistence by at most "
+                f"{row['allowed_deviation']:.4g} ({row['budget']}; realized gain {realized})")
     if row["rule_choice"] != PERSISTENCE:
-        return (f"persistence: the rule picks {row['rule_choice']}, but its picks have not "
-                f"gained over persistence yet (gain {gain})")
+        if row["budget"] == "not validated":
+            return (f"persistence: the rule picks {row['rule_choice']}, but its picks have "
+                    f"not gained significantly over persistence yet (gain {gain})")
+        return (f"persistence: the rule picks {row['rule_choice']} (gain {gain}), but "
+                f"nothing is left to risk ({row['budget']}; realized gain {realized})")
     return (f"persistence: no candidate beat it by more than {margin:g} with a full window "
             f"of {min_pairs} informative pairs")
