@@ -1,5 +1,6 @@
 """The account commands of ``dpflex``: ``users create``, ``keys create``, ``keys revoke``,
-``orgs set-budget``, ``sources create``, ``sources list``, ``sources set``.
+``orgs set-budget``, ``orgs set-compressor-defaults``, ``sources create``, ``sources list``,
+``sources set``.
 
 They work on the database of ``DPFLEX_DATABASE_URL`` directly (no server needed), so an
 operator can create the first users of an organisation, or a key for a script.
@@ -45,7 +46,8 @@ def add_account_commands(sub: Any) -> None:
     kr = keys_sub.add_parser("revoke", help="revoke an API key (refused from the next "
                              "request on)")
     kr.add_argument("key_id", metavar="KEY_ID", help="the key id (dpf_<KEY_ID>_...)")
-    orgs = sub.add_parser("orgs", help="an organisation's privacy budget",
+    orgs = sub.add_parser("orgs", help="an organisation's privacy budget and compressor "
+                          "defaults",
                           description="Manage organisations on DPFLEX_DATABASE_URL.")
     orgs_sub = orgs.add_subparsers(dest="orgs_command", required=True)
     sb = orgs_sub.add_parser(
@@ -60,6 +62,16 @@ def add_account_commands(sub: Any) -> None:
     sb.add_argument("--delta", type=float, help="delta of the budget, in (0, 1e-3]: a "
                     "window's spends are composed (PLD) at it (default: keep the current one, "
                     "1e-6 at first)")
+    cd = orgs_sub.add_parser(
+        "set-compressor-defaults", help="set the minimum on/off time and maximum starts per "
+        "hour of every unit whose fleet row and run give none",
+        description="Set ORG's compressor defaults (docs/model.md, Compressor protection): "
+        "used for every unit whose fleet row gives no value, in runs whose control gives "
+        "none. An option left out keeps its value; 'none' unsets it (no limit).")
+    cd.add_argument("--org", required=True, help="organisation name")
+    cd.add_argument("--min-on-minutes", metavar="X", help="[min], 0-240, or 'none'")
+    cd.add_argument("--min-off-minutes", metavar="X", help="[min], 0-240, or 'none'")
+    cd.add_argument("--max-starts-per-hour", metavar="X", help="[1/h], in (0, 60], or 'none'")
     sources = sub.add_parser(
         "sources", help="an organisation's PV sources and their sensitivity",
         description="Manage PV sources on DPFLEX_DATABASE_URL. A profile belongs to a PV "
@@ -113,6 +125,40 @@ def _set_budget(db: Any, args: argparse.Namespace) -> int:
     budget = ("not set: nothing can be released" if row.privacy_budget_epsilon_per_day is None
               else f"epsilon {row.privacy_budget_epsilon_per_day:g} per 24-hour window")
     print(f"dpflex: privacy budget of {row.name}: {budget}, delta {row.privacy_delta:g}")
+    return 0
+
+
+def _set_compressor_defaults(db: Any, args: argparse.Namespace) -> int:
+    from .core.errors import InvalidParameterError
+    from .services.audit import Actor
+    from .services.compressor_defaults import set_defaults
+    from .storage import accounts as account_repo
+
+    given: dict[str, float | None] = {}
+    for name in ("min_on_minutes", "min_off_minutes", "max_starts_per_hour"):
+        text = getattr(args, name)
+        if text is None:
+            continue
+        option = "--" + name.replace("_", "-")
+        given[name] = None if text.strip().lower() == "none" else _number(option, text)
+    if not given:
+        raise InvalidParameterError("--min-on-minutes", "give at least one of "
+                                    "--min-on-minutes, --min-off-minutes, "
+                                    "--max-starts-per-hour")
+    with db.read() as session:
+        org = account_repo.get_organisation_by_name(session=session, name=args.org)
+    if org is None:
+        raise InvalidParameterError("--org", f"no organisation called {args.org!r}")
+    actor = Actor(organisation_id=org.id, user_id=None,
+                  name="dpflex orgs set-compressor-defaults (command line)")
+    new = set_defaults(db, org.id, actor=actor, **given)
+
+    def text(value: float | None, unit: str) -> str:
+        return "none" if value is None else f"{value:g} {unit}"
+
+    print(f"dpflex: compressor defaults of {org.name}: minimum on "
+          f"{text(new.min_on_minutes, 'min')}, minimum off {text(new.min_off_minutes, 'min')}, "
+          f"maximum starts {text(new.max_starts_per_hour, 'per hour')}")
     return 0
 
 
@@ -202,8 +248,10 @@ def run_account_command(args: argparse.Namespace) -> int:
     db = Database.from_settings(settings)
     try:
         check_current(db.engine, settings)
-        if args.command == "orgs":
-            return _set_budget(db, args)  # through the services, not the API
+        if args.command == "orgs":  # through the services, not the API
+            if args.orgs_command == "set-compressor-defaults":
+                return _set_compressor_defaults(db, args)
+            return _set_budget(db, args)
         if args.command == "sources":
             return _sources(db, args)
         from .services import accounts

@@ -144,10 +144,10 @@ def _add_simulate_options(sim: argparse.ArgumentParser) -> None:
                      help="SCIP wall-clock safety cap per step [s] (work limits end a solve)")
     ctl.add_argument("--min-on-minutes", type=float, default=defaults.min_on_minutes_default,
                      help="minimum on time of every compressor whose fleet row gives none "
-                     "[min, 0-240] (0: no limit)")
+                     "[min, 0-240] (default and 0: no limit)")
     ctl.add_argument("--min-off-minutes", type=float, default=defaults.min_off_minutes_default,
                      help="minimum off time of every compressor whose fleet row gives none "
-                     "[min, 0-240] (0: no limit)")
+                     "[min, 0-240] (default and 0: no limit)")
     ctl.add_argument("--steps", type=int, help="run only the first N steps of the profile")
     fc = sim.add_argument_group("forecasts (docs/forecasts.md)")
     fc.add_argument("--forecast", choices=FORECASTERS, default=defaults.forecast,

@@ -14,7 +14,7 @@ export const ACTIONS = [
   "sign_in", "sign_in_failed", "sign_in_link", "sign_out", "password_changed",
   "key_created", "key_revoked", "user_created", "user_role_changed", "user_deleted",
   "upload", "run", "cancel", "delete", "demo_loaded", "release", "release_revoked",
-  "budget_changed", "pv_source_created", "pv_source_changed",
+  "budget_changed", "pv_source_created", "pv_source_changed", "compressor_defaults_changed",
 ];
 
 /** An entry's detail as "key: value; key: value". */

@@ -118,6 +118,8 @@ NEEDS: dict[tuple[str, str], tuple[str, bool]] = {
     ("GET", "/api/profiles/{profile_id}/ledger"): ("read", True),
     ("GET", "/api/organisation/privacy-budget"): ("read", False),
     ("PATCH", "/api/organisation"): ("admin", False),
+    ("GET", "/api/organisation/compressor-defaults"): ("read", False),
+    ("PATCH", "/api/organisation/compressor-defaults"): ("admin", False),
     ("GET", "/api/pv-sources"): ("read", False),
     ("POST", "/api/pv-sources"): ("admin", False),
     ("GET", "/api/pv-sources/{source_id}"): ("read", True),
@@ -475,6 +477,10 @@ CALLS: dict[tuple[str, str], Call] = {
     ("GET", "/api/organisation/privacy-budget"): _simple("/api/organisation/privacy-budget"),
     ("PATCH", "/api/organisation"): _simple("/api/organisation", json={
         "privacy_budget_epsilon_per_day": 1e6}),
+    ("GET", "/api/organisation/compressor-defaults"): _simple(
+        "/api/organisation/compressor-defaults"),
+    ("PATCH", "/api/organisation/compressor-defaults"): _simple(
+        "/api/organisation/compressor-defaults", json={"min_on_minutes": 10}),
     ("GET", "/api/pv-sources"): _simple("/api/pv-sources"),
     ("POST", "/api/pv-sources"): lambda w, p: ("/api/pv-sources", {
         "headers": w.headers(p), "json": {"name": f"site {next(w.counter)}"}}, 201),

@@ -80,3 +80,27 @@ class PrivacyBudgetOut(BaseModel):
     ledgers: list[dict[str, Any]] = Field(
         description="one per PV source with releases: its fullest 24-hour window"
     )
+
+
+class CompressorDefaultsPatch(BaseModel):
+    """The organisation's compressor defaults to change; a field left out is kept, null
+    unsets it."""
+
+    model_config = ConfigDict(extra="forbid")
+    min_on_minutes: float | None = Field(
+        default=None, description="minimum on time of a unit whose fleet row and run give "
+        "none [min], 0-240; null: no default (no limit)")
+    min_off_minutes: float | None = Field(
+        default=None, description="minimum off time of such a unit [min], 0-240; null: no "
+        "default")
+    max_starts_per_hour: float | None = Field(
+        default=None, description="most starts (OFF to ON) of such a unit in any hour "
+        "[1/h], in (0, 60]; null: no default (no limit)")
+
+
+class CompressorDefaultsOut(BaseModel):
+    organisation_id: int
+    min_on_minutes: float | None = Field(description="[min]; null: none set")
+    min_off_minutes: float | None = Field(description="[min]; null: none set")
+    max_starts_per_hour: float | None = Field(description="[1/h]; null: none set")
+    explanation: str

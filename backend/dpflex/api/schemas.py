@@ -141,14 +141,16 @@ class ControlIn(BaseModel):
     value_of_information: bool = Field(default=_CONTROL.value_of_information,
                                        description="also run the same noise with 'perfect' "
                                        "(one more closed loop)")
-    min_on_minutes_default: float = Field(
+    min_on_minutes_default: float | None = Field(
         default=_CONTROL.min_on_minutes_default,
         description="minimum on time of every compressor whose fleet row gives none [min], "
-        "0-240; 0: no limit (a hard limit; docs/model.md)")
-    min_off_minutes_default: float = Field(
+        "0-240; 0: no limit; null (default): the organisation's default "
+        "(GET /api/organisation/compressor-defaults), else no limit (a hard limit; "
+        "docs/model.md)")
+    min_off_minutes_default: float | None = Field(
         default=_CONTROL.min_off_minutes_default,
         description="minimum off time of every compressor whose fleet row gives none [min], "
-        "0-240; 0: no limit")
+        "0-240; 0: no limit; null (default): the organisation's default, else no limit")
     deadline_s: float | None = Field(
         default=_CONTROL.deadline_s,
         description="time the MIQP may take per step [s]; a step that misses it is decided "

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from .errors import InvalidParameterError
 from .fleet import Fleet
 
 FloatArray = npt.NDArray[np.float64]
@@ -27,6 +28,8 @@ BoolArray = npt.NDArray[np.bool_]
 
 #: Largest minimum on or off time a fleet or an organisation may set [min].
 MAX_MIN_SPELL_MINUTES = 240.0
+#: Largest maximum of starts per hour a fleet or an organisation may set [1/h].
+MAX_STARTS_PER_HOUR = 60.0
 
 _EPS_MIN = 1e-6  # minutes: step lengths in hours do not add up exactly in floating point
 
@@ -40,6 +43,62 @@ def minimum_steps(minimum_minutes: npt.ArrayLike, t_step_h: float) -> npt.NDArra
     """Steps a spell started inside the run must last: ceil(minimum / step) [steps]."""
     ratio = np.asarray(minimum_minutes, dtype=np.float64) / step_minutes(t_step_h)
     return np.ceil(ratio - _EPS_MIN).astype(np.int64)
+
+
+@dataclass(frozen=True)
+class CompressorDefaults:
+    """An organisation's compressor defaults (None: none set): minimum on and off time
+    [min] and the most starts per hour [1/h] of a unit whose fleet row gives none."""
+
+    min_on_minutes: float | None = None
+    min_off_minutes: float | None = None
+    max_starts_per_hour: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("min_on_minutes", "min_off_minutes"):
+            value = getattr(self, name)
+            if value is not None and not (_is_number(value)
+                                          and 0.0 <= value <= MAX_MIN_SPELL_MINUTES):
+                raise InvalidParameterError(
+                    name, f"must be a number of minutes in [0, {MAX_MIN_SPELL_MINUTES:g}] or "
+                    f"none, got {value!r}")
+        value = self.max_starts_per_hour
+        if value is not None and not (_is_number(value) and 0.0 < value <= MAX_STARTS_PER_HOUR):
+            raise InvalidParameterError(
+                "max_starts_per_hour", f"must be a number of starts per hour in (0, "
+                f"{MAX_STARTS_PER_HOUR:g}] or none, got {value!r}")
+
+    def record(self) -> dict[str, float | None]:
+        return {"min_on_minutes": self.min_on_minutes, "min_off_minutes": self.min_off_minutes,
+                "max_starts_per_hour": self.max_starts_per_hour}
+
+
+def _is_number(value: object) -> bool:
+    return (isinstance(value, int | float) and not isinstance(value, bool)
+            and bool(np.isfinite(value)))
+
+
+@dataclass(frozen=True)
+class ResolvedDefault:
+    """The default a run applied to units whose fleet row gives none, and where it came
+    from: ``run control``, ``organisation`` or ``none`` (no limit)."""
+
+    value: float
+    source: str
+
+    def record(self) -> dict[str, float | str]:
+        return {"value": self.value, "source": self.source}
+
+
+def resolve_default(run_value: float | None, organisation_value: float | None,
+                    none_value: float = 0.0) -> ResolvedDefault:
+    """The run's own value when it gives one, else the organisation's, else
+    ``none_value`` (no limit)."""
+    if run_value is not None:
+        return ResolvedDefault(float(run_value), "run control")
+    if organisation_value is not None:
+        return ResolvedDefault(float(organisation_value), "organisation")
+    return ResolvedDefault(float(none_value), "none")
 
 
 @dataclass(frozen=True, eq=False)

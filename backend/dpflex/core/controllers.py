@@ -56,9 +56,10 @@ class ControlSpec:
         dpflex.core.forecast.FORECASTERS; ``perfect`` is the paper's oracle assumption
     robust_margin : tighten the planning band by the learned forecast error
     value_of_information : also run the same noise with ``perfect`` (one more closed loop)
-    min_on_minutes_default, min_off_minutes_default : the organisation's minimum on and
-        off time [min] in [0, MAX_MIN_SPELL_MINUTES], for buildings whose fleet row gives
-        none (0: no limit); hard limits every controller keeps (:mod:`.compressor`)
+    min_on_minutes_default, min_off_minutes_default : the run's minimum on and off time
+        [min] in [0, MAX_MIN_SPELL_MINUTES], for buildings whose fleet row gives none (0:
+        no limit); None (default): the organisation's default, else no limit
+        (:func:`.compressor.resolve_defaults`); hard limits every controller keeps
     deadline_s : time the MIQP may take per step [s] in [0, MAX_SOLVE_TIME_LIMIT_S]; a
         step that misses it is decided by the previous plan shifted one step, else the
         greedy stack (:mod:`.deadline`). None (default): no deadline, the MIQP decides
@@ -79,8 +80,8 @@ class ControlSpec:
     forecast: str = DEFAULT_FORECAST
     robust_margin: bool = True
     value_of_information: bool = False
-    min_on_minutes_default: float = 0.0
-    min_off_minutes_default: float = 0.0
+    min_on_minutes_default: float | None = None
+    min_off_minutes_default: float | None = None
     deadline_s: float | None = None
 
     def __post_init__(self) -> None:
@@ -116,6 +117,8 @@ class ControlSpec:
             )
         for name in ("min_on_minutes_default", "min_off_minutes_default"):
             value = getattr(self, name)
+            if value is None:
+                continue
             if not (isinstance(value, int | float) and not isinstance(value, bool)
                     and math.isfinite(value) and 0 <= value <= MAX_MIN_SPELL_MINUTES):
                 raise InvalidParameterError(

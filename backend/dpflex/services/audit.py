@@ -33,6 +33,7 @@ ACTIONS = (
     "budget_changed",
     "pv_source_created",
     "pv_source_changed",
+    "compressor_defaults_changed",
 )
 
 

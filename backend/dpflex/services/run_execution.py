@@ -22,7 +22,12 @@ from dpflex.core.closed_loop import (
     StepObserver,
     simulate_closed_loop,
 )
-from dpflex.core.compressor import CompressorLimits, minimum_steps
+from dpflex.core.compressor import (
+    CompressorDefaults,
+    CompressorLimits,
+    minimum_steps,
+    resolve_default,
+)
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.fleet import Fleet
 from dpflex.core.forecast import (
@@ -116,9 +121,14 @@ def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the wor
     progress: ProgressCallback | None = None,
     should_cancel: CancelCheck | None = None,
     on_step: StepObserver | None = None,
+    organisation_compressor: CompressorDefaults | None = None,
 ) -> RunOutput:
     """Release the reference for ``profile`` under ``privacy``, run the closed loop with
     ``control``, and describe the run in a manifest (``data`` describes the inputs).
+
+    ``organisation_compressor``: the organisation's compressor defaults, applied to the
+    units whose fleet row gives none where the run's control says none (the manifest's
+    ``compressor.defaults`` says which applied).
 
     ``history`` (measured steps before the run), ``uploaded`` (the operator's forecasts)
     and ``location`` (of the PV, for pvlib's clear sky) inform the forecaster only.
@@ -140,8 +150,10 @@ def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the wor
                                     steps_per_day_private=per_day_private)
     release = release_reference_kw(privacy, profile.pv_kw, public=public)
     forecaster = _forecaster(control, profile, history, uploaded, uploaded_source, location)
-    limits = CompressorLimits.resolve(fleet, control.min_on_minutes_default,
-                                      control.min_off_minutes_default)
+    org = organisation_compressor or CompressorDefaults()
+    default_on = resolve_default(control.min_on_minutes_default, org.min_on_minutes)
+    default_off = resolve_default(control.min_off_minutes_default, org.min_off_minutes)
+    limits = CompressorLimits.resolve(fleet, default_on.value, default_off.value)
     result = simulate_closed_loop(
         fleet, profile, release.reference_kw, control.build(), forecaster=forecaster,
         noise_kw=release.noise_kw, history=history, robust_margin=control.robust_margin,
@@ -164,6 +176,8 @@ def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the wor
     manifest["privacy"]["public_steps"] = public_steps_record(public, public_location)
     manifest["forecast"] = json_safe(forecast_summary(profile, result, metrics, perfect, history))
     manifest["compressor"] = json_safe(compressor_summary(fleet, limits, profile.t_step_h))
+    manifest["compressor"]["defaults"] = {"min_on_minutes": default_on.record(),
+                                          "min_off_minutes": default_off.record()}
     return RunOutput(fleet, profile, privacy, control, release, accounting, result, metrics,
                      manifest, public)
 

@@ -95,6 +95,11 @@ class OrganisationRow(Base):
     #: the delta of the budget: a window's spends are composed (PLD) at this delta [-]
     privacy_delta: Mapped[float] = mapped_column(Double, default=DEFAULT_PRIVACY_DELTA,
                                                  server_default=str(DEFAULT_PRIVACY_DELTA))
+    #: compressor protection's defaults for units whose fleet row and run give none: the
+    #: minimum on and off time [min] and the most starts per hour [1/h]; None: no default
+    compressor_min_on_minutes: Mapped[float | None] = mapped_column(Double)
+    compressor_min_off_minutes: Mapped[float | None] = mapped_column(Double)
+    compressor_max_starts_per_hour: Mapped[float | None] = mapped_column(Double)
 
 
 class UserRow(Base):

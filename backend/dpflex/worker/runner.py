@@ -36,7 +36,9 @@ from dpflex.core.errors import DpflexError, RunCancelledError
 from dpflex.core.privacy import PrivacySpec, location_from_record, spec_from_record
 from dpflex.core.run_output import RunOutput
 from dpflex.io.run_export import forecast_columns, manifest_json, timeseries_columns
+from dpflex.services.compressor_defaults import defaults_of
 from dpflex.services.run_execution import execute_run
+from dpflex.storage import accounts as account_repo
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import forecasts as forecast_repo
 from dpflex.storage import profiles as profile_repo
@@ -309,6 +311,9 @@ class RunWorker:
             profile = profile_repo.load_profile(session=session, profile_id=profile_row.id)
             privacy, control = dict(run.privacy), dict(run.control)
             steps = run.steps
+            org = account_repo.get_organisation(session=session,
+                                                organisation_id=run.organisation_id)
+            org_compressor = defaults_of(org) if org is not None else None
             uploaded, uploaded_source = None, None
             if control.get("forecast") in ("uploaded", "auto"):
                 # 'auto' takes the uploaded forecast as one more candidate when there is one
@@ -342,7 +347,8 @@ class RunWorker:
                            should_cancel=monitor.should_cancel, on_step=monitor.record_step,
                            uploaded=uploaded,
                            uploaded_source=uploaded_source,
-                           public_location=location_from_record(privacy))
+                           public_location=location_from_record(privacy),
+                           organisation_compressor=org_compressor)
 
     def _finish(self, run_id: int, status: str, error: dict[str, Any] | None,
                 monitor: _Monitor) -> str:

@@ -1,16 +1,23 @@
-"""/api/organisation: the organisation's privacy budget (read it; admins set it)."""
+"""/api/organisation: the organisation's privacy budget and compressor defaults (read
+them; admins set them)."""
 
 from __future__ import annotations
 
 from fastapi import APIRouter, Request
 
+from dpflex.services import compressor_defaults as compressor_service
 from dpflex.services import releases as service
 from dpflex.storage.models import OrganisationRow
 
 from ..audit import actor_of
 from ..auth.dependencies import Admin, Reader
 from ..deps import DbDep
-from ..release_schemas import OrganisationPatch, PrivacyBudgetOut
+from ..release_schemas import (
+    CompressorDefaultsOut,
+    CompressorDefaultsPatch,
+    OrganisationPatch,
+    PrivacyBudgetOut,
+)
 from ..schemas import ERROR_RESPONSES
 
 router = APIRouter(prefix="/api/organisation", tags=["organisation"])
@@ -70,3 +77,45 @@ def patch_organisation(
         actor=actor_of(principal, request),
     )
     return _budget(db, org_id)
+
+
+COMPRESSOR_EXPLANATION = (
+    "Used for every unit whose fleet row gives no minimum on/off time (or maximum starts "
+    "per hour) in a run whose control gives none; a fleet row or the run's control wins. "
+    "Hard limits every controller keeps; comfort stays soft (docs/model.md, Compressor "
+    "protection). The run's manifest says which applied (compressor.defaults).")
+
+
+def _compressor_out(organisation_id: int, d: compressor_service.CompressorDefaults
+                    ) -> CompressorDefaultsOut:
+    return CompressorDefaultsOut(organisation_id=organisation_id, **d.record(),
+                                 explanation=COMPRESSOR_EXPLANATION)
+
+
+@router.get(
+    "/compressor-defaults",
+    response_model=CompressorDefaultsOut,
+    responses=ERROR_RESPONSES,
+    summary="The organisation's compressor defaults (minimum on/off time, maximum starts "
+    "per hour)",
+)
+def get_compressor_defaults(principal: Reader, db: DbDep) -> CompressorDefaultsOut:
+    org_id = principal.organisation_id
+    return _compressor_out(org_id, compressor_service.get_defaults(db, org_id))
+
+
+@router.patch(
+    "/compressor-defaults",
+    response_model=CompressorDefaultsOut,
+    responses=ERROR_RESPONSES,
+    summary="Set the organisation's compressor defaults (admins); a field left out is kept, "
+    "null unsets it",
+)
+def patch_compressor_defaults(
+    body: CompressorDefaultsPatch, principal: Admin, request: Request, db: DbDep
+) -> CompressorDefaultsOut:
+    org_id = principal.organisation_id
+    given = {name: getattr(body, name) for name in body.model_fields_set}
+    new = compressor_service.set_defaults(db, org_id, actor=actor_of(principal, request),
+                                          **given)
+    return _compressor_out(org_id, new)
