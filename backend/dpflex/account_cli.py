@@ -153,12 +153,13 @@ def _set_compressor_defaults(db: Any, args: argparse.Namespace) -> int:
                   name="dpflex orgs set-compressor-defaults (command line)")
     new = set_defaults(db, org.id, actor=actor, **given)
 
-    def text(value: float | None, unit: str) -> str:
+    def shown(value: float | None, unit: str) -> str:
         return "none" if value is None else f"{value:g} {unit}"
 
     print(f"dpflex: compressor defaults of {org.name}: minimum on "
-          f"{text(new.min_on_minutes, 'min')}, minimum off {text(new.min_off_minutes, 'min')}, "
-          f"maximum starts {text(new.max_starts_per_hour, 'per hour')}")
+          f"{shown(new.min_on_minutes, 'min')}, minimum off "
+          f"{shown(new.min_off_minutes, 'min')}, maximum starts "
+          f"{shown(new.max_starts_per_hour, 'per hour')}")
     return 0
 
 
