@@ -1,8 +1,9 @@
 // Account: your API keys (list, create: the key is shown once, revoke), your password
 // (changing it ends every session of yours, this one too), the organisation's privacy
-// budget and its PV sources (admins set them).
+// budget, its compressor defaults and its PV sources (admins set them).
 
 import { api, currentSession, rememberSession } from "./api.js";
+import { compressorPanel } from "./compressor.js";
 import { showError } from "./notice.js";
 import { budgetPanel, sourcesPanel } from "./releases.js";
 import { confirmButton, el, fmtDate, setChildren } from "./util.js";
@@ -63,6 +64,9 @@ export async function render(main, { search } = {}) {
     el("section", { id: "budget", "aria-labelledby": "budget-h" },
       el("h2", { id: "budget-h" }, `Privacy budget of ${session.organisation.name}`),
       budgetPanel(session)),
+    el("section", { id: "compressor", "aria-labelledby": "compressor-h" },
+      el("h2", { id: "compressor-h" }, `Compressor defaults of ${session.organisation.name}`),
+      compressorPanel(session)),
     el("section", { id: "sources", "aria-labelledby": "sources-h" },
       el("h2", { id: "sources-h" }, "PV sources"),
       sourcesPanel(session)),
