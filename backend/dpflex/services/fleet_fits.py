@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -102,16 +103,82 @@ def create_fit(*, db: Database, settings: Settings, queue: FitEnqueuer, actor: A
     return row
 
 
-def process_fit(*, db: Database, fit_id: int) -> None:
-    """Run a queued fit job: claim it, fit, store the fleet (usable buildings, or all
-    with ``include_all``) with the report in its provenance, and record the end."""
+class FitLeaseLost(Exception):
+    """The fit's lease was lost (the reaper judged its worker dead): stop, write nothing."""
+
+
+class _FitLease:
+    """The lease of one fit: a heartbeat thread renews it every ``heartbeat_s`` while the
+    fit computes; :meth:`check` raises :class:`FitLeaseLost` once a renewal found it gone.
+    """
+
+    def __init__(self, db: Database, fit_id: int, owner: str, lease_s: float,
+                 heartbeat_s: float) -> None:
+        self.db, self.fit_id, self.owner = db, fit_id, owner
+        self.lease_s, self.heartbeat_s = lease_s, max(heartbeat_s, MIN_HEARTBEAT_S)
+        self.lost = threading.Event()
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True,
+                                        name=f"dpflex-fit-heartbeat-{fit_id}")
+
+    def __enter__(self) -> _FitLease:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._done.set()
+        self._thread.join(timeout=self.lease_s)
+
+    def _loop(self) -> None:
+        while not self._done.wait(self.heartbeat_s):
+            try:
+                with self.db.write() as session:
+                    ok = fit_repo.renew_lease(session=session, fit_id=self.fit_id,
+                                              owner=self.owner, now=utcnow(),
+                                              lease_s=self.lease_s)
+            except Exception:  # a database outage: keep trying; the lease may expire
+                log.warning("fleet fit %s: heartbeat failed", self.fit_id, exc_info=True)
+                continue
+            if not ok:
+                log.warning("fleet fit %s: lease lost", self.fit_id)
+                self.lost.set()
+                return
+
+    def check(self) -> None:
+        if self.lost.is_set():
+            raise FitLeaseLost(f"fleet fit {self.fit_id}: lease lost")
+
+
+#: The heartbeat renews a fit's lease at most this often [s].
+MIN_HEARTBEAT_S = 0.05
+
+
+def process_fit(*, db: Database, fit_id: int, owner: str, lease_s: float,
+                heartbeat_s: float) -> str:
+    """Run a queued fit job: claim it under ``owner``'s lease (renewed every
+    ``heartbeat_s`` by a heartbeat thread, so a worker that dies leaves a lease that
+    expires and the reaper re-queues or fails the fit), fit, store the fleet (usable
+    buildings, or all with ``include_all``) with the report in its provenance, and
+    record the end. Returns the status written, ``skipped`` (not claimed) or ``lost``
+    (the lease was lost: nothing written)."""
     with db.write() as session:
-        if not fit_repo.claim_fit(session=session, fit_id=fit_id):
-            return
+        if not fit_repo.claim_fit(session=session, fit_id=fit_id, owner=owner, now=utcnow(),
+                                  lease_s=lease_s):
+            return "skipped"
         row = fit_repo.get_fit(session=session, fit_id=fit_id)
         assert row is not None
         data, profile_id, options = row.telemetry, row.profile_id, dict(row.options)
         org, name, sha256, file_name = row.organisation_id, row.name, row.sha256, row.file_name
+    with _FitLease(db, fit_id, owner, lease_s, heartbeat_s) as lease:
+        return _fit_and_store(db, lease, fit_id, data, profile_id, options, org, name,
+                              sha256, file_name)
+
+
+def _fit_and_store(  # noqa: PLR0913  the claimed job's columns
+        db: Database, lease: _FitLease, fit_id: int, data: bytes | None,
+        profile_id: int | None, options: dict[str, Any], org: int, name: str, sha256: str,
+        file_name: str | None) -> str:
+    owner = lease.owner
     try:
         if data is None or profile_id is None:
             raise InvalidParameterError("profile_id", "the profile was deleted before the fit")
@@ -121,6 +188,7 @@ def process_fit(*, db: Database, fit_id: int) -> None:
         last = [0.0]
 
         def progress(done: int, total: int) -> None:
+            lease.check()
             now = time.monotonic()
             if done == total or now - last[0] >= PROGRESS_EVERY_S:
                 last[0] = now
@@ -131,7 +199,12 @@ def process_fit(*, db: Database, fit_id: int) -> None:
         report = result.report()
         report["profile_id"] = profile_id
         fleet_id = None
+        lease.check()
         with db.write() as session:
+            if fit_repo.renew_lease(session=session, fit_id=fit_id, owner=owner,
+                                    now=utcnow(), lease_s=lease.lease_s) is False:
+                raise FitLeaseLost(f"fleet fit {fit_id}: lease lost before the fleet was "
+                                   "stored")
             if result.fleet is not None:
                 fleet = fleet_repo.create_fleet(
                     session=session, organisation_id=org, name=name, fleet=result.fleet,
@@ -141,14 +214,20 @@ def process_fit(*, db: Database, fit_id: int) -> None:
                                 | {"profile_id": profile_id}})
                 fleet_id = fleet.id
             fit_repo.finish_fit(session=session, fit_id=fit_id,
-                                status=RunStatus.SUCCEEDED.value, now=utcnow(),
+                                status=RunStatus.SUCCEEDED.value, now=utcnow(), owner=owner,
                                 report=report, fleet_id=fleet_id)
+        return RunStatus.SUCCEEDED.value
+    except FitLeaseLost:
+        log.warning("fleet fit %s: lease lost; nothing written", fit_id)
+        return "lost"
     except Exception as err:
         log.exception("fleet fit %s failed", fit_id)
         with db.write() as session:
-            fit_repo.finish_fit(session=session, fit_id=fit_id, status=RunStatus.FAILED.value,
-                                now=utcnow(), error={"error": type(err).__name__,
-                                                     "detail": str(err) or repr(err)})
+            ok = fit_repo.finish_fit(session=session, fit_id=fit_id,
+                                     status=RunStatus.FAILED.value, now=utcnow(), owner=owner,
+                                     error={"error": type(err).__name__,
+                                            "detail": str(err) or repr(err)})
+        return RunStatus.FAILED.value if ok else "lost"
 
 
 def fit_out(row: FleetFitRow) -> dict[str, Any]:

@@ -254,6 +254,7 @@ class BuildingRow(Base):
     min_off_minutes: Mapped[float | None] = mapped_column(Double, nullable=True)
     hvac_on_initial: Mapped[float | None] = mapped_column(Double, nullable=True)
     spell_initial_minutes: Mapped[float | None] = mapped_column(Double, nullable=True)
+    max_starts_per_hour: Mapped[float | None] = mapped_column(Double, nullable=True)
 
     fleet: Mapped[FleetRow] = relationship(back_populates="buildings")
 
@@ -550,3 +551,8 @@ class FleetFitRow(Base):
     fleet_id: Mapped[int | None] = mapped_column(ForeignKey("fleets.id", ondelete="SET NULL"))
     created_at: Mapped[datetime] = mapped_column(_TZ)
     finished_at: Mapped[datetime | None] = mapped_column(_TZ)
+    #: the lease of the worker fitting it (like a run's: renewed by a heartbeat; the
+    #: reaper re-queues or fails a running fit whose lease expired or whose worker died)
+    lease_owner: Mapped[str | None] = mapped_column(String(200))
+    lease_expires_at: Mapped[datetime | None] = mapped_column(_TZ)
+    attempts: Mapped[int] = mapped_column(Integer, default=0, server_default="0")

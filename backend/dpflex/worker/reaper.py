@@ -10,6 +10,9 @@ every ``reaper_interval_s`` (and once at start), finds such runs in the database
   ends ``cancelled`` if its cancel was requested, else goes back to ``queued`` and its
   id is enqueued again, or it fails (``WorkerLostError``) once it has used
   ``max_attempts`` attempts; a queued run whose cancel was requested ends ``cancelled``;
+- a ``running`` fleet fit (``dpflex.services.fleet_fits``) whose lease expired or whose
+  owner is gone likewise goes back to ``queued`` and is enqueued again, or fails
+  (``WorkerLostError``, naming the attempts and the last owner) after ``max_attempts``;
 - when the queue is empty but ``queued`` runs last enqueued more than
   ``orphan_after_s`` ago exist (their message was lost: the queue file was deleted, or
   Redis was down when the API enqueued), their ids are enqueued again.
@@ -24,10 +27,11 @@ from __future__ import annotations
 import logging
 import os
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import timedelta
 
 from dpflex.config import Settings
+from dpflex.storage import fleet_fits as fit_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
@@ -66,6 +70,8 @@ class ReaperReport:
     failed: list[int]
     reenqueued: list[int]
     cancelled: list[int]
+    fits_requeued: list[int] = field(default_factory=list)
+    fits_failed: list[int] = field(default_factory=list)
 
 
 def reap_once(*, db: Database, queue: RunQueue, settings: Settings) -> ReaperReport:
@@ -83,6 +89,16 @@ def reap_once(*, db: Database, queue: RunQueue, settings: Settings) -> ReaperRep
         log.error("run %s: its worker stopped %s times; failed", run_id, settings.max_attempts)
     for run_id in report.cancelled:
         log.warning("run %s: cancel requested and its worker stopped; cancelled", run_id)
+    with db.write() as session:
+        fits = fit_repo.reap_stale_fits(session=session, now=now,
+                                        max_attempts=settings.max_attempts,
+                                        owner_is_dead=local_owner_is_dead)
+    for fit_id in fits.requeued:
+        log.warning("fleet fit %s: its worker stopped; back on the queue", fit_id)
+        queue.enqueue_fit(fit_id)
+    for fit_id in fits.failed:
+        log.error("fleet fit %s: its worker stopped %s times; failed", fit_id,
+                  settings.max_attempts)
     reenqueued: list[int] = []
     if queue_was_empty:
         cutoff = now - timedelta(seconds=settings.orphan_after_s)
@@ -94,7 +110,8 @@ def reap_once(*, db: Database, queue: RunQueue, settings: Settings) -> ReaperRep
             log.warning("run %s was queued but not on the queue; enqueued again", run_id)
             queue.enqueue(run_id)
         reenqueued = orphans
-    return ReaperReport(report.requeued, report.failed, reenqueued, report.cancelled)
+    return ReaperReport(report.requeued, report.failed, reenqueued, report.cancelled,
+                        fits.requeued, fits.failed)
 
 
 class Reaper(threading.Thread):

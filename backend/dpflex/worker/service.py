@@ -69,7 +69,8 @@ class WorkerService:
     def _fit(self, fit_id: int) -> None:
         from dpflex.services.fleet_fits import process_fit
 
-        process_fit(db=self.db, fit_id=fit_id)
+        process_fit(db=self.db, fit_id=fit_id, owner=self.worker.owner,
+                    lease_s=self.settings.lease_s, heartbeat_s=self.settings.heartbeat_s)
 
     def start(self) -> None:
         """Start consumer threads and the reaper; return at once (embedded worker)."""
