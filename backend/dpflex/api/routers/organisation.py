@@ -82,8 +82,9 @@ def patch_organisation(
 COMPRESSOR_EXPLANATION = (
     "Used for every unit whose fleet row gives no minimum on/off time (or maximum starts "
     "per hour) in a run whose control gives none; a fleet row or the run's control wins. "
-    "Hard limits every controller keeps; comfort stays soft (docs/model.md, Compressor "
-    "protection). The run's manifest says which applied (compressor.defaults).")
+    "Hard limits every controller keeps; comfort stays soft "
+    "(docs/model.md, Compressor protection). The run's manifest says which applied "
+    "(compressor.defaults).")
 
 
 def _compressor_out(organisation_id: int, d: compressor_service.CompressorDefaults
