@@ -88,3 +88,26 @@ def short_spells(
 def minimum_steps(minimum_minutes: float, t_step_min: float) -> int:
     """ceil(minimum / step): the steps a spell of a held decision must last."""
     return math.ceil(minimum_minutes / t_step_min - 1e-9)
+
+
+def starts_over_limit(
+    buildings_csv: str,
+    *,
+    t_step_min: float,
+    max_starts_per_hour: float | Mapping[str, float],
+    initially_on: Mapping[str, bool] | None = None,
+) -> list[tuple[str, int, int]]:
+    """Every start (OFF to ON; the first step against ``initially_on``, OFF where not
+    given) after which the building has started more than its maximum within 60 minutes:
+    (building_id, step, starts in the 60 minutes up to and including it)."""
+    out: list[tuple[str, int, int]] = []
+    for bid, spells in spells_by_building(buildings_csv).items():
+        allowed = math.floor(_per_building(max_starts_per_hour, bid) + 1e-9)
+        before = bool(initially_on.get(bid, False)) if initially_on else False
+        starts = [first for i, (first, _, on) in enumerate(spells)
+                  if on and (i > 0 or not before)]
+        for j, k in enumerate(starts):
+            within = [s for s in starts[: j + 1] if (k - s) * t_step_min < 60.0 - 1e-6]
+            if len(within) > allowed:
+                out.append((bid, k, len(within)))
+    return out

@@ -71,7 +71,7 @@ def add_account_commands(sub: Any) -> None:
     cd.add_argument("--org", required=True, help="organisation name")
     cd.add_argument("--min-on-minutes", metavar="X", help="[min], 0-240, or 'none'")
     cd.add_argument("--min-off-minutes", metavar="X", help="[min], 0-240, or 'none'")
-    cd.add_argument("--max-starts-per-hour", metavar="X", help="[1/h], in (0, 60], or 'none'")
+    cd.add_argument("--max-starts-per-hour", metavar="X", help="[1/h], in [1, 60], or 'none'")
     sources = sub.add_parser(
         "sources", help="an organisation's PV sources and their sensitivity",
         description="Manage PV sources on DPFLEX_DATABASE_URL. A profile belongs to a PV "

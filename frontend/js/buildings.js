@@ -26,6 +26,7 @@ const COLUMNS = [
   ["min_off_minutes", "min off", 1],
   ["hvac_on_initial", "initially on", 0],
   ["spell_initial_minutes", "for", 1],
+  ["max_starts_per_hour", "max starts/h", 1],
 ];
 
 /** Previous / next buttons and "a–b of n" for a paged table; `go(offset)` shows a page. */

@@ -53,6 +53,7 @@ def test_none_are_set_at_first_then_an_admin_sets_keeps_and_unsets_them(client, 
     ({"min_on_minutes": 241}, "min_on_minutes"),
     ({"min_off_minutes": 1e9}, "min_off_minutes"),
     ({"max_starts_per_hour": 0}, "max_starts_per_hour"),
+    ({"max_starts_per_hour": 0.5}, "max_starts_per_hour"),
     ({"max_starts_per_hour": 61}, "max_starts_per_hour"),
     ({"colour": "red"}, None),
 ])
@@ -89,14 +90,19 @@ def test_a_run_whose_control_says_none_takes_the_organisations_and_its_own_value
     client.patch(URL, json={"min_on_minutes": 30, "min_off_minutes": 20})
     taken = _run(client, {"controller": "greedy"})
     assert taken["defaults"] == {"min_on_minutes": {"value": 30.0, "source": "organisation"},
-                                 "min_off_minutes": {"value": 20.0, "source": "organisation"}}
+                                 "min_off_minutes": {"value": 20.0, "source": "organisation"},
+                                 "max_starts_per_hour": {"value": None, "source": "none"}}
     assert taken["min_on_steps_max"] == 3 and taken["min_off_steps_max"] == 2
     own = _run(client, {"controller": "greedy", "min_on_minutes_default": 0,
                         "min_off_minutes_default": 10})
     assert own["defaults"] == {"min_on_minutes": {"value": 0.0, "source": "run control"},
-                               "min_off_minutes": {"value": 10.0, "source": "run control"}}
+                               "min_off_minutes": {"value": 10.0, "source": "run control"},
+                               "max_starts_per_hour": {"value": None, "source": "none"}}
     assert own["min_on_steps_max"] == 0 and own["min_off_steps_max"] == 1
-    client.patch(URL, json={"min_on_minutes": None, "min_off_minutes": None})
+    client.patch(URL, json={"min_on_minutes": None, "min_off_minutes": None,
+                            "max_starts_per_hour": 2})
     none = _run(client, {"controller": "greedy"})
     assert none["defaults"]["min_on_minutes"] == {"value": 0.0, "source": "none"}
     assert none["buildings_with_limits"] == 0
+    assert none["defaults"]["max_starts_per_hour"] == {"value": 2.0, "source": "organisation"}
+    assert none["starts_over_limit"] == 0 and none["max_starts_in_any_hour"] <= 2

@@ -48,7 +48,8 @@ def test_a_run_without_its_own_value_keeps_the_organisations_minimum_in_every_sp
                       organisation_compressor=org)
     assert out.manifest["compressor"]["defaults"] == {
         "min_on_minutes": {"value": 30.0, "source": "organisation"},
-        "min_off_minutes": {"value": 20.0, "source": "organisation"}}
+        "min_off_minutes": {"value": 20.0, "source": "organisation"},
+        "max_starts_per_hour": {"value": None, "source": "none"}}
     hvac = np.asarray(out.result.hvac_on)
     limits = out.manifest["compressor"]
     assert limits["min_on_steps_max"] == 3 and limits["min_off_steps_max"] == 2

@@ -95,7 +95,7 @@ class CompressorDefaultsPatch(BaseModel):
         "default")
     max_starts_per_hour: float | None = Field(
         default=None, description="most starts (OFF to ON) of such a unit in any hour "
-        "[1/h], in (0, 60]; null: no default (no limit)")
+        "[1/h], in [1, 60]; null: no default (no limit)")
 
 
 class CompressorDefaultsOut(BaseModel):

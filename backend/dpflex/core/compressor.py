@@ -28,8 +28,12 @@ BoolArray = npt.NDArray[np.bool_]
 
 #: Largest minimum on or off time a fleet or an organisation may set [min].
 MAX_MIN_SPELL_MINUTES = 240.0
-#: Largest maximum of starts per hour a fleet or an organisation may set [1/h].
+#: Smallest and largest maximum of starts per hour a fleet or an organisation may set
+#: [1/h].
+MIN_STARTS_PER_HOUR = 1.0
 MAX_STARTS_PER_HOUR = 60.0
+#: The window a maximum of starts per hour counts in [min].
+START_WINDOW_MINUTES = 60.0
 
 _EPS_MIN = 1e-6  # minutes: step lengths in hours do not add up exactly in floating point
 
@@ -63,10 +67,11 @@ class CompressorDefaults:
                     name, f"must be a number of minutes in [0, {MAX_MIN_SPELL_MINUTES:g}] or "
                     f"none, got {value!r}")
         value = self.max_starts_per_hour
-        if value is not None and not (_is_number(value) and 0.0 < value <= MAX_STARTS_PER_HOUR):
+        if value is not None and not (_is_number(value)
+                                      and MIN_STARTS_PER_HOUR <= value <= MAX_STARTS_PER_HOUR):
             raise InvalidParameterError(
-                "max_starts_per_hour", f"must be a number of starts per hour in (0, "
-                f"{MAX_STARTS_PER_HOUR:g}] or none, got {value!r}")
+                "max_starts_per_hour", f"must be a number of starts per hour in "
+                f"[{MIN_STARTS_PER_HOUR:g}, {MAX_STARTS_PER_HOUR:g}] or none, got {value!r}")
 
     def record(self) -> dict[str, float | None]:
         return {"min_on_minutes": self.min_on_minutes, "min_off_minutes": self.min_off_minutes,
@@ -103,26 +108,50 @@ def resolve_default(run_value: float | None, organisation_value: float | None,
 
 @dataclass(frozen=True, eq=False)
 class CompressorLimits:
-    """Minimum on and off time of every unit [min], (N,) each; 0: no limit."""
+    """Minimum on and off time of every unit [min], (N,) each; 0: no limit. Most starts
+    of every unit in any 60 minutes, (N,) [1/h]; inf (or None): no limit."""
 
     min_on_minutes: FloatArray
     min_off_minutes: FloatArray
+    max_starts_per_hour: FloatArray = None  # type: ignore[assignment]  # None: no limit
+
+    def __post_init__(self) -> None:
+        if self.max_starts_per_hour is None:
+            object.__setattr__(self, "max_starts_per_hour",
+                               np.full(np.shape(self.min_on_minutes), np.inf))
 
     @classmethod
     def resolve(cls, fleet: Fleet, min_on_default_minutes: float = 0.0,
-                min_off_default_minutes: float = 0.0) -> CompressorLimits:
-        """The fleet's per-building limits, the organisation's defaults where the fleet
-        gives none (nan)."""
+                min_off_default_minutes: float = 0.0,
+                max_starts_default_per_hour: float | None = None) -> CompressorLimits:
+        """The fleet's per-building limits, the defaults where the fleet gives none
+        (nan); no default of starts: no limit."""
         on = np.where(np.isnan(fleet.min_on_minutes), float(min_on_default_minutes),
                       fleet.min_on_minutes)
         off = np.where(np.isnan(fleet.min_off_minutes), float(min_off_default_minutes),
                        fleet.min_off_minutes)
-        return cls(on.astype(np.float64), off.astype(np.float64))
+        default = np.inf if max_starts_default_per_hour is None else max_starts_default_per_hour
+        starts = np.where(np.isnan(fleet.max_starts_per_hour), float(default),
+                          fleet.max_starts_per_hour)
+        return cls(on.astype(np.float64), off.astype(np.float64), starts.astype(np.float64))
+
+    @property
+    def limits_starts(self) -> bool:
+        """True when some unit has a maximum of starts per hour."""
+        return bool(np.any(np.isfinite(self.max_starts_per_hour)))
 
     @property
     def active(self) -> bool:
-        """True when some unit has a non-zero minimum."""
-        return bool(np.any(self.min_on_minutes > 0) or np.any(self.min_off_minutes > 0))
+        """True when some unit has a non-zero minimum or a maximum of starts."""
+        return bool(np.any(self.min_on_minutes > 0) or np.any(self.min_off_minutes > 0)
+                    or self.limits_starts)
+
+    def starts_allowed(self) -> npt.NDArray[np.int64]:
+        """Most starts of each unit in any 60 minutes, as a whole number (N,); a large
+        number where there is no limit."""
+        cap = np.where(np.isfinite(self.max_starts_per_hour), self.max_starts_per_hour,
+                       1e9)
+        return np.floor(cap + 1e-9).astype(np.int64)
 
     def minimum_for(self, hvac_on: npt.ArrayLike) -> FloatArray:
         """Each unit's minimum for the state ``hvac_on`` (N,) [min]."""
@@ -137,26 +166,54 @@ class SpellState:
     hvac_on : (N,) state held during the previous step (or the run's initial state)
     minutes : (N,) time the unit has been in that state [min]; inf: long enough that
         nothing is locked
+    start_ages_minutes : (N, C) how long ago each start (OFF to ON) of the last 60
+        minutes happened [min]; inf: an empty slot
     """
 
     hvac_on: BoolArray
     minutes: FloatArray
+    start_ages_minutes: FloatArray = None  # type: ignore[assignment]  # None: no starts
+
+    def __post_init__(self) -> None:
+        if self.start_ages_minutes is None:
+            object.__setattr__(self, "start_ages_minutes",
+                               np.full((np.shape(self.hvac_on)[0], 0), np.inf))
 
     @classmethod
     def initial(cls, fleet: Fleet) -> SpellState:
         """The fleet's ``hvac_on_initial`` (OFF where not given) and
-        ``spell_initial_minutes`` (inf where not given: nothing locked)."""
+        ``spell_initial_minutes`` (inf where not given: nothing locked); a unit ON for
+        less than 60 minutes carries its start."""
         on = np.nan_to_num(fleet.hvac_on_initial, nan=0.0) > 0.5
         minutes = np.where(np.isnan(fleet.spell_initial_minutes), np.inf,
                            fleet.spell_initial_minutes)
-        return cls(on, minutes.astype(np.float64))
+        ages = np.where(on & (minutes < START_WINDOW_MINUTES - _EPS_MIN), minutes, np.inf)
+        return cls(on, minutes.astype(np.float64), _compact(ages[:, None]))
 
     def advance(self, hvac_on: npt.ArrayLike, t_step_h: float) -> SpellState:
         """The state after a step held at ``hvac_on``: a unit that kept its state adds the
-        step to its spell, one that switched starts a spell one step long."""
+        step to its spell, one that switched starts a spell one step long; a start (OFF
+        to ON) is remembered for 60 minutes."""
         on = np.asarray(hvac_on, dtype=bool)
         kept = on == self.hvac_on
-        return SpellState(on.copy(), np.where(kept, self.minutes, 0.0) + step_minutes(t_step_h))
+        d = step_minutes(t_step_h)
+        started = on & ~self.hvac_on
+        ages = np.concatenate([self.start_ages_minutes, np.where(started, 0.0, np.inf)[:, None]],
+                              axis=1) + d
+        ages[ages >= START_WINDOW_MINUTES - _EPS_MIN] = np.inf
+        return SpellState(on.copy(), np.where(kept, self.minutes, 0.0) + d, _compact(ages))
+
+    def recent_starts(self, after_minutes: float = 0.0) -> npt.NDArray[np.int64]:
+        """Starts of each unit that will still be inside the 60-minute window
+        ``after_minutes`` from now (N,)."""
+        ages = self.start_ages_minutes + after_minutes
+        return np.asarray((ages < START_WINDOW_MINUTES - _EPS_MIN).sum(axis=1), dtype=np.int64)
+
+
+def _compact(ages: FloatArray) -> FloatArray:
+    """``ages`` without the columns that hold no start."""
+    keep = np.isfinite(ages).any(axis=0)
+    return np.asarray(ages[:, keep], dtype=np.float64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,10 +225,21 @@ class CompressorState:
     t_step_h: float
 
     @property
+    def start_blocked(self) -> BoolArray:
+        """Units OFF whose starts of the last 60 minutes already reach their maximum: they
+        may not start this step (N,)."""
+        if not self.limits.limits_starts:
+            return np.zeros(self.spell.hvac_on.shape[0], dtype=bool)
+        full = self.spell.recent_starts() + 1 > self.limits.starts_allowed()
+        return np.asarray(~self.spell.hvac_on & full, dtype=bool)
+
+    @property
     def locked(self) -> BoolArray:
-        """Units that must keep their state this step (N,)."""
+        """Units that must keep their state this step (N,): a spell shorter than its
+        minimum, or an OFF unit that may not start again yet."""
         need = self.limits.minimum_for(self.spell.hvac_on)
-        return np.asarray(self.spell.minutes < need - _EPS_MIN, dtype=bool)
+        return np.asarray((self.spell.minutes < need - _EPS_MIN) | self.start_blocked,
+                          dtype=bool)
 
     @property
     def locked_on(self) -> BoolArray:
@@ -198,13 +266,51 @@ class CompressorState:
         min_on = self.limits.min_on_minutes[:, None]
         min_off = self.limits.min_off_minutes[:, None]
         ok = np.ones((n, n_seq), dtype=bool)
+        starts_limited = self.limits.limits_starts
+        allowed = self.limits.starts_allowed()[:, None]
+        window: list[tuple[int, BoolArray]] = []  # (step, starts (N, S)) of the last hour
         for t in range(on_seq.shape[1]):
             switch = on_seq[None, :, t] != state
             need = np.where(state, min_on, min_off)
             ok &= ~switch | (length >= need - _EPS_MIN)
+            if starts_limited:
+                # a start at t: with the run's starts and the sequence's own of the last
+                # 60 minutes it must stay within the unit's maximum
+                started = switch & on_seq[None, :, t]
+                window = [(s, a) for s, a in window
+                          if (t - s) * d < START_WINDOW_MINUTES - _EPS_MIN]
+                window.append((t, started))
+                count = self.spell.recent_starts(t * d)[:, None] + sum(a for _, a in window)
+                ok &= ~started | (count <= allowed)
             state = np.where(switch, on_seq[None, :, t], state)
             length = np.where(switch, 0.0, length) + d
         return ok
+
+
+def starts_in_hour(hvac_on: npt.ArrayLike, t_step_h: float,
+                   initial_on: npt.ArrayLike | None = None) -> npt.NDArray[np.int64]:
+    """(K, N): at each step where a unit starts (OFF to ON; the first step against
+    ``initial_on``, OFF where not given), the starts in the 60 minutes up to and including
+    it; 0 where it does not start."""
+    u = np.asarray(hvac_on) > 0
+    k, n = u.shape
+    prev = np.zeros(n, dtype=bool) if initial_on is None else np.asarray(initial_on) > 0.5
+    started = u & ~np.vstack([prev[None, :], u[:-1]]) if k else u
+    span = max(1, int(np.ceil(START_WINDOW_MINUTES / step_minutes(t_step_h) - _EPS_MIN)))
+    cum = np.vstack([np.zeros((1, n), dtype=np.int64), np.cumsum(started, axis=0)])
+    lo = np.maximum(np.arange(k) - span + 1, 0)
+    window = cum[np.arange(k) + 1] - cum[lo]
+    return np.where(started, window, 0).astype(np.int64)
+
+
+def start_summary(hvac_on: npt.ArrayLike, limits: CompressorLimits, t_step_h: float,
+                  initial_on: npt.ArrayLike | None = None) -> dict[str, float | int]:
+    """The most starts of any unit in any 60 minutes, and the starts that exceeded the
+    unit's maximum (0 for every run: a hard limit)."""
+    counts = starts_in_hour(hvac_on, t_step_h, initial_on)
+    over = counts > limits.starts_allowed()[None, :]
+    return {"max_starts_in_any_hour": int(counts.max(initial=0)),
+            "starts_over_limit": int(over.sum())}
 
 
 def spell_lengths_steps(hvac_on: npt.ArrayLike) -> list[tuple[int, int, bool, bool, bool]]:

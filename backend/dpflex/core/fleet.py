@@ -31,6 +31,7 @@ FLEET_OPTIONAL_COLUMNS: tuple[str, ...] = (
     "min_off_minutes",
     "hvac_on_initial",
     "spell_initial_minutes",
+    "max_starts_per_hour",
 )
 
 
@@ -55,6 +56,8 @@ class Fleet:
     hvac_on_initial : state the unit is in when the run starts [0/1]; nan: OFF
     spell_initial_minutes : how long it has been in that state [min]; nan: long enough
         that nothing is locked
+    max_starts_per_hour : most starts (OFF to ON) of the unit in any 60 minutes [1/h];
+        nan: the organisation's default, else no limit
     """
 
     building_id: tuple[str, ...]
@@ -72,6 +75,7 @@ class Fleet:
     min_off_minutes: FloatArray = None  # type: ignore[assignment]
     hvac_on_initial: FloatArray = None  # type: ignore[assignment]
     spell_initial_minutes: FloatArray = None  # type: ignore[assignment]
+    max_starts_per_hour: FloatArray = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         n = len(self.building_id)

@@ -61,6 +61,7 @@ FLEET_OPTIONAL_RANGES: dict[str, PhysicalRange] = {
     "min_off_minutes": PhysicalRange(0.0, 240.0, "min"),
     "hvac_on_initial": PhysicalRange(0.0, 1.0, ""),
     "spell_initial_minutes": PhysicalRange(0.0, 1_000_000.0, "min"),
+    "max_starts_per_hour": PhysicalRange(1.0, 60.0, "1/h"),
 }
 """Per optional fleet column (compressor protection; ``hvac_on_initial`` is 0 or 1).
 Thermostat lockouts and manufacturers' minimum run times are a few minutes to half an

@@ -25,8 +25,10 @@ from dpflex.core.closed_loop import (
 from dpflex.core.compressor import (
     CompressorDefaults,
     CompressorLimits,
+    SpellState,
     minimum_steps,
     resolve_default,
+    start_summary,
 )
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.fleet import Fleet
@@ -153,7 +155,9 @@ def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the wor
     org = organisation_compressor or CompressorDefaults()
     default_on = resolve_default(control.min_on_minutes_default, org.min_on_minutes)
     default_off = resolve_default(control.min_off_minutes_default, org.min_off_minutes)
-    limits = CompressorLimits.resolve(fleet, default_on.value, default_off.value)
+    default_starts = resolve_default(None, org.max_starts_per_hour, float("inf"))
+    limits = CompressorLimits.resolve(fleet, default_on.value, default_off.value,
+                                      default_starts.value)
     result = simulate_closed_loop(
         fleet, profile, release.reference_kw, control.build(), forecaster=forecaster,
         noise_kw=release.noise_kw, history=history, robust_margin=control.robust_margin,
@@ -176,8 +180,12 @@ def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the wor
     manifest["privacy"]["public_steps"] = public_steps_record(public, public_location)
     manifest["forecast"] = json_safe(forecast_summary(profile, result, metrics, perfect, history))
     manifest["compressor"] = json_safe(compressor_summary(fleet, limits, profile.t_step_h))
-    manifest["compressor"]["defaults"] = {"min_on_minutes": default_on.record(),
-                                          "min_off_minutes": default_off.record()}
+    manifest["compressor"]["defaults"] = json_safe({  # no maximum of starts: null
+        "min_on_minutes": default_on.record(), "min_off_minutes": default_off.record(),
+        "max_starts_per_hour": default_starts.record()})
+    manifest["compressor"] |= json_safe(start_summary(result.hvac_on, limits,
+                                                      profile.t_step_h,
+                                                      SpellState.initial(fleet).hvac_on))
     return RunOutput(fleet, profile, privacy, control, release, accounting, result, metrics,
                      manifest, public)
 
@@ -215,7 +223,10 @@ def compressor_summary(fleet: Fleet, limits: CompressorLimits, t_step_h: float
                                       | (limits.min_off_minutes > 0)).sum()),
         "buildings_from_fleet": int((~np.isnan(fleet.min_on_minutes)
                                      | ~np.isnan(fleet.min_off_minutes)).sum()),
-        "rule": "hard limits: a unit whose spell is shorter than its minimum keeps its state "
+        "max_starts_per_hour_min": float(limits.max_starts_per_hour.min(initial=np.inf)),
+        "buildings_with_start_limit": int(np.isfinite(limits.max_starts_per_hour).sum()),
+        "rule": "hard limits: a unit whose spell is shorter than its minimum keeps its state, "
+        "and an OFF unit whose starts of the last 60 minutes reach its maximum stays OFF "
         "(comfort stays soft; a violation while locked is lock_caused_violation_degh); a "
         "minimum that is not a multiple of the step rounds up to ceil(minimum / step) steps",
     }

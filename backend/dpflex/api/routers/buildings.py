@@ -42,6 +42,7 @@ BUILDING_UNITS = {
     "min_off_minutes": "min",
     "hvac_on_initial": "0/1",
     "spell_initial_minutes": "min",
+    "max_starts_per_hour": "1/h",
 }
 MAX_PAGE = 1000
 Limit = Annotated[int, Query(ge=1, le=MAX_PAGE, description="rows per page")]
