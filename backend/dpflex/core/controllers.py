@@ -23,6 +23,17 @@ MIN_STEP_WORK_LIMIT = 1_000_000
 _MIQP = MiqpSettings()  # the product's defaults live in MiqpSettings and ComfortWeights
 
 
+def _check_minimum_minutes(name: str, value: object) -> None:
+    """None (not given) or a number of minutes in [0, MAX_MIN_SPELL_MINUTES]."""
+    if value is None:
+        return
+    if not (isinstance(value, int | float) and not isinstance(value, bool)
+            and math.isfinite(value) and 0 <= value <= MAX_MIN_SPELL_MINUTES):
+        raise InvalidParameterError(
+            name, f"must be a number of minutes in [0, {MAX_MIN_SPELL_MINUTES:g}], "
+            f"got {value!r}")
+
+
 def _check_deadline_s(deadline: object) -> None:
     """``deadline_s``: None, or seconds in [0, MAX_SOLVE_TIME_LIMIT_S]."""
     if deadline is not None and not (
@@ -116,14 +127,7 @@ class ControlSpec:
                 f"got {self.solve_time_limit_s!r}"
             )
         for name in ("min_on_minutes_default", "min_off_minutes_default"):
-            value = getattr(self, name)
-            if value is None:
-                continue
-            if not (isinstance(value, int | float) and not isinstance(value, bool)
-                    and math.isfinite(value) and 0 <= value <= MAX_MIN_SPELL_MINUTES):
-                raise InvalidParameterError(
-                    name, f"must be a number of minutes in [0, {MAX_MIN_SPELL_MINUTES:g}], "
-                    f"got {value!r}")
+            _check_minimum_minutes(name, getattr(self, name))
         _check_deadline_s(self.deadline_s)
         work = self.step_work_limit
         if not (isinstance(work, int) and not isinstance(work, bool)
