@@ -21,7 +21,8 @@ export async function render(main) {
         help: "Columns: building_id, thermal_resistance_c_per_kw, thermal_capacitance_kwh_per_c, " +
           "hvac_power_kw, cop, solar_aperture_m2, internal_gain_kw, temp_min_c, temp_max_c, " +
           "temp_setpoint_c, temp_initial_c; optional: min_on_minutes, min_off_minutes " +
-          "(0-240 min, compressor protection), hvac_on_initial (0/1), spell_initial_minutes.",
+          "(0-240 min, compressor protection), hvac_on_initial (0/1), spell_initial_minutes, " +
+          "max_starts_per_hour (1-60).",
         onUploaded: () => refresh(),
       })),
     el("section", { "aria-labelledby": "fleet-fit-h" },

@@ -465,6 +465,21 @@ def test_it_accepts_the_range_ends_of_the_minimums(write_csv: WriteCsv) -> None:
     assert fleet.min_on_minutes.tolist() == [0.0] and fleet.min_off_minutes.tolist() == [240.0]
 
 
+def test_it_reads_the_maximum_of_starts_and_refuses_it_outside_1_to_60(
+    write_csv: WriteCsv,
+) -> None:
+    header = HEADER + ",max_starts_per_hour"
+    fleet = read_fleet_csv(write_csv(fleet_text(ROW_1 + ",3", ROW_2 + ",", header=header),
+                                     NAME))
+    np.testing.assert_array_equal(fleet.max_starts_per_hour, [3.0, np.nan])
+    out = fleet_to_csv(fleet)
+    assert out.splitlines()[0] == header
+    assert fleet_to_csv(read_fleet_csv(out.encode(), file_name="x.csv")) == out
+    for cell in ("0.5", "61", "many"):
+        err = rejected(write_csv, fleet_text(ROW_1 + ",3", ROW_2 + f",{cell}", header=header))
+        assert_where(err, 2, "max_starts_per_hour")
+
+
 def test_it_rejects_an_initial_state_other_than_0_or_1(write_csv: WriteCsv) -> None:
     err = rejected(write_csv, fleet_text(ROW_1 + ",0.5", header=HEADER + ",hvac_on_initial"))
     assert_where(err, 1, "hvac_on_initial")
