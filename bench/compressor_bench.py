@@ -6,7 +6,7 @@ time for every unit, 0, 10, 20 and 30 min, side by side in one process: tracking
 control-caused comfort violations (and the part held by a lock), starts per unit per
 day, spells, closed-loop wall time; for the MIQP controller and the greedy stack.
 Run alone with ``python -m bench.compressor_bench [--steps K]``; ``--starts`` measures
-instead a maximum of starts per hour (none, 3, 6; no minimum on/off time) into
+instead a maximum of starts per hour (none, 1, 2, 3, 6; no minimum on/off time) into
 ``results/compressor_starts.json``.
 """
 
@@ -34,7 +34,7 @@ MINIMUMS_MIN = (0.0, 10.0, 20.0, 30.0)
 DEFAULT_STEPS = 144  # the first day of the paper's three (432 steps in all)
 NOISE_SEED = 20180  # as bench.run_bench: every controller sees the same reference
 RESULTS = Path(__file__).parent / "results" / "compressor.json"
-STARTS_PER_HOUR = (None, 3.0, 6.0)  # None: no limit
+STARTS_PER_HOUR = (None, 1.0, 2.0, 3.0, 6.0)  # None: no limit; at 10-min steps 3 never binds
 STARTS_RESULTS = Path(__file__).parent / "results" / "compressor_starts.json"
 
 
