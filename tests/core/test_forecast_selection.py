@@ -392,8 +392,9 @@ def test_on_the_tuning_case_clear_sky_persistence_loses_and_auto_keeps_its_bound
 #: where clear-sky persistence loses to persistence at some lead. The budget (gain_z,
 #: stake) was set after the first seven and SERF 07-08 (where the previous gate, "the
 #: rule's picks gained anything", lost 0.0007 at lead 1: a gain of 0.13 kW let through
-#: a 5 kW loss). Over 40 such windows (listed in docs/forecasts.md) the lowest skill at
-#: any lead was -0.00007 (inside the stake), the mean +0.0002 to +0.0007 per lead.
+#: a 5 kW loss). Over 43 windows (listed in docs/forecasts.md) the lowest skill at any
+#: lead was -0.0001 (hourly SERF 07-14, inside its stake), the mean +0.0002 to +0.0007 per
+#: lead.
 UNSEEN_CLOUDY = [
     ("golden", "serf_east", "08-27", 3, 15),
     ("golden", "serf_east", "10-10", 3, 15),
