@@ -100,6 +100,16 @@ def test_a_fit_whose_lease_expired_is_requeued_and_a_live_one_is_left_alone(db, 
     assert _row(db, live).status == "running"
 
 
+def test_a_queued_fit_whose_message_was_lost_is_enqueued_again(db, queue, settings):
+    fit_id = _fit_job(db)
+    queue.flush()  # the message is lost (the queue was down when the API enqueued)
+    reap_once(db=db, queue=queue, settings=settings.model_copy(update={"orphan_after_s": 0.0}))
+    assert queue.pending_count() == 1 and _row(db, fit_id).status == "queued"
+    status = process_fit(db=db, fit_id=fit_id, owner=f"{os.uname().nodename}:1:w",
+                         lease_s=settings.lease_s, heartbeat_s=settings.heartbeat_s)
+    assert status == "succeeded"
+
+
 def test_a_worker_that_lost_its_lease_writes_nothing_and_the_next_worker_fits_it(db, queue,
                                                                                settings):
     fit_id = _fit_job(db)

@@ -66,6 +66,14 @@ def renew_lease(*, session: Session, fit_id: int, owner: str, now: datetime,
     return _rowcount(result) == 1
 
 
+def queued_fit_ids(*, session: Session, created_before: datetime) -> list[int]:
+    """Queued fits created before ``created_before``, oldest first."""
+    return [int(i) for i in session.scalars(
+        select(FleetFitRow.id).where(FleetFitRow.status == RunStatus.QUEUED.value,
+                                     FleetFitRow.created_at < created_before)
+        .order_by(FleetFitRow.id))]
+
+
 @dataclass(frozen=True)
 class FitReapReport:
     requeued: list[int]

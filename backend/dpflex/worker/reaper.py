@@ -13,6 +13,7 @@ every ``reaper_interval_s`` (and once at start), finds such runs in the database
 - a ``running`` fleet fit (``dpflex.services.fleet_fits``) whose lease expired or whose
   owner is gone likewise goes back to ``queued`` and is enqueued again, or fails
   (``WorkerLostError``, naming the attempts and the last owner) after ``max_attempts``;
+  a queued fit older than ``orphan_after_s`` while the queue is empty is enqueued again;
 - when the queue is empty but ``queued`` runs last enqueued more than
   ``orphan_after_s`` ago exist (their message was lost: the queue file was deleted, or
   Redis was down when the API enqueued), their ids are enqueued again.
@@ -110,6 +111,13 @@ def reap_once(*, db: Database, queue: RunQueue, settings: Settings) -> ReaperRep
             log.warning("run %s was queued but not on the queue; enqueued again", run_id)
             queue.enqueue(run_id)
         reenqueued = orphans
+        with db.read() as session:
+            fit_orphans = fit_repo.queued_fit_ids(session=session, created_before=cutoff)
+        for fit_id in fit_orphans:
+            if fit_id not in fits.requeued:
+                log.warning("fleet fit %s was queued but not on the queue; enqueued again",
+                            fit_id)
+                queue.enqueue_fit(fit_id)
     return ReaperReport(report.requeued, report.failed, reenqueued, report.cancelled,
                         fits.requeued, fits.failed)
 
