@@ -16,6 +16,7 @@ export const ACTIONS = [
   "upload", "run", "cancel", "delete", "demo_loaded", "release", "release_revoked",
   "budget_changed", "pv_source_created", "pv_source_changed",
   "live_session_created", "live_session_changed", "live_session_deleted",
+  "compressor_defaults_changed",
 ];
 
 /** An entry's detail as "key: value; key: value". */

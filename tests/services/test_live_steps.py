@@ -494,3 +494,22 @@ def test_a_claim_lasts_the_steps_deadline_on_top_of_the_lease(db):  # noqa: F811
     assert b.decide_due(now + timedelta(seconds=lease_s + 1)) == []  # A's deadline runs
     assert b.decide_due(now + timedelta(seconds=lease_s + deadline_s + 0.5)) == [(sid, 0)]
     assert step_row(db, sid, 0).attempts == 2
+
+
+def test_a_session_takes_the_organisations_compressor_defaults(db):  # noqa: F811
+    """The run path's precedence (docs/model.md, Compressor protection): a fleet row and a
+    control that give no minimum take the organisation's."""
+    from dpflex.services.audit import Actor
+    from dpflex.services.compressor_defaults import set_defaults
+
+    org = make_org(db)
+    set_defaults(db, org.org_id, actor=Actor(organisation_id=org.org_id, user_id=org.user_id,
+                                             name="admin"),
+                 min_on_minutes=20.0, min_off_minutes=30.0, max_starts_per_hour=2.0)
+    sid = create(db, org).id
+    with db.read() as session:
+        ctx = steps.load_context(session, sid)
+    assert ctx is not None
+    limits = steps.new_stepper(ctx).limits
+    assert np.all(limits.min_on_minutes == 20.0) and np.all(limits.min_off_minutes == 30.0)
+    assert np.all(limits.max_starts_per_hour == 2.0)

@@ -36,6 +36,7 @@ ACTIONS = (
     "live_session_created",
     "live_session_changed",
     "live_session_deleted",
+    "compressor_defaults_changed",
 )
 
 

@@ -37,7 +37,7 @@ import numpy.typing as npt
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from dpflex.core.compressor import CompressorLimits
+from dpflex.core.compressor import CompressorDefaults, CompressorLimits, resolve_default
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.errors import PrivacyBudgetExceededError
 from dpflex.core.fleet import Fleet
@@ -50,6 +50,7 @@ from dpflex.core.live.estimate import UnitStatus, classify, estimate_temperature
 from dpflex.core.live.stepper import LoopStepper, StepOutcome
 from dpflex.core.privacy import location_from_record, spec_from_record
 from dpflex.core.thermal import DiscreteThermalModel
+from dpflex.storage import accounts as account_repo
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import live_sessions as repo
 from dpflex.storage import pv_sources as source_repo
@@ -64,6 +65,7 @@ from dpflex.storage.models import (
     OrganisationRow,
 )
 
+from .compressor_defaults import defaults_of
 from .live_sessions import session_clock
 
 log = logging.getLogger(__name__)
@@ -99,6 +101,7 @@ class SessionContext:
     t_step_h: float
     model: DiscreteThermalModel
     location: tuple[float, float] | None
+    compressor: CompressorDefaults = field(default_factory=CompressorDefaults)
 
     @property
     def step(self) -> timedelta:
@@ -120,7 +123,13 @@ def load_context(session: Session, session_id: int) -> SessionContext | None:
         noise_kw=repo.noise_kw(row), public=repo.public_steps(row),
         control=ControlSpec(**row.control), t_step_h=t_step_h,
         model=DiscreteThermalModel.for_fleet(fleet, t_step_h),
-        location=location_from_record(row.privacy))
+        location=location_from_record(row.privacy),
+        compressor=_organisation_compressor(session, row.organisation_id))
+
+
+def _organisation_compressor(session: Session, organisation_id: int) -> CompressorDefaults:
+    org = account_repo.get_organisation(session=session, organisation_id=organisation_id)
+    return CompressorDefaults() if org is None else defaults_of(org)
 
 
 def new_stepper(ctx: SessionContext) -> LoopStepper:
@@ -132,8 +141,13 @@ def new_stepper(ctx: SessionContext) -> LoopStepper:
                                   actual_temp_outdoor_c=empty, actual_ghi_w_m2=empty,
                                   horizon_steps=control.horizon_steps, location=location)
     calendar = StepCalendar.of([ctx.clock.t(k) for k in range(ctx.row.steps)], ctx.t_step_h, 0)
-    limits = CompressorLimits.resolve(ctx.fleet, control.min_on_minutes_default,
-                                      control.min_off_minutes_default)
+    # the run path's precedence (docs/model.md, Compressor protection): the fleet's row,
+    # the control's default, the organisation's, no limit
+    org = ctx.compressor
+    limits = CompressorLimits.resolve(
+        ctx.fleet, resolve_default(control.min_on_minutes_default, org.min_on_minutes).value,
+        resolve_default(control.min_off_minutes_default, org.min_off_minutes).value,
+        resolve_default(None, org.max_starts_per_hour, float("inf")).value)
     return LoopStepper(ctx.fleet, ctx.t_step_h, control.build(), forecaster, calendar,
                        compressor=limits, robust_margin=control.robust_margin,
                        noise_kw=ctx.noise_kw)

@@ -22,7 +22,14 @@ from dpflex.core.closed_loop import (
     StepObserver,
     simulate_closed_loop,
 )
-from dpflex.core.compressor import CompressorLimits, minimum_steps
+from dpflex.core.compressor import (
+    CompressorDefaults,
+    CompressorLimits,
+    SpellState,
+    minimum_steps,
+    resolve_default,
+    start_summary,
+)
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.fleet import Fleet
 from dpflex.core.forecast import (
@@ -116,9 +123,14 @@ def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the wor
     progress: ProgressCallback | None = None,
     should_cancel: CancelCheck | None = None,
     on_step: StepObserver | None = None,
+    organisation_compressor: CompressorDefaults | None = None,
 ) -> RunOutput:
     """Release the reference for ``profile`` under ``privacy``, run the closed loop with
     ``control``, and describe the run in a manifest (``data`` describes the inputs).
+
+    ``organisation_compressor``: the organisation's compressor defaults, applied to the
+    units whose fleet row gives none where the run's control says none (the manifest's
+    ``compressor.defaults`` says which applied).
 
     ``history`` (measured steps before the run), ``uploaded`` (the operator's forecasts)
     and ``location`` (of the PV, for pvlib's clear sky) inform the forecaster only.
@@ -140,8 +152,12 @@ def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the wor
                                     steps_per_day_private=per_day_private)
     release = release_reference_kw(privacy, profile.pv_kw, public=public)
     forecaster = _forecaster(control, profile, history, uploaded, uploaded_source, location)
-    limits = CompressorLimits.resolve(fleet, control.min_on_minutes_default,
-                                      control.min_off_minutes_default)
+    org = organisation_compressor or CompressorDefaults()
+    default_on = resolve_default(control.min_on_minutes_default, org.min_on_minutes)
+    default_off = resolve_default(control.min_off_minutes_default, org.min_off_minutes)
+    default_starts = resolve_default(None, org.max_starts_per_hour, float("inf"))
+    limits = CompressorLimits.resolve(fleet, default_on.value, default_off.value,
+                                      default_starts.value)
     result = simulate_closed_loop(
         fleet, profile, release.reference_kw, control.build(), forecaster=forecaster,
         noise_kw=release.noise_kw, history=history, robust_margin=control.robust_margin,
@@ -164,6 +180,12 @@ def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the wor
     manifest["privacy"]["public_steps"] = public_steps_record(public, public_location)
     manifest["forecast"] = json_safe(forecast_summary(profile, result, metrics, perfect, history))
     manifest["compressor"] = json_safe(compressor_summary(fleet, limits, profile.t_step_h))
+    manifest["compressor"]["defaults"] = json_safe({  # no maximum of starts: null
+        "min_on_minutes": default_on.record(), "min_off_minutes": default_off.record(),
+        "max_starts_per_hour": default_starts.record()})
+    manifest["compressor"] |= json_safe(start_summary(result.hvac_on, limits,
+                                                      profile.t_step_h,
+                                                      SpellState.initial(fleet).hvac_on))
     return RunOutput(fleet, profile, privacy, control, release, accounting, result, metrics,
                      manifest, public)
 
@@ -201,7 +223,10 @@ def compressor_summary(fleet: Fleet, limits: CompressorLimits, t_step_h: float
                                       | (limits.min_off_minutes > 0)).sum()),
         "buildings_from_fleet": int((~np.isnan(fleet.min_on_minutes)
                                      | ~np.isnan(fleet.min_off_minutes)).sum()),
-        "rule": "hard limits: a unit whose spell is shorter than its minimum keeps its state "
+        "max_starts_per_hour_min": float(limits.max_starts_per_hour.min(initial=np.inf)),
+        "buildings_with_start_limit": int(np.isfinite(limits.max_starts_per_hour).sum()),
+        "rule": "hard limits: a unit whose spell is shorter than its minimum keeps its state, "
+        "and an OFF unit whose starts of the last 60 minutes reach its maximum stays OFF "
         "(comfort stays soft; a violation while locked is lock_caused_violation_degh); a "
         "minimum that is not a multiple of the step rounds up to ceil(minimum / step) steps",
     }

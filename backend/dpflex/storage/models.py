@@ -95,6 +95,11 @@ class OrganisationRow(Base):
     #: the delta of the budget: a window's spends are composed (PLD) at this delta [-]
     privacy_delta: Mapped[float] = mapped_column(Double, default=DEFAULT_PRIVACY_DELTA,
                                                  server_default=str(DEFAULT_PRIVACY_DELTA))
+    #: compressor protection's defaults for units whose fleet row and run give none: the
+    #: minimum on and off time [min] and the most starts per hour [1/h]; None: no default
+    compressor_min_on_minutes: Mapped[float | None] = mapped_column(Double)
+    compressor_min_off_minutes: Mapped[float | None] = mapped_column(Double)
+    compressor_max_starts_per_hour: Mapped[float | None] = mapped_column(Double)
 
 
 class UserRow(Base):
@@ -249,6 +254,7 @@ class BuildingRow(Base):
     min_off_minutes: Mapped[float | None] = mapped_column(Double, nullable=True)
     hvac_on_initial: Mapped[float | None] = mapped_column(Double, nullable=True)
     spell_initial_minutes: Mapped[float | None] = mapped_column(Double, nullable=True)
+    max_starts_per_hour: Mapped[float | None] = mapped_column(Double, nullable=True)
 
     fleet: Mapped[FleetRow] = relationship(back_populates="buildings")
 
@@ -551,6 +557,11 @@ class FleetFitRow(Base):
     fleet_id: Mapped[int | None] = mapped_column(ForeignKey("fleets.id", ondelete="SET NULL"))
     created_at: Mapped[datetime] = mapped_column(_TZ)
     finished_at: Mapped[datetime | None] = mapped_column(_TZ)
+    #: the lease of the worker fitting it (like a run's: renewed by a heartbeat; the
+    #: reaper re-queues or fails a running fit whose lease expired or whose worker died)
+    lease_owner: Mapped[str | None] = mapped_column(String(200))
+    lease_expires_at: Mapped[datetime | None] = mapped_column(_TZ)
+    attempts: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
 
 
 class LiveSessionStatus(enum.StrEnum):
