@@ -14,7 +14,18 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/pip install --quiet -c constraints.txt -e '.[dev,bench]'
 	touch $(STAMP)
 
+# The JavaScript lint (eslint, at the versions package-lock.json pins) for `make lint`:
+# Node.js 20 or newer and npm. `make install` installs it where npm is on PATH (the
+# product itself needs no Node: `make run` works without it); `make lint` requires it.
+NODE_STAMP := node_modules/.installed
+$(NODE_STAMP): package.json package-lock.json
+	@command -v npm >/dev/null 2>&1 || { echo "needs Node.js 20+ and npm on PATH (the JavaScript lint)"; exit 2; }
+	npm ci --no-audit --no-fund --loglevel=error
+	touch $(NODE_STAMP)
+
 install: $(STAMP)
+	@if command -v npm >/dev/null 2>&1; then $(MAKE) --no-print-directory $(NODE_STAMP); \
+	else echo "make: no npm on PATH: the JavaScript lint (make lint) needs Node.js 20+ and npm"; fi
 
 # Pin constraints.txt to the versions installed in .venv (the whole dependency tree of
 # dpflex[dev,bench]). After changing a requirement in pyproject.toml, or to move to newer
@@ -34,10 +45,12 @@ run: install
 	@echo "dpflex: serving on http://$(HOST):$(PORT) (API docs at /docs); Ctrl-C stops it"
 	$(BIN)/dpflex serve --host $(HOST) --port $(PORT)
 
-# ruff, and the layers' import contracts of pyproject.toml ([tool.importlinter])
-lint: install
+# ruff, the layers' import contracts of pyproject.toml ([tool.importlinter]) and eslint
+# on the dashboard's JavaScript (eslint.config.js)
+lint: install $(NODE_STAMP)
 	$(BIN)/ruff check backend tests tools $(wildcard bench)
 	$(BIN)/lint-imports
+	npx --no-install eslint frontend
 
 types: install
 	$(BIN)/mypy
@@ -73,4 +86,4 @@ mutation: install
 	nice -n 10 $(BIN)/python -m bench.mutation $(MODULES)
 
 clean:
-	rm -rf $(VENV) runs .mutation
+	rm -rf $(VENV) runs .mutation node_modules

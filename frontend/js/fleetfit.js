@@ -115,7 +115,7 @@ export function fitPanel({ onFitted }) {
       progress.value = job.progress.buildings_fitted;
       status.textContent = `Fit ${job.id} ${job.status}: ${job.progress.buildings_fitted} of ${total} buildings fitted.`;
       if (job.status === "succeeded" || job.status === "failed") break;
-      await new Promise((resolve) => setTimeout(resolve, POLL_MS));
+      await new Promise((resolve) => { setTimeout(resolve, POLL_MS); });
       job = await api(`/api/fleets/fit/${job.id}`);
     }
     submit.disabled = false;

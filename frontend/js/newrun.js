@@ -29,7 +29,7 @@ const FIELD_INPUT = {
   "privacy.sensitivity_kw": "run-sensitivity", "privacy.delta": "run-delta",
   "privacy.seed": "run-seed", "control.controller": "run-controller",
   "control.forecast": "run-forecast", "control.value_of_information": "run-voi",
-  ...Object.fromEntries(CONTROL_FIELDS.map(([id, field]) => [`control.${field}`, id])),
+  ...Object.fromEntries(CONTROL_FIELDS.map(([id, name]) => [`control.${name}`, id])),
 };
 
 let controlDefaults = null;
