@@ -2,16 +2,18 @@
 // (changing it ends every session of yours, this one too), the organisation's privacy
 // budget and its PV sources (admins set them).
 
-import { api, currentSession, rememberSession } from "./api.js";
+import { api, currentSession, isAborted, latestOnly, rememberSession } from "./api.js";
 import { showError } from "./notice.js";
 import { budgetPanel, sourcesPanel } from "./releases.js";
+import { dataTable } from "./table.js";
 import { confirmButton, el, fmtDate, setChildren } from "./util.js";
 
 const SCOPE_OF_ROLE = { viewer: ["read"], operator: ["read", "operate"],
                         admin: ["read", "operate", "admin"] };
 
-export async function render(main, { search } = {}) {
+export async function render(main, { search, signal } = {}) {
   const session = await currentSession();
+  const askKeys = latestOnly(signal);  // a refresh after a change replaces one still on its way
   // a first password (signed in with the one-time link) replaces none, so it revokes no key
   const firstPassword = !session.user.has_password;
   const scopes = SCOPE_OF_ROLE[session.user.role] || ["read"];
@@ -104,8 +106,9 @@ export async function render(main, { search } = {}) {
 
   async function refresh() {
     try {
-      renderKeys(await api("/api/keys"));
+      renderKeys(await api("/api/keys", { signal: askKeys() }));
     } catch (err) {
+      if (isAborted(err)) return;
       setChildren(list, el("p", { class: "error-detail" }, err.message));
     }
   }
@@ -115,24 +118,21 @@ export async function render(main, { search } = {}) {
       setChildren(list, el("p", { class: "hint" }, "No keys yet."));
       return;
     }
-    const rows = keys.map((k) => el("tr", { dataset: { key: k.id } },
-      el("td", {}, el("code", {}, `dpf_${k.id}_…`)),
-      el("td", {}, k.scope),
-      el("td", {}, k.label || ""),
-      el("td", {}, k.user_email),
-      el("td", {}, fmtDate(k.created_at)),
-      el("td", {}, k.expires_at ? fmtDate(k.expires_at) : "never"),
-      el("td", {}, k.last_used_at ? fmtDate(k.last_used_at) : "not yet"),
-      el("td", {}, k.revoked_at ? `revoked ${fmtDate(k.revoked_at)}` : k.active ? "active"
-        : "expired"),
-      el("td", {}, k.active ? confirmButton("Revoke", "Really revoke?", async () => {
+    setChildren(list, dataTable(keys, [
+      { head: "Key", cell: (k) => el("code", {}, `dpf_${k.id}_…`) },
+      { head: "Scope", cell: (k) => k.scope },
+      { head: "Label", cell: (k) => k.label || "" },
+      { head: "User", cell: (k) => k.user_email },
+      { head: "Created", cell: (k) => fmtDate(k.created_at) },
+      { head: "Expires", cell: (k) => (k.expires_at ? fmtDate(k.expires_at) : "never") },
+      { head: "Last used", cell: (k) => (k.last_used_at ? fmtDate(k.last_used_at) : "not yet") },
+      { head: "State", cell: (k) => (k.revoked_at ? `revoked ${fmtDate(k.revoked_at)}`
+        : k.active ? "active" : "expired") },
+      { head: "", cell: (k) => (k.active ? confirmButton("Revoke", "Really revoke?", async () => {
         await api(`/api/keys/${k.id}`, { method: "DELETE" });
         refresh();
-      }, { "data-revoke": k.id }) : "")));
-    setChildren(list, el("div", { class: "table-scroll" }, el("table", { class: "data", id: "keys-table" },
-      el("thead", {}, el("tr", {}, ...["Key", "Scope", "Label", "User", "Created", "Expires",
-        "Last used", "State", ""].map((h) => el("th", { scope: "col" }, h)))),
-      el("tbody", {}, ...rows))));
+      }, { "data-revoke": k.id }) : "") },
+    ], { id: "keys-table", row: (k) => ({ dataset: { key: k.id } }) }));
   }
 
   refresh();

@@ -2,6 +2,13 @@
 // raised as an ApiError whose message says in plain words what the server said.
 // Writes carry the session's CSRF token (X-CSRF-Token, from GET /api/session); a 401
 // (not signed in, or the session ended) sends the visitor to the sign-in page.
+//
+// Stale answers are dropped one way only: the request is aborted. Every view gets an
+// AbortSignal from the router that aborts when the view is left (context.signal), and a
+// request that a newer one replaces (a filter changed, another run or chart picked) takes
+// its signal from latestOnly(), which aborts the one before. An aborted request rejects
+// with an AbortError (isAborted(err)), also when its answer had already arrived, so a slow
+// earlier answer never overwrites a later one.
 
 let serverOffsetMs = 0;
 
@@ -101,12 +108,37 @@ export async function api(path, { method = "GET", json, form, signal, anonymous 
     let body = null;
     try { body = JSON.parse(text); } catch { body = null; }
     if (response.status === 401 && !anonymous) toSignIn();
+    signal?.throwIfAborted();
     throw new ApiError(response.status, body, describeError(response.status, body, text));
   }
   if (onHeaders) onHeaders(response.headers);  // e.g. a list's X-Total-Count
   if (response.status === 204) return null;
   const type = response.headers.get("content-type") || "";
-  return type.includes("json") ? response.json() : response.text();
+  const answer = await (type.includes("json") ? response.json() : response.text());
+  signal?.throwIfAborted();  // replaced while its body was read: dropped all the same
+  return answer;
+}
+
+/** True when `err` is the rejection of an aborted request (a left view, a replaced ask). */
+export function isAborted(err) {
+  return err?.name === "AbortError";
+}
+
+/**
+ * The signals of requests that replace each other: every call of the returned function
+ * aborts the request of the call before and returns the signal for the next one, which
+ * `within` (e.g. the view's signal) aborts too; its `drop()` aborts the last one, asking
+ * nothing new (what it would answer is no longer shown).
+ */
+export function latestOnly(within = null) {
+  let controller = null;
+  const next = () => {
+    controller?.abort();
+    controller = new AbortController();
+    return within ? AbortSignal.any([within, controller.signal]) : controller.signal;
+  };
+  next.drop = () => { controller?.abort(); controller = null; };
+  return next;
 }
 
 let sessionPromise = null;

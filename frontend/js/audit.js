@@ -3,8 +3,9 @@
 // server (GET /api/audit, its total in X-Total-Count). The filters live in the address
 // (/audit?action=sign_in&actor=op%40&offset=20), so a view can be shared.
 
-import { api, currentSession, query } from "./api.js";
+import { api, currentSession, isAborted, latestOnly, query } from "./api.js";
 import { adminsOnly } from "./users.js";
+import { dataTable } from "./table.js";
 import { debounce, el, fmt, fmtDate, setChildren } from "./util.js";
 
 export const PAGE_SIZE = 25;
@@ -24,7 +25,7 @@ function detailText(detail) {
     `${k}: ${v !== null && typeof v === "object" ? JSON.stringify(v) : v}`).join("; ");
 }
 
-export async function render(main, { search }) {
+export async function render(main, { search, signal }) {
   const session = await currentSession();
   const state = {
     action: ACTIONS.includes(search.get("action")) ? search.get("action") : "",
@@ -51,19 +52,17 @@ export async function render(main, { search }) {
     return p;
   }
 
-  let latest = 0;  // a newer filter wins over an older answer still on its way
+  const ask = latestOnly(signal);  // a newer filter aborts the request still on its way
 
   async function load() {
-    const mine = ++latest;
     const p = params();
     const shown = { ...p };
     if (shown.limit === PAGE_SIZE) delete shown.limit;
     if (!shown.offset) delete shown.offset;
     history.replaceState({}, "", `/audit${query(shown)}`);
     let total = 0;
-    const entries = await api(`/api/audit${query(p)}`, {
+    const entries = await api(`/api/audit${query(p)}`, { signal: ask(),
       onHeaders: (h) => { total = Number(h.get("x-total-count")); } });
-    if (mine !== latest) return;
     if (!entries.length && total > 0 && state.offset > 0) {  // past the end: go back one page
       state.offset = Math.max(0, Math.floor((total - 1) / state.limit) * state.limit);
       await load();
@@ -78,7 +77,7 @@ export async function render(main, { search }) {
     try {
       await load();
     } catch (err) {
-      setChildren(table, el("p", { class: "error-detail" }, err.message));
+      if (!isAborted(err)) setChildren(table, el("p", { class: "error-detail" }, err.message));
     }
   }
 
@@ -100,16 +99,14 @@ export async function render(main, { search }) {
         ? "No entry matches these filters." : "The audit log is empty."));
       return;
     }
-    setChildren(table, el("div", { class: "table-scroll" }, el("table", { class: "data audit" },
-      el("thead", {}, el("tr", {}, ["time", "actor", "action", "target", "detail", "from"]
-        .map((h) => el("th", { scope: "col" }, h)))),
-      el("tbody", {}, entries.map((e) => el("tr", { dataset: { entry: e.id, action: e.action } },
-        el("td", { class: "when" }, fmtDate(e.created_at, { seconds: true })),
-        el("td", { class: "actor" }, e.actor),
-        el("td", { class: "action" }, e.action),
-        el("td", { class: "target" }, e.target || ""),
-        el("td", { class: "detail" }, detailText(e.detail)),
-        el("td", { class: "from" }, e.client_addr || "")))))));
+    setChildren(table, dataTable(entries, [
+      { head: "time", class: "when", cell: (e) => fmtDate(e.created_at, { seconds: true }) },
+      { head: "actor", class: "actor", cell: (e) => e.actor },
+      { head: "action", class: "action", cell: (e) => e.action },
+      { head: "target", class: "target", cell: (e) => e.target || "" },
+      { head: "detail", class: "detail", cell: (e) => detailText(e.detail) },
+      { head: "from", class: "from", cell: (e) => e.client_addr || "" },
+    ], { class: "audit", row: (e) => ({ dataset: { entry: e.id, action: e.action } }) }));
   }
 
   try {  // the first page, or the API's 403 said as "admins only"

@@ -2,8 +2,9 @@
 // page which buildings left their comfort band (when, by how much) with one building's
 // trace (indoor temperature against its band, HVAC on/off) drawn on click.
 
-import { api, query } from "./api.js";
+import { api, isAborted, latestOnly, query } from "./api.js";
 import { renderFigure } from "./charts.js";
+import { dataTable } from "./table.js";
 import { el, fmt, fmtDate, plural, setChildren } from "./util.js";
 
 const PAGE = 50;
@@ -41,12 +42,14 @@ function pager(id, offset, limit, total, go) {
 }
 
 /** /fleets/{id}: the fleet's buildings, PAGE at a time. */
-export async function render(main, { params, search }) {
+export async function render(main, { params, search, signal }) {
   const id = Number(params[0]);
+  const askPage = latestOnly(signal);  // the page asked last is the one shown
   let fleet;
   try {
-    fleet = await api(`/api/fleets/${id}`);
+    fleet = await api(`/api/fleets/${id}`, { signal });
   } catch (err) {  // e.g. a deleted fleet: said as the run page says it, with a way back
+    if (isAborted(err)) throw err;
     setChildren(main, el("h1", {}, `Fleet ${id}`),
       el("p", { class: "error-detail" }, err.message),
       el("p", {}, el("a", { href: "/fleets" }, "Back to the fleets")));
@@ -62,17 +65,21 @@ export async function render(main, { params, search }) {
       "compressor and the state it starts a run in (– : the organisation's default)."),
     holder);
   async function show(offset) {
-    const page = await api(`/api/fleets/${id}/buildings${query({ limit: PAGE, offset })}`);
+    let page;
+    try {
+      page = await api(`/api/fleets/${id}/buildings${query({ limit: PAGE, offset })}`, { signal: askPage() });
+    } catch (err) {
+      if (isAborted(err)) return;
+      throw err;
+    }
     const u = page.units;
     setChildren(holder,
       pager("buildings-pager", offset, PAGE, page.total, show),
-      el("div", { class: "table-scroll" }, el("table", { class: "data buildings" },
-        el("caption", {}, `Buildings ${fmt(offset + 1, 0)}–${fmt(offset + page.buildings.length, 0)} of ${fmt(page.total, 0)}`),
-        el("thead", {}, el("tr", {}, el("th", { scope: "col" }, "building"),
-          COLUMNS.map(([f, h]) => el("th", { scope: "col", class: "num" }, `${h} [${u[f]}]`)))),
-        el("tbody", {}, page.buildings.map((b) => el("tr", { dataset: { building: b.building_id } },
-          el("th", { scope: "row" }, b.building_id),
-          COLUMNS.map(([f, , digits]) => el("td", { class: "num" }, fmt(b[f], digits)))))))));
+      dataTable(page.buildings, [
+        { head: "building", rowHeader: true, cell: (b) => b.building_id },
+        ...COLUMNS.map(([f, h, digits]) => ({ head: `${h} [${u[f]}]`, num: true, cell: (b) => fmt(b[f], digits) })),
+      ], { class: "buildings", row: (b) => ({ dataset: { building: b.building_id } }),
+      caption: `Buildings ${fmt(offset + 1, 0)}–${fmt(offset + page.buildings.length, 0)} of ${fmt(page.total, 0)}` }));
     main.dataset.state = "ready";
   }
   await show(Math.max(0, Number(search.get("offset")) || 0));
@@ -82,7 +89,9 @@ export async function render(main, { params, search }) {
  * The run page's section: buildings that left their band (worst first, paged), and the
  * trace of the building clicked. Only for a succeeded run.
  */
-export function violationsSection(run) {
+export function violationsSection(run, signal = null) {
+  const askPage = latestOnly(signal);  // the list and the trace asked last are shown
+  const askTrace = latestOnly(signal);
   const summary = el("p", { id: "violations-summary", class: "hint" }, "Loading the buildings…");
   const table = el("div", { id: "violations-table" });
   const trace = el("div", { id: "chart-building", class: "chart-box", hidden: true,
@@ -105,8 +114,9 @@ export function violationsSection(run) {
     let page;
     try {
       page = await api(`/api/runs/${run.id}/violations${query({ show: showAll.value,
-        limit: VIOLATIONS_PAGE, offset })}`);
+        limit: VIOLATIONS_PAGE, offset })}`, { signal: askPage() });
     } catch (err) {
+      if (isAborted(err)) return;
       setChildren(summary, err.message);
       summary.className = "hint error-detail";
       return;
@@ -117,34 +127,33 @@ export function violationsSection(run) {
     if (!page.total) { setChildren(table); return; }
     setChildren(table,
       pager("violations-pager", offset, VIOLATIONS_PAGE, page.total, (o) => { offset = o; load(); }),
-      el("div", { class: "table-scroll" }, el("table", { class: "data violations" },
-        el("thead", {}, el("tr", {}, ["building", "band [°C]", "steps outside", "first outside",
-          "last outside", "max above [°C]", "max below [°C]", "outside [°C·h]"]
-          .map((h, i) => el("th", { scope: "col", class: i >= 5 || i === 2 ? "num" : null }, h)))),
-        el("tbody", {}, page.rows.map((b) => el("tr", { dataset: { building: b.building_id },
-          class: b.steps_outside ? "bad" : null },
-          el("th", { scope: "row" }, el("button", { type: "button", class: "link-button",
-            "aria-label": `Show the trace of building ${b.building_id}`,
-            onclick: () => showTrace(b.building_id) }, b.building_id)),
-          el("td", {}, `${fmt(b.temp_min_c, 2)}–${fmt(b.temp_max_c, 2)}`),
-          el("td", { class: "num" }, `${b.steps_outside} (${b.steps_above} hot, ${b.steps_below} cold)`),
-          el("td", {}, fmtDate(b.first_outside, { site: "own" })),
-          el("td", {}, fmtDate(b.last_outside, { site: "own" })),
-          el("td", { class: "num" }, fmt(b.max_above_c, 3)),
-          el("td", { class: "num" }, fmt(b.max_below_c, 3)),
-          el("td", { class: "num" }, fmt(b.violation_degh, 3))))))));
+      dataTable(page.rows, [
+        { head: "building", rowHeader: true, cell: (b) => el("button", { type: "button", class: "link-button",
+          "aria-label": `Show the trace of building ${b.building_id}`,
+          onclick: () => showTrace(b.building_id) }, b.building_id) },
+        { head: "band [°C]", cell: (b) => `${fmt(b.temp_min_c, 2)}–${fmt(b.temp_max_c, 2)}` },
+        { head: "steps outside", num: true,
+          cell: (b) => `${b.steps_outside} (${b.steps_above} hot, ${b.steps_below} cold)` },
+        { head: "first outside", cell: (b) => fmtDate(b.first_outside, { site: "own" }) },
+        { head: "last outside", cell: (b) => fmtDate(b.last_outside, { site: "own" }) },
+        { head: "max above [°C]", num: true, cell: (b) => fmt(b.max_above_c, 3) },
+        { head: "max below [°C]", num: true, cell: (b) => fmt(b.max_below_c, 3) },
+        { head: "outside [°C·h]", num: true, cell: (b) => fmt(b.violation_degh, 3) },
+      ], { class: "violations",
+        row: (b) => ({ dataset: { building: b.building_id }, class: b.steps_outside ? "bad" : null }) }));
   }
 
   async function showTrace(buildingId) {
     trace.hidden = false;
     trace.dataset.building = buildingId;
     try {
-      const out = await api(`/api/runs/${run.id}/buildings/${encodeURIComponent(buildingId)}/trace`);
-      if (trace.dataset.building !== buildingId) return;  // another building was clicked since
+      const out = await api(`/api/runs/${run.id}/buildings/${encodeURIComponent(buildingId)}/trace`,
+        { signal: askTrace() });
       await renderFigure(trace, out.figure,
         `Building ${buildingId}: indoor temperature in °C against its comfort band, and HVAC on or off, over time`);
       trace.dataset.drawn = buildingId;
     } catch (err) {
+      if (isAborted(err)) return;  // another building was clicked since
       setChildren(trace, el("p", { class: "error-detail" }, err.message));
     }
   }

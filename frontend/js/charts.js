@@ -98,5 +98,7 @@ export const renderCompare = (el, fig) => renderFigure(
 /** Release the Plotly resources of the charts inside `root` (when a view is left). */
 export function purgeCharts(root) {
   if (!window.Plotly) return;
-  for (const el of root.querySelectorAll(".js-plotly-plot")) window.Plotly.purge(el);
+  const charts = [...root.querySelectorAll(".js-plotly-plot")];
+  if (root.classList?.contains("js-plotly-plot")) charts.push(root);
+  for (const el of charts) window.Plotly.purge(el);
 }

@@ -1,9 +1,10 @@
 // Compare: pick two or more succeeded runs (e.g. an epsilon sweep) and see tracking RMSE
 // and noise scale against epsilon, and their key figures side by side.
 
-import { api, query } from "./api.js";
+import { api, isAborted, query } from "./api.js";
 import { navigate } from "./router.js";
 import { purgeCharts, renderCompare } from "./charts.js";
+import { dataTable } from "./table.js";
 import { el, fmt, fmtDate, fmtUnit, setChildren } from "./util.js";
 
 const ROWS = [
@@ -31,7 +32,7 @@ const ROWS = [
   ["solve time total [s]", (r) => fmt(r.metrics?.solve_time_total_s, 2)],
 ];
 
-export async function render(main, { search }) {
+export async function render(main, { search, signal }) {
   const picked = new Set((search.get("runs") || "").split(",").map(Number).filter(Boolean));
   const chooser = el("div", { id: "compare-chooser" }, el("p", { class: "hint" }, "Loading runs…"));
   const status = el("p", { class: "compare-status", role: "status", "aria-live": "polite" });
@@ -43,7 +44,7 @@ export async function render(main, { search }) {
       "(launch one from ", el("a", { href: "/new-run" }, "New run"), " with several ε)."),
     chooser, status, chart, table);
 
-  const runs = await api("/api/runs?status=succeeded&limit=500");
+  const runs = await api("/api/runs?status=succeeded&limit=500", { signal });
   if (!runs.length) {
     setChildren(chooser, el("p", { class: "hint" }, "No succeeded runs yet."));
     return undefined;
@@ -69,7 +70,7 @@ export async function render(main, { search }) {
   if (picked.size >= 2) {
     status.textContent = "Loading the comparison…";
     try {
-      const body = await api(`/api/compare${query({ run_ids: [...picked] })}`);
+      const body = await api(`/api/compare${query({ run_ids: [...picked] })}`, { signal });
       const shared = body.shared_steps;
       const own = new Map(shared.per_run.map((p) => [p.run_id, p]));
       status.textContent = `Tracking is judged on the ${shared.steps} steps all these runs share ` +
@@ -80,17 +81,18 @@ export async function render(main, { search }) {
       chart.dataset.export = `compare_runs_${[...picked].sort((a, b) => a - b).join("_")}`;
       await renderCompare(chart, body.figure);
       const ordered = [...body.runs].sort((a, b) => a.privacy.epsilon - b.privacy.epsilon);
-      setChildren(table, el("div", { class: "table-scroll" }, el("table", { class: "data compare" },
-        el("caption", {}, "Side by side, sorted by ε"),
-        el("thead", {}, el("tr", {}, el("th", { scope: "col" }, ""),
-          ordered.map((r) => el("th", { scope: "col" }, el("a", { href: `/runs/${r.id}` }, `run #${r.id}`))))),
-        el("tbody", {}, ROWS.map(([label, get]) => el("tr", {},
-          el("th", { scope: "row" }, label), ordered.map((r) => el("td", { class: "num" }, get(r, own.get(r.id))))))))));
+      // one row per figure, one column per run
+      setChildren(table, dataTable(ROWS, [
+        { head: "", rowHeader: true, cell: ([label]) => label },
+        ...ordered.map((r) => ({ head: el("a", { href: `/runs/${r.id}` }, `run #${r.id}`),
+          num: true, cell: ([, get]) => get(r, own.get(r.id)) })),
+      ], { class: "compare", caption: "Side by side, sorted by ε" }));
     } catch (err) {
+      if (isAborted(err)) return undefined;
       status.textContent = err.message;
     }
   } else if (picked.size === 1) {
     status.textContent = "Choose at least one more run.";
   }
-  return () => purgeCharts(main);
+  return () => purgeCharts(chart);
 }

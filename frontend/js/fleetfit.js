@@ -4,6 +4,7 @@
 
 import { api, ApiError } from "./api.js";
 import { renderFigure } from "./charts.js";
+import { dataTable } from "./table.js";
 import { el, fmt, plural, setChildren } from "./util.js";
 
 const POLL_MS = 1000;
@@ -17,29 +18,24 @@ function estimate(params, key, digits) {
 
 /** The fit report as a table; clicking a row (or its button) draws that building. */
 export function reportTable(report, onPick) {
-  const head = ["building", "R [°C/kW]", "C [kWh/°C]", "time constant R·C [h]",
-    "one-step RMSE [°C]", "24-h RMSE [°C]", "band [°C]", "verdict", "in fleet"];
-  return el("div", { class: "table-scroll" }, el("table", { class: "data fit-report" },
-    el("caption", {}, `Fit report: ${report.counts.usable} usable, `
+  return dataTable(report.buildings, [
+    { head: "building", rowHeader: true, cell: (b) => el("button", { type: "button", class: "link",
+      "aria-label": `Show the fit of building ${b.building_id}` }, b.building_id) },
+    { head: "R [°C/kW]", num: true, cell: (b) => estimate(b.params, "thermal_resistance_c_per_kw", 3) },
+    { head: "C [kWh/°C]", num: true, cell: (b) => estimate(b.params, "thermal_capacitance_kwh_per_c", 2) },
+    { head: "time constant R·C [h]", num: true, cell: (b) => estimate(b.params, "tau_h", 1) },
+    { head: "one-step RMSE [°C]", num: true, cell: (b) => fmt(b.one_step_rmse_c, 3) },
+    { head: "24-h RMSE [°C]", num: true, cell: (b) => fmt(b.open_loop_24h_rmse_c, 3) },
+    { head: "band [°C]", attrs: (b) => ({ title: b.band.source }),
+      cell: (b) => `${fmt(b.band.temp_min_c, 2)}–${fmt(b.band.temp_max_c, 2)}` },
+    { head: "verdict", attrs: (b) => ({ title: b.reasons.join("; ") }), cell: (b) => [b.verdict,
+      b.reasons.length ? el("span", { class: "hint" }, `: ${b.reasons.join("; ")}`) : null] },
+    { head: "in fleet", cell: (b) => (b.in_fleet ? "yes" : "no") },
+  ], { class: "fit-report",
+    caption: `Fit report: ${report.counts.usable} usable, `
       + `${report.counts["poorly identified"]} poorly identified, ${report.counts.rejected} rejected`
-      + ` of ${report.n_buildings}; the fleet keeps ${report.kept.length}.`),
-    el("thead", {}, el("tr", {}, head.map((h) => el("th", { scope: "col" }, h)))),
-    el("tbody", {}, report.buildings.map((b) => {
-      const row = el("tr", { dataset: { building: b.building_id }, class: "clickable" },
-        el("th", { scope: "row" }, el("button", { type: "button", class: "link",
-          "aria-label": `Show the fit of building ${b.building_id}` }, b.building_id)),
-        el("td", { class: "num" }, estimate(b.params, "thermal_resistance_c_per_kw", 3)),
-        el("td", { class: "num" }, estimate(b.params, "thermal_capacitance_kwh_per_c", 2)),
-        el("td", { class: "num" }, estimate(b.params, "tau_h", 1)),
-        el("td", { class: "num" }, fmt(b.one_step_rmse_c, 3)),
-        el("td", { class: "num" }, fmt(b.open_loop_24h_rmse_c, 3)),
-        el("td", { title: b.band.source }, `${fmt(b.band.temp_min_c, 2)}–${fmt(b.band.temp_max_c, 2)}`),
-        el("td", { title: b.reasons.join("; ") }, b.verdict,
-          b.reasons.length ? el("span", { class: "hint" }, `: ${b.reasons.join("; ")}`) : null),
-        el("td", {}, b.in_fleet ? "yes" : "no"));
-      row.addEventListener("click", () => onPick(b));
-      return row;
-    }))));
+      + ` of ${report.n_buildings}; the fleet keeps ${report.kept.length}.`,
+    row: (b) => ({ dataset: { building: b.building_id }, class: "clickable", onclick: () => onPick(b) }) });
 }
 
 /** One building's held-out days: measured against simulated indoor temperature. */

@@ -1,13 +1,15 @@
 // Fleets: upload (picker or drag-and-drop, preview, errors at row and column), list,
 // download, delete.
 
-import { api } from "./api.js";
+import { api, isAborted, latestOnly } from "./api.js";
 import { fitPanel } from "./fleetfit.js";
 import { showError } from "./notice.js";
+import { dataTable } from "./table.js";
 import { uploadPanel } from "./upload.js";
 import { confirmButton, el, fmt, fmtDate, setChildren } from "./util.js";
 
-export async function render(main) {
+export async function render(main, { signal }) {
+  const ask = latestOnly(signal);  // a refresh after a change replaces one still on its way
   const list = el("div", { id: "fleet-list" }, el("p", { class: "hint" }, "Loading fleets…"));
   setChildren(main,
     el("h1", {}, "Fleets"),
@@ -32,9 +34,10 @@ export async function render(main) {
 
   async function refresh() {
     try {
-      const fleets = await api("/api/fleets");
+      const fleets = await api("/api/fleets", { signal: ask() });
       renderList(fleets);
     } catch (err) {
+      if (isAborted(err)) return;
       setChildren(list, el("p", { class: "error-detail" }, err.message));
     }
   }
@@ -45,30 +48,27 @@ export async function render(main) {
         "the demo from ", el("a", { href: "/new-run" }, "New run"), "."));
       return;
     }
-    setChildren(list, el("div", { class: "table-scroll" }, el("table", { class: "data" },
-      el("thead", {}, el("tr", {},
-        ["id", "name", "buildings", "total HVAC power [kW]", "file", "uploaded", "actions"]
-          .map((h) => el("th", { scope: "col" }, h)))),
-      el("tbody", {}, fleets.map((f) => el("tr", { dataset: { id: f.id } },
-        el("td", {}, f.id),
-        el("th", { scope: "row" }, el("a", { href: `/fleets/${f.id}` }, f.name)),
-        el("td", { class: "num" }, f.buildings),
-        el("td", { class: "num" }, fmt(f.hvac_power_total_kw, 1)),
-        el("td", {}, f.file_name || "–"),
-        el("td", {}, fmtDate(f.created_at)),
-        el("td", {}, el("div", { class: "actions" },
-          el("a", { href: `/new-run?fleet=${f.id}`, class: "button" }, "Run"),
-          el("a", { href: `/fleets/${f.id}`, class: "button" }, "Buildings"),
-          el("a", { href: f.links.buildings_csv, download: `fleet_${f.id}.csv`, class: "button" },
-            "Download CSV"),
-          confirmButton("Delete", "Confirm delete", async () => {
-            try {
-              await api(`/api/fleets/${f.id}`, { method: "DELETE" });
-              await refresh();
-            } catch (err) {
-              showError(err);
-            }
-          }, { "aria-label": `Delete fleet ${f.name}` })))))))));
+    setChildren(list, dataTable(fleets, [
+      { head: "id", cell: (f) => f.id },
+      { head: "name", rowHeader: true, cell: (f) => el("a", { href: `/fleets/${f.id}` }, f.name) },
+      { head: "buildings", num: true, cell: (f) => f.buildings },
+      { head: "total HVAC power [kW]", num: true, cell: (f) => fmt(f.hvac_power_total_kw, 1) },
+      { head: "file", cell: (f) => f.file_name || "–" },
+      { head: "uploaded", cell: (f) => fmtDate(f.created_at) },
+      { head: "actions", cell: (f) => el("div", { class: "actions" },
+        el("a", { href: `/new-run?fleet=${f.id}`, class: "button" }, "Run"),
+        el("a", { href: `/fleets/${f.id}`, class: "button" }, "Buildings"),
+        el("a", { href: f.links.buildings_csv, download: `fleet_${f.id}.csv`, class: "button" },
+          "Download CSV"),
+        confirmButton("Delete", "Confirm delete", async () => {
+          try {
+            await api(`/api/fleets/${f.id}`, { method: "DELETE" });
+            await refresh();
+          } catch (err) {
+            showError(err);
+          }
+        }, { "aria-label": `Delete fleet ${f.name}` })) },
+    ], { row: (f) => ({ dataset: { id: f.id } }) }));
   }
 
   await refresh();

@@ -1,10 +1,11 @@
 // New run: fleet, profile, privacy and controller settings, with the noise scale and
 // the privacy guarantee (per step, hour, day, whole run) shown live before launching.
 
-import { api, ApiError } from "./api.js";
+import { api, ApiError, isAborted, latestOnly } from "./api.js";
 import { fillFromRun } from "./clone.js";
 import { navigate } from "./router.js";
 import { guaranteeTable, publicWords, targetWords } from "./guarantee.js";
+import { ledgerTable } from "./ledger.js";
 import { spendWords } from "./releases.js";
 import { debounce, el, fmt, plural, setChildren } from "./util.js";
 
@@ -62,10 +63,13 @@ function readNumber(id) {
   return Number.isFinite(value) ? value : NaN;
 }
 
-export async function render(main, { search }) {
+export async function render(main, { search, signal }) {
   const [fleets, profiles, defaults, sources] = await Promise.all([
-    api("/api/fleets"), api("/api/profiles"), loadDefaults(),
-    api("/api/pv-sources").catch(() => [])]);
+    api("/api/fleets", { signal }), api("/api/profiles", { signal }), loadDefaults(),
+    api("/api/pv-sources", { signal }).catch(() => [])]);
+  signal.throwIfAborted();
+  // the accountant's answer for the settings shown: a newer ask aborts the one before
+  const accounting = latestOnly(signal);
   const fleetSelect = el("select", { id: "run-fleet", required: true },
     fleets.map((f) => el("option", { value: f.id }, `${f.name} (id ${f.id}, ${plural(f.buildings, "building")})`)));
   const profileSelect = el("select", { id: "run-profile", required: true },
@@ -165,8 +169,8 @@ export async function render(main, { search }) {
       demoButton) : null,
     el("div", { class: "run-layout" }, form, live));
 
-  const refreshLive = () => updateLive(live, profiles);
-  const refreshAccounting = debounce(() => updateAccounting(live, profiles), 250);
+  const refreshLive = () => updateLive(live, profiles, accounting);
+  const refreshAccounting = debounce(() => updateAccounting(live, profiles, accounting), 250);
   form.addEventListener("input", (event) => {
     if (event.target?.id === "run-seeded") {
       seedInput.disabled = !seeded.checked;
@@ -212,8 +216,8 @@ export async function render(main, { search }) {
   applySourceSensitivity();
   if (search.get("from")) await fillFromRun(search.get("from"), form, FIELD_INPUT, profiles);
   refreshLive();
-  updateAccounting(live, profiles);
-  return () => { live.dataset.gone = "1"; };
+  updateAccounting(live, profiles, accounting);
+  return undefined;
 
   async function loadDemo() {
     demoButton.disabled = true;
@@ -247,16 +251,20 @@ function settings(profiles) {
   };
 }
 
-function ledgerRow(label, id, value, note) {
-  return el("tr", {}, el("th", { scope: "row" }, label),
-    el("td", { id, class: "num" }, value), el("td", { class: "hint" }, note || ""));
+/** The ledger of the settings `s` for the preview: the server's accounting `a`, or
+ * `placeholder` figures while it is asked ("…") or when nothing is asked ("–"). */
+function previewLedger(s, a, { valid, placeholder }) {
+  return ledgerTable(a, { laplace: s.mechanism === "laplace", cellIds: "ledger", placeholder,
+    stepEpsilon: valid && !s.daily ? s.epsilon : undefined, delta: s.delta,
+    caption: valid ? `Privacy guarantee over ${plural(Math.round(s.steps), "step")} of ` +
+      `${fmt(s.tStepH * 60, 1)} min` : "Privacy guarantee" });
 }
 
-function updateLive(live, profiles) {
+function updateLive(live, profiles, accounting) {
   if (!live.isConnected) return;
   // The table is drawn anew: an accounting answer still on its way is for the old one (the
   // debounced updateAccounting that follows every redraw asks again when the settings are valid).
-  live.dataset.pending = "";
+  accounting.drop();
   const s = settings(profiles);
   const stepsProblem = stepsError(s);
   const valid = privacyGiven(s) && s.sensitivity > 0 && s.profile && !stepsProblem;
@@ -281,20 +289,7 @@ function updateLive(live, profiles) {
       (s.daily ? "Enter a daily ε > 0 and δ > 0" : "Enter ε > 0") +
       ", a sensitivity > 0 and choose a profile to see the guarantee.") : null,
     el("div", { id: "target-live" }),
-    el("table", { class: "ledger" },
-      el("caption", {}, valid ? `Privacy guarantee over ${plural(Math.round(s.steps), "step")} of ` +
-        `${fmt(s.tStepH * 60, 1)} min` : "Privacy guarantee"),
-      el("thead", {}, el("tr", {}, el("th", { scope: "col" }, "scope"),
-        el("th", { scope: "col" }, "ε"), el("th", { scope: "col" }, "how"))),
-      el("tbody", {},
-        ledgerRow("per step (event level)", "ledger-step", valid && !s.daily ? fmt(s.epsilon, 4) : pending,
-          laplace ? "pure ε-DP" : `at δ = ${fmt(s.delta, 8)}`),
-        ledgerRow("per hour", "ledger-hour", "…", laplace ? "basic composition" : "zCDP, from the server"),
-        ledgerRow("per day", "ledger-day", "…", laplace ? "basic composition" : "zCDP, from the server"),
-        ledgerRow("whole run, pure", "ledger-run-pure", laplace ? pending : "none",
-          laplace ? "" : "the Gaussian mechanism has no pure-DP guarantee"),
-        ledgerRow("whole run, (ε, δ = 1e-6)", "ledger-run-approx", valid ? "…" : "–",
-          "OpenDP zCDP accountant (computed by the server)"))),
+    el("div", { id: "ledger-live" }, previewLedger(s, null, { valid, placeholder: pending })),
     el("div", { id: "guarantee-live" }),
     el("p", { class: "hint" }, "The guarantee covers the released reference and what is ",
       "computed from it alone. What the grid sees differs from the sampled noise by the ",
@@ -303,11 +298,11 @@ function updateLive(live, profiles) {
   live.dataset.valid = valid ? "1" : "0";
 }
 
-async function updateAccounting(live, profiles) {
+async function updateAccounting(live, profiles, accounting) {
   if (!live.isConnected) return;  // the view was left before the debounce fired
   const s = settings(profiles);
   if (!(privacyGiven(s) && s.sensitivity > 0 && s.profile && !stepsError(s))) {
-    live.dataset.pending = "";  // an answer still on its way is for settings no longer shown
+    accounting.drop();  // an answer still on its way is for settings no longer shown
     clearPreviewMarks();  // the preview says what is wrong now
     return;
   }
@@ -316,12 +311,9 @@ async function updateAccounting(live, profiles) {
     : { mechanism: s.mechanism, epsilon: s.epsilon, sensitivity_kw: s.sensitivity };
   if (s.mechanism === "gaussian" && !s.daily) privacy.delta = s.delta;
   if (s.seeded && Number.isInteger(s.seed)) privacy.seed = s.seed;
-  const token = JSON.stringify([privacy, s.steps, s.tStepH, s.profile.id]);
-  live.dataset.pending = token;
   try {
-    const out = await api("/api/privacy/accounting", { method: "POST",
+    const out = await api("/api/privacy/accounting", { method: "POST", signal: accounting(),
       json: { privacy, steps: Math.round(s.steps), t_step_h: s.tStepH, profile_id: s.profile.id } });
-    if (live.dataset.pending !== token) return;
     const release = live.querySelector("#release-live");
     if (release && out.release) {
       release.textContent = `If published: ${spendWords(out.release)}` +
@@ -329,15 +321,13 @@ async function updateAccounting(live, profiles) {
       release.className = out.release.releasable ? "hint" : "warn-box";
     }
     clearPreviewMarks({ accepted: true });
-    showAccounting(live, out, s.mechanism === "laplace");
+    showAccounting(live, out, s);
     showProtection(live, out);
     live.dataset.accounting = "ready";
   } catch (err) {
-    if (live.dataset.pending !== token) return;
-    for (const id of ["ledger-run-approx", "ledger-hour", "ledger-day", "scale-b"]) {
-      live.querySelector(`#${id}`).textContent = "–";
-    }
-    if (s.mechanism === "laplace") live.querySelector("#ledger-run-pure").textContent = "–";
+    if (isAborted(err)) return;
+    setChildren(live.querySelector("#ledger-live"), previewLedger(s, null, { valid: true, placeholder: "–" }));
+    live.querySelector("#scale-b").textContent = "–";
     // The server refuses these settings: the preview says so (nothing is "checking" any
     // more, nothing would be published) and, when the server names the field, the reason
     // is said once, at that field, as the launch would say it.
@@ -391,23 +381,12 @@ function clearMark(node) {
 }
 
 /** The server's accounting in the table: every ε, the noise scale, and how each was composed. */
-function showAccounting(live, out, laplace) {
+function showAccounting(live, out, s) {
   const a = out.accounting;
-  const put = (id, text) => { live.querySelector(`#${id}`).textContent = text; };
-  const how = (id, text) => { live.querySelector(`#${id}`).parentElement.lastChild.textContent = text; };
-  put("ledger-step", fmt(a.epsilon_per_step, 4));
-  put("ledger-hour", fmt(a.epsilon_per_hour, 4));
-  put("ledger-day", fmt(a.epsilon_per_day, 4));
-  put("ledger-run-approx", fmt(a.epsilon_run_approx, 4));
-  put("scale-b", `${fmt(out.scale_kw, 4)} kW`);
+  setChildren(live.querySelector("#ledger-live"), previewLedger(s, a, { valid: true }));
+  live.querySelector("#scale-b").textContent = `${fmt(out.scale_kw, 4)} kW`;
   setChildren(live.querySelector("#target-live"), targetWords(a, out.scale_kw), publicWords(a));
   setChildren(live.querySelector("#guarantee-live"), guaranteeTable(a, { id: "guarantee-live-table" }));
-  if (laplace) {
-    put("ledger-run-pure", a.epsilon_run_pure === null ? "–" : fmt(a.epsilon_run_pure, 4));
-    how("ledger-hour", `${plural(a.steps_per_hour, "step")} × ε, basic composition`);
-    how("ledger-day", `${plural(a.steps_per_day, "step")} × ε, basic composition`);
-    how("ledger-run-pure", `${plural(a.steps, "step")} × ε`);
-  }
 }
 
 /** The steps the server accepts: a whole number in [2, the profile's steps]; else the reason. */

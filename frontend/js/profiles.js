@@ -1,14 +1,19 @@
 // Profiles: upload, list, download, delete, and a chart of PV, outdoor temperature and
 // irradiance.
 
-import { api } from "./api.js";
+import { api, isAborted, latestOnly } from "./api.js";
 import { purgeCharts, renderProfile } from "./charts.js";
 import { showError } from "./notice.js";
 import { showLedger, sourcePicker } from "./releases.js";
+import { dataTable } from "./table.js";
 import { uploadPanel } from "./upload.js";
 import { confirmButton, el, fmt, fmtDate, fmtOffset, setChildren } from "./util.js";
 
-export async function render(main, { search }) {
+export async function render(main, { search, signal }) {
+  // the chart of the profile picked last, the list after the last change: a request that
+  // a newer one replaces is aborted, so a slow earlier answer never draws over a later one
+  const askChart = latestOnly(signal);
+  const askList = latestOnly(signal);
   const list = el("div", { id: "profile-list" }, el("p", { class: "hint" }, "Loading profiles…"));
   const chartTitle = el("h2", { id: "profile-chart-h" }, "Profile chart");
   const chart = el("div", { id: "profile-chart", class: "chart-box" });
@@ -41,22 +46,25 @@ export async function render(main, { search }) {
     chartSection.hidden = false;
     chart.dataset.profile = String(id);
     chart.dataset.export = `profile_${id}`;
+    const asked = askChart();
     try {
-      const body = await api(`/api/profiles/${id}/figure`);
+      const body = await api(`/api/profiles/${id}/figure`, { signal: asked });
       await renderProfile(chart, body.figure);
-      await showLedger(id, ledger, ledgerWords);
+      await showLedger(id, ledger, ledgerWords, asked);
       chartSection.scrollIntoView({ block: "nearest" });
     } catch (err) {
+      if (isAborted(err)) return;
       setChildren(chart, el("p", { class: "error-detail" }, err.message));
     }
   }
 
   async function refresh() {
     try {
-      const profiles = await api("/api/profiles");
+      const profiles = await api("/api/profiles", { signal: askList() });
       renderList(profiles);
       return profiles;
     } catch (err) {
+      if (isAborted(err)) return [];
       setChildren(list, el("p", { class: "error-detail" }, err.message));
       return [];
     }
@@ -67,39 +75,39 @@ export async function render(main, { search }) {
       setChildren(list, el("p", { class: "hint" }, "No profiles yet: upload one above."));
       return;
     }
-    setChildren(list, el("div", { class: "table-scroll" }, el("table", { class: "data" },
-      el("thead", {}, el("tr", {},
-        ["id", "name", "steps", "step [min]", "start", "end", "site offset", "PV peak [kW]", "clipped", "actions"]
-          .map((h) => el("th", { scope: "col" }, h)))),
-      el("tbody", {}, profiles.map((p) => el("tr", { dataset: { id: p.id } },
-        el("td", {}, p.id),
-        el("th", { scope: "row" }, p.name),
-        el("td", { class: "num" }, p.steps),
-        el("td", { class: "num" }, fmt(p.step_minutes, 1)),
-        el("td", {}, fmtDate(p.start, { site: "own" })),
-        el("td", {}, fmtDate(p.end, { site: "own" })),
-        el("td", { class: "site-offset", title: "the UTC offset of the profile's first timestamp" },
-          p.utc_offset_minutes === null || p.utc_offset_minutes === undefined ? "–" : fmtOffset(p.utc_offset_minutes)),
-        el("td", { class: "num" }, fmt(p.pv_peak_kw, 2)),
-        el("td", { class: "num", title: "negative pv_kw cells clipped to 0" }, p.negative_pv_clipped),
-        el("td", {}, el("div", { class: "actions" },
-          el("button", { type: "button", onclick: () => showChart(p.id),
-            "aria-label": `Chart of profile ${p.name}` }, "Chart"),
-          el("a", { href: `/new-run?profile=${p.id}`, class: "button" }, "Run"),
-          el("a", { href: p.links.csv, download: `profile_${p.id}.csv`, class: "button" },
-            "Download CSV"),
-          confirmButton("Delete", "Confirm delete", async () => {
-            try {
-              await api(`/api/profiles/${p.id}`, { method: "DELETE" });
-              if (chart.dataset.profile === String(p.id)) {
-                purgeCharts(chartSection);
-                chartSection.hidden = true;
-              }
-              await refresh();
-            } catch (err) {
-              showError(err);
+    setChildren(list, dataTable(profiles, [
+      { head: "id", cell: (p) => p.id },
+      { head: "name", rowHeader: true, cell: (p) => p.name },
+      { head: "steps", num: true, cell: (p) => p.steps },
+      { head: "step [min]", num: true, cell: (p) => fmt(p.step_minutes, 1) },
+      { head: "start", cell: (p) => fmtDate(p.start, { site: "own" }) },
+      { head: "end", cell: (p) => fmtDate(p.end, { site: "own" }) },
+      { head: "site offset", class: "site-offset",
+        attrs: () => ({ title: "the UTC offset of the profile's first timestamp" }),
+        cell: (p) => (p.utc_offset_minutes === null || p.utc_offset_minutes === undefined
+          ? "–" : fmtOffset(p.utc_offset_minutes)) },
+      { head: "PV peak [kW]", num: true, cell: (p) => fmt(p.pv_peak_kw, 2) },
+      { head: "clipped", num: true, attrs: () => ({ title: "negative pv_kw cells clipped to 0" }),
+        cell: (p) => p.negative_pv_clipped },
+      { head: "actions", cell: (p) => el("div", { class: "actions" },
+        el("button", { type: "button", onclick: () => showChart(p.id),
+          "aria-label": `Chart of profile ${p.name}` }, "Chart"),
+        el("a", { href: `/new-run?profile=${p.id}`, class: "button" }, "Run"),
+        el("a", { href: p.links.csv, download: `profile_${p.id}.csv`, class: "button" },
+          "Download CSV"),
+        confirmButton("Delete", "Confirm delete", async () => {
+          try {
+            await api(`/api/profiles/${p.id}`, { method: "DELETE" });
+            if (chart.dataset.profile === String(p.id)) {
+              purgeCharts(chartSection);
+              chartSection.hidden = true;
             }
-          }, { "aria-label": `Delete profile ${p.name}` })))))))));
+            await refresh();
+          } catch (err) {
+            showError(err);
+          }
+        }, { "aria-label": `Delete profile ${p.name}` })) },
+    ], { row: (p) => ({ dataset: { id: p.id } }) }));
   }
 
   const profiles = await refresh();

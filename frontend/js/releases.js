@@ -4,9 +4,10 @@
 // source, the organisation's budget and its PV sources (admins set them), and the source
 // picker of the profile upload.
 
-import { api, currentSession } from "./api.js";
+import { api, currentSession, isAborted } from "./api.js";
 import { renderFigure } from "./charts.js";
 import { showError } from "./notice.js";
+import { dataTable } from "./table.js";
 import { badge, confirmButton, el, fmt, fmtDate, plural, setChildren } from "./util.js";
 
 /** The sentence of what a release would spend and leave (a preview's answer). */
@@ -51,16 +52,19 @@ function remains(epsilon, verb = "remains") {
   return epsilon === 0 ? `nothing ${verb}` : `${fmt(epsilon, 4)} ${verb}`;
 }
 
-function releaseRow(r, refresh, auditBox) {
-  return el("tr", { dataset: { release: r.id } },
-    el("td", {}, r.id),
-    el("td", {}, fmtDate(r.created_at)),
-    el("td", {}, r.created_by),
-    el("td", {}, r.pv_source),
-    el("td", { class: "num" }, fmt(r.epsilon_per_step, 4)),
-    el("td", { class: "num" }, r.new_instants ? fmt(r.epsilon_per_day_spent, 4) : "0 (same draw)"),
-    el("td", {}, r.active ? badge("public", "ok") : badge(`revoked ${fmtDate(r.revoked_at)}`, "cancelled")),
-    el("td", {}, el("div", { class: "actions" },
+/** The columns of a run's releases (revoking one calls `refresh`; its audit opens in `auditBox`). */
+function releaseColumns(refresh, auditBox) {
+  return [
+    { head: "id", cell: (r) => r.id },
+    { head: "released", cell: (r) => fmtDate(r.created_at) },
+    { head: "by", cell: (r) => r.created_by },
+    { head: "PV source", cell: (r) => r.pv_source },
+    { head: "ε per step", num: true, cell: (r) => fmt(r.epsilon_per_step, 4) },
+    { head: "ε per day", num: true,
+      cell: (r) => (r.new_instants ? fmt(r.epsilon_per_day_spent, 4) : "0 (same draw)") },
+    { head: "link", cell: (r) => (r.active ? badge("public", "ok")
+      : badge(`revoked ${fmtDate(r.revoked_at)}`, "cancelled")) },
+    { head: "", cell: (r) => el("div", { class: "actions" },
       el("button", { type: "button", "data-audit": r.id,
         onclick: () => showAudit(r.id, auditBox) }, "Noise audit"),
       r.active ? confirmButton("Revoke", "Really revoke? (ε stays spent)", async () => {
@@ -70,7 +74,8 @@ function releaseRow(r, refresh, auditBox) {
           showError(err);
         }
         await refresh();
-      }, { "data-revoke-release": r.id }) : null)));
+      }, { "data-revoke-release": r.id }) : null) },
+  ];
 }
 
 /** The realised-noise audit of release `id`, drawn into `box` (private). */
@@ -152,11 +157,9 @@ export function publishSection(run) {
       if (!releases.length) {
         setChildren(list, el("p", { class: "hint" }, "Not published yet."));
       } else {
-        setChildren(list, el("div", { class: "table-scroll" }, el("table", { class: "data", id: "release-table" },
-          el("caption", {}, "Releases of this run"),
-          el("thead", {}, el("tr", {}, ["id", "released", "by", "PV source", "ε per step", "ε per day", "link", ""]
-            .map((h) => el("th", { scope: "col" }, h)))),
-          el("tbody", {}, releases.map((r) => releaseRow(r, refresh, auditBox))))));
+        setChildren(list, dataTable(releases, releaseColumns(refresh, auditBox), {
+          id: "release-table", caption: "Releases of this run",
+          row: (r) => ({ dataset: { release: r.id } }) }));
       }
     } catch (err) {
       setChildren(list, el("p", { class: "error-detail" }, err.message));
@@ -207,9 +210,9 @@ export function publishSection(run) {
 
 /** The ledger chart of profile `id`'s PV source into `node` (ε per 24-hour window
  * against the cap). */
-export async function showLedger(id, node, words) {
+export async function showLedger(id, node, words, signal = null) {
   try {
-    const ledger = await api(`/api/profiles/${id}/ledger`);
+    const ledger = await api(`/api/profiles/${id}/ledger`, { signal });
     const b = ledger.budget;
     const src = ledger.pv_source;
     const of = `${plural(ledger.releases.length, "release")} on PV source “${src.name}”`;
@@ -226,6 +229,7 @@ export async function showLedger(id, node, words) {
       "Privacy ledger: epsilon spent per 24-hour window against the budget, one mark per release");
     node.dataset.releases = String(ledger.releases.length);
   } catch (err) {
+    if (isAborted(err)) throw err;  // another profile's ledger is asked for
     setChildren(node, el("p", { class: "error-detail" }, err.message));
   }
 }

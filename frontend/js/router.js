@@ -1,9 +1,13 @@
 // Real URLs for every view (the server answers each with index.html): history API
-// navigation, and one view at a time with its cleanup when left.
+// navigation, and one view at a time with its cleanup when left. Each view gets an
+// AbortSignal (context.signal) that aborts when it is left, so its requests still on
+// their way are dropped (api.js). Every view names the page (document.title, from its
+// main heading) and, when it was navigated to, takes the focus to that heading.
 
 const routes = [];
 let current = null;
-let renderToken = 0;
+
+const SITE = "dpflex";
 
 /** Register `pattern` (e.g. /^\/runs\/(\d+)$/) with `load`, a function returning the view module. */
 export function route(pattern, name, load) {
@@ -13,16 +17,43 @@ export function route(pattern, name, load) {
 export function navigate(url, { replace = false } = {}) {
   if (replace) history.replaceState({}, "", url);
   else history.pushState({}, "", url);
-  return show();
+  return show({ focus: true });
 }
 
-export async function show() {
-  const token = ++renderToken;
-  const main = document.getElementById("main");
-  if (current?.cleanup) {
-    try { current.cleanup(); } catch { /* a view's cleanup must never block navigation */ }
+/** The view's end: its requests aborted, its cleanup run (now, or when its render ends). */
+function leave(view) {
+  if (!view) return;
+  view.controller.abort();
+  view.left = true;
+  if (view.cleanup) {
+    try { view.cleanup(); } catch { /* a view's cleanup must never block navigation */ }
+    view.cleanup = null;
   }
-  current = null;
+}
+
+/**
+ * The page's title from the main heading (its data-title when the heading holds more than
+ * the page's name, e.g. a run's status badge), and the focus on that heading when `focus`.
+ */
+function announce(main, focus) {
+  const h1 = main.querySelector("h1");
+  const name = h1 ? (h1.dataset.title || h1.textContent).replace(/\s+/g, " ").trim() : "";
+  document.title = name ? `${name} · ${SITE}` : SITE;
+  if (!focus || !h1) return;
+  const target = location.hash && document.getElementById(decodeURIComponent(location.hash.slice(1)));
+  if (target) return;  // an address with a section: the view scrolls there
+  if (!h1.hasAttribute("tabindex")) h1.setAttribute("tabindex", "-1");
+  h1.focus();
+}
+
+/** Show the view of the address; `focus` (a navigation, not the first load or a redraw)
+ * takes the focus to its heading. */
+export async function show({ focus = false } = {}) {
+  leave(current);
+  const view = { controller: new AbortController(), cleanup: null, left: false };
+  current = view;
+  const { signal } = view.controller;
+  const main = document.getElementById("main");
   const path = location.pathname.replace(/\/+$/, "") || "/";
   const match = routes.map((r) => ({ r, m: path.match(r.pattern) })).find((x) => x.m);
   for (const link of document.querySelectorAll("[data-nav]")) {
@@ -43,18 +74,20 @@ export async function show() {
     p.append("No page at this address. Go to the ", runs, ".");
     main.append(h, p);
     main.dataset.state = "ready";
+    announce(main, focus);
     return;
   }
   const module = await match.r.load();
-  if (token !== renderToken) return;
-  const context = { params: match.m.slice(1), search: new URLSearchParams(location.search) };
-  const view = { cleanup: null };
-  current = view;
+  if (signal.aborted) return;
+  const context = { params: match.m.slice(1), search: new URLSearchParams(location.search), signal };
   try {
     const cleanup = await module.render(main, context, view);
-    if (typeof cleanup === "function") view.cleanup = cleanup;
+    if (typeof cleanup === "function") {
+      if (view.left) cleanup();  // left while it rendered: ended at once
+      else view.cleanup = cleanup;
+    }
   } catch (err) {
-    if (token !== renderToken) return;
+    if (signal.aborted) return;
     main.replaceChildren();
     const h = document.createElement("h1");
     h.textContent = "This page could not be shown";
@@ -63,7 +96,9 @@ export async function show() {
     p.textContent = err?.message || String(err);
     main.append(h, p);
   }
-  if (token === renderToken && main.dataset.state === "loading") main.dataset.state = "ready";
+  if (signal.aborted) return;
+  if (main.dataset.state === "loading") main.dataset.state = "ready";
+  announce(main, focus);
 }
 
 /** Follow same-origin links inside the app without a page load. */
@@ -81,5 +116,5 @@ export function installLinks() {
     event.preventDefault();
     navigate(url.pathname + url.search + url.hash);
   });
-  window.addEventListener("popstate", () => show());
+  window.addEventListener("popstate", () => show({ focus: true }));
 }

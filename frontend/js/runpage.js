@@ -2,10 +2,11 @@
 // KPI cards, tracking, temperatures, noise, privacy ledger, solver telemetry, downloads.
 
 import { guaranteeTable, publicWords, targetWords } from "./guarantee.js";
-import { api } from "./api.js";
+import { api, isAborted } from "./api.js";
 import { purgeCharts, renderForecast, renderNoise, renderSolver, renderTemperatures, renderTracking } from "./charts.js";
 import { runAgainLink } from "./clone.js";
 import { violationsSection } from "./buildings.js";
+import { ledgerTable } from "./ledger.js";
 import { liveChart, updateLiveChart } from "./livechart.js";
 import { showError } from "./notice.js";
 import { ACTIVE, progressBar, timing } from "./progress.js";
@@ -132,11 +133,6 @@ export function forecastNote(run) {
         `forecast-caused violations ${fmtUnit(m.forecast_caused_violation_degh, "°C·h", 3)}.`]);
 }
 
-function ledgerRow(label, value, how) {
-  return el("tr", {}, el("th", { scope: "row" }, label), el("td", { class: "num" }, value),
-    el("td", {}, how));
-}
-
 export function privacyLedger(run) {
   const p = run.privacy;
   const a = run.accounting || {};
@@ -162,22 +158,9 @@ export function privacyLedger(run) {
       laplace ? `${fmt(p.sensitivity_kw, 4)} kW / ${fmt(p.epsilon, 4)} = ` : "",
       el("strong", {}, `${fmt(p.scale_kw, 4)} kW`),
       laplace ? "" : ` (ΔQ ${fmt(p.sensitivity_kw, 4)} kW, δ per step ${fmt(p.delta, 10)})`, "."),
-    el("table", { class: "ledger", id: "privacy-ledger" },
-      el("caption", {}, cancelled ? `Privacy ledger of the run as launched (${plural(a.steps ?? 0, "step")}; nothing released)`
-        : `Privacy ledger over ${plural(a.steps ?? 0, "step")}`),
-      el("thead", {}, el("tr", {}, ["scope", "ε", "how"].map((h) => el("th", { scope: "col" }, h)))),
-      el("tbody", {},
-        ledgerRow("per step (event level)", fmt(a.epsilon_per_step, 4),
-          laplace ? "pure ε-DP" : `(ε, δ = ${fmt(a.delta_per_step, 10)})`),
-        ledgerRow("per hour", fmt(a.epsilon_per_hour, 4),
-          laplace ? `${plural(a.steps_per_hour, "step")} × ε, pure` : `zCDP, at δ = ${fmt(a.delta_run_approx, 10)}`),
-        ledgerRow("per day", fmt(a.epsilon_per_day, 4),
-          laplace ? `${plural(a.steps_per_day, "step")} × ε, pure` : `zCDP, at δ = ${fmt(a.delta_run_approx, 10)}`),
-        ledgerRow("whole run, pure", a.epsilon_run_pure === null ? "none" : fmt(a.epsilon_run_pure, 4),
-          laplace ? `${plural(a.steps, "step")} × ε, basic composition` : "no pure-DP guarantee (Gaussian)"),
-        ledgerRow(`whole run, (ε, δ = ${fmt(a.delta_run_approx, 10)})`, fmt(a.epsilon_run_approx, 4),
-          "OpenDP zCDP accountant"),
-        ledgerRow("zCDP ρ per step / whole run", `${fmt(a.rho_per_step, 6)} / ${fmt(a.rho_run, 4)}`, ""))),
+    ledgerTable(a, { laplace, id: "privacy-ledger", rho: true,
+      caption: cancelled ? `Privacy ledger of the run as launched (${plural(a.steps ?? 0, "step")}; nothing released)`
+        : `Privacy ledger over ${plural(a.steps ?? 0, "step")}` }),
     targetWords(a, p.scale_kw),
     publicWords(a),
     guaranteeTable(a),
@@ -214,7 +197,7 @@ function header(run) {
   const p = run.privacy;
   return el("div", { class: "run-header" },
     el("div", { class: "title-row" },
-      el("h1", {}, `Run #${run.id} `, badge(run.cancel_requested && run.status === "running" ? "cancelling" : run.status)),
+      el("h1", { dataset: { title: `Run #${run.id}` } }, `Run #${run.id} `, badge(run.cancel_requested && run.status === "running" ? "cancelling" : run.status)),
       el("div", { class: "actions" },
         ACTIVE.has(run.status) && !run.cancel_requested ? confirmButton("Cancel run", "Confirm cancel", async () => {
           try { await api(`/api/runs/${run.id}/cancel`, { method: "POST" }); } catch (err) { showError(err); }
@@ -230,9 +213,8 @@ function header(run) {
       p.seeded || ["weak", "none"].includes(run.accounting?.protection) ? [" · ", privacyBadge(p, run.accounting)] : null));
 }
 
-export async function render(main, { params }) {
+export async function render(main, { params, signal }) {
   const id = Number(params[0]);
-  let stopped = false;
   let timer = null;
   let shownStatus = null;
   let headerKey = null;
@@ -244,8 +226,9 @@ export async function render(main, { params }) {
   async function load() {
     let run;
     try {
-      run = await api(`/api/runs/${id}`);
+      run = await api(`/api/runs/${id}`, { signal });
     } catch (err) {
+      if (isAborted(err)) return;  // the page was left
       if (shownStatus === null) {
         setChildren(top, el("h1", {}, `Run #${id}`));
         setChildren(body, el("p", { class: "error-detail" }, err.message),
@@ -305,7 +288,7 @@ export async function render(main, { params }) {
   }
 
   function schedule(ms) {
-    if (!stopped) timer = setTimeout(load, ms);
+    if (!signal.aborted) timer = setTimeout(load, ms);
   }
 
   async function showResults(run) {
@@ -334,18 +317,18 @@ export async function render(main, { params }) {
       section("noise", "4 · Privacy noise", charts.noise),
       section("privacy", "5 · Privacy ledger", privacyLedger(run)),
       section("solver", "6 · Solver telemetry", charts.solver),
-      violationsSection(run),
+      violationsSection(run, signal),
       section("downloads", "8 · Downloads", downloads(run)),
       section("publish", "9 · Publish", publishSection(run)));
     let figures;
     try {  // asked only now: a queued, running or cancelled run has no figures (409)
-      figures = await api(`/api/runs/${id}/figures`);
+      figures = await api(`/api/runs/${id}/figures`, { signal });
     } catch (err) {
+      if (isAborted(err)) return;
       for (const node of Object.values(charts)) setChildren(node, el("p", { class: "error-detail" }, err.message));
       main.dataset.state = "ready";
       return;
     }
-    if (stopped) return;
     if (!figures.band_from_fleet) {
       bandNote.textContent = "The run's fleet was deleted, so the comfort band is not shown.";
     }
@@ -357,6 +340,7 @@ export async function render(main, { params }) {
       renderNoise(charts.noise, f.noise),
       renderSolver(charts.solver, f.solver),
     ]);
+    if (signal.aborted) return;  // left while Plotly drew: the page shown now is another's
     main.dataset.state = "ready";
     main.dataset.charts = "drawn";
     window.dpflexChartsDrawnAt = performance.now();  // read by bench/dashboard_bench.py
@@ -366,8 +350,7 @@ export async function render(main, { params }) {
   main.dataset.state = "loading";
   await load();
   return () => {
-    stopped = true;
     clearTimeout(timer);
-    purgeCharts(main);
+    purgeCharts(body);  // its own charts (a view left while rendering ends after the next began)
   };
 }

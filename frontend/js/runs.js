@@ -3,10 +3,11 @@
 // compare; live progress, status and cancel; polls while shown. The filters live in the
 // address (/runs?controller=miqp&sort=rmse&order=asc&offset=20), so a view can be shared.
 
-import { api, query } from "./api.js";
+import { api, isAborted, latestOnly, query } from "./api.js";
 import { showError } from "./notice.js";
 import { ACTIVE, progressBar } from "./progress.js";
 import { navigate } from "./router.js";
+import { dataTable, tableRow } from "./table.js";
 import { badge, confirmButton, el, fmt, fmtDate, fmtDuration, plural, setChildren } from "./util.js";
 
 const POLL_ACTIVE_MS = 1000;
@@ -27,7 +28,7 @@ function select(id, label, options, value, anyLabel) {
   return el("div", { class: "filter" }, el("label", { for: id }, label), node);
 }
 
-export async function render(main, { search }) {
+export async function render(main, { search, signal }) {
   const state = {
     ...Object.fromEntries(FILTERS.map((f) => [f, search.get(f) || ""])),
     sort: search.get("sort") || "created",
@@ -37,7 +38,8 @@ export async function render(main, { search }) {
   };
   const picked = new Set();
   const [fleets, profiles] = await Promise.all([
-    api("/api/fleets").catch(() => []), api("/api/profiles").catch(() => [])]);
+    api("/api/fleets", { signal }).catch(() => []), api("/api/profiles", { signal }).catch(() => [])]);
+  signal.throwIfAborted();
   const table = el("div", { id: "runs-table" }, el("p", { class: "hint" }, "Loading runs…"));
   const pagerBox = el("div", { id: "runs-pager", class: "pager" });
   const updated = el("p", { class: "hint updated", "aria-live": "off" });
@@ -69,7 +71,6 @@ export async function render(main, { search }) {
         el("a", { href: "/new-run", class: "button primary" }, "New run"))),
     filters, pagerBox, table, updated);
   let timer = null;
-  let stopped = false;
 
   function params() {
     const p = { limit: state.limit, offset: state.offset, sort: state.sort, order: state.order };
@@ -93,17 +94,16 @@ export async function render(main, { search }) {
     poll();
   }
 
-  let latest = 0;  // a filter change asks again at once: an older answer still on its way is dropped
+  // a filter change asks again at once: the request still on its way is aborted
+  const ask = latestOnly(signal);
 
   async function poll() {
-    const mine = ++latest;
     let runs = null;
     let total = null;
     try {
       const asked = query(params());
-      runs = await api(`/api/runs${asked}`, {
+      runs = await api(`/api/runs${asked}`, { signal: ask(),
         onHeaders: (h) => { total = Number(h.get("x-total-count")); } });
-      if (stopped || mine !== latest) return;
       if (!runs.length && total > 0 && state.offset > 0) {  // the page emptied: go back one
         state.offset = Math.max(0, state.offset - state.limit);
         refreshNow();
@@ -114,10 +114,10 @@ export async function render(main, { search }) {
       table.dataset.shown = asked;  // what the rows answer (tests wait for it)
       updated.textContent = `Updated ${fmtDate(new Date(), { seconds: true })}.`;
     } catch (err) {
-      if (mine !== latest) return;
+      if (isAborted(err)) return;
       updated.textContent = `Could not refresh: ${err.message}`;
     }
-    if (stopped) return;
+    if (signal.aborted) return;
     const active = runs?.some((r) => ACTIVE.has(r.status));
     timer = setTimeout(poll, active ? POLL_ACTIVE_MS : POLL_IDLE_MS);
   }
@@ -161,12 +161,7 @@ export async function render(main, { search }) {
     if (!tbody || !table.contains(tbody)) {
       tbody = el("tbody", {});
       rows.clear();
-      setChildren(table, el("div", { class: "table-scroll" }, el("table", { class: "data runs" },
-        el("thead", {}, el("tr", {},
-          ["run (pick to compare)", "fleet · profile", "privacy", "controller · forecaster", "status",
-            "progress", "created", "duration", "RMSE [kW]", "actions"]
-            .map((h) => el("th", { scope: "col", class: ["duration", "RMSE [kW]"].includes(h) ? "num" : null }, h)))),
-        tbody)));
+      setChildren(table, dataTable([], columns, { class: "runs", body: tbody }));
     }
     const focused = document.activeElement?.dataset?.focusKey;
     const seen = new Set();
@@ -210,8 +205,7 @@ export async function render(main, { search }) {
     return button;
   }
 
-  function row(run) {
-    const p = run.privacy;
+  function actionsOf(run) {
     const actions = [el("a", { href: `/runs/${run.id}`, class: "button",
       dataset: { focusKey: `open-${run.id}` } }, "Open")];
     if (ACTIVE.has(run.status) && !run.cancel_requested) {
@@ -231,6 +225,10 @@ export async function render(main, { search }) {
         refreshNow();
       }, { "aria-label": `Delete run ${run.id}` }));
     }
+    return el("div", { class: "actions" }, actions);
+  }
+
+  function pickOf(run) {
     const comparable = run.status === "succeeded";
     const pick = el("input", { type: "checkbox", class: "pick", "aria-label": `Pick run ${run.id} to compare`,
       disabled: !comparable, title: comparable ? null : "only succeeded runs can be compared",
@@ -240,30 +238,44 @@ export async function render(main, { search }) {
       if (pick.checked) picked.add(run.id); else picked.delete(run.id);
       updateCompare();
     });
-    const rmse = run.metrics?.rmse_all_kw;
-    return el("tr", { dataset: { run: run.id, status: run.status } },
-      el("th", { scope: "row" }, el("span", { class: "check" }, pick,
-        el("a", { href: `/runs/${run.id}` }, `#${run.id}`))),
-      el("td", { "data-label": "fleet · profile" }, `${run.fleet_name} · ${run.profile_name}`,
-        el("div", { class: "hint" }, plural(run.n_buildings, "building"))),
-      el("td", { "data-label": "privacy" }, `${p.mechanism} ε = ${fmt(p.epsilon, 4)}`,
-        el("div", { class: "hint" }, `b = ${fmt(p.scale_kw, 3)} kW`),
-        p.seeded ? badge("NOT private", "danger")
-          : run.accounting?.protection === "none" ? badge("no meaningful protection", "danger")
-            : run.accounting?.protection === "weak" ? badge("weak protection", "warn") : null),
-      el("td", { "data-label": "controller · forecaster" }, run.control.controller,
-        el("div", { class: "hint" }, run.control.forecast ?? "perfect")),
-      el("td", { "data-label": "status" }, badge(run.cancel_requested && run.status === "running" ? "cancelling" : run.status),
-        run.error ? el("div", { class: "hint error-detail" }, run.error.detail) : null),
-      el("td", { class: "progress-cell", "data-label": "progress" }, progressBar(run)),
-      el("td", { "data-label": "created" }, fmtDate(run.created_at, { site: run.site_utc_offset_minutes })),
-      el("td", { class: "num duration", "data-label": "duration" }, run.duration_s === null || run.duration_s === undefined
-        ? "–" : fmtDuration(run.duration_s)),
-      el("td", { class: "num rmse", "data-label": "RMSE [kW]" }, rmse === null || rmse === undefined ? "–" : fmt(rmse, 3)),
-      el("td", { class: "row-actions" }, el("div", { class: "actions" }, actions)));
+    return el("span", { class: "check" }, pick, el("a", { href: `/runs/${run.id}` }, `#${run.id}`));
+  }
+
+  function privacyOf(run) {
+    const p = run.privacy;
+    return [`${p.mechanism} ε = ${fmt(p.epsilon, 4)}`,
+      el("div", { class: "hint" }, `b = ${fmt(p.scale_kw, 3)} kW`),
+      p.seeded ? badge("NOT private", "danger")
+        : run.accounting?.protection === "none" ? badge("no meaningful protection", "danger")
+          : run.accounting?.protection === "weak" ? badge("weak protection", "warn") : null];
+  }
+
+  const given = (x) => x !== null && x !== undefined;
+  const columns = [
+    { head: "run (pick to compare)", rowHeader: true, cell: pickOf },
+    { head: "fleet · profile", label: "fleet · profile", cell: (run) => [
+      `${run.fleet_name} · ${run.profile_name}`, el("div", { class: "hint" }, plural(run.n_buildings, "building"))] },
+    { head: "privacy", label: "privacy", cell: privacyOf },
+    { head: "controller · forecaster", label: "controller · forecaster", cell: (run) => [
+      run.control.controller, el("div", { class: "hint" }, run.control.forecast ?? "perfect")] },
+    { head: "status", label: "status", cell: (run) => [
+      badge(run.cancel_requested && run.status === "running" ? "cancelling" : run.status),
+      run.error ? el("div", { class: "hint error-detail" }, run.error.detail) : null] },
+    { head: "progress", label: "progress", class: "progress-cell", cell: progressBar },
+    { head: "created", label: "created",
+      cell: (run) => fmtDate(run.created_at, { site: run.site_utc_offset_minutes }) },
+    { head: "duration", label: "duration", num: true, class: "duration",
+      cell: (run) => (given(run.duration_s) ? fmtDuration(run.duration_s) : "–") },
+    { head: "RMSE [kW]", label: "RMSE [kW]", num: true, class: "rmse",
+      cell: (run) => (given(run.metrics?.rmse_all_kw) ? fmt(run.metrics.rmse_all_kw, 3) : "–") },
+    { head: "actions", class: "row-actions", cell: actionsOf },
+  ];
+
+  function row(run) {
+    return tableRow(run, columns, { dataset: { run: run.id, status: run.status } });
   }
 
   remember();
   await poll();
-  return () => { stopped = true; clearTimeout(timer); };
+  return () => clearTimeout(timer);
 }

@@ -3,8 +3,9 @@
 // role; delete a user (their sessions and keys end with them). The API keeps the last
 // admin (409) and answers 403 to anyone else, said here as "admins only".
 
-import { api, currentSession } from "./api.js";
+import { api, currentSession, isAborted, latestOnly } from "./api.js";
 import { showError } from "./notice.js";
+import { dataTable } from "./table.js";
 import { confirmButton, el, fmtDate, setChildren } from "./util.js";
 
 const ROLES = ["viewer", "operator", "admin"];
@@ -24,11 +25,12 @@ export function adminsOnly(main, title, session, what) {
   main.dataset.state = "ready";
 }
 
-export async function render(main) {
+export async function render(main, { signal }) {
   const session = await currentSession();
+  const ask = latestOnly(signal);  // a refresh after a change replaces one still on its way
   let users;
   try {
-    users = await api("/api/users");
+    users = await api("/api/users", { signal: ask() });
   } catch (err) {
     if (err.status === 403) { adminsOnly(main, "Users", session, "The users"); return; }
     throw err;
@@ -78,8 +80,9 @@ export async function render(main) {
 
   async function refresh() {
     try {
-      renderUsers(await api("/api/users"));
+      renderUsers(await api("/api/users", { signal: ask() }));
     } catch (err) {
+      if (isAborted(err)) return;
       setChildren(list, el("p", { class: "error-detail" }, err.message));
     }
   }
@@ -103,27 +106,25 @@ export async function render(main) {
   }
 
   function renderUsers(rows) {
-    setChildren(list, el("div", { class: "table-scroll" }, el("table", { class: "data", id: "users-table" },
-      el("thead", {}, el("tr", {}, ["e-mail", "role", "created", "last sign-in", "state", "actions"]
-        .map((h) => el("th", { scope: "col" }, h)))),
-      el("tbody", {}, rows.map((u) => {
-        const me = u.id === session.user.id;
-        return el("tr", { dataset: { user: u.id, email: u.email } },
-          el("th", { scope: "row" }, u.email, me ? el("span", { class: "hint" }, " (you)") : null),
-          el("td", {}, roleControl(u)),
-          el("td", {}, fmtDate(u.created_at)),
-          el("td", { class: "last-sign-in" }, u.last_sign_in_at ? fmtDate(u.last_sign_in_at) : "never"),
-          el("td", { class: "state" }, u.has_password ? "password set"
-            : "no password yet (a one-time link or a key only)"),
-          el("td", {}, me ? "" : confirmButton("Delete", "Confirm delete", async () => {
-            try {
-              await api(`/api/users/${u.id}`, { method: "DELETE" });
-            } catch (err) {
-              showError(err);
-            }
-            await refresh();
-          }, { "aria-label": `Delete user ${u.email}` })));
-      })))));
+    const me = (u) => u.id === session.user.id;
+    setChildren(list, dataTable(rows, [
+      { head: "e-mail", rowHeader: true,
+        cell: (u) => [u.email, me(u) ? el("span", { class: "hint" }, " (you)") : null] },
+      { head: "role", cell: roleControl },
+      { head: "created", cell: (u) => fmtDate(u.created_at) },
+      { head: "last sign-in", class: "last-sign-in",
+        cell: (u) => (u.last_sign_in_at ? fmtDate(u.last_sign_in_at) : "never") },
+      { head: "state", class: "state", cell: (u) => (u.has_password ? "password set"
+        : "no password yet (a one-time link or a key only)") },
+      { head: "actions", cell: (u) => (me(u) ? "" : confirmButton("Delete", "Confirm delete", async () => {
+        try {
+          await api(`/api/users/${u.id}`, { method: "DELETE" });
+        } catch (err) {
+          showError(err);
+        }
+        await refresh();
+      }, { "aria-label": `Delete user ${u.email}` })) },
+    ], { id: "users-table", row: (u) => ({ dataset: { user: u.id, email: u.email } }) }));
   }
 
   renderUsers(users);

@@ -1,6 +1,6 @@
 """The new-run form's privacy preview renders what the server's accountant says (the
-accounting computed in one place) and drops an answer that arrives after
-the settings it was for have changed. Real Chromium against a real ``dpflex serve``."""
+accounting computed in one place) and aborts the request whose settings have changed, so
+its answer can never arrive after them. Real Chromium against a real ``dpflex serve``."""
 
 from __future__ import annotations
 
@@ -54,10 +54,17 @@ def test_the_preview_shows_the_servers_figures_and_drops_a_stale_answer(
     expect(page.locator("#ledger-day")).to_have_text("777")
     expect(page.locator("#ledger-day + td")).to_have_text("5 steps × ε, basic composition")
     expect(page.locator("#scale-b")).to_have_text("12 kW")  # 3 kW / 0.25, from the server
-    with page.expect_response(
-        lambda r: "privacy/accounting" in r.url and '"epsilon":0.5' in (r.request.post_data or "")
-    ):
-        held[0].continue_()  # the answer for 0.5 arrives last: it is for settings gone
+    # the request for 0.5 was aborted when the settings moved on: its answer, let through
+    # now (last), has no request left to answer
+    for _ in range(400):  # hang guard: the failure is reported as Playwright dispatches events
+        if held[0].request.failure:
+            break
+        page.wait_for_timeout(25)
+    assert held[0].request.failure == "net::ERR_ABORTED", held[0].request.failure
+    try:
+        held[0].continue_()
+    except Exception:  # noqa: BLE001  Playwright may refuse to continue an aborted request
+        pass
     page.evaluate("() => new Promise((done) => requestAnimationFrame(() => done()))")
     expect(page.locator("#ledger-day")).to_have_text("777")
     expect(page.locator("#scale-b")).to_have_text("12 kW")
