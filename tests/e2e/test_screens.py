@@ -638,7 +638,8 @@ def test_counts_are_pluralised_and_pngs_are_named_after_the_run(
     run = runs["miqp"]
     page.goto(f"/runs/{run['id']}")
     expect(page.locator("main")).to_have_attribute("data-charts", "drawn")
-    expect(page.locator("#privacy-ledger")).to_contain_text("1 step × ε, basic composition")  # 1 h steps
+    # 1 h steps: "1 step", never "1 steps"
+    expect(page.locator("#privacy-ledger")).to_contain_text("1 step × ε, basic composition")
     assert "1 steps" not in page.locator("main").inner_text()
     page.locator("#chart-tracking").hover()
     with page.expect_download() as download:

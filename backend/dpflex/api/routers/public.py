@@ -14,7 +14,6 @@ so a revocation takes effect at once even behind a cache.
 from __future__ import annotations
 
 import hashlib
-import html
 import json
 import re
 from datetime import UTC, datetime
@@ -32,6 +31,7 @@ from dpflex.storage.models import ReleaseRow
 
 from ..deps import DbDep
 from ..errors import error_body
+from ..pages import render_page
 from .frontend import wants_page
 
 router = APIRouter(prefix="/public/releases", tags=["public"])
@@ -41,29 +41,10 @@ _HEADERS = {"x-robots-tag": "noindex, nofollow, noarchive", "referrer-policy": "
 NOT_FOUND_DETAIL = "no such release (the link is wrong, or it was revoked)"
 
 
-PAGE_HEAD = """<!doctype html>
-<html lang="en"><head><meta charset="utf-8">
-<meta name="viewport" content="width=device-width, initial-scale=1">
-<meta name="robots" content="noindex, nofollow">
-<meta name="referrer" content="no-referrer">
-"""
-"""The start of every public page: not indexed, never sent on as a referrer."""
-BODY_CSS = """body { font-family: system-ui, sans-serif; margin: 0 auto; max-width: 60rem;
-       padding: 1rem; color: #1f2933; }
-"""
-
-NOT_FOUND_PAGE = f"""{PAGE_HEAD}<title>No such release</title>
-<style>
-{BODY_CSS}</style>
-</head><body>
-<main>
-<h1>No such release</h1>
-<p id="release-not-found">There is {NOT_FOUND_DETAIL}. Ask the aggregator who published it
-for a current link.</p>
-</main>
-</body></html>
-"""
+NOT_FOUND_TEMPLATE = "public_release_not_found.html"
 """What a browser opening a wrong or revoked link sees (the same page for both)."""
+PAGE_TEMPLATE = "public_release.html"
+"""The page of a release (page_templates/, every value escaped)."""
 
 
 def _not_found() -> JSONResponse:
@@ -79,7 +60,7 @@ def _page_not_found(request: Request) -> Response:
     if not wants_page(request.scope):
         return _not_found()
     return Response(
-        NOT_FOUND_PAGE,
+        render_page(NOT_FOUND_TEMPLATE, detail=NOT_FOUND_DETAIL),
         status_code=404,
         media_type="text/html; charset=utf-8",
         headers={**_HEADERS, "cache-control": "no-store"},
@@ -191,8 +172,6 @@ def page_html(row: ReleaseRow, token: str) -> str:
         mechanism=row.mechanism,
         epsilon_per_step=float(p["epsilon_per_step"]),
     )
-    figure_json = json.dumps(figure, allow_nan=False, separators=(",", ":"))
-    figure_json = figure_json.replace("<", "\\u003c").replace(">", "\\u003e")
     label = "Laplace" if row.mechanism == "laplace" else "Gaussian"
     guarantee = (
         "pure ε-differential privacy per step"
@@ -237,45 +216,20 @@ def page_html(row: ReleaseRow, token: str) -> str:
                      if p.get("public_steps") else "")),
         ("Released", _minute_utc(row)),
     ]
-    rows = "\n".join(
-        f'<tr><th scope="row">{html.escape(k)}</th><td>{html.escape(str(v))}</td></tr>'
-        for k, v in facts
-    )
     scope = scope_text(
         row.mechanism,
         float(p["epsilon_per_step"]),
         float(p["epsilon_per_day"]),
         float(p["sensitivity_kw"]),
     )
-    note = str(p.get("protection_note") or "")
-    base = f"/public/releases/{html.escape(token)}"
-    return f"""{PAGE_HEAD}<title>Released PV reference (differentially private)</title>
-<style>
-{BODY_CSS}table {{ border-collapse: collapse; margin: 1rem 0; }}
-th, td {{ text-align: left; padding: 0.3rem 0.8rem 0.3rem 0; vertical-align: top;
-         overflow-wrap: anywhere; }}
-#release-chart {{ min-height: 420px; }}
-.scope {{ background: #f3f6f9; padding: 0.8rem; border-left: 4px solid #0072b2; }}
-</style>
-<script src="/vendor/plotly.min.js" defer></script>
-<script type="module" src="/js/public-release.js"></script>
-</head><body>
-<main>
-<h1>Released PV reference</h1>
-<p>A solar PV series with differential-privacy noise added, published by its aggregator.</p>
-<div id="release-chart" role="img" aria-label="released reference over time [kW]"></div>
-<h2>Privacy of this series</h2>
-<table id="release-facts">
-{rows}
-</table>
-<p class="scope" id="release-scope">{html.escape(scope)}</p>
-<p id="release-protection">{html.escape(note)}</p>
-<p>Download: <a href="{base}.csv">CSV</a> (timestamp, step, reference_kw) ·
-<a href="{base}.json">JSON</a></p>
-</main>
-<script type="application/json" id="release-figure">{figure_json}</script>
-</body></html>
-"""
+    return render_page(
+        PAGE_TEMPLATE,
+        facts=facts,
+        scope=scope,
+        note=str(p.get("protection_note") or ""),
+        base=f"/public/releases/{token}",
+        figure=figure,
+    )
 
 
 @router.get("/{token}", summary="A release's public page")
