@@ -150,7 +150,8 @@ export function violationsSection(run, signal = null) {
       const out = await api(`/api/runs/${run.id}/buildings/${encodeURIComponent(buildingId)}/trace`,
         { signal: askTrace() });
       await renderFigure(trace, out.figure,
-        `Building ${buildingId}: indoor temperature in °C against its comfort band, and HVAC on or off, over time`);
+        `Building ${buildingId}: indoor temperature in °C against its comfort band, and HVAC on or off, over time`,
+        { site: run.site_utc_offset_minutes });
       trace.dataset.drawn = buildingId;
     } catch (err) {
       if (isAborted(err)) return;  // another building was clicked since

@@ -29,7 +29,8 @@ export async function updateLiveChart(box, run) {
     if (live.steps_done > 0) {
       // the figure's title says what it is for the run's status (so far, until cancelled...)
       await renderFigure(box.querySelector("#chart-live"), live.figure,
-        `${live.figure.layout?.title?.text ?? "Tracking"}: PV, the private reference and the fleet power in kW`);
+        `${live.figure.layout?.title?.text ?? "Tracking"}: PV, the private reference and the fleet power in kW`,
+        { site: run.site_utc_offset_minutes });
       box.dataset.steps = String(live.steps_done);
       const active = run.status === "queued" || run.status === "running";
       box.querySelector("#live-rmse").textContent =

@@ -14,6 +14,7 @@ export async function render(main, { search, signal }) {
   // a newer one replaces is aborted, so a slow earlier answer never draws over a later one
   const askChart = latestOnly(signal);
   const askList = latestOnly(signal);
+  let known = new Map();  // the profiles listed, by id
   const list = el("div", { id: "profile-list" }, el("p", { class: "hint" }, "Loading profiles…"));
   const chartTitle = el("h2", { id: "profile-chart-h" }, "Profile chart");
   const chart = el("div", { id: "profile-chart", class: "chart-box" });
@@ -47,10 +48,11 @@ export async function render(main, { search, signal }) {
     chart.dataset.profile = String(id);
     chart.dataset.export = `profile_${id}`;
     const asked = askChart();
+    const site = known.get(id)?.utc_offset_minutes;  // its time axes as the header's switch says
     try {
       const body = await api(`/api/profiles/${id}/figure`, { signal: asked });
-      await renderProfile(chart, body.figure);
-      await showLedger(id, ledger, ledgerWords, asked);
+      await renderProfile(chart, body.figure, { site });
+      await showLedger(id, ledger, ledgerWords, asked, site);
       chartSection.scrollIntoView({ block: "nearest" });
     } catch (err) {
       if (isAborted(err)) return;
@@ -61,6 +63,7 @@ export async function render(main, { search, signal }) {
   async function refresh() {
     try {
       const profiles = await api("/api/profiles", { signal: askList() });
+      known = new Map(profiles.map((p) => [p.id, p]));
       renderList(profiles);
       return profiles;
     } catch (err) {

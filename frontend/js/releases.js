@@ -53,7 +53,7 @@ function remains(epsilon, verb = "remains") {
 }
 
 /** The columns of a run's releases (revoking one calls `refresh`; its audit opens in `auditBox`). */
-function releaseColumns(refresh, auditBox) {
+function releaseColumns(refresh, auditBox, site) {
   return [
     { head: "id", cell: (r) => r.id },
     { head: "released", cell: (r) => fmtDate(r.created_at) },
@@ -66,7 +66,7 @@ function releaseColumns(refresh, auditBox) {
       : badge(`revoked ${fmtDate(r.revoked_at)}`, "cancelled")) },
     { head: "", cell: (r) => el("div", { class: "actions" },
       el("button", { type: "button", "data-audit": r.id,
-        onclick: () => showAudit(r.id, auditBox) }, "Noise audit"),
+        onclick: () => showAudit(r.id, auditBox, site) }, "Noise audit"),
       r.active ? confirmButton("Revoke", "Really revoke? (ε stays spent)", async () => {
         try {
           await api(`/api/releases/${r.id}`, { method: "DELETE" });
@@ -78,8 +78,9 @@ function releaseColumns(refresh, auditBox) {
   ];
 }
 
-/** The realised-noise audit of release `id`, drawn into `box` (private). */
-export async function showAudit(id, box) {
+/** The realised-noise audit of release `id`, drawn into `box` (private); `site` is the
+ * site's UTC offset [min] for its time axis. */
+export async function showAudit(id, box, site = null) {
   box.hidden = false;
   const chart = el("div", { id: "release-audit-chart", class: "chart-box" });
   chart.dataset.export = `release_${id}_audit`;
@@ -96,7 +97,7 @@ export async function showAudit(id, box) {
         `(mean ${fmt(f.mean_departure_kw, 3)} kW, largest ${fmt(f.max_abs_departure_kw, 3)} kW), ` +
         `correlation ${fmt(f.correlation, 3)}, over ${plural(f.steps, "step")}.`), chart);
     await renderFigure(chart, audit.figure,
-      "Sampled noise and realised noise in kW over time, and the departure between them");
+      "Sampled noise and realised noise in kW over time, and the departure between them", { site });
   } catch (err) {
     setChildren(box, el("p", { class: "error-detail" }, err.message));
   }
@@ -157,7 +158,7 @@ export function publishSection(run) {
       if (!releases.length) {
         setChildren(list, el("p", { class: "hint" }, "Not published yet."));
       } else {
-        setChildren(list, dataTable(releases, releaseColumns(refresh, auditBox), {
+        setChildren(list, dataTable(releases, releaseColumns(refresh, auditBox, run.site_utc_offset_minutes), {
           id: "release-table", caption: "Releases of this run",
           row: (r) => ({ dataset: { release: r.id } }) }));
       }
@@ -209,8 +210,8 @@ export function publishSection(run) {
 }
 
 /** The ledger chart of profile `id`'s PV source into `node` (ε per 24-hour window
- * against the cap). */
-export async function showLedger(id, node, words, signal = null) {
+ * against the cap); `site` is the profile's UTC offset [min] for its time axis. */
+export async function showLedger(id, node, words, signal = null, site = null) {
   try {
     const ledger = await api(`/api/profiles/${id}/ledger`, { signal });
     const b = ledger.budget;
@@ -226,7 +227,8 @@ export async function showLedger(id, node, words, signal = null) {
         : `${of}. No budget is set: nothing can be released until an admin sets one.`;
     node.dataset.export = `profile_${id}_ledger`;
     await renderFigure(node, ledger.figure,
-      "Privacy ledger: epsilon spent per 24-hour window against the budget, one mark per release");
+      "Privacy ledger: epsilon spent per 24-hour window against the budget, one mark per release",
+      { site });
     node.dataset.releases = String(ledger.releases.length);
   } catch (err) {
     if (isAborted(err)) throw err;  // another profile's ledger is asked for

@@ -208,8 +208,9 @@ function header(run) {
       `${run.fleet_name} (${plural(run.n_buildings, "building")}) · ${run.profile_name} · ${p.mechanism} ε = ${fmt(p.epsilon, 4)}, `,
       `b = ${fmt(p.scale_kw, 3)} kW · ${run.control.controller}, horizon ${run.control.horizon_steps} · `,
       `created ${fmtDate(run.created_at, { site: run.site_utc_offset_minutes })}`,
-      timeZonePreference() === "site" ? el("span", { class: "hint", id: "chart-zone-note" },
-        " · chart time axes in UTC") : null,
+      timeZonePreference() === "site" && !Number.isFinite(run.site_utc_offset_minutes)
+        ? el("span", { class: "hint", id: "chart-zone-note" }, " · no site offset known: times in UTC")
+        : null,
       p.seeded || ["weak", "none"].includes(run.accounting?.protection) ? [" · ", privacyBadge(p, run.accounting)] : null));
 }
 
@@ -333,12 +334,13 @@ export async function render(main, { params, signal }) {
       bandNote.textContent = "The run's fleet was deleted, so the comfort band is not shown.";
     }
     const f = figures.figures;
+    const site = { site: run.site_utc_offset_minutes };  // time axes as the header's switch says
     await Promise.all([
-      renderTracking(charts.tracking, f.tracking),
-      renderForecast(charts.forecast, f.forecast),
-      renderTemperatures(charts.temperatures, f.temperatures),
-      renderNoise(charts.noise, f.noise),
-      renderSolver(charts.solver, f.solver),
+      renderTracking(charts.tracking, f.tracking, site),
+      renderForecast(charts.forecast, f.forecast, site),
+      renderTemperatures(charts.temperatures, f.temperatures, site),
+      renderNoise(charts.noise, f.noise, site),
+      renderSolver(charts.solver, f.solver, site),
     ]);
     if (signal.aborted) return;  // left while Plotly drew: the page shown now is another's
     main.dataset.state = "ready";

@@ -2,8 +2,9 @@
 ``dpflex serve``, at 1280x800 and 390x844 without sideways scrolling: /users lists,
 creates, re-roles and deletes the organisation's users; /audit pages the log newest
 first and filters it by action and actor; anyone else sees no nav entry and an "admins
-only" page; the header's switch shows run, runs-list, profile and violation times at the
-site's UTC offset (labelled "(site)"), remembered across page loads, and back in UTC.
+only" page; the header's switch shows run, runs-list, profile and violation times, and the
+time axes of the run's and the profile's charts, at the site's UTC offset (labelled
+"(site)"), remembered across page loads, and back in UTC.
 Screenshots: test-artifacts/e2e/admin-*.png, site-time-*.png."""
 
 from __future__ import annotations
@@ -78,6 +79,20 @@ def _goto(page: Any, url: str) -> None:
     "load" also waits for plotly.min.js, which a loaded 2-core machine took over 20 s to
     serve)."""
     page.goto(url, wait_until="domcontentloaded")
+
+
+def _time_axes(page: Any, chart_id: str) -> dict[str, Any]:
+    """The titles of the time axes of a drawn chart, and the first x of its first trace."""
+    return page.evaluate(
+        """(id) => {
+            const node = document.getElementById(id);
+            const titles = Object.entries(node.layout)
+                .filter(([k, v]) => /^xaxis\\d*$/.test(k) && v.title && v.title.text
+                        && v.title.text.startsWith('time'))
+                .map(([, v]) => v.title.text);
+            const first = node.data.find((t) => Array.isArray(t.x) && typeof t.x[0] === 'string');
+            return { titles, first: first ? first.x[0] : null };
+        }""", chart_id)
 
 
 def _site(iso: str) -> str:
@@ -236,19 +251,27 @@ def test_the_site_time_switch_shows_the_sites_offset_labelled_and_remembers_it(
         expect(page.locator("main")).to_have_attribute("data-charts", "drawn")
         expect(page.locator("#time-zone")).to_have_text("Times: site")
         expect(page.locator(".run-meta")).to_contain_text(f"created {_site(run['created_at'])}")
-        expect(page.locator("#chart-zone-note")).to_have_text(" · chart time axes in UTC")
-        titles = page.evaluate(
-            """() => Object.entries(document.getElementById('chart-tracking').layout)
-                .filter(([k, v]) => /^xaxis\\d*$/.test(k) && v.title && v.title.text)
-                .map(([, v]) => v.title.text)""")
-        assert "time (UTC)" in titles, titles
+        expect(page.locator("#chart-zone-note")).to_have_count(0)  # the charts agree now
+        start = datetime.fromisoformat(profile["start"])
+        for chart in ("tracking", "temperatures", "noise", "forecast", "solver"):
+            axes = _time_axes(page, f"chart-{chart}")
+            assert axes["titles"] == ["time (UTC+02:00, site)"], (chart, axes)
+            # the first step at the site's wall-clock time, as the profile's file wrote it
+            assert axes["first"] == start.strftime("%Y-%m-%d %H:%M:%S"), (chart, axes)
+        expect(page.locator("#chart-tracking")).to_have_attribute("data-time-axes", "site")
         _fits(page, "run page (site time)")
         screenshot(page, f"site-time-run-{_size(viewport)}", full_page=False)
 
-        _goto(page, "/profiles")
+        _goto(page, f"/profiles?chart={profile['id']}")
         row = page.locator("#profile-list tr", has_text="a day in Berlin").first
-        start = datetime.fromisoformat(profile["start"])
         assert start.utcoffset() == SITE_OFFSET
+        chart = page.locator("#profile-chart")
+        expect(chart).to_have_attribute("data-time-axes", "site")
+        axes = _time_axes(page, "profile-chart")
+        assert axes["titles"] == ["time (UTC+02:00, site)"], axes
+        assert axes["first"] == start.strftime("%Y-%m-%d %H:%M:%S"), axes
+        expect(page.locator("#profile-ledger")).to_have_attribute("data-time-axes", "site")
+        screenshot(page, f"site-time-profile-{_size(viewport)}")
         # a profile's timestamps are shown at their own offset, as the file wrote them
         expect(row).to_contain_text(start.strftime("%Y-%m-%d %H:%M") + " UTC+02:00 (site)")
         expect(row).to_contain_text(_site(profile["end"]))
@@ -257,12 +280,18 @@ def test_the_site_time_switch_shows_the_sites_offset_labelled_and_remembers_it(
 
         page.locator("#time-zone").click()  # and back to UTC, on the page shown
         expect(page.locator("#time-zone")).to_have_text("Times: UTC")
+        expect(page.locator("#profile-chart")).to_have_attribute("data-time-axes", "utc")
+        assert _time_axes(page, "profile-chart")["titles"] == ["time (UTC)"]
         row = page.locator("#profile-list tr", has_text="a day in Berlin").first
         expect(row).to_contain_text(_utc(profile["start"]))
         expect(row.locator(".site-offset")).to_have_text("UTC+02:00")
         _goto(page, f"/runs/{run['id']}")
         expect(page.locator(".run-meta")).to_contain_text(f"created {_utc(run['created_at'])}")
-        expect(page.locator("#chart-zone-note")).to_have_count(0)
+        expect(page.locator("main")).to_have_attribute("data-charts", "drawn")
+        for chart in ("tracking", "temperatures", "noise", "forecast", "solver"):
+            axes = _time_axes(page, f"chart-{chart}")
+            assert axes["titles"] == ["time (UTC)"], (chart, axes)
+            assert axes["first"] == start.astimezone(UTC).strftime("%Y-%m-%d %H:%M:%S"), axes
 
 
 def test_the_audit_pages_action_list_is_the_servers() -> None:
