@@ -2,7 +2,7 @@
 // step (GET /api/runs/{id}/live), redrawn as the progress moves, on an axis spanning the
 // whole run.
 
-import { api } from "./api.js";
+import { api, isAborted } from "./api.js";
 import { renderFigure } from "./charts.js";
 import { el, fmtUnit } from "./util.js";
 
@@ -16,16 +16,16 @@ export function liveChart(run) {
 /**
  * Redraw `box` (from liveChart) when `run` has finished more steps than drawn. At most
  * one request at a time; a step that arrives meanwhile is drawn by the next call.
+ * `signal` (the view's) drops the answer once the page is left.
  */
-export async function updateLiveChart(box, run) {
+export async function updateLiveChart(box, run, signal = null) {
   if (!box || box.dataset.busy === "1") return;
   const step = run.progress.step;
   if (step === 0 || String(step) === box.dataset.asked) return;
   box.dataset.busy = "1";
   box.dataset.asked = String(step);
   try {
-    const live = await api(`/api/runs/${run.id}/live`);
-    if (!box.isConnected) return;
+    const live = await api(`/api/runs/${run.id}/live`, { signal });
     if (live.steps_done > 0) {
       // the figure's title says what it is for the run's status (so far, until cancelled...)
       await renderFigure(box.querySelector("#chart-live"), live.figure,
@@ -43,6 +43,7 @@ export async function updateLiveChart(box, run) {
           : "(fleet power − reference; the run has no final figures).");
     }
   } catch (err) {
+    if (isAborted(err)) return;
     box.querySelector("#live-rmse").textContent = `Tracking so far: not available (${err.message}).`;
   } finally {
     box.dataset.busy = "";

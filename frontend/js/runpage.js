@@ -252,7 +252,7 @@ export async function render(main, { params, signal }) {
         bar.replaceWith(progressBar(run));
         const note = body.querySelector("#run-progress-note");
         if (note) note.textContent = activeNote(run);
-        updateLiveChart(body.querySelector("#live-tracking"), run);
+        updateLiveChart(body.querySelector("#live-tracking"), run, signal);
         schedule(POLL_MS);
         return;
       }
@@ -261,7 +261,7 @@ export async function render(main, { params, signal }) {
         section("run-progress", "Progress", progressBar(run),
           el("p", { class: "hint", id: "run-progress-note" }, activeNote(run)), liveChart(run)),
         section("privacy", "Privacy ledger", privacyLedger(run)));
-      updateLiveChart(body.querySelector("#live-tracking"), run);
+      updateLiveChart(body.querySelector("#live-tracking"), run, signal);
       main.dataset.state = "ready";
       schedule(POLL_MS);
       return;
@@ -281,7 +281,7 @@ export async function render(main, { params, signal }) {
             el("p", { class: "error-detail" }, run.error.detail)) : null,
           run.progress.step > 0 ? liveChart(run) : null),
         section("privacy", "Privacy ledger", privacyLedger(run)));
-      updateLiveChart(body.querySelector("#live-tracking"), run);
+      updateLiveChart(body.querySelector("#live-tracking"), run, signal);
       main.dataset.state = "ready";
       return;
     }

@@ -660,8 +660,8 @@ def test_the_new_run_form_refuses_steps_the_server_refuses_and_says_an_error_onc
         page.fill("#run-steps", steps)
         expect(page.locator("#privacy-live-error")).to_contain_text(
             f"whole number in [2, {profile['steps']}]")
-        expect(page.locator("#ledger-day")).to_have_text("…")
-        # nothing is being checked: the badge does not say it is
+        # nothing is being checked: neither the ledger ("–", not "…") nor the badge says it is
+        expect(page.locator("#ledger-day")).to_have_text("–")
         expect(page.locator("#protection-badge")).to_have_text("not checked: see below")
     page.fill("#run-steps", "2")
     expect(page.locator("#privacy-live-error")).to_have_count(0)
