@@ -259,6 +259,8 @@ def test_the_site_time_switch_shows_the_sites_offset_labelled_and_remembers_it(
             # the first step at the site's wall-clock time, as the profile's file wrote it
             assert axes["first"] == start.strftime("%Y-%m-%d %H:%M:%S"), (chart, axes)
         expect(page.locator("#chart-tracking")).to_have_attribute("data-time-axes", "site")
+        page.locator("#chart-tracking").scroll_into_view_if_needed()
+        screenshot(page, f"site-time-run-chart-{_size(viewport)}", full_page=False)
         _fits(page, "run page (site time)")
         screenshot(page, f"site-time-run-{_size(viewport)}", full_page=False)
 
