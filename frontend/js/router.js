@@ -31,6 +31,15 @@ function leave(view) {
   }
 }
 
+/** The element an address's #fragment names, if any. */
+function sectionOf(hash) {
+  try {
+    return document.getElementById(decodeURIComponent(hash.slice(1)));
+  } catch {
+    return null;  // a malformed escape names nothing
+  }
+}
+
 /**
  * The page's title from the main heading (its data-title when the heading holds more than
  * the page's name, e.g. a run's status badge), and the focus on that heading when `focus`.
@@ -40,8 +49,7 @@ function announce(main, focus) {
   const name = h1 ? (h1.dataset.title || h1.textContent).replace(/\s+/g, " ").trim() : "";
   document.title = name ? `${name} · ${SITE}` : SITE;
   if (!focus || !h1) return;
-  const target = location.hash && document.getElementById(decodeURIComponent(location.hash.slice(1)));
-  if (target) return;  // an address with a section: the view scrolls there
+  if (location.hash && sectionOf(location.hash)) return;  // an address with a section: the view scrolls there
   if (!h1.hasAttribute("tabindex")) h1.setAttribute("tabindex", "-1");
   h1.focus();
 }
