@@ -31,12 +31,12 @@ from dpflex.storage.models import LiveSessionStatus
 
 from ..deps import DbDep, SettingsDep
 from ..errors import error_body
-from ..live_page import render_live_page
+from ..live_page import render_live_not_found, render_live_page
 from ..sse import HEADERS as SSE_HEADERS
 from ..sse import MEDIA_TYPE as SSE_MEDIA_TYPE
 from ..sse import POLL_MIN_S, sse
 from .frontend import wants_page
-from .public import BODY_CSS, PAGE_HEAD, PUBLIC_HEADERS, public_answer
+from .public import PUBLIC_HEADERS, public_answer
 
 router = APIRouter(prefix="/public/live", tags=["public"])
 
@@ -45,19 +45,6 @@ NOT_FOUND_DETAIL = "no such live session (the link is wrong, or the session was 
 SESSION_ENDED = (LiveSessionStatus.STOPPED.value, LiveSessionStatus.BUDGET_EXHAUSTED.value,
                  LiveSessionStatus.FAILED.value)
 CSV_COLUMNS = ("timestamp", "step", "reference_kw")
-
-NOT_FOUND_PAGE = f"""{PAGE_HEAD}<title>No such live session</title>
-<style>
-{BODY_CSS}</style>
-</head><body>
-<main>
-<h1>No such live session</h1>
-<p id="live-not-found">There is {NOT_FOUND_DETAIL}. Ask the aggregator who published it
-for a current link.</p>
-</main>
-</body></html>
-"""
-
 
 def _not_found() -> JSONResponse:
     return JSONResponse(error_body("NotFoundError", NOT_FOUND_DETAIL), status_code=404,
@@ -209,7 +196,8 @@ def public_live_page(token: str, request: Request, db: DbDep) -> Response:
     if release is None:
         if not wants_page(request.scope):
             return _not_found()
-        return Response(NOT_FOUND_PAGE, status_code=404, media_type="text/html; charset=utf-8",
+        return Response(render_live_not_found(NOT_FOUND_DETAIL), status_code=404,
+                        media_type="text/html; charset=utf-8",
                         headers={**PUBLIC_HEADERS, "cache-control": "no-store"})
     return public_answer(request, page_html(release, token).encode(),
                          "text/html; charset=utf-8")
