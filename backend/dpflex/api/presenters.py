@@ -6,12 +6,13 @@ from datetime import datetime
 
 from sqlalchemy.orm import Session
 
+from dpflex.services.datasets import Duplicate
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage.clock import as_utc
 from dpflex.storage.models import FleetRow, ProfileRow, RunRow, RunStatus
 from dpflex.storage.runs import LIVE_KEY
 
-from .schemas import FleetOut, ProfileOut, ProgressOut, RunOut
+from .schemas import DuplicateOut, FleetOut, ProfileOut, ProgressOut, RunOut
 
 
 def utc_offset_minutes(iso: str) -> int | None:
@@ -30,6 +31,17 @@ def site_offsets(session: Session, rows: list[RunRow]) -> dict[int, int | None]:
         r.profile_id for r in rows if r.profile_id is not None])
     return {r.id: (None if r.profile_id not in found else
                    utc_offset_minutes(found[r.profile_id])) for r in rows}
+
+
+def duplicate_out(kind: str, same: Duplicate | None, stored_id: int) -> DuplicateOut | None:
+    """What an upload answers when its content was stored already (``kind``: fleet or
+    profile; ``stored_id``: the id the upload got)."""
+    if same is None:
+        return None
+    return DuplicateOut(
+        id=same.id, name=same.name,
+        message=f"{kind} {same.id} ('{same.name}') has the same content; this upload is "
+        f"stored again as {kind} {stored_id} (delete it if it was not meant)")
 
 
 def fleet_out(row: FleetRow, *, with_fit_report: bool = False) -> FleetOut:

@@ -20,6 +20,7 @@ from starlette.requests import Request
 
 from dpflex.core.errors import InputFileError, InvalidParameterError
 from dpflex.io._csv import CsvTable, decode_text, table_from_records, write_csv
+from dpflex.services.datasets import UploadedFile
 
 from .errors import UnsupportedMediaTypeError
 
@@ -29,22 +30,13 @@ JSON_FILE_NAME = "request body (JSON)"
 
 @dataclass(frozen=True)
 class Upload:
-    """What the request carried: a display name, the CSV bytes (as uploaded, or the CSV
-    file JSON rows stand for: what quotas count and ``sha256`` hashes), the file name
-    that error messages use (None: the reader's default) and, for JSON, the rows as a
-    table that the readers take as they are; ``pv_source_id``: the PV source a profile
-    names (None: not given)."""
+    """What the request carried: the file (:class:`UploadedFile`: the display name, the
+    CSV bytes as uploaded or the CSV file JSON rows stand for, the file name error
+    messages use, the rows of a JSON upload as a table) and ``pv_source_id``, the PV
+    source a profile names (None: not given)."""
 
-    name: str
-    data: bytes
-    file_name: str | None
-    table: CsvTable | None = None
+    file: UploadedFile
     pv_source_id: int | None = None
-
-    @property
-    def source(self) -> bytes | CsvTable:
-        """What to give the reader: the table of a JSON upload, else the bytes."""
-        return self.data if self.table is None else self.table
 
 
 def _clean_name(value: object, default: str) -> str:
@@ -145,7 +137,8 @@ async def read_upload(
         else:
             data, file_name = str(file).encode("utf-8"), None
         name = _clean_name(form.get("name"), file_name or default_name)
-        return Upload(name, data, file_name, pv_source_id=_source_id(form.get("pv_source_id")))
+        return Upload(UploadedFile(name, data, file_name),
+                      pv_source_id=_source_id(form.get("pv_source_id")))
     if content_type == "application/json" or content_type.endswith("+json"):
         raw = await request.body()
         try:
@@ -160,7 +153,7 @@ async def read_upload(
             raise error(JSON_FILE_NAME, f"the body has no '{rows_key}' list")
         table, data = json_rows_to_table(body[rows_key], key=rows_key, columns=columns,
                                          error=error)
-        return Upload(name, data, JSON_FILE_NAME, table,
+        return Upload(UploadedFile(name, data, JSON_FILE_NAME, table),
                       pv_source_id=_source_id(body.get("pv_source_id")))
     raise UnsupportedMediaTypeError(content_type,
                                     "multipart/form-data (name, file) or application/json")

@@ -66,12 +66,13 @@ def get_fleet_by_key(*, session: Session, organisation_id: int, key: str) -> Fle
         FleetRow.organisation_id == organisation_id, FleetRow.key == key)).one_or_none()
 
 
-def first_fleet_with_sha256(*, session: Session, organisation_id: int, sha256: str
-                          ) -> FleetRow | None:
-    """The organisation's oldest fleet stored from the same bytes (None: none)."""
-    return session.scalars(select(FleetRow).where(
-        FleetRow.organisation_id == organisation_id, FleetRow.sha256 == sha256)
-        .order_by(FleetRow.id).limit(1)).one_or_none()
+def fleets_like(*, session: Session, organisation_id: int, n_buildings: int,
+                hvac_power_total_kw: float) -> list[FleetRow]:
+    """The organisation's fleets, oldest first, with this many buildings and this total
+    rated power [kW]: the only ones that can hold the same buildings."""
+    return list(session.scalars(select(FleetRow).where(
+        FleetRow.organisation_id == organisation_id, FleetRow.n_buildings == n_buildings,
+        FleetRow.hvac_power_total_kw == hvac_power_total_kw).order_by(FleetRow.id)))
 
 
 def list_fleets(*, session: Session, organisation_id: int, limit: int, offset: int

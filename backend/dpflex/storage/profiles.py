@@ -80,12 +80,17 @@ def get_profile_by_key(*, session: Session, organisation_id: int, key: str
         ProfileRow.organisation_id == organisation_id, ProfileRow.key == key)).one_or_none()
 
 
-def first_profile_with_sha256(*, session: Session, organisation_id: int, sha256: str
-                          ) -> ProfileRow | None:
-    """The organisation's oldest profile stored from the same bytes (None: none)."""
-    return session.scalars(select(ProfileRow).where(
-        ProfileRow.organisation_id == organisation_id, ProfileRow.sha256 == sha256)
-        .order_by(ProfileRow.id).limit(1)).one_or_none()
+def profiles_like(*, session: Session, organisation_id: int, profile: Profile
+                  ) -> list[ProfileRow]:
+    """The organisation's profiles, oldest first, with the steps, step length, first and
+    last timestamp and PV peak of ``profile``: the only ones that can hold the same
+    points."""
+    return list(session.scalars(select(ProfileRow).where(
+        ProfileRow.organisation_id == organisation_id, ProfileRow.steps == profile.steps,
+        ProfileRow.t_step_h == profile.t_step_h,
+        ProfileRow.start == profile.timestamp[0].isoformat(),
+        ProfileRow.end == profile.timestamp[-1].isoformat(),
+        ProfileRow.pv_peak_kw == float(profile.pv_kw.max())).order_by(ProfileRow.id)))
 
 
 def list_profiles(*, session: Session, organisation_id: int, limit: int, offset: int

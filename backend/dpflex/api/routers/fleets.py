@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import math
 from typing import Annotated, Any
 
@@ -12,34 +11,26 @@ from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
 from dpflex.config import Settings
-from dpflex.core.errors import (
-    ConflictError,
-    InvalidFleetError,
-    InvalidParameterError,
-    NotFoundError,
-)
+from dpflex.core.errors import InvalidFleetError, InvalidParameterError, NotFoundError
 from dpflex.core.fleet import FLEET_COLUMNS, FLEET_NUMERIC_COLUMNS, FLEET_OPTIONAL_COLUMNS
 from dpflex.io.fleet_csv import (
     BUILDING_ID_MAX_CHARS,
     BUILDING_ID_PATTERN,
     fleet_to_csv,
-    read_fleet_csv,
 )
+from dpflex.services import datasets
+from dpflex.services.audit import Actor
 from dpflex.services.fleet_fits import FitRequest, create_fit, fit_out
-from dpflex.services.quotas import check_upload
 from dpflex.storage import fleet_fits as fit_repo
 from dpflex.storage import fleets as fleet_repo
-from dpflex.storage import runs as run_repo
-from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 
-from ..audit import actor_of, audit
+from ..audit import actor_of
 from ..auth.dependencies import Operator, Reader
-from ..auth.principal import Principal
 from ..deps import DbDep, FleetId, QueueDep, SettingsDep
 from ..errors import UnsupportedMediaTypeError
-from ..presenters import fleet_out
-from ..schemas import ERROR_RESPONSES, MAX_ID, DuplicateOut, FleetOut
+from ..presenters import duplicate_out, fleet_out
+from ..schemas import ERROR_RESPONSES, MAX_ID, FleetOut
 from ..uploads import MAX_NAME_CHARS, Upload, read_upload
 
 router = APIRouter(prefix="/api/fleets", tags=["fleets"])
@@ -75,30 +66,11 @@ UPLOAD_OPENAPI: dict[str, Any] = {
 }
 
 
-def _store(db: Database, settings: Settings, upload: Upload, principal: Principal,
-           request: Request) -> FleetOut:
-    fleet = read_fleet_csv(upload.source, file_name=upload.file_name)
-    with db.write() as session:
-        check_upload(session, settings, principal.organisation_id, new_bytes=len(upload.data),
-                     buildings=fleet.size)
-        digest = hashlib.sha256(upload.data).hexdigest()
-        same = fleet_repo.first_fleet_with_sha256(
-            session=session, organisation_id=principal.organisation_id, sha256=digest)
-        row = fleet_repo.create_fleet(
-            session=session, organisation_id=principal.organisation_id,
-            stored_bytes=len(upload.data), name=upload.name, fleet=fleet,
-            sha256=digest, now=utcnow(),
-            file_name=upload.file_name,
-        )
-        audit(session, principal, request, "upload", f"fleet {row.id}",
-              {"name": row.name, "buildings": row.n_buildings, "bytes": len(upload.data)})
-        out = fleet_out(row)
-        if same is not None:
-            out.duplicate_of = DuplicateOut(
-                id=same.id, name=same.name,
-                message=f"fleet {same.id} ('{same.name}') has the same content; this upload "
-                f"is stored again as fleet {row.id} (delete it if it was not meant)")
-        return out
+def _store(db: Database, settings: Settings, upload: Upload, actor: Actor) -> FleetOut:
+    stored = datasets.store_fleet(db, settings, actor, upload.file)
+    out = fleet_out(stored.row)
+    out.duplicate_of = duplicate_out("fleet", stored.duplicate_of, stored.row.id)
+    return out
 
 
 @router.post("", status_code=201, response_model=FleetOut, responses=ERROR_RESPONSES,
@@ -108,7 +80,7 @@ async def create_fleet(request: Request, principal: Operator, db: DbDep,
     upload = await read_upload(request, rows_key="buildings",
                                columns=FLEET_COLUMNS + FLEET_OPTIONAL_COLUMNS,
                                error=InvalidFleetError, default_name="fleet")
-    return await run_in_threadpool(_store, db, settings, upload, principal, request)
+    return await run_in_threadpool(_store, db, settings, upload, actor_of(principal, request))
 
 
 FIT_OPENAPI: dict[str, Any] = {
@@ -237,15 +209,5 @@ def get_fleet_csv(fleet_id: FleetId, principal: Reader, db: DbDep) -> PlainTextR
                summary="Delete a fleet (409 while a queued or running run uses it)")
 def delete_fleet(fleet_id: FleetId, principal: Operator, request: Request, db: DbDep
                  ) -> Response:
-    with db.write() as session:
-        if fleet_repo.get_fleet(session=session, fleet_id=fleet_id, for_update=True,
-                                organisation_id=principal.organisation_id) is None:
-            raise NotFoundError("fleet", fleet_id)
-        active = run_repo.active_run_ids(session=session, fleet_id=fleet_id)
-        if active:
-            raise ConflictError(
-                f"fleet {fleet_id} is used by queued or running run(s) "
-                f"{', '.join(map(str, active))}: cancel them or wait until they finish")
-        fleet_repo.delete_fleet(session=session, fleet_id=fleet_id)
-        audit(session, principal, request, "delete", f"fleet {fleet_id}")
+    datasets.delete_fleet(db, actor_of(principal, request), fleet_id)
     return Response(status_code=204)

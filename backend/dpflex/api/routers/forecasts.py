@@ -8,7 +8,6 @@ Runs with ``control.forecast = "uploaded"`` use it.
 
 from __future__ import annotations
 
-import hashlib
 from datetime import datetime
 from typing import Any
 
@@ -23,22 +22,20 @@ from dpflex.io.forecast_csv import (
     FORECAST_OPTIONAL_COLUMNS,
     FORECAST_REQUIRED_COLUMNS,
     forecast_to_csv,
-    read_forecast_csv,
 )
-from dpflex.services.quotas import check_upload
+from dpflex.services import datasets
+from dpflex.services.audit import Actor
 from dpflex.storage import forecasts as forecast_repo
 from dpflex.storage import profiles as profile_repo
-from dpflex.storage.clock import as_utc, utcnow
+from dpflex.storage.clock import as_utc
 from dpflex.storage.database import Database
 from dpflex.storage.models import ProfileForecastRow
 
-from ..audit import audit
+from ..audit import actor_of
 from ..auth.dependencies import Operator, Reader
-from ..auth.principal import Principal
 from ..deps import DbDep, ProfileId, SettingsDep
 from ..schemas import ERROR_RESPONSES
 from ..uploads import Upload, read_upload
-from .profiles import lock_idle_profile
 
 router = APIRouter(prefix="/api/profiles", tags=["forecasts"])
 
@@ -85,27 +82,8 @@ def forecast_out(row: ProfileForecastRow) -> ForecastOut:
 
 
 def _store(db: Database, settings: Settings, profile_id: int, upload: Upload,
-           principal: Principal, request: Request) -> ForecastOut:
-    org = principal.organisation_id
-    with db.read() as session:
-        if profile_repo.get_profile(session=session, profile_id=profile_id,
-                                    organisation_id=org) is None:
-            raise NotFoundError("profile", profile_id)
-        profile = profile_repo.load_profile(session=session, profile_id=profile_id)
-    forecast = read_forecast_csv(upload.source, profile=profile, file_name=upload.file_name)
-    with db.write() as session:
-        if profile_repo.get_profile(session=session, profile_id=profile_id,
-                                    for_update=True, organisation_id=org) is None:
-            raise NotFoundError("profile", profile_id)
-        replaced = forecast_repo.get_forecast(session=session, profile_id=profile_id)
-        check_upload(session, settings, org,
-                     new_bytes=len(upload.data) - (len(replaced.data) if replaced else 0))
-        audit(session, principal, request, "upload", f"forecast of profile {profile_id}")
-        row = forecast_repo.put_forecast(
-            session=session, profile_id=profile_id, forecast=forecast,
-            sha256=hashlib.sha256(upload.data).hexdigest(), file_name=upload.file_name,
-            now=utcnow())
-        return forecast_out(row)
+           actor: Actor) -> ForecastOut:
+    return forecast_out(datasets.store_forecast(db, settings, actor, profile_id, upload.file))
 
 
 @router.post("/{profile_id}/forecast", status_code=201, response_model=ForecastOut,
@@ -115,8 +93,8 @@ async def put_forecast(profile_id: ProfileId, request: Request, principal: Opera
                        db: DbDep, settings: SettingsDep) -> ForecastOut:
     upload = await read_upload(request, rows_key="rows", columns=FORECAST_COLUMNS,
                                error=InvalidForecastError, default_name="forecast")
-    return await run_in_threadpool(_store, db, settings, profile_id, upload, principal,
-                                  request)
+    return await run_in_threadpool(_store, db, settings, profile_id, upload,
+                                  actor_of(principal, request))
 
 
 def _row(db: Database, profile_id: int, organisation_id: int) -> ProfileForecastRow:
@@ -155,9 +133,5 @@ def get_forecast_csv(profile_id: ProfileId, principal: Reader, db: DbDep
                        "uses the profile)")
 def delete_forecast(profile_id: ProfileId, principal: Operator, request: Request,
                     db: DbDep) -> Response:
-    with db.write() as session:
-        lock_idle_profile(session, profile_id, principal.organisation_id)
-        if not forecast_repo.delete_forecast(session=session, profile_id=profile_id):
-            raise NotFoundError("forecast of profile", profile_id)
-        audit(session, principal, request, "delete", f"forecast of profile {profile_id}")
+    datasets.delete_forecast(db, actor_of(principal, request), profile_id)
     return Response(status_code=204)

@@ -2,31 +2,26 @@
 
 from __future__ import annotations
 
-import hashlib
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import PlainTextResponse
-from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
 from dpflex.config import Settings
-from dpflex.core.errors import ConflictError, InvalidProfileError, NotFoundError
+from dpflex.core.errors import InvalidProfileError, NotFoundError
 from dpflex.core.profile import PROFILE_OPTIONAL_COLUMNS, PROFILE_REQUIRED_COLUMNS
-from dpflex.io.profile_csv import profile_to_csv, read_profile_csv
-from dpflex.services.quotas import check_upload
+from dpflex.io.profile_csv import profile_to_csv
+from dpflex.services import datasets
+from dpflex.services.audit import Actor
 from dpflex.storage import profiles as profile_repo
-from dpflex.storage import pv_sources as source_repo
-from dpflex.storage import runs as run_repo
-from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 
-from ..audit import audit
+from ..audit import actor_of
 from ..auth.dependencies import Operator, Reader
-from ..auth.principal import Principal
 from ..deps import DbDep, ProfileId, SettingsDep
-from ..presenters import profile_out
-from ..schemas import ERROR_RESPONSES, MAX_ID, DuplicateOut, ProfileOut
+from ..presenters import duplicate_out, profile_out
+from ..schemas import ERROR_RESPONSES, MAX_ID, ProfileOut
 from ..uploads import MAX_NAME_CHARS, Upload, read_upload
 
 router = APIRouter(prefix="/api/profiles", tags=["profiles"])
@@ -64,34 +59,11 @@ UPLOAD_OPENAPI: dict[str, Any] = {
 }
 
 
-def _store(db: Database, settings: Settings, upload: Upload, principal: Principal,
-           request: Request) -> ProfileOut:
-    profile = read_profile_csv(upload.source, file_name=upload.file_name)
-    with db.write() as session:
-        if upload.pv_source_id is not None and source_repo.get_source(
-                session=session, source_id=upload.pv_source_id,
-                organisation_id=principal.organisation_id) is None:
-            raise NotFoundError("pv_source", upload.pv_source_id, field="pv_source_id")
-        check_upload(session, settings, principal.organisation_id, new_bytes=len(upload.data))
-        digest = hashlib.sha256(upload.data).hexdigest()
-        same = profile_repo.first_profile_with_sha256(
-            session=session, organisation_id=principal.organisation_id, sha256=digest)
-        row = profile_repo.create_profile(
-            session=session, organisation_id=principal.organisation_id,
-            stored_bytes=len(upload.data), name=upload.name, profile=profile,
-            sha256=digest, now=utcnow(),
-            file_name=upload.file_name, pv_source_id=upload.pv_source_id,
-        )
-        audit(session, principal, request, "upload", f"profile {row.id}",
-              {"name": row.name, "steps": row.steps, "bytes": len(upload.data),
-               "pv_source_id": row.pv_source_id})
-        out = profile_out(row)
-        if same is not None:
-            out.duplicate_of = DuplicateOut(
-                id=same.id, name=same.name,
-                message=f"profile {same.id} ('{same.name}') has the same content; this upload "
-                f"is stored again as profile {row.id} (delete it if it was not meant)")
-        return out
+def _store(db: Database, settings: Settings, upload: Upload, actor: Actor) -> ProfileOut:
+    stored = datasets.store_profile(db, settings, actor, upload.file, upload.pv_source_id)
+    out = profile_out(stored.row)
+    out.duplicate_of = duplicate_out("profile", stored.duplicate_of, stored.row.id)
+    return out
 
 
 @router.post("", status_code=201, response_model=ProfileOut, responses=ERROR_RESPONSES,
@@ -100,7 +72,7 @@ async def create_profile(request: Request, principal: Operator, db: DbDep,
                          settings: SettingsDep) -> ProfileOut:
     upload = await read_upload(request, rows_key="points", columns=PROFILE_COLUMNS,
                                error=InvalidProfileError, default_name="profile")
-    return await run_in_threadpool(_store, db, settings, upload, principal, request)
+    return await run_in_threadpool(_store, db, settings, upload, actor_of(principal, request))
 
 
 @router.get("", response_model=list[ProfileOut], summary="List profiles, newest first")
@@ -141,25 +113,9 @@ def get_profile(profile_id: ProfileId, principal: Reader, db: DbDep) -> ProfileO
         return profile_out(row)
 
 
-def lock_idle_profile(session: Session, profile_id: int, organisation_id: int) -> None:
-    """Lock the organisation's profile for a change; 404 if it is not theirs, 409 while a
-    queued or running run uses it."""
-    if profile_repo.get_profile(session=session, profile_id=profile_id, for_update=True,
-                                organisation_id=organisation_id) is None:
-        raise NotFoundError("profile", profile_id)
-    active = run_repo.active_run_ids(session=session, profile_id=profile_id)
-    if active:
-        raise ConflictError(
-            f"profile {profile_id} is used by queued or running run(s) "
-            f"{', '.join(map(str, active))}: cancel them or wait until they finish")
-
-
 @router.delete("/{profile_id}", status_code=204, responses=ERROR_RESPONSES,
                summary="Delete a profile (409 while a queued or running run uses it)")
 def delete_profile(profile_id: ProfileId, principal: Operator, request: Request, db: DbDep
                    ) -> Response:
-    with db.write() as session:
-        lock_idle_profile(session, profile_id, principal.organisation_id)
-        profile_repo.delete_profile(session=session, profile_id=profile_id)
-        audit(session, principal, request, "delete", f"profile {profile_id}")
+    datasets.delete_profile(db, actor_of(principal, request), profile_id)
     return Response(status_code=204)
