@@ -2,35 +2,13 @@
 
 from __future__ import annotations
 
-from datetime import datetime
-
-from sqlalchemy.orm import Session
-
+from dpflex.core.profile import utc_offset_minutes
 from dpflex.services.datasets import Duplicate
-from dpflex.storage import profiles as profile_repo
 from dpflex.storage.clock import as_utc
 from dpflex.storage.models import FleetRow, ProfileRow, RunRow, RunStatus
 from dpflex.storage.runs import LIVE_KEY
 
 from .schemas import DuplicateOut, FleetOut, ProfileOut, ProgressOut, RunOut
-
-
-def utc_offset_minutes(iso: str) -> int | None:
-    """The UTC offset an ISO 8601 timestamp carries [min]; None without one (or unparsable)."""
-    try:
-        offset = datetime.fromisoformat(iso).utcoffset()
-    except ValueError:
-        return None
-    return None if offset is None else round(offset.total_seconds() / 60)
-
-
-def site_offsets(session: Session, rows: list[RunRow]) -> dict[int, int | None]:
-    """The site's UTC offset of each run [min] (its profile's first timestamp's), by run
-    id; None where the profile was deleted."""
-    found = profile_repo.starts(session=session, profile_ids=[
-        r.profile_id for r in rows if r.profile_id is not None])
-    return {r.id: (None if r.profile_id not in found else
-                   utc_offset_minutes(found[r.profile_id])) for r in rows}
 
 
 def duplicate_out(kind: str, same: Duplicate | None, stored_id: int) -> DuplicateOut | None:
@@ -73,7 +51,7 @@ def profile_out(row: ProfileRow) -> ProfileOut:
 
 
 def run_out(row: RunRow, site_utc_offset_minutes: int | None = None) -> RunOut:
-    """``site_utc_offset_minutes``: see :func:`site_offsets`."""
+    """``site_utc_offset_minutes``: see :func:`dpflex.services.runs.site_offsets`."""
     created = as_utc(row.created_at)
     assert created is not None
     links = {"self": f"/api/runs/{row.id}", "cancel": f"/api/runs/{row.id}/cancel",

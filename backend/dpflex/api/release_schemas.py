@@ -8,6 +8,9 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
+PUBLIC_RELEASES_PATH = "/public/releases"
+"""Where a release's public page, CSV and JSON are served (``{path}/{token}``)."""
+
 
 class ReleaseOut(BaseModel):
     """A release as its organisation sees it (the public link's token is not kept, so it

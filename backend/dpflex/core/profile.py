@@ -14,6 +14,16 @@ PROFILE_REQUIRED_COLUMNS: tuple[str, ...] = ("timestamp", "pv_kw", "temp_outdoor
 PROFILE_OPTIONAL_COLUMNS: tuple[str, ...] = ("base_load_kw",)
 
 
+
+def utc_offset_minutes(iso: str) -> int | None:
+    """The UTC offset an ISO 8601 timestamp carries [min]; None without one (or
+    unparsable): a profile's first timestamp gives its site's offset."""
+    try:
+        offset = datetime.fromisoformat(iso).utcoffset()
+    except ValueError:
+        return None
+    return None if offset is None else round(offset.total_seconds() / 60)
+
 @dataclass(frozen=True, eq=False)
 class Profile:
     """Equally spaced profile of the aggregate PV and the weather.

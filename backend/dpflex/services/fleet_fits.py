@@ -11,7 +11,7 @@ import hashlib
 import logging
 import time
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Protocol
 
 from dpflex.config import Settings
 from dpflex.core.errors import InvalidParameterError, NotFoundError
@@ -151,16 +151,11 @@ def process_fit(*, db: Database, fit_id: int) -> None:
                                                      "detail": str(err) or repr(err)})
 
 
-def fit_out(row: FleetFitRow) -> dict[str, Any]:
-    """The job as ``GET /api/fleets/fit/{id}`` shows it."""
-    done = row.status in (RunStatus.SUCCEEDED.value, RunStatus.FAILED.value)
-    return {
-        "id": row.id, "name": row.name, "status": row.status,
-        "progress": {"buildings_fitted": row.progress_total if row.status ==
-                     RunStatus.SUCCEEDED.value else row.progress_done,
-                     "buildings": row.progress_total},
-        "profile_id": row.profile_id, "options": row.options, "fleet_id": row.fleet_id,
-        "report": row.report if done else None, "error": row.error,
-        "links": {"self": f"/api/fleets/fit/{row.id}",
-                  **({"fleet": f"/api/fleets/{row.fleet_id}"} if row.fleet_id else {})},
-    }
+def get_fit(db: Database, organisation_id: int, fit_id: int) -> FleetFitRow:
+    """The organisation's fit job (NotFoundError when it has none with this id)."""
+    with db.read() as session:
+        row = fit_repo.get_fit(session=session, fit_id=fit_id,
+                               organisation_id=organisation_id)
+    if row is None:
+        raise NotFoundError("fleet fit", fit_id)
+    return row

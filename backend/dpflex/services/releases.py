@@ -16,8 +16,9 @@ locked (:func:`dpflex.storage.releases.lock_organisation`): concurrent releases 
 checked one after the other, each seeing the spends of those before it.
 
 The API's release, organisation and privacy routers call these services with plain
-values (the organisation id, an :class:`~dpflex.services.audit.Actor`, the base URL the
-public link is made of); so does ``dpflex orgs set-budget``.
+values (the organisation id, an :class:`~dpflex.services.audit.Actor`) and get values
+back (a new release's token, of which the router makes the public link); so does
+``dpflex orgs set-budget``.
 """
 
 from __future__ import annotations
@@ -69,8 +70,6 @@ from dpflex.storage.models import (
 
 from .audit import Actor, record
 from .tokens import new_token, token_hash
-
-PUBLIC_PREFIX = "/public/releases"
 
 MAX_EPSILON_PER_DAY = 1e6
 """Largest budget per 24-hour window an admin may set [-]."""
@@ -173,8 +172,7 @@ def _utc(t: datetime) -> datetime:
 def no_sensitivity_reason(source: PvSourceRow) -> str:
     return (
         f"PV source {source.name!r} (id {source.id}) has no sensitivity_kw (Delta Q): "
-        "nothing of it can be released until an admin sets its sensitivity "
-        f"(PATCH /api/pv-sources/{source.id} or dpflex sources set)"
+        "nothing of it can be released until an admin sets its sensitivity_kw"
     )
 
 
@@ -470,21 +468,14 @@ def public_privacy(inp: ReleaseInput, spend: dict[str, Any], window: WindowSpend
     }
 
 
-def public_url(base_url: str, token: str) -> str:
-    """The public link of a release: ``base_url`` (where the API is served) and the
-    token."""
-    return f"{base_url.rstrip('/')}{PUBLIC_PREFIX}/{token}"
-
-
 @dataclass(frozen=True)
 class NewRelease:
-    """A release just made: its row, its token and public ``url`` (shown once), the
+    """A release just made: its row, its token (shown once: the public link's capability), the
     fullest 24-hour window of its source's ledger it touched (None: it spent nothing),
     and the organisation (its budget)."""
 
     row: ReleaseRow
     token: str
-    url: str
     window: WindowSpend | None
     org: OrganisationRow
 
@@ -494,10 +485,9 @@ class NewRelease:
         return _budget_body(self.org, self.window)
 
 
-def create_release(db: Database, run_id: int, actor: Actor, base_url: str) -> NewRelease:
+def create_release(db: Database, run_id: int, actor: Actor) -> NewRelease:
     """Release the reference of the actor's organisation's run: check the budget and spend
-    it, in one transaction with the organisation locked; the public link is made of
-    ``base_url``.
+    it, in one transaction with the organisation locked.
 
     Raises
     ------
@@ -520,8 +510,7 @@ def create_release(db: Database, run_id: int, actor: Actor, base_url: str) -> Ne
         if cap is None:
             raise PrivacyBudgetNotSetError(
                 "no privacy budget is set for your organisation, so nothing can be released: "
-                "an admin sets one (PATCH /api/organisation, privacy_budget_epsilon_per_day, "
-                "or dpflex orgs set-budget)"
+                "an admin sets the organisation's privacy_budget_epsilon_per_day"
             )
         # the run or its profile may have been deleted since they were read
         run = run_repo.get_run(session=session, run_id=run_id, organisation_id=org_id)
@@ -587,7 +576,7 @@ def create_release(db: Database, run_id: int, actor: Actor, base_url: str) -> Ne
                 "window": None if plan.window is None else plan.window.as_dict(),
             },
         )
-        return NewRelease(row=row, token=token, url=public_url(base_url, token),
+        return NewRelease(row=row, token=token,
                           window=plan.window, org=org)
 
 

@@ -1,23 +1,34 @@
-"""Creating a run: check the fleet, the profile and the steps, account the privacy,
-lock the fleet and profile, check the quotas, store the run with its audit entry in one
-transaction, then enqueue it.
+"""Runs of an organisation: creating one (check the fleet, the profile and the steps,
+account the privacy, lock the fleet and profile, check the quotas, store the run with its
+audit entry in one transaction, then enqueue it), reading and listing them, their stored
+results, cancelling and deleting them (each audited in the change's transaction).
 
-The API's ``POST /api/runs`` calls :func:`create_run`; so can anything else that queues
-runs. Errors are domain errors (``NotFoundError``, ``InvalidParameterError``,
-``QuotaExceededError``); the caller maps them."""
+The API's run routes call these; so can anything else that queues runs. Errors are domain
+errors (``NotFoundError``, ``ConflictError``, ``InvalidParameterError``,
+``QuotaExceededError``); the caller maps them. The services name no routes: the caller
+makes links of the ids they return."""
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any, Protocol
 
+import numpy as np
 from sqlalchemy.orm import Session
 
 from dpflex.config import Settings
 from dpflex.core.controllers import ControlSpec
-from dpflex.core.errors import InvalidParameterError, NotFoundError, PrivacyParameterError
+from dpflex.core.errors import (
+    ConflictError,
+    InvalidParameterError,
+    NotFoundError,
+    PrivacyParameterError,
+)
 from dpflex.core.privacy import DailyTargetRequest, PrivacySpec, privacy_accounting, spec_record
+from dpflex.core.profile import utc_offset_minutes
 from dpflex.core.public_instants import public_instants, steps_per_day_private
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import forecasts as forecast_repo
@@ -26,7 +37,9 @@ from dpflex.storage import pv_sources as source_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.models import ProfileRow, RunRow
+from dpflex.storage.models import ProfileRow, RunRow, RunStatus
+from dpflex.storage.runs import BuildingRecord
+from dpflex.storage.runs import RunFilter as RunFilter  # what a run list shows
 
 from .audit import Actor, record
 from .quotas import check_new_run
@@ -123,7 +136,7 @@ def _planned_steps(
             raise InvalidParameterError(
                 "control.forecast",
                 f"'uploaded' needs a forecast stored with profile "
-                f"{profile_id}: POST /api/profiles/{profile_id}/forecast first",
+                f"{profile_id}: upload the profile's forecast first",
             )
     run_steps = profile_steps if steps is None else steps
     if not 2 <= run_steps <= profile_steps:
@@ -249,3 +262,141 @@ def create_run(  # noqa: PLR0913  keyword-only: the request's specs and ids, the
     except Exception:  # the run row is the truth: a worker's reaper enqueues it later
         log.exception("run %s stored but not enqueued; the reaper will enqueue it", row.id)
     return row
+
+
+@dataclass(frozen=True)
+class RunView:
+    """A run as it is shown: its row and its site's UTC offset [min] (its profile's first
+    timestamp's; None once the profile was deleted)."""
+
+    row: RunRow
+    site_utc_offset_minutes: int | None
+
+
+def site_offsets(session: Session, rows: Sequence[RunRow]) -> dict[int, int | None]:
+    """The site's UTC offset of each run [min], by run id (see :class:`RunView`)."""
+    found = profile_repo.starts(session=session, profile_ids=[
+        r.profile_id for r in rows if r.profile_id is not None])
+    return {r.id: (None if r.profile_id not in found else
+                   utc_offset_minutes(found[r.profile_id])) for r in rows}
+
+
+def get_run(db: Database, organisation_id: int, run_id: int) -> RunRow:
+    """The organisation's run (NotFoundError when it has none with this id)."""
+    with db.read() as session:
+        row = run_repo.get_run(session=session, run_id=run_id, organisation_id=organisation_id)
+    if row is None:
+        raise NotFoundError("run", run_id)
+    return row
+
+
+def view(db: Database, row: RunRow) -> RunView:
+    """The run with its site's UTC offset."""
+    with db.read() as session:
+        return RunView(row, site_offsets(session, [row])[row.id])
+
+
+def read_run(db: Database, organisation_id: int, run_id: int) -> RunView:
+    return view(db, get_run(db, organisation_id, run_id))
+
+
+def list_runs(db: Database, where: RunFilter, *, sort: str, descending: bool, limit: int,
+              offset: int) -> tuple[list[RunView], int]:
+    """One page of the runs matching ``where`` (sorted by ``sort``, one of
+    :data:`dpflex.storage.runs.RUN_SORTS`), and how many match on all pages."""
+    with db.read() as session:
+        rows = run_repo.list_runs(session=session, limit=limit, offset=offset, where=where,
+                                  sort=sort, descending=descending)
+        total = run_repo.count_runs(session=session, where=where)
+        offsets = site_offsets(session, rows)
+        return [RunView(r, offsets[r.id]) for r in rows], total
+
+
+def cancel_run(db: Database, actor: Actor, run_id: int) -> tuple[RunView, str]:
+    """Cancel the actor's run: a queued one at once, a running one cooperatively (its
+    worker stops before its next step); audited ``cancel``. Returns the run and its status
+    right after the request (``running`` while the worker has yet to stop).
+
+    Raises
+    ------
+    NotFoundError : no such run of the organisation
+    ConflictError : the run already succeeded or failed
+    """
+    with db.write() as session:
+        if run_repo.get_run(session=session, run_id=run_id,
+                            organisation_id=actor.organisation_id) is None:
+            raise NotFoundError("run", run_id)
+        status = run_repo.request_cancel(session=session, run_id=run_id, now=utcnow())
+        record(session, actor, "cancel", f"run {run_id}", {"status": status})
+    return read_run(db, actor.organisation_id, run_id), status
+
+
+def delete_run(db: Database, actor: Actor, run_id: int) -> None:
+    """Delete the actor's finished run and its results (audited ``delete``); a queued or
+    running run is refused (ConflictError: cancel it first)."""
+    with db.write() as session:
+        row = run_repo.get_run(session=session, run_id=run_id,
+                               organisation_id=actor.organisation_id)
+        if row is None:
+            raise NotFoundError("run", run_id)
+        if row.status in (RunStatus.QUEUED.value, RunStatus.RUNNING.value):
+            raise ConflictError(f"run {run_id} is {row.status}: cancel it first")
+        run_repo.delete_run(session=session, run_id=run_id)
+        record(session, actor, "delete", f"run {run_id}")
+
+
+def succeeded_run(db: Database, organisation_id: int, run_id: int) -> RunRow:
+    """The organisation's run, once it has succeeded (ConflictError before: its results
+    exist once it has)."""
+    row = get_run(db, organisation_id, run_id)
+    if row.status != RunStatus.SUCCEEDED.value:
+        raise ConflictError(f"run {run_id} is {row.status}: its results exist once it has "
+                            "succeeded")
+    return row
+
+
+def run_result(db: Database, organisation_id: int, run_id: int, columns: Sequence[str]
+               ) -> dict[str, Any]:
+    """These columns of a succeeded run's stored result, by name."""
+    succeeded_run(db, organisation_id, run_id)
+    with db.read() as session:
+        result = run_repo.get_result(session=session, run_id=run_id, columns=list(columns))
+        if result is None:  # pragma: no cover - written with the succeeded status
+            raise ConflictError(f"run {run_id} has no stored result")
+        return {c: getattr(result, c) for c in columns}
+
+
+def building_record(db: Database, organisation_id: int, run_id: int) -> BuildingRecord:
+    """A succeeded run's per-building record (each building's unit state and indoor
+    temperature at each step)."""
+    succeeded_run(db, organisation_id, run_id)
+    with db.read() as session:
+        record_ = run_repo.get_building_record(session=session, run_id=run_id)
+    if record_ is None:  # pragma: no cover - written with the succeeded status
+        raise ConflictError(f"run {run_id} has no stored result")
+    return record_
+
+
+@dataclass(frozen=True)
+class RecordedForecasts:
+    """What the controller of a run was told at each step: the step starts and, per step
+    and horizon, ``pv_kw`` [kW], ``temp_outdoor_c`` [°C] and ``ghi_w_m2`` [W/m²] (nan:
+    not forecast)."""
+
+    timestamps: list[str]
+    pv_kw: np.ndarray
+    temp_outdoor_c: np.ndarray
+    ghi_w_m2: np.ndarray
+
+
+def recorded_forecasts(db: Database, organisation_id: int, run_id: int) -> RecordedForecasts:
+    """The forecasts a succeeded run recorded (ConflictError for a run stored before
+    forecasts were recorded)."""
+    result = run_result(db, organisation_id, run_id, ["timeseries", "solver"])
+    fc = result["solver"].get("forecasts")
+    if fc is None:
+        raise ConflictError(f"run {run_id} has no recorded forecasts")
+    arrays = {k: np.array([[np.nan if v is None else v for v in row] for row in fc[k]],
+                          dtype=np.float64) for k in ("pv_kw", "temp_outdoor_c", "ghi_w_m2")}
+    return RecordedForecasts(list(result["timeseries"]["timestamp"]), arrays["pv_kw"],
+                             arrays["temp_outdoor_c"], arrays["ghi_w_m2"])

@@ -13,6 +13,7 @@ from starlette.datastructures import UploadFile
 from dpflex.config import Settings
 from dpflex.core.errors import InvalidFleetError, InvalidParameterError, NotFoundError
 from dpflex.core.fleet import FLEET_COLUMNS, FLEET_NUMERIC_COLUMNS, FLEET_OPTIONAL_COLUMNS
+from dpflex.core.run_lifecycle import RunStatus
 from dpflex.io.fleet_csv import (
     BUILDING_ID_MAX_CHARS,
     BUILDING_ID_PATTERN,
@@ -20,10 +21,10 @@ from dpflex.io.fleet_csv import (
 )
 from dpflex.services import datasets
 from dpflex.services.audit import Actor
-from dpflex.services.fleet_fits import FitRequest, create_fit, fit_out
-from dpflex.storage import fleet_fits as fit_repo
+from dpflex.services.fleet_fits import FitRequest, create_fit, get_fit
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage.database import Database
+from dpflex.storage.models import FleetFitRow
 
 from ..audit import actor_of
 from ..auth.dependencies import Operator, Reader
@@ -122,6 +123,21 @@ def _form_number(form: Any, field: str, *, integer: bool = False) -> float | Non
     return number
 
 
+def fit_out(row: FleetFitRow) -> dict[str, Any]:
+    """The job as ``GET /api/fleets/fit/{id}`` shows it."""
+    done = row.status in (RunStatus.SUCCEEDED.value, RunStatus.FAILED.value)
+    return {
+        "id": row.id, "name": row.name, "status": row.status,
+        "progress": {"buildings_fitted": row.progress_total if row.status ==
+                     RunStatus.SUCCEEDED.value else row.progress_done,
+                     "buildings": row.progress_total},
+        "profile_id": row.profile_id, "options": row.options, "fleet_id": row.fleet_id,
+        "report": row.report if done else None, "error": row.error,
+        "links": {"self": f"/api/fleets/fit/{row.id}",
+                  **({"fleet": f"/api/fleets/{row.fleet_id}"} if row.fleet_id else {})},
+    }
+
+
 @router.post("/fit", status_code=202, responses=ERROR_RESPONSES, openapi_extra=FIT_OPENAPI,
              summary="Fit a fleet from thermostat telemetry (a job)")
 async def create_fleet_fit(request: Request, principal: Operator, db: DbDep,
@@ -159,12 +175,7 @@ async def create_fleet_fit(request: Request, principal: Operator, db: DbDep,
             summary="A fleet fit job: status, progress, report, the fleet id when done")
 def get_fleet_fit(fit_id: Annotated[int, Path(ge=1, le=MAX_ID)], principal: Reader,
                   db: DbDep) -> dict[str, Any]:
-    with db.read() as session:
-        row = fit_repo.get_fit(session=session, fit_id=fit_id,
-                               organisation_id=principal.organisation_id)
-        if row is None:
-            raise NotFoundError("fleet fit", fit_id)
-        return fit_out(row)
+    return fit_out(get_fit(db, principal.organisation_id, fit_id))
 
 
 @router.get("", response_model=list[FleetOut], summary="List fleets, newest first")

@@ -32,9 +32,10 @@ from dpflex.storage.models import ReleaseRow
 
 from ..deps import DbDep
 from ..errors import error_body
+from ..release_schemas import PUBLIC_RELEASES_PATH
 from .frontend import wants_page
 
-router = APIRouter(prefix="/public/releases", tags=["public"])
+router = APIRouter(prefix=PUBLIC_RELEASES_PATH, tags=["public"])
 
 _TOKEN = re.compile(r"^[A-Za-z0-9_-]{20,100}$")
 _HEADERS = {"x-robots-tag": "noindex, nofollow, noarchive", "referrer-policy": "no-referrer"}

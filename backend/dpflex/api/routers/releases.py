@@ -22,12 +22,18 @@ from dpflex.storage.models import ReleaseRow
 from ..audit import actor_of
 from ..auth.dependencies import Operator, Reader
 from ..deps import DbDep, ProfileId, RunId
-from ..release_schemas import ReleaseCreatedOut, ReleaseOut
+from ..release_schemas import PUBLIC_RELEASES_PATH, ReleaseCreatedOut, ReleaseOut
 from ..schemas import ERROR_RESPONSES, MAX_ID
 
 router = APIRouter(prefix="/api", tags=["releases"])
 
 ReleaseId = Annotated[int, Path(ge=1, le=MAX_ID, description="release id")]
+
+
+def public_url(base_url: str, token: str) -> str:
+    """The public link of a release: ``base_url`` (where the API is served), the public
+    release page's path and the token."""
+    return f"{base_url.rstrip('/')}{PUBLIC_RELEASES_PATH}/{token}"
 
 
 def release_out(row: ReleaseRow, source_name: str) -> ReleaseOut:
@@ -69,11 +75,11 @@ def release_out(row: ReleaseRow, source_name: str) -> ReleaseOut:
 def create_release(
     run_id: RunId, principal: Operator, request: Request, db: DbDep
 ) -> ReleaseCreatedOut:
-    new = service.create_release(db, run_id, actor_of(principal, request),
-                                 str(request.base_url))
+    new = service.create_release(db, run_id, actor_of(principal, request))
     return ReleaseCreatedOut(
         **release_out(new.row, str(new.row.spend.get("pv_source", ""))).model_dump(),
-        token=new.token, url=new.url, budget=new.budget,
+        token=new.token, url=public_url(str(request.base_url), new.token),
+        budget=new.budget,
     )
 
 

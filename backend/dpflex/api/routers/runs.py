@@ -7,14 +7,12 @@ import json
 from collections.abc import AsyncIterator, Iterator
 from typing import Annotated, Any, Literal
 
-import numpy as np
 from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import PlainTextResponse, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.errors import (
-    ConflictError,
     InvalidParameterError,
     NotFoundError,
     PrivacyParameterError,
@@ -26,15 +24,13 @@ from dpflex.io.run_export import (
     timeseries_csv_from_columns,
 )
 from dpflex.services import runs as run_service
-from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import as_utc, utcnow
-from dpflex.storage.database import Database
 from dpflex.storage.models import RunRow, RunStatus
 
-from ..audit import actor_of, audit
+from ..audit import actor_of
 from ..auth.dependencies import Operator, Reader
 from ..deps import DbDep, QueueDep, RunId, SettingsDep
-from ..presenters import run_out, site_offsets
+from ..presenters import run_out
 from ..schemas import ERROR_RESPONSES, MAX_ID, ControlIn, PrivacyIn, RunIn, RunOut
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
@@ -97,7 +93,7 @@ def create_run(body: RunIn, principal: Operator, request: Request, response: Res
         privacy=privacy_from_request(body.privacy, default_kw),
         control=control_from_request(body.control), steps=body.steps)
     response.headers["Location"] = f"/api/runs/{row.id}"
-    return _out(db, row)
+    return _out(run_service.view(db, row))
 
 
 RunStatusName = Literal["queued", "running", "succeeded", "failed", "cancelled"]
@@ -133,36 +129,24 @@ def list_runs(  # noqa: PLR0913  one parameter per query parameter of GET /api/r
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[RunOut]:
-    where = run_repo.RunFilter(
+    where = run_service.RunFilter(
         organisation_id=principal.organisation_id, status=status, fleet_id=fleet_id,
         profile_id=profile_id, controller=controller, forecaster=forecaster)
-    with db.read() as session:
-        rows = run_repo.list_runs(session=session, limit=limit, offset=offset, where=where,
-                                  sort=sort, descending=order == "desc")
-        total = run_repo.count_runs(session=session, where=where)
-        response.headers[TOTAL_HEADER] = str(total)
-        offsets = site_offsets(session, rows)
-        return [run_out(r, offsets[r.id]) for r in rows]
+    views, total = run_service.list_runs(db, where, sort=sort, descending=order == "desc",
+                                         limit=limit, offset=offset)
+    response.headers[TOTAL_HEADER] = str(total)
+    return [_out(v) for v in views]
 
 
-def _out(db: Database, row: RunRow) -> RunOut:
+def _out(run: run_service.RunView) -> RunOut:
     """The run as the API answers it, with its site's UTC offset."""
-    with db.read() as session:
-        return run_out(row, site_offsets(session, [row])[row.id])
-
-
-def _get(db: Database, run_id: int, organisation_id: int) -> RunRow:
-    with db.read() as session:
-        row = run_repo.get_run(session=session, run_id=run_id, organisation_id=organisation_id)
-    if row is None:
-        raise NotFoundError("run", run_id)
-    return row
+    return run_out(run.row, run.site_utc_offset_minutes)
 
 
 @router.get("/{run_id}", response_model=RunOut, responses=ERROR_RESPONSES,
             summary="Status, progress, privacy accounting, metrics and error of a run")
 def get_run(run_id: RunId, principal: Reader, db: DbDep) -> RunOut:
-    return _out(db, _get(db, run_id, principal.organisation_id))
+    return _out(run_service.read_run(db, principal.organisation_id, run_id))
 
 
 RUN_ENDED = ("succeeded", "failed", "cancelled")
@@ -193,7 +177,7 @@ def _progress_event(row: RunRow) -> dict[str, Any]:
 async def run_events(run_id: RunId, principal: Reader, db: DbDep,
                      settings: SettingsDep) -> StreamingResponse:
     org = principal.organisation_id
-    first = await run_in_threadpool(_get, db, run_id, org)
+    first = await run_in_threadpool(run_service.get_run, db, org, run_id)
     interval_s = max(settings.heartbeat_s, EVENTS_POLL_MIN_S)
 
     async def events() -> AsyncIterator[str]:
@@ -210,7 +194,7 @@ async def run_events(run_id: RunId, principal: Reader, db: DbDep,
                 last = now
             await asyncio.sleep(interval_s)
             try:
-                row = await run_in_threadpool(_get, db, run_id, org)
+                row = await run_in_threadpool(run_service.get_run, db, org, run_id)
             except NotFoundError:
                 yield _sse("end", {**now, "status": "deleted"})
                 return
@@ -225,52 +209,22 @@ async def run_events(run_id: RunId, principal: Reader, db: DbDep,
     summary="Cancel a queued (at once) or running (cooperatively) run")
 def cancel_run(run_id: RunId, principal: Operator, request: Request, db: DbDep,
                response: Response) -> RunOut:
-    with db.write() as session:
-        if run_repo.get_run(session=session, run_id=run_id,
-                            organisation_id=principal.organisation_id) is None:
-            raise NotFoundError("run", run_id)
-        status = run_repo.request_cancel(session=session, run_id=run_id, now=utcnow())
-        audit(session, principal, request, "cancel", f"run {run_id}", {"status": status})
+    run, status = run_service.cancel_run(db, actor_of(principal, request), run_id)
     response.status_code = 202 if status == RunStatus.RUNNING.value else 200
-    return _out(db, _get(db, run_id, principal.organisation_id))
+    return _out(run)
 
 
 @router.delete("/{run_id}", status_code=204, responses=ERROR_RESPONSES,
                summary="Delete a finished run and its results")
 def delete_run(run_id: RunId, principal: Operator, request: Request, db: DbDep) -> Response:
-    with db.write() as session:
-        row = run_repo.get_run(session=session, run_id=run_id,
-                               organisation_id=principal.organisation_id)
-        if row is None:
-            raise NotFoundError("run", run_id)
-        if row.status in (RunStatus.QUEUED.value, RunStatus.RUNNING.value):
-            raise ConflictError(f"run {run_id} is {row.status}: cancel it first")
-        run_repo.delete_run(session=session, run_id=run_id)
-        audit(session, principal, request, "delete", f"run {run_id}")
+    run_service.delete_run(db, actor_of(principal, request), run_id)
     return Response(status_code=204)
-
-
-def _succeeded(db: Database, run_id: int, organisation_id: int) -> RunRow:
-    row = _get(db, run_id, organisation_id)
-    if row.status != RunStatus.SUCCEEDED.value:
-        raise ConflictError(f"run {run_id} is {row.status}: its results exist once it has "
-                            "succeeded")
-    return row
-
-
-def _result(db: Database, run_id: int, organisation_id: int, columns: list[str]) -> Any:
-    _succeeded(db, run_id, organisation_id)
-    with db.read() as session:
-        result = run_repo.get_result(session=session, run_id=run_id, columns=columns)
-        if result is None:  # pragma: no cover - written with the succeeded status
-            raise ConflictError(f"run {run_id} has no stored result")
-        return {c: getattr(result, c) for c in columns}
 
 
 @router.get("/{run_id}/timeseries.csv", response_class=PlainTextResponse, responses=_CSV,
             summary="timeseries.csv, as `dpflex simulate` writes it")
 def get_timeseries_csv(run_id: RunId, principal: Reader, db: DbDep) -> PlainTextResponse:
-    result = _result(db, run_id, principal.organisation_id, ["timeseries"])
+    result = run_service.run_result(db, principal.organisation_id, run_id, ["timeseries"])
     return PlainTextResponse(
         timeseries_csv_from_columns(result["timeseries"]), media_type="text/csv",
         headers={"content-disposition": f'attachment; filename="run_{run_id}_timeseries.csv"'},
@@ -280,11 +234,7 @@ def get_timeseries_csv(run_id: RunId, principal: Reader, db: DbDep) -> PlainText
 @router.get("/{run_id}/buildings.csv", response_class=StreamingResponse, responses=_CSV,
             summary="buildings.csv (one row per building per step), streamed")
 def get_buildings_csv(run_id: RunId, principal: Reader, db: DbDep) -> StreamingResponse:
-    _succeeded(db, run_id, principal.organisation_id)
-    with db.read() as session:
-        record = run_repo.get_building_record(session=session, run_id=run_id)
-    if record is None:  # pragma: no cover - written with the succeeded status
-        raise ConflictError(f"run {run_id} has no stored result")
+    record = run_service.building_record(db, principal.organisation_id, run_id)
     chunks: Iterator[str] = iter_buildings_csv(
         record.timestamps, record.building_ids, record.hvac_on, record.temp_indoor_c)
     return StreamingResponse(
@@ -297,14 +247,8 @@ def get_buildings_csv(run_id: RunId, principal: Reader, db: DbDep) -> StreamingR
             summary="forecasts.csv (what the controller was told), as `dpflex simulate` "
                     "writes it")
 def get_forecasts_csv(run_id: RunId, principal: Reader, db: DbDep) -> PlainTextResponse:
-    result = _result(db, run_id, principal.organisation_id, ["timeseries", "solver"])
-    fc = result["solver"].get("forecasts")
-    if fc is None:  # a run stored before forecasts were recorded
-        raise ConflictError(f"run {run_id} has no recorded forecasts")
-    arrays = {k: np.array([[np.nan if v is None else v for v in row] for row in fc[k]],
-                          dtype=np.float64) for k in ("pv_kw", "temp_outdoor_c", "ghi_w_m2")}
-    text = forecasts_csv_from_arrays(result["timeseries"]["timestamp"], arrays["pv_kw"],
-                                     arrays["temp_outdoor_c"], arrays["ghi_w_m2"])
+    fc = run_service.recorded_forecasts(db, principal.organisation_id, run_id)
+    text = forecasts_csv_from_arrays(fc.timestamps, fc.pv_kw, fc.temp_outdoor_c, fc.ghi_w_m2)
     return PlainTextResponse(text, media_type="text/csv", headers={
         "content-disposition": f'attachment; filename="run_{run_id}_forecasts.csv"'})
 
@@ -313,5 +257,5 @@ def get_forecasts_csv(run_id: RunId, principal: Reader, db: DbDep) -> PlainTextR
     **ERROR_RESPONSES, 200: {"content": {"application/json": {}}}},
     summary="manifest.json, as `dpflex simulate` writes it")
 def get_manifest_json(run_id: RunId, principal: Reader, db: DbDep) -> Response:
-    result = _result(db, run_id, principal.organisation_id, ["manifest_json"])
+    result = run_service.run_result(db, principal.organisation_id, run_id, ["manifest_json"])
     return Response(result["manifest_json"], media_type="application/json")
