@@ -144,3 +144,58 @@ def test_the_account_commands_are_audited_under_their_names(db, tmp_path, monkey
     ]
     assert logged[0][3] == {"email": "ops@acme.example", "role": "operator"}
     assert logged[1][3] == {"scope": "read", "expires_at": None}
+
+
+def test_a_sign_in_is_audited_with_its_session_in_one_transaction(db, tmp_path, monkeypatch):
+    from dpflex.services.errors import AuthenticationError
+    from dpflex.storage.models import SessionRow, SignInFailureRow
+
+    settings = sqlite_settings(tmp_path)
+    user, _ = accounts.create_user(db, organisation="Acme", email="admin@acme.example",
+                                   role="admin", password=PASSWORD, actor_name="setup")
+    accounts.sign_in(db, settings, email="admin@acme.example", password=PASSWORD,
+                     client_addr="10.0.0.7")
+    for email in ("admin@acme.example", "nobody@acme.example"):
+        with pytest.raises(AuthenticationError):
+            accounts.sign_in(db, settings, email=email, password="wrong password!",
+                             client_addr="10.0.0.8")
+    with db.read() as session:
+        logged = [(r.action, r.organisation_id, r.user_id, r.actor, r.client_addr)
+                  for r in session.scalars(select(AuditRow).where(
+                      AuditRow.action != "user_created").order_by(AuditRow.id))]
+    assert logged == [
+        ("sign_in", user.organisation_id, user.id, "admin@acme.example", "10.0.0.7"),
+        ("sign_in_failed", user.organisation_id, user.id, "admin@acme.example", "10.0.0.8"),
+        ("sign_in_failed", None, None, "nobody@acme.example", "10.0.0.8"),
+    ]
+    # the entry cannot be written: no session starts, no failure is counted
+    sessions, failures = _count(db, SessionRow), _count(db, SignInFailureRow)
+    monkeypatch.setattr(accounts, "record", _failing_record)
+    monkeypatch.setattr(accounts, "record_sign_in_failure", _failing_record)
+    with pytest.raises(_AuditDown):
+        accounts.sign_in(db, settings, email="admin@acme.example", password=PASSWORD,
+                         client_addr=None)
+    with pytest.raises(_AuditDown):
+        accounts.sign_in(db, settings, email="admin@acme.example", password="wrong password!",
+                         client_addr=None)
+    assert (_count(db, SessionRow), _count(db, SignInFailureRow)) == (sessions, failures)
+
+
+def test_the_first_run_link_is_spent_with_its_session_and_audit_entry(db, tmp_path,
+                                                                     monkeypatch):
+    from dpflex.storage.models import SessionRow
+
+    settings = sqlite_settings(tmp_path)
+    token = accounts.first_run_link_token(db, settings)
+    assert token is not None
+    with monkeypatch.context() as patched:
+        patched.setattr(accounts, "record", _failing_record)
+        with pytest.raises(_AuditDown):
+            accounts.sign_in_with_link(db, settings, token, "10.0.0.9")
+    assert _count(db, SessionRow) == 0
+    new = accounts.sign_in_with_link(db, settings, token, "10.0.0.9")  # not spent before
+    assert new.user.email == accounts.FIRST_ADMIN_EMAIL and _count(db, SessionRow) == 1
+    with db.read() as session:
+        entry = session.scalars(select(AuditRow)).one()
+    assert (entry.action, entry.actor, entry.client_addr, entry.organisation_id) == (
+        "sign_in_link", accounts.FIRST_ADMIN_EMAIL, "10.0.0.9", new.user.organisation_id)

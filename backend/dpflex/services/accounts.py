@@ -2,15 +2,18 @@
 sign-in (with throttling), sessions, the first-run one-time link, password change.
 
 Each change that the audit log records (a user or a key created, a key revoked, a
-password changed, a sign-out) writes its entry in its own transaction: both are stored
-or neither. The caller says who acts (an :class:`~dpflex.services.audit.Actor`, or the
-name of a command when the organisation is only known here)."""
+password changed, a sign-in, a failed one, a sign-out) writes its entry in the change's
+own transaction: both are stored or neither. The caller says who acts (an
+:class:`~dpflex.services.audit.Actor`, or the name of a command when the organisation is
+only known here)."""
 
 from __future__ import annotations
 
 import re
 from dataclasses import dataclass
 from datetime import datetime, timedelta
+
+from sqlalchemy.orm import Session
 
 from dpflex.config import Settings
 from dpflex.core.errors import ConflictError, InvalidParameterError
@@ -20,7 +23,7 @@ from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import LOCAL_ORGANISATION, ApiKeyRow, Role, Scope, UserRow
 
-from .audit import Actor, record
+from .audit import Actor, record, record_sign_in_failure
 from .credentials import (
     ROLE_SCOPE,
     hash_password,
@@ -150,14 +153,26 @@ class NewSession:
     user: UserRow
 
 
-def start_session(db: Database, settings: Settings, user: UserRow) -> NewSession:
+def start_session(db: Database, settings: Settings, user: UserRow, *,
+                  audit_action: str | None = None, client_addr: str | None = None
+                  ) -> NewSession:
+    """A new browser session of ``user``; with ``audit_action`` (``sign_in``,
+    ``sign_in_link``) its audit entry, from ``client_addr``, in the same transaction."""
+    with db.write() as session:
+        return _new_session(session, settings, user, audit_action, client_addr)
+
+
+def _new_session(session: Session, settings: Settings, user: UserRow,
+                 audit_action: str | None, client_addr: str | None) -> NewSession:
     token, csrf = new_token(), new_token()
     now = utcnow()
     expires = now + timedelta(hours=settings.session_ttl_h)
-    with db.write() as session:
-        cred_repo.delete_expired_sessions(session=session, now=now)
-        cred_repo.create_session(session=session, user_id=user.id, token_hash=token_hash(token),
-                                 csrf_token=csrf, now=now, expires_at=expires)
+    cred_repo.delete_expired_sessions(session=session, now=now)
+    cred_repo.create_session(session=session, user_id=user.id, token_hash=token_hash(token),
+                             csrf_token=csrf, now=now, expires_at=expires)
+    if audit_action is not None:
+        record(session, Actor(organisation_id=user.organisation_id, user_id=user.id,
+                              name=user.email, client_addr=client_addr), audit_action)
     return NewSession(token=token, csrf_token=csrf, expires_at=expires, user=user)
 
 
@@ -189,6 +204,9 @@ def sign_in(db: Database, settings: Settings, *, email: str, password: str,
     work (a dummy Argon2 verify). Failures are counted per account and per client address
     in the database; at ``signin_max_failures`` within ``signin_window_s`` the next
     attempts get TooManyAttemptsError (429) until the oldest failure leaves the window.
+    The failure's count and its audit entry (``sign_in_failed``, in the account's
+    organisation when the e-mail is a user's) are one transaction; so are the session
+    and its ``sign_in`` entry.
     """
     buckets = _buckets(email, client_addr)
     _check_throttle(db, settings, buckets)
@@ -201,10 +219,13 @@ def sign_in(db: Database, settings: Settings, *, email: str, password: str,
             cred_repo.prune_failures(session=session,
                                      before=now - timedelta(seconds=settings.signin_window_s))
             cred_repo.record_failure(session=session, buckets=buckets, now=now)
+            record_sign_in_failure(session, email, None if user is None else user.id,
+                                   None if user is None else user.organisation_id,
+                                   client_addr)
         raise AuthenticationError("wrong e-mail or password")
     with db.write() as session:
         cred_repo.clear_failures(session=session, bucket=buckets[0])
-    return start_session(db, settings, user)
+        return _new_session(session, settings, user, "sign_in", client_addr)
 
 
 def end_session(db: Database, token: str, actor: Actor) -> None:
@@ -268,16 +289,19 @@ def first_run_link_token(db: Database, settings: Settings) -> str | None:
     return token
 
 
-def sign_in_with_link(db: Database, settings: Settings, token: str) -> NewSession:
+def sign_in_with_link(db: Database, settings: Settings, token: str,
+                      client_addr: str | None = None) -> NewSession:
+    """Use the one-time link: the link is spent, the session started and its
+    ``sign_in_link`` audit entry written in one transaction."""
     now = utcnow()
     with db.write() as session:
         user_id = cred_repo.use_link(session=session, token_hash=token_hash(token), now=now)
         user = None if user_id is None else account_repo.get_user(session=session,
                                                                   user_id=user_id)
-    if user is None:
-        raise AuthenticationError("this sign-in link is unknown, used or expired; restart "
-                                  "`dpflex serve` for a new one, or sign in with a password")
-    return start_session(db, settings, user)
+        if user is not None:
+            return _new_session(session, settings, user, "sign_in_link", client_addr)
+    raise AuthenticationError("this sign-in link is unknown, used or expired; restart "
+                              "`dpflex serve` for a new one, or sign in with a password")
 
 
 def user_by_email(db: Database, email: str) -> UserRow:

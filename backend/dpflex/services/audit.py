@@ -74,3 +74,13 @@ def record(
         client_addr=actor.client_addr,
         now=utcnow(),
     )
+
+
+def record_sign_in_failure(session: Session, email: str, user_id: int | None,
+                           organisation_id: int | None, client_addr: str | None) -> None:
+    """A failed sign-in as ``email`` in the caller's transaction: in the log of the
+    account's organisation when the e-mail is a user's (``user_id``), else in no
+    organisation's."""
+    audit_repo.record(session=session, organisation_id=organisation_id, user_id=user_id,
+                      actor=email[:320], action="sign_in_failed", client_addr=client_addr,
+                      now=utcnow())

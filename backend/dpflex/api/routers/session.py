@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import html
 from datetime import datetime
-from typing import Any
 
 from fastapi import APIRouter, Request, Response
 from fastapi.responses import JSONResponse, RedirectResponse
@@ -13,8 +12,7 @@ from starlette.concurrency import run_in_threadpool
 
 from dpflex.services import accounts
 from dpflex.storage import accounts as account_repo
-from dpflex.storage import audit as audit_repo
-from dpflex.storage.clock import as_utc, utcnow
+from dpflex.storage.clock import as_utc
 from dpflex.storage.models import UserRow
 
 from ..account_schemas import (
@@ -71,39 +69,14 @@ def _session_out(db: DbDep, user_id: int, *, via: str, scope: str, csrf: str | N
                       expires_at=expires_at, key_id=key_id)
 
 
-def _audit_user(db: DbDep, user: UserRow, request: Request, action: str,
-                detail: dict[str, Any] | None) -> None:
-    with db.write() as session:
-        audit_repo.record(session=session, organisation_id=user.organisation_id,
-                          user_id=user.id, actor=user.email, action=action, detail=detail,
-                          client_addr=client_addr(request), now=utcnow())
-
-
-def _audit_failure(db: DbDep, email: str, request: Request) -> None:
-    """A failed sign-in, in the log of the account's organisation (when there is one)."""
-    with db.read() as session:
-        user = account_repo.get_user_by_email(session=session, email=email)
-    with db.write() as session:
-        audit_repo.record(session=session,
-                          organisation_id=None if user is None else user.organisation_id,
-                          user_id=None if user is None else user.id, actor=email[:320],
-                          action="sign_in_failed", client_addr=client_addr(request),
-                          now=utcnow())
-
-
 @router.post("/session", response_model=SessionOut, responses=_SESSION_RESPONSES,
              summary="Sign in with e-mail and password (sets the session cookie)")
 async def post_session(body: SessionIn, request: Request, response: Response, db: DbDep,
                        settings: SettingsDep) -> SessionOut:
     if request.headers.get("origin") or request.headers.get("referer"):
         check_same_origin(request)
-    try:
-        new = await run_in_threadpool(accounts.sign_in, db, settings, email=body.email,
-                                      password=body.password, client_addr=client_addr(request))
-    except AuthenticationError:
-        await run_in_threadpool(_audit_failure, db, body.email, request)
-        raise
-    await run_in_threadpool(_audit_user, db, new.user, request, "sign_in", None)
+    new = await run_in_threadpool(accounts.sign_in, db, settings, email=body.email,
+                                  password=body.password, client_addr=client_addr(request))
     _set_cookie(request, response, new, settings.session_ttl_h * 3600)
     return await run_in_threadpool(
         _session_out, db, new.user.id, via="session",
@@ -160,14 +133,13 @@ padding: 1rem; color: #1f2933; }}</style>
 def get_session_link(token: str, request: Request, db: DbDep, settings: SettingsDep
                      ) -> Response:
     try:
-        new = accounts.sign_in_with_link(db, settings, token)
+        new = accounts.sign_in_with_link(db, settings, token, client_addr(request))
     except AuthenticationError as err:
         if not _accepts_html(request):
             raise
         return Response(_link_refused_page(err.detail), status_code=401,
                         media_type="text/html; charset=utf-8",
                         headers={"referrer-policy": "no-referrer", "cache-control": "no-store"})
-    _audit_user(db, new.user, request, "sign_in_link", None)
     # the link's user has no password yet: the account page asks for one first
     response = RedirectResponse(FIRST_SIGN_IN_PAGE, status_code=303,
                                 headers={"referrer-policy": "no-referrer",
