@@ -126,15 +126,16 @@ def _number(option: str, text: str) -> float:
 
 
 def _location(text: str | None) -> tuple[float | None, float | None]:
+    """The ``--location`` of a source (None, None: not given)."""
     from .core.errors import InvalidParameterError
+    from .text import parse_location
 
     if text is None:
         return None, None
-    parts = text.split(",")
-    if len(parts) != 2:
-        raise InvalidParameterError("--location", f"must be LAT,LON (two numbers), got "
-                                    f"{text!r}")
-    return _number("--location", parts[0].strip()), _number("--location", parts[1].strip())
+    try:
+        return parse_location(text)
+    except ValueError as err:
+        raise InvalidParameterError("--location", str(err)) from err
 
 
 def _sources(db: Any, args: argparse.Namespace) -> int:

@@ -185,7 +185,7 @@ def _checked_privacy_options(args: argparse.Namespace, parser: argparse.Argument
     location = None
     if args.location is not None:
         try:
-            from .privacy_cli import parse_location
+            from .text import parse_location
 
             location = parse_location(args.location)
         except ValueError as err:

@@ -13,6 +13,8 @@ import sys
 from datetime import UTC, datetime
 from typing import Any
 
+from .text import parse_location
+
 PRIVACY_COMMANDS = ("privacy",)
 EXIT_BAD_INPUT = 2
 
@@ -23,22 +25,6 @@ OPTION_OF = {
     "mechanism": "--mechanism", "steps_per_day_private": "--step-minutes",
 }
 """The option that carries each validated parameter (error messages name the option)."""
-
-
-def parse_location(text: str) -> tuple[float, float]:
-    """``"LAT,LON"`` [deg] -> (latitude, longitude); ValueError naming what is wrong."""
-    parts = text.split(",")
-    if len(parts) != 2:
-        raise ValueError(f"must be LAT,LON in degrees (e.g. 39.74,-105.18), got {text!r}")
-    try:
-        lat, lon = float(parts[0]), float(parts[1])
-    except ValueError as err:
-        raise ValueError(f"must be LAT,LON in degrees, got {text!r}") from err
-    if not (math.isfinite(lat) and -90.0 <= lat <= 90.0):
-        raise ValueError(f"latitude must lie in [-90, 90] degrees, got {parts[0]!r}")
-    if not (math.isfinite(lon) and -180.0 <= lon <= 180.0):
-        raise ValueError(f"longitude must lie in [-180, 180] degrees, got {parts[1]!r}")
-    return lat, lon
 
 
 def add_privacy_commands(sub: Any) -> None:
@@ -135,5 +121,4 @@ def run_privacy_command(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["PRIVACY_COMMANDS", "add_privacy_commands", "parse_location",
-           "run_privacy_command"]
+__all__ = ["PRIVACY_COMMANDS", "add_privacy_commands", "run_privacy_command"]
