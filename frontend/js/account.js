@@ -2,19 +2,16 @@
 // (changing it ends every session of yours, this one too), the organisation's privacy
 // budget and its PV sources (admins set them).
 
-import { api, currentSession, rememberSession } from "./api.js";
+import { api, currentSession, meta, rememberSession } from "./api.js";
 import { showError } from "./notice.js";
 import { budgetPanel, sourcesPanel } from "./releases.js";
 import { confirmButton, el, fmtDate, setChildren } from "./util.js";
 
-const SCOPE_OF_ROLE = { viewer: ["read"], operator: ["read", "operate"],
-                        admin: ["read", "operate", "admin"] };
-
 export async function render(main, { search } = {}) {
-  const session = await currentSession();
+  const [session, names] = await Promise.all([currentSession(), meta()]);
   // a first password (signed in with the one-time link) replaces none, so it revokes no key
   const firstPassword = !session.user.has_password;
-  const scopes = SCOPE_OF_ROLE[session.user.role] || ["read"];
+  const scopes = names.key_scopes[session.user.role] || ["read"];
   const list = el("div", { id: "key-list" }, el("p", { class: "hint" }, "Loading keys…"));
   const shown = el("div", { id: "new-key", "aria-live": "polite" });
   const scope = el("select", { id: "key-scope", name: "scope" },

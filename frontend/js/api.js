@@ -123,6 +123,21 @@ export function currentSession() {
   return sessionPromise;
 }
 
+let metaPromise = null;
+
+/** The product's enumerations (GET /api/meta, asked once per page load; defined once in
+ * the core): controllers, forecasters, mechanisms, run_statuses, roles, key_scopes,
+ * audit_actions, ... */
+export function meta() {
+  if (!metaPromise) {
+    metaPromise = api("/api/meta").catch((err) => {
+      metaPromise = null;
+      throw err;
+    });
+  }
+  return metaPromise;
+}
+
 /** Keep `session` (the answer of POST /api/session) as the current one; null forgets it. */
 export function rememberSession(session) {
   sessionPromise = session ? Promise.resolve(session) : null;

@@ -3,19 +3,12 @@
 // server (GET /api/audit, its total in X-Total-Count). The filters live in the address
 // (/audit?action=sign_in&actor=op%40&offset=20), so a view can be shared.
 
-import { api, currentSession, query } from "./api.js";
+import { api, currentSession, meta, query } from "./api.js";
 import { adminsOnly } from "./users.js";
 import { debounce, el, fmt, fmtDate, setChildren } from "./util.js";
 
 export const PAGE_SIZE = 25;
 
-/** The actions the log records (dpflex.services.audit.ACTIONS; a test keeps them equal). */
-export const ACTIONS = [
-  "sign_in", "sign_in_failed", "sign_in_link", "sign_out", "password_changed",
-  "key_created", "key_revoked", "user_created", "user_role_changed", "user_deleted",
-  "upload", "run", "cancel", "delete", "demo_loaded", "release", "release_revoked",
-  "budget_changed", "pv_source_created", "pv_source_changed",
-];
 
 /** An entry's detail as "key: value; key: value". */
 function detailText(detail) {
@@ -25,15 +18,16 @@ function detailText(detail) {
 }
 
 export async function render(main, { search }) {
-  const session = await currentSession();
+  // the actions the log records (GET /api/meta: dpflex.core.audit_actions)
+  const [session, { audit_actions: actions }] = await Promise.all([currentSession(), meta()]);
   const state = {
-    action: ACTIONS.includes(search.get("action")) ? search.get("action") : "",
+    action: actions.includes(search.get("action")) ? search.get("action") : "",
     actor: (search.get("actor") || "").slice(0, 400),
     offset: Math.max(0, Number(search.get("offset")) || 0),
     limit: Math.min(1000, Math.max(1, Number(search.get("limit")) || PAGE_SIZE)),
   };
   const action = el("select", { id: "audit-action", name: "action" },
-    el("option", { value: "" }, "any"), ACTIONS.map((a) => el("option", { value: a }, a)));
+    el("option", { value: "" }, "any"), actions.map((a) => el("option", { value: a }, a)));
   action.value = state.action;
   const actor = el("input", { type: "search", id: "audit-actor", name: "actor", maxlength: "400",
     placeholder: "e-mail or key id", value: state.actor });

@@ -1,7 +1,7 @@
 // New run: fleet, profile, privacy and controller settings, with the noise scale and
 // the privacy guarantee (per step, hour, day, whole run) shown live before launching.
 
-import { api, ApiError } from "./api.js";
+import { api, ApiError, meta } from "./api.js";
 import { fillFromRun } from "./clone.js";
 import { navigate } from "./router.js";
 import { guaranteeTable, publicWords, targetWords } from "./guarantee.js";
@@ -62,10 +62,26 @@ function readNumber(id) {
   return Number.isFinite(value) ? value : NaN;
 }
 
+/** What the selects say of each name GET /api/meta lists (a name without words shows as
+ * itself). */
+const MECHANISM_WORDS = { laplace: "Laplace (pure ε-DP per step, the paper's)",
+                          gaussian: "Gaussian ((ε, δ)-DP per step, via zCDP)" };
+const CONTROLLER_WORDS = { miqp: "MIQP receding horizon (SCIP)",
+                           greedy: "Greedy priority stack (no look-ahead)" };
+const FORECAST_WORDS = {
+  auto: "Auto: per lead the forecaster that beat persistence on the run's past",
+  "clearsky-persistence": "Clear-sky-index persistence (solar baseline)",
+  ml: "Machine-learned (gradient-boosted trees on the past)",
+  persistence: "Persistence (last measured step)",
+  "day-persistence": "Day persistence (same time yesterday)",
+  uploaded: "Uploaded with the profile (vendor forecast)",
+  perfect: "Perfect: the paper's oracle (not achievable)",
+};
+
 export async function render(main, { search }) {
-  const [fleets, profiles, defaults, sources] = await Promise.all([
+  const [fleets, profiles, defaults, sources, names] = await Promise.all([
     api("/api/fleets"), api("/api/profiles"), loadDefaults(),
-    api("/api/pv-sources").catch(() => [])]);
+    api("/api/pv-sources").catch(() => []), meta()]);
   const fleetSelect = el("select", { id: "run-fleet", required: true },
     fleets.map((f) => el("option", { value: f.id }, `${f.name} (id ${f.id}, ${plural(f.buildings, "building")})`)));
   const profileSelect = el("select", { id: "run-profile", required: true },
@@ -75,25 +91,20 @@ export async function render(main, { search }) {
   if (search.get("profile")) profileSelect.value = search.get("profile");
 
   const mechanism = el("select", { id: "run-mechanism" },
-    el("option", { value: "laplace" }, "Laplace (pure ε-DP per step, the paper's)"),
-    el("option", { value: "gaussian" }, "Gaussian ((ε, δ)-DP per step, via zCDP)"));
+    names.mechanisms.map((m) => el("option", { value: m }, MECHANISM_WORDS[m] ?? m)));
   const privacyMode = el("select", { id: "run-privacy-mode" },
     el("option", { value: "step" }, "per step ε"),
     el("option", { value: "daily" }, "daily target (ε, δ) per 24 h"));
   const seeded = el("input", { type: "checkbox", id: "run-seeded" });
   const seedInput = numberInput("run-seed", 1, { step: "1", min: 0, disabled: true });
   const controller = el("select", { id: "run-controller" },
-    el("option", { value: "miqp" }, "MIQP receding horizon (SCIP)"),
-    el("option", { value: "greedy" }, "Greedy priority stack (no look-ahead)"));
+    names.controllers.map((c) => el("option", { value: c }, CONTROLLER_WORDS[c] ?? c)));
   controller.value = defaults.controller || "miqp";
+  // the server's forecasters, in the order of FORECAST_WORDS (the oracle last), new ones after
   const forecast = el("select", { id: "run-forecast" },
-    el("option", { value: "auto" }, "Auto: per lead the forecaster that beat persistence on the run's past"),
-    el("option", { value: "clearsky-persistence" }, "Clear-sky-index persistence (solar baseline)"),
-    el("option", { value: "ml" }, "Machine-learned (gradient-boosted trees on the past)"),
-    el("option", { value: "persistence" }, "Persistence (last measured step)"),
-    el("option", { value: "day-persistence" }, "Day persistence (same time yesterday)"),
-    el("option", { value: "uploaded" }, "Uploaded with the profile (vendor forecast)"),
-    el("option", { value: "perfect" }, "Perfect: the paper's oracle (not achievable)"));
+    [...Object.keys(FORECAST_WORDS).filter((f) => names.forecasters.includes(f)),
+      ...names.forecasters.filter((f) => !(f in FORECAST_WORDS))]
+      .map((f) => el("option", { value: f }, FORECAST_WORDS[f] ?? f)));
   forecast.value = defaults.forecast || "auto";
   const voi = el("input", { type: "checkbox", id: "run-voi" });
   voi.checked = Boolean(defaults.value_of_information);

@@ -9,10 +9,11 @@
 // known to the second from Date headers, which would put up to a second of jitter into
 // every sub-second poll interval.
 
-import { serverNow } from "./api.js";
+import { meta, serverNow } from "./api.js";
 import { el, fmtDuration } from "./util.js";
 
-export const ACTIVE = new Set(["queued", "running"]);
+/** The statuses of a run still under way (GET /api/meta: dpflex.core.run_lifecycle). */
+export const ACTIVE = new Set((await meta()).active_run_statuses);
 
 export const RECENT_STEPS = 30;
 export const ROUGH_BELOW_STEPS = 10;

@@ -3,7 +3,7 @@
 // compare; live progress, status and cancel; polls while shown. The filters live in the
 // address (/runs?controller=miqp&sort=rmse&order=asc&offset=20), so a view can be shared.
 
-import { api, query } from "./api.js";
+import { api, meta, query } from "./api.js";
 import { showError } from "./notice.js";
 import { ACTIVE, progressBar } from "./progress.js";
 import { navigate } from "./router.js";
@@ -13,9 +13,6 @@ const POLL_ACTIVE_MS = 1000;
 const POLL_IDLE_MS = 5000;
 export const PAGE_SIZE = 20;
 
-const STATUSES = ["queued", "running", "succeeded", "failed", "cancelled"];
-const CONTROLLERS = ["miqp", "greedy"];
-const FORECASTERS = ["perfect", "auto", "persistence", "day-persistence", "clearsky-persistence", "ml", "uploaded"];
 const SORTS = [["created", "created"], ["duration", "duration [s]"], ["rmse", "tracking RMSE [kW]"]];
 const FILTERS = ["status", "fleet_id", "profile_id", "controller", "forecaster"];
 
@@ -36,8 +33,8 @@ export async function render(main, { search }) {
     limit: Math.min(1000, Math.max(1, Number(search.get("limit")) || PAGE_SIZE)),
   };
   const picked = new Set();
-  const [fleets, profiles] = await Promise.all([
-    api("/api/fleets").catch(() => []), api("/api/profiles").catch(() => [])]);
+  const [fleets, profiles, names] = await Promise.all([
+    api("/api/fleets").catch(() => []), api("/api/profiles").catch(() => []), meta()]);
   const table = el("div", { id: "runs-table" }, el("p", { class: "hint" }, "Loading runs…"));
   const pagerBox = el("div", { id: "runs-pager", class: "pager" });
   const updated = el("p", { class: "hint updated", "aria-live": "off" });
@@ -46,11 +43,11 @@ export async function render(main, { search }) {
   "Compare selected");
   const filters = el("form", { id: "runs-filters", class: "filters", role: "search",
     "aria-label": "Filter and sort runs" },
-  select("filter-status", "Status", STATUSES.map((s) => [s, s]), state.status, "any"),
+  select("filter-status", "Status", names.run_statuses.map((s) => [s, s]), state.status, "any"),
   select("filter-fleet", "Fleet", fleets.map((f) => [f.id, `${f.name} (id ${f.id})`]), state.fleet_id, "any"),
   select("filter-profile", "Profile", profiles.map((p) => [p.id, `${p.name} (id ${p.id})`]), state.profile_id, "any"),
-  select("filter-controller", "Controller", CONTROLLERS.map((c) => [c, c]), state.controller, "any"),
-  select("filter-forecaster", "Forecaster", FORECASTERS.map((f) => [f, f]), state.forecaster, "any"),
+  select("filter-controller", "Controller", names.controllers.map((c) => [c, c]), state.controller, "any"),
+  select("filter-forecaster", "Forecaster", names.forecasters.map((f) => [f, f]), state.forecaster, "any"),
   select("sort-by", "Sort by", SORTS, state.sort),
   select("sort-order", "Order", [["desc", "largest / newest first"], ["asc", "smallest / oldest first"]], state.order));
   const filterIds = { status: "filter-status", fleet_id: "filter-fleet", profile_id: "filter-profile",

@@ -3,11 +3,10 @@
 // role; delete a user (their sessions and keys end with them). The API keeps the last
 // admin (409) and answers 403 to anyone else, said here as "admins only".
 
-import { api, currentSession } from "./api.js";
+import { api, currentSession, meta } from "./api.js";
 import { showError } from "./notice.js";
 import { confirmButton, el, fmtDate, setChildren } from "./util.js";
 
-const ROLES = ["viewer", "operator", "admin"];
 const ROLE_WORDS = { viewer: "reads runs, fleets and profiles",
                      operator: "also uploads, runs, cancels and deletes",
                      admin: "also manages users, keys, the budget and reads the audit log" };
@@ -25,7 +24,7 @@ export function adminsOnly(main, title, session, what) {
 }
 
 export async function render(main) {
-  const session = await currentSession();
+  const [session, { roles }] = await Promise.all([currentSession(), meta()]);
   let users;
   try {
     users = await api("/api/users");
@@ -39,7 +38,7 @@ export async function render(main) {
   const email = el("input", { type: "email", id: "user-email", name: "email", required: "",
     maxlength: "320", autocomplete: "off" });
   const role = el("select", { id: "user-role", name: "role" },
-    ROLES.map((r) => el("option", { value: r }, `${r}: ${ROLE_WORDS[r]}`)));
+    roles.map((r) => el("option", { value: r }, `${r}: ${ROLE_WORDS[r] ?? r}`)));
   role.value = "operator";
   const password = el("input", { type: "password", id: "user-password", name: "password",
     required: "", minlength: "10", autocomplete: "new-password" });
@@ -88,7 +87,7 @@ export async function render(main) {
     const me = u.id === session.user.id;
     const select = el("select", { "aria-label": `Role of ${u.email}`, dataset: { role: u.id },
       disabled: me, title: me ? "your own role: another admin changes it" : null },
-    ROLES.map((r) => el("option", { value: r }, r)));
+    roles.map((r) => el("option", { value: r }, r)));
     select.value = u.role;
     select.addEventListener("change", async () => {
       select.disabled = true;

@@ -58,6 +58,7 @@ KEY_PRINCIPALS = {"revoked_key", "expired_key", "read_key"}
 #: (method, path) -> (what it needs, whether it names one of Local's objects)
 NEEDS: dict[tuple[str, str], tuple[str, bool]] = {
     ("GET", "/api/health"): ("public", False),
+    ("GET", "/api/meta"): ("read", False),
     ("POST", "/api/session"): ("public", False),
     ("GET", "/api/session/link/{token}"): ("public", False),
     ("GET", "/api/session"): ("read", False),

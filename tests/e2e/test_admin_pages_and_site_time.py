@@ -8,10 +8,8 @@ Screenshots: test-artifacts/e2e/admin-*.png, site-time-*.png."""
 
 from __future__ import annotations
 
-import json
 import re
 from datetime import UTC, datetime, timedelta
-from pathlib import Path
 from typing import Any
 
 import httpx
@@ -265,12 +263,32 @@ def test_the_site_time_switch_shows_the_sites_offset_labelled_and_remembers_it(
         expect(page.locator("#chart-zone-note")).to_have_count(0)
 
 
-def test_the_audit_pages_action_list_is_the_servers() -> None:
-    """The action filter offers exactly the actions the log records."""
-    from dpflex.services.audit import ACTIONS
+def test_the_pages_lists_are_the_servers(page: Any, server: Server) -> None:
+    """The audit page's action filter, the runs page's filters, the users page's roles and
+    the new-run form's selects offer exactly the core's names (GET /api/meta), in order."""
+    from dpflex.core.enumerations import enumerations
 
-    source = (Path(__file__).resolve().parents[2] / "frontend" / "js" / "audit.js").read_text()
-    block = source[source.index("export const ACTIONS = ["):]
-    listed = json.loads(block[block.index("["):block.index("];") + 1].replace(",\n]", "]")
-                        .replace(",\n];", "];"))
-    assert tuple(listed) == ACTIONS
+    names = enumerations()
+    assert server.client.get("/api/meta").json() == names
+
+    def options(selector: str) -> list[str]:
+        return [v for v in page.locator(f"{selector} option").evaluate_all(
+            "options => options.map(o => o.value)") if v != ""]
+
+    _goto(page, "/audit")
+    expect(page.locator("#audit-action option").nth(1)).to_be_attached()
+    assert options("#audit-action") == names["audit_actions"]
+    _goto(page, "/runs")
+    expect(page.locator("#filter-status option").nth(1)).to_be_attached()
+    assert options("#filter-status") == names["run_statuses"]
+    assert options("#filter-controller") == names["controllers"]
+    assert options("#filter-forecaster") == names["forecasters"]
+    _goto(page, "/users")
+    expect(page.locator("#user-role option").nth(1)).to_be_attached()
+    assert options("#user-role") == names["roles"]
+    _goto(page, "/new-run")
+    expect(page.locator("#run-controller option").nth(1)).to_be_attached()
+    assert options("#run-controller") == names["controllers"]
+    assert options("#run-mechanism") == names["mechanisms"]
+    assert sorted(options("#run-forecast")) == sorted(names["forecasters"])
+    assert options("#run-forecast")[-1] == "perfect"  # the oracle last

@@ -3,12 +3,20 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, TypeAlias
 
 from pydantic import BaseModel, ConfigDict, Field
 
-RoleName = Literal["viewer", "operator", "admin"]
-ScopeName = Literal["read", "operate", "admin"]
+from dpflex.core.roles import Role, Scope
+
+# the core's roles and scopes (defined once there) as request and response types: one of
+# the names at run time (validated, listed in the OpenAPI schema), a str to mypy
+if TYPE_CHECKING:
+    RoleName: TypeAlias = str
+    ScopeName: TypeAlias = str
+else:
+    RoleName = Literal[tuple(r.value for r in Role)]
+    ScopeName = Literal[tuple(s.value for s in Scope)]
 
 
 class SessionIn(BaseModel):

@@ -38,6 +38,7 @@ from .routers import (
     forecasts,
     health,
     keys,
+    meta,
     organisation,
     pages,
     privacy,
@@ -111,7 +112,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for module in (health, session, keys, users, audit, organisation, pv_sources, fleets,
                    profiles,
                    forecasts, runs, releases, demo, figures, buildings, privacy, templates,
-                   pages, public):
+                   pages, public, meta):
         app.include_router(module.router)
     install_docs(app)
     check_every_route_is_guarded(app)

@@ -71,7 +71,7 @@ def run_out(row: RunRow, site_utc_offset_minutes: int | None = None) -> RunOut:
     if metrics is not None and LIVE_KEY in metrics:  # the tracking so far, not metrics
         metrics = None
     return RunOut(
-        id=row.id, status=row.status,  # type: ignore[arg-type]
+        id=row.id, status=row.status,
         fleet_id=row.fleet_id, profile_id=row.profile_id, fleet_name=row.fleet_name,
         profile_name=row.profile_name, n_buildings=row.n_buildings, privacy=row.privacy,
         control=row.control,

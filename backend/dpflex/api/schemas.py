@@ -3,14 +3,30 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, TypeAlias
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from dpflex.core.controllers import ControlSpec
+from dpflex.core.accounting import MECHANISMS
+from dpflex.core.controllers import CONTROLLERS, ControlSpec
+from dpflex.core.forecast.spec import FORECASTERS
+from dpflex.core.run_lifecycle import RunStatus
 
 MAX_ID = 2_147_483_647
 _CONTROL = ControlSpec()
+
+# the core's enumerations (each defined once there) as request and response types: one
+# of the names at run time (validated, listed in the OpenAPI schema), a str to mypy
+if TYPE_CHECKING:
+    MechanismName: TypeAlias = str
+    ControllerName: TypeAlias = str
+    ForecasterName: TypeAlias = str
+    RunStatusName: TypeAlias = str
+else:
+    MechanismName = Literal[MECHANISMS]
+    ControllerName = Literal[CONTROLLERS]
+    ForecasterName = Literal[FORECASTERS]
+    RunStatusName = Literal[tuple(s.value for s in RunStatus)]
 
 
 class ErrorOut(BaseModel):
@@ -93,7 +109,7 @@ class PrivacyIn(BaseModel):
     daily target ``epsilon_per_day`` with ``delta`` (exactly one of the two)."""
 
     model_config = ConfigDict(extra="forbid")
-    mechanism: Literal["laplace", "gaussian"] = "laplace"
+    mechanism: MechanismName = "laplace"
     epsilon: float | None = Field(default=None, description="per-step epsilon, > 0 "
                                   "(or give epsilon_per_day)")
     epsilon_per_day: float | None = Field(
@@ -113,7 +129,7 @@ class ControlIn(BaseModel):
     """Controller settings (docs/model.md, Control problem); every field has the product default."""
 
     model_config = ConfigDict(extra="forbid")
-    controller: Literal["miqp", "greedy"] = "miqp"
+    controller: ControllerName = "miqp"
     horizon_steps: int = Field(default=_CONTROL.horizon_steps, ge=-(2**31), le=2**31)
     tracking_weight_per_kw2: float = _CONTROL.tracking_weight_per_kw2
     comfort_weight_per_c2: float = _CONTROL.comfort_weight_per_c2
@@ -128,9 +144,8 @@ class ControlIn(BaseModel):
                                  description="SCIP's work per step [nodes x candidate "
                                  "sequences]; with the heuristics' budget it ends a step "
                                  "without the clock (reproducible decisions)")
-    forecast: Literal["perfect", "auto", "persistence", "day-persistence",
-                      "clearsky-persistence", "ml", "uploaded"] = Field(
-        default=_CONTROL.forecast,  # type: ignore[arg-type]
+    forecast: ForecasterName = Field(
+        default=_CONTROL.forecast,
         description="what the controller knows of the future (docs/forecasts.md); 'perfect' "
         "is the paper's oracle assumption, not achievable; 'uploaded' uses the forecast "
         "stored with the profile; 'auto' (the default) takes, per lead, the forecaster that "
@@ -185,7 +200,7 @@ class ProgressOut(BaseModel):
 
 class RunOut(BaseModel):
     id: int
-    status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
+    status: RunStatusName
     fleet_id: int | None
     profile_id: int | None
     fleet_name: str

@@ -49,7 +49,8 @@ from typing import Any
 from dpflex.core.errors import PrivacyParameterError
 
 MECHANISMS: tuple[str, ...] = ("laplace", "gaussian")
-"""Step mechanisms the accountant composes (the noise laws of :mod:`dpflex.core.privacy`)."""
+"""The noise mechanisms: the step mechanisms the accountant composes, the noise laws of
+:mod:`dpflex.core.privacy`; ``"laplace"`` is the default (the paper's)."""
 
 GRID_POINTS_PER_LOSS_SCALE = 40
 """Privacy-loss grid points per unit of a step's loss scale (see the module docstring)."""

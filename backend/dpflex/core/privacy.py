@@ -33,12 +33,10 @@ import numpy as np
 import numpy.typing as npt
 
 from dpflex.core import opendp_api as dp
+from dpflex.core.accounting import MECHANISMS as MECHANISMS  # defined once, there
 from dpflex.core.errors import PrivacyParameterError
 
 FloatArray = npt.NDArray[np.float64]
-
-MECHANISMS: tuple[str, ...] = ("laplace", "gaussian")
-"""Known noise mechanisms; ``"laplace"`` is the default (the paper's)."""
 
 DEFAULT_DELTA_RUN = 1e-6
 """Default delta at which the whole-run (epsilon, delta) figure is reported."""

@@ -8,32 +8,9 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
+from dpflex.core.audit_actions import ACTIONS as ACTIONS  # what the log records
 from dpflex.storage import audit as audit_repo
 from dpflex.storage.clock import utcnow
-
-#: The actions the log records.
-ACTIONS = (
-    "sign_in",
-    "sign_in_failed",
-    "sign_in_link",
-    "sign_out",
-    "password_changed",
-    "key_created",
-    "key_revoked",
-    "user_created",
-    "user_role_changed",
-    "user_deleted",
-    "upload",
-    "run",
-    "cancel",
-    "delete",
-    "demo_loaded",
-    "release",
-    "release_revoked",
-    "budget_changed",
-    "pv_source_created",
-    "pv_source_changed",
-)
 
 
 @dataclass(frozen=True)

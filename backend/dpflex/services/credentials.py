@@ -20,10 +20,12 @@ from functools import lru_cache
 from pwdlib import PasswordHash
 from pwdlib.hashers.argon2 import Argon2Hasher
 
+from dpflex.core.roles import ROLE_SCOPE as ROLE_SCOPE
+from dpflex.core.roles import SCOPE_LEVEL as SCOPE_LEVEL
+
 # the tokens are the services' too (release links): made in one place
 from dpflex.services.tokens import new_token as new_token
 from dpflex.services.tokens import token_hash as token_hash
-from dpflex.storage.models import Role, Scope
 
 KEY_PREFIX = "dpf_"
 KEY_ID_BYTES = 6
@@ -31,11 +33,6 @@ KEY_SECRET_BYTES = 24
 MIN_PASSWORD_CHARS = 10
 MAX_PASSWORD_CHARS = 1024
 
-#: Scopes in increasing order of what they allow.
-SCOPE_LEVEL = {Scope.READ.value: 1, Scope.OPERATE.value: 2, Scope.ADMIN.value: 3}
-#: The scope a role grants (a key's scope is at most its user's).
-ROLE_SCOPE = {Role.VIEWER.value: Scope.READ.value, Role.OPERATOR.value: Scope.OPERATE.value,
-              Role.ADMIN.value: Scope.ADMIN.value}
 
 
 def scope_allows(granted: str, needed: str) -> bool:

@@ -12,7 +12,6 @@ few tens of MB and one row, and exports are regenerated from it by ``dpflex.io``
 
 from __future__ import annotations
 
-import enum
 from datetime import datetime
 from typing import Any
 
@@ -33,7 +32,9 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
-# the statuses and their moves are the core's (defined once)
+# the roles, scopes, statuses and their moves are the core's (defined once)
+from dpflex.core.roles import Role as Role
+from dpflex.core.roles import Scope as Scope
 from dpflex.core.run_lifecycle import ACTIVE_STATUSES as ACTIVE_STATUSES
 from dpflex.core.run_lifecycle import RunStatus as RunStatus
 
@@ -52,23 +53,6 @@ class Base(DeclarativeBase):
 
 
 _TZ = DateTime(timezone=True)
-
-
-class Role(enum.StrEnum):
-    """A user's role in their organisation: read; also upload, run, cancel, delete; also
-    the organisation's users and keys."""
-
-    VIEWER = "viewer"
-    OPERATOR = "operator"
-    ADMIN = "admin"
-
-
-class Scope(enum.StrEnum):
-    """What an API key may do (never above its user's role)."""
-
-    READ = "read"
-    OPERATE = "operate"
-    ADMIN = "admin"
 
 
 #: The delta of an organisation's ledger until an admin sets another [-].

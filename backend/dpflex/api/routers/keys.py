@@ -33,7 +33,7 @@ def key_out(row: ApiKeyRow, email: str) -> KeyOut:
     now = utcnow()
     expires = as_utc(row.expires_at)
     active = row.revoked_at is None and (expires is None or expires > now)
-    return KeyOut(id=row.id, scope=row.scope, label=row.label,  # type: ignore[arg-type]
+    return KeyOut(id=row.id, scope=row.scope, label=row.label,
                   user_email=email, created_at=row.created_at, expires_at=row.expires_at,
                   last_used_at=row.last_used_at, revoked_at=row.revoked_at, active=active)
 

@@ -31,7 +31,17 @@ from ..audit import actor_of
 from ..auth.dependencies import Operator, Reader
 from ..deps import DbDep, QueueDep, RunId, SettingsDep
 from ..presenters import run_out
-from ..schemas import ERROR_RESPONSES, MAX_ID, ControlIn, PrivacyIn, RunIn, RunOut
+from ..schemas import (
+    ERROR_RESPONSES,
+    MAX_ID,
+    ControlIn,
+    ControllerName,
+    ForecasterName,
+    PrivacyIn,
+    RunIn,
+    RunOut,
+    RunStatusName,
+)
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 
@@ -96,10 +106,6 @@ def create_run(body: RunIn, principal: Operator, request: Request, response: Res
     return _out(run_service.view(db, row))
 
 
-RunStatusName = Literal["queued", "running", "succeeded", "failed", "cancelled"]
-ControllerName = Literal["miqp", "greedy"]
-ForecasterName = Literal["perfect", "auto", "persistence", "day-persistence",
-                         "clearsky-persistence", "ml", "uploaded"]
 TOTAL_HEADER = "X-Total-Count"
 
 

@@ -41,7 +41,7 @@ _SESSION_RESPONSES = {
 def user_out(user: UserRow) -> UserOut:
     created = as_utc(user.created_at)
     assert created is not None
-    return UserOut(id=user.id, email=user.email, role=user.role,  # type: ignore[arg-type]
+    return UserOut(id=user.id, email=user.email, role=user.role,
                    has_password=user.password_hash is not None, created_at=created)
 
 
