@@ -34,7 +34,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 WORK = REPO / ".mutation"
 RESULTS = REPO / "bench" / "results" / "mutation.json"
-FAST_STATISTICS = {"DPFLEX_FAST_STATISTICS": "1"}  # see tests/core/test_privacy.py
+FAST_STATISTICS = {"DPFLEX_FAST_STATISTICS": "1"}  # see tests/core/test_privacy_statistics.py
 
 TEXT_LINE = r'^\s*[rbfu]*".*"[\s,)]*$'
 """Lines that begin with a string literal (the continuation lines of error messages and of
@@ -50,7 +50,9 @@ SOLVER_TESTS = (  # bound, gap, status vs brute force; the step budget; SCIP's r
     CORE + "test_cold_drift.py",
 )
 
-FORECAST_TESTS = (CORE + "test_forecasters.py", CORE + "test_forecast_causality.py")
+FORECAST_TESTS = (CORE + "test_forecasters.py", CORE + "test_forecasters_clearsky.py",
+                  CORE + "test_forecasters_uploaded.py", CORE + "test_forecasters_ml.py",
+                  CORE + "test_forecast_skill.py", CORE + "test_forecast_causality.py")
 ACCESS_TESTS = (  # SQLite only: the PostgreSQL + Redis variants repeat the same claims
     "tests/api/test_credential_rules.py", "tests/api/test_auth_api.py",
     "tests/api/test_accounts_api.py", "-knot postgres")
@@ -74,8 +76,9 @@ class Target:
 
 TARGETS: dict[str, Target] = {
     "privacy": Target("dpflex/core/privacy.py",
-                      (CORE + "test_privacy.py", CORE + "test_privacy_protection.py",
-                       CORE + "test_privacy_sigma.py"),
+                      (CORE + "test_privacy.py", CORE + "test_privacy_release.py",
+                       CORE + "test_privacy_statistics.py", CORE + "test_privacy_accounting.py",
+                       CORE + "test_privacy_protection.py", CORE + "test_privacy_sigma.py"),
                       FAST_STATISTICS),
     "mpc": Target("dpflex/core/mpc.py", SOLVER_TESTS),
     "choice_problem": Target("dpflex/core/choice_problem.py", SOLVER_TESTS),
