@@ -197,7 +197,7 @@ def _sources(db: Any, args: argparse.Namespace) -> int:
 def run_account_command(args: argparse.Namespace) -> int:
     from .config import get_settings
     from .storage.database import Database
-    from .storage.migrate import check_current
+    from .storage.schema_version import check_current
 
     settings = get_settings()
     db = Database.from_settings(settings)

@@ -15,7 +15,7 @@ from .account_cli import ACCOUNT_COMMANDS, add_account_commands, run_account_com
 from .core.errors import DpflexError
 from .privacy_cli import PRIVACY_COMMANDS, add_privacy_commands, run_privacy_command
 from .service_cli import SERVICE_COMMANDS, add_service_commands, run_service_command
-from .storage.errors import DatabaseUnreachableError
+from .storage.errors import DatabaseUnreachableError, SchemaOutdatedError
 
 if TYPE_CHECKING:
     from .core.privacy import PrivacySpec
@@ -434,7 +434,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except DpflexError as err:
         print(f"dpflex: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except DatabaseUnreachableError as err:
+    except (DatabaseUnreachableError, SchemaOutdatedError) as err:
         print(f"dpflex: error: {err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -94,7 +94,7 @@ def first_run_link(settings: Any) -> str | None:
     (see :func:`dpflex.services.accounts.first_run_link_token`), else None."""
     from .services.accounts import first_run_link_token
     from .storage.database import Database
-    from .storage.migrate import check_current_within
+    from .storage.schema_version import check_current_within
 
     db = Database.from_settings(settings)
     try:
@@ -182,7 +182,7 @@ def run_service_command(args: argparse.Namespace) -> int:
         return 0
     if args.command == "worker":
         from .storage.database import Database
-        from .storage.migrate import check_current_within
+        from .storage.schema_version import check_current_within
         from .worker.queue import RunQueue
         from .worker.service import WorkerService
 

@@ -1,8 +1,10 @@
 """The commands that do not compute start without the numerical stack: ``dpflex --help``
 and the account commands import neither OpenDP (which pulls in scikit-learn), SCIP,
 cvxpy nor numpy; ``simulate --help`` does (its choices come from the core), which shows
-the check sees those imports. Each command runs in a fresh interpreter, and the modules
-it loaded are read from ``sys.modules`` when it returns."""
+the check sees those imports. The account commands check that the database is at the
+latest migration without Alembic (``dpflex migrate`` does import it). Each command runs
+in a fresh interpreter, and the modules it loaded are read from ``sys.modules`` when it
+returns."""
 
 from __future__ import annotations
 
@@ -31,8 +33,9 @@ print(json.dumps({"code": code, "loaded": loaded, "output": out.getvalue()}))
 """
 
 
-def _loaded(*argv: str, env: dict[str, str] | None = None, stdin: str = "") -> dict[str, object]:
-    probe = _PROBE % json.dumps(HEAVY)
+def _loaded(*argv: str, env: dict[str, str] | None = None, stdin: str = "",
+            watch: tuple[str, ...] = HEAVY) -> dict[str, object]:
+    probe = _PROBE % json.dumps(watch)
     done = subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True,
                           timeout=300, env=env, input=stdin)
     assert done.returncode == 0, done.stderr
@@ -78,3 +81,23 @@ def test_the_privacy_core_loads_opendp_without_its_scikit_learn_extras():
                           timeout=300, check=True)
     loaded = set(json.loads(done.stdout))
     assert "opendp" in loaded and "sklearn" not in loaded, sorted(loaded)
+
+
+def test_the_account_commands_check_the_schema_without_alembic(tmp_path):
+    settings = sqlite_settings(tmp_path)
+    env = settings_env(settings)
+    migrated = _loaded("migrate", env=env, watch=("alembic",))
+    assert migrated["code"] == 0 and migrated["loaded"] == ["alembic"], migrated
+    made = _loaded("users", "create", "--org", "Acme", "--email", "ops@acme.example",
+                   "--role", "operator", env=env, watch=("alembic",))
+    assert made["code"] == 0 and "created" in str(made["output"]), made
+    assert made["loaded"] == [], made["loaded"]
+    key = _loaded("keys", "create", "--email", "ops@acme.example", "--scope", "read", env=env,
+                  watch=("alembic",))
+    assert key["code"] == 0 and key["loaded"] == [], key
+    # the check itself still refuses a database behind the code
+    migrate.downgrade(settings, "0007")
+    behind = _loaded("users", "create", "--org", "Acme", "--email", "two@acme.example",
+                     "--role", "viewer", env=env, watch=("alembic",))
+    assert behind["code"] != 0 and "dpflex migrate" in str(behind["output"]), behind
+    assert behind["loaded"] == [], behind["loaded"]

@@ -20,7 +20,7 @@ from starlette.concurrency import run_in_threadpool
 from dpflex import __version__
 from dpflex.config import Settings, get_settings
 from dpflex.storage.database import Database
-from dpflex.storage.migrate import check_current_within
+from dpflex.storage.schema_version import check_current_within
 from dpflex.worker.queue import RunQueue
 from dpflex.worker.service import WorkerService
 

@@ -1,8 +1,11 @@
-"""Run the Alembic migrations of ``migrations/`` (``dpflex migrate``, tests, bench)."""
+"""Run the Alembic migrations of ``migrations/`` (``dpflex migrate``, tests, bench).
+
+Whether a database is at the latest migration is asked without Alembic
+(:mod:`dpflex.storage.schema_version`); :func:`head_revision` and
+:func:`current_revision` here are Alembic's own answers."""
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable
 
 from alembic import command
@@ -13,7 +16,9 @@ from sqlalchemy import Engine
 
 from dpflex.config import Settings
 from dpflex.storage.database import create_db_engine
-from dpflex.storage.errors import DatabaseUnreachableError
+from dpflex.storage.schema_version import SchemaOutdatedError as SchemaOutdatedError
+from dpflex.storage.schema_version import check_current as check_current
+from dpflex.storage.schema_version import check_current_within as check_current_within
 
 
 def alembic_config(settings: Settings) -> Config:
@@ -69,47 +74,3 @@ def head_revision(settings: Settings) -> str | None:
 def current_revision(engine: Engine) -> str | None:
     with engine.connect() as conn:
         return MigrationContext.configure(conn).get_current_revision()
-
-
-class SchemaOutdatedError(RuntimeError):
-    """The database is not at the latest migration (run ``dpflex migrate``)."""
-
-
-def check_current(engine: Engine, settings: Settings) -> None:
-    """Raise :class:`SchemaOutdatedError` unless the database is at the head revision."""
-    current, head = current_revision(engine), head_revision(settings)
-    if current != head:
-        raise SchemaOutdatedError(
-            f"the database {engine.url.render_as_string(hide_password=True)} is at "
-            f"migration {current or 'none (empty)'}, the code needs {head}: run "
-            "`dpflex migrate` (or `alembic upgrade head`) first"
-        )
-
-
-def check_current_within(engine: Engine, settings: Settings, timeout_s: float) -> None:
-    """:func:`check_current`, giving up after ``timeout_s`` with DatabaseUnreachableError
-    (the check runs in a daemon thread, which a stalled database may keep)."""
-    outcome: dict[str, BaseException | None] = {}
-
-    def check() -> None:
-        try:
-            check_current(engine, settings)
-            outcome["error"] = None
-        except BaseException as err:
-            outcome["error"] = err
-
-    thread = threading.Thread(target=check, name="dpflex-schema-check", daemon=True)
-    thread.start()
-    thread.join(timeout_s)
-    where = engine.url.render_as_string(hide_password=True)
-    if "error" not in outcome:
-        raise DatabaseUnreachableError(
-            f"the database {where} did not answer within {timeout_s:g} s "
-            "(DPFLEX_STARTUP_TIMEOUT_S): is it running and reachable?")
-    err = outcome["error"]
-    if isinstance(err, SchemaOutdatedError):
-        raise err
-    if err is not None:
-        raise DatabaseUnreachableError(
-            f"the database {where} cannot be used: {type(err).__name__}: "
-            f"{str(err).splitlines()[0] if str(err) else ''}") from err
