@@ -1,5 +1,5 @@
 """The skill of the forecasters on held-back measured data (docs/data.md and
-docs/forecasts.md, Skill) and the error-by-lead scores against values computed by hand."""
+docs/forecasts.md, Forecasters) and the error-by-lead scores against values computed by hand."""
 
 from __future__ import annotations
 
