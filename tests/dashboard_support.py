@@ -33,6 +33,16 @@ CHROMIUM = Path(os.environ.get("DPFLEX_CHROMIUM", "/usr/bin/chromium"))
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 VIEWPORT = {"width": 1280, "height": 800}
+PHONE = {"width": 390, "height": 844}
+DESKTOP = {"width": 1280, "height": 800}
+#: The screens a layout test runs on (``sized_page`` parameters).
+VIEWPORTS = [pytest.param(DESKTOP, id="1280x800"), pytest.param(PHONE, id="390x844")]
+
+
+def size_name(viewport: dict[str, int]) -> str:
+    """``1280x800``: how screenshots name a viewport."""
+    return f"{viewport['width']}x{viewport['height']}"
+
 REQUIRE_BROWSER_ENV = ("CI", "DPFLEX_REQUIRE_BROWSER")
 """Either set (non-empty, not "0"): a missing Chromium fails the browser tests, never skips
 them (.ci/run sets DPFLEX_REQUIRE_BROWSER=1)."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Any
 
+import httpx
 import pytest
 
 from dashboard_support import (
@@ -74,3 +75,48 @@ def sized_page(request: pytest.FixtureRequest, browser: Any, server: Server) -> 
     """A page at the viewport the test is parametrised with (indirect), e.g. 390x844."""
     with open_page(browser, server, request.param) as pg:
         yield pg
+
+
+SCREEN_BUILDINGS = 6
+"""Buildings of the fleet of :func:`runs`."""
+
+
+def wait_finished(client: httpx.Client, run_id: int) -> dict[str, Any]:
+    """The run once it has ended (within 60 s)."""
+    import time
+
+    for _ in range(600):
+        run = client.get(f"/api/runs/{run_id}").json()
+        if run["status"] not in ("queued", "running"):
+            return dict(run)
+        time.sleep(0.1)
+    raise AssertionError(f"run {run_id} did not finish: {run}")
+
+
+@pytest.fixture(scope="module")
+def runs(server: Server) -> dict[str, Any]:
+    """A fleet, a 24-step profile and two finished runs of different controllers (miqp at
+    epsilon 0.5, greedy at 20), and three API keys with long labels (the screen tests)."""
+    c = server.client
+    fleet = c.post("/api/fleets", data={"name": "six homes"},
+                   files={"file": ("fleet.csv", fleet_csv(SCREEN_BUILDINGS), "text/csv")}).json()
+    profile = c.post("/api/profiles", data={"name": "one July day"},
+                     files={"file": ("day.csv", profile_csv(SCREEN_BUILDINGS), "text/csv")}).json()
+    made = {}
+    for name, controller, epsilon in (("miqp", "miqp", 0.5), ("greedy", "greedy", 20.0)):
+        r = c.post("/api/runs", json={
+            "fleet_id": fleet["id"], "profile_id": profile["id"],
+            "privacy": {"mechanism": "laplace", "epsilon": epsilon, "sensitivity_kw": 3.0},
+            "control": {"controller": controller}})
+        assert r.status_code == 202, r.text
+        made[name] = r.json()["id"]
+    for n in range(3):  # the account page's keys table, with long labels
+        key = c.post("/api/keys", json={"scope": "read",
+                                         "label": f"nightly export script number {n}"})
+        assert key.status_code == 201, key.text
+    out: dict[str, Any] = {"fleet": fleet, "profile": profile}
+    for name, run_id in made.items():
+        run = wait_finished(c, run_id)
+        assert run["status"] == "succeeded", run
+        out[name] = run
+    return out
