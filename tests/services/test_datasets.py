@@ -164,6 +164,8 @@ def test_forecast_upload_replace_and_delete(db, settings):
     other = _actor(db, "Other")
     with pytest.raises(NotFoundError):
         datasets.store_forecast(db, settings, other, profile.id, _file(text))
+    stored = datasets.load_forecast(db, actor.organisation_id, profile.id)
+    assert stored.forecast.rows == 2 and stored.first_step.isoformat() == stamps[0]
     datasets.delete_forecast(db, actor, profile.id)
     with pytest.raises(NotFoundError):
         datasets.delete_forecast(db, actor, profile.id)
@@ -192,3 +194,32 @@ def test_a_dataset_in_use_by_a_queued_run_is_not_deleted(db, settings):
     assert deletes == [f"fleet {fleet.id}", f"profile {profile.id}"]
     with pytest.raises(NotFoundError):
         datasets.delete_fleet(db, actor, fleet.id)
+
+
+def test_datasets_are_read_by_their_organisation_only(db, settings):
+    actor, other = _actor(db), _actor(db, "Other")
+    text = fleet_csv(3)
+    fleet = datasets.store_fleet(db, settings, actor, _file(text)).row
+    profile = datasets.store_profile(db, settings, actor, _file(profile_csv(), "july")).row
+    assert datasets.get_fleet(db, actor.organisation_id, fleet.id).name == "homes"
+    assert fleet_digest(datasets.load_fleet(db, actor.organisation_id, fleet.id)) == \
+        fleet_digest(read_fleet_csv(text.encode()))
+    assert [r.id for r in datasets.list_fleets(db, actor.organisation_id, limit=10,
+                                               offset=0)] == [fleet.id]
+    assert datasets.get_profile(db, actor.organisation_id, profile.id).name == "july"
+    assert datasets.load_profile(db, actor.organisation_id, profile.id).steps == profile.steps
+    assert [r.id for r in datasets.list_profiles(db, actor.organisation_id, limit=10,
+                                                 offset=0)] == [profile.id]
+    with pytest.raises(NotFoundError, match="forecast of profile"):
+        datasets.get_forecast(db, actor.organisation_id, profile.id)
+    org = other.organisation_id
+    for read in (lambda: datasets.get_fleet(db, org, fleet.id),
+                 lambda: datasets.load_fleet(db, org, fleet.id),
+                 lambda: datasets.get_profile(db, org, profile.id),
+                 lambda: datasets.load_profile(db, org, profile.id),
+                 lambda: datasets.get_forecast(db, org, profile.id),
+                 lambda: datasets.load_forecast(db, org, profile.id)):
+        with pytest.raises(NotFoundError):
+            read()
+    assert datasets.list_fleets(db, org, limit=10, offset=0) == []
+    assert datasets.list_profiles(db, org, limit=10, offset=0) == []

@@ -5,8 +5,9 @@ organisation already holds the same content.
 
 "The same content" is judged on the parsed rows (:mod:`dpflex.core.content_digest`), not
 on the bytes: the same fleet saved again with CRLF line endings, its columns in another
-order or its numbers written differently is found. Deleting a fleet or a profile (or a
-profile's forecast) is refused while a queued or running run uses it.
+order or its numbers written differently is found. Reading one is for its organisation
+only (NotFoundError otherwise). Deleting a fleet or a profile (or a profile's forecast)
+is refused while a queued or running run uses it.
 
 Errors are domain errors (``NotFoundError``, ``ConflictError``, the readers'
 ``InputFileError``, ``QuotaExceededError``); the caller maps them.
@@ -17,6 +18,7 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from datetime import datetime
 from typing import Generic, TypeVar
 
 from sqlalchemy.orm import Session
@@ -225,3 +227,77 @@ def delete_forecast(db: Database, actor: Actor, profile_id: int) -> None:
         if not forecast_repo.delete_forecast(session=session, profile_id=profile_id):
             raise NotFoundError("forecast of profile", profile_id)
         record(session, actor, "delete", f"forecast of profile {profile_id}")
+
+
+def get_fleet(db: Database, organisation_id: int, fleet_id: int) -> FleetRow:
+    """The organisation's fleet (NotFoundError when it has none with this id)."""
+    with db.read() as session:
+        row = fleet_repo.get_fleet(session=session, fleet_id=fleet_id,
+                                   organisation_id=organisation_id)
+    if row is None:
+        raise NotFoundError("fleet", fleet_id)
+    return row
+
+
+def list_fleets(db: Database, organisation_id: int, *, limit: int, offset: int
+                ) -> list[FleetRow]:
+    """The organisation's fleets, newest first."""
+    with db.read() as session:
+        return fleet_repo.list_fleets(session=session, organisation_id=organisation_id,
+                                      limit=limit, offset=offset)
+
+
+def load_fleet(db: Database, organisation_id: int, fleet_id: int) -> Fleet:
+    """The buildings of the organisation's fleet, as uploaded (bit-identical values)."""
+    with db.read() as session:
+        if fleet_repo.get_fleet(session=session, fleet_id=fleet_id,
+                                organisation_id=organisation_id) is None:
+            raise NotFoundError("fleet", fleet_id)
+        return fleet_repo.load_fleet(session=session, fleet_id=fleet_id)
+
+
+def get_profile(db: Database, organisation_id: int, profile_id: int) -> ProfileRow:
+    """The organisation's profile (NotFoundError when it has none with this id)."""
+    with db.read() as session:
+        return _profile_row(session, profile_id, organisation_id)
+
+
+def list_profiles(db: Database, organisation_id: int, *, limit: int, offset: int
+                  ) -> list[ProfileRow]:
+    """The organisation's profiles, newest first."""
+    with db.read() as session:
+        return profile_repo.list_profiles(session=session, organisation_id=organisation_id,
+                                          limit=limit, offset=offset)
+
+
+def load_profile(db: Database, organisation_id: int, profile_id: int) -> Profile:
+    """The points of the organisation's profile (timestamps with their UTC offsets)."""
+    with db.read() as session:
+        _profile_row(session, profile_id, organisation_id)
+        return profile_repo.load_profile(session=session, profile_id=profile_id)
+
+
+def get_forecast(db: Database, organisation_id: int, profile_id: int) -> ProfileForecastRow:
+    """The forecast stored with the organisation's profile (NotFoundError naming the
+    profile, or its forecast when it has none)."""
+    with db.read() as session:
+        _profile_row(session, profile_id, organisation_id)
+        row = forecast_repo.get_forecast(session=session, profile_id=profile_id)
+    if row is None:
+        raise NotFoundError("forecast of profile", profile_id)
+    return row
+
+
+@dataclass(frozen=True)
+class StoredForecast:
+    """A profile's forecast as uploaded, and the profile's first step start (whose UTC
+    offset the forecast's file is written in)."""
+
+    forecast: UploadedForecast
+    first_step: datetime
+
+
+def load_forecast(db: Database, organisation_id: int, profile_id: int) -> StoredForecast:
+    row = get_forecast(db, organisation_id, profile_id)
+    profile = load_profile(db, organisation_id, profile_id)
+    return StoredForecast(forecast_repo.decode_forecast(row), profile.timestamp[0])

@@ -11,7 +11,7 @@ from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
 from dpflex.config import Settings
-from dpflex.core.errors import InvalidFleetError, InvalidParameterError, NotFoundError
+from dpflex.core.errors import InvalidFleetError, InvalidParameterError
 from dpflex.core.fleet import FLEET_COLUMNS, FLEET_NUMERIC_COLUMNS, FLEET_OPTIONAL_COLUMNS
 from dpflex.core.run_lifecycle import RunStatus
 from dpflex.io.fleet_csv import (
@@ -22,7 +22,6 @@ from dpflex.io.fleet_csv import (
 from dpflex.services import datasets
 from dpflex.services.audit import Actor
 from dpflex.services.fleet_fits import FitRequest, create_fit, get_fit
-from dpflex.storage import fleets as fleet_repo
 from dpflex.storage.database import Database
 from dpflex.storage.models import FleetFitRow
 
@@ -185,31 +184,21 @@ def list_fleets(
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[FleetOut]:
-    with db.read() as session:
-        return [fleet_out(r) for r in fleet_repo.list_fleets(
-            session=session, organisation_id=principal.organisation_id, limit=limit,
-            offset=offset)]
+    return [fleet_out(r) for r in datasets.list_fleets(
+        db, principal.organisation_id, limit=limit, offset=offset)]
 
 
 @router.get("/{fleet_id}", response_model=FleetOut, responses=ERROR_RESPONSES)
 def get_fleet(fleet_id: FleetId, principal: Reader, db: DbDep) -> FleetOut:
-    with db.read() as session:
-        row = fleet_repo.get_fleet(session=session, fleet_id=fleet_id,
-                                   organisation_id=principal.organisation_id)
-        if row is None:
-            raise NotFoundError("fleet", fleet_id)
-        return fleet_out(row, with_fit_report=True)
+    return fleet_out(datasets.get_fleet(db, principal.organisation_id, fleet_id),
+                     with_fit_report=True)
 
 
 @router.get("/{fleet_id}/buildings.csv", response_class=PlainTextResponse,
             responses={**ERROR_RESPONSES, 200: {"content": {"text/csv": {}}}},
             summary="The fleet as CSV (reads back bit-identically)")
 def get_fleet_csv(fleet_id: FleetId, principal: Reader, db: DbDep) -> PlainTextResponse:
-    with db.read() as session:
-        if fleet_repo.get_fleet(session=session, fleet_id=fleet_id,
-                                organisation_id=principal.organisation_id) is None:
-            raise NotFoundError("fleet", fleet_id)
-        fleet = fleet_repo.load_fleet(session=session, fleet_id=fleet_id)
+    fleet = datasets.load_fleet(db, principal.organisation_id, fleet_id)
     return PlainTextResponse(
         fleet_to_csv(fleet), media_type="text/csv",
         headers={"content-disposition": f'attachment; filename="fleet_{fleet_id}.csv"'},

@@ -17,7 +17,7 @@ from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
 from dpflex.config import Settings
-from dpflex.core.errors import InvalidForecastError, NotFoundError
+from dpflex.core.errors import InvalidForecastError
 from dpflex.io.forecast_csv import (
     FORECAST_OPTIONAL_COLUMNS,
     FORECAST_REQUIRED_COLUMNS,
@@ -25,8 +25,6 @@ from dpflex.io.forecast_csv import (
 )
 from dpflex.services import datasets
 from dpflex.services.audit import Actor
-from dpflex.storage import forecasts as forecast_repo
-from dpflex.storage import profiles as profile_repo
 from dpflex.storage.clock import as_utc
 from dpflex.storage.database import Database
 from dpflex.storage.models import ProfileForecastRow
@@ -97,21 +95,10 @@ async def put_forecast(profile_id: ProfileId, request: Request, principal: Opera
                                   actor_of(principal, request))
 
 
-def _row(db: Database, profile_id: int, organisation_id: int) -> ProfileForecastRow:
-    with db.read() as session:
-        if profile_repo.get_profile(session=session, profile_id=profile_id,
-                                    organisation_id=organisation_id) is None:
-            raise NotFoundError("profile", profile_id)
-        row = forecast_repo.get_forecast(session=session, profile_id=profile_id)
-    if row is None:
-        raise NotFoundError("forecast of profile", profile_id)
-    return row
-
-
 @router.get("/{profile_id}/forecast", response_model=ForecastOut, responses=ERROR_RESPONSES,
             summary="The profile's uploaded forecast")
 def get_forecast(profile_id: ProfileId, principal: Reader, db: DbDep) -> ForecastOut:
-    return forecast_out(_row(db, profile_id, principal.organisation_id))
+    return forecast_out(datasets.get_forecast(db, principal.organisation_id, profile_id))
 
 
 @router.get("/{profile_id}/forecast.csv", response_class=PlainTextResponse,
@@ -119,11 +106,8 @@ def get_forecast(profile_id: ProfileId, principal: Reader, db: DbDep) -> Forecas
             summary="The profile's uploaded forecast as CSV (reads back identically)")
 def get_forecast_csv(profile_id: ProfileId, principal: Reader, db: DbDep
                      ) -> PlainTextResponse:
-    row = _row(db, profile_id, principal.organisation_id)
-    with db.read() as session:
-        profile = profile_repo.load_profile(session=session, profile_id=profile_id)
-    text = forecast_to_csv(forecast_repo.decode_forecast(row),
-                           utc_offset_of=profile.timestamp[0])
+    stored = datasets.load_forecast(db, principal.organisation_id, profile_id)
+    text = forecast_to_csv(stored.forecast, utc_offset_of=stored.first_step)
     return PlainTextResponse(text, media_type="text/csv", headers={
         "content-disposition": f'attachment; filename="profile_{profile_id}_forecast.csv"'})
 

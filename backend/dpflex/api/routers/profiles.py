@@ -9,12 +9,11 @@ from fastapi.responses import PlainTextResponse
 from starlette.concurrency import run_in_threadpool
 
 from dpflex.config import Settings
-from dpflex.core.errors import InvalidProfileError, NotFoundError
+from dpflex.core.errors import InvalidProfileError
 from dpflex.core.profile import PROFILE_OPTIONAL_COLUMNS, PROFILE_REQUIRED_COLUMNS
 from dpflex.io.profile_csv import profile_to_csv
 from dpflex.services import datasets
 from dpflex.services.audit import Actor
-from dpflex.storage import profiles as profile_repo
 from dpflex.storage.database import Database
 
 from ..audit import actor_of
@@ -82,21 +81,15 @@ def list_profiles(
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[ProfileOut]:
-    with db.read() as session:
-        return [profile_out(r) for r in profile_repo.list_profiles(
-            session=session, organisation_id=principal.organisation_id, limit=limit,
-            offset=offset)]
+    return [profile_out(r) for r in datasets.list_profiles(
+        db, principal.organisation_id, limit=limit, offset=offset)]
 
 
 @router.get("/{profile_id}.csv", response_class=PlainTextResponse,
             responses={**ERROR_RESPONSES, 200: {"content": {"text/csv": {}}}},
             summary="The profile as CSV")
 def get_profile_csv(profile_id: ProfileId, principal: Reader, db: DbDep) -> PlainTextResponse:
-    with db.read() as session:
-        if profile_repo.get_profile(session=session, profile_id=profile_id,
-                                    organisation_id=principal.organisation_id) is None:
-            raise NotFoundError("profile", profile_id)
-        profile = profile_repo.load_profile(session=session, profile_id=profile_id)
+    profile = datasets.load_profile(db, principal.organisation_id, profile_id)
     return PlainTextResponse(
         profile_to_csv(profile), media_type="text/csv",
         headers={"content-disposition": f'attachment; filename="profile_{profile_id}.csv"'},
@@ -105,12 +98,7 @@ def get_profile_csv(profile_id: ProfileId, principal: Reader, db: DbDep) -> Plai
 
 @router.get("/{profile_id}", response_model=ProfileOut, responses=ERROR_RESPONSES)
 def get_profile(profile_id: ProfileId, principal: Reader, db: DbDep) -> ProfileOut:
-    with db.read() as session:
-        row = profile_repo.get_profile(session=session, profile_id=profile_id,
-                                       organisation_id=principal.organisation_id)
-        if row is None:
-            raise NotFoundError("profile", profile_id)
-        return profile_out(row)
+    return profile_out(datasets.get_profile(db, principal.organisation_id, profile_id))
 
 
 @router.delete("/{profile_id}", status_code=204, responses=ERROR_RESPONSES,
