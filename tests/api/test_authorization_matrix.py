@@ -395,6 +395,7 @@ def _profile_with_forecast(w: World) -> str:
 
 CALLS: dict[tuple[str, str], Call] = {
     ("GET", "/api/health"): _simple("/api/health"),
+    ("GET", "/api/meta"): _simple("/api/meta"),
     ("POST", "/api/session"): _sign_in,
     ("GET", "/api/session/link/{token}"): _link,
     ("GET", "/api/session"): _simple("/api/session"),
