@@ -17,12 +17,12 @@ from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import AuditRow, RunRow
-from service_support import fleet_csv, migrated_settings, profile_csv
+from service_support import BACKENDS, fleet_csv, migrated_settings, profile_csv
 
 
-@pytest.fixture
-def settings(tmp_path):
-    with migrated_settings("sqlite", tmp_path) as s:
+@pytest.fixture(params=BACKENDS)
+def settings(request, tmp_path):
+    with migrated_settings(request.param, tmp_path) as s:
         yield s
 
 
