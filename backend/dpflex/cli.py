@@ -16,7 +16,7 @@ from .core.errors import DpflexError
 from .live_cli import LIVE_COMMANDS, add_live_commands, run_live_command
 from .privacy_cli import PRIVACY_COMMANDS, add_privacy_commands, run_privacy_command
 from .service_cli import SERVICE_COMMANDS, add_service_commands, run_service_command
-from .storage.errors import DatabaseUnreachableError
+from .storage.errors import DatabaseUnreachableError, SchemaOutdatedError
 
 if TYPE_CHECKING:
     from .core.privacy import PrivacySpec
@@ -187,7 +187,7 @@ def _checked_privacy_options(args: argparse.Namespace, parser: argparse.Argument
     location = None
     if args.location is not None:
         try:
-            from .privacy_cli import parse_location
+            from .text import parse_location
 
             location = parse_location(args.location)
         except ValueError as err:
@@ -438,7 +438,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except DpflexError as err:
         print(f"dpflex: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except DatabaseUnreachableError as err:
+    except (DatabaseUnreachableError, SchemaOutdatedError) as err:
         print(f"dpflex: error: {err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

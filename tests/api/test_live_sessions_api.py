@@ -53,7 +53,7 @@ def test_a_session_is_made_read_listed_switched_stopped_and_deleted(client):
     assert out["start_at"] == t(0) and out["steps"] == 6 and out["speed"] == 1.0
     assert out["n_buildings"] == N_BUILDINGS and out["seeded"] is False
     assert out["public_url"].startswith("http://testserver/public/live/")
-    assert "public_url_path" not in out
+    assert "public_token" not in out
     # the link is in the answer to the creation only
     got = client.get(f"/api/live/{sid}").json()
     assert got["id"] == sid and got["has_public_link"] is True and "public_url" not in got

@@ -50,7 +50,7 @@ def test_a_session_is_created_calibrated_and_audited_in_its_transaction(db):  # 
     assert view.steps_per_day_private == 144
     assert view.noise_scale_kw == calibrated_spec(50.0, 1e-6, 1.0, 144).noise_scale_kw
     assert view.epsilon_per_step == pytest.approx(1.0 / view.noise_scale_kw)
-    assert view.seeded and view.public_url_path is None  # a seeded session has no link
+    assert view.seeded and view.public_token is None  # a seeded session has no link
     assert view.command_ttl_s == 600.0 and view.cutoff_offset_s == 30.0
     with db.read() as session:
         entries = list(session.scalars(select(AuditRow).where(
@@ -58,7 +58,7 @@ def test_a_session_is_created_calibrated_and_audited_in_its_transaction(db):  # 
     assert [e.target for e in entries] == [f"live session {view.id}"]
     assert entries[0].detail["fleet_id"] == org.fleet_id
     unseeded = create(db, org, seed=None)
-    assert unseeded.public_url_path is not None and unseeded.has_public_link
+    assert unseeded.public_token is not None and unseeded.has_public_link
     assert live.get_session(db, org.org_id, view.id, wall=WALL0).id == view.id
     assert [v.id for v in live.list_sessions(db, org.org_id, wall=WALL0)] == [unseeded.id,
                                                                               view.id]

@@ -325,8 +325,8 @@ def test_commands_steps_status_and_the_public_link_read_what_was_decided(db):  #
     org = make_org(db)
     view = create(db, org, seed=None)
     sid = view.id
-    assert view.public_url_path is not None
-    token = view.public_url_path.rsplit("/", 1)[1]
+    assert view.public_token is not None
+    token = view.public_token
     worker = steps.LiveStepWorker(db, "w1")
     n = len(org.building_ids)
     for k in range(3):

@@ -20,7 +20,7 @@ from starlette.concurrency import run_in_threadpool
 from dpflex import __version__
 from dpflex.config import Settings, get_settings
 from dpflex.storage.database import Database
-from dpflex.storage.migrate import check_current_within
+from dpflex.storage.schema_version import check_current_within
 from dpflex.worker.queue import RunQueue
 from dpflex.worker.service import WorkerService
 
@@ -39,6 +39,7 @@ from .routers import (
     health,
     keys,
     live,
+    meta,
     organisation,
     pages,
     privacy,
@@ -113,7 +114,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for module in (health, session, keys, users, audit, organisation, pv_sources, fleets,
                    profiles,
                    forecasts, runs, releases, demo, figures, buildings, privacy, templates,
-                   pages, public, live, public_live):
+                   pages, public, live, public_live, meta):
         app.include_router(module.router)
     install_docs(app)
     check_every_route_is_guarded(app)

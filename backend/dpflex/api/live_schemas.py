@@ -10,6 +10,9 @@ from pydantic import AwareDatetime, BaseModel, ConfigDict, Field
 
 from .schemas import MAX_ID, ControlIn
 
+#: Where a live session's public link lives (``/public/live/{token}``).
+PUBLIC_LIVE_PATH = "/public/live"
+
 LiveMode = Literal["shadow", "dispatch"]
 
 LIVE_EXAMPLE: dict[str, Any] = {

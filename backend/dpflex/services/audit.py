@@ -8,36 +8,9 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
+from dpflex.core.audit_actions import ACTIONS as ACTIONS  # what the log records
 from dpflex.storage import audit as audit_repo
 from dpflex.storage.clock import utcnow
-
-#: The actions the log records.
-ACTIONS = (
-    "sign_in",
-    "sign_in_failed",
-    "sign_in_link",
-    "sign_out",
-    "password_changed",
-    "key_created",
-    "key_revoked",
-    "user_created",
-    "user_role_changed",
-    "user_deleted",
-    "upload",
-    "run",
-    "cancel",
-    "delete",
-    "demo_loaded",
-    "release",
-    "release_revoked",
-    "budget_changed",
-    "pv_source_created",
-    "pv_source_changed",
-    "live_session_created",
-    "live_session_changed",
-    "live_session_deleted",
-    "compressor_defaults_changed",
-)
 
 
 @dataclass(frozen=True)
@@ -78,3 +51,13 @@ def record(
         client_addr=actor.client_addr,
         now=utcnow(),
     )
+
+
+def record_sign_in_failure(session: Session, email: str, user_id: int | None,
+                           organisation_id: int | None, client_addr: str | None) -> None:
+    """A failed sign-in as ``email`` in the caller's transaction: in the log of the
+    account's organisation when the e-mail is a user's (``user_id``), else in no
+    organisation's."""
+    audit_repo.record(session=session, organisation_id=organisation_id, user_id=user_id,
+                      actor=email[:320], action="sign_in_failed", client_addr=client_addr,
+                      now=utcnow())

@@ -58,7 +58,6 @@ MAX_SPEED = 10_000.0
 """Fastest simulated clock [x wall]."""
 MAX_COMMAND_TTL_S = 24 * 3600.0
 LIVE_FORECASTS_REFUSED = ("perfect", "uploaded")
-PUBLIC_PREFIX = "/public/live"
 
 
 def _utc(t: datetime, parameter: str) -> datetime:
@@ -100,7 +99,7 @@ class LiveSessionRequest:
 
 @dataclass(frozen=True)
 class LiveSessionView:
-    """A session as the API shows it (session time in UTC; ``public_url_path`` only in
+    """A session as the API shows it (session time in UTC; ``public_token`` only in
     the answer to its creation, the token is not stored)."""
 
     id: int
@@ -133,7 +132,7 @@ class LiveSessionView:
     created_at: datetime
     stopped_at: datetime | None
     error: dict[str, Any] | None
-    public_url_path: str | None = None
+    public_token: str | None = None
 
     def as_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = _jsonable(asdict(self))
@@ -189,7 +188,7 @@ def _view(session: Session, row: LiveSessionRow, wall: datetime,
         now=now, next_step=next_step, steps_decided=decided,
         has_public_link=row.public_token_hash is not None,
         created_at=as_utc(row.created_at) or row.created_at,
-        stopped_at=as_utc(row.stopped_at), error=row.error, public_url_path=public_path)
+        stopped_at=as_utc(row.stopped_at), error=row.error, public_token=public_path)
 
 
 # --- creating a session ------------------------------------------------------------------
@@ -316,8 +315,7 @@ def create_session(db: Database, org_id: int, user_id: int | None, req: LiveSess
         if org.privacy_budget_epsilon_per_day is None:
             raise PrivacyBudgetNotSetError(
                 "no privacy budget is set for your organisation, so a live session could "
-                "release nothing: an admin sets one (PATCH /api/organisation or dpflex "
-                "orgs set-budget)")
+                "release nothing until an admin sets its privacy_budget_epsilon_per_day")
         location = (None if source.latitude is None or source.longitude is None
                     else (float(source.latitude), float(source.longitude)))
         delta = float(org.privacy_delta) if req.delta is None else req.delta
@@ -367,7 +365,7 @@ def create_session(db: Database, org_id: int, user_id: int | None, req: LiveSess
             "start_at": start.isoformat(), "epsilon_per_day": req.epsilon_per_day,
             "delta": delta, "noise_scale_kw": spec.scale_kw, "seeded": spec.seeded})
         return _view(session, row, wall,
-                     None if token is None else f"{PUBLIC_PREFIX}/{token}")
+                     token)
 
 
 def _row(session: Session, org_id: int, session_id: int, *, for_update: bool = False

@@ -30,6 +30,7 @@ from ..auth.dependencies import Admin, Operator, Reader
 from ..deps import DbDep, SettingsDep
 from ..errors import UnsupportedMediaTypeError, json_position
 from ..live_schemas import (
+    PUBLIC_LIVE_PATH,
     TELEMETRY_EXAMPLE,
     CommandsOut,
     IngestOut,
@@ -76,11 +77,11 @@ def session_request(body: LiveSessionIn) -> service.LiveSessionRequest:
 
 def _out(view: service.LiveSessionView, request: Request) -> dict[str, Any]:
     """A session as the API answers it: the view, with the public link as a full URL
-    (``public_url``, only in the answer to the creation) instead of its path."""
+    (``public_url``, only in the answer to the creation) instead of its token."""
     out = view.as_dict()
-    path = out.pop("public_url_path", None)
-    if path is not None:
-        out["public_url"] = str(request.base_url).rstrip("/") + path
+    token = out.pop("public_token", None)
+    if token is not None:
+        out["public_url"] = f"{str(request.base_url).rstrip('/')}{PUBLIC_LIVE_PATH}/{token}"
     return out
 
 

@@ -32,13 +32,14 @@ from dpflex.storage.models import LiveSessionStatus
 from ..deps import DbDep, SettingsDep
 from ..errors import error_body
 from ..live_page import render_live_not_found, render_live_page
+from ..live_schemas import PUBLIC_LIVE_PATH
 from ..sse import HEADERS as SSE_HEADERS
 from ..sse import MEDIA_TYPE as SSE_MEDIA_TYPE
 from ..sse import POLL_MIN_S, sse
 from .frontend import wants_page
 from .public import PUBLIC_HEADERS, public_answer
 
-router = APIRouter(prefix="/public/live", tags=["public"])
+router = APIRouter(prefix=PUBLIC_LIVE_PATH, tags=["public"])
 
 _TOKEN = re.compile(r"^[A-Za-z0-9_-]{20,100}$")
 NOT_FOUND_DETAIL = "no such live session (the link is wrong, or the session was deleted)"
