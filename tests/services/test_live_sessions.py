@@ -251,3 +251,16 @@ def test_the_same_readings_sent_twice_at_once_are_stored_once(db):  # noqa: F811
     assert sorted(r.accepted for r in results) == [0, 0, 0, n]
     assert sum(r.duplicates for r in results) == 3 * n
     assert count(db, LiveBuildingReadingRow) == n - 1 and count(db, LiveMeterReadingRow) == 1
+
+
+def test_a_fleet_a_live_session_operates_cannot_be_deleted_until_it_stops(db):  # noqa: F811
+    from dpflex.services import datasets
+    from dpflex.services.audit import Actor
+
+    org = make_org(db)
+    sid = create(db, org).id
+    actor = Actor(organisation_id=org.org_id, user_id=org.user_id, name="op")
+    with pytest.raises(ConflictError, match=f"live session.*{sid}"):
+        datasets.delete_fleet(db, actor, org.fleet_id)
+    live.update_session(db, org.org_id, org.user_id, sid, stop=True, wall=WALL0)
+    datasets.delete_fleet(db, actor, org.fleet_id)

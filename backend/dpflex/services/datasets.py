@@ -35,6 +35,7 @@ from dpflex.io.forecast_csv import read_forecast_csv
 from dpflex.io.profile_csv import read_profile_csv
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import forecasts as forecast_repo
+from dpflex.storage import live_sessions as live_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import pv_sources as source_repo
 from dpflex.storage import runs as run_repo
@@ -199,13 +200,19 @@ def lock_idle_profile(session: Session, profile_id: int, organisation_id: int) -
 
 
 def delete_fleet(db: Database, actor: Actor, fleet_id: int) -> None:
-    """Delete the actor's fleet (audited ``delete``); refused while a run uses it."""
+    """Delete the actor's fleet (audited ``delete``); refused while a run uses it or a
+    live session operates it."""
     with db.write() as session:
         if fleet_repo.get_fleet(session=session, fleet_id=fleet_id, for_update=True,
                                 organisation_id=actor.organisation_id) is None:
             raise NotFoundError("fleet", fleet_id)
         _refuse_while_used("fleet", fleet_id,
                            run_repo.active_run_ids(session=session, fleet_id=fleet_id))
+        live = live_repo.active_session_ids_of_fleet(session=session, fleet_id=fleet_id)
+        if live:
+            raise ConflictError(
+                f"fleet {fleet_id} is operated by live session(s) "
+                f"{', '.join(map(str, live))}: stop them first")
         fleet_repo.delete_fleet(session=session, fleet_id=fleet_id)
         record(session, actor, "delete", f"fleet {fleet_id}")
 

@@ -82,6 +82,14 @@ def active_session_ids(*, session: Session) -> list[int]:
     return [int(i) for i in session.scalars(stmt)]
 
 
+def active_session_ids_of_fleet(*, session: Session, fleet_id: int) -> list[int]:
+    """The scheduled or running sessions that operate the fleet."""
+    stmt = (select(LiveSessionRow.id).where(LiveSessionRow.status.in_(ACTIVE),
+                                            LiveSessionRow.fleet_id == fleet_id)
+            .order_by(LiveSessionRow.id))
+    return [int(i) for i in session.scalars(stmt)]
+
+
 def session_by_token_hash(*, session: Session, token_hash: str) -> LiveSessionRow | None:
     return session.scalars(select(LiveSessionRow).where(
         LiveSessionRow.public_token_hash == token_hash)).one_or_none()
