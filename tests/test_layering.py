@@ -52,7 +52,7 @@ def _lint_imports(config: Path) -> tuple[int, str]:
 def test_the_import_contracts_hold():
     code, report = _lint_imports(ROOT / "pyproject.toml")
     assert code == 0, report
-    assert "Contracts: 6 kept, 0 broken." in report, report
+    assert "Contracts: 7 kept, 0 broken." in report, report
 
 
 @pytest.fixture

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any, TextIO
 
 from .account_cli import ACCOUNT_COMMANDS, add_account_commands, run_account_command
 from .core.errors import DpflexError
+from .plant_cli import PLANT_COMMANDS, add_plant_command, run_plant_command
 from .privacy_cli import PRIVACY_COMMANDS, add_privacy_commands, run_privacy_command
 from .service_cli import SERVICE_COMMANDS, add_service_commands, run_service_command
 from .storage.errors import DatabaseUnreachableError
@@ -103,6 +104,7 @@ def _parser(*, simulate: bool = True) -> argparse.ArgumentParser:
     add_service_commands(sub)
     add_account_commands(sub)
     add_privacy_commands(sub)
+    add_plant_command(sub)
     return parser
 
 
@@ -431,6 +433,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return run_account_command(args)
         if args.command in PRIVACY_COMMANDS:
             return run_privacy_command(args)
+        if args.command in PLANT_COMMANDS:
+            return run_plant_command(args)
     except DpflexError as err:
         print(f"dpflex: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT

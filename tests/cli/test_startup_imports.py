@@ -40,7 +40,8 @@ def _loaded(*argv: str, env: dict[str, str] | None = None, stdin: str = "") -> d
     return result
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["users", "--help"], ["keys", "create", "--help"]])
+@pytest.mark.parametrize("argv", [["--help"], ["users", "--help"], ["keys", "create", "--help"],
+                                  ["plant", "--help"]])
 def test_help_imports_no_numerical_library(argv):
     result = _loaded(*argv)
     assert result["code"] == 0 and "usage: dpflex" in str(result["output"])

@@ -1,0 +1,113 @@
+"""``dpflex plant``: a simulated fleet for a live session (docs/live.md). The buildings of
+a fleet CSV under the measured weather of a profile CSV (step k of the session is row k of
+the profile) post their readings at every step boundary, the meter posts the row of the
+step that ended, and each unit holds the command valid over the step, or runs its own
+deadband thermostat. One JSON line per step on stdout; SIGTERM or Ctrl-C ends it cleanly.
+
+Faults can be injected, seeded: dropped building readings, delayed and duplicated posts.
+numpy and the core are imported when the command runs, not at ``dpflex --help``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+PLANT_COMMANDS = ("plant",)
+DESCRIPTION = (
+    "A simulated fleet for a live session (docs/live.md): the buildings of --fleet under the "
+    "measured weather of --profile (session step k is profile row k) post their readings at "
+    "every step boundary, the meter posts the row of the step that ended, and each unit "
+    "holds the command valid over the step or runs its own deadband thermostat. One JSON "
+    "line per step on stdout; SIGTERM or Ctrl-C ends it cleanly.")
+EXIT_BAD_INPUT = 2
+KEY_ENV = "DPFLEX_PLANT_KEY"
+
+
+def add_plant_command(sub: Any) -> None:
+    """Add ``plant`` to the ``dpflex`` subparsers ``sub``."""
+    plant = sub.add_parser(
+        "plant", help="simulate a fleet for a live session (telemetry in, commands out)",
+        description=DESCRIPTION)
+    plant.add_argument("--url", required=True, help="the dpflex server, e.g. http://127.0.0.1:8000")
+    plant.add_argument("--key", help=f"API key with write scope (else ${KEY_ENV})")
+    plant.add_argument("--session", type=int, required=True, help="live session id")
+    plant.add_argument("--fleet", type=Path, required=True,
+                       help="fleet CSV of the session's buildings (docs/formats.md)")
+    plant.add_argument("--profile", type=Path, required=True,
+                       help="profile CSV whose rows are the measured weather and PV of the "
+                       "session's steps")
+    plant.add_argument("--speed", type=float,
+                       help="the simulated clock speed the session must run at (checked "
+                       "against the session; the plant always follows the session's clock)")
+    faults = plant.add_argument_group("faults (seeded)")
+    faults.add_argument("--drop-rate", type=float, default=0.0,
+                        help="probability that a building's reading of a step is lost [0-1]")
+    faults.add_argument("--delay-s", type=float, default=0.0,
+                        help="every post waits this long after its instant [s, wall clock]")
+    faults.add_argument("--duplicate-rate", type=float, default=0.0,
+                        help="probability that a post is sent twice [0-1]")
+    faults.add_argument("--seed", type=int, help="seed of the faults' draws")
+    plant.add_argument("--poll-s", type=float,
+                       help="how often commands are read [s, wall clock] (default: 20 "
+                       "times a step, 0.2-5 s)")
+
+
+def run_plant_command(args: argparse.Namespace) -> int:
+    """Run ``dpflex plant``; 0 when the session, the profile or a signal ended it."""
+    from .io.fleet_csv import read_fleet_csv
+    from .io.profile_csv import read_profile_csv
+    from .plant.client import LiveApiError, LiveClient
+    from .plant.faults import FaultInjector, FaultSpec
+    from .plant.model import PlantModel
+    from .plant.runner import PlantRunner, session_clock
+
+    key = args.key or os.environ.get(KEY_ENV)
+    if not key:
+        return _bad(f"--key (or ${KEY_ENV}) is required")
+    for option, path in (("--fleet", args.fleet), ("--profile", args.profile)):
+        if not path.is_file():
+            return _bad(f"{option}: no such file: {path}")
+    try:
+        spec = FaultSpec(args.drop_rate, args.delay_s, args.duplicate_rate, args.seed)
+    except ValueError as err:
+        return _bad(str(err))
+    if args.poll_s is not None and not args.poll_s > 0:
+        return _bad("--poll-s must be > 0")
+    plant = PlantModel(read_fleet_csv(args.fleet), read_profile_csv(args.profile))
+    client = LiveClient(args.url, key)
+    try:
+        doc = client.session(args.session)
+    except LiveApiError as err:
+        print(f"dpflex plant: error: session {args.session}: {err}", file=sys.stderr)
+        return 1
+    if args.speed is not None:
+        clock = doc.get("clock") or {}
+        speed = clock.get("speed", doc.get("speed"))
+        if speed is None or abs(float(speed) - args.speed) > 1e-9 * args.speed:
+            return _bad(f"--speed {args.speed:g}: session {args.session} runs at "
+                        f"{'the wall clock' if speed is None else f'speed {speed:g}'}")
+    clock = session_clock(doc)
+    if clock is not None and abs(clock.step_minutes - plant.profile.t_step_min) > 1e-9:
+        return _bad(f"--profile: its step is {plant.profile.t_step_min:g} min, the session's "
+                    f"{clock.step_minutes:g} min")
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: Any) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    runner = PlantRunner(client, args.session, plant, FaultInjector(spec), stop=stop,
+                         poll_s=args.poll_s)
+    return runner.run()
+
+
+def _bad(text: str) -> int:
+    print(f"dpflex plant: error: {text}", file=sys.stderr)
+    return EXIT_BAD_INPUT
