@@ -80,6 +80,10 @@ def mount_frontend(app: FastAPI, frontend_dir: Path) -> None:
     async def run_page(run_id: str) -> FileResponse:
         return FileResponse(index)
 
+    @app.get("/live/{session_id}", include_in_schema=False)
+    async def live_session_page(session_id: str) -> FileResponse:
+        return FileResponse(index)
+
     @app.get("/fleets/{fleet_id}", include_in_schema=False)
     async def fleet_page(fleet_id: str) -> FileResponse:
         return FileResponse(index)

@@ -1,6 +1,6 @@
 """The dashboard's own routes: Plotly from our origin (no CDN) and the page URLs of the
-single-page app (/fleets, /profiles, /new-run, /runs, /compare, /account, /users, /audit;
-/runs/{id} is in ``frontend.py``), each answered with frontend/index.html."""
+single-page app (/fleets, /profiles, /new-run, /runs, /compare, /account, /users, /audit, /live;
+/runs/{id} and /live/{id} are in ``frontend.py``), each answered with frontend/index.html."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from ..deps import SettingsDep
 router = APIRouter(include_in_schema=False)
 
 PAGES = ("fleets", "profiles", "new-run", "runs", "compare", "sign-in", "account", "users",
-         "audit")
+         "audit", "live")
 
 
 def plotly_js_path() -> Path:
