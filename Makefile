@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install lock run test lint types unit bench clean browser mutation
+.PHONY: install lock run live-demo test lint types unit bench clean browser mutation
 
 # The product, its dev tools and the benchmark's extra, at the versions constraints.txt pins.
 $(STAMP): pyproject.toml constraints.txt
@@ -33,6 +33,14 @@ run: install
 	$(BIN)/dpflex load-demo
 	@echo "dpflex: serving on http://$(HOST):$(PORT) (API docs at /docs); Ctrl-C stops it"
 	$(BIN)/dpflex serve --host $(HOST) --port $(PORT)
+
+# In a second terminal while `make run` serves: a live session (docs/live.md) on the demo
+# fleet in dispatch mode, a day at 60 times the wall clock, driven by `dpflex plant` (the
+# simulated buildings and PV meter); the dashboard shows it at /live/{id}. Ctrl-C stops the
+# plant (tools/live_demo.py; SPEED=600 for a day in 2.4 minutes).
+SPEED ?= 60
+live-demo: install
+	$(BIN)/python tools/live_demo.py --url http://$(HOST):$(PORT) --speed $(SPEED)
 
 # ruff, and the layers' import contracts of pyproject.toml ([tool.importlinter])
 lint: install

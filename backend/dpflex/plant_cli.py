@@ -35,7 +35,7 @@ def add_plant_command(sub: Any) -> None:
         "plant", help="simulate a fleet for a live session (telemetry in, commands out)",
         description=DESCRIPTION)
     plant.add_argument("--url", required=True, help="the dpflex server, e.g. http://127.0.0.1:8000")
-    plant.add_argument("--key", help=f"API key with write scope (else ${KEY_ENV})")
+    plant.add_argument("--key", help=f"API key of scope operate (else ${KEY_ENV})")
     plant.add_argument("--session", type=int, required=True, help="live session id")
     plant.add_argument("--fleet", type=Path, required=True,
                        help="fleet CSV of the session's buildings (docs/formats.md)")
