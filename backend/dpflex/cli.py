@@ -100,7 +100,8 @@ def _parser(*, simulate: bool = True) -> argparse.ArgumentParser:
         _add_simulate_options(sim)
     _add_fit_fleet(sub)
     sub.add_parser("bench", add_help=False,
-                   help="benchmark the controllers side by side (dpflex bench --help)")
+                   help="benchmark the controllers side by side (dpflex bench --help); "
+                   "dpflex bench live: a live session's decision latency")
     add_service_commands(sub)
     add_account_commands(sub)
     add_privacy_commands(sub)
@@ -395,7 +396,8 @@ directory holds the benchmark, which is not installed with the product."""
 
 
 def _bench(argv: list[str]) -> int:
-    """``dpflex bench``: run ``bench/run_bench.py`` of the source checkout (``make bench``)."""
+    """``dpflex bench``: run ``bench/run_bench.py`` of the source checkout (``make bench``);
+    ``dpflex bench live``: ``bench/live.py`` (a live session's decision latency)."""
     import importlib
 
     if not (REPOSITORY / "bench" / "run_bench.py").is_file():
@@ -404,6 +406,9 @@ def _bench(argv: list[str]) -> int:
         return EXIT_BAD_INPUT
     if str(REPOSITORY) not in sys.path:
         sys.path.insert(0, str(REPOSITORY))
+    if argv[:1] == ["live"]:
+        live: int = importlib.import_module("bench.live").main(argv[1:])
+        return live
     try:
         run_bench = importlib.import_module("bench.run_bench")
     except ModuleNotFoundError as err:

@@ -20,3 +20,10 @@ def test_dpflex_bench_without_a_checkout_says_where_the_benchmark_is(monkeypatch
     monkeypatch.setattr(cli, "REPOSITORY", tmp_path)
     assert cli.main(["bench"]) == cli.EXIT_BAD_INPUT
     assert "part of the source repository (bench/)" in capsys.readouterr().err
+
+
+def test_dpflex_bench_live_runs_the_live_benchmark(capsys):
+    with pytest.raises(SystemExit) as stop:
+        cli.main(["bench", "live", "--help"])
+    assert stop.value.code == 0
+    assert "usage: dpflex bench live" in capsys.readouterr().out

@@ -104,7 +104,8 @@ class PlantRunner:
         self.since = 0
         self.sender = TelemetrySender(client, session_id, stop=stop, errors=errors)
         self.status = "unknown"
-        self.ended_by = ""
+        self.cutoff_offset_s = 0.0
+        self.heard_wall: dict[datetime, datetime] = {}  # valid_from -> first heard [wall]
 
     # -- talking to the server -------------------------------------------------------
     def _session(self) -> dict[str, Any] | None:
@@ -117,6 +118,7 @@ class PlantRunner:
             self._warn(f"session not read: {err}")
             return None
         self.status = str(doc.get("status", "unknown"))
+        self.cutoff_offset_s = float(doc.get("cutoff_offset_s") or 0.0)
         return doc
 
     def _poll_commands(self) -> None:
@@ -127,7 +129,11 @@ class PlantRunner:
                 self._warn(f"commands not read: {err}")
                 return
             items = page.get("commands", [])
-            self.book.add(Command.from_json(c) for c in items)
+            heard = datetime.now(UTC)
+            commands = [Command.from_json(c) for c in items]
+            for c in commands:
+                self.heard_wall.setdefault(c.valid_from, heard)
+            self.book.add(commands)
             self.since = int(page.get("next_since", self.since))
             if not items:
                 return
@@ -237,12 +243,17 @@ class PlantRunner:
         temp_start = self.plant.temp_c
         self.plant.advance(hvac_on)
         power = self.plant.fleet.hvac_power_kw
+        heard = self.heard_wall.pop(clock.t(k), None)
+        cutoff = clock.wall_of(clock.t(k) + timedelta(seconds=self.cutoff_offset_s))
         self._log({
             "step": k, "t": iso(clock.t(k)),
             "commanded": int(commanded.sum()), "thermostat": int((~commanded).sum()),
             "units_on": int(hvac_on.sum()), "fleet_power_kw": float(power @ hvac_on),
             "temp_mean_c": float(np.mean(temp_start)),
             "commands_heard": len(self.book.seen), "since": self.since,
+            # when the step's own commands were first heard, after its cut-off [s, wall]
+            "heard_after_cutoff_s": None if heard is None
+            else (heard - cutoff).total_seconds(),
             **sent, "telemetry": self.sender.totals.as_dict(),
         })
 

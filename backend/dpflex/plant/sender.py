@@ -35,6 +35,8 @@ class PostTotals:
     late: int = 0
     refused: int = 0
     unreachable: int = 0
+    readings: int = 0  # building rows in the posts answered
+    post_wall_s: float = 0.0  # time the answered posts took [s, wall]
     last_error: str | None = None
 
     def as_dict(self) -> dict[str, Any]:
@@ -107,6 +109,7 @@ class TelemetrySender:
     def _post(self, post: _Post) -> None:
         early = unreachable = 0
         while not self.stop.is_set():
+            began = time.perf_counter()
             try:
                 answer = self.client.post_telemetry(self.session_id, post.meter,
                                                     post.buildings)
@@ -123,6 +126,8 @@ class TelemetrySender:
                 return
             t = self.totals
             t.posts += 1
+            t.readings += len(post.buildings)
+            t.post_wall_s += time.perf_counter() - began
             t.accepted += int(answer.get("accepted", 0))
             t.duplicates += int(answer.get("duplicates", 0))
             t.late += int(answer.get("late", 0))

@@ -1,0 +1,254 @@
+"""``dpflex bench live``: how fast a live session decides (docs/live.md), measured end to end
+on this machine. Not a test: a measurement, written to bench/results/live.json.
+
+For each fleet size: a real ``dpflex serve`` (embedded worker and live ticker) on a fresh
+database, a generated fleet and a measured July profile uploaded through the API, a live
+session in dispatch mode on a simulated clock (default 60x, a day), and a real
+``dpflex plant`` process posting telemetry and applying the commands. Reported:
+
+- decision latency: from the step's cut-off to its commands being available, as the
+  worker recorded it (``decided_at - cutoff_at`` of each step, session time / speed, in wall
+  seconds) and as the plant heard it (first poll that returned the step's commands, polled
+  every 0.05 s), median and p95;
+- the share of steps whose MIQP met the deadline, the paths that decided them, missed
+  steps;
+- ingestion throughput: building readings per second of the plant's telemetry posts (one
+  post per step holds every building's reading).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from datetime import datetime, timedelta
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+
+RESULTS = Path(__file__).parent / "results" / "live.json"
+EMAIL = "bench@example.org"
+
+
+def _dpflex() -> list[str]:
+    script = Path(sys.executable).with_name("dpflex")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "dpflex.cli"]
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _pct(values: list[float], q: float) -> float | None:
+    arr = np.array([v for v in values if v is not None and np.isfinite(v)])
+    return float(np.percentile(arr, q)) if arr.size else None
+
+
+class BenchServer:
+    """``dpflex serve`` on a fresh SQLite database in ``folder`` (or the PostgreSQL of
+    ``database_url``), with a user of scope operate and its key."""
+
+    def __init__(self, folder: Path, database_url: str | None = None) -> None:
+        self.port = _free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        env = {k: v for k, v in os.environ.items() if not k.startswith("DPFLEX_")}
+        env.update({
+            "DPFLEX_DATABASE_URL": database_url or f"sqlite:///{folder / 'dpflex.sqlite3'}",
+            "DPFLEX_HUEY_SQLITE_PATH": str(folder / "huey.sqlite3"),
+            "DPFLEX_HOST": "127.0.0.1", "DPFLEX_PORT": str(self.port),
+        })
+        self.env = env
+        subprocess.run([*_dpflex(), "migrate"], env=env, check=True, capture_output=True)
+        subprocess.run([*_dpflex(), "users", "create", "--org", "Bench", "--email", EMAIL,
+                        "--role", "operator", "--password-stdin"], env=env, check=True,
+                       capture_output=True, input="a long enough bench password\n", text=True)
+        made = subprocess.run([*_dpflex(), "keys", "create", "--email", EMAIL, "--scope",
+                               "operate"], env=env, check=True, capture_output=True, text=True)
+        self.key = made.stdout.strip().splitlines()[-1]
+        self.log = open(folder / "server.log", "wb")  # noqa: SIM115 - closed in stop()
+        self.process = subprocess.Popen([*_dpflex(), "serve", "--log-level", "warning"],
+                                        env=env, stdout=self.log, stderr=subprocess.STDOUT)
+        self.client = httpx.Client(base_url=self.url, timeout=120,
+                                   headers={"Authorization": f"Bearer {self.key}"})
+        deadline = time.monotonic() + 300
+        while True:
+            try:
+                if self.client.get("/api/health").status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if self.process.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"dpflex serve did not start (see {folder / 'server.log'})")
+            time.sleep(0.1)
+
+    def stop(self) -> None:
+        self.client.close()
+        self.process.terminate()
+        try:
+            self.process.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+        self.log.close()
+
+
+def _inputs(n: int, step_minutes: int, days: int, folder: Path) -> tuple[Path, Path]:
+    from dpflex.core.fleet_gen import generate_fleet
+    from dpflex.io.fleet_csv import fleet_to_csv
+    from dpflex.io.profile_csv import profile_to_csv
+    from dpflex.scenarios.measured import measured_profile
+
+    fleet = folder / "fleet.csv"
+    profile = folder / "profile.csv"
+    fleet.write_text(fleet_to_csv(generate_fleet(n, seed=11)), encoding="utf-8")
+    mp = measured_profile(days=days, t_step_min=step_minutes, n_buildings=n, start="07-11")
+    profile.write_text(profile_to_csv(mp.profile), encoding="utf-8")
+    return fleet, profile
+
+
+def _instant(text: str) -> datetime:
+    return datetime.fromisoformat(text)
+
+
+def measure_size(n: int, args: argparse.Namespace, log: Any) -> dict[str, Any]:
+    folder = Path(tempfile.mkdtemp(prefix=f"dpflex-bench-live-{n}-"))
+    server = BenchServer(folder, args.database_url)
+    try:
+        c = server.client
+        fleet_csv, profile_csv = _inputs(n, args.step_minutes, max(1, -(-args.hours // 24)),
+                                          folder)
+        fleet = c.post("/api/fleets", data={"name": f"bench {n}"},
+                       files={"file": ("fleet.csv", fleet_csv.read_bytes(), "text/csv")})
+        fleet.raise_for_status()
+        profile = c.post("/api/profiles", data={"name": f"bench {n}"},
+                         files={"file": ("profile.csv", profile_csv.read_bytes(), "text/csv")})
+        profile.raise_for_status()
+        steps = int(args.hours * 60 // args.step_minutes)
+        body = {
+            "fleet_id": fleet.json()["id"], "pv_source_id": profile.json()["pv_source_id"],
+            "mode": "dispatch", "privacy": {"epsilon_per_day": 10.0, "delta": 1e-5, "seed": 3},
+            "step_minutes": args.step_minutes, "start_at": profile.json()["start"],
+            "steps": steps, "clock": {"speed": args.speed}, "deadline_s": args.deadline_s,
+            "cutoff_offset_s": args.cutoff_offset_s, "control": {"controller": args.controller},
+        }
+        made = c.post("/api/live", json=body)
+        if made.status_code >= 300:
+            raise RuntimeError(f"POST /api/live: {made.status_code} {made.text}")
+        sid = made.json()["id"]
+        log(f"{n} buildings: session {sid}, {steps} steps at {args.speed:g}x "
+            f"(~{steps * args.step_minutes * 60 / args.speed / 60:.1f} min wall)")
+        env = {**server.env, "DPFLEX_PLANT_KEY": server.key}
+        plant_log = folder / "plant.jsonl"
+        with plant_log.open("wb") as out:
+            plant = subprocess.run(
+                [*_dpflex(), "plant", "--url", server.url, "--session", str(sid), "--fleet",
+                 str(fleet_csv), "--profile", str(profile_csv), "--poll-s", "0.05"],
+                env=env, stdout=out, stderr=subprocess.PIPE, text=True)
+        if plant.returncode != 0:
+            raise RuntimeError(f"dpflex plant exited {plant.returncode}: {plant.stderr[-2000:]}")
+        records = [json.loads(line) for line in plant_log.read_text().splitlines() if line]
+        step_rows = c.get(f"/api/live/{sid}/steps").json()
+        return summarise(n, steps, args, records, step_rows)
+    finally:
+        server.stop()
+        if not args.keep:
+            shutil.rmtree(folder, ignore_errors=True)
+
+
+def _rows(step_rows: Any) -> list[dict[str, Any]]:
+    return list(step_rows["steps"] if isinstance(step_rows, dict) else step_rows)
+
+
+def summarise(n: int, steps: int, args: argparse.Namespace, records: list[dict[str, Any]],
+              step_rows: Any) -> dict[str, Any]:
+    rows = _rows(step_rows)
+    decided = [r for r in rows if r.get("status") == "decided"]
+    server_latency = []
+    for r in decided:
+        if r.get("decided_at") and r.get("cutoff_at"):
+            session_s = (_instant(r["decided_at"]) - _instant(r["cutoff_at"])) \
+                / timedelta(seconds=1)
+            server_latency.append(session_s / args.speed)
+    plant_steps = [r for r in records if "step" in r]
+    heard = [r["heard_after_cutoff_s"] for r in plant_steps
+             if r.get("heard_after_cutoff_s") is not None]
+    end = next((r for r in records if r.get("event") == "end"), {})
+    telemetry = end.get("telemetry", {})
+    paths: dict[str, int] = {}
+    for r in decided:
+        paths[str(r.get("decided_by"))] = paths.get(str(r.get("decided_by")), 0) + 1
+    met = [r for r in decided if r.get("deadline_met") is not None]
+    post_s = float(telemetry.get("post_wall_s") or 0.0)
+    return {
+        "buildings": n, "steps_planned": steps, "steps_recorded": len(rows),
+        "steps_decided": len(decided),
+        "steps_missed": sum(1 for r in rows if r.get("status") == "missed"),
+        "decided_by": paths,
+        "deadline_met_share": (sum(1 for r in met if r["deadline_met"]) / len(met)
+                               if met else None),
+        "latency_cutoff_to_decided_s": {"median": _pct(server_latency, 50),
+                                        "p95": _pct(server_latency, 95),
+                                        "max": max(server_latency, default=None),
+                                        "n": len(server_latency)},
+        "latency_cutoff_to_commands_heard_s": {"median": _pct(heard, 50), "p95": _pct(heard, 95),
+                                               "max": max(heard, default=None),
+                                               "n": len(heard)},
+        "steps_commanded_fully": sum(1 for r in plant_steps if r.get("thermostat") == 0),
+        "ingestion": {"posts": telemetry.get("posts"), "readings": telemetry.get("readings"),
+                      "post_wall_s": post_s,
+                      "readings_per_s": (telemetry.get("readings", 0) / post_s) if post_s else None,
+                      "refused": telemetry.get("refused"), "late": telemetry.get("late")},
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="dpflex bench live", description=__doc__.split("\n\n")[0])
+    p.add_argument("--sizes", type=int, nargs="+", default=[100, 1000])
+    p.add_argument("--hours", type=int, default=24, help="simulated hours per size")
+    p.add_argument("--speed", type=float, default=60.0)
+    p.add_argument("--step-minutes", type=int, default=10)
+    p.add_argument("--deadline-s", type=float, default=5.0,
+                   help="the sessions' decision deadline [s, wall]")
+    p.add_argument("--cutoff-offset-s", type=float, default=30.0,
+                   help="cut-off after each step boundary [s, session time]")
+    p.add_argument("--controller", default="miqp")
+    p.add_argument("--database-url", help="PostgreSQL URL (default: a fresh SQLite file)")
+    p.add_argument("--keep", action="store_true", help="keep the temporary folders")
+    p.add_argument("--out", type=Path, default=RESULTS)
+    args = p.parse_args(argv)
+    t0 = time.perf_counter()
+
+    def log(what: str) -> None:
+        print(f"[{time.perf_counter() - t0:7.1f} s] {what}", flush=True, file=sys.stderr)
+
+    doc: dict[str, Any] = {
+        "machine": {"python": platform.python_version(), "cpus": os.cpu_count()},
+        "settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()
+                     if k not in ("keep", "database_url")},
+        "database": "postgresql" if args.database_url else "sqlite",
+        "sizes": {},
+    }
+    for n in args.sizes:
+        doc["sizes"][str(n)] = measure_size(n, args, log)
+        log(f"{n} buildings: {json.dumps(doc['sizes'][str(n)])}")
+    doc["total_wall_s"] = time.perf_counter() - t0
+    text = json.dumps(doc, indent=2, default=float)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
