@@ -210,8 +210,12 @@ class PlantRunner:
             step_wall_s = clock.step_minutes * 60.0 / (clock.speed or 1.0)
             self.poll_s = min(5.0, max(0.2, step_wall_s / 20.0))
         last = min(clock.steps, self.plant.steps)  # the plant reports up to t_last
-        elapsed = (clock.now() - clock.start_at) / timedelta(minutes=clock.step_minutes)
-        k0 = max(0, math.ceil(elapsed - 1e-9))
+        # the first step whose cut-off is still ahead: its readings (the fleet's initial
+        # state) can still be used for its decision
+        now = clock.now()
+        k0 = max(0, math.floor((now - clock.start_at) / timedelta(minutes=clock.step_minutes)))
+        if now >= clock.t(k0) + timedelta(seconds=max(self.cutoff_offset_s, 0.0)):
+            k0 += 1
         self.plant.k = min(k0, self.plant.steps)
         self.sender.start()
         sent: dict[str, Any] = {}

@@ -1,0 +1,143 @@
+"""Live sessions against a real ``dpflex plant`` process (tests/plant, tests/e2e): the fleet
+and profile CSV files both the server and the plant read, a session on a simulated clock,
+the plant as a subprocess, and waiting on what the API says (hang guards, never speed
+claims)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from dashboard_support import Server, dpflex_command
+from service_support import fleet_csv, profile_csv
+
+
+@dataclass
+class LiveInputs:
+    """The uploaded fleet and profile, and their CSV files on disk."""
+
+    fleet: dict[str, Any]
+    profile: dict[str, Any]
+    fleet_path: Path
+    profile_path: Path
+    source: dict[str, Any]
+
+
+def upload_inputs(server: Server, folder: Path, *, n: int = 5, t_step_min: int = 10,
+                  name: str = "live") -> LiveInputs:
+    """A generated fleet of ``n`` and a measured July day of ``t_step_min`` steps,
+    uploaded, and the same bytes written to ``folder``."""
+    c = server.client
+    folder.mkdir(parents=True, exist_ok=True)
+    fleet_text, profile_text = fleet_csv(n), profile_csv(n, 1, t_step_min)
+    fleet_path, profile_path = folder / "fleet.csv", folder / "profile.csv"
+    fleet_path.write_text(fleet_text, encoding="utf-8")
+    profile_path.write_text(profile_text, encoding="utf-8")
+    fleet = c.post("/api/fleets", data={"name": f"{name} fleet"},
+                   files={"file": ("fleet.csv", fleet_text, "text/csv")})
+    assert fleet.status_code == 201, fleet.text
+    profile = c.post("/api/profiles", data={"name": f"{name} profile"},
+                     files={"file": ("profile.csv", profile_text, "text/csv")})
+    assert profile.status_code == 201, profile.text
+    sources = c.get("/api/pv-sources").json()
+    source = next(s for s in sources if s["id"] == profile.json()["pv_source_id"])
+    return LiveInputs(fleet.json(), profile.json(), fleet_path, profile_path, source)
+
+
+def create_session(server: Server, inputs: LiveInputs, **fields: Any) -> dict[str, Any]:
+    """POST /api/live on the inputs, starting at the profile's first step; ``fields``
+    override the body's."""
+    body: dict[str, Any] = {
+        "fleet_id": inputs.fleet["id"], "pv_source_id": inputs.source["id"],
+        "mode": "dispatch", "step_minutes": round(inputs.profile["step_minutes"]),
+        "start_at": inputs.profile["start"],
+        "privacy": {"epsilon_per_day": 10.0, "delta": 1e-5, "seed": 7},
+        "control": {"controller": "greedy"},
+    }
+    body.update(fields)
+    made = server.client.post("/api/live", json=body)
+    assert made.status_code in (200, 201, 202), made.text
+    answer: dict[str, Any] = made.json()
+    return answer
+
+
+class Plant:
+    """``dpflex plant`` on a session, its JSON lines in ``folder/plant.jsonl``."""
+
+    def __init__(self, server: Server, inputs: LiveInputs, session_id: int, folder: Path,
+                 *extra: str) -> None:
+        self.out_path = folder / f"plant-{session_id}.jsonl"
+        self.err_path = folder / f"plant-{session_id}.err"
+        env = {**os.environ, "DPFLEX_PLANT_KEY": server.key}
+        self.out = self.out_path.open("wb")
+        self.err = self.err_path.open("wb")
+        self.process = subprocess.Popen(
+            [*dpflex_command(), "plant", "--url", server.url, "--session", str(session_id),
+             "--fleet", str(inputs.fleet_path), "--profile", str(inputs.profile_path), *extra],
+            env=env, stdout=self.out, stderr=self.err)
+
+    def records(self) -> list[dict[str, Any]]:
+        self.out.flush()
+        return [json.loads(line) for line in self.out_path.read_text().splitlines() if line]
+
+    def stderr(self) -> str:
+        self.err.flush()
+        return self.err_path.read_text(errors="replace")[-4000:]
+
+    def wait(self, timeout_s: float = 300) -> int:
+        """The exit code (a hang guard)."""
+        try:
+            return self.process.wait(timeout=timeout_s)
+        finally:
+            self.close()
+
+    def terminate(self, sig: int = signal.SIGTERM) -> None:
+        if self.process.poll() is None:
+            self.process.send_signal(sig)
+
+    def close(self) -> None:
+        if self.process.poll() is None:
+            self.process.kill()
+            self.process.wait(timeout=30)
+        self.out.close()
+        self.err.close()
+
+
+def wait_until(what: str, check: Callable[[], Any], timeout_s: float = 300,
+               every_s: float = 0.2) -> Any:
+    """Call ``check`` until it returns something truthy and return it (a hang guard, not
+    a speed claim)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        got = check()
+        if got:
+            return got
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timeout waiting for {what}; last: {got!r}")
+        time.sleep(every_s)
+
+
+def steps_of(server: Server, session_id: int) -> list[dict[str, Any]]:
+    answer = server.client.get(f"/api/live/{session_id}/steps")
+    assert answer.status_code == 200, answer.text
+    body = answer.json()
+    return list(body["steps"] if isinstance(body, dict) else body)
+
+
+def all_commands(server: Server, session_id: int) -> list[dict[str, Any]]:
+    since, out = 0, []
+    while True:
+        page = server.client.get(f"/api/live/{session_id}/commands", params={"since": since})
+        assert page.status_code == 200, page.text
+        body = page.json()
+        out += body["commands"]
+        if not body["commands"] or body["next_since"] == since:
+            return out
+        since = body["next_since"]

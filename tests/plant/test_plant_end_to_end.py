@@ -1,0 +1,187 @@
+"""A live session against a real plant (docs/live.md): ``dpflex serve`` (with its worker
+and live ticker), and ``dpflex plant`` as a separate process posting telemetry over HTTP
+and applying the commands it hears.
+
+- The oracle property: perfect telemetry, the meter's rows of every step, seeded noise and
+  the same controller and forecaster: the session decides exactly what ``dpflex simulate``
+  decides for the same fleet, profile and seed.
+- Faults: with 5 % of the readings dropped units go stale and the session keeps deciding;
+  with the plant killed the units go stale, then offline, and alarms are raised.
+
+Timing never decides an outcome: the simulated clock runs at 40-60x (a 10-minute step is
+10-15 s of wall time), the cut-off is half a step after each boundary (5-7 s of wall time
+for the plant's post to arrive) and the greedy controller decides in milliseconds; every
+wait is a hang guard on what the API says, never a wall-clock assertion.
+"""
+
+from __future__ import annotations
+
+import csv
+import signal
+from collections.abc import Iterator
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dashboard_support import Server
+from live_plant_support import (
+    Plant,
+    all_commands,
+    create_session,
+    steps_of,
+    upload_inputs,
+    wait_until,
+)
+
+pytestmark = pytest.mark.slow
+
+STEP_MIN = 10
+HALF_STEP_S = STEP_MIN * 60 / 2
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    srv = Server(tmp_path_factory.mktemp("plant-e2e"))
+    try:
+        yield srv
+    finally:
+        srv.stop()
+
+
+def _session(server: Server, session_id: int) -> dict:
+    return server.client.get(f"/api/live/{session_id}").json()
+
+
+def _simulated_decisions(tmp_path: Path, inputs, steps: int, seed: int) -> np.ndarray:
+    """(steps, N) hvac_on of ``dpflex simulate`` on the same fleet, profile and seed."""
+    from dpflex import cli
+
+    out = tmp_path / "simulated"
+    code = cli.main(["simulate", "--fleet", str(inputs.fleet_path), "--profile",
+                     str(inputs.profile_path), "--steps", str(steps), "--epsilon-per-day",
+                     "10", "--delta", "1e-5", "--sensitivity-kw",
+                     repr(float(inputs.source["sensitivity_kw"])), "--seed", str(seed),
+                     "--controller", "greedy", "--out", str(out), "--quiet"])
+    assert code == 0
+    ids = [row["building_id"] for row in csv.DictReader((out / "fleet.csv").open())]
+    decisions = np.zeros((steps, len(ids)), dtype=np.int8)
+    for row in csv.DictReader((out / "buildings.csv").open()):
+        decisions[int(row["step"]), ids.index(row["building_id"])] = int(row["hvac_on"])
+    return decisions
+
+
+def _commanded(commands: list[dict], ids: list[str], start: datetime, steps: int
+               ) -> np.ndarray:
+    """(steps, N) hvac_on of the session's commands (-1 where none was sent)."""
+    out = np.full((steps, len(ids)), -1, dtype=np.int8)
+    step_s = STEP_MIN * 60
+    for c in commands:
+        k = round((datetime.fromisoformat(c["valid_from"]) - start).total_seconds() / step_s)
+        assert out[k, ids.index(c["building_id"])] == -1, f"two commands for {c}"
+        out[k, ids.index(c["building_id"])] = int(c["hvac_on"])
+    return out
+
+
+def test_with_perfect_telemetry_the_session_decides_what_simulate_decides(server, tmp_path):
+    steps, seed = 4, 7
+    inputs = upload_inputs(server, tmp_path, n=5, name="oracle")
+    session = create_session(server, inputs, steps=steps, clock={"speed": 40},
+                             cutoff_offset_s=HALF_STEP_S, deadline_s=5.0,
+                             privacy={"epsilon_per_day": 10.0, "delta": 1e-5, "seed": seed})
+    plant = Plant(server, inputs, session["id"], tmp_path)
+    assert plant.wait(timeout_s=600) == 0, plant.stderr()
+    records = plant.records()
+    done = [r for r in records if "step" in r]
+    assert [r["step"] for r in done] == list(range(steps)), records
+    # every unit held its command over every step (none fell back to its thermostat)
+    assert all(r["thermostat"] == 0 and r["readings_dropped"] == 0 for r in done), done
+    rows = steps_of(server, session["id"])
+    assert [r["status"] for r in rows] == ["decided"] * steps, rows
+    ids = [row["building_id"] for row in csv.DictReader(inputs.fleet_path.open())]
+    start = datetime.fromisoformat(inputs.profile["start"])
+    got = _commanded(all_commands(server, session["id"]), ids, start, steps)
+    want = _simulated_decisions(tmp_path, inputs, steps, seed)
+    assert np.array_equal(got, want), (got, want)
+    assert 0 < want.sum() < want.size  # decisions that tell the two apart
+
+
+def test_dropped_readings_make_units_stale_and_the_session_keeps_deciding(server, tmp_path):
+    steps = 6
+    inputs = upload_inputs(server, tmp_path, n=10, name="drops")
+    session = create_session(server, inputs, steps=steps, clock={"speed": 60},
+                             cutoff_offset_s=HALF_STEP_S, stale_after_steps=1,
+                             offline_after_steps=5)
+    plant = Plant(server, inputs, session["id"], tmp_path, "--drop-rate", "0.05",
+                  "--seed", "4", "--duplicate-rate", "0.3")
+    assert plant.wait(timeout_s=600) == 0, plant.stderr()
+    records = plant.records()
+    dropped = sum(r.get("readings_dropped", 0) for r in records if "step" in r)
+    assert dropped > 0, records  # the seed drops some
+    end = records[-1]
+    assert end["event"] == "end" and end["telemetry"]["duplicates"] > 0, end
+    rows = steps_of(server, session["id"])
+    assert [r["status"] for r in rows] == ["decided"] * steps, rows
+    assert any(r["units"]["stale"] > 0 for r in rows), rows
+
+
+def test_a_killed_plant_leaves_units_stale_then_offline_with_alarms(server, tmp_path):
+    steps = 12
+    inputs = upload_inputs(server, tmp_path, n=5, name="killed")
+    session = create_session(server, inputs, steps=steps, clock={"speed": 60},
+                             cutoff_offset_s=HALF_STEP_S, stale_after_steps=1,
+                             offline_after_steps=2)
+    sid = session["id"]
+    plant = Plant(server, inputs, sid, tmp_path)
+    try:
+        wait_until("the first decided step", lambda: [
+            r for r in steps_of(server, sid) if r["status"] == "decided"])
+        plant.terminate(signal.SIGKILL)
+        plant.process.wait(timeout=30)
+    finally:
+        plant.close()
+    killed_at = len(steps_of(server, sid))
+    status = wait_until("every unit offline", lambda: (
+        s if (s := server.client.get(f"/api/live/{sid}/status").json())["units"]["offline"]
+        == 5 else None), timeout_s=600)
+    assert status["alarms"], status
+    rows = steps_of(server, sid)
+    later = [r for r in rows[killed_at:] if r["status"] == "decided"]
+    assert any(r["units"]["stale"] == 5 for r in later), rows
+    assert any(r["units"]["offline"] == 5 for r in later), rows
+    stopped = server.client.patch(f"/api/live/{sid}", json={"stop": True})
+    assert stopped.status_code == 200, stopped.text
+
+
+def test_sigterm_ends_the_plant_cleanly(server, tmp_path):
+    inputs = upload_inputs(server, tmp_path, n=3, name="sigterm")
+    session = create_session(server, inputs, steps=20, clock={"speed": 60},
+                             cutoff_offset_s=HALF_STEP_S)
+    plant = Plant(server, inputs, session["id"], tmp_path)
+    try:
+        wait_until("a finished step", lambda: [r for r in plant.records() if "step" in r])
+        plant.terminate(signal.SIGTERM)
+        assert plant.process.wait(timeout=60) == 0, plant.stderr()
+    finally:
+        plant.close()
+    end = plant.records()[-1]
+    assert end["event"] == "end" and end["reason"] == "signal", end
+    server.client.patch(f"/api/live/{session['id']}", json={"stop": True})
+
+
+def test_the_plant_ends_when_the_session_is_stopped(server, tmp_path):
+    inputs = upload_inputs(server, tmp_path, n=3, name="stopped")
+    session = create_session(server, inputs, steps=50, clock={"speed": 60},
+                             cutoff_offset_s=HALF_STEP_S)
+    plant = Plant(server, inputs, session["id"], tmp_path)
+    try:
+        wait_until("a finished step", lambda: [r for r in plant.records() if "step" in r])
+        assert server.client.patch(f"/api/live/{session['id']}",
+                                   json={"stop": True}).status_code == 200
+        assert plant.process.wait(timeout=120) == 0, plant.stderr()
+    finally:
+        plant.close()
+    end = plant.records()[-1]
+    assert end["event"] == "end" and end["reason"] == "session stopped", end
+    assert _session(server, session["id"])["status"] == "stopped"
