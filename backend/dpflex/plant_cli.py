@@ -15,6 +15,7 @@ import os
 import signal
 import sys
 import threading
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -92,7 +93,7 @@ def run_plant_command(args: argparse.Namespace) -> int:
         if speed is None or abs(float(speed) - args.speed) > 1e-9 * args.speed:
             return _bad(f"--speed {args.speed:g}: session {args.session} runs at "
                         f"{'the wall clock' if speed is None else f'speed {speed:g}'}")
-    clock = session_clock(doc)
+    clock = session_clock(doc, datetime.now(UTC))
     if clock is not None and abs(clock.step_minutes - plant.profile.t_step_min) > 1e-9:
         return _bad(f"--profile: its step is {plant.profile.t_step_min:g} min, the session's "
                     f"{clock.step_minutes:g} min")

@@ -71,16 +71,24 @@ class SessionClock:
         return self.start_at + (w - self.wall_origin) * self.speed
 
 
-def session_clock(doc: dict[str, Any]) -> SessionClock | None:
-    """The clock of a session document; None while a simulated clock has not started."""
+def session_clock(doc: dict[str, Any], wall: datetime | None = None) -> SessionClock | None:
+    """The clock of a session document; None while a simulated clock has not started.
+
+    A simulated clock's wall origin is the document's ``wall_origin`` when it has one;
+    otherwise it is worked out from the session's ``now`` and the wall instant ``wall``
+    at which the server answered (the middle of the request: off by at most half its
+    round trip)."""
     clock = doc.get("clock") or {}
     speed = clock.get("speed", doc.get("speed"))
-    origin = clock.get("wall_origin", clock.get("started_wall_at", doc.get("wall_origin")))
-    if speed is not None and origin is None:
-        return None
-    return SessionClock(parse_instant(str(doc["start_at"])), float(doc["step_minutes"]),
-                        int(doc["steps"]), None if speed is None else float(speed),
-                        None if origin is None else parse_instant(str(origin)))
+    origin = clock.get("wall_origin", doc.get("wall_origin"))
+    start_at = parse_instant(str(doc["start_at"]))
+    wall_origin = None if origin is None else parse_instant(str(origin))
+    if speed is not None and wall_origin is None:
+        if doc.get("now") is None or wall is None:
+            return None
+        wall_origin = wall - (parse_instant(str(doc["now"])) - start_at) / float(speed)
+    return SessionClock(start_at, float(doc["step_minutes"]), int(doc["steps"]),
+                        None if speed is None else float(speed), wall_origin)
 
 
 class PlantRunner:
@@ -105,10 +113,12 @@ class PlantRunner:
         self.sender = TelemetrySender(client, session_id, stop=stop, errors=errors)
         self.status = "unknown"
         self.cutoff_offset_s = 0.0
+        self.answered_wall = datetime.now(UTC)  # when the last session document was read
         self.heard_wall: dict[datetime, datetime] = {}  # valid_from -> first heard [wall]
 
     # -- talking to the server -------------------------------------------------------
     def _session(self) -> dict[str, Any] | None:
+        began = datetime.now(UTC)
         try:
             doc = self.client.session(self.session_id)
         except LiveApiError as err:
@@ -119,6 +129,7 @@ class PlantRunner:
             return None
         self.status = str(doc.get("status", "unknown"))
         self.cutoff_offset_s = float(doc.get("cutoff_offset_s") or 0.0)
+        self.answered_wall = began + (datetime.now(UTC) - began) / 2
         return doc
 
     def _poll_commands(self) -> None:
@@ -159,7 +170,8 @@ class PlantRunner:
             doc = self._session()
             if self.status in ENDED or self.status == "deleted":
                 return None
-            if doc is not None and (clock := session_clock(doc)) is not None:
+            if doc is not None and (
+                    clock := session_clock(doc, self.answered_wall)) is not None:
                 return clock
             self.stop.wait(self.poll_s)
         return None
