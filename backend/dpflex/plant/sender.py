@@ -66,6 +66,7 @@ class TelemetrySender:
         self._order = itertools.count()
         self._cv = threading.Condition()
         self._closing = False
+        self._close_by = float("inf")  # closing: posts due later are not sent
         self._thread = threading.Thread(target=self._loop, name="dpflex-plant-sender",
                                         daemon=True)
 
@@ -80,11 +81,13 @@ class TelemetrySender:
             self._cv.notify()
 
     def close(self, timeout_s: float = 10.0) -> None:
-        """Send what is due, then stop the thread (at most ``timeout_s``)."""
+        """Send what falls due within ``timeout_s``, then stop the thread."""
         with self._cv:
             self._closing = True
+            self._close_by = self.wall() + timeout_s
             self._cv.notify()
-        self._thread.join(timeout=timeout_s)
+        if self._thread.is_alive():
+            self._thread.join(timeout=timeout_s + 5.0)
 
     def _next(self) -> _Post | None:
         with self._cv:
@@ -93,7 +96,7 @@ class TelemetrySender:
                     wait_s = self._queue[0].due_wall_s - self.wall()
                     if wait_s <= 0:
                         return heapq.heappop(self._queue)
-                    if self._closing:
+                    if self._closing and self._queue[0].due_wall_s > self._close_by:
                         return None  # a delayed post the plant will not wait for
                     self._cv.wait(timeout=min(wait_s, 0.5))
                 elif self._closing:
