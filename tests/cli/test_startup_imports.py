@@ -41,7 +41,8 @@ def _loaded(*argv: str, env: dict[str, str] | None = None, stdin: str = "") -> d
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["users", "--help"], ["keys", "create", "--help"],
-                                  ["plant", "--help"]])
+                                  ["plant", "--help"], ["live", "--help"],
+                                  ["live", "create", "--help"]])
 def test_help_imports_no_numerical_library(argv):
     result = _loaded(*argv)
     assert result["code"] == 0 and "usage: dpflex" in str(result["output"])
