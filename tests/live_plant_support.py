@@ -18,6 +18,11 @@ from typing import Any
 from dashboard_support import Server, dpflex_command
 from service_support import fleet_csv, profile_csv
 
+SENSITIVITY_KW = 3.0
+"""ΔQ of the PV source when it has none [kW]."""
+BUDGET_EPSILON_PER_DAY = 1000.0
+"""The organisation's daily budget when it has none: room for every session of a module."""
+
 
 @dataclass
 class LiveInputs:
@@ -46,8 +51,17 @@ def upload_inputs(server: Server, folder: Path, *, n: int = 5, t_step_min: int =
     profile = c.post("/api/profiles", data={"name": f"{name} profile"},
                      files={"file": ("profile.csv", profile_text, "text/csv")})
     assert profile.status_code == 201, profile.text
-    sources = c.get("/api/pv-sources").json()
-    source = next(s for s in sources if s["id"] == profile.json()["pv_source_id"])
+    # a session releases only within the organisation's budget and with the source's ΔQ
+    if not c.get("/api/organisation/privacy-budget").json()["set"]:
+        budget = c.patch("/api/organisation", json={
+            "privacy_budget_epsilon_per_day": BUDGET_EPSILON_PER_DAY, "privacy_delta": 1e-5})
+        assert budget.status_code == 200, budget.text
+    sid = profile.json()["pv_source_id"]
+    source = next(s for s in c.get("/api/pv-sources").json() if s["id"] == sid)
+    if source["sensitivity_kw"] is None:
+        patched = c.patch(f"/api/pv-sources/{sid}", json={"sensitivity_kw": SENSITIVITY_KW})
+        assert patched.status_code == 200, patched.text
+        source = patched.json()
     return LiveInputs(fleet.json(), profile.json(), fleet_path, profile_path, source)
 
 
@@ -59,7 +73,7 @@ def create_session(server: Server, inputs: LiveInputs, **fields: Any) -> dict[st
         "mode": "dispatch", "step_minutes": round(inputs.profile["step_minutes"]),
         "start_at": inputs.profile["start"],
         "privacy": {"epsilon_per_day": 10.0, "delta": 1e-5, "seed": 7},
-        "control": {"controller": "greedy"},
+        "control": {"controller": "greedy", "forecast": "clearsky-persistence"},
     }
     body.update(fields)
     made = server.client.post("/api/live", json=body)
@@ -73,6 +87,8 @@ class Plant:
 
     def __init__(self, server: Server, inputs: LiveInputs, session_id: int, folder: Path,
                  *extra: str) -> None:
+        """Start the plant of ``session_id`` (with ``--wait-s`` in ``extra``, one that does
+        not exist yet)."""
         self.out_path = folder / f"plant-{session_id}.jsonl"
         self.err_path = folder / f"plant-{session_id}.err"
         env = {**os.environ, "DPFLEX_PLANT_KEY": server.key}
@@ -84,11 +100,13 @@ class Plant:
             env=env, stdout=self.out, stderr=self.err)
 
     def records(self) -> list[dict[str, Any]]:
-        self.out.flush()
+        if not self.out.closed:
+            self.out.flush()
         return [json.loads(line) for line in self.out_path.read_text().splitlines() if line]
 
     def stderr(self) -> str:
-        self.err.flush()
+        if not self.err.closed:
+            self.err.flush()
         return self.err_path.read_text(errors="replace")[-4000:]
 
     def wait(self, timeout_s: float = 300) -> int:
@@ -108,6 +126,25 @@ class Plant:
             self.process.wait(timeout=30)
         self.out.close()
         self.err.close()
+
+
+def plant_then_session(server: Server, inputs: LiveInputs, folder: Path, *extra: str,
+                       **fields: Any) -> tuple[Plant, dict[str, Any]]:
+    """Start a plant first, waiting for the next session, then create that session: the
+    plant's first readings (valid at t_0) are posted at once, whatever the time a Python
+    process takes to start on a loaded machine."""
+    taken = [s["id"] for s in server.client.get("/api/live").json()]
+    session_id = max(taken, default=0) + 1  # ids only grow (sqlite_autoincrement)
+    plant = Plant(server, inputs, session_id, folder, "--wait-s", "600", *extra)
+    try:
+        wait_until("the plant waiting for its session", lambda: any(
+            r.get("event") == "waiting" for r in plant.records()), timeout_s=300)
+        session = create_session(server, inputs, **fields)
+        assert session["id"] == session_id, session
+    except BaseException:
+        plant.close()
+        raise
+    return plant, session
 
 
 def wait_until(what: str, check: Callable[[], Any], timeout_s: float = 300,

@@ -63,6 +63,27 @@ def make_key(email: str) -> str:
     return done.stdout.strip().splitlines()[-1]
 
 
+def _dpflex_run(*argv: str) -> None:
+    done = subprocess.run([*_dpflex(), *argv], capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"live-demo: dpflex {' '.join(argv)} failed: {done.stderr.strip()}")
+
+
+def _ready_to_release(api: Api, source_id: int, budget_epsilon_per_day: float) -> None:
+    """A session releases only within the organisation's budget and with its source's ΔQ
+    (docs/privacy.md): set them where the demo database has none."""
+    budget = api.call("GET", "/api/organisation/privacy-budget")
+    if not budget["set"]:
+        _dpflex_run("orgs", "set-budget", "--org", budget["organisation"],
+                    "--epsilon-per-day", repr(budget_epsilon_per_day), "--delta", "1e-5")
+    source = next(s for s in api.call("GET", "/api/pv-sources") if s["id"] == source_id)
+    if source["sensitivity_kw"] is None:
+        from dpflex.scenarios.demo import DEMO_PV_PEAK_PER_BUILDING_KW
+
+        _dpflex_run("sources", "set", "--org", budget["organisation"], "--name",
+                    source["name"], "--sensitivity-kw", repr(DEMO_PV_PEAK_PER_BUILDING_KW))
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="live_demo", description=__doc__.split("\n\n")[0])
     p.add_argument("--url", default=os.environ.get("DPFLEX_URL", "http://127.0.0.1:8000"))
@@ -71,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=144, help="session length (default a day)")
     p.add_argument("--epsilon-per-day", type=float, default=5.0)
     p.add_argument("--delta", type=float, default=1e-5)
+    p.add_argument("--budget-epsilon-per-day", type=float, default=50.0,
+                   help="the organisation's daily budget, set only where it has none")
     p.add_argument("--folder", type=Path, default=Path("data") / "live-demo")
     args = p.parse_args(argv)
     key = os.environ.get("DPFLEX_KEY") or make_key(args.email)
@@ -81,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("live-demo: no demo fleet or profile on the server: `make run` "
                          "loads them (dpflex load-demo)")
     fleet, profile = fleets[0], profiles[0]
+    _ready_to_release(api, profile["pv_source_id"], args.budget_epsilon_per_day)
     args.folder.mkdir(parents=True, exist_ok=True)
     fleet_csv = args.folder / "fleet.csv"
     profile_csv = args.folder / "profile.csv"

@@ -54,6 +54,9 @@ def add_plant_command(sub: Any) -> None:
     faults.add_argument("--duplicate-rate", type=float, default=0.0,
                         help="probability that a post is sent twice [0-1]")
     faults.add_argument("--seed", type=int, help="seed of the faults' draws")
+    plant.add_argument("--wait-s", type=float,
+                       help="wait up to this long for the session to be created [s] (start "
+                       "the plant first: its first readings are then on time)")
     plant.add_argument("--poll-s", type=float,
                        help="how often commands are read [s, wall clock] (default: 20 "
                        "times a step, 0.2-5 s)")
@@ -69,24 +72,29 @@ def run_plant_command(args: argparse.Namespace) -> int:
     from .plant.runner import PlantRunner, session_clock
 
     key = args.key or os.environ.get(KEY_ENV)
-    if not key:
-        return _bad(f"--key (or ${KEY_ENV}) is required")
-    for option, path in (("--fleet", args.fleet), ("--profile", args.profile)):
-        if not path.is_file():
-            return _bad(f"{option}: no such file: {path}")
+    problem = _option_problem(args, key)
+    if problem is not None:
+        return _bad(problem)
     try:
         spec = FaultSpec(args.drop_rate, args.delay_s, args.duplicate_rate, args.seed)
     except ValueError as err:
         return _bad(str(err))
-    if args.poll_s is not None and not args.poll_s > 0:
-        return _bad("--poll-s must be > 0")
     plant = PlantModel(read_fleet_csv(args.fleet), read_profile_csv(args.profile))
     client = LiveClient(args.url, key)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: Any) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
     try:
-        doc = client.session(args.session)
+        doc = _first_read(client, args.session, args.wait_s or 0.0, stop)
     except LiveApiError as err:
         print(f"dpflex plant: error: session {args.session}: {err}", file=sys.stderr)
         return 1
+    if doc is None:  # a signal while waiting
+        return 0
     if args.speed is not None:
         clock = doc.get("clock") or {}
         speed = clock.get("speed", doc.get("speed"))
@@ -97,16 +105,47 @@ def run_plant_command(args: argparse.Namespace) -> int:
     if clock is not None and abs(clock.step_minutes - plant.profile.t_step_min) > 1e-9:
         return _bad(f"--profile: its step is {plant.profile.t_step_min:g} min, the session's "
                     f"{clock.step_minutes:g} min")
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: Any) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
     runner = PlantRunner(client, args.session, plant, FaultInjector(spec), stop=stop,
                          poll_s=args.poll_s)
     return runner.run()
+
+
+def _option_problem(args: argparse.Namespace, key: str | None) -> str | None:
+    """What is wrong with the options (the faults are checked by FaultSpec)."""
+    if not key:
+        return f"--key (or ${KEY_ENV}) is required"
+    for option, path in (("--fleet", args.fleet), ("--profile", args.profile)):
+        if not path.is_file():
+            return f"{option}: no such file: {path}"
+    if args.poll_s is not None and not args.poll_s > 0:
+        return "--poll-s must be > 0"
+    if args.wait_s is not None and not args.wait_s >= 0:
+        return "--wait-s must be >= 0"
+    return None
+
+
+def _first_read(client: Any, session_id: int, wait_s: float, stop: threading.Event
+                ) -> dict[str, Any] | None:
+    """The session's document; with ``wait_s`` > 0 a session not found yet is asked for
+    again every 0.1 s for that long (the plant is started first, then the session is
+    created: its first readings are then on time). None when ``stop`` was set."""
+    import json
+    import time
+
+    from .plant.client import LiveApiError
+
+    deadline = time.monotonic() + wait_s
+    if wait_s > 0:
+        print(json.dumps({"event": "waiting", "session": session_id}), flush=True)
+    while not stop.is_set():
+        try:
+            doc: dict[str, Any] = client.session(session_id)
+            return doc
+        except LiveApiError as err:
+            if err.status != 404 or time.monotonic() >= deadline:
+                raise
+        stop.wait(0.1)
+    return None
 
 
 def _bad(text: str) -> int:

@@ -8,10 +8,13 @@ and applying the commands it hears.
 - Faults: with 5 % of the readings dropped units go stale and the session keeps deciding;
   with the plant killed the units go stale, then offline, and alarms are raised.
 
-Timing never decides an outcome: the simulated clock runs at 40-60x (a 10-minute step is
-10-15 s of wall time), the cut-off is half a step after each boundary (5-7 s of wall time
-for the plant's post to arrive) and the greedy controller decides in milliseconds; every
-wait is a hang guard on what the API says, never a wall-clock assertion.
+Timing never decides an outcome: the plant is started first and waits for its session, so
+its first readings go out as the session starts; the simulated clock runs at 15-20x (a
+10-minute step is 30-40 s of wall time), the cut-off is half a step after each boundary
+(15-20 s of wall time for a post to arrive, on a loaded 2-core machine the server has
+taken 5 s to answer) and the greedy controller decides in milliseconds, leaving another
+half step for the commands to reach the plant; every wait is a hang guard on what the API
+says, never a wall-clock assertion.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from live_plant_support import (
     Plant,
     all_commands,
     create_session,
+    plant_then_session,
     steps_of,
     upload_inputs,
     wait_until,
@@ -63,7 +67,8 @@ def _simulated_decisions(tmp_path: Path, inputs, steps: int, seed: int) -> np.nd
                      str(inputs.profile_path), "--steps", str(steps), "--epsilon-per-day",
                      "10", "--delta", "1e-5", "--sensitivity-kw",
                      repr(float(inputs.source["sensitivity_kw"])), "--seed", str(seed),
-                     "--controller", "greedy", "--out", str(out), "--quiet"])
+                     "--controller", "greedy", "--forecast", "clearsky-persistence",
+                     "--out", str(out), "--quiet"])
     assert code == 0
     ids = [row["building_id"] for row in csv.DictReader((out / "fleet.csv").open())]
     decisions = np.zeros((steps, len(ids)), dtype=np.int8)
@@ -85,12 +90,11 @@ def _commanded(commands: list[dict], ids: list[str], start: datetime, steps: int
 
 
 def test_with_perfect_telemetry_the_session_decides_what_simulate_decides(server, tmp_path):
-    steps, seed = 4, 7
+    steps, seed = 3, 7
     inputs = upload_inputs(server, tmp_path, n=5, name="oracle")
-    session = create_session(server, inputs, steps=steps, clock={"speed": 40},
-                             cutoff_offset_s=HALF_STEP_S, deadline_s=5.0,
-                             privacy={"epsilon_per_day": 10.0, "delta": 1e-5, "seed": seed})
-    plant = Plant(server, inputs, session["id"], tmp_path)
+    plant, session = plant_then_session(
+        server, inputs, tmp_path, steps=steps, clock={"speed": 15}, cutoff_offset_s=HALF_STEP_S,
+        deadline_s=5.0, privacy={"epsilon_per_day": 10.0, "delta": 1e-5, "seed": seed})
     assert plant.wait(timeout_s=600) == 0, plant.stderr()
     records = plant.records()
     done = [r for r in records if "step" in r]
@@ -108,28 +112,31 @@ def test_with_perfect_telemetry_the_session_decides_what_simulate_decides(server
 
 
 def test_dropped_readings_make_units_stale_and_the_session_keeps_deciding(server, tmp_path):
-    steps = 6
-    inputs = upload_inputs(server, tmp_path, n=10, name="drops")
-    session = create_session(server, inputs, steps=steps, clock={"speed": 60},
-                             cutoff_offset_s=HALF_STEP_S, stale_after_steps=1,
-                             offline_after_steps=5)
-    plant = Plant(server, inputs, session["id"], tmp_path, "--drop-rate", "0.05",
-                  "--seed", "4", "--duplicate-rate", "0.3")
-    assert plant.wait(timeout_s=600) == 0, plant.stderr()
+    """Seed 21 drops 9 of the 100 readings of 20 buildings over t_0..t_4, none at t_0, and
+    two in a row of one building (t_2, t_3): stale at step 3 (no reading for two steps,
+    stale_after_steps = 1); one post goes twice."""
+    steps = 4
+    inputs = upload_inputs(server, tmp_path, n=20, name="drops")
+    plant, session = plant_then_session(
+        server, inputs, tmp_path, "--drop-rate", "0.05", "--seed", "21", "--duplicate-rate",
+        "0.3", steps=steps, clock={"speed": 15}, cutoff_offset_s=HALF_STEP_S,
+        stale_after_steps=1, offline_after_steps=3)
+    assert plant.wait(timeout_s=900) == 0, plant.stderr()
     records = plant.records()
-    dropped = sum(r.get("readings_dropped", 0) for r in records if "step" in r)
-    assert dropped > 0, records  # the seed drops some
+    done = [r for r in records if "step" in r]
+    assert sum(r["readings_dropped"] for r in done) > 0, records
     end = records[-1]
     assert end["event"] == "end" and end["telemetry"]["duplicates"] > 0, end
     rows = steps_of(server, session["id"])
     assert [r["status"] for r in rows] == ["decided"] * steps, rows
-    assert any(r["units"]["stale"] > 0 for r in rows), rows
+    assert [r["units_stale"] for r in rows] == [0, 0, 0, 1], rows
+    assert all(r["units_offline"] == 0 for r in rows), rows
 
 
 def test_a_killed_plant_leaves_units_stale_then_offline_with_alarms(server, tmp_path):
     steps = 12
     inputs = upload_inputs(server, tmp_path, n=5, name="killed")
-    session = create_session(server, inputs, steps=steps, clock={"speed": 60},
+    session = create_session(server, inputs, steps=steps, clock={"speed": 20},
                              cutoff_offset_s=HALF_STEP_S, stale_after_steps=1,
                              offline_after_steps=2)
     sid = session["id"]
@@ -143,13 +150,13 @@ def test_a_killed_plant_leaves_units_stale_then_offline_with_alarms(server, tmp_
         plant.close()
     killed_at = len(steps_of(server, sid))
     status = wait_until("every unit offline", lambda: (
-        s if (s := server.client.get(f"/api/live/{sid}/status").json())["units"]["offline"]
+        s if (s := server.client.get(f"/api/live/{sid}/status").json())["units_offline"]
         == 5 else None), timeout_s=600)
     assert status["alarms"], status
     rows = steps_of(server, sid)
     later = [r for r in rows[killed_at:] if r["status"] == "decided"]
-    assert any(r["units"]["stale"] == 5 for r in later), rows
-    assert any(r["units"]["offline"] == 5 for r in later), rows
+    assert any(r["units_stale"] == 5 for r in later), rows
+    assert any(r["units_offline"] == 5 for r in later), rows
     stopped = server.client.patch(f"/api/live/{sid}", json={"stop": True})
     assert stopped.status_code == 200, stopped.text
 
