@@ -140,15 +140,16 @@ function kpi(id, label, value, detail) {
 
 function trackingFigure(steps) {
   const decided = steps.filter((s) => s.status === "decided");
-  const released = steps.filter((s) => s.released_reference_kw !== null && s.released_reference_kw !== undefined);
+  // step k's reference is released by step k+1, once the meter reported step k
+  const released = steps.filter((s) => s.reference_kw !== null && s.reference_kw !== undefined);
   const stepTrace = (x, y, name, color, dash) => ({ x, y, name, type: "scatter", mode: "lines",
     line: { shape: "hv", color, width: 2, dash } });
   return {
     data: [
-      // the reference released at step k is that of step k-1 (known once the meter reported it)
-      stepTrace(released.map((s) => s.released_for_t ?? s.previous_t ?? s.t), released.map((s) => s.released_reference_kw),
+      stepTrace(released.map((s) => s.valid_from), released.map((s) => s.reference_kw),
         "released reference", "#d9822b"),
-      stepTrace(decided.map((s) => s.t), decided.map((s) => s.fleet_power_kw), "fleet power (decided)", "#0b5cad"),
+      stepTrace(decided.map((s) => s.valid_from), decided.map((s) => s.fleet_power_kw),
+        "fleet power (decided)", "#0b5cad"),
     ],
     layout: {
       title: { text: "Tracking so far" }, height: 320, margin: { l: 56, r: 16, b: 48, t: 40 },
@@ -158,18 +159,20 @@ function trackingFigure(steps) {
   };
 }
 
-function unitsWords(units) {
-  if (!units) return "–";
-  return `${fmt(units.fresh ?? 0, 0)} fresh · ${fmt(units.stale ?? 0, 0)} stale · ${fmt(units.offline ?? 0, 0)} offline`;
+function unitsWords(status) {
+  if (status.units_fresh === null || status.units_fresh === undefined) return "no step decided yet";
+  return `${fmt(status.units_fresh, 0)} fresh · ${fmt(status.units_stale ?? 0, 0)} stale · ` +
+    `${fmt(status.units_offline ?? 0, 0)} offline`;
 }
 
-function stepCounts(steps) {
+function stepCounts(steps, controller) {
   const decided = steps.filter((s) => s.status === "decided");
   return {
     decided: decided.length,
     missed: steps.filter((s) => s.status === "missed").length,
     deadlineMisses: decided.filter((s) => s.deadline_met === false).length,
-    fallbacks: decided.filter((s) => s.decided_by && s.decided_by !== "miqp" && s.decided_by !== "greedy-controller").length,
+    // decided by another path than the session's controller (the shifted plan, greedy)
+    fallbacks: decided.filter((s) => s.decided_by && s.decided_by !== controller).length,
     byPath: decided.reduce((acc, s) => ({ ...acc, [s.decided_by ?? "?"]: (acc[s.decided_by ?? "?"] ?? 0) + 1 }), {}),
   };
 }
@@ -178,8 +181,19 @@ function alarmsList(alarms) {
   if (!alarms?.length) return el("p", { class: "hint", id: "live-no-alarms" }, "No alarm.");
   return el("ul", { class: "alarms", id: "live-alarms-list" }, alarms.map((a) =>
     el("li", { class: "alarm", dataset: { kind: a.kind ?? "" } },
-      el("strong", {}, a.kind ?? "alarm"), " ", a.message ?? a.detail ?? "",
-      a.raised_at ? el("span", { class: "hint" }, ` (${fmtDate(a.raised_at, { seconds: true })})`) : null)));
+      el("strong", {}, String(a.kind ?? "alarm").replaceAll("_", " ")), ` at step ${a.k ?? "–"}`,
+      alarmWords(a), el("span", { class: "hint" }, ` (${fmtDate(a.raised_at, { seconds: true })})`))));
+}
+
+function alarmWords(a) {
+  const d = a.detail || {};
+  if (a.kind === "unit_offline") {
+    const ids = (d.building_ids || []).slice(0, 5).join(", ");
+    return `: ${plural(d.count ?? 0, "unit")} (${ids}${(d.count ?? 0) > 5 ? ", …" : ""})`;
+  }
+  if (a.kind === "deadline_missed") return `: ${fmt(d.used_s, 2)} s of ${fmt(d.deadline_s, 2)} s, decided by ${d.decided_by}`;
+  if (typeof d.detail === "string") return `: ${d.detail}`;
+  return a.building_id ? `: ${a.building_id}` : "";
 }
 
 function commandsTable(commands) {
@@ -258,21 +272,27 @@ async function renderSession(main, id) {
     setChildren(head,
       el("h1", {}, `Live session #${session.id}`, statusBadge(session.status), badge(session.mode, session.mode === "dispatch" ? "ok" : "queued")),
       controls(session, load));
-    const next = status.next_step ?? {};
+    const stepMs = session.step_minutes * 60_000;
+    const start = Date.parse(session.start_at);
+    const current = Math.floor((Date.parse(status.now) - start) / stepMs);
+    const next = status.next_step;
     setChildren(now,
       el("h2", { id: "live-now-title" }, "Now"),
       el("dl", { class: "live-facts" },
         el("dt", {}, "Session time"), el("dd", { id: "live-clock" }, fmtDate(status.now, { seconds: true }), ` (${clockWords(session)})`),
         el("dt", {}, "Current step"), el("dd", { id: "live-step-now" },
-          status.step === null || status.step === undefined ? "not started" : `${fmt(status.step, 0)} of ${fmt(session.steps, 0)}`),
-        el("dt", {}, "Next step"), el("dd", { id: "live-step-next" },
-          next.k === undefined ? "none" : `${fmt(next.k, 0)} at ${fmtDate(next.t, { seconds: true })}, cut-off ${fmtDate(next.cutoff_at, { seconds: true })}`),
+          current < 0 ? "not started" : current >= session.steps ? "all steps over"
+            : `${fmt(current, 0)} of ${fmt(session.steps, 0)} (steps 0 to ${fmt(session.steps - 1, 0)})`),
+        el("dt", {}, "Next step to decide"), el("dd", { id: "live-step-next" },
+          next === null || next === undefined ? "none"
+            : `${fmt(next, 0)} from ${fmtDate(new Date(start + next * stepMs).toISOString(), { seconds: true })}, ` +
+              `cut-off ${fmtDate(status.next_cutoff, { seconds: true })}`),
         el("dt", {}, "Fleet"), el("dd", {}, `${session.fleet_name ?? ""} (${plural(session.n_buildings ?? 0, "building")}), step ${session.step_minutes} min`),
         el("dt", {}, "Meter"), el("dd", { id: "live-meter" }, status.meter_silent ? "silent: nothing released for the last step" : "reporting")));
-    const counts = stepCounts(steps);
+    const counts = stepCounts(steps, session.control?.controller);
     const paths = Object.entries(counts.byPath).map(([k, v]) => `${k} ${v}`).join(", ") || "none yet";
     setChildren(kpis,
-      kpi("live-kpi-units", "Units", unitsWords(status.units), "fresh: a reading within the last step; stale: planned at its thermostat's state; offline: excluded"),
+      kpi("live-kpi-units", "Units", unitsWords(status), "fresh: a reading within the last step; stale: planned at its thermostat's state; offline: excluded"),
       kpi("live-kpi-steps", "Steps decided", fmt(counts.decided, 0), `paths: ${paths}; missed ${fmt(counts.missed, 0)}`),
       kpi("live-kpi-deadline", "Deadline misses and fallbacks", `${fmt(counts.deadlineMisses, 0)} · ${fmt(counts.fallbacks, 0)}`,
         "steps whose MIQP missed the deadline · steps decided by the shifted plan or greedy"),
@@ -289,8 +309,8 @@ async function renderSession(main, id) {
   }
 
   function budgetWords(status) {
-    const left = status.budget_left_24h ?? status.epsilon_left_24h ?? status.budget?.epsilon_left;
-    return left === undefined || left === null ? "–" : `ε ${fmt(left, 3)}`;
+    const left = status.epsilon_left_24h;
+    return left === undefined || left === null ? "no budget set" : `ε ${fmt(left, 3)}`;
   }
 
   async function tick() {

@@ -13,7 +13,7 @@ import pytest
 from playwright.sync_api import expect
 
 from dashboard_support import Server, screenshot
-from live_plant_support import Plant, create_session, steps_of, upload_inputs, wait_until
+from live_plant_support import plant_then_session, steps_of, upload_inputs, wait_until
 
 PHONE = {"width": 390, "height": 844}
 DESKTOP = {"width": 1280, "height": 800}
@@ -26,12 +26,13 @@ def _size(viewport: dict[str, int]) -> str:
 
 @pytest.fixture(scope="module")
 def live(server: Server, tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
-    """A session in dispatch mode at 60x with a plant, two steps decided."""
+    """A session in dispatch mode at 20x (a 10-minute step in 30 s) with a plant started
+    first (its readings arrive well before each cut-off, half a step after the boundary),
+    two steps decided."""
     folder = tmp_path_factory.mktemp("live-page")
     inputs = upload_inputs(server, folder, n=6, name="page")
-    session = create_session(server, inputs, steps=60, clock={"speed": 60},
-                             cutoff_offset_s=300.0)
-    plant = Plant(server, inputs, session["id"], folder)
+    plant, session = plant_then_session(server, inputs, folder, steps=60, clock={"speed": 20},
+                                        cutoff_offset_s=300.0)
     try:
         wait_until("two decided steps", lambda: len(
             [r for r in steps_of(server, session["id"]) if r["status"] == "decided"]) >= 2)
@@ -62,7 +63,7 @@ def test_a_running_session_shows_its_state_chart_and_commands(sized_page: Any, s
     expect(page.locator("header nav a[data-nav='live']")).to_have_attribute("aria-current", "page")
     row = page.locator(f"#live-table tr[data-session='{sid}']")
     expect(row).to_contain_text("running")
-    expect(row).to_contain_text("60× the wall clock")
+    expect(row).to_contain_text("20× the wall clock")
     _fits(page, "/live")
     screenshot(page, f"live-list-{_size(page.viewport)}")
 
