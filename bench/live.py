@@ -6,10 +6,11 @@ database, a generated fleet and a measured July profile uploaded through the API
 session in dispatch mode on a simulated clock (default 60x, a day), and a real
 ``dpflex plant`` process posting telemetry and applying the commands. Reported:
 
-- decision latency: from the step's cut-off to its commands being available, as the
-  worker recorded it (``decided_at - cutoff_at`` of each step, session time / speed, in wall
-  seconds) and as the plant heard it (first poll that returned the step's commands, polled
-  every 0.05 s), median and p95;
+- decision latency: from the step's cut-off to its commands being available, as the plant
+  heard them (the first poll, every 0.05 s, that returned the step's commands, minus the
+  wall instant of the cut-off), median and p95; it holds the live ticker's period (<= 1 s),
+  reading the inputs, the decision and its one transaction; and the decision alone as the
+  worker timed it (``solve_wall_s``);
 - the share of steps whose MIQP met the deadline, the paths that decided them, missed
   steps;
 - ingestion throughput: building readings per second of the plant's telemetry posts (one
@@ -27,7 +28,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from datetime import datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -93,6 +93,10 @@ class BenchServer:
                 raise RuntimeError(f"dpflex serve did not start (see {folder / 'server.log'})")
             time.sleep(0.1)
 
+    def dpflex(self, *argv: str) -> None:
+        """Run a ``dpflex`` command on the server's database."""
+        subprocess.run([*_dpflex(), *argv], env=self.env, check=True, capture_output=True)
+
     def stop(self) -> None:
         self.client.close()
         self.process.terminate()
@@ -117,10 +121,6 @@ def _inputs(n: int, step_minutes: int, days: int, folder: Path) -> tuple[Path, P
     return fleet, profile
 
 
-def _instant(text: str) -> datetime:
-    return datetime.fromisoformat(text)
-
-
 def measure_size(n: int, args: argparse.Namespace, log: Any) -> dict[str, Any]:
     folder = Path(tempfile.mkdtemp(prefix=f"dpflex-bench-live-{n}-"))
     server = BenchServer(folder, args.database_url)
@@ -134,6 +134,12 @@ def measure_size(n: int, args: argparse.Namespace, log: Any) -> dict[str, Any]:
         profile = c.post("/api/profiles", data={"name": f"bench {n}"},
                          files={"file": ("profile.csv", profile_csv.read_bytes(), "text/csv")})
         profile.raise_for_status()
+        source = next(x for x in c.get("/api/pv-sources").json()
+                      if x["id"] == profile.json()["pv_source_id"])
+        server.dpflex("orgs", "set-budget", "--org", "Bench", "--epsilon-per-day", "1000",
+                      "--delta", "1e-5")
+        server.dpflex("sources", "set", "--org", "Bench", "--name", source["name"],
+                      "--sensitivity-kw", "3")
         steps = int(args.hours * 60 // args.step_minutes)
         body = {
             "fleet_id": fleet.json()["id"], "pv_source_id": profile.json()["pv_source_id"],
@@ -142,21 +148,29 @@ def measure_size(n: int, args: argparse.Namespace, log: Any) -> dict[str, Any]:
             "steps": steps, "clock": {"speed": args.speed}, "deadline_s": args.deadline_s,
             "cutoff_offset_s": args.cutoff_offset_s, "control": {"controller": args.controller},
         }
-        made = c.post("/api/live", json=body)
-        if made.status_code >= 300:
-            raise RuntimeError(f"POST /api/live: {made.status_code} {made.text}")
-        sid = made.json()["id"]
-        log(f"{n} buildings: session {sid}, {steps} steps at {args.speed:g}x "
-            f"(~{steps * args.step_minutes * 60 / args.speed / 60:.1f} min wall)")
         env = {**server.env, "DPFLEX_PLANT_KEY": server.key}
         plant_log = folder / "plant.jsonl"
+        # the plant starts first and waits for session 1 (a fresh database), so its first
+        # readings are on time whatever Python's start-up takes
         with plant_log.open("wb") as out:
-            plant = subprocess.run(
-                [*_dpflex(), "plant", "--url", server.url, "--session", str(sid), "--fleet",
-                 str(fleet_csv), "--profile", str(profile_csv), "--poll-s", "0.05"],
-                env=env, stdout=out, stderr=subprocess.PIPE, text=True)
+            plant = subprocess.Popen(
+                [*_dpflex(), "plant", "--url", server.url, "--session", "1", "--fleet",
+                 str(fleet_csv), "--profile", str(profile_csv), "--poll-s", "0.05",
+                 "--wait-s", "600"], env=env, stdout=out, stderr=subprocess.PIPE, text=True)
+            while b"waiting" not in plant_log.read_bytes():
+                if plant.poll() is not None:
+                    raise RuntimeError(f"dpflex plant exited {plant.returncode}")
+                time.sleep(0.1)
+            made = c.post("/api/live", json=body)
+            if made.status_code >= 300:
+                plant.kill()
+                raise RuntimeError(f"POST /api/live: {made.status_code} {made.text}")
+            sid = made.json()["id"]
+            log(f"{n} buildings: session {sid}, {steps} steps at {args.speed:g}x "
+                f"(~{steps * args.step_minutes * 60 / args.speed / 60:.1f} min wall)")
+            _, stderr = plant.communicate()
         if plant.returncode != 0:
-            raise RuntimeError(f"dpflex plant exited {plant.returncode}: {plant.stderr[-2000:]}")
+            raise RuntimeError(f"dpflex plant exited {plant.returncode}: {stderr[-2000:]}")
         records = [json.loads(line) for line in plant_log.read_text().splitlines() if line]
         step_rows = c.get(f"/api/live/{sid}/steps").json()
         return summarise(n, steps, args, records, step_rows)
@@ -174,12 +188,7 @@ def summarise(n: int, steps: int, args: argparse.Namespace, records: list[dict[s
               step_rows: Any) -> dict[str, Any]:
     rows = _rows(step_rows)
     decided = [r for r in rows if r.get("status") == "decided"]
-    server_latency = []
-    for r in decided:
-        if r.get("decided_at") and r.get("cutoff_at"):
-            session_s = (_instant(r["decided_at"]) - _instant(r["cutoff_at"])) \
-                / timedelta(seconds=1)
-            server_latency.append(session_s / args.speed)
+    solve = [float(r["solve_wall_s"]) for r in decided if r.get("solve_wall_s") is not None]
     plant_steps = [r for r in records if "step" in r]
     heard = [r["heard_after_cutoff_s"] for r in plant_steps
              if r.get("heard_after_cutoff_s") is not None]
@@ -197,10 +206,8 @@ def summarise(n: int, steps: int, args: argparse.Namespace, records: list[dict[s
         "decided_by": paths,
         "deadline_met_share": (sum(1 for r in met if r["deadline_met"]) / len(met)
                                if met else None),
-        "latency_cutoff_to_decided_s": {"median": _pct(server_latency, 50),
-                                        "p95": _pct(server_latency, 95),
-                                        "max": max(server_latency, default=None),
-                                        "n": len(server_latency)},
+        "decision_wall_s": {"median": _pct(solve, 50), "p95": _pct(solve, 95),
+                            "max": max(solve, default=None), "n": len(solve)},
         "latency_cutoff_to_commands_heard_s": {"median": _pct(heard, 50), "p95": _pct(heard, 95),
                                                "max": max(heard, default=None),
                                                "n": len(heard)},
