@@ -150,8 +150,8 @@ def measure_size(n: int, args: argparse.Namespace, log: Any) -> dict[str, Any]:
         }
         env = {**server.env, "DPFLEX_PLANT_KEY": server.key}
         plant_log = folder / "plant.jsonl"
-        # the plant starts first and waits for session 1 (a fresh database), so its first
-        # readings are on time whatever Python's start-up takes
+        # the plant starts first and waits for the first session of the fresh database, so its
+        # first readings are on time whatever Python's start-up takes
         with plant_log.open("wb") as out:
             plant = subprocess.Popen(
                 [*_dpflex(), "plant", "--url", server.url, "--session", "1", "--fleet",

@@ -1,4 +1,4 @@
-"""The command a unit holds over a step (docs/live.md, Commands): the one valid over the
+"""The command a unit holds over a step (docs/live.md, Deciding step k): the one valid over the
 whole step, the latest issued of several; none, and the unit runs its thermostat."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The plant's physics is the simulation's (docs/model.md, Exact discretisation): driven
+"""The plant's physics is the simulation's (docs/model.md, Thermal model): driven
 by a closed loop's decisions under the same measured weather, the plant's temperatures at
 every step start are the loop's, bit for bit."""
 

@@ -1,4 +1,4 @@
-"""The deadband thermostat of a unit without a valid command (docs/live.md, Commands):
+"""The deadband thermostat of a unit without a valid command (docs/live.md, Deciding step k):
 ON above the band, OFF below it, the state it held inside it."""
 
 from __future__ import annotations

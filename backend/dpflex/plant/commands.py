@@ -1,4 +1,4 @@
-"""The commands a plant has heard (docs/live.md, Commands): one per unit and step,
+"""The commands a plant has heard (docs/live.md, Deciding step k): one per unit and step,
 ``{command_id, building_id, hvac_on, valid_from, valid_until}``, and the one that holds a
 unit over a step. A unit holds the command issued last among those valid over the whole
 step; with none, it runs its own thermostat."""

@@ -1,7 +1,7 @@
 """The plant's physics: every building's 1R1C step under the measured weather
-(docs/model.md, Exact discretisation), the same ``DiscreteThermalModel`` as the
-simulated runs, so a plant driven by a run's decisions reproduces its temperatures bit for
-bit."""
+(docs/model.md, Thermal model), the same ``DiscreteThermalModel``
+as the simulated runs, so a plant driven by a run's decisions reproduces its temperatures
+bit for bit."""
 
 from __future__ import annotations
 

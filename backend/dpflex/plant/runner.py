@@ -18,11 +18,12 @@ import json
 import math
 import sys
 import threading
-from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any, TextIO
 
 import numpy as np
+
+from dpflex.core.live.clock import SessionClock
 
 from .client import LiveApiError, LiveClient
 from .commands import Command, CommandBook, parse_instant
@@ -41,36 +42,6 @@ def iso(instant: datetime) -> str:
     return text.removesuffix("+00:00") + "Z"
 
 
-@dataclass(frozen=True)
-class SessionClock:
-    """Session time of a live session as a plant reads it from ``GET /api/live/{id}``:
-    s(w) = start_at + (w - wall_origin) · speed for a simulated clock, s(w) = w otherwise
-    (docs/live.md, Time)."""
-
-    start_at: datetime
-    step_minutes: float
-    steps: int
-    speed: float | None
-    wall_origin: datetime | None
-
-    def t(self, k: int) -> datetime:
-        return self.start_at + timedelta(minutes=self.step_minutes * k)
-
-    def wall_of(self, instant: datetime) -> datetime:
-        """The wall instant at which session time reaches ``instant``."""
-        if self.speed is None:
-            return instant
-        assert self.wall_origin is not None  # a simulated clock that has started
-        return self.wall_origin + (instant - self.start_at) / self.speed
-
-    def now(self, wall: datetime | None = None) -> datetime:
-        w = datetime.now(UTC) if wall is None else wall
-        if self.speed is None:
-            return w
-        assert self.wall_origin is not None
-        return self.start_at + (w - self.wall_origin) * self.speed
-
-
 def session_clock(doc: dict[str, Any], wall: datetime | None = None) -> SessionClock | None:
     """The clock of a session document; None while a simulated clock has not started.
 
@@ -87,7 +58,7 @@ def session_clock(doc: dict[str, Any], wall: datetime | None = None) -> SessionC
         if doc.get("now") is None or wall is None:
             return None
         wall_origin = wall - (parse_instant(str(doc["now"])) - start_at) / float(speed)
-    return SessionClock(start_at, float(doc["step_minutes"]), int(doc["steps"]),
+    return SessionClock(start_at, int(doc["step_minutes"]), int(doc["steps"]),
                         None if speed is None else float(speed), wall_origin)
 
 

@@ -1,5 +1,5 @@
 """The deadband thermostat a unit returns to when it hears no valid command (docs/live.md,
-Commands): its set-point is the middle of the comfort band and its deadband the band
+Deciding step k): its set-point is the middle of the comfort band and its deadband the band
 itself. A cooling unit switches ON above ``temp_max_c``, OFF below ``temp_min_c``, and
 holds its state inside the band."""
 
