@@ -24,6 +24,7 @@ from dpflex.io.live_telemetry import (
     read_live_telemetry_json,
 )
 from dpflex.services import live_sessions as service
+from dpflex.storage.models import LiveSessionStatus, LiveStepStatus
 
 from ..audit import actor_of
 from ..auth.dependencies import Admin, Operator, Reader
@@ -33,8 +34,13 @@ from ..live_schemas import (
     TELEMETRY_EXAMPLE,
     CommandsOut,
     IngestOut,
+    LiveCommandOut,
+    LiveSessionCreatedOut,
     LiveSessionIn,
+    LiveSessionOut,
     LiveSessionPatch,
+    LiveStatusOut,
+    LiveStepOut,
     TelemetryIn,
 )
 from ..schemas import ERROR_RESPONSES, MAX_ID
@@ -45,7 +51,12 @@ from ..sse import POLL_MIN_S, sse
 router = APIRouter(prefix="/api/live", tags=["live"])
 
 SessionId = Annotated[int, Path(ge=1, le=MAX_ID, description="live session id")]
-SESSION_ENDED = ("stopped", "budget_exhausted", "failed")
+SESSION_ENDED = (LiveSessionStatus.STOPPED.value, LiveSessionStatus.BUDGET_EXHAUSTED.value,
+                 LiveSessionStatus.FAILED.value)
+SESSION_EVENT_FIELDS = ("id", "status", "mode", "now", "next_step", "steps_decided")
+"""What the first event of a session's stream says of it."""
+STEP_DECIDING = LiveStepStatus.DECIDING.value
+"""A step claimed by a worker and not yet settled (decided, missed or failed)."""
 MAX_COMMANDS = 10_000
 """Most commands one ``GET /api/live/{id}/commands`` answers (page on with next_since)."""
 
@@ -74,7 +85,7 @@ def _out(view: service.LiveSessionView, request: Request) -> dict[str, Any]:
     return out
 
 
-@router.post("", status_code=201, responses={
+@router.post("", status_code=201, response_model=LiveSessionCreatedOut, responses={
     **ERROR_RESPONSES,
     201: {"description": "created; `Location` is the session (`/api/live/{id}`); the "
                          "answer holds its public link (`public_url`) this once",
@@ -89,19 +100,20 @@ def create_session(body: LiveSessionIn, principal: Operator, request: Request,
     return _out(view, request)
 
 
-@router.get("", responses=ERROR_RESPONSES, summary="The organisation's live sessions")
+@router.get("", response_model=list[LiveSessionOut], responses=ERROR_RESPONSES,
+            summary="The organisation's live sessions")
 def list_sessions(principal: Reader, request: Request, db: DbDep) -> list[dict[str, Any]]:
     return [_out(v, request) for v in service.list_sessions(db, principal.organisation_id)]
 
 
-@router.get("/{session_id}", responses=ERROR_RESPONSES,
+@router.get("/{session_id}", response_model=LiveSessionOut, responses=ERROR_RESPONSES,
             summary="A live session: its settings, clock, state and mode")
 def get_session(session_id: SessionId, principal: Reader, request: Request,
                 db: DbDep) -> dict[str, Any]:
     return _out(service.get_session(db, principal.organisation_id, session_id), request)
 
 
-@router.patch("/{session_id}", responses=ERROR_RESPONSES,
+@router.patch("/{session_id}", response_model=LiveSessionOut, responses=ERROR_RESPONSES,
               summary="Switch a session between shadow and dispatch, or stop it")
 def patch_session(session_id: SessionId, body: LiveSessionPatch, principal: Operator,
                   request: Request, db: DbDep) -> dict[str, Any]:
@@ -203,10 +215,11 @@ def get_commands(session_id: SessionId, principal: Reader, db: DbDep,
                  limit: Annotated[int, Query(ge=1, le=MAX_COMMANDS)] = 1000) -> CommandsOut:
     commands, next_since = service.commands_since(db, principal.organisation_id, session_id,
                                                   since, limit)
-    return CommandsOut(commands=[c.as_dict() for c in commands], next_since=next_since)
+    return CommandsOut(commands=[LiveCommandOut(**c.as_dict()) for c in commands],
+                       next_since=next_since)
 
 
-@router.get("/{session_id}/steps", responses=ERROR_RESPONSES,
+@router.get("/{session_id}/steps", response_model=list[LiveStepOut], responses=ERROR_RESPONSES,
             summary="Every step decided so far: tracking, the path taken, the deadline, "
                     "the units' counts")
 def get_steps(session_id: SessionId, principal: Reader, db: DbDep) -> list[dict[str, Any]]:
@@ -214,19 +227,29 @@ def get_steps(session_id: SessionId, principal: Reader, db: DbDep) -> list[dict[
                                                        session_id)]
 
 
-@router.get("/{session_id}/status", responses=ERROR_RESPONSES,
+@router.get("/{session_id}/status", response_model=LiveStatusOut, responses=ERROR_RESPONSES,
             summary="Now: the next step, the units fresh / stale / offline, the budget left "
                     "in 24 h, the alarms, whether the meter is silent")
 def get_status(session_id: SessionId, principal: Reader, db: DbDep) -> dict[str, Any]:
     return service.session_status(db, principal.organisation_id, session_id).as_dict()
 
 
-def _step_events(org: int, session_id: int, after_k: int, db: Any
+def _step_events(org: int, session_id: int, after_k: int, db: Any,
+                 settled_before: int | None = None
                  ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """The session and its steps decided after step ``after_k`` (one short read each)."""
+    """The session and its steps settled after step ``after_k``, in order, up to the first
+    still being decided; the steps are not read again while the session's count of
+    settled steps is still ``settled_before``."""
     view = service.get_session(db, org, session_id).as_dict()
-    steps = [s.as_dict() for s in service.session_steps(db, org, session_id)]
-    return view, [s for s in steps if s["k"] > after_k]
+    if view["steps_decided"] == settled_before:
+        return view, []
+    settled = []
+    for step in service.session_steps(db, org, session_id):
+        if step.status == STEP_DECIDING:
+            break
+        if step.k > after_k:
+            settled.append(step.as_dict())
+    return view, settled
 
 
 def _last_event_k(header: str | None) -> int:
@@ -241,8 +264,9 @@ def _last_event_k(header: str | None) -> int:
 @router.get("/{session_id}/events", response_class=StreamingResponse, responses={
     **ERROR_RESPONSES,
     200: {"content": {"text/event-stream": {}}, "description":
-          "server-sent events: one `step` (id: k; data: the step as GET .../steps lists it) "
-          "per step decided, in order (from the first, or after `Last-Event-ID`), then one "
+          "server-sent events: first one `session` (data: id, status, mode, now, next_step, "
+          "steps_decided), then one `step` (id: k; data: the step as GET .../steps lists "
+          "it) per step settled, in order (from the first, or after `Last-Event-ID`), then one "
           "`end` (data: id, status; `deleted` when the session was deleted) when the session "
           "ends, and the stream closes"}},
     summary="Follow a session's decisions as server-sent events (text/event-stream)")
@@ -258,6 +282,7 @@ async def session_events(
     async def events() -> AsyncIterator[str]:
         view, steps = first
         seen = _last_event_k(last_event_id)
+        yield sse("session", {name: view[name] for name in SESSION_EVENT_FIELDS})
         while True:
             for step in steps:
                 yield sse("step", step, event_id=step["k"])
@@ -267,7 +292,8 @@ async def session_events(
                 return
             await asyncio.sleep(interval_s)
             try:
-                view, steps = await run_in_threadpool(_step_events, org, session_id, seen, db)
+                view, steps = await run_in_threadpool(_step_events, org, session_id, seen, db,
+                                                      view["steps_decided"])
             except NotFoundError:
                 yield sse("end", {"id": session_id, "status": "deleted"})
                 return
