@@ -115,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
         "privacy": {"epsilon_per_day": args.epsilon_per_day, "delta": args.delta},
         "step_minutes": round(profile["step_minutes"]), "start_at": profile["start"],
         "steps": args.steps, "clock": {"speed": args.speed},
+        # the cut-off half a step after each boundary: time for the plant's readings
+        "cutoff_offset_s": round(profile["step_minutes"]) * 30,
         "control": {"forecast": "clearsky-persistence"},
     })
     print(f"live-demo: session {session['id']} on {fleet['name']} at {args.speed:g}x: "

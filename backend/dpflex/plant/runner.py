@@ -210,13 +210,16 @@ class PlantRunner:
             if k > k0:
                 self._poll_commands()
                 self._finish_step(clock, k - 1, sent)
+            if k == clock.steps:  # the session's end: no step is left to use a reading
+                reason = "no step left"
+                break
             sent = self._post(clock, k)
             self._session()
             if self.status in ENDED or self.status == "deleted":
                 reason = f"session {self.status}"
                 break
             if k == last:
-                reason = "no step left" if last == clock.steps else "profile ended"
+                reason = "profile ended"
                 break
             self.book.forget_before(clock.t(k))
             k += 1
