@@ -58,8 +58,10 @@ def _session(server: Server, session_id: int) -> dict:
     return server.client.get(f"/api/live/{session_id}").json()
 
 
-def _simulated_decisions(tmp_path: Path, inputs, steps: int, seed: int) -> np.ndarray:
-    """(steps, N) hvac_on of ``dpflex simulate`` on the same fleet, profile and seed."""
+def _simulated(tmp_path: Path, inputs, steps: int, seed: int
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, N) hvac_on and temperatures at each step's start of ``dpflex simulate`` on
+    the same fleet, profile and seed."""
     from dpflex import cli
 
     out = tmp_path / "simulated"
@@ -72,9 +74,12 @@ def _simulated_decisions(tmp_path: Path, inputs, steps: int, seed: int) -> np.nd
     assert code == 0
     ids = [row["building_id"] for row in csv.DictReader((out / "fleet.csv").open())]
     decisions = np.zeros((steps, len(ids)), dtype=np.int8)
+    temps = np.zeros((steps, len(ids)))
     for row in csv.DictReader((out / "buildings.csv").open()):
-        decisions[int(row["step"]), ids.index(row["building_id"])] = int(row["hvac_on"])
-    return decisions
+        k, j = int(row["step"]), ids.index(row["building_id"])
+        decisions[k, j] = int(row["hvac_on"])
+        temps[k, j] = float(row["temp_indoor_c"])
+    return decisions, temps
 
 
 def _commanded(commands: list[dict], ids: list[str], start: datetime, steps: int
@@ -106,8 +111,12 @@ def test_with_perfect_telemetry_the_session_decides_what_simulate_decides(server
     ids = [row["building_id"] for row in csv.DictReader(inputs.fleet_path.open())]
     start = datetime.fromisoformat(inputs.profile["start"])
     got = _commanded(all_commands(server, session["id"]), ids, start, steps)
-    want = _simulated_decisions(tmp_path, inputs, steps, seed)
+    want, temps = _simulated(tmp_path, inputs, steps, seed)
     assert np.array_equal(got, want), (got, want)
+    # the plant's buildings were where the simulation's were at every step start (the
+    # export's 12 significant digits: 1e-9 °C)
+    np.testing.assert_allclose([r["temp_mean_c"] for r in done], temps.mean(axis=1),
+                               rtol=0, atol=1e-9)
     assert 0 < want.sum() < want.size  # decisions that tell the two apart
 
 
