@@ -71,7 +71,7 @@ def run_plant_command(args: argparse.Namespace) -> int:
     from .plant.model import PlantModel
     from .plant.runner import PlantRunner, session_clock
 
-    key = args.key or os.environ.get(KEY_ENV)
+    key: str = args.key or os.environ.get(KEY_ENV) or ""
     problem = _option_problem(args, key)
     if problem is not None:
         return _bad(problem)
@@ -110,7 +110,7 @@ def run_plant_command(args: argparse.Namespace) -> int:
     return runner.run()
 
 
-def _option_problem(args: argparse.Namespace, key: str | None) -> str | None:
+def _option_problem(args: argparse.Namespace, key: str) -> str | None:
     """What is wrong with the options (the faults are checked by FaultSpec)."""
     if not key:
         return f"--key (or ${KEY_ENV}) is required"
