@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, TextIO
 from .account_cli import ACCOUNT_COMMANDS, add_account_commands, run_account_command
 from .core.errors import DpflexError
 from .live_cli import LIVE_COMMANDS, add_live_commands, run_live_command
+from .plant_cli import PLANT_COMMANDS, add_plant_command, run_plant_command
 from .privacy_cli import PRIVACY_COMMANDS, add_privacy_commands, run_privacy_command
 from .service_cli import SERVICE_COMMANDS, add_service_commands, run_service_command
 from .storage.errors import DatabaseUnreachableError, SchemaOutdatedError
@@ -100,11 +101,13 @@ def _parser(*, simulate: bool = True) -> argparse.ArgumentParser:
         _add_simulate_options(sim)
     _add_fit_fleet(sub)
     sub.add_parser("bench", add_help=False,
-                   help="benchmark the controllers side by side (dpflex bench --help)")
+                   help="benchmark the controllers side by side (dpflex bench --help); "
+                   "dpflex bench live: a live session's decision latency")
     add_service_commands(sub)
     add_account_commands(sub)
     add_privacy_commands(sub)
     add_live_commands(sub)
+    add_plant_command(sub)
     return parser
 
 
@@ -395,7 +398,8 @@ directory holds the benchmark, which is not installed with the product."""
 
 
 def _bench(argv: list[str]) -> int:
-    """``dpflex bench``: run ``bench/run_bench.py`` of the source checkout (``make bench``)."""
+    """``dpflex bench``: run ``bench/run_bench.py`` of the source checkout (``make bench``);
+    ``dpflex bench live``: ``bench/live.py`` (a live session's decision latency)."""
     import importlib
 
     if not (REPOSITORY / "bench" / "run_bench.py").is_file():
@@ -404,6 +408,9 @@ def _bench(argv: list[str]) -> int:
         return EXIT_BAD_INPUT
     if str(REPOSITORY) not in sys.path:
         sys.path.insert(0, str(REPOSITORY))
+    if argv[:1] == ["live"]:
+        live: int = importlib.import_module("bench.live").main(argv[1:])
+        return live
     try:
         run_bench = importlib.import_module("bench.run_bench")
     except ModuleNotFoundError as err:
@@ -435,6 +442,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return run_privacy_command(args)
         if args.command in LIVE_COMMANDS:
             return run_live_command(args)
+        if args.command in PLANT_COMMANDS:
+            return run_plant_command(args)
     except DpflexError as err:
         print(f"dpflex: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
