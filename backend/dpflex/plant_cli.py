@@ -53,6 +53,11 @@ def add_plant_command(sub: Any) -> None:
                         help="every post waits this long after its instant [s, wall clock]")
     faults.add_argument("--duplicate-rate", type=float, default=0.0,
                         help="probability that a post is sent twice [0-1]")
+    faults.add_argument("--shuffle", action="store_true",
+                        help="send each step's telemetry as several posts in a random order, "
+                        "then the step before's readings again (out of order)")
+    faults.add_argument("--meter-silent-from", type=int, metavar="M",
+                        help="never send the meter's rows valid at t_k for k >= M [step]")
     faults.add_argument("--seed", type=int, help="seed of the faults' draws")
     plant.add_argument("--wait-s", type=float,
                        help="wait up to this long for the session to be created [s] (start "
@@ -76,7 +81,8 @@ def run_plant_command(args: argparse.Namespace) -> int:
     if problem is not None:
         return _bad(problem)
     try:
-        spec = FaultSpec(args.drop_rate, args.delay_s, args.duplicate_rate, args.seed)
+        spec = FaultSpec(args.drop_rate, args.delay_s, args.duplicate_rate, args.seed,
+                         shuffle=args.shuffle, meter_silent_from=args.meter_silent_from)
     except ValueError as err:
         return _bad(str(err))
     plant = PlantModel(read_fleet_csv(args.fleet), read_profile_csv(args.profile))

@@ -4,6 +4,7 @@ number. Authenticated with an API key (``Authorization: Bearer``)."""
 
 from __future__ import annotations
 
+import http.client
 import json
 import urllib.error
 import urllib.request
@@ -41,9 +42,13 @@ class LiveClient:
         except urllib.error.HTTPError as err:
             detail = err.read().decode("utf-8", errors="replace")[:2000]
             raise LiveApiError(err.code, detail) from err
-        except (urllib.error.URLError, OSError) as err:
-            raise LiveApiError(0, f"{method} {path}: {err}") from err
-        return json.loads(raw) if raw else None
+        except (urllib.error.URLError, OSError, http.client.HTTPException) as err:
+            # no server, or one that went away mid-answer (IncompleteRead, BadStatusLine)
+            raise LiveApiError(0, f"{method} {path}: {type(err).__name__}: {err}") from err
+        try:
+            return json.loads(raw) if raw else None
+        except ValueError as err:  # a body cut short
+            raise LiveApiError(0, f"{method} {path}: unreadable answer: {err}") from err
 
     def session(self, session_id: int) -> dict[str, Any]:
         """The session: its clock (start_at, step_minutes, steps, speed, the wall instant

@@ -86,6 +86,7 @@ class PlantRunner:
         self.cutoff_offset_s = 0.0
         self.answered_wall = datetime.now(UTC)  # when the last session document was read
         self.heard_wall: dict[datetime, datetime] = {}  # valid_from -> first heard [wall]
+        self.last_buildings: list[dict[str, Any]] = []  # the readings posted last step
 
     # -- talking to the server -------------------------------------------------------
     def _session(self) -> dict[str, Any] | None:
@@ -165,17 +166,32 @@ class PlantRunner:
                       "hvac_on": int(p.hvac_on[i])}
                      for i, b in enumerate(p.fleet.building_id) if not dropped[i]]
         meter = []
-        if k >= 1:
+        if k >= 1 and self.faults.spec.meter_sent(k - 1):
             pv_kw, temp_outdoor_c, ghi_w_m2 = p.meter_row(k - 1)
             meter.append({"valid_at": iso(clock.t(k - 1)), "pv_kw": pv_kw,
                           "temp_outdoor_c": temp_outdoor_c, "ghi_w_m2": ghi_w_m2})
         due = clock.wall_of(clock.t(k)).timestamp() + self.post_guard_s + \
             self.faults.spec.delay_s
         duplicated = self.faults.duplicated()
+        posts = self._posts(meter, buildings)
         for _ in range(2 if duplicated else 1):
-            self.sender.send(due, meter, buildings)
+            for i in self.faults.order(len(posts)):
+                self.sender.send(due, *posts[i])
+            if self.faults.spec.shuffle and self.last_buildings:
+                self.sender.send(due, [], self.last_buildings)  # older, sent after
+        self.last_buildings = buildings
         return {"readings_sent": len(buildings), "readings_dropped": int(dropped.sum()),
                 "meter_sent": bool(meter), "duplicated": duplicated}
+
+    def _posts(self, meter: list[dict[str, Any]], buildings: list[dict[str, Any]]
+               ) -> list[tuple[list[dict[str, Any]], list[dict[str, Any]]]]:
+        """The posts of one step: one (shuffling: the meter's row alone and the readings
+        in up to three chunks)."""
+        if not self.faults.spec.shuffle:
+            return [(meter, buildings)]
+        chunk = max(1, math.ceil(len(buildings) / 3))
+        posts = [([], buildings[i:i + chunk]) for i in range(0, len(buildings), chunk)]
+        return [(meter, []), *posts] if meter else posts
 
     def _log(self, record: dict[str, Any]) -> None:
         self.out.write(json.dumps(record) + "\n")

@@ -20,9 +20,16 @@ from .client import LiveApiError, LiveClient
 #: milliseconds).
 EARLY_RETRIES = 20
 EARLY_RETRY_S = 0.1
-#: A post that found no server is tried again this many times, this far apart [s].
-UNREACHABLE_RETRIES = 5
-UNREACHABLE_RETRY_S = 0.5
+#: A post that found no server (or one answering 502-504: restarting, behind a proxy) is
+#: tried again after a pause that starts at UNREACHABLE_RETRY_S and doubles up to
+#: UNREACHABLE_MAX_RETRY_S, until it has been tried for UNREACHABLE_GIVE_UP_S [s, wall
+#: clock]: a server restart loses no reading (those that arrive after their step's
+#: cut-off are stored late).
+UNREACHABLE_RETRY_S = 0.25
+UNREACHABLE_MAX_RETRY_S = 5.0
+UNREACHABLE_GIVE_UP_S = 300.0
+#: Answers that mean "the server is not there right now" (tried again like no answer).
+UNAVAILABLE = frozenset({0, 502, 503, 504})
 
 
 @dataclass
@@ -35,6 +42,7 @@ class PostTotals:
     late: int = 0
     refused: int = 0
     unreachable: int = 0
+    retried: int = 0  # posts that found the server unavailable at first, then retried
     readings: int = 0  # building rows in the posts answered
     post_wall_s: float = 0.0  # time the answered posts took [s, wall]
     last_error: str | None = None
@@ -110,7 +118,9 @@ class TelemetrySender:
             self._post(post)
 
     def _post(self, post: _Post) -> None:
-        early = unreachable = 0
+        early = 0
+        away_since: float | None = None  # wall instant of the first failure [epoch s]
+        pause_s = UNREACHABLE_RETRY_S
         while not self.stop.is_set():
             began = time.perf_counter()
             try:
@@ -121,12 +131,22 @@ class TelemetrySender:
                     early += 1
                     self.stop.wait(EARLY_RETRY_S)
                     continue
-                if err.status == 0 and unreachable < UNREACHABLE_RETRIES:
-                    unreachable += 1
-                    self.stop.wait(UNREACHABLE_RETRY_S)
-                    continue
+                if err.status in UNAVAILABLE:
+                    now = self.wall()
+                    if away_since is None:
+                        away_since = now
+                        self.totals.retried += 1
+                        print(f"dpflex plant: server unavailable, retrying with backoff: "
+                              f"{err}", file=self.errors, flush=True)
+                    if now - away_since < UNREACHABLE_GIVE_UP_S:
+                        self.stop.wait(pause_s)
+                        pause_s = min(2 * pause_s, UNREACHABLE_MAX_RETRY_S)
+                        continue
                 self._failed(err)
                 return
+            if away_since is not None:
+                print(f"dpflex plant: server back after {self.wall() - away_since:.1f} s: "
+                      "post delivered", file=self.errors, flush=True)
             t = self.totals
             t.posts += 1
             t.readings += len(post.buildings)

@@ -67,7 +67,7 @@ class WorkerService:
         )
         self.reaper = Reaper(db=db, queue=queue, settings=settings, stop_event=self.stop_event)
         self.live_ticker = LiveTicker(db=db, worker_id=self.worker.owner,
-                                      stop_event=self.stop_event)
+                                      stop_event=self.stop_event, lease_s=settings.lease_s)
 
     def _fit(self, fit_id: int) -> None:
         from dpflex.services.fleet_fits import process_fit
