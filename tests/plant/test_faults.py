@@ -54,3 +54,24 @@ def test_every_reading_drops_at_rate_one():
 def test_impossible_fault_settings_are_refused_by_name(kwargs, name):
     with pytest.raises(ValueError, match=name):
         FaultSpec(**kwargs)
+
+
+def test_shuffling_permutes_the_posts_of_a_step_seeded_and_only_when_asked():
+    plain = FaultInjector(FaultSpec(seed=4))
+    assert [plain.order(4) for _ in range(3)] == [[0, 1, 2, 3]] * 3
+    a = FaultInjector(FaultSpec(shuffle=True, seed=4))
+    b = FaultInjector(FaultSpec(shuffle=True, seed=4))
+    orders = [a.order(4) for _ in range(20)]
+    assert orders == [b.order(4) for _ in range(20)]
+    assert all(sorted(o) == [0, 1, 2, 3] for o in orders)
+    assert any(o != [0, 1, 2, 3] for o in orders)
+    assert not FaultSpec(shuffle=True).none
+
+
+def test_a_silent_meter_sends_its_rows_before_step_m_only():
+    spec = FaultSpec(meter_silent_from=3)
+    assert [spec.meter_sent(k) for k in range(5)] == [True, True, True, False, False]
+    assert all(FaultSpec().meter_sent(k) for k in range(5))
+    assert not spec.none
+    with pytest.raises(ValueError, match="meter_silent_from"):
+        FaultSpec(meter_silent_from=-1)

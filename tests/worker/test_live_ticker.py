@@ -79,6 +79,8 @@ def test_the_ticker_decides_due_steps_and_stops_cleanly(db):
 def test_every_worker_service_runs_a_live_ticker_and_stops_it(db, settings, queue):
     service = WorkerService(db=db, queue=queue, settings=settings, signal_handlers=False)
     assert service.live_ticker.worker_id == service.worker.owner
+    # a live step's lease is the worker's setting (docs/live.md, Workers and storage)
+    assert service.live_ticker.lease_s == settings.lease_s != 30.0
     service.start()
     try:
         _wait_for(lambda: service.live_ticker.ticks > 0, "a first tick")

@@ -43,6 +43,7 @@ class PostTotals:
     refused: int = 0
     unreachable: int = 0
     retried: int = 0  # posts that found the server unavailable at first, then retried
+    retries: int = 0  # tries of those posts that found it still unavailable
     readings: int = 0  # building rows in the posts answered
     post_wall_s: float = 0.0  # time the answered posts took [s, wall]
     last_error: str | None = None
@@ -139,6 +140,7 @@ class TelemetrySender:
                         print(f"dpflex plant: server unavailable, retrying with backoff: "
                               f"{err}", file=self.errors, flush=True)
                     if now - away_since < UNREACHABLE_GIVE_UP_S:
+                        self.totals.retries += 1
                         self.stop.wait(pause_s)
                         pause_s = min(2 * pause_s, UNREACHABLE_MAX_RETRY_S)
                         continue
