@@ -78,8 +78,8 @@ def run_plant_command(args: argparse.Namespace) -> int:
 
     key = args.key or os.environ.get(KEY_ENV)
     problem = _option_problem(args, key)
-    if problem is not None:
-        return _bad(problem)
+    if problem is not None or key is None:
+        return _bad(problem or "no key")
     try:
         spec = FaultSpec(args.drop_rate, args.delay_s, args.duplicate_rate, args.seed,
                          shuffle=args.shuffle, meter_silent_from=args.meter_silent_from)

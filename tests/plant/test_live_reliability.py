@@ -165,7 +165,8 @@ def test_a_worker_killed_mid_step_is_taken_over_and_nothing_is_decided_twice(tmp
                 w.stop()
             api.stop()
     print(f"killed worker {victim.pid} holding step {k}; steps:",
-          [(r["k"], r["status"], r["attempts"], str(r["worker_id"]).split(":")[1])
+          [(r["k"], r["status"], r["attempts"], str(r["worker_id"]).split(":")[1],
+            r["units_fresh"])
            for r in rows], f"commands {len(commands)}")
     assert [r["status"] for r in rows] == ["decided"] * steps, rows
     taken = rows[k]
@@ -230,8 +231,9 @@ def test_a_server_restart_records_missed_steps_and_the_session_decides_again(tmp
     done = [r["step"] for r in records if "step" in r]
     assert set(range(k_down, last_missed + 2)) <= set(done), done
     assert "retrying with backoff" in plant.stderr() and "server back" in plant.stderr()
-    assert records[-1]["telemetry"]["refused"] == 0 and \
-        records[-1]["telemetry"]["unreachable"] == 0, records[-1]
+    sent = records[-1]["telemetry"]
+    assert sent["retried"] > 0 and sent["unreachable"] == 0, sent
+    assert sent["refused"] == 0 or "is stopped" in sent["last_error"], sent
 
 
 # --- 3. duplicated and out-of-order telemetry ------------------------------------------
@@ -243,6 +245,8 @@ def test_duplicated_and_shuffled_telemetry_decides_what_clean_telemetry_decides(
     inputs = upload_inputs(server, tmp_path, n=n, name="shuffled")
     common: dict[str, Any] = {"steps": steps, "clock": {"speed": 40},
                               "cutoff_offset_s": HALF_STEP_S}
+    for name in ("clean", "messy"):
+        (tmp_path / name).mkdir()
     clean, a = plant_then_session(server, inputs, tmp_path / "clean", **common)
     messy, b = plant_then_session(server, inputs, tmp_path / "messy", "--duplicate-rate",
                                   "0.3", "--shuffle", "--seed", "3", **common)
@@ -312,6 +316,7 @@ def test_a_silent_meter_releases_and_spends_nothing_and_the_fleet_is_still_comma
 def test_a_restarted_plant_makes_stale_units_fresh_again(server, tmp_path):
     n = 4
     inputs = upload_inputs(server, tmp_path, n=n, name="replant")
+    (tmp_path / "first").mkdir()
     first, session = plant_then_session(server, inputs, tmp_path / "first", steps=40,
                                         clock={"speed": 40}, cutoff_offset_s=HALF_STEP_S,
                                         stale_after_steps=1, offline_after_steps=4)

@@ -190,8 +190,9 @@ class PlantRunner:
         if not self.faults.spec.shuffle:
             return [(meter, buildings)]
         chunk = max(1, math.ceil(len(buildings) / 3))
-        posts = [([], buildings[i:i + chunk]) for i in range(0, len(buildings), chunk)]
-        return [(meter, []), *posts] if meter else posts
+        none: list[dict[str, Any]] = []
+        posts = [(none, buildings[i:i + chunk]) for i in range(0, len(buildings), chunk)]
+        return [(meter, none), *posts] if meter else posts
 
     def _log(self, record: dict[str, Any]) -> None:
         self.out.write(json.dumps(record) + "\n")
