@@ -260,7 +260,10 @@ def test_duplicated_and_shuffled_telemetry_decides_what_clean_telemetry_decides(
     cmd_a, cmd_b = all_commands(server, a["id"]), all_commands(server, b["id"])
     end = messy.records()[-1]
     print("messy telemetry:", end["telemetry"])
-    assert end["telemetry"]["duplicates"] > 0 and end["telemetry"]["refused"] == 0, end
+    sent = end["telemetry"]
+    assert sent["duplicates"] > 0 and sent["unreachable"] == 0, end
+    # refused: only what came after the session's last step (it takes no more telemetry)
+    assert sent["refused"] == 0 or "is stopped" in sent["last_error"], end
     for rows in (rows_a, rows_b):
         assert [r["status"] for r in rows] == ["decided"] * steps, rows
         assert all(r["units_fresh"] == n for r in rows), rows
