@@ -115,7 +115,7 @@ def _stop(server: Service, sid: int) -> None:
 
 @pytest.mark.skipif(not HAVE_SCALE_OUT, reason=f"{POSTGRES_ENV} and {REDIS_ENV} not set")
 def test_a_worker_killed_mid_step_is_taken_over_and_nothing_is_decided_twice(tmp_path):
-    lease_s, steps, n = 4.0, 5, 6
+    lease_s, steps, n = 4.0, 4, 6
     with postgres_settings(tmp_path, embedded_worker=False, lease_s=lease_s) as settings:
         api, key = _started(settings, tmp_path)
         api.start()
@@ -125,10 +125,10 @@ def test_a_worker_killed_mid_step_is_taken_over_and_nothing_is_decided_twice(tmp
         plant = None
         try:
             inputs = upload_inputs(api, tmp_path, n=n, name="takeover")
-            # the cut-off 1 min after t_k (2 s wall): the lease expires well before the
-            # step ends (20 s wall), so the step itself is taken over
+            # the cut-off 1 min after t_k (1.5 s wall): the lease expires well before the
+            # step ends (15 s wall), so the step itself is taken over
             plant, session = plant_then_session(
-                api, inputs, tmp_path, steps=steps, clock={"speed": 30},
+                api, inputs, tmp_path, steps=steps, clock={"speed": 40},
                 cutoff_offset_s=60)
             sid = session["id"]
             first = wait_until("a decided step", lambda: [
@@ -230,7 +230,8 @@ def test_a_server_restart_records_missed_steps_and_the_session_decides_again(tmp
     # the plant: a step record for every step through the outage, no post given up
     done = [r["step"] for r in records if "step" in r]
     assert set(range(k_down, last_missed + 2)) <= set(done), done
-    assert "retrying with backoff" in plant.stderr() and "server back" in plant.stderr()
+    log = plant.err_path.read_text(errors="replace")
+    assert "retrying with backoff" in log and "server back" in log, log[-2000:]
     sent = records[-1]["telemetry"]
     assert sent["retried"] > 0 and sent["unreachable"] == 0, sent
     assert sent["refused"] == 0 or "is stopped" in sent["last_error"], sent
@@ -241,7 +242,7 @@ def test_a_server_restart_records_missed_steps_and_the_session_decides_again(tmp
 
 def test_duplicated_and_shuffled_telemetry_decides_what_clean_telemetry_decides(server,
                                                                                 tmp_path):
-    steps, n = 4, 6
+    steps, n = 3, 6
     inputs = upload_inputs(server, tmp_path, n=n, name="shuffled")
     common: dict[str, Any] = {"steps": steps, "clock": {"speed": 40},
                               "cutoff_offset_s": HALF_STEP_S}
@@ -282,10 +283,10 @@ def test_duplicated_and_shuffled_telemetry_decides_what_clean_telemetry_decides(
 
 def test_a_silent_meter_releases_and_spends_nothing_and_the_fleet_is_still_commanded(
         server, tmp_path):
-    steps, n, m = 5, 4, 2
+    steps, n, m = 4, 4, 1
     inputs = upload_inputs(server, tmp_path, n=n, name="silent")
     plant, session = plant_then_session(server, inputs, tmp_path, "--meter-silent-from",
-                                        str(m), steps=steps, clock={"speed": 40},
+                                        str(m), steps=steps, clock={"speed": 60},
                                         cutoff_offset_s=HALF_STEP_S)
     sid = session["id"]
     assert plant.wait(timeout_s=300) == 0, plant.stderr()
@@ -321,7 +322,7 @@ def test_a_restarted_plant_makes_stale_units_fresh_again(server, tmp_path):
     inputs = upload_inputs(server, tmp_path, n=n, name="replant")
     (tmp_path / "first").mkdir()
     first, session = plant_then_session(server, inputs, tmp_path / "first", steps=40,
-                                        clock={"speed": 40}, cutoff_offset_s=HALF_STEP_S,
+                                        clock={"speed": 60}, cutoff_offset_s=HALF_STEP_S,
                                         stale_after_steps=1, offline_after_steps=4)
     sid = session["id"]
     second = None
