@@ -3,8 +3,10 @@ storage), end to end: real ``dpflex serve`` and ``dpflex worker`` processes, a r
 ``dpflex plant`` process, a simulated clock.
 
 - A worker killed (SIGKILL) while it holds a step's lease, in the middle of that step's
-  commit: another worker takes the step over once the lease expires; every step is
-  settled once, every decided step has one command per controllable unit, none twice.
+  commit: another worker takes the step over once the lease expires; a worker whose
+  commit is held up past its lease until another took the step over writes nothing;
+  every step is settled once, every decided step has one command per controllable unit,
+  none twice.
 - The server (with its embedded worker) killed and started again on the same database:
   the steps that ended while it was down are recorded missed, then it decides again; the
   plant runs through the outage and delivers what it could not post.
@@ -115,7 +117,7 @@ def _stop(server: Service, sid: int) -> None:
 
 @pytest.mark.skipif(not HAVE_SCALE_OUT, reason=f"{POSTGRES_ENV} and {REDIS_ENV} not set")
 def test_a_worker_killed_mid_step_is_taken_over_and_nothing_is_decided_twice(tmp_path):
-    lease_s, steps, n = 4.0, 4, 6
+    lease_s, steps, n = 4.0, 5, 6
     with postgres_settings(tmp_path, embedded_worker=False, lease_s=lease_s) as settings:
         api, key = _started(settings, tmp_path)
         api.start()
@@ -145,11 +147,33 @@ def test_a_worker_killed_mid_step_is_taken_over_and_nothing_is_decided_twice(tmp
                     "k = :k AND status = 'deciding'", s=sid, k=k), timeout_s=120)
                 owner = str(claim[0]["lease_owner"])
                 victim = next(w for w in workers if f":{w.pid}:" in owner)
-                survivor = next(w for w in workers if w is not victim)
                 victim.kill()
             finally:
                 lock.rollback()
                 lock.close()
+            # a worker whose commit is held up past its lease until another took the step
+            # over (a long pause, a stalled database) writes nothing
+            workers.append(Service(settings, key, tmp_path, worker=True,
+                                   name="worker-2").start())
+            wait_until(f"step {k} settled", lambda: stored(
+                settings, "SELECT k FROM live_steps WHERE session_id = :s AND k = :k AND "
+                "status != 'deciding'", s=sid, k=k), timeout_s=120)
+            late_k = k + 1
+            lock = Session(db.engine)
+            lock_organisation(session=lock, organisation_id=org_id)
+            try:
+                claim = wait_until(f"step {late_k} claimed", lambda: stored(
+                    settings, "SELECT lease_owner FROM live_steps WHERE session_id = :s AND "
+                    "k = :k AND status = 'deciding'", s=sid, k=late_k), timeout_s=120)
+                late_owner = str(claim[0]["lease_owner"])
+                wait_until(f"step {late_k} taken over", lambda: stored(
+                    settings, "SELECT k FROM live_steps WHERE session_id = :s AND k = :k AND "
+                    "(status != 'deciding' OR lease_owner != :o)", s=sid, k=late_k,
+                    o=late_owner), timeout_s=120)
+            finally:
+                lock.rollback()
+                lock.close()
+            late = next(w for w in workers if f":{w.pid}:" in late_owner)
             wait_until("the session's last step", lambda: _doc(api, sid)["status"] == "stopped",
                        timeout_s=300)
             assert plant.wait(timeout_s=120) == 0, plant.stderr()
@@ -164,14 +188,20 @@ def test_a_worker_killed_mid_step_is_taken_over_and_nothing_is_decided_twice(tmp
             for w in workers:
                 w.stop()
             api.stop()
-    print(f"killed worker {victim.pid} holding step {k}; steps:",
+    print(f"killed worker {victim.pid} holding step {k}, held worker {late.pid}'s commit "
+          f"of step {late_k} past its lease; steps:",
           [(r["k"], r["status"], r["attempts"], str(r["worker_id"]).split(":")[1],
             r["units_fresh"])
            for r in rows], f"commands {len(commands)}")
     assert [r["status"] for r in rows] == ["decided"] * steps, rows
     taken = rows[k]
-    assert taken["attempts"] == 2 and f":{survivor.pid}:" in str(taken["worker_id"]), taken
+    # taken over by another worker process (the one running, or the one started since)
+    assert taken["attempts"] == 2 and f":{victim.pid}:" not in str(taken["worker_id"]), taken
     assert all(f":{victim.pid}:" not in str(r["worker_id"]) for r in rows[k:]), rows
+    # the late worker's commit was refused: the step is the other's, decided once
+    held = rows[late_k]
+    assert held["attempts"] == 2 and f":{late.pid}:" not in str(held["worker_id"]), held
+    assert f"live session {sid} step {late_k}: lease lost" in late.log(), late.log()
     _check_commands(rows, commands)
     assert len(commands) == sum(r["units_fresh"] for r in rows) > 0
 
