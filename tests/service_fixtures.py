@@ -7,6 +7,8 @@ from collections.abc import Iterator
 
 import pytest
 
+from dpflex.services import accounts
+from dpflex.services.audit import Actor
 from dpflex.storage.database import Database
 from service_support import BACKENDS, migrated_settings
 
@@ -27,3 +29,10 @@ def db(settings) -> Iterator[Database]:
     database = Database.from_settings(settings)
     yield database
     database.dispose()
+
+
+def operator_actor(db: Database, org: str = "Acme") -> Actor:
+    """An operator of a new organisation ``org``, as the audit log names them."""
+    user, _ = accounts.create_user(db, organisation=org, email=f"op@{org.lower()}.example",
+                                   role="operator", password=None, actor_name="setup")
+    return Actor(organisation_id=user.organisation_id, user_id=user.id, name=user.email)

@@ -10,33 +10,15 @@ import pytest
 from sqlalchemy import select
 
 from dpflex.core.errors import ConflictError, NotFoundError
-from dpflex.services import accounts, datasets
+from dpflex.services import datasets
 from dpflex.services import runs as run_service
 from dpflex.services.audit import Actor
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import AuditRow, RunRow
-from service_support import BACKENDS, fleet_csv, migrated_settings, profile_csv
-
-
-@pytest.fixture(params=BACKENDS)
-def settings(request, tmp_path):
-    with migrated_settings(request.param, tmp_path) as s:
-        yield s
-
-
-@pytest.fixture
-def db(settings):
-    database = Database.from_settings(settings)
-    yield database
-    database.dispose()
-
-
-def _actor(db: Database, org: str = "Acme") -> Actor:
-    user, _ = accounts.create_user(db, organisation=org, email=f"op@{org.lower()}.example",
-                                   role="operator", password=None, actor_name="setup")
-    return Actor(organisation_id=user.organisation_id, user_id=user.id, name=user.email)
+from service_fixtures import operator_actor as _actor
+from service_support import fleet_csv, profile_csv
 
 
 def _queued_runs(db: Database, settings, actor: Actor, n: int) -> list[RunRow]:
