@@ -513,3 +513,43 @@ def test_a_session_takes_the_organisations_compressor_defaults(db):  # noqa: F81
     limits = steps.new_stepper(ctx).limits
     assert np.all(limits.min_on_minutes == 20.0) and np.all(limits.min_off_minutes == 30.0)
     assert np.all(limits.max_starts_per_hour == 2.0)
+
+
+@pytest.mark.parametrize("controller", ["greedy", "miqp"])
+def test_a_sessions_decisions_keep_every_minimum_on_and_off_time(db, controller):  # noqa: F811
+    """Compressor protection is a hard limit of live steps too (docs/model.md, Compressor
+    protection): a reference swinging from nothing to everything every step, with
+    30-minute minimums at 10-minute steps: no spell after a unit's first is shorter than
+    3 steps; without them the same session switches every step."""
+    from dpflex.core.compressor import spell_lengths_steps
+    from dpflex.services.audit import Actor
+    from dpflex.services.compressor_defaults import set_defaults
+    from dpflex.storage import fleets as fleet_repo
+
+    def spells(minimum: float | None) -> list[tuple[int, int, bool, bool, bool]]:
+        org = make_org(db, email=f"op{minimum}@live.example")
+        set_defaults(db, org.org_id, actor=Actor(organisation_id=org.org_id,
+                                                 user_id=org.user_id, name="admin"),
+                     min_on_minutes=minimum, min_off_minutes=minimum)
+        sid = create(db, org, control={"controller": controller, "forecast": "persistence",
+                                       "horizon_steps": 3}).id
+        with db.read() as session:
+            fleet = fleet_repo.load_fleet(session=session, fleet_id=org.fleet_id)
+        worker = steps.LiveStepWorker(db, "w1")
+        for k in range(12):
+            pv_kw = 0.0 if k % 2 else 10.0 * float(fleet.hvac_power_kw.sum())
+            live.ingest_telemetry(
+                db, org.org_id, sid, [MeterReading(t(k - 1), pv_kw, 30.0, 700.0)] if k else [],
+                [BuildingReading(b, t(k), float(fleet.temp_setpoint_c[i]), None)
+                 for i, b in enumerate(org.building_ids)],
+                wall=wall_at(t(k) + timedelta(seconds=1)))
+            assert worker.decide_due(decide_at(k)) == [(sid, k)]
+        with db.read() as session:
+            rows = repo.steps_of(session=session, session_id=sid, before_k=12)
+        hvac = np.array([repo.step_hvac_on(r, fleet.size) for r in rows])
+        return spell_lengths_steps(hvac)
+
+    inner = [s for s in spells(30.0) if not s[3] and not s[4]]
+    assert inner and min(length for _, length, *_ in inner) >= 3
+    free = [s for s in spells(None) if not s[3] and not s[4]]
+    assert free and min(length for _, length, *_ in free) < 3
