@@ -80,6 +80,14 @@ def test_the_new_run_boxes_stay_clear_of_the_sticky_privacy_panel(
         assert edge is not None and edge["x"] + edge["width"] <= panel["x"], (
             f"a new-run box ends at {edge['x'] + edge['width']:.0f} px, under the privacy "
             f"panel that starts at {panel['x']:.0f} px")
+    # the forecaster's help text was cut to "'perfect' shows what a" under the panel
+    hint = page.locator("#run-forecast-hint")
+    expect(hint).to_have_text(
+        "Realistic forecasters see only the past; 'perfect' shows what an oracle would do.")
+    box = hint.bounding_box()
+    assert box is not None and box["x"] + box["width"] <= panel["x"], box
+    assert hint.evaluate("(e) => e.scrollWidth <= e.clientWidth && "
+                         "e.scrollHeight <= e.clientHeight"), "the hint is clipped"
 
 
 @pytest.mark.parametrize("sized_page", VIEWPORTS, indirect=True)
