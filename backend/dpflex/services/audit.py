@@ -11,6 +11,8 @@ from sqlalchemy.orm import Session
 from dpflex.core.audit_actions import ACTIONS as ACTIONS  # what the log records
 from dpflex.storage import audit as audit_repo
 from dpflex.storage.clock import utcnow
+from dpflex.storage.database import Database
+from dpflex.storage.models import AuditRow
 
 
 @dataclass(frozen=True)
@@ -61,3 +63,17 @@ def record_sign_in_failure(session: Session, email: str, user_id: int | None,
     audit_repo.record(session=session, organisation_id=organisation_id, user_id=user_id,
                       actor=email[:320], action="sign_in_failed", client_addr=client_addr,
                       now=utcnow())
+
+
+def list_entries(db: Database, *, organisation_id: int, limit: int, offset: int,
+                 action: str | None = None, actor: str | None = None
+                 ) -> tuple[list[AuditRow], int]:
+    """One page of the organisation's log, newest first, filtered by ``action`` and by
+    ``actor`` (contained, case-insensitive), and how many entries match (all pages), read
+    in one transaction."""
+    with db.read() as session:
+        rows = audit_repo.list_entries(session=session, organisation_id=organisation_id,
+                                       limit=limit, offset=offset, action=action, actor=actor)
+        total = audit_repo.count_entries(session=session, organisation_id=organisation_id,
+                                         action=action, actor=actor)
+    return list(rows), total

@@ -7,23 +7,14 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Response
 
+from dpflex.services import audit as audit_service
 from dpflex.services.audit import ACTIONS
-from dpflex.storage import audit as audit_repo
-from dpflex.storage.clock import as_utc
-from dpflex.storage.models import AuditRow
 
+from ..account_presenters import audit_entry_out
 from ..account_schemas import AuditOut
 from ..auth.dependencies import Admin
 from ..deps import DbDep
 from ..schemas import MAX_ID
-
-
-def _entry_out(row: AuditRow) -> AuditOut:
-    created = as_utc(row.created_at)
-    assert created is not None
-    return AuditOut(id=row.id, created_at=created, actor=row.actor, action=row.action,
-                    target=row.target, detail=row.detail, client_addr=row.client_addr)
-
 
 router = APIRouter(prefix="/api/audit", tags=["audit"])
 
@@ -50,11 +41,8 @@ def list_audit(
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[AuditOut]:
-    with db.read() as session:
-        rows = audit_repo.list_entries(session=session, organisation_id=principal.organisation_id,
-                                       limit=limit, offset=offset, action=action, actor=actor)
-        total = audit_repo.count_entries(session=session,
-                                         organisation_id=principal.organisation_id,
-                                         action=action, actor=actor)
+    rows, total = audit_service.list_entries(db, organisation_id=principal.organisation_id,
+                                             limit=limit, offset=offset, action=action,
+                                             actor=actor)
     response.headers[TOTAL_HEADER] = str(total)
-    return [_entry_out(r) for r in rows]
+    return [audit_entry_out(r) for r in rows]

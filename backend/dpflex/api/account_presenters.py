@@ -1,0 +1,31 @@
+"""Account rows -> response bodies: users, API keys, audit entries."""
+
+from __future__ import annotations
+
+from dpflex.storage.clock import as_utc, utcnow
+from dpflex.storage.models import ApiKeyRow, AuditRow, UserRow
+
+from .account_schemas import AuditOut, KeyOut, UserOut
+
+
+def user_out(user: UserRow) -> UserOut:
+    created = as_utc(user.created_at)
+    assert created is not None
+    return UserOut(id=user.id, email=user.email, role=user.role,
+                   has_password=user.password_hash is not None, created_at=created)
+
+
+def key_out(row: ApiKeyRow, email: str) -> KeyOut:
+    now = utcnow()
+    expires = as_utc(row.expires_at)
+    active = row.revoked_at is None and (expires is None or expires > now)
+    return KeyOut(id=row.id, scope=row.scope, label=row.label,
+                  user_email=email, created_at=row.created_at, expires_at=row.expires_at,
+                  last_used_at=row.last_used_at, revoked_at=row.revoked_at, active=active)
+
+
+def audit_entry_out(row: AuditRow) -> AuditOut:
+    created = as_utc(row.created_at)
+    assert created is not None
+    return AuditOut(id=row.id, created_at=created, actor=row.actor, action=row.action,
+                    target=row.target, detail=row.detail, client_addr=row.client_addr)

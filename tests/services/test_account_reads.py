@@ -1,0 +1,55 @@
+"""The account services' reads and changes the API's account routers call: the audit
+log's pages (filtered, newest first, with how many match), an organisation's keys and
+users, revoking a key, changing a role, deleting a user. Each reads or changes only the
+caller's organisation, and each change writes its audit entry in its own transaction."""
+
+from __future__ import annotations
+
+import pytest
+
+from dpflex.services import accounts
+from dpflex.services import audit as audit_service
+from dpflex.services.audit import Actor
+from dpflex.storage import migrate
+from dpflex.storage.database import Database
+from service_support import sqlite_settings
+
+PASSWORD = "a long enough password"
+
+
+@pytest.fixture
+def db(tmp_path):
+    settings = sqlite_settings(tmp_path)
+    migrate.upgrade(settings)
+    database = Database.from_settings(settings)
+    yield database
+    database.dispose()
+
+
+def _admin(db: Database, org: str = "Acme") -> Actor:
+    user, _ = accounts.create_user(db, organisation=org, email=f"admin@{org.lower()}.example",
+                                   role="admin", password=PASSWORD, actor_name="setup")
+    return Actor(organisation_id=user.organisation_id, user_id=user.id, name=user.email)
+
+
+def test_the_audit_log_is_paged_newest_first_filtered_and_counted(db):
+    acme, other = _admin(db), _admin(db, "Other")
+    for i in range(3):
+        accounts.create_user_in(db, organisation_id=acme.organisation_id,
+                                email=f"u{i}@acme.example", role="viewer", password=PASSWORD,
+                                actor=acme)
+    accounts.create_key(db, user_id=acme.user_id, scope="read", actor=acme)
+    rows, total = audit_service.list_entries(db, organisation_id=acme.organisation_id,
+                                             limit=2, offset=0)
+    assert total == 5  # its own creation, three users, one key; not the other's
+    assert [r.action for r in rows] == ["key_created", "user_created"]
+    assert rows[0].id > rows[1].id
+    rows, total = audit_service.list_entries(db, organisation_id=acme.organisation_id,
+                                             limit=10, offset=1, action="user_created")
+    assert total == 4 and len(rows) == 3
+    rows, total = audit_service.list_entries(db, organisation_id=acme.organisation_id,
+                                             limit=10, offset=0, actor="SETUP")
+    assert total == 1 and rows[0].actor == "setup"
+    rows, total = audit_service.list_entries(db, organisation_id=other.organisation_id,
+                                             limit=10, offset=0)
+    assert total == 1 and rows[0].organisation_id == other.organisation_id
