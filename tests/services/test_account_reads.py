@@ -6,12 +6,15 @@ caller's organisation, and each change writes its audit entry in its own transac
 from __future__ import annotations
 
 import pytest
+from sqlalchemy import select
 
+from dpflex.core.errors import NotFoundError
 from dpflex.services import accounts
 from dpflex.services import audit as audit_service
 from dpflex.services.audit import Actor
 from dpflex.storage import migrate
 from dpflex.storage.database import Database
+from dpflex.storage.models import ApiKeyRow, AuditRow
 from service_support import sqlite_settings
 
 PASSWORD = "a long enough password"
@@ -53,3 +56,44 @@ def test_the_audit_log_is_paged_newest_first_filtered_and_counted(db):
     rows, total = audit_service.list_entries(db, organisation_id=other.organisation_id,
                                              limit=10, offset=0)
     assert total == 1 and rows[0].organisation_id == other.organisation_id
+
+
+def _member(db: Database, admin: Actor, email: str, role: str = "operator") -> Actor:
+    user = accounts.create_user_in(db, organisation_id=admin.organisation_id, email=email,
+                                   role=role, password=PASSWORD, actor=admin)
+    return Actor(organisation_id=user.organisation_id, user_id=user.id, name=user.email)
+
+
+def _revoked(db: Database, key_id: str) -> bool:
+    with db.read() as session:
+        return session.get(ApiKeyRow, key_id).revoked_at is not None
+
+
+def _revocations(db: Database) -> list[tuple[str, str | None]]:
+    with db.read() as session:
+        return [(r.actor, r.target) for r in session.scalars(
+            select(AuditRow).where(AuditRow.action == "key_revoked").order_by(AuditRow.id))]
+
+
+def test_keys_are_listed_and_revoked_within_the_organisation_and_by_their_owner(db):
+    admin, other = _admin(db), _admin(db, "Other")
+    op = _member(db, admin, "op@acme.example")
+    mine, _ = accounts.create_key(db, user_id=op.user_id, scope="read", actor=op)
+    theirs, _ = accounts.create_key(db, user_id=admin.user_id, scope="read", actor=admin)
+    foreign, _ = accounts.create_key(db, user_id=other.user_id, scope="read", actor=other)
+    listed = accounts.list_keys(db, organisation_id=admin.organisation_id)
+    assert [(r.id, e) for r, e in listed] == [(theirs.id, "admin@acme.example"),
+                                              (mine.id, "op@acme.example")]
+    assert [r.id for r, _ in accounts.list_keys(db, organisation_id=op.organisation_id,
+                                                user_id=op.user_id)] == [mine.id]
+    for key_id, actor in ((theirs.id, op), (foreign.id, admin)):  # another's, or elsewhere
+        with pytest.raises(NotFoundError):
+            accounts.revoke_key_in(db, key_id, actor=actor, any_user=actor is admin)
+        assert not _revoked(db, key_id)
+    accounts.revoke_key_in(db, mine.id, actor=op, any_user=False)
+    accounts.revoke_key_in(db, theirs.id, actor=admin, any_user=True)
+    accounts.revoke_key_in(db, theirs.id, actor=admin, any_user=True)  # again: no entry
+    assert _revoked(db, mine.id) and _revoked(db, theirs.id)
+    assert _revocations(db) == [("op@acme.example", f"key {mine.id}"),
+                                ("admin@acme.example", f"key {theirs.id}")]
+

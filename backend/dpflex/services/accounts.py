@@ -16,7 +16,7 @@ from datetime import datetime, timedelta
 from sqlalchemy.orm import Session
 
 from dpflex.config import Settings
-from dpflex.core.errors import ConflictError, InvalidParameterError
+from dpflex.core.errors import ConflictError, InvalidParameterError, NotFoundError
 from dpflex.storage import accounts as account_repo
 from dpflex.storage import credentials as cred_repo
 from dpflex.storage.clock import as_utc, utcnow
@@ -322,3 +322,25 @@ def revoke_key(db: Database, key_id: str, actor_name: str) -> None:
         if cred_repo.revoke_key(session=session, key_id=key_id, now=utcnow()):
             record(session, Actor(organisation_id=row.organisation_id, user_id=None,
                                   name=actor_name), "key_revoked", f"key {key_id}")
+
+
+def list_keys(db: Database, *, organisation_id: int, user_id: int | None = None
+              ) -> list[tuple[ApiKeyRow, str]]:
+    """The organisation's keys (``user_id``: only that user's), newest first, each with
+    its user's e-mail."""
+    with db.read() as session:
+        return cred_repo.list_keys(session=session, organisation_id=organisation_id,
+                                   user_id=user_id)
+
+
+def revoke_key_in(db: Database, key_id: str, *, actor: Actor, any_user: bool) -> None:
+    """Revoke a key of the actor's organisation: the actor's own key, or (``any_user``:
+    an admin) any user's; another's key, or another organisation's, is not found. Revoking
+    a key already revoked changes (and logs) nothing."""
+    with db.write() as session:
+        row = cred_repo.get_key(session=session, key_id=key_id,
+                                organisation_id=actor.organisation_id)
+        if row is None or (not any_user and row.user_id != actor.user_id):
+            raise NotFoundError("key", key_id)
+        if cred_repo.revoke_key(session=session, key_id=key_id, now=utcnow()):
+            record(session, actor, "key_revoked", f"key {key_id}")

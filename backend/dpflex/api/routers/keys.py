@@ -11,14 +11,11 @@ from typing import Annotated
 
 from fastapi import APIRouter, Path, Request, Response
 
-from dpflex.core.errors import NotFoundError
 from dpflex.services import accounts
-from dpflex.storage import credentials as cred_repo
-from dpflex.storage.clock import as_utc, utcnow
-from dpflex.storage.models import ApiKeyRow
 
+from ..account_presenters import key_out
 from ..account_schemas import KeyCreatedOut, KeyIn, KeyOut
-from ..audit import actor_of, audit
+from ..audit import actor_of
 from ..auth.dependencies import AccountHolder, Reader
 from ..auth.principal import Principal
 from ..deps import DbDep
@@ -27,15 +24,6 @@ from ..schemas import ERROR_RESPONSES
 router = APIRouter(prefix="/api/keys", tags=["keys"])
 
 KeyId = Annotated[str, Path(pattern=r"^[0-9a-f]{12}$", description="key id")]
-
-
-def key_out(row: ApiKeyRow, email: str) -> KeyOut:
-    now = utcnow()
-    expires = as_utc(row.expires_at)
-    active = row.revoked_at is None and (expires is None or expires > now)
-    return KeyOut(id=row.id, scope=row.scope, label=row.label,
-                  user_email=email, created_at=row.created_at, expires_at=row.expires_at,
-                  last_used_at=row.last_used_at, revoked_at=row.revoked_at, active=active)
 
 
 def _sees_all(principal: Principal) -> bool:
@@ -54,10 +42,8 @@ def create_key(body: KeyIn, principal: AccountHolder, request: Request, db: DbDe
 
 @router.get("", response_model=list[KeyOut], summary="Your keys (admins: the organisation's)")
 def list_keys(principal: Reader, db: DbDep) -> list[KeyOut]:
-    with db.read() as session:
-        rows = cred_repo.list_keys(
-            session=session, organisation_id=principal.organisation_id,
-            user_id=None if _sees_all(principal) else principal.user_id)
+    rows = accounts.list_keys(db, organisation_id=principal.organisation_id,
+                              user_id=None if _sees_all(principal) else principal.user_id)
     return [key_out(row, email) for row, email in rows]
 
 
@@ -65,11 +51,6 @@ def list_keys(principal: Reader, db: DbDep) -> list[KeyOut]:
                summary="Revoke a key (refused from the next request on)")
 def revoke_key(key_id: KeyId, principal: AccountHolder, request: Request, db: DbDep
                ) -> Response:
-    with db.write() as session:
-        row = cred_repo.get_key(session=session, key_id=key_id,
-                                organisation_id=principal.organisation_id)
-        if row is None or (not _sees_all(principal) and row.user_id != principal.user_id):
-            raise NotFoundError("key", key_id)
-        if cred_repo.revoke_key(session=session, key_id=key_id, now=utcnow()):
-            audit(session, principal, request, "key_revoked", f"key {key_id}")
+    accounts.revoke_key_in(db, key_id, actor=actor_of(principal, request),
+                           any_user=_sees_all(principal))
     return Response(status_code=204)
