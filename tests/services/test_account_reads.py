@@ -8,7 +8,7 @@ from __future__ import annotations
 import pytest
 from sqlalchemy import select
 
-from dpflex.core.errors import NotFoundError
+from dpflex.core.errors import ConflictError, NotFoundError
 from dpflex.services import accounts
 from dpflex.services import audit as audit_service
 from dpflex.services.audit import Actor
@@ -96,4 +96,56 @@ def test_keys_are_listed_and_revoked_within_the_organisation_and_by_their_owner(
     assert _revoked(db, mine.id) and _revoked(db, theirs.id)
     assert _revocations(db) == [("op@acme.example", f"key {mine.id}"),
                                 ("admin@acme.example", f"key {theirs.id}")]
+
+
+def _entries(db: Database, action: str) -> list[tuple[str, str | None, dict | None]]:
+    with db.read() as session:
+        return [(r.actor, r.target, r.detail) for r in session.scalars(
+            select(AuditRow).where(AuditRow.action == action).order_by(AuditRow.id))]
+
+
+def test_users_are_listed_with_their_newest_sign_in(db, tmp_path):
+    admin, other = _admin(db), _admin(db, "Other")
+    op = _member(db, admin, "op@acme.example")
+    accounts.sign_in(db, sqlite_settings(tmp_path), email="op@acme.example",
+                     password=PASSWORD, client_addr=None)
+    users, last = accounts.list_users(db, admin.organisation_id)
+    assert [u.email for u in users] == ["admin@acme.example", "op@acme.example"]
+    assert set(last) == {op.user_id}
+    assert [u.email for u in accounts.list_users(db, other.organisation_id)[0]] == [
+        "admin@other.example"]
+
+
+def test_a_role_change_is_audited_and_never_demotes_the_last_admin(db):
+    admin, other = _admin(db), _admin(db, "Other")
+    op = _member(db, admin, "op@acme.example")
+    with pytest.raises(ConflictError):
+        accounts.set_role(db, admin.user_id, "operator", actor=admin)
+    with pytest.raises(NotFoundError):  # another organisation's user
+        accounts.set_role(db, other.user_id, "viewer", actor=admin)
+    user, last = accounts.set_role(db, op.user_id, "admin", actor=admin)
+    assert (user.id, user.role, last) == (op.user_id, "admin", None)
+    user, _ = accounts.set_role(db, admin.user_id, "viewer", actor=admin)  # two admins now
+    assert user.role == "viewer"
+    assert _entries(db, "user_role_changed") == [
+        ("admin@acme.example", f"user {op.user_id}",
+         {"email": "op@acme.example", "from": "operator", "to": "admin"}),
+        ("admin@acme.example", f"user {admin.user_id}",
+         {"email": "admin@acme.example", "from": "admin", "to": "viewer"})]
+
+
+def test_a_deleted_user_takes_their_keys_and_is_audited_but_never_the_last_admin(db):
+    admin, other = _admin(db), _admin(db, "Other")
+    op = _member(db, admin, "op@acme.example")
+    key, _ = accounts.create_key(db, user_id=op.user_id, scope="read", actor=op)
+    with pytest.raises(ConflictError):
+        accounts.delete_user(db, admin.user_id, actor=admin)
+    with pytest.raises(NotFoundError):
+        accounts.delete_user(db, other.user_id, actor=admin)
+    accounts.delete_user(db, op.user_id, actor=admin)
+    assert [u.id for u in accounts.list_users(db, admin.organisation_id)[0]] == [admin.user_id]
+    with db.read() as session:
+        assert session.get(ApiKeyRow, key.id) is None
+    assert _entries(db, "user_deleted") == [
+        ("admin@acme.example", f"user {op.user_id}", {"email": "op@acme.example"})]
 

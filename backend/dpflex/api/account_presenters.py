@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from datetime import datetime
+
 from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.models import ApiKeyRow, AuditRow, UserRow
 
-from .account_schemas import AuditOut, KeyOut, UserOut
+from .account_schemas import AuditOut, KeyOut, UserListOut, UserOut
 
 
 def user_out(user: UserRow) -> UserOut:
@@ -13,6 +15,11 @@ def user_out(user: UserRow) -> UserOut:
     assert created is not None
     return UserOut(id=user.id, email=user.email, role=user.role,
                    has_password=user.password_hash is not None, created_at=created)
+
+
+def user_list_out(user: UserRow, last_sign_in_at: datetime | None) -> UserListOut:
+    """A user as the organisation's list shows them, with their newest sign-in."""
+    return UserListOut(**user_out(user).model_dump(), last_sign_in_at=as_utc(last_sign_in_at))
 
 
 def key_out(row: ApiKeyRow, email: str) -> KeyOut:

@@ -18,6 +18,7 @@ from sqlalchemy.orm import Session
 from dpflex.config import Settings
 from dpflex.core.errors import ConflictError, InvalidParameterError, NotFoundError
 from dpflex.storage import accounts as account_repo
+from dpflex.storage import audit as audit_repo
 from dpflex.storage import credentials as cred_repo
 from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
@@ -344,3 +345,60 @@ def revoke_key_in(db: Database, key_id: str, *, actor: Actor, any_user: bool) ->
             raise NotFoundError("key", key_id)
         if cred_repo.revoke_key(session=session, key_id=key_id, now=utcnow()):
             record(session, actor, "key_revoked", f"key {key_id}")
+
+
+def list_users(db: Database, organisation_id: int
+               ) -> tuple[list[UserRow], dict[int, datetime]]:
+    """The organisation's users by id, and the newest sign-in of each that has one (by
+    user id, from the audit log), read in one transaction."""
+    with db.read() as session:
+        last = audit_repo.last_sign_ins(session=session, organisation_id=organisation_id)
+        return account_repo.list_users(session=session, organisation_id=organisation_id), last
+
+
+def _user_in(session: Session, user_id: int, organisation_id: int) -> UserRow:
+    user = account_repo.get_user(session=session, user_id=user_id,
+                                 organisation_id=organisation_id)
+    if user is None:
+        raise NotFoundError("user", user_id)
+    return user
+
+
+def set_role(db: Database, user_id: int, role: str, *, actor: Actor
+             ) -> tuple[UserRow, datetime | None]:
+    """Change the role of a user of the actor's organisation (their keys are capped by it at
+    once), audited with the role before and after: (the user, their newest sign-in). The
+    organisation's last admin cannot be demoted (a conflict); another organisation's user is not
+    found."""
+    if role not in ROLES:
+        raise InvalidParameterError("role", f"must be one of {', '.join(ROLES)}, got {role!r}")
+    with db.write() as session:
+        user = _user_in(session, user_id, actor.organisation_id)
+        if user.role == "admin" and role != "admin" and account_repo.count_admins(
+                session=session, organisation_id=actor.organisation_id) <= 1:
+            raise ConflictError("the organisation's last admin cannot be demoted",
+                                field="role")
+        before = user.role
+        account_repo.set_role(session=session, user_id=user_id, role=role)
+        record(session, actor, "user_role_changed", f"user {user_id}",
+               {"email": user.email, "from": before, "to": role})
+        user = _user_in(session, user_id, actor.organisation_id)
+        session.refresh(user)
+        last = audit_repo.last_sign_ins(session=session, organisation_id=user.organisation_id)
+    return user, last.get(user.id)
+
+
+def delete_user(db: Database, user_id: int, *, actor: Actor) -> None:
+    """Delete a user of the actor's organisation (their sessions and keys end with them),
+    audited with their e-mail. The organisation's last admin cannot be deleted (a conflict);
+    another organisation's user is not found."""
+    with db.write() as session:
+        user = _user_in(session, user_id, actor.organisation_id)
+        if user.role == "admin" and account_repo.count_admins(
+                session=session, organisation_id=actor.organisation_id) <= 1:
+            raise ConflictError("the organisation's last admin cannot be deleted")
+        email = user.email
+        cred_repo.delete_user_sessions(session=session, user_id=user_id)
+        account_repo.delete_user(session=session, user_id=user_id)
+        record(session, actor, "user_deleted", f"user {user_id}", {"email": email})
+
