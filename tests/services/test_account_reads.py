@@ -149,3 +149,9 @@ def test_a_deleted_user_takes_their_keys_and_is_audited_but_never_the_last_admin
     assert _entries(db, "user_deleted") == [
         ("admin@acme.example", f"user {op.user_id}", {"email": "op@acme.example"})]
 
+
+def test_a_user_is_read_with_their_organisation(db):
+    admin = _admin(db)
+    user, org = accounts.user_and_organisation(db, admin.user_id)
+    assert (user.email, org.id, org.name) == ("admin@acme.example", admin.organisation_id,
+                                              "Acme")

@@ -22,7 +22,14 @@ from dpflex.storage import audit as audit_repo
 from dpflex.storage import credentials as cred_repo
 from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
-from dpflex.storage.models import LOCAL_ORGANISATION, ApiKeyRow, Role, Scope, UserRow
+from dpflex.storage.models import (
+    LOCAL_ORGANISATION,
+    ApiKeyRow,
+    OrganisationRow,
+    Role,
+    Scope,
+    UserRow,
+)
 
 from .audit import Actor, record, record_sign_in_failure
 from .credentials import (
@@ -402,3 +409,14 @@ def delete_user(db: Database, user_id: int, *, actor: Actor) -> None:
         account_repo.delete_user(session=session, user_id=user_id)
         record(session, actor, "user_deleted", f"user {user_id}", {"email": email})
 
+
+def user_and_organisation(db: Database, user_id: int) -> tuple[UserRow, OrganisationRow]:
+    """The user (of a request already authenticated) and their organisation, read in one
+    transaction."""
+    with db.read() as session:
+        user = account_repo.get_user(session=session, user_id=user_id)
+        assert user is not None
+        org = account_repo.get_organisation(session=session,
+                                            organisation_id=user.organisation_id)
+        assert org is not None
+    return user, org

@@ -11,17 +11,14 @@ from fastapi.responses import JSONResponse, RedirectResponse
 from starlette.concurrency import run_in_threadpool
 
 from dpflex.services import accounts
-from dpflex.storage import accounts as account_repo
-from dpflex.storage.clock import as_utc
-from dpflex.storage.models import UserRow
 
+from ..account_presenters import user_out
 from ..account_schemas import (
     OrganisationOut,
     PasswordChangeOut,
     PasswordIn,
     SessionIn,
     SessionOut,
-    UserOut,
 )
 from ..audit import actor_of, client_addr
 from ..auth.dependencies import SESSION_COOKIE, Reader, SessionHolder, check_same_origin
@@ -38,13 +35,6 @@ _SESSION_RESPONSES = {
 }
 
 
-def user_out(user: UserRow) -> UserOut:
-    created = as_utc(user.created_at)
-    assert created is not None
-    return UserOut(id=user.id, email=user.email, role=user.role,
-                   has_password=user.password_hash is not None, created_at=created)
-
-
 def _set_cookie(request: Request, response: Response, new: accounts.NewSession,
                 ttl_s: float) -> None:
     response.set_cookie(SESSION_COOKIE, new.token, max_age=int(ttl_s), path="/",
@@ -58,12 +48,7 @@ def _clear_cookie(request: Request, response: Response) -> None:
 
 def _session_out(db: DbDep, user_id: int, *, via: str, scope: str, csrf: str | None,
                  expires_at: datetime | None, key_id: str | None) -> SessionOut:
-    with db.read() as session:
-        user = account_repo.get_user(session=session, user_id=user_id)
-        assert user is not None
-        org = account_repo.get_organisation(session=session,
-                                            organisation_id=user.organisation_id)
-        assert org is not None
+    user, org = accounts.user_and_organisation(db, user_id)
     return SessionOut(user=user_out(user), organisation=OrganisationOut(id=org.id, name=org.name),
                       via=via, scope=scope, csrf_token=csrf,  # type: ignore[arg-type]
                       expires_at=expires_at, key_id=key_id)
