@@ -134,13 +134,17 @@ def set_budget(
     epsilon_per_day: float | None,
     delta: float | None = None,
     actor: Actor,
+    keep_epsilon: bool = False,
 ) -> OrganisationRow:
-    """Set the organisation's budget (and delta, when given); audited as
+    """Set the organisation's budget (and delta, when given); ``keep_epsilon``: keep the
+    budget it has (``epsilon_per_day`` is not used), change only delta. Audited as
     ``budget_changed`` by ``actor``."""
     with db.write() as session:
         org = release_repo.lock_organisation(session=session, organisation_id=organisation_id)
         if org is None:
             raise NotFoundError("organisation", organisation_id)
+        if keep_epsilon:
+            epsilon_per_day = org.privacy_budget_epsilon_per_day
         new_delta = float(org.privacy_delta) if delta is None else float(delta)
         check_budget_values(epsilon_per_day, new_delta)
         detail = {

@@ -7,7 +7,6 @@ from fastapi import APIRouter, Request
 
 from dpflex.services import compressor_defaults as compressor_service
 from dpflex.services import releases as service
-from dpflex.storage.models import OrganisationRow
 
 from ..audit import actor_of
 from ..auth.dependencies import Admin, Reader
@@ -59,22 +58,13 @@ def patch_organisation(
     body: OrganisationPatch, principal: Admin, request: Request, db: DbDep
 ) -> PrivacyBudgetOut:
     org_id = principal.organisation_id
-    with db.read() as session:
-        org = session.get(OrganisationRow, org_id)
-        assert org is not None
-        current = org.privacy_budget_epsilon_per_day
-    given = body.model_fields_set
-    epsilon = (
-        body.privacy_budget_epsilon_per_day
-        if ("privacy_budget_epsilon_per_day" in given)
-        else current
-    )
     service.set_budget(
         db,
         org_id,
-        epsilon_per_day=epsilon,
+        epsilon_per_day=body.privacy_budget_epsilon_per_day,
         delta=body.privacy_delta,
         actor=actor_of(principal, request),
+        keep_epsilon="privacy_budget_epsilon_per_day" not in body.model_fields_set,
     )
     return _budget(db, org_id)
 
