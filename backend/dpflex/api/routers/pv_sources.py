@@ -16,8 +16,8 @@ from dpflex.services import releases as release_service
 from ..audit import actor_of
 from ..auth.dependencies import Admin, Reader
 from ..deps import DbDep
+from ..release_presenters import ledger_body
 from ..schemas import ERROR_RESPONSES, MAX_ID
-from .releases import ledger_body
 
 router = APIRouter(prefix="/api/pv-sources", tags=["pv-sources"])
 
