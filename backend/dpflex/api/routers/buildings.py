@@ -13,12 +13,9 @@ from fastapi.responses import JSONResponse
 
 from dpflex.core.band_violations import band_violations
 from dpflex.core.errors import ConflictError, NotFoundError
-from dpflex.core.fleet import FLEET_NUMERIC_COLUMNS, FLEET_OPTIONAL_COLUMNS
 from dpflex.figures.building import building_trace_figure
 from dpflex.io.fleet_csv import BUILDING_ID_MAX_CHARS, BUILDING_ID_PATTERN
-from dpflex.storage import fleets as fleet_repo
-from dpflex.storage import runs as run_repo
-from dpflex.storage.models import RunStatus
+from dpflex.services import buildings as service
 
 from ..auth.dependencies import Reader
 from ..deps import DbDep, FleetId, RunId
@@ -66,63 +63,18 @@ BuildingIdPath = Annotated[
 def get_fleet_buildings(
     fleet_id: FleetId, principal: Reader, db: DbDep, limit: Limit = 50, offset: Offset = 0
 ) -> JSONResponse:
-    with db.read() as session:
-        fleet = fleet_repo.get_fleet(
-            session=session, fleet_id=fleet_id, organisation_id=principal.organisation_id
-        )
-        if fleet is None:
-            raise NotFoundError("fleet", fleet_id)
-        rows = fleet_repo.list_buildings(
-            session=session, fleet_id=fleet_id, limit=limit, offset=offset
-        )
-        total = fleet.n_buildings
-        buildings = [
-            {
-                "position": r.position,
-                "building_id": r.building_id,
-                **{c: getattr(r, c) for c in FLEET_NUMERIC_COLUMNS},
-                # optional: null where the fleet gives none (the organisation's default)
-                **{c: getattr(r, c) for c in FLEET_OPTIONAL_COLUMNS},
-            }
-            for r in rows
-        ]
+    page = service.fleet_buildings(db, fleet_id, principal.organisation_id, limit=limit,
+                                   offset=offset)
     return JSONResponse(
         {
             "fleet_id": fleet_id,
-            "total": total,
+            "total": page.total,
             "limit": limit,
             "offset": offset,
             "units": BUILDING_UNITS,
-            "buildings": buildings,
+            "buildings": page.buildings,
         }
     )
-
-
-def _succeeded_record(
-    db: DbDep, run_id: int, organisation_id: int
-) -> tuple[run_repo.BuildingRecord, np.ndarray | None, np.ndarray | None]:
-    """The run's per-building record and its fleet's band (None: the fleet was deleted or
-    changed since the run)."""
-    with db.read() as session:
-        run = run_repo.get_run(session=session, run_id=run_id, organisation_id=organisation_id)
-        if run is None:
-            raise NotFoundError("run", run_id)
-        if run.status != RunStatus.SUCCEEDED.value:
-            raise ConflictError(
-                f"run {run_id} is {run.status}: its building record exists once it has succeeded"
-            )
-        record = run_repo.get_building_record(session=session, run_id=run_id)
-        if record is None:  # pragma: no cover - written with the succeeded status
-            raise ConflictError(f"run {run_id} has no stored result")
-        lo = hi = None
-        if (
-            run.fleet_id is not None
-            and fleet_repo.get_fleet(session=session, fleet_id=run.fleet_id) is not None
-        ):
-            fleet = fleet_repo.load_fleet(session=session, fleet_id=run.fleet_id)
-            if list(fleet.building_id) == record.building_ids:
-                lo, hi = fleet.temp_min_c, fleet.temp_max_c
-    return record, lo, hi
 
 
 def step_hours(timestamps: list[str]) -> float:
@@ -147,7 +99,8 @@ def get_run_violations(
         Query(description="outside: only buildings that left their band; all: every building"),
     ] = "outside",
 ) -> JSONResponse:
-    record, lo, hi = _succeeded_record(db, run_id, principal.organisation_id)
+    got = service.run_buildings(db, run_id, principal.organisation_id)
+    record, lo, hi = got.record, got.temp_min_c, got.temp_max_c
     if lo is None or hi is None:
         raise ConflictError(
             f"run {run_id}'s fleet was deleted (or changed): its comfort bands are unknown"
@@ -202,7 +155,8 @@ def get_run_violations(
 def get_building_trace(
     run_id: RunId, building_id: BuildingIdPath, principal: Reader, db: DbDep
 ) -> JSONResponse:
-    record, lo, hi = _succeeded_record(db, run_id, principal.organisation_id)
+    got = service.run_buildings(db, run_id, principal.organisation_id)
+    record, lo, hi = got.record, got.temp_min_c, got.temp_max_c
     try:
         j = record.building_ids.index(building_id)
     except ValueError:
