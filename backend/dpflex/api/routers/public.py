@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import re
 from datetime import UTC, datetime
 from typing import Any
 
@@ -24,10 +23,7 @@ from fastapi.responses import JSONResponse, Response
 
 from dpflex.figures.public import public_reference_figure
 from dpflex.io.release_export import release_csv, release_document, scope_text
-from dpflex.services.tokens import token_hash
-from dpflex.storage import releases as release_repo
-from dpflex.storage.clock import as_utc
-from dpflex.storage.models import ReleaseRow
+from dpflex.services.public_releases import PublicRelease, public_release
 
 from ..deps import DbDep
 from ..errors import error_body
@@ -37,7 +33,6 @@ from .frontend import wants_page
 
 router = APIRouter(prefix=PUBLIC_RELEASES_PATH, tags=["public"])
 
-_TOKEN = re.compile(r"^[A-Za-z0-9_-]{20,100}$")
 PUBLIC_HEADERS = {"x-robots-tag": "noindex, nofollow, noarchive",
                   "referrer-policy": "no-referrer"}
 """Every public answer: not indexed, never sent on as a referrer."""
@@ -70,15 +65,6 @@ def _page_not_found(request: Request) -> Response:
     )
 
 
-def _find(db: DbDep, token: str) -> ReleaseRow | None:
-    if not _TOKEN.fullmatch(token):
-        return None
-    with db.read() as session:
-        return release_repo.active_release_by_token_hash(
-            session=session, token_hash=token_hash(token)
-        )
-
-
 def public_answer(
     request: Request, body: bytes, media_type: str, extra: dict[str, str] | None = None
 ) -> Response:
@@ -92,25 +78,19 @@ def public_answer(
     return Response(body, media_type=media_type, headers=headers)
 
 
-def _released_at(row: ReleaseRow) -> str:
-    created = as_utc(row.created_at)
-    assert created is not None
-    return created.isoformat()
-
-
-def document(row: ReleaseRow) -> dict[str, Any]:
+def document(row: PublicRelease) -> dict[str, Any]:
     return release_document(
         timestamps=row.timestamps,
         reference_kw=row.reference_kw,
         t_step_h=row.t_step_h,
         privacy=row.privacy,
-        released_at=_released_at(row),
+        released_at=row.released_at.isoformat(),
     )
 
 
 @router.get("/{token}.json", summary="A release's reference and privacy figures as JSON")
 def public_json(token: str, request: Request, db: DbDep) -> Response:
-    row = _find(db, token)
+    row = public_release(db, token)
     if row is None:
         return _not_found()
     body = json.dumps(document(row), allow_nan=False, separators=(",", ":")).encode()
@@ -119,7 +99,7 @@ def public_json(token: str, request: Request, db: DbDep) -> Response:
 
 @router.get("/{token}.csv", summary="A release's reference as CSV (timestamp, step, reference_kw)")
 def public_csv(token: str, request: Request, db: DbDep) -> Response:
-    row = _find(db, token)
+    row = public_release(db, token)
     if row is None:
         return _not_found()
     return public_answer(
@@ -138,10 +118,8 @@ def _steps(n: Any) -> str:
     return f"{n} step" if n == 1 else f"{n} steps"
 
 
-def _minute_utc(row: ReleaseRow) -> str:
-    created = as_utc(row.created_at)
-    assert created is not None
-    return created.strftime("%Y-%m-%d %H:%M UTC")
+def _minute_utc(row: PublicRelease) -> str:
+    return row.released_at.strftime("%Y-%m-%d %H:%M UTC")
 
 
 def _instant_utc(iso: str) -> str:
@@ -169,7 +147,7 @@ def _horizon_rows(guarantee: Any) -> list[tuple[str, str]]:
     return rows
 
 
-def page_html(row: ReleaseRow, token: str) -> str:
+def page_html(row: PublicRelease, token: str) -> str:
     p = row.privacy
     doc = document(row)
     figure = public_reference_figure(
@@ -240,7 +218,7 @@ def page_html(row: ReleaseRow, token: str) -> str:
 
 @router.get("/{token}", summary="A release's public page")
 def public_page(token: str, request: Request, db: DbDep) -> Response:
-    row = _find(db, token)
+    row = public_release(db, token)
     if row is None:
         return _page_not_found(request)
     return public_answer(request, page_html(row, token).encode(), "text/html; charset=utf-8")
