@@ -13,7 +13,6 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Path, Query, Request, Response
 from fastapi.responses import JSONResponse
 
-from dpflex.core.errors import ConflictError, NotFoundError
 from dpflex.figures import (
     RUN_FIGURES,
     CompareRow,
@@ -23,12 +22,9 @@ from dpflex.figures import (
     run_figure,
 )
 from dpflex.figures.live import live_tracking_figure, rmse_so_far_kw
+from dpflex.services import figures as figure_service
 from dpflex.services.compare import compare_runs
-from dpflex.services.figures import run_figure_input, stored_scale_kw
-from dpflex.storage import profiles as profile_repo
-from dpflex.storage import runs as run_repo
-from dpflex.storage.database import Database
-from dpflex.storage.models import RunStatus
+from dpflex.services.figures import stored_scale_kw
 
 from ..auth.dependencies import Reader
 from ..deps import DbDep, ProfileId, RunId
@@ -77,11 +73,12 @@ class _FigureCache:
         return item
 
 
-_CACHES: weakref.WeakKeyDictionary[Database, _FigureCache] = weakref.WeakKeyDictionary()
+_CACHES: weakref.WeakKeyDictionary[object, _FigureCache] = weakref.WeakKeyDictionary()
 _CACHES_LOCK = threading.Lock()
 
 
-def _cache(db: Database) -> _FigureCache:
+def _cache(db: object) -> _FigureCache:
+    """The cache of this database handle's figures."""
     with _CACHES_LOCK:
         cache = _CACHES.get(db)
         if cache is None:
@@ -91,20 +88,12 @@ def _cache(db: Database) -> _FigureCache:
 
 def _figures_json(db: DbDep, run_id: int, organisation_id: int, names: tuple[str, ...]
                   ) -> tuple[bytes, bytes]:
-    with db.read() as session:
-        run = run_repo.get_run(session=session, run_id=run_id, organisation_id=organisation_id)
-        if run is None:
-            raise NotFoundError("run", run_id)
-        if run.status != RunStatus.SUCCEEDED.value:
-            raise ConflictError(f"run {run_id} is {run.status}: its figures exist once it "
-                                "has succeeded")
-        key = (run_id, str(run.finished_at), run.fleet_id, names)
-        cached = _cache(db).get(key)
-        if cached is not None:
-            return cached
-        data = run_figure_input(session=session, run=run)
-    if data is None:  # pragma: no cover - the result is written with the succeeded status
-        raise ConflictError(f"run {run_id} has no stored result")
+    run = figure_service.figure_run(db, run_id, organisation_id)
+    key = (run_id, str(run.finished_at), run.fleet_id, names)
+    cached = _cache(db).get(key)
+    if cached is not None:
+        return cached
+    data = figure_service.figure_input(db, run)
     body = {"run_id": run_id, "band_from_fleet": data.temp_min_c is not None,
             "figures": {name: run_figure(data, name) for name in names}}
     raw = json.dumps(body, allow_nan=False, separators=(",", ":")).encode()
@@ -144,15 +133,11 @@ finds the figure cached when another request drew the same one meanwhile."""
 
 def _profile_figure_json(db: DbDep, profile_id: int, organisation_id: int
                          ) -> tuple[bytes, bytes]:
-    with db.read() as session:
-        row = profile_repo.get_profile(session=session, profile_id=profile_id,
-                                       organisation_id=organisation_id)
-        if row is None:
-            raise NotFoundError("profile", profile_id)
-        # a profile is never changed in place and ids are never reused; the content hash
-        # and the stamp still make a row that did change draw again
-        key = ("profile", profile_id, row.sha256, str(row.created_at), row.name)
-        title = profile_title(row.name, row.steps, row.t_step_h * 60.0)
+    row = figure_service.figure_profile(db, profile_id, organisation_id)
+    # a profile is never changed in place and ids are never reused; the content hash
+    # and the stamp still make a row that did change draw again
+    key = ("profile", profile_id, row.sha256, str(row.created_at), row.name)
+    title = profile_title(row.name, row.steps, row.t_step_h * 60.0)
     cached = _cache(db).get(key)
     if cached is not None:
         return cached
@@ -160,12 +145,7 @@ def _profile_figure_json(db: DbDep, profile_id: int, organisation_id: int
         cached = _cache(db).get(key)
         if cached is not None:
             return cached
-        try:
-            with db.read() as session:
-                stamps, pv, temp, ghi, base = profile_repo.load_profile_series(
-                    session=session, profile_id=profile_id)
-        except LookupError:  # deleted meanwhile
-            raise NotFoundError("profile", profile_id) from None
+        stamps, pv, temp, ghi, base = figure_service.profile_series(db, profile_id)
         figure = profile_figure(stamps, pv, temp, ghi, base, title=title)
         raw = json.dumps({"profile_id": profile_id, "figure": figure}, allow_nan=False,
                          separators=(",", ":")).encode()
@@ -221,22 +201,8 @@ def get_compare(
             summary="The tracking of a run so far (reference vs fleet power up to the last "
                     "finished step), while it runs")
 def get_run_live(run_id: RunId, principal: Reader, db: DbDep) -> JSONResponse:
-    with db.read() as session:
-        run = run_repo.get_run(session=session, run_id=run_id,
-                               organisation_id=principal.organisation_id)
-        if run is None:
-            raise NotFoundError("run", run_id)
-        status, steps = run.status, run.steps
-        live = run_repo.live_tracking(run)
-        if status == RunStatus.SUCCEEDED.value:  # all of it: the stored time series
-            result = run_repo.get_result(session=session, run_id=run_id,
-                                         columns=["timeseries"])
-            if result is not None:
-                ts = result.timeseries
-                live = {"steps_done": steps, "timestamp": list(ts["timestamp"]),
-                        "run_end": ts["timestamp"][-1],
-                        **{k: list(ts[k]) for k in ("reference_kw", "fleet_power_kw",
-                                                    "pv_kw")}}
+    tracked = figure_service.live_tracking(db, run_id, principal.organisation_id)
+    status, steps, live = tracked.status, tracked.steps, tracked.data
     empty: dict[str, Any] = {"timestamp": [], "reference_kw": [], "fleet_power_kw": [],
                              "pv_kw": [], "steps_done": 0, "run_end": None}
     data = live or empty
