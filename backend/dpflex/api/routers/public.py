@@ -13,7 +13,6 @@ so a revocation takes effect at once even behind a cache.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from datetime import UTC, datetime
 from typing import Any
@@ -28,14 +27,12 @@ from dpflex.services.public_releases import PublicRelease, public_release
 from ..deps import DbDep
 from ..errors import error_body
 from ..pages import render_page
+from ..public_answers import PUBLIC_HEADERS, public_answer
 from ..release_schemas import PUBLIC_RELEASES_PATH
 from .frontend import wants_page
 
 router = APIRouter(prefix=PUBLIC_RELEASES_PATH, tags=["public"])
 
-PUBLIC_HEADERS = {"x-robots-tag": "noindex, nofollow, noarchive",
-                  "referrer-policy": "no-referrer"}
-"""Every public answer: not indexed, never sent on as a referrer."""
 NOT_FOUND_DETAIL = "no such release (the link is wrong, or it was revoked)"
 
 
@@ -63,19 +60,6 @@ def _page_not_found(request: Request) -> Response:
         media_type="text/html; charset=utf-8",
         headers={**PUBLIC_HEADERS, "cache-control": "no-store"},
     )
-
-
-def public_answer(
-    request: Request, body: bytes, media_type: str, extra: dict[str, str] | None = None
-) -> Response:
-    """``body`` revalidated on every use (``no-cache`` with an ETag; 304 when it matches
-    ``If-None-Match``)."""
-    etag = f'"{hashlib.sha256(body).hexdigest()[:32]}"'
-    headers = {**PUBLIC_HEADERS, "cache-control": "public, no-cache", "etag": etag,
-               **(extra or {})}
-    if request.headers.get("if-none-match") == etag:
-        return Response(status_code=304, headers=headers)
-    return Response(body, media_type=media_type, headers=headers)
 
 
 def document(row: PublicRelease) -> dict[str, Any]:

@@ -33,11 +33,11 @@ from ..deps import DbDep, SettingsDep
 from ..errors import error_body
 from ..live_page import render_live_not_found, render_live_page
 from ..live_schemas import PUBLIC_LIVE_PATH
+from ..public_answers import PUBLIC_HEADERS, public_answer
 from ..sse import HEADERS as SSE_HEADERS
 from ..sse import MEDIA_TYPE as SSE_MEDIA_TYPE
 from ..sse import POLL_MIN_S, sse
 from .frontend import wants_page
-from .public import PUBLIC_HEADERS, public_answer
 
 router = APIRouter(prefix=PUBLIC_LIVE_PATH, tags=["public"])
 
