@@ -276,6 +276,15 @@ def test_the_event_stream_sends_each_step_as_it_is_decided(served):
         db.dispose()
 
 
+def _numbers(value: object) -> list[float]:
+    """Every number in a JSON document."""
+    if isinstance(value, dict):
+        return [x for v in value.values() for x in _numbers(v)]
+    if isinstance(value, list):
+        return [x for v in value for x in _numbers(v)]
+    return [float(value)] if isinstance(value, int | float) and not isinstance(value, bool) else []
+
+
 def test_the_public_link_shows_the_released_reference_and_follows_it(served):
     settings, srv, c = served
     world = make_world(c)
@@ -314,7 +323,9 @@ def test_the_public_link_shows_the_released_reference_and_follows_it(served):
     assert doc["privacy"]["epsilon_per_step"] == pytest.approx(
         doc["privacy"]["sensitivity_kw"] / doc["privacy"]["noise_scale_kw"])
     text = json.dumps(doc)
-    assert "pv_kw" not in text and "80.0" not in text and "fleet" not in text
+    assert "pv_kw" not in text and "fleet" not in text
+    # the meter's PV (80 kW) is nowhere in it (the released reference may come close to it)
+    assert 80.0 not in _numbers(doc)
     csv = anonymous.get(f"/public/live/{token}.csv")
     assert csv.text.splitlines() == ["timestamp,step,reference_kw",
                                      f"{t(0)},0,{released_kw!r}"]

@@ -517,10 +517,11 @@ def test_a_session_takes_the_organisations_compressor_defaults(db):  # noqa: F81
 
 @pytest.mark.parametrize("controller", ["greedy", "miqp"])
 def test_a_sessions_decisions_keep_every_minimum_on_and_off_time(db, controller):  # noqa: F811
-    """Compressor protection is a hard limit of live steps too (docs/model.md, Compressor
-    protection): a reference swinging from nothing to everything every step, with
-    30-minute minimums at 10-minute steps: no spell after a unit's first is shorter than
-    3 steps; without them the same session switches every step."""
+    """Compressor protection is a hard limit of live steps too
+    (docs/model.md, Compressor protection): a reference swinging from nothing to
+    everything every step, with 30-minute minimums at 10-minute steps: no spell after a
+    unit's first is shorter than 3 steps; without them the same session switches every
+    step."""
     from dpflex.core.compressor import spell_lengths_steps
     from dpflex.services.audit import Actor
     from dpflex.services.compressor_defaults import set_defaults
