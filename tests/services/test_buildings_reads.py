@@ -8,34 +8,12 @@ import pytest
 
 from dpflex.core.errors import ConflictError, NotFoundError
 from dpflex.core.fleet import FLEET_NUMERIC_COLUMNS, FLEET_OPTIONAL_COLUMNS
-from dpflex.services import accounts, datasets
 from dpflex.services import buildings as buildings_service
-from dpflex.services.audit import Actor
-from dpflex.storage import migrate
+from dpflex.services import datasets
 from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
-from dpflex.storage.database import Database
-from service_support import fleet_csv, profile_csv, sqlite_settings
-
-
-@pytest.fixture
-def settings(tmp_path):
-    s = sqlite_settings(tmp_path)
-    migrate.upgrade(s)
-    return s
-
-
-@pytest.fixture
-def db(settings):
-    database = Database.from_settings(settings)
-    yield database
-    database.dispose()
-
-
-def _actor(db: Database, org: str = "Acme") -> Actor:
-    user, _ = accounts.create_user(db, organisation=org, email=f"op@{org.lower()}.example",
-                                   role="operator", password=None, actor_name="setup")
-    return Actor(organisation_id=user.organisation_id, user_id=user.id, name=user.email)
+from service_fixtures import operator_actor as _actor
+from service_support import fleet_csv, profile_csv
 
 
 def _file(text: str) -> datasets.UploadedFile:
