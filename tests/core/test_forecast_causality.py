@@ -17,7 +17,12 @@ import pytest
 from dpflex.core.closed_loop import ClosedLoopResult, simulate_closed_loop
 from dpflex.core.controllers import ControlSpec
 from dpflex.core.fleet_gen import generate_fleet
-from dpflex.core.forecast import REALISTIC_FORECASTERS, UploadedForecast, build_forecaster
+from dpflex.core.forecast import (
+    REALISTIC_FORECASTERS,
+    SiteLocation,
+    UploadedForecast,
+    build_forecaster,
+)
 from dpflex.core.privacy import PrivacySpec, release_reference_kw
 from dpflex.core.profile import Profile
 from dpflex.scenarios.measured import measured_profile
@@ -72,8 +77,8 @@ def _uploaded(run: Profile, *, perturb_after_s: float | None = None) -> Uploaded
     return UploadedForecast(issued_a, np.array(target), pv_a, nan, nan.copy())
 
 
-def _run(forecast: str, controller: str, run: Profile, uploaded: UploadedForecast | None
-         ) -> ClosedLoopResult:
+def _run(forecast: str, controller: str, run: Profile, uploaded: UploadedForecast | None,
+         location: SiteLocation | None = None) -> ClosedLoopResult:
     history, _, noise = _inputs()
     fleet = generate_fleet(12, seed=3)
     spec = ControlSpec(controller=controller, horizon_steps=HORIZON, forecast=forecast)
@@ -81,17 +86,19 @@ def _run(forecast: str, controller: str, run: Profile, uploaded: UploadedForecas
               for c in ("pv_kw", "temp_outdoor_c", "ghi_w_m2")]
     forecaster = build_forecaster(forecast, actual_pv_kw=actual[0],
                                   actual_temp_outdoor_c=actual[1], actual_ghi_w_m2=actual[2],
-                                  horizon_steps=HORIZON, uploaded=uploaded)
+                                  horizon_steps=HORIZON, uploaded=uploaded,
+                                  location=location)
     return simulate_closed_loop(fleet, run, run.pv_kw - noise, spec.build(),
                                 forecaster=forecaster, noise_kw=noise, history=history)
 
 
-def _pair(forecast: str, controller: str) -> tuple[ClosedLoopResult, ClosedLoopResult]:
+def _pair(forecast: str, controller: str, location: SiteLocation | None = None
+          ) -> tuple[ClosedLoopResult, ClosedLoopResult]:
     _, run, _ = _inputs()
     t_m = run.timestamp[M].timestamp()
     changed = _perturbed(run, M)
-    return (_run(forecast, controller, run, _uploaded(run)),
-            _run(forecast, controller, changed, _uploaded(run, perturb_after_s=t_m)))
+    return (_run(forecast, controller, run, _uploaded(run), location),
+            _run(forecast, controller, changed, _uploaded(run, perturb_after_s=t_m), location))
 
 
 def _identical_through_m(a: ClosedLoopResult, b: ClosedLoopResult) -> bool:
@@ -110,6 +117,18 @@ def test_decisions_through_step_m_ignore_everything_after_t_m(forecast, controll
     # the perturbation is not vacuous: later decisions (or the plant) do change
     assert not np.array_equal(a.hvac_on, b.hvac_on) or not np.array_equal(
         a.temp_indoor_c, b.temp_indoor_c)
+
+
+def test_auto_at_the_pv_location_ignores_everything_after_t_m_too():
+    # with the location the night rule is on (night steps from public geometry only) and
+    # checks its premise on the measured past: the perturbation (PV > 0 at night from
+    # step m on) switches it off, but only after t_m
+    a, b = _pair("auto", "greedy", SiteLocation(39.742, -105.18))
+    assert _identical_through_m(a, b)
+    for name in ("pv_kw", "temp_outdoor_c", "ghi_w_m2", "margin_c"):
+        np.testing.assert_array_equal(getattr(a.forecasts, name)[: M + 1],
+                                      getattr(b.forecasts, name)[: M + 1])
+    assert not np.array_equal(a.forecasts.pv_kw, b.forecasts.pv_kw)
 
 
 @pytest.mark.parametrize("controller", ["greedy", "miqp"])

@@ -1,4 +1,5 @@
-"""``auto``: per lead, the candidate forecaster that did best on the run's own past.
+"""``auto``: per lead, the candidate forecaster that did best on the run's own past,
+never worse than persistence.
 
 At the start of step n (global index) every candidate (persistence, day-persistence,
 clearsky-persistence, ml once it has fitted a model, and the uploaded forecasts when the
@@ -25,41 +26,75 @@ its place:
   validated while their summed gain over persistence (sum of |e_persistence| - |e_rule|
   over every scored pair) exceeds ``gain_z`` times the root sum of squares of the paired
   gains. Otherwise (too little evidence, a tie, a loss) persistence.
+* the night rule (pv_kw and ghi_w_m2, only where the PV's location is known): a target
+  step during which the sun stays more than 6 degrees below the horizon (the public-
+  instant rule of the privacy release, :func:`dpflex.core.public_instants.public_instants`:
+  pvlib solar position at the step's instants, public geometry known ahead) is forecast
+  0. Neither PV nor GHI can be positive then: for an actual y <= 0 and persistence's
+  p >= 0, |p - y| - |0 - y| = p, a gain over persistence that is certain (and 0 is no
+  worse than any forecast >= 0). Its premise is checked on the run's own past: from the
+  origin after a night actual > 0 was measured (a meter offset, a wrong location,
+  smoothed data) the rule is off for that variable, and the manifest says when and why.
 * the budget: a validated pick moves the forecast used at lead h away from persistence
   by no more than the *realized* gain at that lead (sum of |e_persistence| - |e_used|
-  over the scored forecasts actually used) less the worst case of the used forecasts
-  not scored yet (|used - persistence| each, since |e_used| - |e_persistence| <=
-  |used - persistence| whatever the actual). Before anything has been used at a lead it
-  may move, once, by a stake of ``stake`` times persistence's window MAE. So, at every
-  lead and whatever the data, the run's summed absolute error exceeds persistence's by
-  at most that one stake: skill >= -stake / (persistence's summed error), and skill
-  < 0 only if the stake was lost. A forecaster can never guarantee skill >= 0 exactly
-  without being persistence: the first forecast that differs from it may be wrong.
+  over the scored forecasts actually used, night forecasts included) less the worst case
+  of the used forecasts not scored yet (|used - persistence| each, since |e_used| -
+  |e_persistence| <= |used - persistence| whatever the actual; a pending night forecast
+  counts 0 while the rule is on: its gain is certain), less a rounding guard of 1e-9 of
+  persistence's summed error there. pv_kw and ghi_w_m2 have no other seed: the first move
+  is paid by a realized night gain, none before it.
+
+What is guaranteed, at every lead h < ``horizon_steps`` and whatever the data (against
+persistence as the candidate forecasts it: the last value, clipped at 0 for PV and GHI):
+
+* pv_kw, ghi_w_m2 with a location, while every night actual is <= 0: summed |e_auto| <=
+  summed |e_persistence|, i.e. skill >= 0 exactly. At the last move o* from persistence
+  (other than by the night rule) its size d <= G - P (realized gain less pending worst
+  case); afterwards the pending forecasts lose at most P, the move at most d, and every
+  later forecast is persistence's or a night 0 (gain >= 0), so the final gain is >= 0.
+* pv_kw, ghi_w_m2 after the rule switched itself off: the excess is at most the sum of
+  min(persistence, actual) over the night forecasts whose actual was > 0 (their loss
+  |y| - |p - y| is at most that); they were all issued before the switch, at most h + 1
+  of them at lead h. The manifest gives the bound per lead.
+* pv_kw, ghi_w_m2 without a location: persistence exactly (skill 0): nothing certain
+  funds a move. This is the honest choice: any seed that is not certain can be lost.
+* temp_outdoor_c has no certain gain: before anything has been used at a lead it may
+  move, once, by a stake of ``stake`` times persistence's window MAE; so its summed
+  absolute error exceeds persistence's by at most that one stake: skill >= -stake /
+  (persistence's summed error), and < 0 only if the stake was lost.
 
 The settings were tuned on one case (NREL SERF, measured PV, 2016-09-11 to 09-13, 15-min
 steps, no history) and a development set, and checked on cases neither saw
 (tests/core/test_forecast_selection.py). With a history before the run its last
 ``REPLAY_DAYS`` are replayed once at the first step (each candidate forecasting from the
 past before each origin), so validation evidence exists from the run's first step (the
-replay neither spends the stake nor banks a realized gain: nothing replayed is used);
-without one, the run's first day is persistence.
+replay neither spends nor banks a realized gain: nothing replayed is used; the night
+rule's premise is checked on the whole history); without one, the run's first day is
+persistence and the night rule.
 """
 
 from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
+from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from ..public_instants import DEFAULT_SUN_BELOW_DEG, public_instants
 from .base import ForecastBlock, Forecaster, PastData, StepCalendar
+from .clearsky import SiteLocation
 
 FloatArray = npt.NDArray[np.float64]
 
 VARIABLES = ("pv_kw", "temp_outdoor_c", "ghi_w_m2")
+#: The variables that cannot be positive while the sun is well below the horizon.
+NIGHT_VARIABLES = ("pv_kw", "ghi_w_m2")
 PERSISTENCE = "persistence"
+#: What the manifest calls a forecast set to 0 by the night rule.
+NIGHT = "night-zero"
 #: The window: pairs whose target lies in the last this many hours before t_n [h] ...
 WINDOW_H = 12.0
 #: ... but at least this many steps (at 60-min steps: 6 h) [steps]. A candidate needs
@@ -74,9 +109,13 @@ Z = 1.0
 #: The rule's picks are validated at a lead once their summed gain over persistence
 #: exceeds this many times the root sum of squares of the paired gains [-].
 GAIN_Z = 1.0
-#: The one stake per variable and lead: before any realized gain, the forecast used may
-#: move from persistence by this share of persistence's window MAE, once [-].
+#: temp_outdoor_c only (it has no certain gain): the one stake per lead: before any
+#: realized gain, the forecast used may move from persistence by this share of
+#: persistence's window MAE, once [-]. pv_kw and ghi_w_m2 have no stake.
 STAKE = 0.01
+#: Rounding guard: a move is allowed only up to the budget less this share of
+#: persistence's summed error over the scored forecasts used at that lead [-].
+ROUNDING = 1e-9
 
 
 class _Scores:
@@ -120,10 +159,11 @@ class AutoForecaster:
     name = "auto"
     oracle = False
 
-    def __init__(self, candidates: Sequence[Forecaster], *, window_h: float = WINDOW_H,
-                 window_min_steps: int = WINDOW_MIN_STEPS, margin: float = MARGIN,
-                 z: float = Z, gain_z: float = GAIN_Z, stake: float = STAKE,
-                 horizon_steps: int = 6) -> None:
+    def __init__(  # noqa: PLR0913  the candidates, the rule's settings and the location
+            self, candidates: Sequence[Forecaster], *, window_h: float = WINDOW_H,
+            window_min_steps: int = WINDOW_MIN_STEPS, margin: float = MARGIN,
+            z: float = Z, gain_z: float = GAIN_Z, stake: float = STAKE,
+            horizon_steps: int = 6, location: SiteLocation | None = None) -> None:
         names = [c.name for c in candidates]
         if PERSISTENCE not in names:
             raise ValueError("auto needs persistence among its candidates")
@@ -136,8 +176,9 @@ class AutoForecaster:
         self.margin = float(margin)
         self.z = float(z)
         self.gain_z = float(gain_z)
-        self.stake = float(stake)
+        self.stake = float(stake)  # temp_outdoor_c only
         self.horizon_steps = max(1, int(horizon_steps))
+        self.location = location
         self.min_pairs = self.window_min_steps  # set from the calendar by start()
 
     def start(self, calendar: StepCalendar) -> None:
@@ -160,7 +201,20 @@ class AutoForecaster:
         self._out_issued = {v: np.full((calendar.steps, h), np.nan) for v in VARIABLES}
         self._out_gain = {v: np.zeros(h) for v in VARIABLES}
         self._rule_gain2 = {v: np.zeros(h) for v in VARIABLES}
+        self._out_abs_p = {v: np.zeros(h) for v in VARIABLES}  # sum |e_p|, scored used
         self._staked = {v: np.zeros(h, dtype=bool) for v in VARIABLES}
+        # the night rule: steps with the sun more than DEFAULT_SUN_BELOW_DEG below the
+        # horizon over the whole step (public geometry, known ahead), where the location
+        # is known; per variable on until a night actual > 0 is measured
+        self._night = night_steps(calendar, self.location)
+        self._night_on = dict.fromkeys(NIGHT_VARIABLES, self.location is not None)
+        self._night_off: dict[str, dict[str, Any]] = {}
+        self._checked = 0  # actuals of steps before this one were checked
+        self._night_used = {v: np.zeros((calendar.steps, h), dtype=bool)
+                            for v in NIGHT_VARIABLES}
+        self._night_gain = {v: np.zeros(h) for v in NIGHT_VARIABLES}
+        # sum of min(persistence, actual) over night forecasts whose actual was > 0
+        self._night_risk = {v: np.zeros(h) for v in NIGHT_VARIABLES}
 
     # -- candidates and scoring ----------------------------------------------------------
     def _valid(self, c: Forecaster) -> bool:
@@ -206,6 +260,11 @@ class AutoForecaster:
                 of = self._out_issued[v][o, h]
                 if not np.isnan(of):
                     self._out_gain[v][h] += abs(pf - actual) - abs(of - actual)
+                    self._out_abs_p[v][h] += abs(pf - actual)
+                    if v in self._night_used and self._night_used[v][o, h]:
+                        self._night_gain[v][h] += abs(pf - actual) - abs(of - actual)
+                        if actual > 0.0:
+                            self._night_risk[v][h] += min(pf, actual)
                 for c in self.names:
                     s = self._scores[(c, v)]
                     f = s.issued[o, h]
@@ -255,54 +314,98 @@ class AutoForecaster:
 
     def _step(self, past: PastData, n: int, horizon_steps: int) -> ForecastBlock:
         """Issue every candidate at origin n, apply the rule, and keep what it said."""
+        self._check_night(past, n)
         blocks = self._issue(past, n, horizon_steps)
         out = {v: np.asarray(getattr(blocks[PERSISTENCE], v), dtype=np.float64).copy()
                for v in VARIABLES}
-        p_index = self.names.index(PERSISTENCE)
         for v in VARIABLES:
             for h in range(out[v].shape[0]):
-                lead = min(h, self.horizon_steps - 1)
-                i, table = self._choose(v, lead)
-                values = getattr(blocks[self.names[i]], v)
-                rule = float(values[h]) if h < values.shape[0] else float(out[v][h])
-                if h < self.horizon_steps:
-                    self._rule_issued[v][n, h] = rule
-                pers = float(out[v][h])
-                acted, allowed, budget = p_index, 0.0, "not validated"
-                # beyond the scored leads nothing is validated: persistence
-                # replayed history origins (before the run) are validation only: what
-                # they would have used is never used, so it neither spends nor banks
-                in_run = n >= self._calendar.n_history
-                if (in_run and h < self.horizon_steps and i != p_index
-                        and self._validated(v, h)):
-                    allowed, budget = self._allowed(v, n, h)
-                    moved = float(np.clip(rule - pers, -allowed, allowed))
-                    if moved != 0.0:
-                        out[v][h] = pers + moved
-                        acted = i
-                        if budget == "stake":
-                            self._staked[v][h] = True
-                if in_run and h < self.horizon_steps:
-                    self._out_issued[v][n, h] = out[v][h]
-                if h < self.horizon_steps and n < self._calendar.steps:
-                    self._choices[v][n, h] = acted
-                self._last[v][h] = {
-                    "lead_steps": h, "at_run_step": n - self._calendar.n_history,
-                    "chosen": self.names[acted], "rule_choice": self.names[i],
-                    "rule_gain": float(self._rule_gain[v][lead]),
-                    "realized_gain": float(self._out_gain[v][lead]),
-                    "allowed_deviation": allowed, "budget": budget,
-                    "used_value": float(out[v][h]), "rule_value": rule,
-                    "persistence_value": pers, "candidates": table}
+                self._decide(v, n, h, blocks, out[v])
         return ForecastBlock(out["pv_kw"], out["temp_outdoor_c"], out["ghi_w_m2"])
+
+    def _decide(self, v: str, n: int, h: int, blocks: dict[str, ForecastBlock],
+                out: FloatArray) -> None:
+        """The forecast used for variable v at (n, h): persistence's (``out[h]`` on entry),
+        0 by the night rule, or moved toward the rule's pick within the budget."""
+        p_index = self.names.index(PERSISTENCE)
+        lead = min(h, self.horizon_steps - 1)
+        i, table = self._choose(v, lead)
+        values = getattr(blocks[self.names[i]], v)
+        rule = float(values[h]) if h < values.shape[0] else float(out[h])
+        scored_lead = h < self.horizon_steps
+        if scored_lead:
+            self._rule_issued[v][n, h] = rule
+        pers = float(out[h])
+        acted, allowed, budget = p_index, 0.0, "not validated"
+        # beyond the scored leads nothing is validated: persistence; replayed history
+        # origins (before the run) are validation only: what they would have used is never
+        # used, so it neither spends nor banks
+        in_run = n >= self._calendar.n_history
+        if in_run and scored_lead and self._night_applies(v, n + h):
+            # the target step is night: 0, which gains |persistence| over persistence
+            # whatever the actual <= 0 (and is no worse than any forecast >= 0)
+            out[h] = 0.0
+            budget = "night"
+            if pers != 0.0:  # a move from persistence (else persistence's own value)
+                acted = len(self.names)
+            self._night_used[v][n, h] = True
+        elif in_run and scored_lead and i != p_index and self._validated(v, h):
+            allowed, budget = self._allowed(v, n, h)
+            moved = float(np.clip(rule - pers, -allowed, allowed))
+            if moved != 0.0:
+                out[h] = pers + moved
+                acted = i
+                if budget == "stake":
+                    self._staked[v][h] = True
+        if in_run and scored_lead:
+            self._out_issued[v][n, h] = out[h]
+        if scored_lead and n < self._calendar.steps:
+            self._choices[v][n, h] = acted
+        self._last[v][h] = {
+            "lead_steps": h, "at_run_step": n - self._calendar.n_history,
+            "chosen": self._label(acted), "rule_choice": self.names[i],
+            "rule_gain": float(self._rule_gain[v][lead]),
+            "realized_gain": float(self._out_gain[v][lead]),
+            "allowed_deviation": allowed, "budget": budget,
+            "used_value": float(out[h]), "rule_value": rule,
+            "persistence_value": pers, "candidates": table}
+
+    def _label(self, index: int) -> str:
+        return NIGHT if index == len(self.names) else self.names[index]
+
+    # -- the night rule ------------------------------------------------------------------
+    def _night_applies(self, v: str, target: int) -> bool:
+        return (v in self._night_on and self._night_on[v] and target < self._night.shape[0]
+                and bool(self._night[target]))
+
+    def _check_night(self, past: PastData, n: int) -> None:
+        """The night rule's premise on the measured past (steps before n only): a night
+        actual > 0 (a meter offset, a misplaced location, smoothed data) turns the rule
+        off for that variable from origin n on."""
+        for t in range(self._checked, min(n, self._night.shape[0])):
+            if not self._night[t]:
+                continue
+            for v in NIGHT_VARIABLES:
+                actual = float(getattr(past, v)[t])
+                if self._night_on[v] and actual > 0.0:
+                    self._night_on[v] = False
+                    self._night_off[v] = {
+                        "at_run_step": t - self._calendar.n_history,
+                        "off_from_run_step": n - self._calendar.n_history,
+                        "actual": actual}
+        self._checked = max(self._checked, n)
 
     def _pending_exposure(self, v: str, n: int, h: int) -> float:
         """Worst-case loss of the forecasts used at lead h not scored yet (issued at
         n - h .. n - 1): sum of |used - persistence| [unit of v] (|e_used| - |e_p| is at
         most |used - persistence| whatever the actual)."""
-        used = self._out_issued[v][max(0, n - h):n, h]
-        pers = self._scores[(PERSISTENCE, v)].issued[max(0, n - h):n, h]
+        lo = max(0, n - h)
+        used = self._out_issued[v][lo:n, h]
+        pers = self._scores[(PERSISTENCE, v)].issued[lo:n, h]
         ok = ~np.isnan(used) & ~np.isnan(pers)
+        if v in self._night_on and self._night_on[v]:
+            # a night forecast (0) gains |persistence| whatever the actual <= 0: no risk
+            ok &= ~self._night_used[v][lo:n, h]
         return float(np.sum(np.abs(used[ok] - pers[ok])))
 
     def _allowed(self, v: str, n: int, h: int) -> tuple[float, str]:
@@ -312,7 +415,10 @@ class AutoForecaster:
         gain = float(self._out_gain[v][h])
         pending = self._pending_exposure(v, n, h)
         if gain > 0.0:
-            return max(gain - pending, 0.0), "realized gain"
+            guard = ROUNDING * float(self._out_abs_p[v][h])
+            return max(gain - pending - guard, 0.0), "realized gain"
+        if v in NIGHT_VARIABLES:  # no stake: nothing to move with before a certain gain
+            return 0.0, "no gain yet" if gain == 0.0 else "realized loss"
         if gain == 0.0 and pending == 0.0 and not self._staked[v][h]:
             s = self._scores[(PERSISTENCE, v)]
             pairs = len(s.pairs[h])
@@ -331,7 +437,7 @@ class AutoForecaster:
         """The candidate chosen at each run step (rows) and lead (columns)."""
         n0 = self._calendar.n_history
         ch = self._choices[variable][n0:]
-        return [[self.names[i] if i >= 0 else None for i in row] for row in ch]
+        return [[self._label(int(i)) if i >= 0 else None for i in row] for row in ch]
 
     def describe(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -341,68 +447,148 @@ class AutoForecaster:
             "window_steps": getattr(self, "_window", None),
             "min_pairs": getattr(self, "min_pairs", None), "z": self.z,
             "margin": self.margin, "history_replayed_days": REPLAY_DAYS,
-            "gain_z": self.gain_z, "stake": self.stake,
-            "method": "per variable and lead, at every step: the candidate whose MAE over "
-            "the informative (origin, lead) pairs with targets in the last "
-            f"{self.window_h:g} h (at least {self.window_min_steps} steps; a whole window "
-            "of them needed) is below persistence's on the same pairs by more than "
-            f"{self.margin:g}, whose mean paired difference lies {self.z:g} standard errors "
-            "below 0 and whose MAE over all scored pairs is below persistence's (the lowest "
-            "ratio wins). The rule's pick is used only while its picks have gained over "
-            f"persistence at that lead by more than {self.gain_z:g} root sum of squares of "
-            "the paired gains, and then moves the forecast from persistence by no more than "
-            "the realized gain of the forecasts used at that lead, less the worst case of "
-            f"those not scored yet (once, before any gain: a stake of {self.stake:g} "
-            "persistence's window MAE); persistence otherwise, so the realized excess error "
-            "over persistence at a lead is at most that one stake. Pairs are scored only "
-            "once their target is measured; with a history its last "
-            f"{REPLAY_DAYS} days are replayed first (validation only).",
+            "gain_z": self.gain_z, "stake_temp_outdoor_c": self.stake,
+            "method": self._method(),
+            "night_rule": self._night_record(),
+            "guarantee": {v: self._guarantee(v) for v in VARIABLES},
         }
         if not hasattr(self, "_calendar"):
             return out
-        n0 = self._calendar.n_history
-        selection: dict[str, Any] = {}
-        for v in VARIABLES:
-            ch = self._choices[v][n0:]
-            issued = ch[ch >= 0]
-            share = {c: (float(np.mean(issued == i)) if issued.size else 0.0)
-                     for i, c in enumerate(self.names)}
-            by_lead = []
-            for h in range(ch.shape[1]):
-                col = ch[:, h][ch[:, h] >= 0]
-                by_lead.append({c: (float(np.mean(col == i)) if col.size else 0.0)
-                                for i, c in enumerate(self.names)})
-            final = []
-            for _, row in sorted(self._last[v].items()):
-                chosen = next(t for t in row["candidates"] if t["candidate"] == row["chosen"])
-                pers = next(t for t in row["candidates"] if t["candidate"] == PERSISTENCE)
-                final.append({
-                    "lead_steps": row["lead_steps"], "at_run_step": row["at_run_step"],
-                    "chosen": row["chosen"],
-                    "validation_mae": chosen["mae"],
-                    "persistence_validation_mae": chosen["mae_persistence_same_pairs"],
-                    "scored_pairs": chosen["scored_pairs"],
-                    "persistence_scored_pairs": pers["scored_pairs"],
-                    "rule_choice": row["rule_choice"],
-                    "rule_gain": row["rule_gain"],
-                    "realized_gain": row["realized_gain"],
-                    "allowed_deviation": row["allowed_deviation"],
-                    "budget": row["budget"],
-                    "why": _why(row, chosen, self.min_pairs, self.margin),
-                    "candidates": row["candidates"],
-                })
-            selection[v] = {"share_of_steps": share, "share_of_steps_by_lead": by_lead,
-                            "latest_choice": final}
-        out["selection"] = selection
+        out["selection"] = {v: self._selection(v) for v in VARIABLES}
         out["unit"] = {"pv_kw": "kW", "temp_outdoor_c": "°C", "ghi_w_m2": "W/m2"}
         out["candidate_settings"] = {c.name: c.describe() for c in self.candidates
                                      if c.name != PERSISTENCE}
         return out
 
+    def _method(self) -> str:
+        return (
+            "per variable and lead, at every step: the candidate whose MAE over the "
+            f"informative (origin, lead) pairs with targets in the last {self.window_h:g} h "
+            f"(at least {self.window_min_steps} steps; a whole window of them needed) is "
+            f"below persistence's on the same pairs by more than {self.margin:g}, whose mean "
+            f"paired difference lies {self.z:g} standard errors below 0 and whose MAE over "
+            "all scored pairs is below persistence's (the lowest ratio wins). The rule's "
+            "pick is used only while its picks have gained over persistence at that lead by "
+            f"more than {self.gain_z:g} root sum of squares of the paired gains, and then "
+            "moves the forecast from persistence by no more than the realized gain of the "
+            "forecasts used at that lead, less the worst case of those not scored yet; "
+            "persistence otherwise. pv_kw and ghi_w_m2: where the PV's location is known, "
+            "a target step with the sun more than "
+            f"{DEFAULT_SUN_BELOW_DEG:g} degrees below the horizon over the whole step is "
+            "forecast 0 (night rule), whose gain over persistence is certain while night "
+            "actuals are <= 0: it is what first funds a move; no stake. temp_outdoor_c: "
+            f"once, before any gain, a stake of {self.stake:g} persistence's window MAE. "
+            "Pairs are scored only once their target is measured; with a history its last "
+            f"{REPLAY_DAYS} days are replayed first (validation only).")
+
+    def _night_record(self) -> dict[str, Any]:
+        loc = self.location
+        out: dict[str, Any] = {
+            "location": None if loc is None else {"latitude": loc.latitude_deg,
+                                                  "longitude": loc.longitude_deg},
+            "sun_below_deg": DEFAULT_SUN_BELOW_DEG,
+            "rule": "pv_kw and ghi_w_m2 of a target step during which the sun (pvlib solar "
+            "position, apparent elevation, the public-instant rule of the privacy release) "
+            f"stays more than {DEFAULT_SUN_BELOW_DEG:g} degrees below the horizon are "
+            "forecast 0; the rule is off for a variable from the step after a night actual "
+            "> 0 was measured, and off altogether without a location",
+        }
+        if not hasattr(self, "_calendar"):
+            return out
+        n0 = self._calendar.n_history
+        out["night_steps_in_run"] = int(np.count_nonzero(self._night[n0:]))
+        out["status"] = {v: ("no location" if loc is None
+                             else "on" if self._night_on[v] else "switched off")
+                         for v in NIGHT_VARIABLES}
+        out["switched_off"] = {v: self._night_off[v] for v in NIGHT_VARIABLES
+                               if v in self._night_off}
+        out["realized_night_gain_by_lead"] = {v: [float(g) for g in self._night_gain[v]]
+                                              for v in NIGHT_VARIABLES}
+        out["night_loss_bound_by_lead"] = {v: [float(b) for b in self._night_risk[v]]
+                                           for v in NIGHT_VARIABLES}
+        return out
+
+    def _guarantee(self, v: str) -> str:
+        """What is guaranteed for variable v, in words (module docstring)."""
+        if v not in NIGHT_VARIABLES:
+            return ("at every lead the summed absolute error exceeds persistence's by at "
+                    f"most one stake ({self.stake:g} x persistence's window MAE at that "
+                    "lead): skill >= -stake x MAE_window / sum |e_persistence|, < 0 only if "
+                    "the stake was lost")
+        if self.location is None:
+            return ("persistence exactly: without the PV's location there is no night rule, "
+                    "so no certain gain to fund a move (skill 0 at every lead)")
+        if not hasattr(self, "_calendar") or self._night_on[v]:
+            return ("skill >= 0 exactly at every lead: the summed absolute error is at most "
+                    "persistence's, since every move from persistence is funded by realized "
+                    "gains, first of all the night rule's, certain while night actuals are "
+                    "<= 0 (every night actual measured in this run was)")
+        off = self._night_off[v]
+        return (f"the night rule was switched off from run step {off['off_from_run_step']} "
+                f"(a night actual of {off['actual']:.4g} > 0 at run step "
+                f"{off['at_run_step']}): at lead h the summed absolute error exceeds "
+                "persistence's by at most the sum of min(persistence, actual) over the "
+                "night forecasts whose actual was > 0 (at most h + 1, all issued before "
+                "the switch; night_loss_bound_by_lead)")
+
+    def _selection(self, v: str) -> dict[str, Any]:
+        n0 = self._calendar.n_history
+        ch = self._choices[v][n0:]
+        labels = [*self.names, NIGHT] if v in NIGHT_VARIABLES else list(self.names)
+        issued = ch[ch >= 0]
+        share = {c: (float(np.mean(issued == i)) if issued.size else 0.0)
+                 for i, c in enumerate(labels)}
+        by_lead = []
+        for h in range(ch.shape[1]):
+            col = ch[:, h][ch[:, h] >= 0]
+            by_lead.append({c: (float(np.mean(col == i)) if col.size else 0.0)
+                            for i, c in enumerate(labels)})
+        final = []
+        for _, row in sorted(self._last[v].items()):
+            table = row["candidates"]
+            pers = next(t for t in table if t["candidate"] == PERSISTENCE)
+            chosen = next((t for t in table if t["candidate"] == row["chosen"]), pers)
+            final.append({
+                "lead_steps": row["lead_steps"], "at_run_step": row["at_run_step"],
+                "chosen": row["chosen"],
+                "validation_mae": chosen["mae"],
+                "persistence_validation_mae": chosen["mae_persistence_same_pairs"],
+                "scored_pairs": chosen["scored_pairs"],
+                "persistence_scored_pairs": pers["scored_pairs"],
+                "rule_choice": row["rule_choice"],
+                "rule_gain": row["rule_gain"],
+                "realized_gain": row["realized_gain"],
+                "allowed_deviation": row["allowed_deviation"],
+                "budget": row["budget"],
+                "why": _why(row, chosen, self.min_pairs, self.margin),
+                "candidates": table,
+            })
+        return {"share_of_steps": share, "share_of_steps_by_lead": by_lead,
+                "latest_choice": final}
+
+
+def night_steps(calendar: StepCalendar, location: SiteLocation | None) -> npt.NDArray[np.bool_]:
+    """Per global step: the sun stays more than DEFAULT_SUN_BELOW_DEG below the horizon
+    over the whole step at ``location`` (:func:`dpflex.core.public_instants.public_instants`,
+    public geometry only); all False without a location."""
+    if location is None or calendar.steps == 0:
+        return np.zeros(calendar.steps, dtype=np.bool_)
+    starts = [datetime.fromtimestamp(float(t), UTC) for t in calendar.t_s]
+    return public_instants(starts, location.latitude_deg, location.longitude_deg,
+                           t_step_h=calendar.t_step_h)
+
 
 def _why(row: dict[str, Any], chosen: dict[str, Any], min_pairs: int, margin: float) -> str:
     gain = f"{row['rule_gain']:.4g}"
     realized = f"{row['realized_gain']:.4g}"
+    if row["budget"] == "night" and row["chosen"] != NIGHT:
+        return ("persistence (0 already): the target step is night (the sun more than "
+                f"{DEFAULT_SUN_BELOW_DEG:g} degrees below the horizon over the whole step)")
+    if row["chosen"] == NIGHT:
+        return (f"0: the target step is night (the sun more than {DEFAULT_SUN_BELOW_DEG:g} "
+                "degrees below the horizon over the whole step), where persistence said "
+                f"{row['persistence_value']:.4g}; a gain over persistence whatever the "
+                "actual <= 0")
     if row["chosen"] != PERSISTENCE:
         return (f"validation MAE {chosen['mae']:.4g} below persistence's "
                 f"{chosen['mae_persistence_same_pairs']:.4g} by more than {margin:g} on "

@@ -51,7 +51,7 @@ def build_forecaster(
             MlForecaster(horizon_steps=horizon_steps, location=location)]
         if uploaded is not None:
             candidates.append(UploadedForecaster(uploaded, source=uploaded_source))
-        return AutoForecaster(candidates, horizon_steps=horizon_steps)
+        return AutoForecaster(candidates, horizon_steps=horizon_steps, location=location)
     if name == "persistence":
         return PersistenceForecaster()
     if name == "day-persistence":
