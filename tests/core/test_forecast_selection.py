@@ -374,6 +374,12 @@ def test_built_by_name_its_candidates_are_the_realistic_ones_and_uploaded_only_i
     f = build_forecaster("auto", actual_pv_kw=z, actual_temp_outdoor_c=z, actual_ghi_w_m2=z,
                          horizon_steps=H, uploaded=up)
     assert f.describe()["candidates"][-1] == "uploaded"
+    # the location reaches the night rule (and clear sky)
+    f = build_forecaster("auto", actual_pv_kw=z, actual_temp_outdoor_c=z, actual_ghi_w_m2=z,
+                         horizon_steps=H, location=GOLDEN)
+    d = f.describe()
+    assert d["night_rule"]["location"] == {"latitude": 39.742, "longitude": -105.18}
+    assert {getattr(c, "location", GOLDEN) for c in f.candidates} == {GOLDEN}
 
 
 # -- the night rule: the certain gain that funds every PV and GHI move --------------------------
@@ -530,12 +536,19 @@ def test_when_every_move_from_persistence_is_wrong_auto_still_never_loses(seed):
     fc, y, adversary = _adversarial_run(f, cal, seed)
     for auto, persistence in _sums_by_lead(fc, y):
         assert auto <= persistence, (auto, persistence)
-    # not vacuous: auto did move from persistence by day and was punished for it
+    # not vacuous: auto did move from persistence by day, and nearly every move lost its
+    # whole size (the others: moves of both signs at one target, or the step before dusk)
     night = night_steps(cal, GOLDEN)
     pers = _persistence_of(y)
-    moved = sum(int(np.sum((fc[: cal.steps - h, h] != pers[: cal.steps - h])
-                           & ~night[h:])) for h in range(H))
-    assert moved > 0 and adversary.punished > 0
+    moves = lost = 0
+    for h in range(H):
+        k = np.arange(cal.steps - h)
+        moved = k[(fc[k, h] != pers[k]) & ~night[k + h]]
+        size = np.abs(fc[moved, h] - pers[moved])
+        loss = np.abs(fc[moved, h] - y[moved + h]) - np.abs(pers[moved] - y[moved + h])
+        moves += moved.size
+        lost += int(np.sum(loss >= size - 1e-9))
+    assert moves > 50 and lost >= 0.9 * moves and adversary.punished > 0
 
 
 class _StakeMutant(AutoForecaster):
@@ -785,3 +798,9 @@ def test_a_default_run_manifest_says_auto_chose_what_per_lead_and_why():
         assert {"validation_mae", "persistence_validation_mae", "scored_pairs",
                 "rule_choice", "rule_gain", "why"} <= set(r)
     assert set(fc["settings"]["selection"]) == {"pv_kw", "temp_outdoor_c", "ghi_w_m2"}
+    # what is guaranteed, per variable, and the night rule's state (this run is given no
+    # location: PV and GHI are persistence exactly)
+    assert fc["settings"]["night_rule"]["status"] == {"pv_kw": "no location",
+                                                     "ghi_w_m2": "no location"}
+    assert fc["settings"]["guarantee"]["pv_kw"].startswith("persistence exactly")
+    assert "one stake" in fc["settings"]["guarantee"]["temp_outdoor_c"]

@@ -345,7 +345,7 @@ class AutoForecaster:
             # the target step is night: 0, which gains |persistence| over persistence
             # whatever the actual <= 0 (and is no worse than any forecast >= 0)
             out[h] = 0.0
-            budget = "night"
+            allowed, budget = abs(pers), "night"  # the move made: certain to gain it
             if pers != 0.0:  # a move from persistence (else persistence's own value)
                 acted = len(self.names)
             self._night_used[v][n, h] = True
