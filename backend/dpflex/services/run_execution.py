@@ -133,7 +133,9 @@ def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the wor
     ``compressor.defaults`` says which applied).
 
     ``history`` (measured steps before the run), ``uploaded`` (the operator's forecasts)
-    and ``location`` (of the PV, for pvlib's clear sky) inform the forecaster only.
+    and ``location`` (of the PV, for pvlib's clear sky and ``auto``'s night rule) inform
+    the forecaster only; without ``location`` the forecaster is told ``public_location``
+    (the PV source's site: a run and a live session at one site forecast alike).
 
     ``public_location`` (latitude, longitude) [deg] of the PV source makes the steps with
     the sun more than 6 degrees below the horizon public (``docs/privacy.md``): released
@@ -151,6 +153,8 @@ def execute_run(  # noqa: PLR0913  the run's specs, its data sources and the wor
     accounting = privacy_accounting(privacy, profile.steps, profile.t_step_h, public=public,
                                     steps_per_day_private=per_day_private)
     release = release_reference_kw(privacy, profile.pv_kw, public=public)
+    if location is None and public_location is not None:
+        location = SiteLocation(*public_location)
     forecaster = _forecaster(control, profile, history, uploaded, uploaded_source, location)
     org = organisation_compressor or CompressorDefaults()
     default_on = resolve_default(control.min_on_minutes_default, org.min_on_minutes)
