@@ -52,16 +52,17 @@ def _lint_imports(config: Path) -> tuple[int, str]:
 def test_the_import_contracts_hold():
     code, report = _lint_imports(ROOT / "pyproject.toml")
     assert code == 0, report
-    assert "Contracts: 8 kept, 0 broken." in report, report
+    assert "Contracts: 10 kept, 0 broken." in report, report
 
 
-@pytest.fixture
-def broken_figures(tmp_path, monkeypatch):
-    """A copy of the package whose figures read storage inside a function."""
+def _broken_copy(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, module: str, code: str
+                 ) -> Path:
+    """A copy of the package (and pyproject.toml) whose ``module`` (a path under
+    dpflex/) ends with ``code``, importable in place of the package."""
     copy = tmp_path / "backend" / "dpflex"
     shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    with (copy / "figures" / "style.py").open("a", encoding="utf-8") as f:
-        f.write("\n\ndef _load():\n    from dpflex.storage import runs  # noqa: F401\n")
+    with (copy / module).open("a", encoding="utf-8") as f:
+        f.write(code)
     shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
     monkeypatch.syspath_prepend(str(tmp_path / "backend"))
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(tmp_path / "backend"),
@@ -71,10 +72,35 @@ def broken_figures(tmp_path, monkeypatch):
     return tmp_path
 
 
+@pytest.fixture
+def broken_figures(tmp_path, monkeypatch):
+    """A copy of the package whose figures read storage inside a function."""
+    return _broken_copy(tmp_path, monkeypatch, "figures/style.py",
+                        "\n\ndef _load():\n    from dpflex.storage import runs  # noqa: F401\n")
+
+
 def test_the_contracts_see_an_import_inside_a_function(broken_figures):
     code, report = _lint_imports(broken_figures / "pyproject.toml")
     assert code == 1
     assert "dpflex.figures.style -> dpflex.storage.runs" in report, report
+
+
+def test_a_router_that_imports_storage_breaks_a_contract(tmp_path, monkeypatch):
+    copy = _broken_copy(tmp_path, monkeypatch, "api/routers/meta.py",
+                        "\nfrom dpflex.storage.database import Database  # noqa: F401,E402\n")
+    code, report = _lint_imports(copy / "pyproject.toml")
+    assert code == 1
+    assert "the routers import no storage: they call the services BROKEN" in report, report
+    assert "dpflex.api.routers.meta -> dpflex.storage.database" in report, report
+
+
+def test_a_router_that_imports_another_router_breaks_a_contract(tmp_path, monkeypatch):
+    copy = _broken_copy(tmp_path, monkeypatch, "api/routers/public.py",
+                        "\nfrom .frontend import mount_frontend  # noqa: F401,E402\n")
+    code, report = _lint_imports(copy / "pyproject.toml")
+    assert code == 1
+    assert "the routers are independent of each other BROKEN" in report, report
+    assert "dpflex.api.routers.public -> dpflex.api.routers.frontend" in report, report
 
 
 def test_the_release_service_lives_in_services_and_its_routers_stay_thin():

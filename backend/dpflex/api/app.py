@@ -13,12 +13,14 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from functools import partial
 
 from fastapi import FastAPI
 from starlette.concurrency import run_in_threadpool
 
 from dpflex import __version__
 from dpflex.config import Settings, get_settings
+from dpflex.services.health import database_state
 from dpflex.storage.database import Database
 from dpflex.storage.schema_version import check_current_within
 from dpflex.worker.queue import RunQueue
@@ -92,7 +94,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             worker.start()
         app.state.db, app.state.queue, app.state.worker = db, queue, worker
         app.state.health = HealthChecker(
-            db, queue, write_wait_s=settings.health_timeout_s * 2 / 3)
+            partial(database_state, db, write_wait_s=settings.health_timeout_s * 2 / 3),
+            queue)
         pages.warm_plotly_js()
         try:
             yield

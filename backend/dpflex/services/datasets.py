@@ -19,7 +19,7 @@ import hashlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import datetime
-from typing import Generic, TypeVar
+from typing import Generic, TypeAlias, TypeVar
 
 from sqlalchemy.orm import Session
 
@@ -39,7 +39,7 @@ from dpflex.storage import live_sessions as live_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import pv_sources as source_repo
 from dpflex.storage import runs as run_repo
-from dpflex.storage.clock import utcnow
+from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import FleetRow, ProfileForecastRow, ProfileRow
 
@@ -47,6 +47,10 @@ from .audit import Actor, record
 from .quotas import check_upload
 
 Row = TypeVar("Row", FleetRow, ProfileRow)
+FleetRecord: TypeAlias = FleetRow
+"""A stored fleet as the service answers it (:func:`get_fleet`, :attr:`Stored.row`)."""
+ProfileRecord: TypeAlias = ProfileRow
+"""A stored profile as the service answers it (:func:`get_profile`, :attr:`Stored.row`)."""
 
 
 @dataclass(frozen=True)
@@ -293,6 +297,29 @@ def get_forecast(db: Database, organisation_id: int, profile_id: int) -> Profile
     if row is None:
         raise NotFoundError("forecast of profile", profile_id)
     return row
+
+
+@dataclass(frozen=True)
+class ForecastRecord:
+    """What is known of a profile's stored forecast without reading its rows
+    (``created_at``: when it was uploaded, UTC)."""
+
+    profile_id: int
+    rows: int
+    file_name: str | None
+    sha256: str
+    issued_first: str
+    issued_last: str
+    created_at: datetime
+
+
+def forecast_record(row: ProfileForecastRow) -> ForecastRecord:
+    """The record of :func:`store_forecast`'s or :func:`get_forecast`'s answer."""
+    created = as_utc(row.created_at)
+    assert created is not None
+    return ForecastRecord(profile_id=row.profile_id, rows=row.rows, file_name=row.file_name,
+                          sha256=row.sha256, issued_first=row.issued_first,
+                          issued_last=row.issued_last, created_at=created)
 
 
 @dataclass(frozen=True)

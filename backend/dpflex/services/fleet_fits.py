@@ -12,7 +12,7 @@ import logging
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeAlias
 
 from dpflex.config import Settings
 from dpflex.core.errors import InvalidParameterError, NotFoundError
@@ -34,6 +34,10 @@ log = logging.getLogger(__name__)
 
 #: The progress is written at most this often [s] (and after the last building).
 PROGRESS_EVERY_S = 1.0
+
+
+FitJob: TypeAlias = FleetFitRow
+"""A stored fit job as the service answers it (:func:`create_fit`, :func:`get_fit`)."""
 
 
 class FitEnqueuer(Protocol):

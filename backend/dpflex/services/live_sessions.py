@@ -58,6 +58,11 @@ MAX_SPEED = 10_000.0
 """Fastest simulated clock [x wall]."""
 MAX_COMMAND_TTL_S = 24 * 3600.0
 LIVE_FORECASTS_REFUSED = ("perfect", "uploaded")
+SESSION_ENDED = (LiveSessionStatus.STOPPED.value, LiveSessionStatus.BUDGET_EXHAUSTED.value,
+                 LiveSessionStatus.FAILED.value)
+"""The statuses of a session that decides no more steps."""
+STEP_DECIDING = LiveStepStatus.DECIDING.value
+"""A step claimed by a worker and not yet settled (decided, missed or failed)."""
 
 
 def _utc(t: datetime, parameter: str) -> datetime:

@@ -14,7 +14,7 @@ import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timedelta
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeAlias
 
 import numpy as np
 from sqlalchemy.orm import Session
@@ -35,7 +35,7 @@ from dpflex.storage import forecasts as forecast_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import pv_sources as source_repo
 from dpflex.storage import runs as run_repo
-from dpflex.storage.clock import utcnow
+from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import ProfileRow, RunRow, RunStatus
 from dpflex.storage.runs import BuildingRecord
@@ -271,6 +271,20 @@ class RunView:
 
     row: RunRow
     site_utc_offset_minutes: int | None
+
+
+RunRecord: TypeAlias = RunRow
+"""A stored run as the service answers it (:func:`get_run`, :attr:`RunView.row`)."""
+
+
+def elapsed_s(row: RunRecord) -> float | None:
+    """How long the run has run [s, >= 0]: from its start to its end, or to now while it
+    runs; None before it started."""
+    started = as_utc(row.started_at)
+    if started is None:
+        return None
+    end = as_utc(row.finished_at) or utcnow()
+    return max(0.0, (end - started).total_seconds())
 
 
 def site_offsets(session: Session, rows: Sequence[RunRow]) -> dict[int, int | None]:

@@ -10,7 +10,6 @@ from fastapi.responses import PlainTextResponse
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
-from dpflex.config import Settings
 from dpflex.core.errors import InvalidFleetError, InvalidParameterError
 from dpflex.core.fleet import FLEET_COLUMNS, FLEET_NUMERIC_COLUMNS, FLEET_OPTIONAL_COLUMNS
 from dpflex.core.run_lifecycle import RunStatus
@@ -20,10 +19,7 @@ from dpflex.io.fleet_csv import (
     fleet_to_csv,
 )
 from dpflex.services import datasets
-from dpflex.services.audit import Actor
-from dpflex.services.fleet_fits import FitRequest, create_fit, get_fit
-from dpflex.storage.database import Database
-from dpflex.storage.models import FleetFitRow
+from dpflex.services.fleet_fits import FitJob, FitRequest, create_fit, get_fit
 
 from ..audit import actor_of
 from ..auth.dependencies import Operator, Reader
@@ -31,7 +27,7 @@ from ..deps import DbDep, FleetId, QueueDep, SettingsDep
 from ..errors import UnsupportedMediaTypeError
 from ..presenters import duplicate_out, fleet_out
 from ..schemas import ERROR_RESPONSES, MAX_ID, FleetOut
-from ..uploads import MAX_NAME_CHARS, Upload, read_upload
+from ..uploads import MAX_NAME_CHARS, read_upload
 
 router = APIRouter(prefix="/api/fleets", tags=["fleets"])
 
@@ -66,8 +62,7 @@ UPLOAD_OPENAPI: dict[str, Any] = {
 }
 
 
-def _store(db: Database, settings: Settings, upload: Upload, actor: Actor) -> FleetOut:
-    stored = datasets.store_fleet(db, settings, actor, upload.file)
+def _stored_out(stored: datasets.Stored[datasets.FleetRecord]) -> FleetOut:
     out = fleet_out(stored.row)
     out.duplicate_of = duplicate_out("fleet", stored.duplicate_of, stored.row.id)
     return out
@@ -80,7 +75,9 @@ async def create_fleet(request: Request, principal: Operator, db: DbDep,
     upload = await read_upload(request, rows_key="buildings",
                                columns=FLEET_COLUMNS + FLEET_OPTIONAL_COLUMNS,
                                error=InvalidFleetError, default_name="fleet")
-    return await run_in_threadpool(_store, db, settings, upload, actor_of(principal, request))
+    actor = actor_of(principal, request)
+    return await run_in_threadpool(
+        lambda: _stored_out(datasets.store_fleet(db, settings, actor, upload.file)))
 
 
 FIT_OPENAPI: dict[str, Any] = {
@@ -122,7 +119,7 @@ def _form_number(form: Any, field: str, *, integer: bool = False) -> float | Non
     return number
 
 
-def fit_out(row: FleetFitRow) -> dict[str, Any]:
+def fit_out(row: FitJob) -> dict[str, Any]:
     """The job as ``GET /api/fleets/fit/{id}`` shows it."""
     done = row.status in (RunStatus.SUCCEEDED.value, RunStatus.FAILED.value)
     return {

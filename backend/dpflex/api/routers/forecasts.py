@@ -16,7 +16,6 @@ from fastapi.responses import PlainTextResponse
 from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
-from dpflex.config import Settings
 from dpflex.core.errors import InvalidForecastError
 from dpflex.io.forecast_csv import (
     FORECAST_OPTIONAL_COLUMNS,
@@ -24,16 +23,12 @@ from dpflex.io.forecast_csv import (
     forecast_to_csv,
 )
 from dpflex.services import datasets
-from dpflex.services.audit import Actor
-from dpflex.storage.clock import as_utc
-from dpflex.storage.database import Database
-from dpflex.storage.models import ProfileForecastRow
 
 from ..audit import actor_of
 from ..auth.dependencies import Operator, Reader
 from ..deps import DbDep, ProfileId, SettingsDep
 from ..schemas import ERROR_RESPONSES
-from ..uploads import Upload, read_upload
+from ..uploads import read_upload
 
 router = APIRouter(prefix="/api/profiles", tags=["forecasts"])
 
@@ -68,20 +63,14 @@ class ForecastOut(BaseModel):
     links: dict[str, str]
 
 
-def forecast_out(row: ProfileForecastRow) -> ForecastOut:
-    created = as_utc(row.created_at)
-    assert created is not None
-    base = f"/api/profiles/{row.profile_id}/forecast"
-    return ForecastOut(profile_id=row.profile_id, rows=row.rows, file_name=row.file_name,
-                       sha256=row.sha256, issued_first=row.issued_first,
-                       issued_last=row.issued_last, created_at=created,
+def forecast_out(record: datasets.ForecastRecord) -> ForecastOut:
+    base = f"/api/profiles/{record.profile_id}/forecast"
+    return ForecastOut(profile_id=record.profile_id, rows=record.rows,
+                       file_name=record.file_name, sha256=record.sha256,
+                       issued_first=record.issued_first, issued_last=record.issued_last,
+                       created_at=record.created_at,
                        links={"self": base, "csv": base + ".csv",
-                              "profile": f"/api/profiles/{row.profile_id}"})
-
-
-def _store(db: Database, settings: Settings, profile_id: int, upload: Upload,
-           actor: Actor) -> ForecastOut:
-    return forecast_out(datasets.store_forecast(db, settings, actor, profile_id, upload.file))
+                              "profile": f"/api/profiles/{record.profile_id}"})
 
 
 @router.post("/{profile_id}/forecast", status_code=201, response_model=ForecastOut,
@@ -91,14 +80,16 @@ async def put_forecast(profile_id: ProfileId, request: Request, principal: Opera
                        db: DbDep, settings: SettingsDep) -> ForecastOut:
     upload = await read_upload(request, rows_key="rows", columns=FORECAST_COLUMNS,
                                error=InvalidForecastError, default_name="forecast")
-    return await run_in_threadpool(_store, db, settings, profile_id, upload,
-                                  actor_of(principal, request))
+    actor = actor_of(principal, request)
+    return forecast_out(await run_in_threadpool(lambda: datasets.forecast_record(
+        datasets.store_forecast(db, settings, actor, profile_id, upload.file))))
 
 
 @router.get("/{profile_id}/forecast", response_model=ForecastOut, responses=ERROR_RESPONSES,
             summary="The profile's uploaded forecast")
 def get_forecast(profile_id: ProfileId, principal: Reader, db: DbDep) -> ForecastOut:
-    return forecast_out(datasets.get_forecast(db, principal.organisation_id, profile_id))
+    return forecast_out(datasets.forecast_record(
+        datasets.get_forecast(db, principal.organisation_id, profile_id)))
 
 
 @router.get("/{profile_id}/forecast.csv", response_class=PlainTextResponse,

@@ -15,40 +15,11 @@ from starlette.exceptions import HTTPException
 from starlette.responses import Response
 from starlette.types import Scope
 
-PLACEHOLDER = """<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>dpflex</title></head>
-<body>
-<h1>dpflex</h1>
-<p>The dashboard is not installed (no <code>frontend/index.html</code>).
-The API is running:</p>
-<ul>
-<li><a href="/docs">/docs</a> (OpenAPI)</li>
-<li><a href="/api/health">/api/health</a></li>
-<li><a href="/api/runs">/api/runs</a>, <a href="/api/fleets">/api/fleets</a>,
-<a href="/api/profiles">/api/profiles</a></li>
-</ul>
-<p>Load the demo with <code>curl -X POST http://HOST/api/demo</code>.</p>
-</body></html>
-"""
+from ..negotiation import wants_page
+from ..pages import render_page
 
-
-API_PREFIXES = ("/api/", "/docs", "/openapi.json", "/vendor/")
-"""Addresses that are never pages of the dashboard: their 404 stays JSON."""
-
-
-def wants_page(scope: Scope) -> bool:
-    """Whether the request is a browser navigation to a page (GET, Accept: text/html,
-    outside the API)."""
-    path = str(scope.get("path", ""))
-    if scope.get("method") not in ("GET", "HEAD") or path == "/api":
-        return False
-    if path.startswith(API_PREFIXES):
-        return False
-    accept = b""
-    for name, value in scope.get("headers", []):
-        if name == b"accept":
-            accept = value
-    return b"text/html" in accept
+PLACEHOLDER = "dashboard_placeholder.html"
+"""The page at / when the dashboard is not installed (its template)."""
 
 
 class DashboardFiles(StaticFiles):
@@ -73,7 +44,7 @@ def mount_frontend(app: FastAPI, frontend_dir: Path) -> None:
     if not index.is_file():
         @app.get("/", response_class=HTMLResponse, include_in_schema=False)
         async def placeholder() -> HTMLResponse:
-            return HTMLResponse(PLACEHOLDER)
+            return HTMLResponse(render_page(PLACEHOLDER))
         return
 
     @app.get("/runs/{run_id}", include_in_schema=False)

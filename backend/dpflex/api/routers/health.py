@@ -15,13 +15,13 @@ from __future__ import annotations
 
 import asyncio
 import threading
+from collections.abc import Callable
 from concurrent.futures import Future
 
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 
 from dpflex import __version__
-from dpflex.storage.database import Database, WriteLockUnavailableError
 from dpflex.worker.queue import RunQueue
 
 from ..schemas import HealthOut
@@ -30,26 +30,20 @@ router = APIRouter(prefix="/api", tags=["health"])
 
 
 class HealthChecker:
-    """Single-flight database and queue checks in a daemon thread."""
+    """Single-flight database and queue checks in a daemon thread. ``database_state``
+    answers "ok" or what is wrong (:func:`dpflex.services.health.database_state`)."""
 
-    def __init__(self, db: Database, queue: RunQueue, *, write_wait_s: float) -> None:
-        self.db = db
+    def __init__(self, database_state: Callable[[], str], queue: RunQueue) -> None:
+        self.database_state = database_state
         self.queue = queue
-        self.write_wait_s = write_wait_s
         self._lock = threading.Lock()
         self._running: Future[tuple[str, str]] | None = None
 
     def _check(self) -> tuple[str, str]:
-        database = queue_state = "ok"
-        try:
-            self.db.check(write_wait_s=self.write_wait_s)
-        except WriteLockUnavailableError:
-            database = "error: writes blocked (the SQLite write lock is held)"
-        except Exception as exc:  # report, do not crash: that is what a health check is for
-            database = f"error: {type(exc).__name__}"
+        database, queue_state = self.database_state(), "ok"
         try:
             self.queue.pending_count()
-        except Exception as exc:
+        except Exception as exc:  # report, do not crash: that is what a health check is for
             queue_state = f"error: {type(exc).__name__}"
         return database, queue_state
 

@@ -23,7 +23,6 @@ from dpflex.io.live_telemetry import (
     read_live_telemetry_json,
 )
 from dpflex.services import live_sessions as service
-from dpflex.storage.models import LiveSessionStatus, LiveStepStatus
 
 from ..audit import actor_of
 from ..auth.dependencies import Admin, Operator, Reader
@@ -51,12 +50,10 @@ from ..sse import POLL_MIN_S, sse
 router = APIRouter(prefix="/api/live", tags=["live"])
 
 SessionId = Annotated[int, Path(ge=1, le=MAX_ID, description="live session id")]
-SESSION_ENDED = (LiveSessionStatus.STOPPED.value, LiveSessionStatus.BUDGET_EXHAUSTED.value,
-                 LiveSessionStatus.FAILED.value)
+SESSION_ENDED = service.SESSION_ENDED
 SESSION_EVENT_FIELDS = ("id", "status", "mode", "now", "next_step", "steps_decided")
 """What the first event of a session's stream says of it."""
-STEP_DECIDING = LiveStepStatus.DECIDING.value
-"""A step claimed by a worker and not yet settled (decided, missed or failed)."""
+STEP_DECIDING = service.STEP_DECIDING
 MAX_COMMANDS = 10_000
 """Most commands one ``GET /api/live/{id}/commands`` answers (page on with next_since)."""
 

@@ -20,8 +20,8 @@ from dpflex.services.runs import source_sensitivity_kw
 
 from ..auth.dependencies import Reader
 from ..deps import DbDep
+from ..run_requests import privacy_from_request
 from ..schemas import ERROR_RESPONSES, MAX_ID, PrivacyIn
-from .runs import privacy_from_request
 
 router = APIRouter(prefix="/api/privacy", tags=["privacy"])
 

@@ -8,20 +8,17 @@ from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import PlainTextResponse
 from starlette.concurrency import run_in_threadpool
 
-from dpflex.config import Settings
 from dpflex.core.errors import InvalidProfileError
 from dpflex.core.profile import PROFILE_OPTIONAL_COLUMNS, PROFILE_REQUIRED_COLUMNS
 from dpflex.io.profile_csv import profile_to_csv
 from dpflex.services import datasets
-from dpflex.services.audit import Actor
-from dpflex.storage.database import Database
 
 from ..audit import actor_of
 from ..auth.dependencies import Operator, Reader
 from ..deps import DbDep, ProfileId, SettingsDep
 from ..presenters import duplicate_out, profile_out
 from ..schemas import ERROR_RESPONSES, MAX_ID, ProfileOut
-from ..uploads import MAX_NAME_CHARS, Upload, read_upload
+from ..uploads import MAX_NAME_CHARS, read_upload
 
 router = APIRouter(prefix="/api/profiles", tags=["profiles"])
 
@@ -58,8 +55,7 @@ UPLOAD_OPENAPI: dict[str, Any] = {
 }
 
 
-def _store(db: Database, settings: Settings, upload: Upload, actor: Actor) -> ProfileOut:
-    stored = datasets.store_profile(db, settings, actor, upload.file, upload.pv_source_id)
+def _stored_out(stored: datasets.Stored[datasets.ProfileRecord]) -> ProfileOut:
     out = profile_out(stored.row)
     out.duplicate_of = duplicate_out("profile", stored.duplicate_of, stored.row.id)
     return out
@@ -71,7 +67,9 @@ async def create_profile(request: Request, principal: Operator, db: DbDep,
                          settings: SettingsDep) -> ProfileOut:
     upload = await read_upload(request, rows_key="points", columns=PROFILE_COLUMNS,
                                error=InvalidProfileError, default_name="profile")
-    return await run_in_threadpool(_store, db, settings, upload, actor_of(principal, request))
+    actor = actor_of(principal, request)
+    return await run_in_threadpool(lambda: _stored_out(datasets.store_profile(
+        db, settings, actor, upload.file, upload.pv_source_id)))
 
 
 @router.get("", response_model=list[ProfileOut], summary="List profiles, newest first")

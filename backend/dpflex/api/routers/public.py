@@ -26,10 +26,10 @@ from dpflex.services.public_releases import PublicRelease, public_release
 
 from ..deps import DbDep
 from ..errors import error_body
+from ..negotiation import wants_page
 from ..pages import render_page
 from ..public_answers import PUBLIC_HEADERS, public_answer
 from ..release_schemas import PUBLIC_RELEASES_PATH
-from .frontend import wants_page
 
 router = APIRouter(prefix=PUBLIC_RELEASES_PATH, tags=["public"])
 

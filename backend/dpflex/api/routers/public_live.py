@@ -27,24 +27,22 @@ from dpflex.core.errors import NotFoundError
 from dpflex.figures.public import public_reference_figure
 from dpflex.io._csv import format_float, write_csv
 from dpflex.services import live_sessions as service
-from dpflex.storage.models import LiveSessionStatus
 
 from ..deps import DbDep, SettingsDep
 from ..errors import error_body
 from ..live_page import render_live_not_found, render_live_page
 from ..live_schemas import PUBLIC_LIVE_PATH
+from ..negotiation import wants_page
 from ..public_answers import PUBLIC_HEADERS, public_answer
 from ..sse import HEADERS as SSE_HEADERS
 from ..sse import MEDIA_TYPE as SSE_MEDIA_TYPE
 from ..sse import POLL_MIN_S, sse
-from .frontend import wants_page
 
 router = APIRouter(prefix=PUBLIC_LIVE_PATH, tags=["public"])
 
 _TOKEN = re.compile(r"^[A-Za-z0-9_-]{20,100}$")
 NOT_FOUND_DETAIL = "no such live session (the link is wrong, or the session was deleted)"
-SESSION_ENDED = (LiveSessionStatus.STOPPED.value, LiveSessionStatus.BUDGET_EXHAUSTED.value,
-                 LiveSessionStatus.FAILED.value)
+SESSION_ENDED = service.SESSION_ENDED
 CSV_COLUMNS = ("timestamp", "step", "reference_kw")
 
 def _not_found() -> JSONResponse:

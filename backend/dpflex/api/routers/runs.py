@@ -10,33 +10,25 @@ from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import PlainTextResponse, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
-from dpflex.core.controllers import ControlSpec
-from dpflex.core.errors import (
-    InvalidParameterError,
-    NotFoundError,
-    PrivacyParameterError,
-)
-from dpflex.core.privacy import DailyTargetRequest, PrivacySpec
+from dpflex.core.errors import NotFoundError
+from dpflex.core.run_lifecycle import RunStatus
 from dpflex.io.run_export import (
     forecasts_csv_from_arrays,
     iter_buildings_csv,
     timeseries_csv_from_columns,
 )
 from dpflex.services import runs as run_service
-from dpflex.storage.clock import as_utc, utcnow
-from dpflex.storage.models import RunRow, RunStatus
 
 from ..audit import actor_of
 from ..auth.dependencies import Operator, Reader
 from ..deps import DbDep, QueueDep, RunId, SettingsDep
 from ..presenters import run_out
+from ..run_requests import control_from_request, privacy_from_request
 from ..schemas import (
     ERROR_RESPONSES,
     MAX_ID,
-    ControlIn,
     ControllerName,
     ForecasterName,
-    PrivacyIn,
     RunIn,
     RunOut,
     RunStatusName,
@@ -48,45 +40,6 @@ from ..sse import POLL_MIN_S, sse
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 
 _CSV = {**ERROR_RESPONSES, 200: {"content": {"text/csv": {}}}}
-
-
-def privacy_from_request(body: PrivacyIn, default_sensitivity_kw: float | None = None
-                         ) -> PrivacySpec | DailyTargetRequest:
-    """A per-step spec, or a daily target the run service calibrates (exactly one of
-    ``epsilon`` and ``epsilon_per_day``; errors name ``privacy.<field>``);
-    ``sensitivity_kw`` defaults to ``default_sensitivity_kw`` (the profile's PV source's
-    Delta Q)."""
-    if (body.epsilon is None) == (body.epsilon_per_day is None):
-        raise InvalidParameterError(
-            "privacy.epsilon" if body.epsilon is None else "privacy.epsilon_per_day",
-            "give exactly one of epsilon (per step) and epsilon_per_day (daily target, "
-            "with delta)")
-    sensitivity = body.sensitivity_kw if body.sensitivity_kw is not None \
-        else default_sensitivity_kw
-    if sensitivity is None:
-        raise PrivacyParameterError(
-            "privacy.sensitivity_kw", "is required while the profile's PV source has no "
-            "sensitivity set (an admin sets it: PATCH /api/pv-sources/{id})")
-    try:
-        if body.epsilon_per_day is not None:
-            if body.delta is None:
-                raise InvalidParameterError(
-                    "delta", "a daily target needs its delta, in (0, 1e-3]")
-            return DailyTargetRequest(epsilon_per_day=body.epsilon_per_day, delta=body.delta,
-                                      sensitivity_kw=sensitivity,
-                                      mechanism=body.mechanism, seed=body.seed)
-        assert body.epsilon is not None  # exactly one of the two, checked above
-        return PrivacySpec(mechanism=body.mechanism, epsilon=body.epsilon,
-                           sensitivity_kw=sensitivity, delta=body.delta, seed=body.seed)
-    except InvalidParameterError as err:
-        raise type(err)(f"privacy.{err.parameter}", err.detail) from err
-
-
-def control_from_request(body: ControlIn) -> ControlSpec:
-    try:
-        return ControlSpec(**body.model_dump())
-    except InvalidParameterError as err:
-        raise type(err)(f"control.{err.parameter}", err.detail) from err
 
 
 @router.post("", status_code=202, response_model=RunOut, responses={
@@ -162,10 +115,9 @@ EVENTS_POLL_MIN_S = POLL_MIN_S
 """The event stream reads the run at most this often [s] (and at least once a heartbeat)."""
 
 
-def _progress_event(row: RunRow) -> dict[str, Any]:
-    started = as_utc(row.started_at)
-    end = as_utc(row.finished_at) or utcnow()
-    elapsed = None if started is None else round(max(0.0, (end - started).total_seconds()), 1)
+def _progress_event(row: run_service.RunRecord) -> dict[str, Any]:
+    elapsed = run_service.elapsed_s(row)
+    elapsed = None if elapsed is None else round(elapsed, 1)
     return {"run_id": row.id, "status": row.status, "step": row.progress_step,
             "steps": row.steps, "elapsed_s": elapsed, "cancel_requested": row.cancel_requested}
 
