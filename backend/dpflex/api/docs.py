@@ -10,12 +10,13 @@ is not served.
 
 from __future__ import annotations
 
-from html import escape
 from pathlib import Path
 
 from fastapi import FastAPI
 from fastapi.responses import HTMLResponse, Response
 from fastapi.staticfiles import StaticFiles
+
+from .pages import render_page
 
 DOCS_URL = "/docs"
 STATIC_URL = "/docs-static"
@@ -48,21 +49,8 @@ def swagger_ui_dir() -> Path:
 def docs_html(*, title: str, openapi_url: str) -> str:
     """The docs page: Swagger UI's CSS and scripts from :data:`STATIC_URL`, no inline
     script."""
-    return f"""<!doctype html>
-<html lang="en">
-<head>
-<meta charset="utf-8">
-<title>{escape(title)} - API docs</title>
-<link rel="icon" type="image/png" href="{STATIC_URL}/favicon-32x32.png">
-<link rel="stylesheet" href="{STATIC_URL}/swagger-ui.css">
-<script src="{STATIC_URL}/swagger-ui-bundle.js"></script>
-<script src="{STATIC_URL}/{INIT_SCRIPT}"></script>
-</head>
-<body>
-<div id="swagger-ui" data-openapi-url="{escape(openapi_url)}"></div>
-</body>
-</html>
-"""
+    return render_page("api_docs.html", title=title, openapi_url=openapi_url,
+                       static_url=STATIC_URL, init_script=INIT_SCRIPT)
 
 
 def install_docs(app: FastAPI) -> None:

@@ -1,4 +1,5 @@
-"""The HTML pages the API serves itself (the public release page and its 404), from the
+"""The HTML pages the API serves itself (the public release and live pages and their 404s,
+the sign-in link refusal, the API docs, the placeholder dashboard), from the
 Jinja2 templates of ``page_templates/``: every value is HTML-escaped (autoescape on for
 every template, whatever its name), a missing value is an error, and JSON embedded in a
 page goes through ``tojson`` (``<``, ``>``, ``&`` and ``'`` written as ``\\u`` escapes, so

@@ -3,7 +3,6 @@ I, sign out; /api/users/me/password: change the password (ends every session).""
 
 from __future__ import annotations
 
-import html
 from datetime import datetime
 
 from fastapi import APIRouter, Request, Response
@@ -25,6 +24,7 @@ from ..auth.dependencies import SESSION_COOKIE, Reader, SessionHolder, check_sam
 from ..auth.errors import AuthenticationError
 from ..auth.principal import effective_scope
 from ..deps import DbDep, SettingsDep
+from ..pages import render_page
 from ..schemas import ERROR_RESPONSES
 
 router = APIRouter(prefix="/api", tags=["session"])
@@ -96,19 +96,7 @@ def _accepts_html(request: Request) -> bool:
 
 def _link_refused_page(detail: str) -> str:
     """The page a browser sees for an unknown, used or expired sign-in link."""
-    return f"""<!doctype html>
-<html lang="en"><head><meta charset="utf-8">
-<meta name="viewport" content="width=device-width, initial-scale=1">
-<meta name="referrer" content="no-referrer">
-<title>Sign-in link not valid</title>
-<style>body {{ font-family: system-ui, sans-serif; margin: 0 auto; max-width: 40rem;
-padding: 1rem; color: #1f2933; }}</style>
-</head><body><main>
-<h1>This sign-in link cannot be used</h1>
-<p id="link-refused">{html.escape(detail[:1].upper() + detail[1:])}.</p>
-<p><a id="link-sign-in" href="/sign-in">Sign in with your e-mail and password</a></p>
-</main></body></html>
-"""
+    return render_page("sign_in_link_refused.html", reason=detail[:1].upper() + detail[1:])
 
 
 @router.get("/session/link/{token}", status_code=303, responses={
