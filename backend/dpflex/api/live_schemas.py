@@ -4,9 +4,11 @@ public live link."""
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, get_type_hints
 
-from pydantic import AwareDatetime, BaseModel, ConfigDict, Field
+from pydantic import AwareDatetime, BaseModel, ConfigDict, Field, create_model
+
+from dpflex.services.live_sessions import StepView
 
 from .schemas import MAX_ID, ControlIn
 
@@ -175,27 +177,33 @@ class LiveSessionCreatedOut(LiveSessionOut):
         "(only the token's SHA-256 is kept); None for a seeded session")
 
 
-class LiveStepOut(BaseModel):
+STEP_OUT_TYPES: dict[str, Any] = {
+    "valid_from": str,  # as_dict writes the datetime as ISO 8601
+    "status": Literal["deciding", "decided", "missed", "failed"],
+}
+"""The fields of a step whose JSON type is not the service's Python type."""
+STEP_DESCRIPTIONS = {
+    "valid_from": f"t_k, {_UTC}",
+    "decided_by": "the path: miqp, shifted or greedy",
+    "fleet_power_kw": "sum of P_j u_j of the decision [kW]",
+    "reference_planned_kw": "what the controller planned on for step k [kW]",
+    "reference_kw": "r_k, released by step k+1 (None: not yet, or never) [kW]",
+    "tracking_error_kw": "fleet_power_kw - reference_kw [kW]",
+}
+_STEP_FIELDS: dict[str, Any] = {
+    name: (STEP_OUT_TYPES.get(name, hint), Field(description=STEP_DESCRIPTIONS.get(name)))
+    for name, hint in get_type_hints(StepView).items()}
+if TYPE_CHECKING:
+    _StepFields = BaseModel
+else:
+    _StepFields = create_model("_StepFields", **_STEP_FIELDS)
+
+
+class LiveStepOut(_StepFields):
+    # a step of GET /api/live/{id}/steps: the fields of the service's StepView, in its
+    # order, every one required (made from it: a field added there is answered here; no
+    # docstring, which the OpenAPI schema would show)
     model_config = ConfigDict(extra="allow")
-    k: int
-    valid_from: str = Field(description=f"t_k, {_UTC}")
-    status: Literal["deciding", "decided", "missed", "failed"]
-    decided_by: str | None = Field(description="the path: miqp, shifted or greedy")
-    deadline_met: bool | None
-    attempts: int
-    worker_id: str | None
-    solve_wall_s: float | None
-    units_fresh: int | None
-    units_stale: int | None
-    units_offline: int | None
-    meter_silent: bool | None
-    fleet_power_kw: float | None = Field(description="sum of P_j u_j of the decision [kW]")
-    reference_planned_kw: float | None = Field(description="what the controller planned "
-                                               "on for step k [kW]")
-    reference_kw: float | None = Field(description="r_k, released by step k+1 (None: not "
-                                       "yet, or never) [kW]")
-    tracking_error_kw: float | None = Field(description="fleet_power_kw - reference_kw [kW]")
-    error: dict[str, Any] | None
 
 
 class LiveAlarmOut(BaseModel):
