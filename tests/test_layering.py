@@ -2,7 +2,8 @@
 pyproject.toml (``[tool.importlinter]``, also run by ``make lint``) hold: the core imports
 nothing above it, storage only the core and the settings, the services storage, the API and the
 commands the services; the figures and io read no database; the account commands never
-import the API. Beyond what contracts can say: the release routers stay thin, only
+import the API; the routers import no storage and no other router, and the rest of the
+API imports storage only where the contract allows it (wiring the database). Beyond what contracts can say: the release routers stay thin, only
 ``dpflex serve`` among the service commands imports the API, only storage encodes and
 decodes its blobs (the worker, the API and the figures hand it and get typed arrays)."""
 
@@ -52,7 +53,7 @@ def _lint_imports(config: Path) -> tuple[int, str]:
 def test_the_import_contracts_hold():
     code, report = _lint_imports(ROOT / "pyproject.toml")
     assert code == 0, report
-    assert "Contracts: 10 kept, 0 broken." in report, report
+    assert "Contracts: 11 kept, 0 broken." in report, report
 
 
 def _broken_copy(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, module: str, code: str
@@ -92,6 +93,15 @@ def test_a_router_that_imports_storage_breaks_a_contract(tmp_path, monkeypatch):
     assert code == 1
     assert "the routers import no storage: they call the services BROKEN" in report, report
     assert "dpflex.api.routers.meta -> dpflex.storage.database" in report, report
+
+
+def test_an_api_module_that_imports_storage_breaks_a_contract(tmp_path, monkeypatch):
+    copy = _broken_copy(tmp_path, monkeypatch, "api/presenters.py",
+                        "\nfrom dpflex.storage.models import RunRow  # noqa: F401,E402\n")
+    code, report = _lint_imports(copy / "pyproject.toml")
+    assert code == 1
+    assert "the API imports storage only to wire the database BROKEN" in report, report
+    assert "dpflex.api.presenters -> dpflex.storage.models" in report, report
 
 
 def test_a_router_that_imports_another_router_breaks_a_contract(tmp_path, monkeypatch):

@@ -11,7 +11,6 @@ from fastapi.testclient import TestClient
 from sqlalchemy import select, update
 
 from dpflex.api.app import create_app
-from dpflex.api.auth import dependencies
 from dpflex.api.auth.errors import (
     AuthenticationError,
     PermissionDeniedError,
@@ -244,10 +243,10 @@ def test_a_keys_last_use_is_recorded_and_written_at_most_once_a_minute(settings,
 
 # -- sign-in, sessions, throttle and origin rules, each stated
 #    with the clock the code reads (dpflex.storage.clock.utcnow, as imported by the
-#    accounts and dependencies modules) set by the test: no wall-clock thresholds
+#    accounts service) set by the test: no wall-clock thresholds
 
 class _Clock:
-    """A clock the test moves: what ``utcnow()`` answers in accounts and dependencies."""
+    """A clock the test moves: what ``utcnow()`` answers in the accounts service."""
 
     def __init__(self) -> None:
         self.now = utcnow()
@@ -263,7 +262,6 @@ class _Clock:
 def clock(monkeypatch):
     c = _Clock()
     monkeypatch.setattr(accounts, "utcnow", c)
-    monkeypatch.setattr(dependencies, "utcnow", c)
     return c
 
 

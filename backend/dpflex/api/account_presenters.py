@@ -4,25 +4,26 @@ from __future__ import annotations
 
 from datetime import datetime
 
+from dpflex.services.accounts import KeyRecord, UserRecord
+from dpflex.services.audit import AuditRecord
 from dpflex.storage.clock import as_utc, utcnow
-from dpflex.storage.models import ApiKeyRow, AuditRow, UserRow
 
 from .account_schemas import AuditOut, KeyOut, UserListOut, UserOut
 
 
-def user_out(user: UserRow) -> UserOut:
+def user_out(user: UserRecord) -> UserOut:
     created = as_utc(user.created_at)
     assert created is not None
     return UserOut(id=user.id, email=user.email, role=user.role,
                    has_password=user.password_hash is not None, created_at=created)
 
 
-def user_list_out(user: UserRow, last_sign_in_at: datetime | None) -> UserListOut:
+def user_list_out(user: UserRecord, last_sign_in_at: datetime | None) -> UserListOut:
     """A user as the organisation's list shows them, with their newest sign-in."""
     return UserListOut(**user_out(user).model_dump(), last_sign_in_at=as_utc(last_sign_in_at))
 
 
-def key_out(row: ApiKeyRow, email: str) -> KeyOut:
+def key_out(row: KeyRecord, email: str) -> KeyOut:
     now = utcnow()
     expires = as_utc(row.expires_at)
     active = row.revoked_at is None and (expires is None or expires > now)
@@ -31,7 +32,7 @@ def key_out(row: ApiKeyRow, email: str) -> KeyOut:
                   last_used_at=row.last_used_at, revoked_at=row.revoked_at, active=active)
 
 
-def audit_entry_out(row: AuditRow) -> AuditOut:
+def audit_entry_out(row: AuditRecord) -> AuditOut:
     created = as_utc(row.created_at)
     assert created is not None
     return AuditOut(id=row.id, created_at=created, actor=row.actor, action=row.action,

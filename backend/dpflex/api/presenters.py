@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 from dpflex.core.profile import utc_offset_minutes
-from dpflex.services.datasets import Duplicate
+from dpflex.core.run_lifecycle import RunStatus
+from dpflex.services.datasets import Duplicate, FleetRecord, ProfileRecord
+from dpflex.services.runs import LIVE_KEY, RunRecord
 from dpflex.storage.clock import as_utc
-from dpflex.storage.models import FleetRow, ProfileRow, RunRow, RunStatus
-from dpflex.storage.runs import LIVE_KEY
 
 from .schemas import DuplicateOut, FleetOut, ProfileOut, ProgressOut, RunOut
 
@@ -22,7 +22,7 @@ def duplicate_out(kind: str, same: Duplicate | None, stored_id: int) -> Duplicat
         f"stored again as {kind} {stored_id} (delete it if it was not meant)")
 
 
-def fleet_out(row: FleetRow, *, with_fit_report: bool = False) -> FleetOut:
+def fleet_out(row: FleetRecord, *, with_fit_report: bool = False) -> FleetOut:
     created = as_utc(row.created_at)
     assert created is not None
     report = (row.provenance or {}).get("fit_report") if with_fit_report else None
@@ -36,7 +36,7 @@ def fleet_out(row: FleetRow, *, with_fit_report: bool = False) -> FleetOut:
     )
 
 
-def profile_out(row: ProfileRow) -> ProfileOut:
+def profile_out(row: ProfileRecord) -> ProfileOut:
     created = as_utc(row.created_at)
     assert created is not None
     return ProfileOut(
@@ -50,7 +50,7 @@ def profile_out(row: ProfileRow) -> ProfileOut:
     )
 
 
-def run_out(row: RunRow, site_utc_offset_minutes: int | None = None) -> RunOut:
+def run_out(row: RunRecord, site_utc_offset_minutes: int | None = None) -> RunOut:
     """``site_utc_offset_minutes``: see :func:`dpflex.services.runs.site_offsets`."""
     created = as_utc(row.created_at)
     assert created is not None

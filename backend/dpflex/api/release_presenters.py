@@ -11,12 +11,11 @@ import numpy as np
 from dpflex.figures.ledger import LedgerMark, ledger_figure
 from dpflex.services import releases as service
 from dpflex.storage.clock import as_utc
-from dpflex.storage.models import ReleaseRow
 
 from .release_schemas import ReleaseOut
 
 
-def release_out(row: ReleaseRow, source_name: str) -> ReleaseOut:
+def release_out(row: service.ReleaseRecord, source_name: str) -> ReleaseOut:
     created = as_utc(row.created_at)
     assert created is not None
     return ReleaseOut(

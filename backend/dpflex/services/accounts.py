@@ -12,6 +12,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from datetime import datetime, timedelta
+from typing import TypeAlias
 
 from sqlalchemy.orm import Session
 
@@ -35,10 +36,12 @@ from .audit import Actor, record, record_sign_in_failure
 from .credentials import (
     ROLE_SCOPE,
     hash_password,
+    hashes_match,
     new_api_key,
     new_token,
     password_problem,
     scope_allows,
+    split_api_key,
     token_hash,
     verify_password,
 )
@@ -46,9 +49,15 @@ from .errors import AuthenticationError, PermissionDeniedError, TooManyAttemptsE
 
 ROLES = tuple(r.value for r in Role)
 SCOPES = tuple(s.value for s in Scope)
+UserRecord: TypeAlias = UserRow
+"""A user as the service answers them."""
+KeyRecord: TypeAlias = ApiKeyRow
+"""An API key as the service answers it (its secret's hash, never the secret)."""
 FIRST_ADMIN_EMAIL = "admin@localhost"
 MAX_KEY_DAYS = 3650
 _EMAIL = re.compile(r"^[^@\s]{1,200}@[^@\s]{1,100}$")
+TOUCH_INTERVAL = timedelta(seconds=60)
+"""last_used_at of a key and last_seen_at of a session are written at most this often."""
 
 
 def check_email(email: str, *, field: str = "email") -> str:
@@ -420,3 +429,68 @@ def user_and_organisation(db: Database, user_id: int) -> tuple[UserRow, Organisa
                                             organisation_id=user.organisation_id)
         assert org is not None
     return user, org
+
+
+@dataclass(frozen=True)
+class Credential:
+    """Whose a request's credential is: the user, and the API key (its id and scope) or
+    the browser session (its id and CSRF token) it came with."""
+
+    user_id: int
+    email: str
+    role: str
+    organisation_id: int
+    key_id: str | None = None
+    key_scope: str | None = None
+    session_id: int | None = None
+    csrf_token: str | None = None
+
+
+def authenticate_key(db: Database, key: str) -> Credential:
+    """The user of API key ``key`` (AuthenticationError when it is not a key, unknown,
+    revoked or expired); its last use is written at most every :data:`TOUCH_INTERVAL`."""
+    parts = split_api_key(key)
+    if parts is None:
+        raise AuthenticationError("the Bearer credential is not a dpflex API key (dpf_...)")
+    key_id, secret = parts
+    with db.read() as session:
+        found = cred_repo.key_with_user(session=session, key_id=key_id)
+    if found is None or not hashes_match(secret, found[0].secret_hash):
+        raise AuthenticationError("unknown API key")
+    row, user = found
+    now = utcnow()
+    if row.revoked_at is not None:
+        raise AuthenticationError(f"API key {key_id} has been revoked")
+    expires = as_utc(row.expires_at)
+    if expires is not None and expires <= now:
+        raise AuthenticationError(f"API key {key_id} expired at {expires.isoformat()}")
+    last = as_utc(row.last_used_at)
+    if last is None or now - last > TOUCH_INTERVAL:
+        with db.write() as session:
+            cred_repo.mark_key_used(session=session, key_id=key_id, now=now,
+                                    older_than=now - TOUCH_INTERVAL)
+    return Credential(user_id=user.id, email=user.email, role=user.role,
+                      organisation_id=user.organisation_id, key_id=key_id,
+                      key_scope=row.scope)
+
+
+def authenticate_session(db: Database, token: str) -> Credential:
+    """The user of the browser session ``token`` (AuthenticationError when it ended or
+    expired); its last use is written at most every :data:`TOUCH_INTERVAL`."""
+    with db.read() as session:
+        found = cred_repo.session_with_user(session=session, token_hash=token_hash(token))
+    if found is None:
+        raise AuthenticationError("your session has ended: sign in again")
+    row, user = found
+    now = utcnow()
+    expires = as_utc(row.expires_at)
+    assert expires is not None
+    if expires <= now:
+        raise AuthenticationError("your session has expired: sign in again")
+    last = as_utc(row.last_seen_at)
+    if last is None or now - last > TOUCH_INTERVAL:
+        with db.write() as session:
+            cred_repo.touch_session(session=session, session_id=row.id, now=now)
+    return Credential(user_id=user.id, email=user.email, role=user.role,
+                      organisation_id=user.organisation_id, session_id=row.id,
+                      csrf_token=row.csrf_token)

@@ -4,7 +4,7 @@ target), in the transaction of the change it records."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeAlias
 
 from sqlalchemy.orm import Session
 
@@ -13,6 +13,9 @@ from dpflex.storage import audit as audit_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import AuditRow
+
+AuditRecord: TypeAlias = AuditRow
+"""An audit entry as the service answers it."""
 
 
 @dataclass(frozen=True)

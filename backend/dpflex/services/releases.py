@@ -27,7 +27,7 @@ import json
 import math
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
-from typing import Any
+from typing import Any, TypeAlias
 
 from sqlalchemy.orm import Session
 
@@ -70,6 +70,9 @@ from dpflex.storage.models import (
 
 from .audit import Actor, record
 from .tokens import new_token, token_hash
+
+ReleaseRecord: TypeAlias = ReleaseRow
+"""A stored release as the service answers it (its organisation's view)."""
 
 MAX_EPSILON_PER_DAY = 1e6
 """Largest budget per 24-hour window an admin may set [-]."""

@@ -38,6 +38,7 @@ from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import as_utc, utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import ProfileRow, RunRow, RunStatus
+from dpflex.storage.runs import LIVE_KEY as LIVE_KEY  # a running live run's metrics key
 from dpflex.storage.runs import BuildingRecord
 from dpflex.storage.runs import RunFilter as RunFilter  # what a run list shows
 

@@ -16,26 +16,21 @@ from __future__ import annotations
 
 import hmac
 from collections.abc import Callable
-from datetime import timedelta
 from typing import Annotated
 from urllib.parse import urlsplit
 
 from fastapi import Depends, Request
 from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
 
-from dpflex.services.credentials import hashes_match, split_api_key, token_hash
-from dpflex.storage import credentials as cred_repo
-from dpflex.storage.clock import as_utc, utcnow
-from dpflex.storage.database import Database
+from dpflex.services import accounts
 
+from ..deps import get_db
 from .errors import AuthenticationError, CsrfError, PermissionDeniedError
 from .principal import Principal, effective_scope
 
 SESSION_COOKIE = "dpflex_session"
 CSRF_HEADER = "x-csrf-token"
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
-#: last_used_at of a key and last_seen_at of a session are written at most this often
-TOUCH_INTERVAL = timedelta(seconds=60)
 
 bearer_scheme = HTTPBearer(
     auto_error=False, scheme_name="apiKey", bearerFormat="dpf_<id>_<secret>",
@@ -86,50 +81,15 @@ def _check_csrf(request: Request, principal: Principal) -> None:
     check_same_origin(request)
 
 
-def _from_key(db: Database, key: str) -> Principal:
-    parts = split_api_key(key)
-    if parts is None:
-        raise AuthenticationError("the Bearer credential is not a dpflex API key (dpf_...)")
-    key_id, secret = parts
-    with db.read() as session:
-        found = cred_repo.key_with_user(session=session, key_id=key_id)
-    if found is None or not hashes_match(secret, found[0].secret_hash):
-        raise AuthenticationError("unknown API key")
-    row, user = found
-    now = utcnow()
-    if row.revoked_at is not None:
-        raise AuthenticationError(f"API key {key_id} has been revoked")
-    expires = as_utc(row.expires_at)
-    if expires is not None and expires <= now:
-        raise AuthenticationError(f"API key {key_id} expired at {expires.isoformat()}")
-    last = as_utc(row.last_used_at)
-    if last is None or now - last > TOUCH_INTERVAL:
-        with db.write() as session:
-            cred_repo.mark_key_used(session=session, key_id=key_id, now=now,
-                                    older_than=now - TOUCH_INTERVAL)
-    return Principal(user_id=user.id, email=user.email, role=user.role,
-                     organisation_id=user.organisation_id,
-                     scope=effective_scope(user.role, row.scope), via="key", key_id=key_id)
-
-
-def _from_session(db: Database, token: str) -> Principal:
-    with db.read() as session:
-        found = cred_repo.session_with_user(session=session, token_hash=token_hash(token))
-    if found is None:
-        raise AuthenticationError("your session has ended: sign in again")
-    row, user = found
-    now = utcnow()
-    expires = as_utc(row.expires_at)
-    assert expires is not None
-    if expires <= now:
-        raise AuthenticationError("your session has expired: sign in again")
-    last = as_utc(row.last_seen_at)
-    if last is None or now - last > TOUCH_INTERVAL:
-        with db.write() as session:
-            cred_repo.touch_session(session=session, session_id=row.id, now=now)
-    return Principal(user_id=user.id, email=user.email, role=user.role,
-                     organisation_id=user.organisation_id, scope=effective_scope(user.role),
-                     via="session", session_id=row.id, csrf_token=row.csrf_token)
+def _principal(found: accounts.Credential) -> Principal:
+    if found.key_id is not None:
+        return Principal(user_id=found.user_id, email=found.email, role=found.role,
+                         organisation_id=found.organisation_id,
+                         scope=effective_scope(found.role, found.key_scope), via="key",
+                         key_id=found.key_id)
+    return Principal(user_id=found.user_id, email=found.email, role=found.role,
+                     organisation_id=found.organisation_id, scope=effective_scope(found.role),
+                     via="session", session_id=found.session_id, csrf_token=found.csrf_token)
 
 
 def authenticate(
@@ -142,13 +102,13 @@ def authenticate(
     cached = getattr(request.state, "principal", None)
     if isinstance(cached, Principal):
         return cached
-    db: Database = request.app.state.db
+    db = get_db(request)
     if request.headers.get("authorization"):
         if bearer is None:
             raise AuthenticationError("the Authorization header must be 'Bearer <API key>'")
-        principal = _from_key(db, bearer.credentials)
+        principal = _principal(accounts.authenticate_key(db, bearer.credentials))
     elif cookie:
-        principal = _from_session(db, cookie)
+        principal = _principal(accounts.authenticate_session(db, cookie))
         _check_csrf(request, principal)
     else:
         raise AuthenticationError()
