@@ -3,9 +3,10 @@ pyproject.toml (``[tool.importlinter]``, also run by ``make lint``) hold: the co
 nothing above it, storage only the core and the settings, the services storage, the API and the
 commands the services; the figures and io read no database; the account commands never
 import the API; the routers import no storage and no other router, and the rest of the
-API imports storage only where the contract allows it (wiring the database). Beyond what contracts can say: the release routers stay thin, only
-``dpflex serve`` among the service commands imports the API, only storage encodes and
-decodes its blobs (the worker, the API and the figures hand it and get typed arrays)."""
+API imports storage only where the contract allows it (wiring the database). Beyond what
+contracts can say: the release routers stay thin, only ``dpflex serve`` among the service
+commands imports the API, only storage encodes and decodes its blobs (the worker, the API
+and the figures hand it and get typed arrays)."""
 
 from __future__ import annotations
 
