@@ -11,7 +11,6 @@ from typing import Any
 
 from dpflex.config import Settings
 from dpflex.services.live_steps import decide_due_steps
-from dpflex.storage.clock import as_utc
 from dpflex.storage.database import Database
 from dpflex.storage.models import LiveSessionRow
 from service_support import fleet_csv
@@ -65,7 +64,7 @@ def wall_origin(db: Database, session_id: int) -> datetime:
     with db.read() as session:
         row = session.get(LiveSessionRow, session_id)
         assert row is not None
-        origin = as_utc(row.wall_origin)
+        origin = row.wall_origin
     assert origin is not None
     return origin
 

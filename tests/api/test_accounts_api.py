@@ -19,7 +19,7 @@ from dpflex.services import accounts
 from dpflex.services import credentials as secrets
 from dpflex.services.audit import Actor
 from dpflex.storage import runs as run_repo
-from dpflex.storage.clock import as_utc, utcnow
+from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import ApiKeyRow, SessionRow
 from service_support import bearer, create_key, fleet_csv, profile_csv, run_body, upload_fleet
@@ -382,7 +382,7 @@ def test_a_key_expires_after_1_to_3650_days_from_the_command_line_and_the_api(
         try:
             with db.read() as session:
                 row = session.get(ApiKeyRow, key.split("_")[1])
-                expires = as_utc(row.expires_at)
+                expires = row.expires_at
         finally:
             db.dispose()
         assert before + timedelta(days=days) <= expires <= utcnow() + timedelta(days=days)

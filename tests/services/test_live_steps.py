@@ -20,7 +20,6 @@ from dpflex.services import live_sessions as live
 from dpflex.services import live_steps as steps
 from dpflex.services.live_sessions import BuildingReading, MeterReading
 from dpflex.storage import live_sessions as repo
-from dpflex.storage.clock import as_utc
 from dpflex.storage.models import (
     LiveAlarmRow,
     LiveSessionRow,
@@ -83,7 +82,7 @@ def test_a_session_decides_each_step_releases_the_one_before_and_commands(db):  
     with db.read() as session:
         cmds = repo.commands_since(session=session, session_id=sid, since=0, limit=100)
     assert [c.seq for c in cmds] == sorted(c.seq for c in cmds)
-    assert {as_utc(c.valid_from) for c in cmds if c.k == 2} == {t(2)}
+    assert {c.valid_from for c in cmds if c.k == 2} == {t(2)}
 
 
 def live_noise(database, sid: int) -> np.ndarray:

@@ -4,27 +4,25 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from dpflex.storage.clock import as_utc, utcnow
+from dpflex.storage.clock import utcnow
 from dpflex.storage.models import ApiKeyRow, AuditRow, UserRow
 
 from .account_schemas import AuditOut, KeyOut, UserListOut, UserOut
 
 
 def user_out(user: UserRow) -> UserOut:
-    created = as_utc(user.created_at)
-    assert created is not None
     return UserOut(id=user.id, email=user.email, role=user.role,
-                   has_password=user.password_hash is not None, created_at=created)
+                   has_password=user.password_hash is not None, created_at=user.created_at)
 
 
 def user_list_out(user: UserRow, last_sign_in_at: datetime | None) -> UserListOut:
     """A user as the organisation's list shows them, with their newest sign-in."""
-    return UserListOut(**user_out(user).model_dump(), last_sign_in_at=as_utc(last_sign_in_at))
+    return UserListOut(**user_out(user).model_dump(), last_sign_in_at=last_sign_in_at)
 
 
 def key_out(row: ApiKeyRow, email: str) -> KeyOut:
     now = utcnow()
-    expires = as_utc(row.expires_at)
+    expires = row.expires_at
     active = row.revoked_at is None and (expires is None or expires > now)
     return KeyOut(id=row.id, scope=row.scope, label=row.label,
                   user_email=email, created_at=row.created_at, expires_at=row.expires_at,
@@ -32,7 +30,5 @@ def key_out(row: ApiKeyRow, email: str) -> KeyOut:
 
 
 def audit_entry_out(row: AuditRow) -> AuditOut:
-    created = as_utc(row.created_at)
-    assert created is not None
-    return AuditOut(id=row.id, created_at=created, actor=row.actor, action=row.action,
+    return AuditOut(id=row.id, created_at=row.created_at, actor=row.actor, action=row.action,
                     target=row.target, detail=row.detail, client_addr=row.client_addr)

@@ -10,24 +10,21 @@ import numpy as np
 
 from dpflex.figures.ledger import LedgerMark, ledger_figure
 from dpflex.services import releases as service
-from dpflex.storage.clock import as_utc
 from dpflex.storage.models import ReleaseRow
 
 from .release_schemas import ReleaseOut
 
 
 def release_out(row: ReleaseRow, source_name: str) -> ReleaseOut:
-    created = as_utc(row.created_at)
-    assert created is not None
     return ReleaseOut(
         id=row.id,
         run_id=row.run_id,
         profile_id=row.profile_id,
         pv_source_id=row.pv_source_id,
         pv_source=source_name,
-        created_at=created,
+        created_at=row.created_at,
         created_by=row.created_by_actor,
-        revoked_at=as_utc(row.revoked_at),
+        revoked_at=row.revoked_at,
         active=row.revoked_at is None,
         mechanism=row.mechanism,
         steps=row.steps,

@@ -20,7 +20,7 @@ from dpflex.core.errors import ConflictError, InvalidParameterError, NotFoundErr
 from dpflex.storage import accounts as account_repo
 from dpflex.storage import audit as audit_repo
 from dpflex.storage import credentials as cred_repo
-from dpflex.storage.clock import as_utc, utcnow
+from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import (
     LOCAL_ORGANISATION,
@@ -199,7 +199,7 @@ def _check_throttle(db: Database, settings: Settings, buckets: list[str]) -> Non
             count, oldest = cred_repo.failures_since(session=session, bucket=bucket,
                                                      since=since)
             if count >= settings.signin_max_failures:
-                first = as_utc(oldest) or now
+                first = oldest or now
                 wait = (first + timedelta(seconds=settings.signin_window_s) - now)
                 raise TooManyAttemptsError(int(wait.total_seconds()) + 1)
 

@@ -9,7 +9,6 @@ from datetime import datetime
 from typing import Any
 
 from dpflex.storage import releases as release_repo
-from dpflex.storage.clock import as_utc
 from dpflex.storage.database import Database
 
 from .tokens import token_hash
@@ -50,8 +49,6 @@ def public_release(db: Database, token: str) -> PublicRelease | None:
                                                         token_hash=token_hash(token))
     if row is None:
         return None
-    released_at = as_utc(row.created_at)
-    assert released_at is not None
     return PublicRelease(timestamps=list(row.timestamps), reference_kw=list(row.reference_kw),
                          t_step_h=float(row.t_step_h), mechanism=row.mechanism,
-                         privacy=dict(row.privacy), released_at=released_at)
+                         privacy=dict(row.privacy), released_at=row.created_at)

@@ -17,7 +17,7 @@ from dpflex.core.errors import ConflictError, InvalidParameterError, NotFoundErr
 from dpflex.core.privacy import SENSITIVITY_KW_RANGE
 from dpflex.storage import pv_sources as source_repo
 from dpflex.storage import releases as release_repo
-from dpflex.storage.clock import as_utc, utcnow
+from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import PvSourceRow
 
@@ -65,8 +65,6 @@ def check_location(latitude: Any, longitude: Any) -> tuple[float | None, float |
 
 
 def source_out(row: PvSourceRow, releases: int) -> dict[str, Any]:
-    created = as_utc(row.created_at)
-    assert created is not None
     return {
         "id": row.id,
         "name": row.name,
@@ -76,7 +74,7 @@ def source_out(row: PvSourceRow, releases: int) -> dict[str, Any]:
         "is_default": bool(row.is_default),
         "releasable": row.sensitivity_kw is not None,
         "releases": releases,
-        "created_at": created.isoformat(),
+        "created_at": row.created_at.isoformat(),
     }
 
 

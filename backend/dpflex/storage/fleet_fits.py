@@ -10,7 +10,6 @@ from typing import Any, cast
 from sqlalchemy import CursorResult, select, update
 from sqlalchemy.orm import Session
 
-from dpflex.storage.clock import as_utc
 from dpflex.storage.models import FleetFitRow, RunStatus
 
 
@@ -93,8 +92,7 @@ def reap_stale_fits(*, session: Session, now: datetime, max_attempts: int,
     requeued: list[int] = []
     failed: list[int] = []
     for fit_id, owner, expires, attempts in running:
-        expires_utc, now_utc = as_utc(expires), as_utc(now)
-        expired = expires_utc is None or (now_utc is not None and expires_utc < now_utc)
+        expired = expires is None or expires < now
         if not (expired or (owner is not None and owner_is_dead(owner))):
             continue
         guard = [FleetFitRow.id == fit_id, FleetFitRow.status == RunStatus.RUNNING.value,

@@ -24,7 +24,6 @@ import numpy.typing as npt
 from sqlalchemy import CursorResult, delete, func, insert, select, tuple_, update
 from sqlalchemy.orm import Session
 
-from dpflex.storage.clock import as_utc
 from dpflex.storage.codec import decode_array, decode_strings, encode_array, encode_strings
 from dpflex.storage.models import (
     LiveAlarmRow,
@@ -152,9 +151,7 @@ def building_readings_at(*, session: Session, session_id: int,
             tuple_(LiveBuildingReadingRow.building_id,
                    LiveBuildingReadingRow.valid_at).in_(part))
         for r in session.scalars(stmt):
-            valid = as_utc(r.valid_at)
-            assert valid is not None
-            out[(r.building_id, valid)] = r
+            out[(r.building_id, r.valid_at)] = r
     return out
 
 
@@ -166,9 +163,7 @@ def meter_readings_at(*, session: Session, session_id: int, instants: Sequence[d
                                              LiveMeterReadingRow.valid_at.in_(list(instants)))
     out: dict[datetime, LiveMeterReadingRow] = {}
     for r in session.scalars(stmt):
-        valid = as_utc(r.valid_at)
-        assert valid is not None
-        out[valid] = r
+        out[r.valid_at] = r
     return out
 
 
@@ -202,11 +197,9 @@ def meter_rows(*, session: Session, session_id: int, start_at: datetime, step: t
             .order_by(LiveMeterReadingRow.valid_at))
     out = []
     for r in session.scalars(stmt):
-        valid, recorded = as_utc(r.valid_at), as_utc(r.recorded_at)
-        assert valid is not None and recorded is not None
-        k = round((valid - start_at) / step)
+        k = round((r.valid_at - start_at) / step)
         if k >= 0:
-            out.append(MeterRow(k, recorded, float(r.pv_kw), float(r.temp_outdoor_c),
+            out.append(MeterRow(k, r.recorded_at, float(r.pv_kw), float(r.temp_outdoor_c),
                                 float(r.ghi_w_m2)))
     return out
 
@@ -234,9 +227,7 @@ def last_building_readings(*, session: Session, session_id: int, valid_until: da
             .order_by(LiveBuildingReadingRow.valid_at))
     out: dict[str, LastReading] = {}
     for building, valid_at, temp, hvac in session.execute(stmt):
-        valid = as_utc(valid_at)
-        assert valid is not None
-        out[str(building)] = LastReading(valid, float(temp), None if hvac is None else int(hvac))
+        out[str(building)] = LastReading(valid_at, float(temp), None if hvac is None else int(hvac))
     return out
 
 

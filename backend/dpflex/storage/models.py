@@ -20,7 +20,6 @@ from sqlalchemy import (
     JSON,
     BigInteger,
     Boolean,
-    DateTime,
     Double,
     ForeignKey,
     Index,
@@ -38,6 +37,7 @@ from dpflex.core.roles import Role as Role
 from dpflex.core.roles import Scope as Scope
 from dpflex.core.run_lifecycle import ACTIVE_STATUSES as ACTIVE_STATUSES
 from dpflex.core.run_lifecycle import RunStatus as RunStatus
+from dpflex.storage.utc_datetime import UtcDateTime
 
 NAMING_CONVENTION = {
     "ix": "ix_%(table_name)s_%(column_0_N_name)s",
@@ -52,8 +52,8 @@ class Base(DeclarativeBase):
     metadata = MetaData(naming_convention=NAMING_CONVENTION)
 
 
-
-_TZ = DateTime(timezone=True)
+#: every datetime column: aware UTC in and out (naive datetimes are refused)
+_TZ = UtcDateTime()
 
 
 #: The delta of an organisation's ledger until an admin sets another [-].

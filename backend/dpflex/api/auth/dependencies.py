@@ -25,7 +25,7 @@ from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBea
 
 from dpflex.services.credentials import hashes_match, split_api_key, token_hash
 from dpflex.storage import credentials as cred_repo
-from dpflex.storage.clock import as_utc, utcnow
+from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 
 from .errors import AuthenticationError, CsrfError, PermissionDeniedError
@@ -99,10 +99,10 @@ def _from_key(db: Database, key: str) -> Principal:
     now = utcnow()
     if row.revoked_at is not None:
         raise AuthenticationError(f"API key {key_id} has been revoked")
-    expires = as_utc(row.expires_at)
+    expires = row.expires_at
     if expires is not None and expires <= now:
         raise AuthenticationError(f"API key {key_id} expired at {expires.isoformat()}")
-    last = as_utc(row.last_used_at)
+    last = row.last_used_at
     if last is None or now - last > TOUCH_INTERVAL:
         with db.write() as session:
             cred_repo.mark_key_used(session=session, key_id=key_id, now=now,
@@ -119,11 +119,9 @@ def _from_session(db: Database, token: str) -> Principal:
         raise AuthenticationError("your session has ended: sign in again")
     row, user = found
     now = utcnow()
-    expires = as_utc(row.expires_at)
-    assert expires is not None
-    if expires <= now:
+    if row.expires_at <= now:
         raise AuthenticationError("your session has expired: sign in again")
-    last = as_utc(row.last_seen_at)
+    last = row.last_seen_at
     if last is None or now - last > TOUCH_INTERVAL:
         with db.write() as session:
             cred_repo.touch_session(session=session, session_id=row.id, now=now)

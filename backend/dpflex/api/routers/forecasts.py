@@ -25,7 +25,6 @@ from dpflex.io.forecast_csv import (
 )
 from dpflex.services import datasets
 from dpflex.services.audit import Actor
-from dpflex.storage.clock import as_utc
 from dpflex.storage.database import Database
 from dpflex.storage.models import ProfileForecastRow
 
@@ -69,12 +68,10 @@ class ForecastOut(BaseModel):
 
 
 def forecast_out(row: ProfileForecastRow) -> ForecastOut:
-    created = as_utc(row.created_at)
-    assert created is not None
     base = f"/api/profiles/{row.profile_id}/forecast"
     return ForecastOut(profile_id=row.profile_id, rows=row.rows, file_name=row.file_name,
                        sha256=row.sha256, issued_first=row.issued_first,
-                       issued_last=row.issued_last, created_at=created,
+                       issued_last=row.issued_last, created_at=row.created_at,
                        links={"self": base, "csv": base + ".csv",
                               "profile": f"/api/profiles/{row.profile_id}"})
 

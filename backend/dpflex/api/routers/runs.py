@@ -23,7 +23,7 @@ from dpflex.io.run_export import (
     timeseries_csv_from_columns,
 )
 from dpflex.services import runs as run_service
-from dpflex.storage.clock import as_utc, utcnow
+from dpflex.storage.clock import utcnow
 from dpflex.storage.models import RunRow, RunStatus
 
 from ..audit import actor_of
@@ -163,8 +163,8 @@ EVENTS_POLL_MIN_S = POLL_MIN_S
 
 
 def _progress_event(row: RunRow) -> dict[str, Any]:
-    started = as_utc(row.started_at)
-    end = as_utc(row.finished_at) or utcnow()
+    started = row.started_at
+    end = row.finished_at or utcnow()
     elapsed = None if started is None else round(max(0.0, (end - started).total_seconds()), 1)
     return {"run_id": row.id, "status": row.status, "step": row.progress_step,
             "steps": row.steps, "elapsed_s": elapsed, "cancel_requested": row.cancel_requested}
