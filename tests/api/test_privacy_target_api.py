@@ -91,10 +91,10 @@ def test_bad_targets_are_422_naming_the_field_and_nothing_is_stored(client, inpu
 
 
 def test_the_service_calibrates_over_the_private_steps_at_the_sources_location():
-    from dpflex.core.privacy import DailyTargetRequest, location_from_record
+    from dpflex.core.privacy import DailyTargetRequest
     from dpflex.scenarios.measured import SERF_LATITUDE, SERF_LONGITUDE
     from dpflex.services.runs import resolve_privacy, stored_privacy
-    from dpflex.worker.runner import privacy_spec
+    from dpflex.storage.records import PRIVACY
 
     request = DailyTargetRequest(epsilon_per_day=1.0, delta=1e-6, sensitivity_kw=1.0)
     location = (SERF_LATITUDE, SERF_LONGITUDE)
@@ -111,5 +111,5 @@ def test_the_service_calibrates_over_the_private_steps_at_the_sources_location()
     assert accounting["public_steps"] > 0
     assert accounting["guarantee"]["per_24h"]["epsilon_pld"] <= 1.0
     record = stored_privacy(spec, location)
-    assert location_from_record(record) == location
-    assert privacy_spec(record) == spec  # the worker draws with the calibrated spec
+    assert PRIVACY.decode(record).location == location
+    assert PRIVACY.decode(record).spec() == spec  # the worker draws with the calibrated spec

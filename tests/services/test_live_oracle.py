@@ -12,8 +12,6 @@ from datetime import UTC, timedelta
 import numpy as np
 import pytest
 
-from dpflex.core.controllers import ControlSpec
-from dpflex.core.privacy import spec_from_record
 from dpflex.services import live_sessions as live
 from dpflex.services import live_steps as steps
 from dpflex.services.live_sessions import BuildingReading, MeterReading
@@ -21,6 +19,7 @@ from dpflex.services.run_execution import execute_run
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import live_sessions as repo
 from dpflex.storage.models import LiveSessionRow
+from dpflex.storage.records import CONTROL, PRIVACY
 from live_backend_support import SPEED, WALL0, make_org, request
 from service_fixtures import backend, db, settings  # noqa: F401  (fixtures)
 from service_support import small_profile
@@ -41,10 +40,10 @@ def test_a_session_fed_the_simulations_plant_decides_what_the_simulation_does(
     with db.read() as session:
         row = session.get(LiveSessionRow, view.id)
         assert row is not None
-        spec = spec_from_record(row.privacy)
+        spec = PRIVACY.decode(row.privacy).spec()
         fleet = fleet_repo.load_fleet(session=session, fleet_id=org.fleet_id)
     short = profile.head(STEPS)
-    run = execute_run(fleet, short, spec, ControlSpec(**row.control))
+    run = execute_run(fleet, short, spec, CONTROL.decode(row.control))
     sim = run.result
 
     def wall(k: int, after_s: float):

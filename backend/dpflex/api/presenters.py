@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from dpflex.core.profile import utc_offset_minutes
 from dpflex.services.datasets import Duplicate
-from dpflex.storage.clock import as_utc
 from dpflex.storage.models import FleetRow, ProfileRow, RunRow, RunStatus
-from dpflex.storage.runs import LIVE_KEY
+from dpflex.storage.records import METRICS
 
 from .schemas import DuplicateOut, FleetOut, ProfileOut, ProgressOut, RunOut
 
@@ -23,28 +22,24 @@ def duplicate_out(kind: str, same: Duplicate | None, stored_id: int) -> Duplicat
 
 
 def fleet_out(row: FleetRow, *, with_fit_report: bool = False) -> FleetOut:
-    created = as_utc(row.created_at)
-    assert created is not None
     report = (row.provenance or {}).get("fit_report") if with_fit_report else None
     return FleetOut(
         fit_report=report,
         id=row.id, name=row.name, buildings=row.n_buildings,
         hvac_power_total_kw=row.hvac_power_total_kw, file_name=row.file_name,
-        sha256=row.sha256, key=row.key, created_at=created,
+        sha256=row.sha256, key=row.key, created_at=row.created_at,
         links={"self": f"/api/fleets/{row.id}",
                "buildings_csv": f"/api/fleets/{row.id}/buildings.csv"},
     )
 
 
 def profile_out(row: ProfileRow) -> ProfileOut:
-    created = as_utc(row.created_at)
-    assert created is not None
     return ProfileOut(
         id=row.id, name=row.name, pv_source_id=row.pv_source_id, steps=row.steps,
         step_minutes=row.t_step_h * 60.0,
         t_step_h=row.t_step_h, start=row.start, end=row.end, has_base_load=row.has_base_load,
         negative_pv_clipped=row.negative_pv_clipped, pv_peak_kw=row.pv_peak_kw,
-        file_name=row.file_name, sha256=row.sha256, key=row.key, created_at=created,
+        file_name=row.file_name, sha256=row.sha256, key=row.key, created_at=row.created_at,
         utc_offset_minutes=utc_offset_minutes(row.start),
         links={"self": f"/api/profiles/{row.id}", "csv": f"/api/profiles/{row.id}.csv"},
     )
@@ -52,8 +47,6 @@ def profile_out(row: ProfileRow) -> ProfileOut:
 
 def run_out(row: RunRow, site_utc_offset_minutes: int | None = None) -> RunOut:
     """``site_utc_offset_minutes``: see :func:`dpflex.services.runs.site_offsets`."""
-    created = as_utc(row.created_at)
-    assert created is not None
     links = {"self": f"/api/runs/{row.id}", "cancel": f"/api/runs/{row.id}/cancel",
              "page": f"/runs/{row.id}"}
     if row.status == RunStatus.SUCCEEDED.value:
@@ -64,12 +57,11 @@ def run_out(row: RunRow, site_utc_offset_minutes: int | None = None) -> RunOut:
             "forecasts_csv": f"/api/runs/{row.id}/forecasts.csv",
         })
     steps = max(row.steps, 1)
-    started, finished = as_utc(row.started_at), as_utc(row.finished_at)
+    started, finished = row.started_at, row.finished_at
     duration_s = (None if started is None or finished is None
                   else (finished - started).total_seconds())
-    metrics = row.metrics
-    if metrics is not None and LIVE_KEY in metrics:  # the tracking so far, not metrics
-        metrics = None
+    summary = METRICS.decode(row.metrics).summary  # None while it holds the tracking
+    metrics = None if summary is None else dict(summary)
     return RunOut(
         id=row.id, status=row.status,
         fleet_id=row.fleet_id, profile_id=row.profile_id, fleet_name=row.fleet_name,
@@ -79,8 +71,8 @@ def run_out(row: RunRow, site_utc_offset_minutes: int | None = None) -> RunOut:
                              fraction=row.progress_step / steps),
         accounting=row.accounting, metrics=metrics, error=row.error,
         attempts=row.attempts, worker=row.lease_owner, cancel_requested=row.cancel_requested,
-        created_at=created,
+        created_at=row.created_at,
         started_at=started, finished_at=finished, duration_s=duration_s,
-        heartbeat_at=as_utc(row.heartbeat_at), site_utc_offset_minutes=site_utc_offset_minutes,
+        heartbeat_at=row.heartbeat_at, site_utc_offset_minutes=site_utc_offset_minutes,
         links=links,
     )

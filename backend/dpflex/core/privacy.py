@@ -969,29 +969,11 @@ def calibrated_spec(
         raise
 
 
-def location_from_record(stored: dict[str, Any]) -> tuple[float, float] | None:
-    """The PV source's (latitude, longitude) [deg] a stored privacy record carries."""
-    location = stored.get("location")
-    if not location:
-        return None
-    return float(location["latitude"]), float(location["longitude"])
-
-
-def spec_from_record(stored: dict[str, Any]) -> PrivacySpec:
-    """The spec of a stored privacy record (:func:`spec_record`), calibrated or not."""
-    target = stored.get("daily_target")
-    return PrivacySpec(
-        mechanism=str(stored.get("mechanism", "laplace")), epsilon=stored["epsilon"],
-        sensitivity_kw=stored["sensitivity_kw"], delta=stored.get("delta"),
-        seed=stored.get("seed"),
-        noise_scale_kw=stored.get("noise_scale_kw"),
-        daily_target=None if target is None else DailyTarget(**target))
-
-
 def spec_record(spec: PrivacySpec) -> dict[str, Any]:
     """The privacy settings as stored and exported: the spec's fields and what they imply
     (``scale_kw``, ``seeded``, ``library``); a calibrated spec carries its
-    ``noise_scale_kw`` and ``daily_target``."""
+    ``noise_scale_kw`` and ``daily_target`` (read back by
+    ``dpflex.storage.records.PRIVACY``)."""
     return {
         "mechanism": spec.mechanism,
         "epsilon": spec.epsilon,

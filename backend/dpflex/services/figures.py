@@ -11,26 +11,22 @@ import numpy as np
 from sqlalchemy.orm import Session
 
 from dpflex.core.errors import ConflictError, NotFoundError
-from dpflex.core.privacy import PrivacySpec
 from dpflex.figures.run import RunFigureInput
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import runs as run_repo
 from dpflex.storage.database import Database
 from dpflex.storage.models import ProfileRow, RunRow, RunStatus
+from dpflex.storage.records import METRICS, PRIVACY, StoredPrivacy
 
 #: The result's JSON columns the figures read (the arrays come as a BuildingRecord).
 RESULT_COLUMNS = ("timeseries", "solver", "manifest_json")
 
 
-def stored_scale_kw(privacy: dict[str, Any]) -> float:
-    """The noise scale [kW] of a run's stored privacy settings (recomputed from epsilon
-    and sensitivity when the stored record does not carry it)."""
-    if privacy.get("scale_kw") is not None:
-        return float(privacy["scale_kw"])
-    return PrivacySpec(mechanism=privacy.get("mechanism", "laplace"),
-                       epsilon=privacy["epsilon"], sensitivity_kw=privacy["sensitivity_kw"],
-                       delta=privacy.get("delta")).scale_kw
+def run_privacy(run: RunRow) -> StoredPrivacy:
+    """A run's stored privacy settings (its mechanism, epsilon, the noise scale it drew
+    with: :meth:`StoredPrivacy.drawn_scale_kw`)."""
+    return PRIVACY.decode(run.privacy)
 
 
 def run_figure_input(*, session: Session, run: RunRow) -> RunFigureInput | None:
@@ -51,7 +47,7 @@ def run_figure_input(*, session: Session, run: RunRow) -> RunFigureInput | None:
         if list(fleet.building_id) == ids:
             temp_min, temp_max = fleet.temp_min_c, fleet.temp_max_c
     timeseries: dict[str, Any] = dict(result.timeseries)
-    privacy = dict(run.privacy)
+    privacy = run_privacy(run)
     return RunFigureInput(
         timestamps=[str(t) for t in timeseries["timestamp"]],
         timeseries=timeseries,
@@ -59,11 +55,11 @@ def run_figure_input(*, session: Session, run: RunRow) -> RunFigureInput | None:
         building_ids=ids,
         temp_min_c=temp_min,
         temp_max_c=temp_max,
-        mechanism=str(privacy.get("mechanism", "laplace")),
-        scale_kw=stored_scale_kw(privacy),
+        mechanism=privacy.mechanism,
+        scale_kw=privacy.drawn_scale_kw(),
         solver=dict(result.solver),
         forecast=json.loads(result.manifest_json).get("forecast"),
-        rmse_all_kw=(run.metrics or {}).get("rmse_all_kw"),
+        rmse_all_kw=METRICS.decode(run.metrics).rmse_all_kw,
         control=dict(run.control),
     )
 

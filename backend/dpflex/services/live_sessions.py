@@ -29,14 +29,14 @@ from dpflex.core.ledger import WINDOW_H, Spend, ledger_windows
 from dpflex.core.live.clock import SessionClock, next_boundary
 from dpflex.core.live.noise import session_noise_kw, session_public
 from dpflex.core.physical_ranges import PROFILE_RANGES, PV_KW, TELEMETRY_RANGES, PhysicalRange
-from dpflex.core.privacy import DailyTargetRequest, privacy_accounting, spec_from_record
+from dpflex.core.privacy import DailyTargetRequest, PrivacySpec, privacy_accounting
 from dpflex.core.public_instants import steps_per_day_private
 from dpflex.io.live_telemetry import BuildingReading, MeterReading
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import live_sessions as repo
 from dpflex.storage import pv_sources as source_repo
 from dpflex.storage import releases as release_repo
-from dpflex.storage.clock import as_utc, utcnow
+from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import (
     LiveSessionRow,
@@ -45,6 +45,7 @@ from dpflex.storage.models import (
     OrganisationRow,
     UserRow,
 )
+from dpflex.storage.records import ACCOUNTING, CONTROL, PRIVACY
 
 from .audit import Actor, record
 from .releases import no_sensitivity_reason
@@ -60,6 +61,13 @@ MAX_COMMAND_TTL_S = 24 * 3600.0
 LIVE_FORECASTS_REFUSED = ("perfect", "uploaded")
 
 
+def _required(value: float | None) -> float:
+    """A figure every stored session's privacy record holds (written at its creation)."""
+    if value is None:
+        raise ValueError("a live session's stored privacy settings lack a figure")
+    return value
+
+
 def _utc(t: datetime, parameter: str) -> datetime:
     if t.tzinfo is None or t.utcoffset() is None:
         raise InvalidParameterError(parameter, f"must carry a UTC offset, got {t.isoformat()}")
@@ -67,9 +75,7 @@ def _utc(t: datetime, parameter: str) -> datetime:
 
 
 def session_clock(row: LiveSessionRow) -> SessionClock:
-    start = as_utc(row.start_at)
-    assert start is not None
-    return SessionClock(start, row.step_minutes, row.steps, row.speed, as_utc(row.wall_origin))
+    return SessionClock(row.start_at, row.step_minutes, row.steps, row.speed, row.wall_origin)
 
 
 # --- requests and views ----------------------------------------------------------------
@@ -154,9 +160,7 @@ def effective_status(row: LiveSessionRow, now: datetime) -> str:
     moves the row; the clock does not wait for it)."""
     if row.status not in repo.ACTIVE:
         return row.status
-    start = as_utc(row.start_at)
-    assert start is not None
-    return (LiveSessionStatus.SCHEDULED.value if now < start
+    return (LiveSessionStatus.SCHEDULED.value if now < row.start_at
             else LiveSessionStatus.RUNNING.value)
 
 
@@ -172,23 +176,24 @@ def _view(session: Session, row: LiveSessionRow, wall: datetime,
         next_step = min(row.steps, max(0, repo.next_open_k(session=session, session_id=row.id)))
         if next_step >= row.steps:
             next_step = None
-    p = row.privacy
-    target = p.get("daily_target") or {}
+    p = PRIVACY.decode(row.privacy)
+    target = p.daily_target
     return LiveSessionView(
         id=row.id, fleet_id=row.fleet_id, fleet_name=row.fleet_name,
         pv_source_id=row.pv_source_id, status=status, mode=row.mode,
         step_minutes=row.step_minutes, start_at=clock.t(0), steps=row.steps, speed=row.speed,
-        n_buildings=row.n_buildings, epsilon_per_day=target.get("epsilon_per_day"),
-        delta=target.get("delta"), noise_scale_kw=float(p["scale_kw"]),
-        epsilon_per_step=float(p["epsilon"]),
-        steps_per_day_private=target.get("steps_per_day_private"),
-        seeded=bool(p.get("seeded")), control=dict(row.control), deadline_s=row.deadline_s,
+        n_buildings=row.n_buildings,
+        epsilon_per_day=None if target is None else target.epsilon_per_day,
+        delta=None if target is None else target.delta,
+        noise_scale_kw=float(_required(p.scale_kw)), epsilon_per_step=float(_required(p.epsilon)),
+        steps_per_day_private=None if target is None else target.steps_per_day_private,
+        seeded=p.seeded, control=dict(row.control), deadline_s=row.deadline_s,
         cutoff_offset_s=row.cutoff_offset_s, stale_after_steps=row.stale_after_steps,
         offline_after_steps=row.offline_after_steps, command_ttl_s=row.command_ttl_s,
         now=now, next_step=next_step, steps_decided=decided,
         has_public_link=row.public_token_hash is not None,
-        created_at=as_utc(row.created_at) or row.created_at,
-        stopped_at=as_utc(row.stopped_at), error=row.error, public_token=public_path)
+        created_at=row.created_at, stopped_at=row.stopped_at, error=row.error,
+        public_token=public_path)
 
 
 # --- creating a session ------------------------------------------------------------------
@@ -328,8 +333,8 @@ def create_session(db: Database, org_id: int, user_id: int | None, req: LiveSess
     per_day = (steps_per_day_private(instants, t_step_h) if location is None
                else steps_per_day_private(instants, t_step_h, location[0], location[1]))
     spec = target.calibrate(per_day)
-    accounting = privacy_accounting(spec, steps, t_step_h, public=public,
-                                    steps_per_day_private=per_day).as_dict()
+    accounting = ACCOUNTING.encode(privacy_accounting(spec, steps, t_step_h, public=public,
+                                                      steps_per_day_private=per_day))
     noise = session_noise_kw(spec, public)
     token = None if spec.seeded else new_token()
     privacy = stored_privacy(spec, location)
@@ -350,7 +355,7 @@ def create_session(db: Database, org_id: int, user_id: int | None, req: LiveSess
                 "mode": req.mode, "step_minutes": req.step_minutes, "start_at": start,
                 "steps": steps, "speed": req.speed,
                 "wall_origin": wall if req.speed is not None else None,
-                "n_buildings": len(building_ids), "control": control.as_dict(),
+                "n_buildings": len(building_ids), "control": CONTROL.encode(control),
                 "privacy": privacy, "accounting": accounting,
                 "deadline_s": control.deadline_s, "cutoff_offset_s": float(req.cutoff_offset_s),
                 "stale_after_steps": req.stale_after_steps,
@@ -599,9 +604,9 @@ def _ingest(db: Database, org_id: int, session_id: int, meter: list[MeterReading
         return IngestResult(accepted=accepted, duplicates=duplicates, late=late)
 
 
-def spec_of(row: LiveSessionRow) -> Any:
+def spec_of(row: LiveSessionRow) -> PrivacySpec:
     """The session's calibrated privacy spec."""
-    return spec_from_record(row.privacy)
+    return PRIVACY.decode(row.privacy).spec()
 
 
 # --- reading what a session did --------------------------------------------------------
@@ -638,8 +643,8 @@ def commands_since(db: Database, org_id: int, session_id: int, since: int, limit
         rows = repo.commands_since(session=session, session_id=row.id, since=since,
                                    limit=limit)
     views = [CommandView(seq=r.seq, command_id=r.command_id, k=r.k, building_id=r.building_id,
-                         hvac_on=r.hvac_on, valid_from=as_utc(r.valid_from) or r.valid_from,
-                         valid_until=as_utc(r.valid_until) or r.valid_until) for r in rows]
+                         hvac_on=r.hvac_on, valid_from=r.valid_from,
+                         valid_until=r.valid_until) for r in rows]
     return views, (views[-1].seq if views else since)
 
 
@@ -762,9 +767,7 @@ def _epsilon_left_24h(session: Session, row: LiveSessionRow, now: datetime) -> f
     spends = []
     for r in release_repo.source_spends(session=session, source_id=source.id,
                                         start=now - timedelta(hours=WINDOW_H), end=now):
-        instant = as_utc(r.instant_utc)
-        assert instant is not None
-        spends.append(Spend(instant, r.mechanism, float(r.noise_scale_kw)))
+        spends.append(Spend(r.instant_utc, r.mechanism, float(r.noise_scale_kw)))
     windows = ledger_windows(spends, sensitivity_kw=float(source.sensitivity_kw),
                              delta=float(org.privacy_delta))
     spent = float(windows.epsilon[0]) if windows.epsilon.size else 0.0
@@ -786,7 +789,7 @@ def session_status(db: Database, org_id: int, session_id: int, *,
         next_k = repo.next_open_k(session=session, session_id=row.id)
         active = status in repo.ACTIVE and next_k < row.steps
         alarms = [AlarmView(a.id, a.k, a.kind, a.building_id, a.detail,
-                            as_utc(a.raised_at) or a.raised_at)
+                            a.raised_at)
                   for a in repo.alarms_of(session=session, session_id=row.id, limit=50)]
         return LiveStatusView(
             session_id=row.id, status=status, mode=row.mode, now=now,
@@ -834,12 +837,13 @@ def public_live_release(db: Database, token: str, *, wall: datetime | None = Non
         released = [(r.k - 1, r.released_reference_kw)
                     for r in repo.steps_of(session=session, session_id=row.id)
                     if r.released_reference_kw is not None]
-        target = row.privacy.get("daily_target") or {}
+        p = PRIVACY.decode(row.privacy)
         return PublicLiveRelease(
             step_minutes=row.step_minutes, start_at=clock.t(0), steps=row.steps,
             status=effective_status(row, clock.now(wall)),
             timestamps=[clock.t(k) for k, _ in released],
             reference_kw=[float(v) for _, v in released if v is not None],
-            noise_scale_kw=float(row.privacy["scale_kw"]),
-            sensitivity_kw=float(row.privacy["sensitivity_kw"]),
-            epsilon_per_day=target.get("epsilon_per_day"), delta=target.get("delta"))
+            noise_scale_kw=float(_required(p.scale_kw)),
+            sensitivity_kw=float(_required(p.sensitivity_kw)),
+            epsilon_per_day=None if p.daily_target is None else p.daily_target.epsilon_per_day,
+            delta=None if p.daily_target is None else p.daily_target.delta)

@@ -48,14 +48,13 @@ from dpflex.core.live.clock import SessionClock
 from dpflex.core.live.commands import command_id, command_window
 from dpflex.core.live.estimate import UnitStatus, classify, estimate_temperatures_c
 from dpflex.core.live.stepper import LoopStepper, StepOutcome
-from dpflex.core.privacy import location_from_record, spec_from_record
 from dpflex.core.thermal import DiscreteThermalModel
 from dpflex.storage import accounts as account_repo
 from dpflex.storage import fleets as fleet_repo
 from dpflex.storage import live_sessions as repo
 from dpflex.storage import pv_sources as source_repo
 from dpflex.storage import releases as release_repo
-from dpflex.storage.clock import as_utc, utcnow
+from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import (
     LiveSessionRow,
@@ -64,6 +63,7 @@ from dpflex.storage.models import (
     LiveStepStatus,
     OrganisationRow,
 )
+from dpflex.storage.records import CONTROL, PRIVACY
 
 from .compressor_defaults import defaults_of
 from .live_sessions import session_clock
@@ -121,9 +121,9 @@ def load_context(session: Session, session_id: int) -> SessionContext | None:
     return SessionContext(
         row=row, clock=session_clock(row), fleet=fleet, building_ids=repo.building_ids(row),
         noise_kw=repo.noise_kw(row), public=repo.public_steps(row),
-        control=ControlSpec(**row.control), t_step_h=t_step_h,
+        control=CONTROL.decode(row.control), t_step_h=t_step_h,
         model=DiscreteThermalModel.for_fleet(fleet, t_step_h),
-        location=location_from_record(row.privacy),
+        location=PRIVACY.decode(row.privacy).location,
         compressor=_organisation_compressor(session, row.organisation_id))
 
 
@@ -380,9 +380,7 @@ def _spend_fits(session: Session, organisation_id: int, source_id: int, spend: S
                                       start=spend.instant - span, end=spend.instant + span)
     existing = []
     for r in rows:
-        instant = as_utc(r.instant_utc)
-        assert instant is not None
-        existing.append(Spend(instant, r.mechanism, float(r.noise_scale_kw)))
+        existing.append(Spend(r.instant_utc, r.mechanism, float(r.noise_scale_kw)))
     check_release(existing, [spend], sensitivity_kw=float(source.sensitivity_kw),
                   delta=float(org.privacy_delta), epsilon_cap=float(cap))
 
@@ -404,7 +402,7 @@ def prepare_step(db: Database, session_id: int, k: int, worker_id: str, *,
         spend: Spend | None = None
         released: tuple[float, float] | None = None
         meter_prev = hist.weather_by(ctx.cutoff(k)).get(k - 1) if k > 0 else None
-        spec = spec_from_record(ctx.row.privacy)
+        spec = PRIVACY.decode(ctx.row.privacy).spec()
         if meter_prev is not None:
             pv = meter_prev[0]
             if ctx.public[k - 1]:

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
@@ -57,7 +57,7 @@ from dpflex.storage import profiles as profile_repo
 from dpflex.storage import pv_sources as source_repo
 from dpflex.storage import releases as release_repo
 from dpflex.storage import runs as run_repo
-from dpflex.storage.clock import as_utc, utcnow
+from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import (
     OrganisationRow,
@@ -67,6 +67,7 @@ from dpflex.storage.models import (
     RunRow,
     RunStatus,
 )
+from dpflex.storage.records import PRIVACY
 
 from .audit import Actor, record
 from .tokens import new_token, token_hash
@@ -182,14 +183,8 @@ def no_sensitivity_reason(source: PvSourceRow) -> str:
 
 def run_noise(run: RunRow) -> tuple[str, float]:
     """(mechanism, noise scale b or sigma [kW]) the run actually drew its noise with."""
-    p = run.privacy
-    mechanism = str(p.get("mechanism", "laplace"))
-    scale = p.get("scale_kw")
-    if scale is None:
-        scale = PrivacySpec(mechanism=mechanism, epsilon=float(p["epsilon"]),
-                            sensitivity_kw=float(p["sensitivity_kw"]),
-                            delta=p.get("delta")).scale_kw
-    return mechanism, float(scale)
+    p = PRIVACY.decode(run.privacy)
+    return p.mechanism, p.drawn_scale_kw()
 
 
 def public_steps(run: RunRow, manifest_json: str | None = None) -> set[int]:
@@ -197,24 +192,21 @@ def public_steps(run: RunRow, manifest_json: str | None = None) -> set[int]:
     source has a location); they spend nothing. Read from the run's privacy record, else
     from its manifest's ``privacy.public_steps`` (a list of step indices, or an object
     holding one as ``steps``)."""
-    record: Any = run.privacy.get("public_steps")
-    if record is None and manifest_json:
-        record = (json.loads(manifest_json).get("privacy") or {}).get("public_steps")
-    if isinstance(record, dict):
-        record = record.get("steps")
-    if not isinstance(record, list):
-        return set()
-    return {int(k) for k in record}
+    steps = PRIVACY.decode(run.privacy).public_steps
+    if steps is None and manifest_json:
+        manifest = json.loads(manifest_json).get("privacy") or {}
+        steps = PRIVACY.decode({"public_steps": manifest.get("public_steps")}).public_steps
+    return set() if steps is None else set(steps)
 
 
 def unreleasable_reason(run: RunRow) -> str | None:
     """Why this run cannot be released (None: it can, source and budget permitting)."""
     if run.status != RunStatus.SUCCEEDED.value:
         return f"run {run.id} is {run.status}: only a succeeded run can be released"
-    seed = run.privacy.get("seed")
-    if seed is not None or run.privacy.get("seeded"):
+    privacy = PRIVACY.decode(run.privacy)
+    if privacy.is_seeded:
         return (
-            f"run {run.id} drew its noise with seed {seed} (reproducible numpy noise): a "
+            f"run {run.id} drew its noise with seed {privacy.seed} (reproducible numpy noise): a "
             "seeded run is not private, so it cannot be released"
         )
     if run.profile_id is None:
@@ -281,9 +273,7 @@ def release_input_unchecked(session: Session, run: RunRow) -> ReleaseInput:
 
 
 def _spend_of(row: PrivacySpendRow) -> Spend:
-    instant = as_utc(row.instant_utc)
-    assert instant is not None
-    return Spend(instant, row.mechanism, float(row.noise_scale_kw))
+    return Spend(row.instant_utc, row.mechanism, float(row.noise_scale_kw))
 
 
 @dataclass(frozen=True)
@@ -311,7 +301,7 @@ def _plan(session: Session, inp: ReleaseInput, source: PvSourceRow, org: Organis
     rows = release_repo.source_spends(session=session, source_id=source.id,
                                       start=min(inp.instants) - span,
                                       end=max(inp.instants) + span)
-    spent_by_run = {as_utc(r.instant_utc) for r in rows if r.run_id == inp.run.id}
+    spent_by_run = {r.instant_utc for r in rows if r.run_id == inp.run.id}
     existing = [_spend_of(r) for r in rows]
     new = [Spend(t, inp.mechanism, inp.noise_scale_kw) for t in inp.instants
            if t not in spent_by_run]
@@ -435,13 +425,12 @@ def public_privacy(inp: ReleaseInput, spend: dict[str, Any], window: WindowSpend
     steps = len(inp.timestamps)
     legacy: dict[str, Any] = {}
     spec: PrivacySpec | None = None
+    stored = PRIVACY.decode(inp.run.privacy)
     if inp.mechanism == "laplace":
         spec = PrivacySpec(mechanism="laplace", epsilon=dq / inp.noise_scale_kw,
                            sensitivity_kw=dq)
-    elif float(inp.run.privacy.get("sensitivity_kw", 0.0)) >= dq:
-        spec = PrivacySpec(mechanism="gaussian", epsilon=float(inp.run.privacy["epsilon"]),
-                           sensitivity_kw=float(inp.run.privacy["sensitivity_kw"]),
-                           delta=inp.run.privacy.get("delta"))
+    elif stored.sensitivity_kw is not None and float(stored.sensitivity_kw) >= dq:
+        spec = replace(stored.spec(), seed=None, noise_scale_kw=None, daily_target=None)
     if spec is not None:
         acc = privacy_accounting(spec, steps, inp.t_step_h).as_dict()
         legacy = {k: acc.get(k) for k in (

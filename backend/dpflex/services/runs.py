@@ -27,7 +27,7 @@ from dpflex.core.errors import (
     NotFoundError,
     PrivacyParameterError,
 )
-from dpflex.core.privacy import DailyTargetRequest, PrivacySpec, privacy_accounting, spec_record
+from dpflex.core.privacy import DailyTargetRequest, PrivacySpec, privacy_accounting
 from dpflex.core.profile import utc_offset_minutes
 from dpflex.core.public_instants import public_instants, steps_per_day_private
 from dpflex.storage import fleets as fleet_repo
@@ -38,6 +38,7 @@ from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import ProfileRow, RunRow, RunStatus
+from dpflex.storage.records import ACCOUNTING, CONTROL, PRIVACY, StoredPrivacy
 from dpflex.storage.runs import BuildingRecord
 from dpflex.storage.runs import RunFilter as RunFilter  # what a run list shows
 
@@ -58,10 +59,7 @@ def stored_privacy(spec: PrivacySpec,
     """The privacy settings as a run row stores them (with what they imply): a calibrated
     spec's ``noise_scale_kw`` and ``daily_target``, and the PV source's ``location``
     (public instants) when it has one."""
-    record = spec_record(spec)
-    record["location"] = None if location is None else {
-        "latitude": float(location[0]), "longitude": float(location[1])}
-    return record
+    return PRIVACY.encode(StoredPrivacy.of(spec, location))
 
 
 def source_sensitivity_kw(db: Database, *, organisation_id: int, profile_id: int
@@ -171,8 +169,8 @@ def resolve_privacy(
     else:
         spec = privacy
     accounting = privacy_accounting(spec, steps, t_step_h, public=public,
-                                    steps_per_day_private=per_day).as_dict()
-    return spec, accounting
+                                    steps_per_day_private=per_day)
+    return spec, ACCOUNTING.encode(accounting)
 
 
 def create_run(  # noqa: PLR0913  keyword-only: the request's specs and ids, the actor and the queue
@@ -236,7 +234,7 @@ def create_run(  # noqa: PLR0913  keyword-only: the request's specs and ids, the
             fleet=fleet_row,
             profile=profile_row,
             privacy=stored_privacy(spec, location),
-            control=control.as_dict(),
+            control=CONTROL.encode(control),
             accounting=accounting,
             steps=run_steps,
             now=utcnow(),

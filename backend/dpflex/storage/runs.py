@@ -50,6 +50,7 @@ from dpflex.storage.models import (
     RunRow,
     RunStatus,
 )
+from dpflex.storage.records import FORECAST_BEFORE_FORECASTERS, METRICS, StoredMetrics
 
 Q, R = RunStatus.QUEUED.value, RunStatus.RUNNING.value
 S, F, C = RunStatus.SUCCEEDED.value, RunStatus.FAILED.value, RunStatus.CANCELLED.value
@@ -62,11 +63,6 @@ def _moving(source: str, *targets: str) -> ColumnElement[bool]:
         check_move(source, target)
     return RunRow.status == source
 
-LIVE_KEY = "live"
-"""While a run runs, its ``metrics`` column holds ``{LIVE_KEY: {...}}``: the tracking of
-the steps finished so far (:func:`heartbeat`), which its metrics replace once it has
-succeeded; a failed or cancelled run keeps it. Readers tell the two apart by this key
-(no migration: the column is free until the run ends)."""
 
 
 def _rowcount(result: Any) -> int:
@@ -141,7 +137,8 @@ def _where(stmt: Any, f: RunFilter) -> Any:
         stmt = stmt.where(RunRow.control["controller"].as_string() == f.controller)
     if f.forecaster is not None:
         # runs stored before forecasters had none: they planned on perfect forecasts
-        forecast = func.coalesce(RunRow.control["forecast"].as_string(), "perfect")
+        forecast = func.coalesce(RunRow.control["forecast"].as_string(),
+                                 FORECAST_BEFORE_FORECASTERS)
         stmt = stmt.where(forecast == f.forecaster)
     return stmt
 
@@ -249,11 +246,12 @@ def heartbeat(
     live: dict[str, Any] | None = None,
 ) -> bool:
     """Renew the lease and record progress (and ``live``, the tracking of the steps
-    finished so far, see :data:`LIVE_KEY`); False when ``owner`` no longer holds it."""
+    finished so far: :class:`dpflex.storage.records.StoredMetrics`); False when ``owner``
+    no longer holds it."""
     values: dict[str, Any] = {"progress_step": step, "heartbeat_at": now,
                               "lease_expires_at": now + timedelta(seconds=lease_s)}
     if live is not None:
-        values["metrics"] = {LIVE_KEY: live}
+        values["metrics"] = METRICS.encode(StoredMetrics(live=live))
     result = session.execute(
         update(RunRow)
         .where(RunRow.id == run_id, RunRow.status == R, RunRow.lease_owner == owner)
@@ -316,7 +314,7 @@ def finish_run(
     if progress_step is not None:
         values["progress_step"] = progress_step
     if live is not None:
-        values["metrics"] = {LIVE_KEY: live}
+        values["metrics"] = METRICS.encode(StoredMetrics(live=live))
     result = session.execute(
         update(RunRow).where(RunRow.id == run_id, _moving(R, status), RunRow.lease_owner == owner)
         .values(**values).execution_options(synchronize_session=False)
@@ -385,7 +383,8 @@ def store_result(
     is replaced, so there is never more than one."""
     result = session.execute(
         update(RunRow).where(RunRow.id == run_id, _moving(R, S), RunRow.lease_owner == owner)
-        .values(status=S, finished_at=now, metrics=data.metrics,
+        .values(status=S, finished_at=now,
+                metrics=METRICS.encode(StoredMetrics(summary=data.metrics)),
                 progress_step=data.steps, stored_bytes=data.stored_bytes, lease_owner=None,
                 lease_expires_at=None, error=None)
         .execution_options(synchronize_session=False)
@@ -404,10 +403,8 @@ def store_result(
 
 def live_tracking(row: RunRow) -> dict[str, Any] | None:
     """The tracking so far a running (or failed, cancelled) run recorded, or None."""
-    if row.metrics is None:
-        return None
-    live = row.metrics.get(LIVE_KEY)
-    return live if isinstance(live, dict) else None
+    live = METRICS.decode(row.metrics).live
+    return None if live is None else dict(live)
 
 
 @dataclass(frozen=True, eq=False)
@@ -493,7 +490,7 @@ def reap_stale_runs(
     failed: list[int] = []
     values: dict[str, Any]
     for run_id, owner, expires, attempts, cancel in candidates:
-        expired = expires is None or _aware_utc(expires) < _aware_utc(now)
+        expired = expires is None or expires < now
         if not (expired or (owner is not None and owner_is_dead(owner))):
             continue
         guard = [RunRow.id == run_id, _moving(R, C, F, Q)]
@@ -531,11 +528,3 @@ def queued_run_ids(*, session: Session, enqueued_before: datetime | None = None)
         stmt = stmt.where(or_(RunRow.enqueued_at.is_(None),
                               RunRow.enqueued_at < enqueued_before))
     return list(session.scalars(stmt))
-
-
-def _aware_utc(value: datetime) -> datetime:
-    from dpflex.storage.clock import as_utc
-
-    aware = as_utc(value)
-    assert aware is not None
-    return aware

@@ -31,9 +31,7 @@ from sqlalchemy.exc import SQLAlchemyError
 
 from dpflex.config import Settings
 from dpflex.core.closed_loop import StepRecord
-from dpflex.core.controllers import ControlSpec
 from dpflex.core.errors import DpflexError, RunCancelledError
-from dpflex.core.privacy import PrivacySpec, location_from_record, spec_from_record
 from dpflex.core.run_output import RunOutput
 from dpflex.io.run_export import forecast_columns, manifest_json, timeseries_columns
 from dpflex.services.compressor_defaults import defaults_of
@@ -46,6 +44,7 @@ from dpflex.storage import runs as run_repo
 from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import RunStatus
+from dpflex.storage.records import CONTROL, PRIVACY
 
 from .queue import RunQueue
 
@@ -62,14 +61,6 @@ class LeaseLost(Exception):
 class InputsGoneError(DpflexError):
     """The run's fleet or profile was deleted before the run started."""
 
-
-def privacy_spec(stored: dict[str, Any]) -> PrivacySpec:
-    """The stored run's spec, with a calibrated scale and daily target when it has them."""
-    return spec_from_record(stored)
-
-
-def control_spec(stored: dict[str, Any]) -> ControlSpec:
-    return ControlSpec(**stored)
 
 
 def new_owner_id() -> str:
@@ -169,7 +160,7 @@ class _Monitor:
             self._live["pv_kw"].append(record.pv_kw)
 
     def live(self) -> dict[str, Any] | None:
-        """The tracking so far (see :data:`dpflex.storage.runs.LIVE_KEY`), or None before
+        """The tracking so far (see :data:`dpflex.storage.records.LIVE_KEY`), or None before
         the first step."""
         with self._lock:
             done = len(self._live["reference_kw"])
@@ -309,16 +300,16 @@ class RunWorker:
                 raise InputsGoneError("the run's fleet or profile was deleted before it started")
             fleet = fleet_repo.load_fleet(session=session, fleet_id=fleet_row.id)
             profile = profile_repo.load_profile(session=session, profile_id=profile_row.id)
-            privacy, control = dict(run.privacy), dict(run.control)
+            privacy, control = PRIVACY.decode(run.privacy), CONTROL.decode(run.control)
             steps = run.steps
             org = account_repo.get_organisation(session=session,
                                                 organisation_id=run.organisation_id)
             org_compressor = defaults_of(org) if org is not None else None
             uploaded, uploaded_source = None, None
-            if control.get("forecast") in ("uploaded", "auto"):
+            if control.forecast in ("uploaded", "auto"):
                 # 'auto' takes the uploaded forecast as one more candidate when there is one
                 fc_row = forecast_repo.get_forecast(session=session, profile_id=profile_row.id)
-                if fc_row is None and control.get("forecast") == "uploaded":
+                if fc_row is None and control.forecast == "uploaded":
                     raise InputsGoneError("the run uses the profile's uploaded forecast, which "
                                           "was deleted before it started")
                 if fc_row is not None:
@@ -342,12 +333,12 @@ class RunWorker:
         if uploaded_source is not None:
             data["forecast_file"] = uploaded_source
         monitor.timestamps = [t.isoformat() for t in profile.timestamp]
-        return execute_run(fleet, profile, privacy_spec(privacy), control_spec(control),
+        return execute_run(fleet, profile, privacy.spec(), control,
                            data=data, progress=monitor.progress,
                            should_cancel=monitor.should_cancel, on_step=monitor.record_step,
                            uploaded=uploaded,
                            uploaded_source=uploaded_source,
-                           public_location=location_from_record(privacy),
+                           public_location=privacy.location,
                            organisation_compressor=org_compressor)
 
     def _finish(self, run_id: int, status: str, error: dict[str, Any] | None,

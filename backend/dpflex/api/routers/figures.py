@@ -24,7 +24,7 @@ from dpflex.figures import (
 from dpflex.figures.live import live_tracking_figure, rmse_so_far_kw
 from dpflex.services import figures as figure_service
 from dpflex.services.compare import compare_runs
-from dpflex.services.figures import stored_scale_kw
+from dpflex.services.figures import run_privacy
 
 from ..auth.dependencies import Reader
 from ..deps import DbDep, ProfileId, RunId
@@ -172,11 +172,12 @@ def get_compare(
     compared = compare_runs(db, principal.organisation_id, run_ids)
     shared = compared.shared
     runs = [run_out(row) for row in compared.runs]
+    privacy = [run_privacy(r) for r in compared.runs]
     rows = [CompareRow(
-        run_id=r.id, epsilon=float(r.privacy["epsilon"]), scale_kw=stored_scale_kw(r.privacy),
-        rmse_all_kw=shared.rmse_all_kw[i],
+        run_id=r.id, epsilon=privacy[i].epsilon_sensitivity_kw()[0],
+        scale_kw=privacy[i].drawn_scale_kw(), rmse_all_kw=shared.rmse_all_kw[i],
         rmse_inside_envelope_kw=shared.rmse_inside_envelope_kw[i],
-        mechanism=str(r.privacy.get("mechanism", "laplace")),
+        mechanism=privacy[i].mechanism,
         controller=str(r.control.get("controller", "")),
         forecaster=None if r.control.get("forecast") is None else str(r.control["forecast"]),
     ) for i, r in enumerate(runs)]
