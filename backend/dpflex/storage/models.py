@@ -349,7 +349,9 @@ class RunRow(Base):
     A worker owns a running run while ``lease_expires_at`` is in the future and
     ``lease_owner`` is its id; it renews the lease with every heartbeat. Finished runs
     keep their results when their fleet or profile is deleted (``SET NULL``).
-    ``stored_bytes`` is the size of its stored result (0 until it succeeded).
+    ``stored_bytes`` is the size of its stored result (0 until it succeeded). The JSON
+    columns ``privacy``, ``control``, ``accounting`` and ``metrics`` are read and written
+    through their codecs (:mod:`dpflex.storage.records`).
     """
 
     __tablename__ = "runs"
@@ -581,8 +583,8 @@ class LiveSessionRow(Base):
     speed, wall_origin : a simulated clock runs ``speed`` times the wall clock from the
         wall instant ``wall_origin`` (None: the wall clock)
     building_ids : zlib-compressed JSON list of the fleet's building ids, in fleet order
-    privacy : the calibrated spec's record (``dpflex.core.privacy.spec_record``) and the
-        source's location
+    privacy : the calibrated spec's record and the source's location
+        (``dpflex.storage.records.PRIVACY``)
     noise_kw : zlib-compressed float64 (K,) noise draws, drawn at creation (0 at public
         steps); private
     public_steps : zlib-compressed int8 (K,) 1 where the step is public
