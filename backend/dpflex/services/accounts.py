@@ -21,7 +21,7 @@ from dpflex.core.errors import ConflictError, InvalidParameterError, NotFoundErr
 from dpflex.storage import accounts as account_repo
 from dpflex.storage import audit as audit_repo
 from dpflex.storage import credentials as cred_repo
-from dpflex.storage.clock import as_utc, utcnow
+from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import (
     LOCAL_ORGANISATION,
@@ -208,7 +208,7 @@ def _check_throttle(db: Database, settings: Settings, buckets: list[str]) -> Non
             count, oldest = cred_repo.failures_since(session=session, bucket=bucket,
                                                      since=since)
             if count >= settings.signin_max_failures:
-                first = as_utc(oldest) or now
+                first = oldest or now
                 wait = (first + timedelta(seconds=settings.signin_window_s) - now)
                 raise TooManyAttemptsError(int(wait.total_seconds()) + 1)
 
@@ -461,10 +461,10 @@ def authenticate_key(db: Database, key: str) -> Credential:
     now = utcnow()
     if row.revoked_at is not None:
         raise AuthenticationError(f"API key {key_id} has been revoked")
-    expires = as_utc(row.expires_at)
+    expires = row.expires_at
     if expires is not None and expires <= now:
         raise AuthenticationError(f"API key {key_id} expired at {expires.isoformat()}")
-    last = as_utc(row.last_used_at)
+    last = row.last_used_at
     if last is None or now - last > TOUCH_INTERVAL:
         with db.write() as session:
             cred_repo.mark_key_used(session=session, key_id=key_id, now=now,
@@ -483,11 +483,10 @@ def authenticate_session(db: Database, token: str) -> Credential:
         raise AuthenticationError("your session has ended: sign in again")
     row, user = found
     now = utcnow()
-    expires = as_utc(row.expires_at)
-    assert expires is not None
+    expires = row.expires_at
     if expires <= now:
         raise AuthenticationError("your session has expired: sign in again")
-    last = as_utc(row.last_seen_at)
+    last = row.last_seen_at
     if last is None or now - last > TOUCH_INTERVAL:
         with db.write() as session:
             cred_repo.touch_session(session=session, session_id=row.id, now=now)

@@ -39,7 +39,7 @@ from dpflex.storage import live_sessions as live_repo
 from dpflex.storage import profiles as profile_repo
 from dpflex.storage import pv_sources as source_repo
 from dpflex.storage import runs as run_repo
-from dpflex.storage.clock import as_utc, utcnow
+from dpflex.storage.clock import utcnow
 from dpflex.storage.database import Database
 from dpflex.storage.models import FleetRow, ProfileForecastRow, ProfileRow
 
@@ -315,8 +315,7 @@ class ForecastRecord:
 
 def forecast_record(row: ProfileForecastRow) -> ForecastRecord:
     """The record of :func:`store_forecast`'s or :func:`get_forecast`'s answer."""
-    created = as_utc(row.created_at)
-    assert created is not None
+    created = row.created_at
     return ForecastRecord(profile_id=row.profile_id, rows=row.rows, file_name=row.file_name,
                           sha256=row.sha256, issued_first=row.issued_first,
                           issued_last=row.issued_last, created_at=created)
