@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import signal
 import subprocess
+import time
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +47,24 @@ class Service:
         log.close()
         if not self.worker:
             wait_healthy(self.url, self.process)
+        else:
+            self._wait_ticking()
         return self
+
+    def _wait_ticking(self, timeout_s: float = 300) -> None:
+        """Until the worker's live ticker runs (a hang guard: a worker's start-up on a
+        loaded 2-core machine has taken 20 s, and a session created before that had its
+        first steps missed)."""
+        assert self.process is not None
+        path = self.folder / f"{self.name}-{self.starts}.log"
+        deadline = time.monotonic() + timeout_s
+        while "live ticker of" not in path.read_text(errors="replace"):
+            if self.process.poll() is not None:
+                raise RuntimeError(f"dpflex worker exited with {self.process.returncode}: "
+                                   f"{self.log()}")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"dpflex worker did not start: {self.log()}")
+            time.sleep(0.1)
 
     @property
     def pid(self) -> int:

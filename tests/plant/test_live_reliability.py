@@ -15,6 +15,9 @@ storage), end to end: real ``dpflex serve`` and ``dpflex worker`` processes, a r
   alarm is raised, and the fleet is still commanded.
 - The plant killed and started again: units go stale, then fresh again.
 
+The five scenarios run side by side (:class:`SideBySide`: the module takes as long as the
+longest, not the sum); the last three share one server.
+
 Timing never decides an outcome: every wait is a hang guard on what the API or the
 database says; the kill in the middle of a step is made certain by holding the lock the
 step's commit needs (the organisation's row, PostgreSQL) until the step's claim is seen.
@@ -23,6 +26,7 @@ step's commit needs (the organisation's row, PostgreSQL) until the step's claim 
 from __future__ import annotations
 
 import signal
+import threading
 from collections import Counter
 from collections.abc import Iterator
 from datetime import UTC, datetime, timedelta
@@ -40,11 +44,15 @@ from dpflex.storage.releases import lock_organisation
 from live_faults_support import Service, stored
 from live_plant_support import (
     Plant,
+    Scenario,
+    SessionIds,
+    SideBySide,
     all_commands,
     plant_then_session,
     steps_of,
     upload_inputs,
     wait_until,
+    warm_up,
 )
 from service_support import (
     HAVE_SCALE_OUT,
@@ -55,15 +63,21 @@ from service_support import (
     sqlite_settings,
 )
 
-pytestmark = pytest.mark.slow
+# one xdist worker runs the module (its scenarios start together)
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("live")]
 
 STEP_MIN = 10
 HALF_STEP_S = STEP_MIN * 60 / 2
 SETTLED = ("decided", "missed")
 
 
+MIGRATING = threading.Lock()
+"""Alembic's migration context is one per process: scenarios side by side migrate in turn."""
+
+
 def _started(settings: Any, folder: Path, **kw: Any) -> tuple[Service, str]:
-    migrate.upgrade(settings)
+    with MIGRATING:
+        migrate.upgrade(settings)
     key = create_key(settings, email=ADMIN_EMAIL, password=ADMIN_PASSWORD)
     return Service(settings, key, folder, **kw), key
 
@@ -74,6 +88,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Service]:
     srv, _ = _started(sqlite_settings(folder), folder)
     srv.start()
     try:
+        warm_up(srv, tmp_path_factory.mktemp("warm-up"))
         yield srv
     finally:
         srv.stop()
@@ -115,8 +130,9 @@ def _stop(server: Service, sid: int) -> None:
 # --- 1. a worker killed in the middle of a step -----------------------------------------
 
 
-@pytest.mark.skipif(not HAVE_SCALE_OUT, reason=f"{POSTGRES_ENV} and {REDIS_ENV} not set")
-def test_a_worker_killed_mid_step_is_taken_over_and_nothing_is_decided_twice(tmp_path):
+def _takeover(_: Service, tmp_path: Path, __: SessionIds) -> dict[str, Any] | None:
+    if not HAVE_SCALE_OUT:  # its test is skipped
+        return None
     lease_s, steps, n = 4.0, 5, 6
     with postgres_settings(tmp_path, embedded_worker=False, lease_s=lease_s) as settings:
         api, key = _started(settings, tmp_path)
@@ -188,7 +204,18 @@ def test_a_worker_killed_mid_step_is_taken_over_and_nothing_is_decided_twice(tmp
             for w in workers:
                 w.stop()
             api.stop()
-    print(f"killed worker {victim.pid} holding step {k}, held worker {late.pid}'s commit "
+    return {"steps": steps, "k": k, "late_k": late_k, "rows": rows, "commands": commands,
+            "victim_pid": victim.pid, "late_pid": late.pid, "late_log": late.log(),
+            "sid": sid}
+
+
+@pytest.mark.skipif(not HAVE_SCALE_OUT, reason=f"{POSTGRES_ENV} and {REDIS_ENV} not set")
+def test_a_worker_killed_mid_step_is_taken_over_and_nothing_is_decided_twice(takeover_run):
+    takeover = takeover_run.outcome()
+    steps, k, late_k, rows, commands = (takeover[x] for x in (
+        "steps", "k", "late_k", "rows", "commands"))
+    victim_pid, late_pid, sid = takeover["victim_pid"], takeover["late_pid"], takeover["sid"]
+    print(f"killed worker {victim_pid} holding step {k}, held worker {late_pid}'s commit "
           f"of step {late_k} past its lease; steps:",
           [(r["k"], r["status"], r["attempts"], str(r["worker_id"]).split(":")[1],
             r["units_fresh"])
@@ -196,12 +223,13 @@ def test_a_worker_killed_mid_step_is_taken_over_and_nothing_is_decided_twice(tmp
     assert [r["status"] for r in rows] == ["decided"] * steps, rows
     taken = rows[k]
     # taken over by another worker process (the one running, or the one started since)
-    assert taken["attempts"] == 2 and f":{victim.pid}:" not in str(taken["worker_id"]), taken
-    assert all(f":{victim.pid}:" not in str(r["worker_id"]) for r in rows[k:]), rows
+    assert taken["attempts"] == 2 and f":{victim_pid}:" not in str(taken["worker_id"]), taken
+    assert all(f":{victim_pid}:" not in str(r["worker_id"]) for r in rows[k:]), rows
     # the late worker's commit was refused: the step is the other's, decided once
     held = rows[late_k]
-    assert held["attempts"] == 2 and f":{late.pid}:" not in str(held["worker_id"]), held
-    assert f"live session {sid} step {late_k}: lease lost" in late.log(), late.log()
+    assert held["attempts"] == 2 and f":{late_pid}:" not in str(held["worker_id"]), held
+    assert f"live session {sid} step {late_k}: lease lost" in takeover["late_log"], \
+        takeover["late_log"]
     _check_commands(rows, commands)
     assert len(commands) == sum(r["units_fresh"] for r in rows) > 0
 
@@ -209,12 +237,13 @@ def test_a_worker_killed_mid_step_is_taken_over_and_nothing_is_decided_twice(tmp
 # --- 2. the server restarted ---------------------------------------------------------------
 
 
-def test_a_server_restart_records_missed_steps_and_the_session_decides_again(tmp_path):
+def _restart(_: Service, tmp_path: Path, __: SessionIds) -> dict[str, Any]:
     n = 4
-    srv, _ = _started(sqlite_settings(tmp_path), tmp_path)
+    srv, _key = _started(sqlite_settings(tmp_path), tmp_path)
     srv.start()
     plant = None
     try:
+        warm_up(srv, tmp_path / "warm-up")
         inputs = upload_inputs(srv, tmp_path, n=n, name="restart")
         plant, session = plant_then_session(srv, inputs, tmp_path, steps=40,
                                             clock={"speed": 30}, cutoff_offset_s=HALF_STEP_S)
@@ -234,9 +263,9 @@ def test_a_server_restart_records_missed_steps_and_the_session_decides_again(tmp
         wait_until("two steps decided after the restart", lambda: len([
             x for x in steps_of(srv, sid) if x["k"] > k_down + 1 and x["status"] == "decided"
         ]) >= 2, timeout_s=300)
-        assert plant.process.poll() is None, plant.stderr()  # it ran through the outage
+        ran_through = plant.process.poll() is None
         _stop(srv, sid)
-        assert plant.wait(timeout_s=120) == 0, plant.stderr()
+        code = plant.wait(timeout_s=120)
         rows = [r for r in steps_of(srv, sid) if r["status"] != "failed" or
                 r["error"] != {"reason": "the session is stopped"}]
         commands = all_commands(srv, sid)
@@ -245,9 +274,20 @@ def test_a_server_restart_records_missed_steps_and_the_session_decides_again(tmp
         if plant is not None:
             plant.close()
         srv.stop()
-    records = plant.records()
+    return {"k_down": k_down, "down_s": (up_at - down_at).total_seconds(),
+            "ran_through": ran_through, "code": code, "stderr": plant.stderr(),
+            "rows": rows, "commands": commands, "alarms": alarms, "records": plant.records(),
+            "log": plant.err_path.read_text(errors="replace")}
+
+
+def test_a_server_restart_records_missed_steps_and_the_session_decides_again(restart_run):
+    restart = restart_run.outcome()
+    k_down, rows, commands, alarms, records = (restart[x] for x in (
+        "k_down", "rows", "commands", "alarms", "records"))
+    assert restart["ran_through"], restart["stderr"]  # it ran through the outage
+    assert restart["code"] == 0, restart["stderr"]
     statuses = [r["status"] for r in rows]
-    print(f"down {(up_at - down_at).total_seconds():.1f} s wall from step {k_down}:",
+    print(f"down {restart['down_s']:.1f} s wall from step {k_down}:",
           statuses, "plant end:", records[-1])
     missed = [r["k"] for r in rows if r["status"] == "missed"]
     assert {k_down + 1} <= set(missed), statuses  # ended while the server was down
@@ -260,7 +300,7 @@ def test_a_server_restart_records_missed_steps_and_the_session_decides_again(tmp
     # the plant: a step record for every step through the outage, no post given up
     done = [r["step"] for r in records if "step" in r]
     assert set(range(k_down, last_missed + 2)) <= set(done), done
-    log = plant.err_path.read_text(errors="replace")
+    log = restart["log"]
     assert "retrying with backoff" in log and "server back" in log, log[-2000:]
     sent = records[-1]["telemetry"]
     assert sent["retried"] > 0 and sent["unreachable"] == 0, sent
@@ -270,26 +310,35 @@ def test_a_server_restart_records_missed_steps_and_the_session_decides_again(tmp
 # --- 3. duplicated and out-of-order telemetry ------------------------------------------
 
 
-def test_duplicated_and_shuffled_telemetry_decides_what_clean_telemetry_decides(server,
-                                                                                tmp_path):
+def _shuffled(server: Service, tmp_path: Path, ids: SessionIds) -> dict[str, Any]:
     steps, n = 3, 6
     inputs = upload_inputs(server, tmp_path, n=n, name="shuffled")
     common: dict[str, Any] = {"steps": steps, "clock": {"speed": 40},
-                              "cutoff_offset_s": HALF_STEP_S}
+                              "cutoff_offset_s": HALF_STEP_S, "ids": ids}
     for name in ("clean", "messy"):
         (tmp_path / name).mkdir()
     clean, a = plant_then_session(server, inputs, tmp_path / "clean", **common)
-    messy, b = plant_then_session(server, inputs, tmp_path / "messy", "--duplicate-rate",
-                                  "0.3", "--shuffle", "--seed", "3", **common)
+    try:
+        messy, b = plant_then_session(server, inputs, tmp_path / "messy", "--duplicate-rate",
+                                      "0.3", "--shuffle", "--seed", "3", **common)
+    except BaseException:
+        clean.close()
+        raise
     try:
         assert clean.wait(timeout_s=300) == 0, clean.stderr()
         assert messy.wait(timeout_s=300) == 0, messy.stderr()
     finally:
         clean.close()
         messy.close()
-    rows_a, rows_b = steps_of(server, a["id"]), steps_of(server, b["id"])
-    cmd_a, cmd_b = all_commands(server, a["id"]), all_commands(server, b["id"])
-    end = messy.records()[-1]
+    return {"steps": steps, "n": n, "rows_a": steps_of(server, a["id"]),
+            "rows_b": steps_of(server, b["id"]), "cmd_a": all_commands(server, a["id"]),
+            "cmd_b": all_commands(server, b["id"]), "end": messy.records()[-1]}
+
+
+def test_duplicated_and_shuffled_telemetry_decides_what_clean_telemetry_decides(shuffled_run):
+    shuffled = shuffled_run.outcome()
+    steps, n, rows_a, rows_b, cmd_a, cmd_b, end = (shuffled[x] for x in (
+        "steps", "n", "rows_a", "rows_b", "cmd_a", "cmd_b", "end"))
     print("messy telemetry:", end["telemetry"])
     sent = end["telemetry"]
     assert sent["duplicates"] > 0 and sent["unreachable"] == 0, end
@@ -311,20 +360,25 @@ def test_duplicated_and_shuffled_telemetry_decides_what_clean_telemetry_decides(
 # --- 4. a silent PV meter -----------------------------------------------------------------
 
 
-def test_a_silent_meter_releases_and_spends_nothing_and_the_fleet_is_still_commanded(
-        server, tmp_path):
+def _silent(server: Service, tmp_path: Path, ids: SessionIds) -> dict[str, Any]:
     steps, n, m = 4, 4, 1
     inputs = upload_inputs(server, tmp_path, n=n, name="silent")
     plant, session = plant_then_session(server, inputs, tmp_path, "--meter-silent-from",
                                         str(m), steps=steps, clock={"speed": 60},
-                                        cutoff_offset_s=HALF_STEP_S)
+                                        cutoff_offset_s=HALF_STEP_S, ids=ids)
     sid = session["id"]
     assert plant.wait(timeout_s=300) == 0, plant.stderr()
-    rows = steps_of(server, sid)
-    status = _status(server, sid)
-    commands = all_commands(server, sid)
     spends = stored(server.settings, "SELECT instant_utc FROM privacy_spends WHERE "
                     "live_session_id = :s ORDER BY instant_utc", s=sid)
+    return {"steps": steps, "n": n, "m": m, "inputs": inputs, "rows": steps_of(server, sid),
+            "status": _status(server, sid), "commands": all_commands(server, sid),
+            "spends": spends}
+
+
+def test_a_silent_meter_releases_and_spends_nothing_and_the_fleet_is_still_commanded(silent_run):
+    silent = silent_run.outcome()
+    steps, n, m, inputs, rows, status, commands, spends = (silent[x] for x in (
+        "steps", "n", "m", "inputs", "rows", "status", "commands", "spends"))
     print("meter silent per step:", [r["meter_silent"] for r in rows], "released:",
           [r["reference_kw"] for r in rows], "spends:", len(spends))
     assert [r["status"] for r in rows] == ["decided"] * steps, rows
@@ -337,8 +391,8 @@ def test_a_silent_meter_releases_and_spends_nothing_and_the_fleet_is_still_comma
                 for s in spends]
     assert instants == [start + i * timedelta(minutes=STEP_MIN) for i in range(m)], instants
     assert status["meter_silent"] is True, status
-    silent = sorted(a["k"] for a in status["alarms"] if a["kind"] == "meter_silent")
-    assert silent == list(range(m + 1, steps)), status["alarms"]
+    silent_ks = sorted(a["k"] for a in status["alarms"] if a["kind"] == "meter_silent")
+    assert silent_ks == list(range(m + 1, steps)), status["alarms"]
     assert all(r["units_fresh"] == n for r in rows), rows  # still commanded, every step
     _check_commands(rows, commands)
     assert len(commands) == steps * n
@@ -347,13 +401,13 @@ def test_a_silent_meter_releases_and_spends_nothing_and_the_fleet_is_still_comma
 # --- 5. the plant restarted --------------------------------------------------------------
 
 
-def test_a_restarted_plant_makes_stale_units_fresh_again(server, tmp_path):
+def _replant(server: Service, tmp_path: Path, ids: SessionIds) -> dict[str, Any]:
     n = 4
     inputs = upload_inputs(server, tmp_path, n=n, name="replant")
     (tmp_path / "first").mkdir()
     first, session = plant_then_session(server, inputs, tmp_path / "first", steps=40,
                                         clock={"speed": 60}, cutoff_offset_s=HALF_STEP_S,
-                                        stale_after_steps=1, offline_after_steps=4)
+                                        stale_after_steps=1, offline_after_steps=4, ids=ids)
     sid = session["id"]
     second = None
     try:
@@ -371,15 +425,64 @@ def test_a_restarted_plant_makes_stale_units_fresh_again(server, tmp_path):
             if r["k"] > stale and r["status"] == "decided" and r["units_fresh"] == n],
             timeout_s=300)[0]["k"]
         _stop(server, sid)
-        assert second.wait(timeout_s=120) == 0, second.stderr()
+        code = second.wait(timeout_s=120)
     finally:
         first.close()
         if second is not None:
             second.close()
-    rows = [r for r in steps_of(server, sid) if r["k"] <= fresh]
+    return {"code": code, "stderr": second.stderr(), "records": second.records(),
+            "rows": [r for r in steps_of(server, sid) if r["k"] <= fresh],
+            "commands": [c for c in all_commands(server, sid) if c["k"] <= fresh]}
+
+
+def test_a_restarted_plant_makes_stale_units_fresh_again(replant_run):
+    replant = replant_run.outcome()
+    rows = replant["rows"]
+    assert replant["code"] == 0, replant["stderr"]
     print("fresh/stale/offline:", [(r["units_fresh"], r["units_stale"], r["units_offline"])
                                    for r in rows])
     assert [r["status"] for r in rows] == ["decided"] * len(rows), rows
     assert all(r["units_offline"] == 0 for r in rows), rows
-    _check_commands(rows, [c for c in all_commands(server, sid) if c["k"] <= fresh])
-    assert any("step" in r for r in second.records()), second.records()
+    _check_commands(rows, replant["commands"])
+    assert any("step" in r for r in replant["records"]), replant["records"]
+
+
+# --- the scenarios, side by side -----------------------------------------------------------
+
+SCENARIOS = {"takeover_run": _takeover, "restart_run": _restart, "shuffled_run": _shuffled,
+             "silent_run": _silent, "replant_run": _replant}
+
+
+@pytest.fixture(scope="module")
+def side(request: pytest.FixtureRequest, server: Service,
+         tmp_path_factory: pytest.TempPathFactory) -> Iterator[SideBySide]:
+    started = SideBySide(request, SCENARIOS, tmp_path_factory, server)
+    try:
+        yield started
+    finally:
+        started.close()
+
+
+@pytest.fixture
+def takeover_run(side: SideBySide) -> Scenario:
+    return side.scenario("takeover_run")
+
+
+@pytest.fixture
+def restart_run(side: SideBySide) -> Scenario:
+    return side.scenario("restart_run")
+
+
+@pytest.fixture
+def shuffled_run(side: SideBySide) -> Scenario:
+    return side.scenario("shuffled_run")
+
+
+@pytest.fixture
+def silent_run(side: SideBySide) -> Scenario:
+    return side.scenario("silent_run")
+
+
+@pytest.fixture
+def replant_run(side: SideBySide) -> Scenario:
+    return side.scenario("replant_run")
