@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install lock run live-demo test lint types unit bench clean browser mutation
+.PHONY: install lock run live-demo test lint types unit bench clean browser node mutation
 
 # The product, its dev tools and the benchmark's extra, at the versions constraints.txt pins.
 $(STAMP): pyproject.toml constraints.txt
@@ -16,9 +16,10 @@ $(STAMP): pyproject.toml constraints.txt
 
 # The JavaScript lint (eslint, at the versions package-lock.json pins) for `make lint`:
 # Node.js 20 or newer and npm. `make install` installs it where npm is on PATH (the
-# product itself needs no Node: `make run` works without it); `make lint` requires it.
+# product itself needs no Node: `make run` works without it); `make lint` (so `make test`)
+# requires it, and installs Debian's nodejs and npm first when npm is missing (`node`).
 NODE_STAMP := node_modules/.installed
-$(NODE_STAMP): package.json package-lock.json
+$(NODE_STAMP): package.json package-lock.json | node
 	@command -v npm >/dev/null 2>&1 || { echo "needs Node.js 20+ and npm on PATH (the JavaScript lint)"; exit 2; }
 	npm ci --no-audit --no-fund --loglevel=error
 	touch $(NODE_STAMP)
@@ -75,6 +76,22 @@ browser:
 		sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
 	else \
 		echo "make: no chromium, and neither root nor sudo to install it: the browser tests (tests/e2e) will be skipped (and fail where CI or DPFLEX_REQUIRE_BROWSER is set)"; \
+	fi
+
+# Node.js and npm for the JavaScript lint (`make lint`, so `make test`): when npm is missing,
+# install Debian's nodejs and npm, as root or with sudo (as `browser` does chromium);
+# otherwise the lint stops saying what it needs. Debian 12's Node.js 18 runs this eslint
+# (npm warns that package.json asks for 20). Nothing happens where npm is on PATH.
+node:
+	@if command -v npm >/dev/null 2>&1; then :; \
+	elif [ "$$(id -u)" = 0 ]; then \
+		echo "make: installing Debian's nodejs and npm for the JavaScript lint"; \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq nodejs npm >/dev/null; \
+	elif command -v sudo >/dev/null 2>&1 && sudo -n true 2>/dev/null; then \
+		echo "make: installing Debian's nodejs and npm for the JavaScript lint (sudo)"; \
+		sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq nodejs npm >/dev/null; \
+	else \
+		echo "make: no npm, and neither root nor sudo to install it: the JavaScript lint (make lint, make test) needs Node.js 20+ and npm"; \
 	fi
 
 unit: install browser

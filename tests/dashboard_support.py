@@ -16,7 +16,6 @@ from typing import Any
 import httpx
 import pytest
 
-from dpflex.storage import migrate
 from service_support import (
     FAST,
     bearer,
@@ -26,6 +25,8 @@ from service_support import (
     sqlite_settings,
     wait_healthy,
 )
+from service_support import _copy_sqlite as copy_sqlite
+from service_support import _migrated_sqlite_template as migrated_sqlite_template
 
 REPO = Path(__file__).resolve().parents[1]
 ARTIFACTS = REPO / "test-artifacts" / "e2e"
@@ -83,7 +84,9 @@ class Server:
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         settings = sqlite_settings(folder, frontend_dir=REPO / "frontend", **{**FAST, **overrides})
-        migrate.upgrade(settings)
+        # a copy of the test process's migrated template (what migrate.upgrade would make)
+        copy_sqlite(migrated_sqlite_template(), folder / "dpflex.sqlite3")
+        assert settings.database_url == f"sqlite:///{folder / 'dpflex.sqlite3'}"
         self.settings = settings
         self.key = create_key(settings, email=ADMIN_EMAIL, password=ADMIN_PASSWORD)
         env = settings_env(settings, host="127.0.0.1", port=self.port)
