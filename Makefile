@@ -94,8 +94,11 @@ node:
 		echo "make: no npm, and neither root nor sudo to install it: the JavaScript lint (make lint, make test) needs Node.js 20+ and npm"; \
 	fi
 
+# Two xdist workers; --dist loadgroup: the tests marked xdist_group("live") (tests/plant,
+# the live end-to-end modules, which start their scenarios side by side) go to one worker
+# together, and first (xdist queues the largest group first), while the other runs the rest.
 unit: install browser
-	$(BIN)/pytest -n 2 -q
+	$(BIN)/pytest -n 2 --dist loadgroup -q
 
 test: lint types unit
 
