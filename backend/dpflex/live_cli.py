@@ -38,8 +38,8 @@ class LiveCliError(Exception):
 
 
 def add_live_commands(sub: Any) -> None:
-    """Add ``live create|list|show|mode|stop|delete|telemetry|commands`` to the ``dpflex``
-    subparsers ``sub``."""
+    """Add ``live create|list|show|mode|start|stop|delete|telemetry|commands`` to the
+    ``dpflex`` subparsers ``sub``."""
     live = sub.add_parser(
         "live", help="live sessions: create, follow, feed and stop them (via the API)",
         description="Live sessions (docs/live.md) through the REST API: --url (DPFLEX_URL, "
@@ -96,6 +96,13 @@ def add_live_commands(sub: Any) -> None:
     mode = command("mode", help="switch between shadow and dispatch")
     mode.add_argument("session_id", type=int)
     mode.add_argument("mode", choices=("shadow", "dispatch"))
+    start = command("start", help="start a scheduled session now",
+                    description="PATCH /api/live/{id} {\"start\": true}: a session on the "
+                    "wall clock whose t_0 is still ahead starts now (t_0 moves to the step "
+                    "under way when its cut-off is still ahead, else to the next boundary; "
+                    "its noise is drawn again over the new calendar). A session that has "
+                    "started is refused (exit 2).")
+    start.add_argument("session_id", type=int)
     stop = command("stop", help="stop a session (it decides nothing more)")
     stop.add_argument("session_id", type=int)
     delete = command("delete", help="delete a session and its records (admin)")
@@ -175,8 +182,8 @@ def _request(args: argparse.Namespace) -> tuple[str, str, bytes | None, str | No
     if command == "show":
         tail = "/status" if args.status else "/steps" if args.steps else ""
         return "GET", f"{base}/{sid}{tail}", None, None
-    if command in ("mode", "stop"):
-        patch = {"mode": args.mode} if command == "mode" else {"stop": True}
+    if command in ("mode", "start", "stop"):
+        patch = {"mode": args.mode} if command == "mode" else {command: True}
         return "PATCH", f"{base}/{sid}", json.dumps(patch).encode(), "application/json"
     if command == "delete":
         return "DELETE", f"{base}/{sid}", None, None

@@ -93,11 +93,16 @@ class LiveSessionIn(BaseModel):
 
 
 class LiveSessionPatch(BaseModel):
-    """Switch the mode, or stop the session (give one)."""
+    """Switch the mode, start a scheduled session now, or stop the session."""
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={
         "examples": [{"mode": "dispatch"}, {"stop": True}]})
     mode: LiveMode | None = None
+    start: bool = Field(default=False, description="true: start a scheduled session (wall "
+                        "clock, t_0 still ahead) now: t_0 moves to the step under way when "
+                        "its cut-off is still ahead, else to the next boundary, and the "
+                        "noise is drawn again over the new calendar (nothing was released, "
+                        "nothing is spent); 409 once it has started")
     stop: bool = Field(default=False, description="true: stop the session now (it "
                        "decides nothing more; the units' last commands expire)")
 
@@ -132,6 +137,15 @@ LiveStatus = Literal["scheduled", "running", "stopped", "budget_exhausted", "fai
 _UTC = "ISO 8601, UTC (session time)"
 
 
+class LiveClockOut(BaseModel):
+    """The session's clock (docs/live.md, Time)."""
+
+    speed: float | None = Field(description="session seconds per wall second; None: the "
+                                "wall clock")
+    wall_origin: str | None = Field(description="the wall instant (ISO 8601, UTC) at which "
+                                    "a simulated clock showed t_0; None: the wall clock")
+
+
 class LiveSessionOut(BaseModel):
     """A session as its organisation sees it (instants are session time, UTC)."""
 
@@ -147,6 +161,7 @@ class LiveSessionOut(BaseModel):
     steps: int = Field(description="planned length K")
     speed: float | None = Field(description="simulated clock: session seconds per wall "
                                 "second; None: the wall clock")
+    clock: LiveClockOut
     n_buildings: int
     epsilon_per_day: float | None = Field(description="the daily target")
     delta: float | None

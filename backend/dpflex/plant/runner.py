@@ -45,17 +45,19 @@ def iso(instant: datetime) -> str:
 def session_clock(doc: dict[str, Any], wall: datetime | None = None) -> SessionClock | None:
     """The clock of a session document; None while a simulated clock has not started.
 
-    A simulated clock's wall origin is the document's ``wall_origin`` when it has one;
-    otherwise it is worked out from the session's ``now`` and the wall instant ``wall``
-    at which the server answered (the middle of the request: off by at most half its
-    round trip)."""
+    A simulated clock's wall origin is the document's ``clock.wall_origin`` (a server
+    that says it: None there is a clock not started yet). Only a document without it
+    (an older server) has it worked out from the session's ``now`` and the wall instant
+    ``wall`` at which the server answered (the middle of the request: off by at most
+    half its round trip)."""
     clock = doc.get("clock") or {}
     speed = clock.get("speed", doc.get("speed"))
+    told = "wall_origin" in clock or "wall_origin" in doc
     origin = clock.get("wall_origin", doc.get("wall_origin"))
     start_at = parse_instant(str(doc["start_at"]))
     wall_origin = None if origin is None else parse_instant(str(origin))
     if speed is not None and wall_origin is None:
-        if doc.get("now") is None or wall is None:
+        if told or doc.get("now") is None or wall is None:
             return None
         wall_origin = wall - (parse_instant(str(doc["now"])) - start_at) / float(speed)
     return SessionClock(start_at, int(doc["step_minutes"]), int(doc["steps"]),

@@ -112,6 +112,7 @@ class LiveSessionView:
     start_at: datetime
     steps: int
     speed: float | None
+    clock: dict[str, Any]
     n_buildings: int
     epsilon_per_day: float | None
     delta: float | None
@@ -178,6 +179,7 @@ def _view(session: Session, row: LiveSessionRow, wall: datetime,
         id=row.id, fleet_id=row.fleet_id, fleet_name=row.fleet_name,
         pv_source_id=row.pv_source_id, status=status, mode=row.mode,
         step_minutes=row.step_minutes, start_at=clock.t(0), steps=row.steps, speed=row.speed,
+        clock={"speed": row.speed, "wall_origin": clock.wall_origin},
         n_buildings=row.n_buildings, epsilon_per_day=target.get("epsilon_per_day"),
         delta=target.get("delta"), noise_scale_kw=float(p["scale_kw"]),
         epsilon_per_step=float(p["epsilon"]),
@@ -273,6 +275,36 @@ def _actor(session: Session, org_id: int, user_id: int | None) -> Actor:
     return Actor(org_id, user_id, user.email if user is not None else f"user {user_id}")
 
 
+@dataclass(frozen=True)
+class CalendarDraw:
+    """A session's privacy over its calendar t_0 ... t_{K-1}: the spec calibrated over its
+    private steps per 24 hours, the accounting, the noise of every step (0 at a public
+    one) and which steps are public (sun more than 6 degrees below the horizon at the
+    source's location)."""
+
+    spec: Any
+    accounting: dict[str, Any]
+    noise_kw: np.ndarray
+    public: np.ndarray
+    privacy: dict[str, Any]
+
+
+def draw_calendar(target: DailyTargetRequest, start: datetime, steps: int, step_minutes: int,
+                  location: tuple[float, float] | None) -> CalendarDraw:
+    """Calibrate ``target`` over the calendar starting at ``start`` and draw its noise."""
+    t_step_h = step_minutes / 60.0
+    instants = [start + timedelta(hours=k * t_step_h) for k in range(steps)]
+    mask = session_public(instants, t_step_h, location)
+    public = np.zeros(steps, dtype=bool) if mask is None else mask
+    per_day = (steps_per_day_private(instants, t_step_h) if location is None
+               else steps_per_day_private(instants, t_step_h, location[0], location[1]))
+    spec = target.calibrate(per_day)
+    accounting = privacy_accounting(spec, steps, t_step_h, public=public,
+                                    steps_per_day_private=per_day).as_dict()
+    return CalendarDraw(spec, accounting, session_noise_kw(spec, public), public,
+                        stored_privacy(spec, location))
+
+
 def create_session(db: Database, org_id: int, user_id: int | None, req: LiveSessionRequest,
                    *, actor: Actor | None = None, wall: datetime | None = None
                    ) -> LiveSessionView:
@@ -297,8 +329,6 @@ def create_session(db: Database, org_id: int, user_id: int | None, req: LiveSess
     wall = utcnow() if wall is None else wall
     start, steps, ttl = _check_request(req, wall)
     control = control_spec(req.control, req.deadline_s)
-    t_step_h = req.step_minutes / 60.0
-    instants = [start + timedelta(hours=k * t_step_h) for k in range(steps)]
     with db.read() as session:
         fleet_row = fleet_repo.get_fleet(session=session, fleet_id=req.fleet_id,
                                          organisation_id=org_id)
@@ -323,16 +353,10 @@ def create_session(db: Database, org_id: int, user_id: int | None, req: LiveSess
         building_ids = [b.building_id for b in fleet_row.buildings]
     target = DailyTargetRequest(epsilon_per_day=req.epsilon_per_day, delta=delta,
                                 sensitivity_kw=sensitivity_kw, seed=req.seed)
-    mask = session_public(instants, t_step_h, location)
-    public = np.zeros(steps, dtype=bool) if mask is None else mask
-    per_day = (steps_per_day_private(instants, t_step_h) if location is None
-               else steps_per_day_private(instants, t_step_h, location[0], location[1]))
-    spec = target.calibrate(per_day)
-    accounting = privacy_accounting(spec, steps, t_step_h, public=public,
-                                    steps_per_day_private=per_day).as_dict()
-    noise = session_noise_kw(spec, public)
+    draw = draw_calendar(target, start, steps, req.step_minutes, location)
+    spec, accounting, noise, public = draw.spec, draw.accounting, draw.noise_kw, draw.public
     token = None if spec.seeded else new_token()
-    privacy = stored_privacy(spec, location)
+    privacy = draw.privacy
     with db.write() as session:
         who = actor or _actor(session, org_id, user_id)
         fleet_row = fleet_repo.get_fleet(session=session, fleet_id=req.fleet_id,
@@ -389,6 +413,82 @@ def list_sessions(db: Database, org_id: int, *, wall: datetime | None = None
     with db.read() as session:
         return [_view(session, r, wall)
                 for r in repo.list_sessions(session=session, organisation_id=org_id)]
+
+
+def start_instant(now: datetime, step_minutes: int, cutoff_offset_s: float) -> datetime:
+    """Where a session started at ``now`` begins: the first step boundary at or after the
+    start of the step under way whose cut-off is still ahead (the step under way when its
+    cut-off has not passed, else the next)."""
+    step = timedelta(minutes=step_minutes)
+    t = next_boundary(now, step_minutes)
+    if t > now:
+        t -= step
+    while t + timedelta(seconds=cutoff_offset_s) <= now:
+        t += step
+    return t
+
+
+def _not_started_reason(session: Session, row: LiveSessionRow, now: datetime) -> str | None:
+    """Why the session cannot start now (None: it can)."""
+    if row.status not in repo.ACTIVE:
+        return f"live session {row.id} is {row.status}: it cannot start"
+    if row.speed is not None:
+        return (f"live session {row.id} is running: a simulated clock starts when its "
+                "session is created")
+    start = as_utc(row.start_at)
+    assert start is not None
+    if now >= start or repo.steps_of(session=session, session_id=row.id):
+        return (f"live session {row.id} is running: it started at {start.isoformat()}, "
+                "it cannot start again")
+    return None
+
+
+def _start(session: Session, row: LiveSessionRow, wall: datetime) -> dict[str, Any]:
+    """Move a scheduled session's t_0 to :func:`start_instant` of now, its privacy
+    calibrated again and its noise drawn again over the new calendar (the public steps
+    move with it; nothing was released yet, so nothing is spent); what the audit says."""
+    now = session_clock(row).now(wall)
+    reason = _not_started_reason(session, row, now)
+    if reason is not None:
+        raise ConflictError(reason)
+    before = as_utc(row.start_at)
+    assert before is not None
+    start = start_instant(now, row.step_minutes, row.cutoff_offset_s)
+    p = row.privacy
+    daily = p.get("daily_target") or {}
+    location = p.get("location")
+    target = DailyTargetRequest(
+        epsilon_per_day=float(daily["epsilon_per_day"]), delta=float(daily["delta"]),
+        sensitivity_kw=float(p["sensitivity_kw"]), mechanism=str(p["mechanism"]),
+        seed=p.get("seed"))
+    draw = draw_calendar(target, start, row.steps, row.step_minutes,
+                         None if location is None
+                         else (float(location["latitude"]), float(location["longitude"])))
+    if not repo.set_calendar(session=session, session_id=row.id, start_at=start,
+                             privacy=draw.privacy, accounting=draw.accounting,
+                             noise_kw=draw.noise_kw, public=draw.public):
+        raise ConflictError(f"live session {row.id} has started meanwhile: it cannot start "
+                            "again")
+    return {"started": True, "start_at_before": before.isoformat(),
+            "start_at": start.isoformat(), "noise_scale_kw": draw.spec.scale_kw}
+
+
+def start_session(db: Database, org_id: int, user_id: int | None, session_id: int, *,
+                  actor: Actor | None = None, wall: datetime | None = None
+                  ) -> LiveSessionView:
+    """Start a scheduled session (the wall clock, t_0 still ahead) now, audited: t_0 moves
+    to :func:`start_instant` of now and the noise is drawn again over the new calendar
+    (:func:`_start`). A session that has started, ended or runs a simulated clock cannot
+    start (ConflictError)."""
+    wall = wall or utcnow()
+    with db.write() as session:
+        row = _row(session, org_id, session_id, for_update=True)
+        detail = _start(session, row, wall)
+        record(session, actor or _actor(session, org_id, user_id), "live_session_changed",
+               f"live session {row.id}", detail)
+        session.flush()
+        session.refresh(row)
+        return _view(session, row, wall)
 
 
 def update_session(db: Database, org_id: int, user_id: int | None, session_id: int, *,

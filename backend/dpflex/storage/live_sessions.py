@@ -112,6 +112,24 @@ def set_status(*, session: Session, session_id: int, status: str, now: datetime,
     return _rowcount(result) == 1
 
 
+def set_calendar(*, session: Session, session_id: int, start_at: datetime,
+                 privacy: dict[str, Any], accounting: dict[str, Any], noise_kw: npt.ArrayLike,
+                 public: npt.ArrayLike) -> bool:
+    """Move a scheduled session's t_0 to ``start_at`` with the privacy, accounting, noise
+    and public steps drawn for that calendar; False when it is no longer scheduled or has
+    a step."""
+    has_step = select(LiveStepRow.id).where(LiveStepRow.session_id == session_id).exists()
+    result = session.execute(
+        update(LiveSessionRow)
+        .where(LiveSessionRow.id == session_id,
+               LiveSessionRow.status == LiveSessionStatus.SCHEDULED.value, ~has_step)
+        .values(start_at=start_at, privacy=privacy, accounting=accounting,
+                noise_kw=encode_array(noise_kw, "float64"),
+                public_steps=encode_array(np.asarray(public, dtype=np.int8), "int8"))
+        .execution_options(synchronize_session=False))
+    return _rowcount(result) == 1
+
+
 def set_mode(*, session: Session, session_id: int, mode: str) -> None:
     session.execute(update(LiveSessionRow).where(LiveSessionRow.id == session_id)
                     .values(mode=mode).execution_options(synchronize_session=False))

@@ -114,12 +114,19 @@ def get_session(session_id: SessionId, principal: Reader, request: Request,
 
 
 @router.patch("/{session_id}", response_model=LiveSessionOut, responses=ERROR_RESPONSES,
-              summary="Switch a session between shadow and dispatch, or stop it")
+              summary="Switch a session between shadow and dispatch, start a scheduled "
+                      "one now, or stop it")
 def patch_session(session_id: SessionId, body: LiveSessionPatch, principal: Operator,
                   request: Request, db: DbDep) -> dict[str, Any]:
+    if body.start:
+        if body.mode is not None or body.stop:
+            raise InvalidParameterError("start", "give start: true alone")
+        return _out(service.start_session(db, principal.organisation_id, principal.user_id,
+                                          session_id, actor=actor_of(principal, request)),
+                    request)
     if body.mode is None and not body.stop:
-        raise InvalidParameterError("body", "give mode ('shadow' or 'dispatch') or "
-                                    "stop: true")
+        raise InvalidParameterError("body", "give mode ('shadow' or 'dispatch'), start: "
+                                    "true or stop: true")
     view = service.update_session(db, principal.organisation_id, principal.user_id,
                                   session_id, mode=body.mode, stop=body.stop,
                                   actor=actor_of(principal, request))
