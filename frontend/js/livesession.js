@@ -2,7 +2,8 @@
 // one (fleet, PV source, daily ε target, mode, step, clock speed). /live/{id}: one session
 // as it runs: now and the next step, tracking so far against the released reference, the
 // units fresh / stale / offline, deadline misses and fallbacks, the budget left in this
-// 24 h, alarms, the command log; stop it, switch shadow / dispatch. Polls while shown.
+// 24 h, alarms, the command log; start a scheduled one now, stop it, switch shadow /
+// dispatch. Polls while shown.
 
 import { api } from "./api.js";
 import { purgeCharts, renderFigure } from "./charts.js";
@@ -233,6 +234,27 @@ function controls(session, reload) {
   return el("div", { class: "actions live-actions" }, modeButton, stop);
 }
 
+// A scheduled session (the wall clock, t_0 still ahead) can start now: t_0 moves to the
+// step under way when its cut-off is still ahead, else to the next boundary, and the noise
+// is drawn again over the new calendar (PATCH {start: true}; docs/live.md). Starting spends
+// nothing by itself, so it asks nothing; the hint says what it does.
+function startControl(session, reload) {
+  if (session.status !== "scheduled") return null;
+  const hint = el("p", { class: "hint", id: "live-start-hint" },
+    `Starts now instead of ${fmtDate(session.start_at)}: step 0 becomes the step under way ` +
+    "(the next one if its cut-off has passed). Nothing is spent by starting; the noise is drawn again for the new times.");
+  const button = el("button", { type: "button", class: "primary", id: "live-start",
+    "aria-describedby": "live-start-hint",
+    onclick: async () => {
+      button.disabled = true;
+      try {
+        await api(`/api/live/${session.id}`, { method: "PATCH", json: { start: true } });
+        await reload();
+      } catch (err) { showError(err); button.disabled = false; }
+    } }, "Start now");
+  return el("section", { class: "panel live-start", "aria-label": "Start" }, button, hint);
+}
+
 async function renderSession(main, id) {
   let session = await api(`/api/live/${id}`);
   const head = el("div", { class: "title-row", id: "live-head" });
@@ -243,7 +265,8 @@ async function renderSession(main, id) {
   const alarms = el("section", { class: "panel", id: "live-alarms", "aria-labelledby": "live-alarms-title" });
   const log = el("section", { class: "panel", id: "live-commands", "aria-labelledby": "live-commands-title" });
   const updated = el("p", { class: "hint updated", id: "live-updated", "aria-live": "off" });
-  setChildren(main, head, now, kpis,
+  const startBox = el("div", { id: "live-start-box" });
+  setChildren(main, head, startBox, now, kpis,
     el("section", { class: "panel", id: "live-tracking", "aria-labelledby": "live-tracking-title" },
       el("h2", { id: "live-tracking-title" }, "Tracking"), chart),
     alarms, log, updated);
@@ -272,6 +295,7 @@ async function renderSession(main, id) {
     setChildren(head,
       el("h1", {}, `Live session #${session.id}`, statusBadge(session.status), badge(session.mode, session.mode === "dispatch" ? "ok" : "queued")),
       controls(session, load));
+    setChildren(startBox, startControl(session, load));
     const stepMs = session.step_minutes * 60_000;
     const start = Date.parse(session.start_at);
     const current = Math.floor((Date.parse(status.now) - start) / stepMs);
