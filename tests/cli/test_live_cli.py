@@ -10,6 +10,7 @@ import os
 import subprocess
 import sys
 from collections.abc import Iterator
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -134,3 +135,20 @@ def test_url_and_key_come_from_the_environment(server, capsys, monkeypatch):
     done = subprocess.run([sys.executable, "-m", "dpflex.cli", "live", "list"], env=env,
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0 and json.loads(done.stdout) == [], done.stderr
+
+
+def test_start_starts_a_scheduled_session_once(server, capsys):
+    args = _create_args(server)
+    at = args.index("--speed")
+    del args[at:at + 2]  # the wall clock, t_0 tomorrow: scheduled
+    tomorrow = datetime.now(UTC).replace(minute=0, second=0, microsecond=0) + timedelta(days=1)
+    args[args.index("--start-at") + 1] = tomorrow.isoformat()
+    code, made, _ = _live(server, capsys, *args)
+    assert code == 0 and made["status"] == "scheduled", made
+    code, started, _ = _live(server, capsys, "start", str(made["id"]))
+    assert code == 0 and started["start_at"] < made["start_at"], started
+    assert _live(server, capsys, "show", str(made["id"]))[1]["start_at"] == started["start_at"]
+    running = _live(server, capsys, *_create_args(server))[1]  # a simulated clock
+    code, again, err = _live(server, capsys, "start", str(running["id"]))
+    assert code == 2 and again is None and "HTTP 409 ConflictError" in err, err
+    assert "a simulated clock starts when its session is created" in err
