@@ -15,6 +15,13 @@ session in dispatch mode on a simulated clock (default 60x, a day), and a real
   steps;
 - ingestion throughput: building readings per second of the plant's telemetry posts (one
   post per step holds every building's reading).
+
+Each size also records its own run (``run``: the settings it ran with, when, and the
+machine's 1-minute load average sampled every 15 s while it ran: other processes share
+the cores). ``--merge`` keeps the sizes already in ``--out`` that this run does not
+measure (a size measured again replaces its entry, which moves to ``replaced``), so sizes
+measured in separate runs live in one file; ``--merge-from FILE`` merges the sizes of an
+earlier run's file into ``--out`` without measuring.
 """
 
 from __future__ import annotations
@@ -27,7 +34,9 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -119,6 +128,79 @@ def _inputs(n: int, step_minutes: int, days: int, folder: Path) -> tuple[Path, P
     mp = measured_profile(days=days, t_step_min=step_minutes, n_buildings=n, start="07-11")
     profile.write_text(profile_to_csv(mp.profile), encoding="utf-8")
     return fleet, profile
+
+
+class LoadSampler:
+    """The machine's 1-minute load average every ``every_s`` while running (a thread)."""
+
+    def __init__(self, every_s: float = 15.0) -> None:
+        self.every_s = every_s
+        self.samples: list[float] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while True:
+            self.samples.append(os.getloadavg()[0])
+            if self._stop.wait(self.every_s):
+                return
+
+    def __enter__(self) -> LoadSampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.samples.append(os.getloadavg()[0])
+
+    def summary(self) -> dict[str, Any]:
+        return {"median": _pct(self.samples, 50), "max": max(self.samples, default=None),
+                "min": min(self.samples, default=None), "n": len(self.samples),
+                "every_s": self.every_s}
+
+
+def run_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """What a run measured with (its JSON form)."""
+    return {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()
+            if k not in ("keep", "database_url", "merge", "merge_from")}
+
+
+def measure(n: int, args: argparse.Namespace, log: Any) -> dict[str, Any]:
+    """One size's figures, with its run (settings, when, the load while it ran)."""
+    started = datetime.now(UTC)
+    t0 = time.perf_counter()
+    with LoadSampler() as load:
+        entry = measure_size(n, args, log)
+    entry["run"] = {"settings": {**run_settings(args), "sizes": [n]},
+                    "started_at": started.isoformat(), "wall_s": time.perf_counter() - t0,
+                    "database": "postgresql" if args.database_url else "sqlite",
+                    "load_1min": load.summary()}
+    return entry
+
+
+def merged(into: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
+    """``into`` with the sizes of ``new``: a size in both takes ``new``'s entry and the old
+    one moves to ``replaced``; an entry without its own ``run`` gets its file's settings
+    (the format before sizes kept their runs)."""
+    out = {**into, "sizes": dict(into.get("sizes", {})),
+           "replaced": list(into.get("replaced", []))}
+    out.pop("total_wall_s", None)  # each size's run has its own wall_s
+    for doc in (into, new):
+        for entry in doc.get("sizes", {}).values():
+            entry.setdefault("run", {"settings": doc.get("settings"),
+                                     "database": doc.get("database"),
+                                     "wall_s_of_the_whole_run": doc.get("total_wall_s")})
+    for size, entry in new.get("sizes", {}).items():
+        if size in out["sizes"]:
+            out["replaced"].append(out["sizes"][size])
+        out["sizes"][size] = entry
+    out["sizes"] = dict(sorted(out["sizes"].items(), key=lambda kv: int(kv[0])))
+    out["machine"] = new.get("machine", into.get("machine"))
+    out["settings"] = new.get("settings", into.get("settings"))
+    if not out["replaced"]:
+        del out["replaced"]
+    return out
 
 
 def measure_size(n: int, args: argparse.Namespace, log: Any) -> dict[str, Any]:
@@ -233,23 +315,34 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--database-url", help="PostgreSQL URL (default: a fresh SQLite file)")
     p.add_argument("--keep", action="store_true", help="keep the temporary folders")
     p.add_argument("--out", type=Path, default=RESULTS)
+    p.add_argument("--merge", action="store_true",
+                   help="keep the sizes already in --out that this run does not measure")
+    p.add_argument("--merge-from", type=Path, metavar="FILE",
+                   help="measure nothing: merge the sizes of FILE (an earlier run's) into "
+                        "--out")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
 
     def log(what: str) -> None:
         print(f"[{time.perf_counter() - t0:7.1f} s] {what}", flush=True, file=sys.stderr)
 
-    doc: dict[str, Any] = {
-        "machine": {"python": platform.python_version(), "cpus": os.cpu_count()},
-        "settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()
-                     if k not in ("keep", "database_url")},
-        "database": "postgresql" if args.database_url else "sqlite",
-        "sizes": {},
-    }
-    for n in args.sizes:
-        doc["sizes"][str(n)] = measure_size(n, args, log)
-        log(f"{n} buildings: {json.dumps(doc['sizes'][str(n)])}")
-    doc["total_wall_s"] = time.perf_counter() - t0
+    before = (json.loads(args.out.read_text()) if (args.merge or args.merge_from)
+              and args.out.exists() else {})
+    if args.merge_from is not None:
+        doc = merged(before, json.loads(args.merge_from.read_text()))
+    else:
+        doc = {
+            "machine": {"python": platform.python_version(), "cpus": os.cpu_count()},
+            "settings": run_settings(args),
+            "database": "postgresql" if args.database_url else "sqlite",
+            "sizes": {},
+        }
+        for n in args.sizes:
+            doc["sizes"][str(n)] = measure(n, args, log)
+            log(f"{n} buildings: {json.dumps(doc['sizes'][str(n)])}")
+        doc["total_wall_s"] = time.perf_counter() - t0
+        if args.merge:
+            doc = merged(before, doc)
     text = json.dumps(doc, indent=2, default=float)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text + "\n")
