@@ -34,6 +34,8 @@ from .thermostat import thermostat_on
 
 #: Session states after which nothing more happens (docs/live.md, The session).
 ENDED = frozenset({"stopped", "budget_exhausted", "failed"})
+SCHEDULED = "scheduled"
+"""A session before its t_0, which may still move."""
 
 
 def iso(instant: datetime) -> str:
@@ -140,11 +142,14 @@ class PlantRunner:
                 self._poll_commands()
 
     def _wait_for_clock(self) -> SessionClock | None:
+        """The session's clock once it runs: while it is scheduled its t_0 may still move
+        (an operator starts it now: docs/live.md, Starting a session), so the plant reads
+        the session again every ``poll_s`` until it runs (or ends)."""
         while not self.stop.is_set():
             doc = self._session()
             if self.status in ENDED or self.status == "deleted":
                 return None
-            if doc is not None and (
+            if doc is not None and self.status != SCHEDULED and (
                     clock := session_clock(doc, self.answered_wall)) is not None:
                 return clock
             self.stop.wait(self.poll_s)
