@@ -200,6 +200,10 @@ def merged(into: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
     out["settings"] = new.get("settings", into.get("settings"))
     if not out["replaced"]:
         del out["replaced"]
+    out["note"] = ("each size comes from its own run (sizes.N.run: its settings, start and "
+                   "the machine's 1-minute load average while it ran, other processes "
+                   "sharing the cores); settings is the latest run's; replaced holds "
+                   "entries measured again since")
     return out
 
 
