@@ -21,7 +21,7 @@ from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
-from sqlalchemy import CursorResult, delete, func, insert, select, tuple_, update
+from sqlalchemy import CursorResult, delete, func, insert, select, update
 from sqlalchemy.orm import Session
 
 from dpflex.storage.clock import as_utc
@@ -157,22 +157,35 @@ def public_steps(row: LiveSessionRow) -> npt.NDArray[np.bool_]:
 # --- telemetry ----------------------------------------------------------------------
 
 
+def readings_at_statement(session_id: int, buildings: Sequence[str],
+                          instants: Sequence[datetime]) -> Any:
+    """The readings of ``buildings`` valid at any of ``instants``: equalities and IN lists
+    on the columns of the unique (session, building, valid_at) index, which a database
+    seeks key by key (a row-value IN of (building, valid_at) pairs made SQLite walk every
+    reading of the session instead, for each chunk of keys)."""
+    return select(LiveBuildingReadingRow).where(
+        LiveBuildingReadingRow.session_id == session_id,
+        LiveBuildingReadingRow.building_id.in_(list(buildings)),
+        LiveBuildingReadingRow.valid_at.in_(list(instants)))
+
+
 def building_readings_at(*, session: Session, session_id: int,
                          keys: Sequence[tuple[str, datetime]]
                          ) -> dict[tuple[str, datetime], LiveBuildingReadingRow]:
     """The stored readings of these (building, valid_at) keys."""
     out: dict[tuple[str, datetime], LiveBuildingReadingRow] = {}
+    wanted = set(keys)
     chunk = 500
-    for i in range(0, len(keys), chunk):
-        part = list(keys[i:i + chunk])
-        stmt = select(LiveBuildingReadingRow).where(
-            LiveBuildingReadingRow.session_id == session_id,
-            tuple_(LiveBuildingReadingRow.building_id,
-                   LiveBuildingReadingRow.valid_at).in_(part))
+    ordered = sorted(wanted)
+    for i in range(0, len(ordered), chunk):
+        part = ordered[i:i + chunk]
+        stmt = readings_at_statement(session_id, sorted({b for b, _ in part}),
+                                     sorted({t for _, t in part}))
         for r in session.scalars(stmt):
             valid = as_utc(r.valid_at)
             assert valid is not None
-            out[(r.building_id, valid)] = r
+            if (r.building_id, valid) in wanted:  # the IN lists' cross product holds more
+                out[(r.building_id, valid)] = r
     return out
 
 
