@@ -21,7 +21,7 @@ from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
-from sqlalchemy import CursorResult, delete, func, insert, select, tuple_, update
+from sqlalchemy import CursorResult, delete, func, insert, select, update
 from sqlalchemy.orm import Session
 
 from dpflex.storage.codec import decode_array, decode_strings, encode_array, encode_strings
@@ -111,6 +111,24 @@ def set_status(*, session: Session, session_id: int, status: str, now: datetime,
     return _rowcount(result) == 1
 
 
+def set_calendar(*, session: Session, session_id: int, start_at: datetime,
+                 privacy: dict[str, Any], accounting: dict[str, Any], noise_kw: npt.ArrayLike,
+                 public: npt.ArrayLike) -> bool:
+    """Move a scheduled session's t_0 to ``start_at`` with the privacy, accounting, noise
+    and public steps drawn for that calendar; False when it is no longer scheduled or has
+    a step."""
+    has_step = select(LiveStepRow.id).where(LiveStepRow.session_id == session_id).exists()
+    result = session.execute(
+        update(LiveSessionRow)
+        .where(LiveSessionRow.id == session_id,
+               LiveSessionRow.status == LiveSessionStatus.SCHEDULED.value, ~has_step)
+        .values(start_at=start_at, privacy=privacy, accounting=accounting,
+                noise_kw=encode_array(noise_kw, "float64"),
+                public_steps=encode_array(np.asarray(public, dtype=np.int8), "int8"))
+        .execution_options(synchronize_session=False))
+    return _rowcount(result) == 1
+
+
 def set_mode(*, session: Session, session_id: int, mode: str) -> None:
     session.execute(update(LiveSessionRow).where(LiveSessionRow.id == session_id)
                     .values(mode=mode).execution_options(synchronize_session=False))
@@ -138,20 +156,33 @@ def public_steps(row: LiveSessionRow) -> npt.NDArray[np.bool_]:
 # --- telemetry ----------------------------------------------------------------------
 
 
+def readings_at_statement(session_id: int, buildings: Sequence[str],
+                          instants: Sequence[datetime]) -> Any:
+    """The readings of ``buildings`` valid at any of ``instants``: equalities and IN lists
+    on the columns of the unique (session, building, valid_at) index, which a database
+    seeks key by key (a row-value IN of (building, valid_at) pairs made SQLite walk every
+    reading of the session instead, for each chunk of keys)."""
+    return select(LiveBuildingReadingRow).where(
+        LiveBuildingReadingRow.session_id == session_id,
+        LiveBuildingReadingRow.building_id.in_(list(buildings)),
+        LiveBuildingReadingRow.valid_at.in_(list(instants)))
+
+
 def building_readings_at(*, session: Session, session_id: int,
                          keys: Sequence[tuple[str, datetime]]
                          ) -> dict[tuple[str, datetime], LiveBuildingReadingRow]:
     """The stored readings of these (building, valid_at) keys."""
     out: dict[tuple[str, datetime], LiveBuildingReadingRow] = {}
+    wanted = set(keys)
     chunk = 500
-    for i in range(0, len(keys), chunk):
-        part = list(keys[i:i + chunk])
-        stmt = select(LiveBuildingReadingRow).where(
-            LiveBuildingReadingRow.session_id == session_id,
-            tuple_(LiveBuildingReadingRow.building_id,
-                   LiveBuildingReadingRow.valid_at).in_(part))
+    ordered = sorted(wanted)
+    for i in range(0, len(ordered), chunk):
+        part = ordered[i:i + chunk]
+        stmt = readings_at_statement(session_id, sorted({b for b, _ in part}),
+                                     sorted({t for _, t in part}))
         for r in session.scalars(stmt):
-            out[(r.building_id, r.valid_at)] = r
+            if (r.building_id, r.valid_at) in wanted:  # the IN lists' cross product holds more
+                out[(r.building_id, r.valid_at)] = r
     return out
 
 
