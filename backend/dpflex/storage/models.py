@@ -632,7 +632,9 @@ class LiveBuildingReadingRow(Base):
     __tablename__ = "live_building_readings"
     __table_args__ = (UniqueConstraint("session_id", "building_id", "valid_at"),
                       Index("ix_live_building_readings_session_recorded", "session_id",
-                            "recorded_at"))
+                            "recorded_at"),
+                      Index("ix_live_building_readings_session_valid", "session_id",
+                            "valid_at"))
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     session_id: Mapped[int] = mapped_column(ForeignKey("live_sessions.id", ondelete="CASCADE"))
