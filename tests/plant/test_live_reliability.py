@@ -222,12 +222,15 @@ def test_a_worker_killed_mid_step_is_taken_over_and_nothing_is_decided_twice(tak
            for r in rows], f"commands {len(commands)}")
     assert [r["status"] for r in rows] == ["decided"] * steps, rows
     taken = rows[k]
-    # taken over by another worker process (the one running, or the one started since)
-    assert taken["attempts"] == 2 and f":{victim_pid}:" not in str(taken["worker_id"]), taken
+    # taken over by another worker process (the one running, or the one started since);
+    # on a loaded machine the taker's own lease can run out too (a fresh worker's first
+    # decision), so more than one take-over is allowed: decided once is what must hold
+    # (_check_commands: one batch per decided step, no command id twice)
+    assert taken["attempts"] >= 2 and f":{victim_pid}:" not in str(taken["worker_id"]), taken
     assert all(f":{victim_pid}:" not in str(r["worker_id"]) for r in rows[k:]), rows
     # the late worker's commit was refused: the step is the other's, decided once
     held = rows[late_k]
-    assert held["attempts"] == 2 and f":{late_pid}:" not in str(held["worker_id"]), held
+    assert held["attempts"] >= 2 and f":{late_pid}:" not in str(held["worker_id"]), held
     assert f"live session {sid} step {late_k}: lease lost" in takeover["late_log"], \
         takeover["late_log"]
     _check_commands(rows, commands)
