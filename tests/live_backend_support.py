@@ -4,11 +4,12 @@ a simulated clock whose wall instants the tests hand in (nothing sleeps)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import event, func, select
 
 from dpflex.services import accounts
 from dpflex.services import live_sessions as live
@@ -114,3 +115,24 @@ def feed(database, org: Org, sid: int, k: int, *, temp_c: float = 23.0, meter: b
 
 def decide_at(k: int, after_s: float = DECIDE_S):
     return wall_at(t(k) + timedelta(seconds=after_s))
+
+
+def readings_query_plan(db: Any, run: Callable[[], object]) -> str:
+    """SQLite's EXPLAIN QUERY PLAN of the one statement on live_building_readings that
+    ``run()`` executes (asserted to be exactly one)."""
+    seen: list[tuple[str, Any]] = []
+
+    def record(conn, cursor, statement, parameters, context, executemany):  # noqa: PLR0913
+        if "FROM live_building_readings" in statement:
+            seen.append((statement, parameters))
+
+    event.listen(db.engine, "before_cursor_execute", record)
+    try:
+        run()
+    finally:
+        event.remove(db.engine, "before_cursor_execute", record)
+    assert len(seen) == 1, seen
+    statement, parameters = seen[0]
+    with db.engine.connect() as conn:
+        return " ".join(str(row[-1]) for row in conn.exec_driver_sql(
+            f"EXPLAIN QUERY PLAN {statement}", parameters))

@@ -9,10 +9,8 @@ from __future__ import annotations
 from datetime import timedelta
 from typing import Any
 
-from sqlalchemy import event
-
 from dpflex.storage import live_sessions as repo
-from live_backend_support import create, make_org, t
+from live_backend_support import create, make_org, readings_query_plan, t
 from service_fixtures import backend, db, settings  # noqa: F401  (fixtures)
 
 CUTOFF_S = 30.0
@@ -70,22 +68,7 @@ def test_sqlite_seeks_the_valid_instant_index(db, backend):  # noqa: F811
     if backend != "sqlite":
         return
     sid, _ = _seed(db)
-    seen: list[tuple[str, Any]] = []
-
-    def record(conn, cursor, statement, parameters, context, executemany):
-        if "FROM live_building_readings" in statement:
-            seen.append((statement, parameters))
-
-    event.listen(db.engine, "before_cursor_execute", record)
-    try:
-        _last(db, sid)
-    finally:
-        event.remove(db.engine, "before_cursor_execute", record)
-    assert len(seen) == 1
-    statement, parameters = seen[0]
-    with db.engine.connect() as conn:
-        plan = " ".join(str(row[-1]) for row in conn.exec_driver_sql(
-            f"EXPLAIN QUERY PLAN {statement}", parameters))
+    plan = readings_query_plan(db, lambda: _last(db, sid))
     assert ("SEARCH live_building_readings USING INDEX ix_live_building_readings_session_valid"
             " (session_id=? AND valid_at>? AND valid_at<?)") in plan, plan
     assert "SCAN" not in plan, plan

@@ -5,12 +5,8 @@ number grows by the fleet's size every step)."""
 
 from __future__ import annotations
 
-from typing import Any
-
-from sqlalchemy import event
-
 from dpflex.storage import live_sessions as repo
-from live_backend_support import create, feed, make_org, t
+from live_backend_support import create, feed, make_org, readings_query_plan, t
 from service_fixtures import backend, db, settings  # noqa: F401  (fixtures)
 
 
@@ -33,22 +29,10 @@ def test_sqlite_seeks_the_unique_index(db, backend):  # noqa: F811
     org = make_org(db, n=3)
     sid = create(db, org).id
     feed(db, org, sid, 0)
-    seen: list[tuple[str, Any]] = []
-
-    def record(conn, cursor, statement, parameters, context, executemany):
-        if "FROM live_building_readings" in statement:
-            seen.append((statement, parameters))
-
-    event.listen(db.engine, "before_cursor_execute", record)
-    try:
+    def lookup() -> None:
         with db.read() as session:
             repo.building_readings_at(session=session, session_id=sid,
                                       keys=[(b, t(0)) for b in org.building_ids])
-    finally:
-        event.remove(db.engine, "before_cursor_execute", record)
-    assert len(seen) == 1
-    statement, parameters = seen[0]
-    with db.engine.connect() as conn:
-        plan = " ".join(str(row[-1]) for row in conn.exec_driver_sql(
-            f"EXPLAIN QUERY PLAN {statement}", parameters))
+
+    plan = readings_query_plan(db, lookup)
     assert "session_id=? AND building_id=? AND valid_at=?" in plan, plan
